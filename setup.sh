@@ -27,7 +27,7 @@ fi
 
 echo "[setup] building the colcon workspace"
 set +u; source .venv/bin/activate; set -u
-(cd ros2_ws && colcon build --symlink-install --base-paths src --event-handlers console_cohesion- >/dev/null \
-  || { echo "[setup] colcon build failed; rerun: cd ros2_ws && colcon build --symlink-install"; exit 1; })
+(cd ros2_ws && colcon build --symlink-install --base-paths src >../ros2_ws_build.log 2>&1 \
+  || { echo "[setup] colcon build failed; see ros2_ws_build.log"; exit 1; })
 
 echo "[setup] done. Now:  source env.sh   (then e.g. ros2 run roadside_perception bag_tool --help)"
