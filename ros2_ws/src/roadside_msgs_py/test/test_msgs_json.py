@@ -1,0 +1,241 @@
+"""roadside_msgs_py JSON: round trips (incl. hypothesis), strict parsing, the shipped schema."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+from dataclasses import fields
+from typing import Any
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from roadside_msgs_py import (
+    SCHEMA_NAME,
+    Header,
+    MessageError,
+    TrackStatus,
+    VehicleState,
+    VehicleStateArray,
+    from_dict,
+    from_json,
+    load_schema,
+    to_dict,
+    to_json,
+)
+
+# ---- a tiny JSON Schema validator for the subset the shipped schema uses -------------------
+
+_ANNOTATIONS = {"$schema", "$id", "title", "description", "$defs"}
+_TYPES = {
+    "object": lambda v: isinstance(v, dict),
+    "array": lambda v: isinstance(v, list),
+    "string": lambda v: isinstance(v, str),
+    "integer": lambda v: isinstance(v, int) and not isinstance(v, bool),
+    "number": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
+}
+
+
+def _resolve(ref: str, root: dict[str, Any]) -> dict[str, Any]:
+    assert ref.startswith("#/"), f"only local refs supported, got {ref!r}"
+    node: Any = root
+    for part in ref[2:].split("/"):
+        node = node[part]
+    return node  # type: ignore[no-any-return]
+
+
+def validate(inst: Any, schema: dict[str, Any], root: dict[str, Any],
+             path: str = "$") -> list[str]:
+    """Errors of ``inst`` against ``schema`` (raises on keywords this validator lacks)."""
+    unknown = set(schema) - _ANNOTATIONS - {
+        "$ref", "type", "const", "enum", "properties", "required", "additionalProperties",
+        "items", "minimum", "maximum", "minLength"}
+    assert not unknown, f"schema uses keywords the test validator lacks: {unknown}"
+    if "$ref" in schema:
+        return validate(inst, _resolve(schema["$ref"], root), root, path)
+    errors: list[str] = []
+    if "type" in schema and not _TYPES[schema["type"]](inst):
+        return [f"{path}: not of type {schema['type']}"]
+    if "const" in schema and (inst != schema["const"] or type(inst) is not type(schema["const"])):
+        errors.append(f"{path}: != const {schema['const']!r}")
+    if "enum" in schema and inst not in schema["enum"]:
+        errors.append(f"{path}: not in enum")
+    if "minimum" in schema and inst < schema["minimum"]:
+        errors.append(f"{path}: < minimum")
+    if "maximum" in schema and inst > schema["maximum"]:
+        errors.append(f"{path}: > maximum")
+    if "minLength" in schema and len(inst) < schema["minLength"]:
+        errors.append(f"{path}: shorter than minLength")
+    if isinstance(inst, dict):
+        props = schema.get("properties", {})
+        errors += [f"{path}.{k}: required" for k in schema.get("required", []) if k not in inst]
+        if schema.get("additionalProperties") is False:
+            errors += [f"{path}.{k}: additional property" for k in inst if k not in props]
+        for key, sub in props.items():
+            if key in inst:
+                errors += validate(inst[key], sub, root, f"{path}.{key}")
+    if isinstance(inst, list) and "items" in schema:
+        for i, item in enumerate(inst):
+            errors += validate(item, schema["items"], root, f"{path}[{i}]")
+    return errors
+
+
+# ---- strategies ---------------------------------------------------------------------------
+
+finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+nonneg = st.floats(min_value=0.0, max_value=1e6, allow_nan=False)
+ids = st.text(alphabet=st.characters(blacklist_categories=("Cs",)), min_size=1, max_size=12)
+
+states = st.builds(
+    VehicleState,
+    track_id=st.integers(0, 2**63), x_m=finite, y_m=finite,
+    yaw_rad=st.floats(-math.pi, math.pi), width_m=nonneg, length_m=nonneg, speed_mps=nonneg,
+    vx_mps=finite, vy_mps=finite, yaw_rate_rps=finite, score=st.floats(0.0, 1.0),
+    pos_std_m=nonneg, vel_std_mps=nonneg, age=st.integers(1, 10**9),
+    status=st.sampled_from(TrackStatus),
+)
+arrays = st.builds(
+    VehicleStateArray,
+    header=st.builds(Header, stamp_ns=st.integers(0, 2**63), frame_id=ids),
+    site_id=ids, sensor_id=ids,
+    vehicles=st.lists(states, max_size=5, unique_by=lambda v: v.track_id).map(tuple),
+)
+
+
+def sample_array() -> VehicleStateArray:
+    v = [VehicleState(i, 1.0 * i, -2.5, 0.1 * i, 1.8, 4.4, 3.0, 3.0, 0.0, 0.01, 0.8, 0.25, 0.2,
+                      3 + i, TrackStatus.CONFIRMED) for i in range(3)]
+    return VehicleStateArray(Header(1_700_000_000_123_456_789, "intersection"), "site-a", "cam0",
+                             tuple(v))
+
+
+# ---- round trips ----------------------------------------------------------------------------
+
+@settings(max_examples=150, deadline=None)
+@given(arrays)
+def test_round_trip_property(array: VehicleStateArray) -> None:
+    text = to_json(array)
+    assert from_json(text) == array
+    assert from_json(text.encode("utf-8")) == array
+    assert VehicleStateArray.from_json(array.to_json()) == array
+
+
+@settings(max_examples=100, deadline=None)
+@given(arrays)
+def test_output_validates_against_shipped_schema(array: VehicleStateArray) -> None:
+    schema = load_schema()
+    assert validate(json.loads(to_json(array)), schema, schema) == []
+
+
+def test_output_is_compact_and_versioned() -> None:
+    text = to_json(sample_array())
+    assert " " not in text and "\n" not in text
+    doc = json.loads(text)
+    assert doc["schema"] == SCHEMA_NAME and doc["version"] == 1
+    assert list(doc) == ["schema", "version", "header", "site_id", "sensor_id", "vehicles"]
+    assert doc["header"]["stamp_ns"] == 1_700_000_000_123_456_789
+
+
+def test_schema_matches_dataclasses() -> None:
+    """The shipped schema names exactly the dataclass fields (catches drift either way)."""
+    schema = load_schema()
+    veh = schema["$defs"]["VehicleState"]
+    names = [f.name for f in fields(VehicleState)]
+    assert list(veh["properties"]) == names and veh["required"] == names
+    assert veh["properties"]["status"]["enum"] == [s.value for s in TrackStatus]
+    hdr = schema["$defs"]["Header"]
+    assert hdr["required"] == [f.name for f in fields(Header)]
+
+
+def test_validator_rejects_bad_documents() -> None:
+    """The test validator itself can fail (so the schema test means something)."""
+    schema = load_schema()
+    doc = to_dict(sample_array())
+    bad = copy.deepcopy(doc)
+    bad["vehicles"][1]["width_m"] = -1.0
+    bad["vehicles"][0]["extra"] = 1
+    bad["header"]["stamp_ns"] = 1.5
+    del bad["site_id"]
+    errors = validate(bad, schema, schema)
+    assert "$.vehicles[1].width_m: < minimum" in errors
+    assert "$.vehicles[0].extra: additional property" in errors
+    assert "$.header.stamp_ns: not of type integer" in errors
+    assert "$.site_id: required" in errors
+
+
+# ---- strict parsing --------------------------------------------------------------------------
+
+def _mutated(mutate: Any) -> str:
+    doc = to_dict(sample_array())
+    mutate(doc)
+    return json.dumps(doc)
+
+
+@pytest.mark.parametrize(
+    ("mutate", "path", "match"),
+    [
+        (lambda d: d["vehicles"][2].update(yaw_rad="north"), "vehicles[2].yaw_rad",
+         "expected a JSON number"),
+        (lambda d: d["vehicles"][2].update(yaw_rad=4.0), "vehicles[2].yaw_rad", "expected <="),
+        (lambda d: d["vehicles"][1].update(colour="red"), "vehicles[1].colour", "unknown field"),
+        (lambda d: d["vehicles"][0].pop("score"), "vehicles[0].score", "missing field"),
+        (lambda d: d["vehicles"][0].update(age=3.0), "vehicles[0].age", "expected a JSON integer"),
+        (lambda d: d["vehicles"][0].update(track_id=True), "vehicles[0].track_id",
+         "expected a JSON integer"),
+        (lambda d: d["vehicles"][1].update(status="lost"), "vehicles[1].status",
+         "expected one of"),
+        (lambda d: d["vehicles"][1].update(track_id=0), "vehicles[1].track_id", "duplicate"),
+        (lambda d: d.update(version=2), "version", "expected 1"),
+        (lambda d: d.update(version=True), "version", "expected 1"),
+        (lambda d: d.pop("version"), "version", "expected 1"),
+        (lambda d: d.update(schema="other/Thing"), "schema", "expected 'roadside_msgs_py"),
+        (lambda d: d.update(extra=1), "extra", "unknown field"),
+        (lambda d: d.pop("sensor_id"), "sensor_id", "missing field"),
+        (lambda d: d.update(vehicles={}), "vehicles", "expected a JSON array"),
+        (lambda d: d.update(vehicles=[1]), "vehicles[0]", "expected a JSON object"),
+        (lambda d: d["header"].update(stamp_ns="12"), "header.stamp_ns",
+         "expected a JSON integer"),
+        (lambda d: d["header"].pop("frame_id"), "header.frame_id", "missing field"),
+        (lambda d: d.update(site_id=5), "site_id", "expected a JSON string"),
+    ],
+)
+def test_strict_parse_names_field(mutate: Any, path: str, match: str) -> None:
+    with pytest.raises(MessageError, match=match) as info:
+        from_json(_mutated(mutate))
+    assert info.value.path == path
+    assert str(info.value).startswith(path)
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("{not json", "invalid JSON"),
+        ("[]", "expected a JSON object at top level"),
+        (b"\xff\xfe", "invalid JSON"),
+    ],
+)
+def test_parse_rejects_non_documents(text: str | bytes, match: str) -> None:
+    with pytest.raises(MessageError, match=match):
+        from_json(text)
+
+
+def test_parse_rejects_nan_and_duplicate_keys() -> None:
+    text = to_json(sample_array())
+    with pytest.raises(MessageError, match="non-finite JSON constant 'NaN'"):
+        from_json(text.replace('"x_m":0.0', '"x_m":NaN'))
+    with pytest.raises(MessageError, match="duplicate key"):
+        from_json(text.replace('"site_id":"site-a"', '"site_id":"site-a","site_id":"b"'))
+    with pytest.raises(MessageError, match=r"vehicles\[0\]\.x_m: expected a finite number"):
+        from_json(text.replace('"x_m":0.0', '"x_m":1e400'))
+
+
+def test_parse_accepts_integer_literals_for_floats() -> None:
+    text = to_json(sample_array()).replace('"y_m":-2.5', '"y_m":-2')
+    parsed = from_json(text)
+    assert parsed.vehicles[0].y_m == -2.0 and isinstance(parsed.vehicles[0].y_m, float)
+
+
+def test_from_dict_equals_from_json() -> None:
+    a = sample_array()
+    assert from_dict(json.loads(to_json(a))) == from_json(to_json(a)) == a
