@@ -550,10 +550,12 @@ def fov_polygon_m(camera: CameraModel, H_ground_to_cam: ArrayLike, camera_ground
 
     The raw image border (:func:`image_border_px`) is undistorted and pulled back with H^-1.
     Each border ray's horizontal direction from the camera's ground point c is
-    (X - s c_x, Y - s c_y) for (X, Y, s) = H^-1 (u, v, 1), valid above the horizon too; a
-    sample above the horizon or beyond the range is replaced by the point at ``max_range_m``
-    along that direction, and where consecutive samples straddle the range the segment/circle
-    intersection is inserted. GeometryError if nothing on the ground is visible.
+    (X - s c_x, Y - s c_y) for (X, Y, s) = H^-1 (u, v, 1), valid above the horizon too. A
+    sample above the horizon or beyond the range is moved to ``max_range_m`` along that
+    direction; where consecutive samples straddle the range the segment/circle intersection is
+    inserted; each run of vertices on the circle is then redrawn as one monotonic arc (1 degree
+    steps) with the run's net turning, which removes the zero-area folds a curved (distorted)
+    border would leave. GeometryError if no border sample sees the ground.
     """
     if not (np.isfinite(max_range_m) and max_range_m > 0):
         raise GeometryError(f"fov_polygon_m: max_range_m must be > 0, got {max_range_m!r}")
@@ -572,21 +574,58 @@ def fov_polygon_m(camera: CameraModel, H_ground_to_cam: ArrayLike, camera_ground
     d = d[keep] / dn[keep, None]
     with np.errstate(divide="ignore", invalid="ignore"):
         rng = np.where(ground, dn / np.where(ground, s, 1.0), np.inf)[keep]
-    pts = c + d * np.minimum(rng, max_range_m)[:, None]
-    inside = rng <= max_range_m
-    out: list[Array] = []
-    for k in range(len(pts)):
-        out.append(pts[k])
-        k1 = (k + 1) % len(pts)
-        if inside[k] != inside[k1] and np.isfinite(rng[k]) and np.isfinite(rng[k1]):
-            a, b = c + d[k] * rng[k], c + d[k1] * rng[k1]
-            out.append(_segment_circle(a, b, c, max_range_m, from_inside=bool(inside[k])))
-    poly = np.array(out)
+    poly, on_circle = _clip_samples(c, d, rng, float(max_range_m))
+    poly = _redraw_arcs(poly, on_circle, c, float(max_range_m))
     if polygon_area(poly, signed=True) < 0:
         poly = poly[::-1]
     return _dedup(poly)
 
 
+def _clip_samples(c: Array, d: Array, rng: Array, r: float) -> tuple[Array, NDArray[np.bool_]]:
+    """Clamp samples c + d * rng to radius r, inserting exact crossings: (points, on_circle)."""
+    inside = rng <= r
+    pts = c + d * np.minimum(rng, r)[:, None]
+    out: list[Array] = []
+    flag: list[bool] = []
+    for k in range(len(pts)):
+        out.append(pts[k])
+        flag.append(not inside[k])
+        k1 = (k + 1) % len(pts)
+        if inside[k] != inside[k1] and np.isfinite(rng[k]) and np.isfinite(rng[k1]):
+            a, b = c + d[k] * rng[k], c + d[k1] * rng[k1]
+            out.append(_segment_circle(a, b, c, r, from_inside=bool(inside[k])))
+            flag.append(True)
+    return np.array(out), np.array(flag)
+
+
+def _redraw_arcs(poly: Array, on_circle: NDArray[np.bool_], c: Array, r: float) -> Array:
+    """Replace each cyclic run of on-circle vertices by a monotonic arc with the same ends."""
+    n = len(poly)
+    if np.all(on_circle):
+        start, runs = 0, [(0, n)]
+    elif not np.any(on_circle):
+        return poly
+    else:
+        start = int(np.flatnonzero(~on_circle)[0])  # rotate so that index 0 is off the circle
+        flags = np.roll(on_circle, -start)
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], flags.astype(int), [0]])))
+        runs = list(zip(edges[::2], edges[1::2]))
+    p = np.roll(poly, -start, axis=0)
+    az = np.arctan2(p[:, 1] - c[1], p[:, 0] - c[0])
+    pieces: list[Array] = []
+    prev = 0
+    for a, b in runs:
+        pieces.append(p[prev:a])
+        if b - a == n:  # the whole border on the circle: full turn (disk) or nothing
+            net = float(np.sum(angle_diff(np.roll(az, -1), az)))
+        else:
+            net = float(np.sum(angle_diff(az[a + 1:b], az[a:b - 1]))) if b - a > 1 else 0.0
+        steps = max(int(np.ceil(abs(net) / np.radians(1.0))), 1)
+        t = az[a] + net * np.linspace(0.0, 1.0, steps + 1)
+        pieces.append(c + r * np.stack([np.cos(t), np.sin(t)], axis=1))
+        prev = b
+    pieces.append(p[prev:])
+    return np.concatenate(pieces, axis=0)
 def _segment_circle(a: Array, b: Array, c: Array, r: float, *, from_inside: bool) -> Array:
     """Point where segment a->b crosses the circle (c, r); one end inside, one outside."""
     da, db = a - c, b - c
