@@ -1,0 +1,258 @@
+"""Detector node: roadside camera images -> vehicle states on the intersection ground plane.
+
+    ros2 run roadside_perception detector --ros-args \\
+        -p model_path:=models/default.pt -p calibration:=models/default.calibration.yaml \\
+        -r image_raw:=/camera/image_raw -r image_raw/compressed:=/camera/image_raw/compressed
+
+Topics (relative, remappable; one node per camera, cameras under namespaces):
+  in   image_raw             sensor_msgs/Image (bgr8, rgb8, bgra8, rgba8, mono8)
+  in   image_raw/compressed  sensor_msgs/CompressedImage (jpeg, png)
+  out  vehicles              geometry_msgs/PoseArray          (frame_id param, image stamp)
+  out  vehicle_states        std_msgs/String (VehicleStateArray JSON, roadside_msgs_py)
+  out  vehicle_markers       visualization_msgs/MarkerArray
+  out  debug_image           sensor_msgs/Image bgr8 (publish_debug_image:=true)
+  out  /diagnostics          diagnostic_msgs/DiagnosticArray (1 Hz)
+Parameters: :class:`rp.ros.params.DetectorConfig` (one read-only parameter per field).
+
+Threading: the subscription callbacks only store the newest message in a
+:class:`~rp.ros.latest.LatestSlot` (an overwritten, unprocessed frame counts as dropped-stale); a
+worker thread converts, runs ``Perception.process(stamp_ns, image_bgr)`` and publishes. Bad frames
+(:class:`ImageError`) and other project errors are logged (throttled), counted per reason and
+skipped. Every output carries the *image's* header stamp.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+import threading
+import time
+from dataclasses import asdict
+from typing import Any, Protocol
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import CompressedImage, Image
+from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
+
+from ..errors import ImageError, RoadsideError
+from .annotate import annotate
+from .conversions import (
+    BadImageMessage,
+    bgr_to_image_msg,
+    compressed_msg_to_bgr,
+    image_msg_to_bgr,
+    stamp_to_ns,
+    states_to_pose_array,
+)
+from .diagnostics import NodeStats, diagnostic_array, diagnostic_status
+from .latest import LatestSlot
+from .markers import MarkerBuilder, MarkerStyle
+from .model_paths import resolve_calibration_path, resolve_model_path
+from .params import DetectorConfig, declare_config
+
+
+class PerceptionLike(Protocol):
+    def process(self, stamp_ns: int, image_bgr: Any) -> Any: ...
+
+
+def _reason(err: RoadsideError) -> str:
+    """snake_case of the error class: TrackingError -> 'tracking_error'."""
+    return re.sub(r"(?<!^)(?=[A-Z])", "_", type(err).__name__).lower()
+
+
+def build_perception(cfg: DetectorConfig, sensor_id: str,
+                     logger: Any) -> tuple[PerceptionLike, Any, dict[str, str]]:
+    """Load model + calibration named by ``cfg`` (defaults resolved) into a ``Perception``."""
+    model_path = resolve_model_path(cfg.model_path)
+    calibration_path = resolve_calibration_path(cfg.calibration, model_path)
+    # imported here: torch loads only when a model does, and only after the paths checked out
+    from ..calibration import load_calibration
+    from ..detector import GroundPlaneDetector
+    from ..model.weights import load_checkpoint
+    from ..pipeline import Perception
+    from ..tracking import Tracker, TrackerConfig
+
+    calibration = load_calibration(calibration_path)
+    detector_kwargs: dict[str, Any] = {"device": cfg.device, "conf_threshold": cfg.conf_threshold}
+    if cfg.nms_radius_m > 0:
+        detector_kwargs["nms_radius_m"] = cfg.nms_radius_m
+    detector = GroundPlaneDetector(load_checkpoint(model_path), **detector_kwargs)
+    if detector.grid != calibration.grid:
+        logger.warning(f"model grid {detector.grid!r} differs from the calibration grid "
+                       f"{calibration.grid!r} ({calibration_path}); is this the model's site?")
+    if calibration.frame_id != cfg.frame_id:
+        logger.warning(f"calibration frame_id {calibration.frame_id!r} != parameter frame_id "
+                       f"{cfg.frame_id!r}; outputs use {cfg.frame_id!r}")
+    perception = Perception(detector, Tracker(TrackerConfig()), site_id=cfg.site_id or
+                            calibration.site_id, sensor_id=sensor_id, frame_id=cfg.frame_id)
+    info = {"model_path": str(model_path), "calibration_path": str(calibration_path),
+            "model_loaded": "true", "calibration_loaded": "true"}
+    return perception, calibration, info
+
+
+class DetectorNode(Node):
+    """See the module docstring. ``perception`` (and ``calibration``) may be injected (tests)."""
+
+    def __init__(self, *, perception: PerceptionLike | None = None,
+                 calibration: Any | None = None, node_name: str = "detector",
+                 **node_kwargs: Any) -> None:
+        super().__init__(node_name, **node_kwargs)
+        try:
+            self._setup(perception, calibration)
+        except BaseException:
+            super().destroy_node()
+            raise
+
+    def _setup(self, perception: PerceptionLike | None, calibration: Any | None) -> None:
+        self.config = cfg = declare_config(self, DetectorConfig)
+        self.sensor_id = cfg.sensor_id or self.get_fully_qualified_name().lstrip("/")
+        if perception is None:
+            perception, calibration, info = build_perception(cfg, self.sensor_id,
+                                                             self.get_logger())
+        else:
+            info = {"model_path": "<injected>", "calibration_path": "<injected>",
+                    "model_loaded": "true", "calibration_loaded": str(calibration is not None)}
+        self.perception, self.calibration, self._info = perception, calibration, info
+        self.stats = NodeStats(window=cfg.latency_window)
+        self._markers = MarkerBuilder(MarkerStyle(cfg.marker_style, cfg.vehicle_height_m,
+                                                  cfg.marker_lifetime_s))
+        self._slot: LatestSlot[tuple[str, Any]] = LatestSlot()
+        self._last_stamp_ns: int | None = None
+        self._make_interfaces(cfg)
+        self._stop = threading.Event()
+        self._worker = threading.Thread(target=self._work, name="detector-worker", daemon=True)
+        self._worker.start()
+        shown = {**asdict(cfg), "sensor_id": self.sensor_id, **info}
+        self.get_logger().info(f"configuration: {json.dumps(shown, sort_keys=True)}")
+
+    def _make_interfaces(self, cfg: DetectorConfig) -> None:
+        qos = cfg.input_qos()
+        self.create_subscription(Image, "image_raw", self._on_image, qos)
+        self.create_subscription(CompressedImage, "image_raw/compressed", self._on_compressed,
+                                 qos)
+        self._pose_pub = self.create_publisher(PoseArray, "vehicles", 10)
+        self._json_pub = self.create_publisher(String, "vehicle_states", 10)
+        self._marker_pub = self.create_publisher(MarkerArray, "vehicle_markers", 10)
+        self._debug_pub = (self.create_publisher(Image, "debug_image", 1)
+                           if cfg.publish_debug_image else None)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._diag_timer = self.create_timer(cfg.diagnostics_period_s, self.publish_diagnostics)
+
+    # ------------------------------------------------------------------ callbacks (executor)
+
+    def _on_image(self, msg: Image) -> None:
+        self._enqueue("raw", msg)
+
+    def _on_compressed(self, msg: CompressedImage) -> None:
+        self._enqueue("compressed", msg)
+
+    def _enqueue(self, kind: str, msg: Any) -> None:
+        self.stats.on_received()
+        if self._slot.put((kind, msg)):
+            self.stats.on_dropped_stale()
+
+    def publish_diagnostics(self) -> None:
+        snapshot = self.stats.snapshot()
+        problem = None if self._worker.is_alive() else "processing thread died (see log)"
+        status = diagnostic_status(snapshot, f"{self.get_fully_qualified_name()}: detector",
+                                   self.sensor_id, problem, self._info)
+        self._diag_pub.publish(diagnostic_array([status], self.get_clock().now().nanoseconds))
+
+    # ------------------------------------------------------------------ worker thread
+
+    def _work(self) -> None:
+        try:
+            while not self._stop.is_set():
+                item = self._slot.take(timeout_s=0.1)
+                if item is not None:
+                    self.process_message(*item)
+        except BaseException:
+            # a bug, not a bad frame: say so loudly; /diagnostics turns ERROR
+            self.get_logger().fatal("processing thread died; no more outputs", once=True)
+            raise
+
+    def process_message(self, kind: str, msg: Any) -> bool:
+        """Convert, run perception, publish. False (counted, logged) when the frame was bad."""
+        t0 = time.perf_counter_ns()
+        try:
+            image = image_msg_to_bgr(msg) if kind == "raw" else compressed_msg_to_bgr(msg)
+        except BadImageMessage as err:
+            return self._reject(err.reason, err)
+        stamp_ns = stamp_to_ns(msg.header.stamp)
+        self._check_time(stamp_ns)
+        try:
+            states = self.perception.process(stamp_ns, image)
+        except ImageError as err:
+            return self._reject("rejected_image", err)
+        except RoadsideError as err:
+            return self._reject(_reason(err), err)
+        self._last_stamp_ns = stamp_ns
+        self._publish(states, stamp_ns, image, msg)
+        age_ns = self.get_clock().now().nanoseconds - stamp_ns
+        self.stats.on_processed(time.perf_counter_ns() - t0, age_ns)
+        return True
+
+    def _check_time(self, stamp_ns: int) -> None:
+        last = self._last_stamp_ns
+        if last is None or stamp_ns >= last:
+            return
+        reset = getattr(self.perception, "reset", None)
+        if callable(reset):
+            reset()
+            self._last_stamp_ns = None
+            self.get_logger().warning(f"image stamp went back {(last - stamp_ns) * 1e-9:.3f} s "
+                                      "(bag loop?); tracker reset")
+
+    def _reject(self, reason: str, err: RoadsideError) -> bool:
+        self.stats.on_bad(reason)
+        self.get_logger().warning(f"dropped frame ({reason}): {err}",
+                                  throttle_duration_sec=self.config.log_throttle_s)
+        return False
+
+    def _publish(self, states: Any, stamp_ns: int, image: Any, msg: Any) -> None:
+        frame_id = self.config.frame_id
+        self._pose_pub.publish(states_to_pose_array(states, frame_id, stamp_ns))
+        self._json_pub.publish(String(data=states.to_json()))
+        self._marker_pub.publish(self._markers.build(states, frame_id, stamp_ns))
+        if self._debug_pub is not None and self._debug_pub.get_subscription_count() > 0:
+            overlay = annotate(image, states, self.calibration)
+            self._debug_pub.publish(bgr_to_image_msg(overlay, msg.header))
+
+    def destroy_node(self) -> None:
+        if hasattr(self, "_stop"):
+            self._stop.set()
+            self._slot.close()
+            self._worker.join(timeout=5.0)
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``ros2 run roadside_perception detector``; exit 1 on bad configuration."""
+    rclpy.init(args=args)
+    node: DetectorNode | None = None
+    try:
+        node = DetectorNode()
+        rclpy.spin(node)
+    except RoadsideError as err:
+        print(f"detector: {err}", file=sys.stderr)
+        return 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
+
+__all__ = ["DetectorConfig", "DetectorNode", "build_perception", "main"]

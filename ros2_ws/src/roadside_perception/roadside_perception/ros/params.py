@@ -1,0 +1,123 @@
+"""Node configuration: one frozen dataclass per node, one ROS parameter per field.
+
+Each field carries ``metadata={"description": ...}``; :func:`declare_config` declares a read-only
+ROS parameter per field (default = the field default, ``ParameterDescriptor(description=...)``),
+reads the values once and builds the dataclass, whose ``__post_init__`` validates. Wrong types
+(e.g. a string for a double) and invalid values become :class:`ConfigError` naming the parameter.
+Empty strings mean "default" where a path or id is resolved at start-up (ROS parameters cannot be
+None).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+from ..errors import ConfigError
+from .markers import MARKER_STYLES
+
+RELIABILITIES = ("best_effort", "reliable")
+T = TypeVar("T")
+
+
+def _f(default: Any, description: str) -> Any:
+    return field(default=default, metadata={"description": description})
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Detector node parameters (see README "Topics and parameters")."""
+
+    model_path: str = _f("", "detector checkpoint (.pt); empty: the default model in models/")
+    calibration: str = _f("", "site calibration YAML; empty: the calibration beside the model"
+                              " (<model>.calibration.yaml or calibration.yaml)")
+    device: str = _f("cpu", "torch device for inference, e.g. 'cpu' or 'cuda:0'")
+    conf_threshold: float = _f(0.25, "detection score threshold in [0, 1]")
+    nms_radius_m: float = _f(0.0, "centre-distance NMS radius in metres; 0: detector default")
+    frame_id: str = _f("intersection", "frame_id of every output (ground frame F)")
+    site_id: str = _f("", "site id in vehicle_states; empty: the calibration's site_id")
+    sensor_id: str = _f("", "sensor id in vehicle_states; empty: the node's namespace + name")
+    qos_reliability: str = _f("best_effort", "input QoS reliability: best_effort | reliable")
+    qos_depth: int = _f(1, "input QoS history depth (keep last N), >= 1")
+    publish_debug_image: bool = _f(False, "publish the annotated input on debug_image")
+    marker_style: str = _f("line_strip", "vehicle markers: line_strip (footprint) | cube")
+    marker_lifetime_s: float = _f(1.0, "marker lifetime in seconds; 0: until deleted")
+    vehicle_height_m: float = _f(1.5, "box height of cube markers in metres")
+    diagnostics_period_s: float = _f(1.0, "period of /diagnostics in seconds")
+    log_throttle_s: float = _f(5.0, "minimum seconds between repeated bad-frame warnings")
+    latency_window: int = _f(300, "frames in the latency percentile window")
+
+    def __post_init__(self) -> None:
+        if self.qos_reliability not in RELIABILITIES:
+            _bad("qos_reliability", self.qos_reliability, f"one of {list(RELIABILITIES)}")
+        if self.qos_depth < 1:
+            _bad("qos_depth", self.qos_depth, "an integer >= 1")
+        if not 0.0 <= self.conf_threshold <= 1.0:
+            _bad("conf_threshold", self.conf_threshold, "a number in [0, 1]")
+        if not (math.isfinite(self.nms_radius_m) and self.nms_radius_m >= 0.0):
+            _bad("nms_radius_m", self.nms_radius_m, "a finite number >= 0 (0: detector default)")
+        if self.marker_style not in MARKER_STYLES:
+            _bad("marker_style", self.marker_style, f"one of {list(MARKER_STYLES)}")
+        for name in ("marker_lifetime_s", "log_throttle_s"):
+            if not getattr(self, name) >= 0.0:
+                _bad(name, getattr(self, name), "a number >= 0")
+        for name in ("vehicle_height_m", "diagnostics_period_s"):
+            if not getattr(self, name) > 0.0:
+                _bad(name, getattr(self, name), "a number > 0")
+        if self.latency_window < 1:
+            _bad("latency_window", self.latency_window, "an integer >= 1")
+        if not self.frame_id:
+            _bad("frame_id", self.frame_id, "a non-empty frame name")
+
+    def input_qos(self) -> QoSProfile:
+        """qos_profile_sensor_data with this config's reliability and depth."""
+        qos = QoSProfile(depth=self.qos_depth, history=qos_profile_sensor_data.history,
+                         durability=qos_profile_sensor_data.durability,
+                         reliability=(ReliabilityPolicy.BEST_EFFORT
+                                      if self.qos_reliability == "best_effort"
+                                      else ReliabilityPolicy.RELIABLE))
+        return qos
+
+
+def _bad(name: str, value: object, expected: str) -> None:
+    raise ConfigError(f"parameter {name!r} = {value!r} is invalid; expected {expected}")
+
+
+def declare_config(node: Node, cls: type[T]) -> T:
+    """Declare one read-only parameter per field of ``cls`` on ``node`` and build ``cls``.
+
+    Parameters are declared with dynamic typing and checked here, so an integer given for a
+    float field (``-p conf_threshold:=1``) is accepted; other type mismatches are ConfigError.
+    """
+    values: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        descriptor = ParameterDescriptor(description=f.metadata.get("description", ""),
+                                         read_only=True, dynamic_typing=True)
+        try:
+            param = node.declare_parameter(f.name, f.default, descriptor)
+        except (InvalidParameterTypeException, InvalidParameterValueException) as err:
+            raise ConfigError(f"parameter {f.name!r}: {err}") from err
+        values[f.name] = _coerce(f.name, param.value, type(f.default))
+    return cls(**values)
+
+
+def _coerce(name: str, value: object, expected: type) -> object:
+    if expected is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if isinstance(value, expected) and not (expected is int and isinstance(value, bool)):
+        return value
+    raise ConfigError(f"parameter {name!r} = {value!r} has type {type(value).__name__};"
+                      f" expected {expected.__name__}")
+
+
+def describe(cls: type) -> list[tuple[str, str, object, str]]:
+    """(name, type, default, description) per field: the README parameter table."""
+    return [(f.name, type(f.default).__name__, f.default, f.metadata.get("description", ""))
+            for f in dataclasses.fields(cls)]

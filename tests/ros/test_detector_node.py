@@ -1,0 +1,231 @@
+"""Detector node on a real in-process rclpy graph, with a fake Perception injected.
+
+publisher -> node -> subscribers: PoseArray / JSON / MarkerArray / debug image carry the
+image's stamp and the configured frame; bad frames are counted per reason and skipped; stale
+frames are dropped (newest wins); /diagnostics reports it all.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray
+from rclpy.parameter import Parameter
+from roadside_msgs_py import VehicleStateArray
+from ros_helpers import FakePerception, RosHarness, bgr_frame, compressed_msg, image_msg
+from sensor_msgs.msg import CompressedImage, Image
+from std_msgs.msg import String
+from visualization_msgs.msg import Marker, MarkerArray
+
+from roadside_perception.errors import ConfigError
+from roadside_perception.ros.conversions import make_header, stamp_to_ns
+from roadside_perception.ros.detector_node import DetectorNode
+from roadside_perception.ros.diagnostics import values_of
+
+RELIABLE_INPUT = [Parameter("qos_reliability", value="reliable"),
+                  Parameter("qos_depth", value=10)]
+
+
+def make_node(ros: RosHarness, perception: FakePerception, *params: Parameter,
+              namespace: str = "cam0") -> DetectorNode:
+    node = DetectorNode(perception=perception, context=ros.ctx, namespace=namespace,
+                        parameter_overrides=list(params))
+    return ros.add_node(node)
+
+
+class Outputs:
+    def __init__(self, ros: RosHarness, ns: str = "/cam0") -> None:
+        self.poses = ros.collect(PoseArray, f"{ns}/vehicles")
+        self.json = ros.collect(String, f"{ns}/vehicle_states")
+        self.markers = ros.collect(MarkerArray, f"{ns}/vehicle_markers")
+
+
+def test_raw_image_to_all_outputs_with_image_stamp(ros: RosHarness, fake_perception) -> None:
+    node = make_node(ros, fake_perception, *RELIABLE_INPUT, Parameter("frame_id", value="site_F"))
+    out = Outputs(ros)
+    pub = ros.publisher(Image, "/cam0/image_raw")
+    ros.wait_matched(pub)
+    stamp_ns = 1_700_000_000_123_456_789
+    pub.publish(image_msg(bgr_frame(7, 2, 40), stamp_ns, encoding="rgb8", pad=4))
+    assert ros.spin_until(lambda: out.poses and out.json and out.markers)
+    poses = out.poses[0]
+    assert (stamp_to_ns(poses.header.stamp), poses.header.frame_id) == (stamp_ns, "site_F")
+    assert [(p.position.x, p.position.y) for p in poses.poses] == [(8.0, 40.0), (9.0, 40.0)]
+    assert math.isclose(poses.poses[0].orientation.z, math.sin(0.25))
+    states = VehicleStateArray.from_json(out.json[0].data)
+    assert states.header.stamp_ns == stamp_ns and len(states.vehicles) == 2
+    markers = out.markers[0].markers
+    assert {m.header.frame_id for m in markers} == {"site_F"}
+    assert {stamp_to_ns(m.header.stamp) for m in markers} == {stamp_ns}
+    kinds = sorted((m.ns, m.type) for m in markers)
+    assert kinds == sorted([("footprint", Marker.LINE_STRIP), ("id", Marker.TEXT_VIEW_FACING),
+                            ("velocity", Marker.ARROW)] * 2)
+    assert fake_perception.calls == [(stamp_ns, (24, 32, 3))]
+    assert node.stats.snapshot().frames_processed == 1
+
+
+def test_compressed_jpeg_input_and_cube_markers(ros: RosHarness, fake_perception) -> None:
+    make_node(ros, fake_perception, *RELIABLE_INPUT, Parameter("marker_style", value="cube"))
+    out = Outputs(ros)
+    pub = ros.publisher(CompressedImage, "/cam0/image_raw/compressed")
+    ros.wait_matched(pub)
+    frame = bgr_frame(50, 1, 60)
+    frame[:] = frame[0, 0]
+    pub.publish(compressed_msg(frame, 42))
+    assert ros.spin_until(lambda: out.poses and out.markers)
+    assert stamp_to_ns(out.poses[0].header.stamp) == 42
+    assert abs(out.poses[0].poses[0].position.x - 51.0) <= 3      # JPEG: blue ~ 50
+    cubes = [m for m in out.markers[0].markers if m.type == Marker.CUBE]
+    assert len(cubes) == 1 and (cubes[0].scale.x, cubes[0].scale.y) == (4.5, 1.8)
+
+
+def test_deleteall_only_when_a_track_vanishes(ros: RosHarness, fake_perception) -> None:
+    node = make_node(ros, fake_perception, *RELIABLE_INPUT)
+    out = Outputs(ros)
+    pub = ros.publisher(Image, "/cam0/image_raw")
+    ros.wait_matched(pub)
+    for i, n in enumerate([2, 1, 1, 3]):          # 2 tracks, 1, 1, 3
+        pub.publish(image_msg(bgr_frame(0, n, 0), 100 + i))
+        assert ros.spin_until(lambda n=i + 1: len(out.markers) >= n), f"frame {i}"
+    deleteall = [any(m.action == Marker.DELETEALL for m in a.markers) for a in out.markers]
+    assert deleteall == [False, True, False, False]
+    assert out.markers[1].markers[0].action == Marker.DELETEALL      # first, then re-adds
+    assert node.stats.snapshot().frames_processed == 4
+
+
+def test_bad_frames_counted_per_reason_and_node_keeps_publishing(ros: RosHarness,
+                                                                 fake_perception) -> None:
+    node = make_node(ros, fake_perception, *RELIABLE_INPUT,
+                     Parameter("diagnostics_period_s", value=0.2))
+    out = Outputs(ros)
+    diags = ros.collect(DiagnosticArray, "/diagnostics")
+    raw = ros.publisher(Image, "/cam0/image_raw")
+    comp = ros.publisher(CompressedImage, "/cam0/image_raw/compressed")
+    ros.wait_matched(raw)
+    ros.wait_matched(comp)
+    good = image_msg(bgr_frame(3, 1, 4), 10)
+    bad_step = image_msg(bgr_frame(3, 1, 4), 11)
+    bad_step.step = 10
+    bad_length = image_msg(bgr_frame(3, 1, 4), 12)
+    bad_length.data = bytes(bad_length.data)[:-1]
+    unknown = image_msg(bgr_frame(3, 1, 4), 13)
+    unknown.encoding = "bayer_rggb8"
+    jpeg = bytes(compressed_msg(bgr_frame(3, 1, 4), 14).data)
+    corrupt = CompressedImage(header=make_header(14, "c"), format="jpeg", data=jpeg[:-100])
+    cases = [(raw, Image(header=make_header(9, "c"), encoding="bgr8"), "zero_size"),
+             (raw, bad_step, "bad_step"), (raw, bad_length, "data_length"),
+             (raw, unknown, "unknown_encoding"), (comp, corrupt, "corrupt_compressed")]
+    for pub, msg, reason in cases:
+        pub.publish(msg)
+        assert ros.spin_until(lambda r=reason: node.stats.snapshot().bad_frames.get(r) == 1), (
+            f"{reason} not counted: {node.stats.snapshot().bad_frames}")
+    assert out.poses == []
+    raw.publish(good)
+    assert ros.spin_until(lambda: len(out.poses) == 1)
+    assert stamp_to_ns(out.poses[0].header.stamp) == 10
+
+    def reported() -> dict[str, str]:
+        return values_of(diags[-1].status[0]) if diags else {}
+
+    assert ros.spin_until(lambda: reported().get("frames_processed") == "1")
+    values = reported()
+    for _, _, reason in cases:
+        assert values[f"bad_frames.{reason}"] == "1"
+    assert values["bad_frames"] == "5" and values["model_loaded"] == "true"
+
+
+def test_stale_frames_are_dropped_newest_wins(ros: RosHarness) -> None:
+    slow = FakePerception(delay_s=0.15)
+    node = make_node(ros, slow, *RELIABLE_INPUT)
+    out = Outputs(ros)
+    pub = ros.publisher(Image, "/cam0/image_raw")
+    ros.wait_matched(pub)
+    for i in range(12):
+        pub.publish(image_msg(bgr_frame(i, 1, 0), 1000 + i))
+        ros.executor.spin_once(timeout_sec=0.01)
+    last_stamp = 1011
+    assert ros.spin_until(lambda: out.poses and
+                          stamp_to_ns(out.poses[-1].header.stamp) == last_stamp, timeout_s=5.0)
+    s = node.stats.snapshot()
+    assert s.frames_received == 12
+    assert s.frames_dropped_stale >= 5, s
+    assert s.frames_processed + s.frames_dropped_stale == 12
+    stamps = [stamp_to_ns(p.header.stamp) for p in out.poses]
+    assert stamps == sorted(stamps) and len(stamps) == s.frames_processed
+
+
+def test_debug_image_published_with_camera_header(ros: RosHarness, fake_perception) -> None:
+    make_node(ros, fake_perception, *RELIABLE_INPUT,
+              Parameter("publish_debug_image", value=True))
+    debug = ros.collect(Image, "/cam0/debug_image")
+    pub = ros.publisher(Image, "/cam0/image_raw")
+    ros.wait_matched(pub)
+    assert ros.spin_until(lambda: ros.probe.count_publishers("/cam0/debug_image") == 1)
+    pub.publish(image_msg(bgr_frame(1, 1, 1), 77, frame_id="cam_optical"))
+    assert ros.spin_until(lambda: debug)
+    msg = debug[0]
+    assert (msg.width, msg.height, msg.encoding) == (32, 24, "bgr8")
+    assert (stamp_to_ns(msg.header.stamp), msg.header.frame_id) == (77, "cam_optical")
+
+
+def test_two_cameras_in_two_namespaces(ros: RosHarness) -> None:
+    a, b = FakePerception(), FakePerception()
+    make_node(ros, a, *RELIABLE_INPUT, namespace="north")
+    make_node(ros, b, *RELIABLE_INPUT, namespace="south")
+    north, south = Outputs(ros, "/north"), Outputs(ros, "/south")
+    pub = ros.publisher(Image, "/south/image_raw")
+    ros.wait_matched(pub)
+    pub.publish(image_msg(bgr_frame(1, 1, 1), 5))
+    assert ros.spin_until(lambda: south.poses)
+    ros.spin_until(lambda: False, timeout_s=0.2)
+    assert north.poses == [] and a.calls == [] and len(b.calls) == 1
+
+
+@pytest.mark.parametrize(("param", "match"), [
+    (Parameter("qos_reliability", value="sometimes"), r"'qos_reliability' = 'sometimes'"),
+    (Parameter("qos_depth", value=0), r"'qos_depth' = 0 is invalid; expected an integer >= 1"),
+    (Parameter("conf_threshold", value=1.5), r"'conf_threshold' = 1.5"),
+    (Parameter("conf_threshold", value="high"), r"'conf_threshold' = 'high' has type str"),
+    (Parameter("marker_style", value="blob"), r"'marker_style' = 'blob'"),
+])
+def test_invalid_parameters_raise_config_error(ros: RosHarness, fake_perception,
+                                               param: Parameter, match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        DetectorNode(perception=fake_perception, context=ros.ctx, parameter_overrides=[param])
+
+
+def test_integer_accepted_for_float_parameter(ros: RosHarness, fake_perception) -> None:
+    node = make_node(ros, fake_perception, Parameter("conf_threshold", value=1))
+    assert node.config.conf_threshold == 1.0 and isinstance(node.config.conf_threshold, float)
+
+
+def _run_node(*ros_args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "roadside_perception.ros.detector_node", "--ros-args",
+           *ros_args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=env)
+
+
+def test_missing_model_exits_nonzero_with_clear_message(tmp_path) -> None:
+    missing = tmp_path / "nope.pt"
+    proc = _run_node("-p", f"model_path:={missing}")
+    assert proc.returncode == 1, proc.stderr
+    assert f"parameter 'model_path' = '{missing}': no such file" in proc.stderr
+
+
+def test_missing_calibration_exits_nonzero(tmp_path) -> None:
+    model = tmp_path / "m.pt"
+    model.write_bytes(b"not used")
+    proc = _run_node("-p", f"model_path:={model}")
+    assert proc.returncode == 1, proc.stderr
+    assert "no calibration was found beside the model" in proc.stderr
+    assert "m.calibration.yaml" in proc.stderr
+
+
+def test_bad_parameter_exits_nonzero() -> None:
+    proc = _run_node("-p", "qos_depth:=0")
+    assert proc.returncode == 1
+    assert "'qos_depth' = 0 is invalid" in proc.stderr
