@@ -121,7 +121,8 @@ class FitReport:
             "loo_err_px": lst(self.loo_err_px), "loo_err_m": lst(self.loo_err_m),
             "loo_rms_px": _rms(self.loo_err_px), "loo_rms_m": _rms(self.loo_err_m)}
         return {"n_points": len(self.err_px), "n_inliers": int(self.inliers.sum()),
-                "fitted": self.fitted, "ransac_reproj_threshold_px": self.ransac_reproj_threshold_px,
+                "fitted": self.fitted,
+                "ransac_reproj_threshold_px": self.ransac_reproj_threshold_px,
                 "rms_px": self.rms_px, "rms_m": self.rms_m,
                 "pixel_px": self.pixel_px.tolist(), "ground_m": self.ground_m.tolist(),
                 "reproj_px": [[None if not np.isfinite(v) else float(v) for v in r]
@@ -420,7 +421,8 @@ class _Doc:
         except (ValueError, TypeError):
             raise self.fail(full, f"expected a numeric array of shape {shape!r}, got {v!r}") \
                 from None
-        ok = a.ndim == len(shape) and all(s in (-1, n) for s, n in zip(shape, a.shape))
+        ok = a.ndim == len(shape) and all(s in (-1, n)
+                                          for s, n in zip(shape, a.shape, strict=True))
         if not ok or not np.all(np.isfinite(a)):
             raise self.fail(full, f"expected finite numbers of shape {shape!r}, got shape "
                                   f"{a.shape!r}: {v!r}")

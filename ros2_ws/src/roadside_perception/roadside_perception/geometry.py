@@ -121,7 +121,7 @@ def apply_homography(H: ArrayLike, pts: ArrayLike, *, strict: bool = True,
     if np.any(bad) and strict:
         i = int(np.flatnonzero(bad)[0])
         raise GeometryError(
-            f"apply_homography: w={w[i]!r} <= {eps!r} for point {i} {p[i].tolist()!r} "
+            f"apply_homography: w={float(w[i])!r} <= {eps!r} for point {i} {p[i].tolist()!r} "
             f"({int(bad.sum())} of {len(p)} points behind the camera / above the horizon)")
     with np.errstate(divide="ignore", invalid="ignore"):
         out = q[:, :2] / w[:, None]
@@ -609,7 +609,7 @@ def _redraw_arcs(poly: Array, on_circle: NDArray[np.bool_], c: Array, r: float) 
         start = int(np.flatnonzero(~on_circle)[0])  # rotate so that index 0 is off the circle
         flags = np.roll(on_circle, -start)
         edges = np.flatnonzero(np.diff(np.concatenate([[0], flags.astype(int), [0]])))
-        runs = list(zip(edges[::2], edges[1::2]))
+        runs = list(zip(edges[::2], edges[1::2], strict=True))
     p = np.roll(poly, -start, axis=0)
     az = np.arctan2(p[:, 1] - c[1], p[:, 0] - c[0])
     pieces: list[Array] = []
