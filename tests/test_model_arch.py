@@ -6,7 +6,6 @@ import copy
 
 import pytest
 import torch
-
 from roadside_perception.errors import ModelError
 from roadside_perception.model.heads import (
     GROUND_PLANE_ANCHORS_M,

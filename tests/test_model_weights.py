@@ -14,8 +14,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from torch import nn
-
 from roadside_perception.errors import WeightsError
 from roadside_perception.model import blocks
 from roadside_perception.model.heads import HeadConfig
@@ -26,6 +24,7 @@ from roadside_perception.model.weights import (
     save_checkpoint,
 )
 from roadside_perception.model.yolo import YoloModel, build_model, yolov5_arch
+from torch import nn
 
 torch.set_num_threads(1)
 
@@ -128,8 +127,9 @@ def test_self_built_official_checkpoint_loads(tmp_path: Path,
     randomise_bn(model)
     expected_sd = {k: v.half().float() for k, v in model.state_dict().items()}
     path = tmp_path / "yolov5n_fake.pt"
-    ckpt = {"epoch": -1, "best_fitness": None, "model": official_layout(model, fake_yolov5_modules),
-            "ema": None, "updates": None, "optimizer": None, "wandb_id": None, "date": "2024"}
+    official = official_layout(model, fake_yolov5_modules)
+    ckpt = {"epoch": -1, "best_fitness": None, "model": official, "ema": None, "updates": None,
+            "optimizer": None, "wandb_id": None, "date": "2024"}
     torch.save(ckpt, path)
     assert b"models.common" in zipfile.ZipFile(path).read(
         [n for n in zipfile.ZipFile(path).namelist() if n.endswith("data.pkl")][0])
@@ -155,7 +155,8 @@ def test_own_checkpoint_round_trip(tmp_path: Path) -> None:
     path = save_checkpoint(tmp_path / "best.pt", model, imgsz=320, grid=grid,
                            train_config={"epochs": 3}, epoch=2, metrics={"val_box": 0.5})
     ck = load_checkpoint(path)
-    assert (ck.kind, ck.imgsz, ck.grid, ck.size_norm_m, ck.epoch) == ("roadside", 320, grid, 25.0, 2)
+    assert (ck.kind, ck.imgsz, ck.grid, ck.epoch) == ("roadside", 320, grid, 2)
+    assert ck.size_norm_m == 25.0
     assert ck.train_config == {"epochs": 3} and ck.metrics == {"val_box": 0.5}
     assert ck.head == model.head_cfg and ck.arch == yolov5_arch("n")
     x = torch.rand(1, 3, 64, 64)
