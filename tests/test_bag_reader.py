@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
-
 from roadside_perception.bag.reader import open_bag
 from roadside_perception.bag.writer import (
     COMPRESSED_IMAGE,

@@ -6,8 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rosbags.highlevel import AnyReader
-
 from roadside_perception.bag.writer import (
     CAMERA_INFO,
     COMPRESSED_IMAGE,
@@ -19,6 +17,7 @@ from roadside_perception.bag.writer import (
     typestore,
 )
 from roadside_perception.errors import BagError
+from rosbags.highlevel import AnyReader
 
 
 def _read_all(path: Path) -> list[tuple[str, int, object]]:

@@ -59,7 +59,8 @@ def image(stamp_ns: int, frame_id: str, array: np.ndarray, encoding: str = "bgr8
     """``sensor_msgs/msg/Image`` from an (H, W, 3) or (H, W) uint8 array."""
     a = np.ascontiguousarray(array)
     if a.dtype != np.uint8 or a.ndim not in (2, 3):
-        raise BagError(f"image array dtype/shape {a.dtype!s}/{a.shape!r}; expected uint8 (H,W[,C])")
+        raise BagError(f"image array dtype/shape {a.dtype!s}/{a.shape!r}; "
+                       "expected uint8 (H, W[, C])")
     channels = 1 if a.ndim == 2 else a.shape[2]
     return _t(IMAGE)(header=header(stamp_ns, frame_id), height=a.shape[0], width=a.shape[1],
                      encoding=encoding, is_bigendian=0, step=a.shape[1] * channels,

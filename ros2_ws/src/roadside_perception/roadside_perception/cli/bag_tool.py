@@ -1,0 +1,166 @@
+"""Inspect, evaluate, play and record roadside bags (rosbag2 MCAP/sqlite3 or bare .mcap).
+
+Examples:
+  ros2 run roadside_perception bag_tool info run/s1_r5/bag
+  ros2 run roadside_perception bag_tool eval run/s1_r5 --model best.pt --out eval/s1_r5
+  ros2 run roadside_perception bag_tool eval live.mcap --gt uav.csv --calibration site.yaml \\
+      --detections --out eval/live
+  ros2 run roadside_perception bag_tool play run/s1_r5/bag --rate 2 --loop
+  ros2 run roadside_perception bag_tool record /camera/image_raw/compressed /vehicle_states \\
+      --out live_run --duration-s 60
+
+``info`` and ``eval`` never import rclpy; ``play`` and ``record`` load the ROS adapters lazily.
+``eval`` BAG may be a synthetic run directory (defaults: ``uav_tracks.csv``, ``calibration.yaml``,
+offset from ``run.json``). Errors print one line and exit 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from ..errors import RoadsideError
+
+
+def run_info(bag: Path, as_json: bool = False) -> int:
+    """Print topics, types, counts, duration and rate of ``bag``."""
+    from ..bag.reader import open_bag
+
+    reader = open_bag(bag)
+    topics = reader.topics()
+    span = reader.time_range_ns()
+    doc: dict[str, Any] = {
+        "path": str(bag), "storage": reader.storage, "files": [str(f) for f in reader.files],
+        "messages": sum(i.count for i in topics.values()),
+        "start_ns": span[0] if span else None, "end_ns": span[1] if span else None,
+        "duration_s": (span[1] - span[0]) * 1e-9 if span else 0.0,
+        "topics": {t: {"type": i.msgtype, "count": i.count, "duration_s": i.duration_s,
+                       "rate_hz": i.rate_hz, "serialization_format": i.serialization_format}
+                   for t, i in topics.items()},
+        "stopped_at": (reader.stopped_at.describe() if reader.stopped_at else None),
+    }
+    if as_json:
+        print(json.dumps(doc, indent=2))
+        return 0
+    print(f"bag:       {doc['path']} ({doc['storage']}, {len(reader.files)} file(s))")
+    print(f"duration:  {doc['duration_s']:.3f} s, {doc['messages']} messages")
+    if span:
+        print(f"stamps:    {span[0]} .. {span[1]} ns")
+    width = max([len(t) for t in topics] + [5])
+    print(f"{'topic':<{width}}  {'type':<34} {'count':>7} {'rate':>9}  encoding")
+    for t, i in topics.items():
+        rate = f"{i.rate_hz:.2f} Hz" if i.rate_hz is not None else "-"
+        print(f"{t:<{width}}  {i.msgtype:<34} {i.count:>7} {rate:>9}  {i.serialization_format}")
+    if reader.stopped_at is not None:
+        print(f"WARNING: damaged bag, {reader.stopped_at.describe()}")
+    return 0
+
+
+def run_eval_cmd(bag: Path, out: Path, gt: Path | None = None, calibration: Path | None = None,
+                 model: Path | None = None, offset_ns: int | None = None,
+                 detections: bool = False, topic: str | None = None, gate_m: float = 2.0,
+                 edge_time_s: float = 1.0, edge_distance_m: float = 2.0, batch_size: int = 8,
+                 max_frames: int | None = None, device: str = "cpu",
+                 conf_threshold: float = 0.25, offset_search_s: float = 10.0,
+                 no_figures: bool = False) -> int:
+    """``bag_tool eval``: see :func:`roadside_perception.evaluation.offline.run_eval`."""
+    from ..evaluation.offline import EvalConfig, run_eval
+    from ..evaluation.truth import EdgeConfig
+
+    cfg = EvalConfig(gate_m=gate_m, edge=EdgeConfig(edge_time_s, edge_distance_m),
+                     batch_size=batch_size, topic=topic, max_frames=max_frames, device=device,
+                     conf_threshold=conf_threshold, offset_search_s=offset_search_s,
+                     figures=not no_figures)
+    m = run_eval(bag, out, gt=gt, calibration=calibration, model=model, offset_ns=offset_ns,
+                 detections=detections, cfg=cfg, progress=sys.stderr)
+    f = lambda v, d=3: "-" if v is None else f"{v:.{d}f}"  # noqa: E731
+    print(f"frames {m['frames']}  precision {f(m['precision'])}  recall {f(m['recall'])}  "
+          f"pos {f(m['position_error_m']['mean'])} m  |dyaw| "
+          f"{f(m['yaw_error_deg']['mean'], 2)} deg  |dv| {f(m['speed_error_mps']['mean'])} m/s"
+          f"  id switches {m['id_switches']}")
+    if m.get("stopped_at"):
+        print(f"WARNING: stopped early: {m['stopped_at'].get('description', m['stopped_at'])}")
+    print(f"wrote {out / 'metrics.json'}, {out / 'frames.csv'}, {out / 'report.md'}")
+    return 0
+
+
+def run(command: str, **kwargs: Any) -> int:
+    """Dispatch one sub-command; RoadsideError -> one line on stderr, exit code 1."""
+    try:
+        if command == "info":
+            return run_info(kwargs["bag"], kwargs.get("json", False))
+        if command == "eval":
+            return run_eval_cmd(**kwargs)
+        if command == "play":
+            from ..ros.bag_play import run_play
+
+            return run_play(kwargs["bag"], rate=kwargs.get("rate", 1.0),
+                            loop=kwargs.get("loop", False), topics=kwargs.get("topics"),
+                            start_paused=kwargs.get("start_paused", False))
+        if command == "record":
+            from ..ros.bag_record import run_record
+
+            return run_record(kwargs["topics"], kwargs["out"], duration_s=kwargs.get("duration_s"),
+                              max_messages=kwargs.get("max_messages"),
+                              overwrite=kwargs.get("overwrite", False))
+    except RoadsideError as err:
+        print(f"bag_tool {command}: {err}", file=sys.stderr)
+        return 1
+    print(f"bag_tool: unknown command {command!r}", file=sys.stderr)
+    return 2
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="bag_tool", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True)
+    i = sub.add_parser("info", help="topics, types, counts, duration, rate")
+    i.add_argument("bag", type=Path)
+    i.add_argument("--json", action="store_true", help="machine-readable output")
+    e = sub.add_parser("eval", help="evaluate against UAV ground truth")
+    e.add_argument("bag", type=Path, help="bag, .mcap or synthetic run directory")
+    e.add_argument("--out", type=Path, required=True, help="output directory")
+    e.add_argument("--gt", type=Path, help="UAV tracks CSV")
+    e.add_argument("--calibration", type=Path, help="site calibration YAML")
+    e.add_argument("--model", type=Path, help="checkpoint (not needed with --detections)")
+    e.add_argument("--offset-ns", type=int, help="uav_t0_stamp_ns (default: run.json/estimate)")
+    e.add_argument("--detections", action="store_true",
+                   help="evaluate recorded vehicle_states instead of running the model")
+    e.add_argument("--topic", help="image (or vehicle_states) topic; default: auto-detect")
+    e.add_argument("--gate-m", type=float, default=2.0, help="match gate [m] (default 2)")
+    e.add_argument("--edge-time-s", type=float, default=1.0,
+                   help="near FoV entry/exit: first/last seconds of a visible run (default 1)")
+    e.add_argument("--edge-distance-m", type=float, default=2.0,
+                   help="near FoV edge: distance to the FoV border [m] (default 2)")
+    e.add_argument("--batch-size", type=int, default=8)
+    e.add_argument("--max-frames", type=int)
+    e.add_argument("--device", default="cpu")
+    e.add_argument("--conf-threshold", type=float, default=0.25)
+    e.add_argument("--offset-search-s", type=float, default=10.0,
+                   help="half range of the offset search when no offset is known")
+    e.add_argument("--no-figures", action="store_true")
+    pl = sub.add_parser("play", help="publish a bag onto the ROS graph (rclpy)")
+    pl.add_argument("bag", type=Path)
+    pl.add_argument("--rate", type=float, default=1.0)
+    pl.add_argument("--loop", action="store_true")
+    pl.add_argument("--topics", nargs="+")
+    pl.add_argument("--start-paused", action="store_true")
+    r = sub.add_parser("record", help="record live topics into an MCAP bag (rclpy)")
+    r.add_argument("topics", nargs="+", help="/name or /name:pkg/msg/Type")
+    r.add_argument("--out", type=Path, required=True)
+    r.add_argument("--duration-s", type=float)
+    r.add_argument("--max-messages", type=int)
+    r.add_argument("--overwrite", action="store_true")
+    return p
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = vars(build_parser().parse_args(argv))
+    sys.exit(run(**args))
+
+
+if __name__ == "__main__":
+    main()

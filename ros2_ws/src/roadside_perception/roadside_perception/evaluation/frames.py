@@ -1,0 +1,140 @@
+"""Frames out of a bag: the image topic (decoded in batches) or recorded vehicle states.
+
+Image topic: ``sensor_msgs/msg/CompressedImage`` (JPEG/PNG, decoded with ``cv2.imdecode``) or
+``sensor_msgs/msg/Image`` (``bgr8``, ``rgb8``, ``mono8``, ``bgra8``, ``rgba8``); images are
+returned as BGR uint8 (H, W, 3). Auto-detection picks the only image topic, else the one whose
+name contains ``image`` with the most messages. The frame stamp is the message header stamp
+(capture time), or the bag time when the header stamp is zero.
+
+Recorded runs: ``std_msgs/msg/String`` messages holding ``VehicleStateArray`` JSON (the
+``vehicle_states`` topic written by ``bag_tool record``); the stamp is the array's header stamp.
+
+Frames that fail to decode are counted per reason in :attr:`FrameSource.failed` and skipped.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from collections.abc import Iterator
+from typing import Any
+
+import cv2
+import numpy as np
+from roadside_msgs_py import MessageError, VehicleStateArray
+
+from ..bag.messages import COMPRESSED_IMAGE, IMAGE, STRING, stamp_to_ns
+from ..bag.reader import BagReader, TopicInfo
+from ..errors import BagError
+
+log = logging.getLogger(__name__)
+
+IMAGE_TYPES = (COMPRESSED_IMAGE, IMAGE)
+_CVT = {"rgb8": cv2.COLOR_RGB2BGR, "mono8": cv2.COLOR_GRAY2BGR, "bgra8": cv2.COLOR_BGRA2BGR,
+        "rgba8": cv2.COLOR_RGBA2BGR}
+
+
+def find_topic(reader: BagReader, topic: str | None, msgtypes: tuple[str, ...],
+               hint: str) -> TopicInfo:
+    """The requested topic (checked) or the auto-detected one; BagError lists what is present."""
+    if topic is not None:
+        return reader.require_topic(topic, msgtypes)
+    topics = reader.topics()
+    cands = [i for i in topics.values() if i.msgtype in msgtypes]
+    if len(cands) > 1:
+        named = [i for i in cands if hint in i.topic]
+        cands = sorted(named or cands, key=lambda i: -i.count)
+    if not cands:
+        present = ", ".join(f"{t} [{i.msgtype}]" for t, i in topics.items()) or "none"
+        raise BagError(f"bag {str(reader.path)!r} has no topic of type {list(msgtypes)}; "
+                       f"present: {present}")
+    return cands[0]
+
+
+def decode_image(msg: Any, msgtype: str) -> np.ndarray:
+    """BGR uint8 (H, W, 3) from an image message; BagError naming the problem."""
+    if msgtype == COMPRESSED_IMAGE:
+        img = cv2.imdecode(np.asarray(msg.data, dtype=np.uint8), cv2.IMREAD_COLOR)
+        if img is None:
+            raise BagError(f"CompressedImage (format {msg.format!r}, {len(msg.data)} bytes) "
+                           "does not decode")
+        return img
+    enc = str(msg.encoding)
+    ch = {"bgr8": 3, "rgb8": 3, "mono8": 1, "bgra8": 4, "rgba8": 4}.get(enc)
+    if ch is None:
+        raise BagError(f"Image encoding {enc!r}; expected one of bgr8, rgb8, mono8, bgra8, rgba8")
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    data = np.asarray(msg.data, dtype=np.uint8)
+    if step < w * ch or data.size < h * step:
+        raise BagError(f"Image {w}x{h} {enc} with step {step} has {data.size} bytes; expected "
+                       f">= {h * w * ch}")
+    img = data[: h * step].reshape(h, step)[:, : w * ch].reshape(h, w, ch)
+    return cv2.cvtColor(img, _CVT[enc]) if enc in _CVT else np.ascontiguousarray(img)
+
+
+def _stamp(msg: Any, log_stamp_ns: int) -> int:
+    hdr = getattr(msg, "header", None)
+    s = stamp_to_ns(hdr) if hdr is not None else 0
+    return s if s > 0 else log_stamp_ns
+
+
+class FrameSource:
+    """Iterate one topic of a bag as decoded frames; counts failures."""
+
+    def __init__(self, reader: BagReader, info: TopicInfo, max_frames: int | None = None):
+        self.reader = reader
+        self.info = info
+        self.max_frames = max_frames
+        self.failed: Counter[str] = Counter()
+        self.hit_max_frames = False
+
+    def images(self, batch_size: int) -> Iterator[tuple[list[int], list[np.ndarray]]]:
+        """Batches ``(stamps_ns, bgr_images)`` in bag order."""
+        stamps: list[int] = []
+        imgs: list[np.ndarray] = []
+        n = 0
+        for m in self.reader.messages([self.info.topic]):
+            if self.max_frames is not None and n >= self.max_frames:
+                self.hit_max_frames = True
+                break
+            try:
+                imgs.append(decode_image(m.msg, m.msgtype))
+            except BagError as err:
+                self.failed[str(err).split(";")[0][:80]] += 1
+                continue
+            stamps.append(_stamp(m.msg, m.stamp_ns))
+            n += 1
+            if len(imgs) == batch_size:
+                yield stamps, imgs
+                stamps, imgs = [], []
+        if imgs:
+            yield stamps, imgs
+
+    def image_at(self, stamp_ns: int) -> np.ndarray | None:
+        """The decoded frame with this stamp (a second pass over the topic), or None."""
+        for m in self.reader.messages([self.info.topic]):
+            if _stamp(m.msg, m.stamp_ns) == stamp_ns:
+                try:
+                    return decode_image(m.msg, m.msgtype)
+                except BagError:
+                    return None
+        return None
+
+    def vehicle_states(self) -> Iterator[VehicleStateArray]:
+        """Recorded ``VehicleStateArray`` JSON messages, in bag order."""
+        if self.info.msgtype != STRING:
+            raise BagError(f"topic {self.info.topic!r} has type {self.info.msgtype!r}; expected "
+                           f"{STRING!r} holding VehicleStateArray JSON")
+        n = 0
+        for m in self.reader.messages([self.info.topic]):
+            if self.max_frames is not None and n >= self.max_frames:
+                self.hit_max_frames = True
+                break
+            try:
+                arr = VehicleStateArray.from_json(m.msg.data)
+            except MessageError as err:
+                self.failed[f"VehicleStateArray JSON invalid at {err.path}"] += 1
+                log.debug("bad vehicle_states message at %d: %s", m.stamp_ns, err)
+                continue
+            n += 1
+            yield arr

@@ -1,0 +1,252 @@
+"""Offline evaluation of a bag against UAV ground truth (``bag_tool eval``); no rclpy.
+
+Steps: resolve inputs (a synthetic run directory supplies ``bag/``, ``uav_tracks.csv``,
+``calibration.yaml`` and ``run.json``'s ``uav_t0_stamp_ns``) -> predictions, either by running
+detector + tracker through :class:`roadside_perception.pipeline.Perception` on the image topic
+(batched, as fast as possible) or from recorded ``vehicle_states`` JSON (``detections=True``)
+-> ground truth at the frame stamps with the training rules (:mod:`.truth`) -> time offset
+(given, from ``run.json``, or estimated with ``ground_truth.align.estimate_uav_t0`` from the
+predictions) -> per-frame matching and metrics (:mod:`.metrics`) -> ``metrics.json``,
+``frames.csv``, figures and ``report.md`` in ``out`` (:mod:`.report`; every file replaced
+atomically, so rerunning into the same directory is safe).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+from roadside_msgs_py import VehicleStateArray
+
+from ..bag.messages import STRING
+from ..bag.reader import open_bag
+from ..calibration import load_calibration
+from ..errors import ConfigError, EvaluationError
+from ..ground_truth.align import (
+    GroundObservation,
+    GroundTruthInterpolator,
+    OffsetSearch,
+    estimate_uav_t0,
+)
+from .frames import IMAGE_TYPES, FrameSource, find_topic
+from .matching import Objects
+from .metrics import Frame, evaluate_frames, summarize
+from .progress import Progress
+from .truth import EdgeConfig, distance_to_border_m, exact_truth_frames, load_truth, truth_frames
+
+log = logging.getLogger(__name__)
+
+__all__ = ["EvalConfig", "EvalInputs", "resolve_inputs", "run_eval", "states_to_objects"]
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Evaluation settings (CLI flags of ``bag_tool eval``)."""
+
+    gate_m: float = 2.0
+    edge: EdgeConfig = field(default_factory=EdgeConfig)
+    batch_size: int = 8
+    topic: str | None = None
+    max_frames: int | None = None
+    device: str = "cpu"
+    conf_threshold: float = 0.25
+    offset_search_s: float = 10.0
+    figures: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.gate_m > 0:
+            raise ConfigError(f"eval gate_m {self.gate_m!r}: expected > 0")
+        if self.batch_size < 1:
+            raise ConfigError(f"eval batch_size {self.batch_size!r}: expected >= 1")
+        if self.max_frames is not None and self.max_frames < 1:
+            raise ConfigError(f"eval max_frames {self.max_frames!r}: expected >= 1")
+
+
+@dataclass(frozen=True)
+class EvalInputs:
+    bag: Path
+    gt: Path
+    calibration: Path
+    offset_ns: int | None
+    offset_source: str  # "given" | "run.json" | "estimate"
+    truth_csv: Path | None = None
+
+
+def resolve_inputs(bag: Path, gt: Path | None, calibration: Path | None,
+                   offset_ns: int | None) -> EvalInputs:
+    """Fill defaults from a synthetic run directory; EvaluationError names what is missing."""
+    bag = Path(bag)
+    run_dir = bag if (bag / "run.json").exists() or (bag / "uav_tracks.csv").exists() else None
+    truth = None
+    source = "given" if offset_ns is not None else "estimate"
+    if run_dir is not None:
+        bag = run_dir / "bag"
+        gt = gt or run_dir / "uav_tracks.csv"
+        calibration = calibration or run_dir / "calibration.yaml"
+        truth = run_dir / "truth.csv" if (run_dir / "truth.csv").exists() else None
+        if offset_ns is None and (run_dir / "run.json").exists():
+            offset_ns, source = _run_json_offset(run_dir / "run.json"), "run.json"
+    for name, p in (("--gt", gt), ("--calibration", calibration)):
+        if p is None:
+            raise EvaluationError(f"eval needs {name} (not a synthetic run directory: "
+                                  f"{str(bag)!r} has no run.json / uav_tracks.csv)")
+        if not Path(p).exists():
+            raise EvaluationError(f"{name} file {str(p)!r} does not exist")
+    assert gt is not None and calibration is not None
+    return EvalInputs(bag, Path(gt), Path(calibration), offset_ns, source, truth)
+
+
+def _run_json_offset(path: Path) -> int:
+    try:
+        return int(json.loads(path.read_text())["uav_t0_stamp_ns"])
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise EvaluationError(f"{str(path)!r}: key 'uav_t0_stamp_ns' unreadable ({err!r}); "
+                              "expected an integer stamp in ns") from err
+
+
+def states_to_objects(arr: VehicleStateArray, poly: np.ndarray | None = None,
+                      edge_distance_m: float = 0.0, in_fov: Any = None) -> Objects:
+    """Predicted vehicles of one frame; near_edge from the FoV border distance."""
+    v = arr.vehicles
+    obj = Objects.build([s.track_id for s in v], [[s.x_m, s.y_m] for s in v] or np.zeros((0, 2)),
+                        [s.yaw_rad for s in v], [s.width_m for s in v], [s.length_m for s in v],
+                        [s.speed_mps for s in v])
+    if poly is not None and len(obj):
+        near = distance_to_border_m(obj.xy_m, poly) < edge_distance_m
+        if in_fov is not None:
+            near |= ~np.asarray(in_fov(obj.xy_m), dtype=bool)
+        obj = Objects(**{**obj.__dict__, "near_edge": near})
+    return obj
+
+
+def _build_perception(model: Path, cal: Any, cfg: EvalConfig) -> Any:
+    from ..detector import GroundPlaneDetector
+    from ..model.weights import load_checkpoint
+    from ..pipeline import Perception
+    from ..tracking import Tracker, TrackerConfig
+
+    detector = GroundPlaneDetector(load_checkpoint(model), device=cfg.device,
+                                   conf_threshold=cfg.conf_threshold)
+    return Perception(detector, Tracker(TrackerConfig()), site_id=cal.site_id,
+                      sensor_id="bag_tool", frame_id=cal.frame_id)
+
+
+def _predict(src: FrameSource, perception: Any, cfg: EvalConfig,
+             progress: TextIO | None) -> list[VehicleStateArray]:
+    bar = Progress(progress, cfg.max_frames or src.info.count, "eval (model)")
+    out: list[VehicleStateArray] = []
+    batch_fn = getattr(perception, "process_batch", None)
+    for stamps, images in src.images(cfg.batch_size):
+        if batch_fn is not None:
+            out.extend(batch_fn(stamps, images))
+        else:
+            out.extend(perception.process(s, im) for s, im in zip(stamps, images, strict=True))
+        bar.update(len(stamps))
+    bar.done()
+    return out
+
+
+def _check_overlap(stamps: np.ndarray, interp: GroundTruthInterpolator, gt: Path,
+                   bag: Path) -> None:
+    t0, t1 = interp.time_range_s()
+    g0 = interp.uav_t0_stamp_ns + int(round(t0 * 1e9))
+    g1 = interp.uav_t0_stamp_ns + int(round(t1 * 1e9))
+    b0, b1 = int(stamps.min()), int(stamps.max())
+    if g1 < b0 or g0 > b1:
+        raise EvaluationError(
+            f"ground truth {str(gt)!r} does not overlap the bag {str(bag)!r} in time: ground "
+            f"truth covers stamps [{g0}, {g1}] ns (UAV t [{t0:.3f}, {t1:.3f}] s with "
+            f"uav_t0_stamp_ns={interp.uav_t0_stamp_ns}), bag frames [{b0}, {b1}] ns "
+            f"({(b1 - b0) * 1e-9:.3f} s); check --offset-ns")
+
+
+def _estimate_offset(preds: list[VehicleStateArray], vehicles: Any, stamps: np.ndarray,
+                     cfg: EvalConfig) -> tuple[int, dict[str, Any]]:
+    obs = [GroundObservation(a.header.stamp_ns, np.array([[v.x_m, v.y_m] for v in a.vehicles]))
+           for a in preds if a.vehicles]
+    if not obs:
+        raise EvaluationError("cannot estimate the UAV time offset: no predicted vehicle in any "
+                              "frame; pass --offset-ns")
+    t_first = min(float(v.segments[0].t_s[0]) for v in vehicles.values())
+    center = int(stamps.min()) - int(round(t_first * 1e9))
+    half = int(cfg.offset_search_s * 1e9)
+    est = estimate_uav_t0(obs, vehicles, OffsetSearch(center_ns=center, half_range_ns=half,
+                                                      gate_m=cfg.gate_m * 2))
+    return est.uav_t0_stamp_ns, {"median_distance_m": est.median_distance_m,
+                                 "n_points": est.n_points, "n_matched": est.n_matched,
+                                 "search_center_ns": center, "search_half_range_s":
+                                 cfg.offset_search_s}
+
+
+def run_eval(bag: Path, out: Path, *, gt: Path | None = None, calibration: Path | None = None,
+             model: Path | None = None, offset_ns: int | None = None, detections: bool = False,
+             cfg: EvalConfig | None = None, perception: Any = None,
+             progress: TextIO | None = None) -> dict[str, Any]:
+    """Evaluate ``bag``; writes the outputs into ``out`` and returns the metrics dict."""
+    from .report import write_outputs
+
+    cfg = cfg or EvalConfig()
+    inp = resolve_inputs(bag, gt, calibration, offset_ns)
+    cal = load_calibration(inp.calibration)
+    reader = open_bag(inp.bag)
+    if detections:
+        src = FrameSource(reader, find_topic(reader, cfg.topic, (STRING,), "vehicle_states"),
+                          cfg.max_frames)
+        preds = list(src.vehicle_states())
+    else:
+        src = FrameSource(reader, find_topic(reader, cfg.topic, IMAGE_TYPES, "image"),
+                          cfg.max_frames)
+        if perception is None:
+            if model is None:
+                raise EvaluationError("eval needs --model (or --detections to evaluate the "
+                                      "recorded vehicle_states of a live run)")
+            perception = _build_perception(Path(model), cal, cfg)
+        preds = _predict(src, perception, cfg, progress)
+    if not preds:
+        raise EvaluationError(f"bag {str(inp.bag)!r}: no frame could be read from topic "
+                              f"{src.info.topic!r} (failures: {dict(src.failed)})")
+    preds.sort(key=lambda a: a.header.stamp_ns)
+    stamps = np.array([a.header.stamp_ns for a in preds], dtype=np.int64)
+    vehicles = load_truth(inp.gt)
+    offset, offset_info = inp.offset_ns, {}
+    if offset is None:
+        offset, offset_info = _estimate_offset(preds, vehicles, stamps, cfg)
+    _check_overlap(stamps, GroundTruthInterpolator(vehicles, offset), inp.gt, inp.bag)
+    truth = truth_frames(vehicles, cal, offset, stamps.tolist(), cfg.edge)
+    poly = np.asarray(cal.fov_polygon_m())
+    frames = [Frame(i, int(s), states_to_objects(a, poly, cfg.edge.edge_distance_m, cal.in_fov),
+                    g)
+              for i, (s, a, g) in enumerate(zip(stamps, preds, truth.objects, strict=True))]
+    rows = evaluate_frames(frames, cfg.gate_m)
+    metrics = summarize(rows, len(frames))
+    metrics.update(_run_info(inp, cfg, reader, src, offset, offset_info, detections))
+    if inp.truth_csv is not None:
+        exact = exact_truth_frames(inp.truth_csv, stamps.tolist())
+        ex_frames = [f._replace(gt=g) for f, g in zip(frames, exact, strict=True)]
+        metrics["exact_truth"] = summarize(evaluate_frames(ex_frames, cfg.gate_m), len(frames))
+    write_outputs(Path(out), metrics, rows, frames, truth, vehicles, cal, src, preds, cfg)
+    return metrics
+
+
+def _run_info(inp: EvalInputs, cfg: EvalConfig, reader: Any, src: FrameSource, offset: int,
+              offset_info: dict[str, Any], detections: bool) -> dict[str, Any]:
+    stopped = reader.stopped_at
+    stopped_at = None
+    if stopped is not None:
+        stopped_at = stopped._asdict() | {"description": stopped.describe()}
+    elif src.hit_max_frames:
+        stopped_at = {"reason": f"max_frames={cfg.max_frames}"}
+    return {
+        "stopped_at": stopped_at,
+        "decode_failures": dict(src.failed),
+        "skipped_messages": {t: dict(c) for t, c in reader.skipped.items()},
+        "time_offset": {"uav_t0_stamp_ns": int(offset), "source": inp.offset_source,
+                        **offset_info},
+        "inputs": {"bag": str(inp.bag), "gt": str(inp.gt), "calibration": str(inp.calibration),
+                   "topic": src.info.topic, "mode": "detections" if detections else "model"},
+        "config": {**asdict(cfg)},
+    }

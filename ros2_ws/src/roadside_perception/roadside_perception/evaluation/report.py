@@ -1,0 +1,149 @@
+"""Evaluation outputs: ``metrics.json``, ``frames.csv``, figures, ``report.md``.
+
+Every file is written to a temporary name in the output directory and moved into place with
+``os.replace``, so a rerun into an existing directory never leaves a half-written file.
+
+``frames.csv``: one row per object per frame (:class:`.metrics.MatchRow` fields plus ``t_s``,
+seconds since the first frame); ``kind`` is ``tp``, ``fp``, ``fn`` or ``ignored`` (matched to a
+don't-care vehicle); angles in radians, NaN where not applicable.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import tempfile
+from collections import Counter
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .metrics import Frame, MatchRow
+
+__all__ = ["atomic_write_bytes", "write_outputs", "render_markdown"]
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _save_fig(path: Path, fig: Any) -> None:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        return float(x) if math.isfinite(float(x)) else None
+    if isinstance(x, Path):
+        return str(x)
+    return x
+
+
+def _csv_text(rows: Sequence[MatchRow], t0_ns: int) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["t_s", *MatchRow._fields])
+    for r in rows:
+        w.writerow([f"{(r.stamp_ns - t0_ns) * 1e-9:.6f}",
+                    *(f"{v:.6g}" if isinstance(v, float) else v for v in r)])
+    return buf.getvalue()
+
+
+def _fmt(v: Any, digits: int = 3) -> str:
+    return "–" if v is None else (f"{v:.{digits}f}" if isinstance(v, float) else str(v))
+
+
+def _table_row(name: str, m: dict[str, Any]) -> str:
+    pos, yaw, spd = m["position_error_m"], m["yaw_error_deg"], m["speed_error_mps"]
+    return (f"| {name} | {_fmt(m['precision'])} | {_fmt(m['recall'])} | {_fmt(pos['mean'])} | "
+            f"{_fmt(pos['p95'])} | {_fmt(yaw['mean'], 2)} | {_fmt(yaw['p95'], 2)} | "
+            f"{_fmt(spd['mean'])} | {_fmt(spd['p95'])} |")
+
+
+def render_markdown(metrics: dict[str, Any], figures: dict[str, str]) -> str:
+    """report.md text: run summary, metrics table, per-vehicle table, the figures."""
+    head = ("| subset | precision | recall | pos. err. mean [m] | pos. p95 [m] | \\|Δψ\\| mean "
+            "[deg] | \\|Δψ\\| p95 [deg] | \\|Δv\\| mean [m/s] | \\|Δv\\| p95 [m/s] |\n"
+            "|---|---|---|---|---|---|---|---|---|")
+    lines = ["# Evaluation report", "",
+             f"- bag: `{metrics['inputs']['bag']}` (topic `{metrics['inputs']['topic']}`, "
+             f"mode {metrics['inputs']['mode']})",
+             f"- ground truth: `{metrics['inputs']['gt']}`; calibration: "
+             f"`{metrics['inputs']['calibration']}`",
+             f"- frames evaluated: {metrics['frames']}; id switches: {metrics['id_switches']}",
+             f"- time offset uav_t0_stamp_ns = {metrics['time_offset']['uav_t0_stamp_ns']} "
+             f"({metrics['time_offset']['source']})"]
+    if metrics.get("stopped_at"):
+        s = metrics["stopped_at"]
+        lines.append(f"- **reading stopped early**: {s.get('description', s.get('reason'))}")
+    if metrics.get("decode_failures"):
+        lines.append(f"- frames that failed to decode: {metrics['decode_failures']}")
+    if metrics.get("skipped_messages"):
+        lines.append(f"- skipped messages: {metrics['skipped_messages']}")
+    lines += ["", "## Metrics", "", head, _table_row("all", metrics),
+              _table_row("near FoV edge", metrics["near_fov_edge"]),
+              _table_row("inside", metrics["inside"])]
+    if "exact_truth" in metrics:
+        lines.append(_table_row("all, exact truth.csv", metrics["exact_truth"]))
+    lines += ["", "## Per vehicle", "",
+              "| vehicle | frames | coverage | pos. err. mean [m] | \\|Δψ\\| mean [deg] | "
+              "\\|Δv\\| mean [m/s] | id switches | tracks |", "|---|---|---|---|---|---|---|---|"]
+    for vid, v in metrics["per_vehicle"].items():
+        lines.append(f"| {vid} | {v['frames']} | {_fmt(v['coverage'])} | "
+                     f"{_fmt(v['position_error_m']['mean'])} | "
+                     f"{_fmt(v['yaw_error_deg']['mean'], 2)} | "
+                     f"{_fmt(v['speed_error_mps']['mean'])} | {v['id_switches']} | "
+                     f"{v['track_ids']} |")
+    if figures:
+        lines += ["", "## Figures", ""]
+        lines += [f"![{name}]({f})" for name, f in figures.items() if name != "composite"]
+    return "\n".join(lines) + "\n"
+
+
+def write_outputs(out: Path, metrics: dict[str, Any], rows: Sequence[MatchRow],
+                  frames: Sequence[Frame], truth: Any, vehicles: dict[int, Any], cal: Any,
+                  src: Any, preds: Any, cfg: Any) -> None:
+    """Write every output file of one evaluation into ``out`` (atomically, see above)."""
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = frames[0].stamp_ns if frames else 0
+    figures: dict[str, str] = {}
+    if cfg.figures and frames:
+        from .figures import gt_series, save_all
+
+        tp_count = Counter(r.frame for r in rows if r.kind == "tp")
+        best = max(frames, key=lambda f: (tp_count[f.index], -f.index))
+        image = src.image_at(best.stamp_ns) if src.info.msgtype != "std_msgs/msg/String" \
+            else None
+        ctx = {"rows": rows, "fov": np.asarray(cal.fov_polygon_m()),
+               "camera_xy": np.asarray(cal.camera_pose.position_m)[:2],
+               "tracks_xy": {vid: np.column_stack([v.concat("x_m"), v.concat("y_m")])
+                             for vid, v in vehicles.items()},
+               "image": image, "cal": cal, "frame": best, "t0_ns": t0,
+               "series": gt_series(frames, truth.in_fov), "entries": truth.entry_stamps_ns}
+        figures = save_all(out, ctx, _save_fig)
+    metrics["figures"] = figures
+    atomic_write_bytes(out / "metrics.json",
+                       json.dumps(_jsonable(metrics), indent=2, allow_nan=False).encode())
+    atomic_write_bytes(out / "frames.csv", _csv_text(rows, t0).encode())
+    atomic_write_bytes(out / "report.md", render_markdown(_jsonable(metrics), figures).encode())

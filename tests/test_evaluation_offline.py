@@ -1,0 +1,211 @@
+"""End-to-end offline evaluation with a fake perception (no model): pinned metrics."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+from roadside_msgs_py import Header, TrackStatus, VehicleState, VehicleStateArray
+from roadside_perception.bag.writer import BagWriter, compressed_image, string
+from roadside_perception.cli.bag_tool import run
+from roadside_perception.errors import EvaluationError
+from roadside_perception.evaluation.offline import EvalConfig, run_eval
+from roadside_perception.evaluation.truth import load_truth
+from roadside_perception.geometry import CameraPose, wrap_angle
+from roadside_perception.ground_truth.align import GroundTruthInterpolator
+
+T0 = 1_700_000_000_000_000_000  # first roadside frame
+UAV_T0 = T0 - 1_300_000_000  # roadside stamp at UAV time zero (UAV starts 1.3 s earlier)
+FPS = 10
+N_FRAMES = 60
+K = [[400.0, 0.0, 320.0], [0.0, 400.0, 240.0], [0.0, 0.0, 1.0]]
+
+
+def _calibration(path: Path) -> None:
+    pose = CameraPose.from_look_at([0.0, -30.0, 12.0], [0.0, 5.0, 0.0])
+    H = pose.H_ground_to_cam(np.array(K))
+    doc = {"format": "roadside-calibration", "version": 1, "site_id": "test-site",
+           "camera": {"model": "pinhole", "width": 640, "height": 480, "K": K, "dist": []},
+           "pose": {"position_m": pose.position_m.tolist(),
+                    "R_world_cam": pose.R_world_cam.tolist()},
+           "homography": {"H_ground_to_cam": H.tolist()}, "fov": {"max_range_m": 80.0},
+           "grid": {"x_min_m": -32, "x_max_m": 32, "y_min_m": -32, "y_max_m": 32}}
+    path.write_text(yaml.safe_dump(doc))
+
+
+def _uav_csv(path: Path) -> None:
+    """Two noise-free straight-line vehicles at 60 Hz over 10 s of UAV time.
+
+    Vehicle 1 drives East along y = 2 and enters the FoV (left border near x = -28.6) about
+    1.5 s after the first frame; vehicle 2 drives South along x = 3, inside the FoV throughout.
+    """
+    lines = ["t_s,vehicle_id,x_m,y_m,yaw_rad,width_m,length_m"]
+    for i in range(600):
+        t = i / 60
+        lines.append(f"{t:.6f},1,{-40 + 4 * t:.6f},2.0,0.0,1.8,4.5")
+        lines.append(f"{t:.6f},2,3.0,{25 - 3 * t:.6f},{-math.pi / 2:.6f},2.0,5.0")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _stamps() -> list[int]:
+    return [T0 + i * 1_000_000_000 // FPS for i in range(N_FRAMES)]
+
+
+def _write_bag(path: Path, storage: str = "mcap") -> None:
+    ok, jpg = cv2.imencode(".jpg", np.zeros((480, 640, 3), np.uint8))
+    with BagWriter(path, storage=storage) as bag:
+        for s in _stamps():
+            bag.write("/camera/image_raw/compressed", s,
+                      compressed_image(s, "roadside_camera", jpg.tobytes()))
+
+
+@pytest.fixture()
+def run_dir(tmp_path: Path) -> Path:
+    d = tmp_path / "s1_r5"
+    d.mkdir()
+    _calibration(d / "calibration.yaml")
+    _uav_csv(d / "uav_tracks.csv")
+    _write_bag(d / "bag")
+    (d / "run.json").write_text(json.dumps({"uav_t0_stamp_ns": UAV_T0, "fps": FPS}))
+    return d
+
+
+class FakePerception:
+    """Predictions = the smoothed ground truth, optionally shifted in x and yaw."""
+
+    def __init__(self, run_dir: Path, dx_m: float = 0.0, dyaw_rad: float = 0.0,
+                 dv_mps: float = 0.0) -> None:
+        self.interp = GroundTruthInterpolator(load_truth(run_dir / "uav_tracks.csv"), UAV_T0)
+        self.dx, self.dyaw, self.dv = dx_m, dyaw_rad, dv_mps
+
+    def state(self, stamp_ns: int) -> VehicleStateArray:
+        st = self.interp.states_at(stamp_ns)
+        vs = [VehicleState(track_id=int(v) + 100, x_m=float(st.x_m[k]) + self.dx,
+                           y_m=float(st.y_m[k]), yaw_rad=float(wrap_angle(st.yaw_rad[k] +
+                                                                          self.dyaw)),
+                           width_m=float(st.width_m[k]), length_m=float(st.length_m[k]),
+                           speed_mps=float(st.speed_mps[k]) + self.dv, vx_mps=0.0, vy_mps=0.0,
+                           yaw_rate_rps=0.0, score=0.9, pos_std_m=0.1, vel_std_mps=0.1, age=5,
+                           status=TrackStatus.CONFIRMED)
+              for k, v in enumerate(st.vehicle_id)]
+        return VehicleStateArray(Header(stamp_ns, "intersection"), "test-site", "cam", tuple(vs))
+
+    def process_batch(self, stamps: list[int], images: list[np.ndarray]) -> list[Any]:
+        assert all(im.shape == (480, 640, 3) for im in images)
+        return [self.state(s) for s in stamps]
+
+
+def _eval(run_dir: Path, out: Path, perception: Any, **kw: Any) -> dict[str, Any]:
+    cfg = EvalConfig(figures=kw.pop("figures", False), **kw.pop("cfg", {}))
+    return run_eval(run_dir, out, perception=perception, cfg=cfg, **kw)
+
+
+def test_perfect_predictions_zero_error(run_dir: Path, tmp_path: Path) -> None:
+    m = _eval(run_dir, tmp_path / "out", FakePerception(run_dir), figures=True)
+    assert m["frames"] == N_FRAMES
+    assert m["recall"] == 1.0 and m["precision"] == 1.0
+    assert m["counts"]["tp"] > N_FRAMES  # both vehicles visible most of the time
+    for key in ("position_error_m", "yaw_error_deg", "speed_error_mps", "size_error_m"):
+        assert m[key]["max"] == pytest.approx(0.0, abs=1e-9), key
+    assert m["id_switches"] == 0
+    assert set(m["coverage_per_vehicle"]) == {"1", "2"}
+    assert all(c == 1.0 for c in m["coverage_per_vehicle"].values())
+    assert m["time_offset"] == {"uav_t0_stamp_ns": UAV_T0, "source": "run.json"}
+    edge, inside = m["near_fov_edge"]["counts"], m["inside"]["counts"]
+    assert 10 <= edge["tp"] <= 17  # vehicle 1: 1 s after its entry (+ 2 m from the border)
+    assert edge["tp"] + inside["tp"] == m["counts"]["tp"]
+    assert m["counts"]["ignored"] >= 10  # vehicle 1 before its entry: don't care, not an FP
+    assert m["per_vehicle"]["1"]["frames"] < N_FRAMES == m["per_vehicle"]["2"]["frames"]
+    out = tmp_path / "out"
+    saved = json.loads((out / "metrics.json").read_text())
+    assert saved["recall"] == 1.0 and saved["stopped_at"] is None
+    rows = (out / "frames.csv").read_text().splitlines()
+    assert rows[0].startswith("t_s,frame,stamp_ns,kind,vehicle_id,track_id")
+    assert len(rows) == 1 + m["counts"]["tp"] + m["counts"]["ignored"]
+    for name in ("a_topview", "b_roadside", "c_yaw", "d_speed", "e_yaw_error", "f_speed_error"):
+        assert (out / f"fig_{name}.png").stat().st_size > 1000
+    report = (out / "report.md").read_text()
+    assert "![c_yaw](fig_c_yaw.png)" in report and "| all | 1.000 | 1.000 |" in report
+
+
+@pytest.mark.parametrize(("dx", "dyaw_deg", "dv"), [(0.5, 0.0, 0.0), (0.0, 7.0, 0.0),
+                                                    (1.2, -3.0, 0.4)])
+def test_known_shift_gives_that_error(run_dir: Path, tmp_path: Path, dx: float,
+                                      dyaw_deg: float, dv: float) -> None:
+    m = _eval(run_dir, tmp_path / "o", FakePerception(run_dir, dx, math.radians(dyaw_deg), dv))
+    assert m["recall"] == 1.0
+    assert m["position_error_m"]["mean"] == pytest.approx(dx, abs=1e-9)
+    assert m["position_error_m"]["p95"] == pytest.approx(dx, abs=1e-9)
+    assert m["yaw_error_deg"]["mean"] == pytest.approx(abs(dyaw_deg), abs=1e-9)
+    assert m["yaw_error_deg"]["bias_deg"] == pytest.approx(dyaw_deg, abs=1e-9)
+    assert m["speed_error_mps"]["median"] == pytest.approx(dv, abs=1e-9)
+
+
+def test_beyond_gate_is_a_miss_and_a_false_positive(run_dir: Path, tmp_path: Path) -> None:
+    m = _eval(run_dir, tmp_path / "o", FakePerception(run_dir, dx_m=2.5))
+    assert m["counts"]["tp"] == 0 and m["recall"] == 0.0 and m["precision"] == 0.0
+
+
+def test_time_offset_is_recovered(run_dir: Path, tmp_path: Path) -> None:
+    (run_dir / "run.json").unlink()
+    m = _eval(run_dir, tmp_path / "o", FakePerception(run_dir))
+    assert m["time_offset"]["source"] == "estimate"
+    assert abs(m["time_offset"]["uav_t0_stamp_ns"] - UAV_T0) <= 2_000_000
+    assert m["position_error_m"]["max"] < 0.01
+
+
+def test_no_time_overlap_names_both_ranges(run_dir: Path, tmp_path: Path) -> None:
+    with pytest.raises(EvaluationError, match=r"does not overlap the bag .* ground truth covers "
+                       r"stamps \[\d+, \d+\] ns .* bag frames \[\d+, \d+\] ns"):
+        _eval(run_dir, tmp_path / "o", FakePerception(run_dir), offset_ns=UAV_T0 + 10**12)
+
+
+def test_detections_mode_equals_model_mode(run_dir: Path, tmp_path: Path) -> None:
+    fake = FakePerception(run_dir, dx_m=0.3)
+    with BagWriter(tmp_path / "live") as bag:
+        for s in _stamps():
+            bag.write("/vehicle_states", s + 5_000_000, string(fake.state(s).to_json()))
+    a = _eval(run_dir, tmp_path / "a", fake)
+    b = run_eval(tmp_path / "live", tmp_path / "b", gt=run_dir / "uav_tracks.csv",
+                 calibration=run_dir / "calibration.yaml", offset_ns=UAV_T0, detections=True,
+                 cfg=EvalConfig(figures=False))
+    assert b["inputs"]["topic"] == "/vehicle_states"
+    for key in ("counts", "position_error_m", "yaw_error_deg", "id_switches"):
+        assert a[key] == b[key], key
+
+
+def test_truncated_bag_reports_where_it_stopped(run_dir: Path, tmp_path: Path) -> None:
+    data = (run_dir / "bag" / "bag.mcap").read_bytes()
+    shutil.rmtree(run_dir / "bag")
+    (run_dir / "bag").mkdir()
+    (run_dir / "bag" / "bag.mcap").write_bytes(data[: len(data) * 2 // 3])  # no metadata.yaml
+    m = _eval(run_dir, tmp_path / "o", FakePerception(run_dir))
+    assert 0 < m["frames"] < N_FRAMES
+    assert m["stopped_at"]["messages_read"] == m["frames"]
+    assert "stopped at byte" in m["stopped_at"]["description"]
+    assert "reading stopped early" in (tmp_path / "o" / "report.md").read_text()
+
+
+def test_cli_missing_topic_lists_present(run_dir: Path, tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    rc = run("eval", bag=run_dir, out=tmp_path / "o", topic="/image_raw", model=Path("x.pt"))
+    assert rc == 1
+    err = capsys.readouterr().err
+    assert "no topic '/image_raw'; present: /camera/image_raw/compressed" in err
+
+
+def test_cli_info(run_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert run("info", bag=run_dir / "bag", json=True) == 0
+    doc = json.loads(capsys.readouterr().out)
+    t = doc["topics"]["/camera/image_raw/compressed"]
+    assert t["count"] == N_FRAMES and t["rate_hz"] == pytest.approx(FPS)
+    assert doc["duration_s"] == pytest.approx((N_FRAMES - 1) / FPS)
+    assert run("info", bag=run_dir / "bag") == 0
+    assert "sensor_msgs/msg/CompressedImage" in capsys.readouterr().out
