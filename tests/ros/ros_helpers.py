@@ -64,8 +64,8 @@ class RosHarness:
 class FakePerception:
     """Stands in for rp.pipeline.Perception; states are a function of pixel (0, 0).
 
-    Vehicles: ``n = round(green / 64) % 4`` vehicles (robust to JPEG), track ids 1..n, vehicle k at x = blue + k,
-    y = red, yaw 0.5 rad, moving at (1, 0) m/s. ``delay_s`` simulates a slow model.
+    Vehicles: ``n = round(green / 64) % 4`` of them (robust to JPEG), track ids 1..n, vehicle k
+    at x = blue + k, y = red, yaw 0.5 rad, moving at (1, 0) m/s. ``delay_s``: a slow model.
     """
 
     def __init__(self, delay_s: float = 0.0, site_id: str = "test-site",
@@ -111,9 +111,8 @@ def image_msg(image_bgr: np.ndarray, stamp_ns: int, encoding: str = "bgr8", pad:
               frame_id: str = "roadside_camera") -> Any:
     """sensor_msgs/Image of a BGR array in ``encoding`` with ``pad`` bytes of row padding."""
     import cv2
-    from sensor_msgs.msg import Image
-
     from roadside_perception.ros.conversions import make_header
+    from sensor_msgs.msg import Image
 
     convert = {"bgr8": None, "rgb8": cv2.COLOR_BGR2RGB, "bgra8": cv2.COLOR_BGR2BGRA,
                "rgba8": cv2.COLOR_BGR2RGBA, "mono8": cv2.COLOR_BGR2GRAY}[encoding]
@@ -132,9 +131,8 @@ def image_msg(image_bgr: np.ndarray, stamp_ns: int, encoding: str = "bgr8", pad:
 def compressed_msg(image_bgr: np.ndarray, stamp_ns: int, fmt: str = "jpeg",
                    frame_id: str = "roadside_camera") -> Any:
     import cv2
-    from sensor_msgs.msg import CompressedImage
-
     from roadside_perception.ros.conversions import make_header
+    from sensor_msgs.msg import CompressedImage
 
     ok, buf = cv2.imencode(".png" if "png" in fmt else ".jpg", image_bgr)
     assert ok

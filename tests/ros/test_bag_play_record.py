@@ -7,16 +7,15 @@ import time
 from pathlib import Path
 
 from rclpy.serialization import deserialize_message
-from ros_helpers import RosHarness, bgr_frame, compressed_msg
-from sensor_msgs.msg import CompressedImage
-from std_msgs.msg import String
-
 from roadside_perception.bag.reader import open_bag
 from roadside_perception.bag.writer import COMPRESSED_IMAGE, STRING, BagWriter
 from roadside_perception.bag.writer import compressed_image as bag_compressed_image
 from roadside_perception.bag.writer import string as bag_string
 from roadside_perception.ros.bag_play import run_play
 from roadside_perception.ros.bag_record import parse_topics, run_record
+from ros_helpers import RosHarness, bgr_frame, compressed_msg
+from sensor_msgs.msg import CompressedImage
+from std_msgs.msg import String
 
 T0 = 1_700_000_000_000_000_000
 PERIOD_NS = 250_000_000

@@ -8,9 +8,6 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from ros_helpers import bgr_frame, compressed_msg, image_msg
-from sensor_msgs.msg import CompressedImage, Image
-
 from roadside_perception.errors import ImageError
 from roadside_perception.ros.conversions import (
     BAD_FRAME_REASONS,
@@ -24,6 +21,8 @@ from roadside_perception.ros.conversions import (
     stamp_to_ns,
     yaw_to_quaternion,
 )
+from ros_helpers import bgr_frame, compressed_msg, image_msg
+from sensor_msgs.msg import CompressedImage, Image
 
 ENCODINGS = ["bgr8", "rgb8", "bgra8", "rgba8"]
 

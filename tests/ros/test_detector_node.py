@@ -16,15 +16,14 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
 from rclpy.parameter import Parameter
 from roadside_msgs_py import VehicleStateArray
-from ros_helpers import FakePerception, RosHarness, bgr_frame, compressed_msg, image_msg
-from sensor_msgs.msg import CompressedImage, Image
-from std_msgs.msg import String
-from visualization_msgs.msg import Marker, MarkerArray
-
 from roadside_perception.errors import ConfigError
 from roadside_perception.ros.conversions import make_header, stamp_to_ns
 from roadside_perception.ros.detector_node import DetectorNode
 from roadside_perception.ros.diagnostics import values_of
+from ros_helpers import FakePerception, RosHarness, bgr_frame, compressed_msg, image_msg
+from sensor_msgs.msg import CompressedImage, Image
+from std_msgs.msg import String
+from visualization_msgs.msg import Marker, MarkerArray
 
 RELIABLE_INPUT = [Parameter("qos_reliability", value="reliable"),
                   Parameter("qos_depth", value=10)]

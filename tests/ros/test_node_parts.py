@@ -6,7 +6,6 @@ import threading
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
-
 from roadside_perception.errors import ConfigError
 from roadside_perception.ros.diagnostics import NodeStats, diagnostic_status, values_of
 from roadside_perception.ros.latest import LatestSlot

@@ -7,10 +7,9 @@ import threading
 import time
 
 import pytest
+from roadside_perception.ros.v2i_consumer import CSV_COLUMNS, V2IConsumer, main
 from ros_helpers import FakePerception, RosHarness, bgr_frame
 from std_msgs.msg import String
-
-from roadside_perception.ros.v2i_consumer import CSV_COLUMNS, V2IConsumer, main
 
 
 def _states_json(stamp_ns: int, n: int = 2) -> str:
