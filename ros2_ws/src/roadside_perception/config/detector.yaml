@@ -1,0 +1,22 @@
+# Detector node parameters (roadside_perception/ros/params.py: DetectorConfig; README
+# "Topics and parameters"). `/**/detector` matches the node named `detector` in any namespace,
+# so one file serves several cameras. Empty strings mean "resolve the default at start-up".
+/**/detector:
+  ros__parameters:
+    model_path: ""              # "" -> models/default.pt (or the only models/*.pt)
+    calibration: ""             # "" -> <model>.calibration.yaml or calibration.yaml beside it
+    device: "cpu"               # torch device, e.g. "cuda:0"
+    conf_threshold: 0.25        # detection score threshold [0, 1]
+    nms_radius_m: 0.0           # centre-distance NMS radius (m); 0 -> detector default
+    frame_id: "intersection"    # frame of every output (ground frame F)
+    site_id: ""                 # "" -> the calibration's site_id
+    sensor_id: ""               # "" -> <namespace>/detector
+    qos_reliability: "best_effort"   # input QoS: best_effort | reliable
+    qos_depth: 1                # input history depth (newest frame wins)
+    publish_debug_image: false  # annotated input on debug_image
+    marker_style: "line_strip"  # line_strip (footprints) | cube (boxes)
+    marker_lifetime_s: 1.0      # 0 -> markers stay until deleted
+    vehicle_height_m: 1.5       # cube marker height
+    diagnostics_period_s: 1.0   # /diagnostics period
+    log_throttle_s: 5.0         # min seconds between repeated bad-frame warnings
+    latency_window: 300         # frames in the latency percentiles
