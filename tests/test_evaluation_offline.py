@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import yaml
 from roadside_msgs_py import Header, TrackStatus, VehicleState, VehicleStateArray
-from roadside_perception.bag.writer import BagWriter, compressed_image, string
+from roadside_perception.bag.writer import BagWriter, compressed_image, image, string
 from roadside_perception.cli.bag_tool import run
 from roadside_perception.errors import EvaluationError
 from roadside_perception.evaluation.offline import EvalConfig, run_eval
@@ -126,9 +126,13 @@ def test_perfect_predictions_zero_error(run_dir: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
     saved = json.loads((out / "metrics.json").read_text())
     assert saved["recall"] == 1.0 and saved["stopped_at"] is None
-    rows = (out / "frames.csv").read_text().splitlines()
+    rows = (out / "matches.csv").read_text().splitlines()
     assert rows[0].startswith("t_s,frame,stamp_ns,kind,vehicle_id,track_id")
     assert len(rows) == 1 + m["counts"]["tp"] + m["counts"]["ignored"]
+    per_frame = (out / "frames.csv").read_text().splitlines()
+    assert per_frame[0].startswith("frame,stamp_ns,t_s,n_pred,n_gt,tp,fp,fn,ignored")
+    assert len(per_frame) == 1 + N_FRAMES
+    assert per_frame[-1].split(",")[3:9] == ["2", "2", "2", "0", "0", "0"]
     for name in ("a_topview", "b_roadside", "c_yaw", "d_speed", "e_yaw_error", "f_speed_error"):
         assert (out / f"fig_{name}.png").stat().st_size > 1000
     report = (out / "report.md").read_text()
@@ -209,3 +213,19 @@ def test_cli_info(run_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert doc["duration_s"] == pytest.approx((N_FRAMES - 1) / FPS)
     assert run("info", bag=run_dir / "bag") == 0
     assert "sensor_msgs/msg/CompressedImage" in capsys.readouterr().out
+
+
+def test_sqlite3_bag_with_raw_images_and_rerun_overwrites(run_dir: Path, tmp_path: Path) -> None:
+    shutil.rmtree(run_dir / "bag")
+    with BagWriter(run_dir / "bag", storage="sqlite3") as bag:
+        for s in _stamps():
+            bag.write("/cam/image_raw", s, image(s, "roadside_camera",
+                                                 np.zeros((480, 640, 3), np.uint8)))
+        bag.write("/cam/note", _stamps()[0], string("not an image"))
+    out = tmp_path / "o"
+    first = _eval(run_dir, out, FakePerception(run_dir), figures=True)
+    assert first["inputs"]["topic"] == "/cam/image_raw" and first["recall"] == 1.0
+    _eval(run_dir, out, FakePerception(run_dir, dx_m=0.25))
+    saved = json.loads((out / "metrics.json").read_text())
+    assert saved["position_error_m"]["mean"] == pytest.approx(0.25)
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp files left

@@ -7,8 +7,8 @@ detector + tracker through :class:`roadside_perception.pipeline.Perception` on t
 -> ground truth at the frame stamps with the training rules (:mod:`.truth`) -> time offset
 (given, from ``run.json``, or estimated with ``ground_truth.align.estimate_uav_t0`` from the
 predictions) -> per-frame matching and metrics (:mod:`.metrics`) -> ``metrics.json``,
-``frames.csv``, figures and ``report.md`` in ``out`` (:mod:`.report`; every file replaced
-atomically, so rerunning into the same directory is safe).
+``frames.csv``, ``matches.csv``, figures and ``report.md`` in ``out`` (:mod:`.report`; every
+file replaced atomically, so rerunning into the same directory is safe).
 """
 
 from __future__ import annotations

@@ -3,9 +3,13 @@
 Every file is written to a temporary name in the output directory and moved into place with
 ``os.replace``, so a rerun into an existing directory never leaves a half-written file.
 
-``frames.csv``: one row per object per frame (:class:`.metrics.MatchRow` fields plus ``t_s``,
-seconds since the first frame); ``kind`` is ``tp``, ``fp``, ``fn`` or ``ignored`` (matched to a
-don't-care vehicle); angles in radians, NaN where not applicable.
+``frames.csv``: one row per frame: ``frame, stamp_ns, t_s`` (seconds since the first frame),
+``n_pred, n_gt`` (evaluated ground truth), ``tp, fp, fn, ignored`` and the frame's mean position
+error [m], mean |Δψ| [deg] and mean |Δv| [m/s] over its true positives (empty when none).
+
+``matches.csv``: one row per object per frame (:class:`.metrics.MatchRow` fields plus ``t_s``);
+``kind`` is ``tp``, ``fp``, ``fn`` or ``ignored`` (matched to a don't-care vehicle); angles in
+radians, NaN where not applicable.
 """
 
 from __future__ import annotations
@@ -67,6 +71,31 @@ def _csv_text(rows: Sequence[MatchRow], t0_ns: int) -> str:
     for r in rows:
         w.writerow([f"{(r.stamp_ns - t0_ns) * 1e-9:.6f}",
                     *(f"{v:.6g}" if isinstance(v, float) else v for v in r)])
+    return buf.getvalue()
+
+
+def _mean_text(v: np.ndarray) -> str:
+    v = np.asarray(v, dtype=np.float64)
+    return f"{np.nanmean(v):.6g}" if np.isfinite(v).any() else ""
+
+
+def _frames_csv(rows: Sequence[MatchRow], frames: Sequence[Frame], t0_ns: int) -> str:
+    by_frame: dict[int, list[MatchRow]] = {}
+    for r in rows:
+        by_frame.setdefault(r.frame, []).append(r)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["frame", "stamp_ns", "t_s", "n_pred", "n_gt", "tp", "fp", "fn", "ignored",
+                "position_error_m", "yaw_error_deg", "speed_error_mps"])
+    for f in frames:
+        fr = by_frame.get(f.index, [])
+        n = Counter(r.kind for r in fr)
+        tp = [r for r in fr if r.kind == "tp"]
+        w.writerow([f.index, f.stamp_ns, f"{(f.stamp_ns - t0_ns) * 1e-9:.6f}", len(f.pred),
+                    int(np.count_nonzero(f.gt.evaluated)), n["tp"], n["fp"], n["fn"],
+                    n["ignored"], _mean_text(np.array([r.position_error_m for r in tp])),
+                    _mean_text(np.degrees(np.abs([r.yaw_error_rad for r in tp]))),
+                    _mean_text(np.abs(np.array([r.speed_error_mps for r in tp], dtype=float)))])
     return buf.getvalue()
 
 
@@ -145,5 +174,6 @@ def write_outputs(out: Path, metrics: dict[str, Any], rows: Sequence[MatchRow],
     metrics["figures"] = figures
     atomic_write_bytes(out / "metrics.json",
                        json.dumps(_jsonable(metrics), indent=2, allow_nan=False).encode())
-    atomic_write_bytes(out / "frames.csv", _csv_text(rows, t0).encode())
+    atomic_write_bytes(out / "frames.csv", _frames_csv(rows, frames, t0).encode())
+    atomic_write_bytes(out / "matches.csv", _csv_text(rows, t0).encode())
     atomic_write_bytes(out / "report.md", render_markdown(_jsonable(metrics), figures).encode())
