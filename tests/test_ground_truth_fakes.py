@@ -12,7 +12,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 import yaml
-
 from roadside_perception.calibration import Calibration
 from roadside_perception.geometry import (
     CameraModel,

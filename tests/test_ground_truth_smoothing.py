@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_ground_truth_fakes import noisy, trajectory
-
 from roadside_perception.errors import ConfigError, GroundTruthError
 from roadside_perception.geometry import angle_diff
 from roadside_perception.ground_truth.smoothing import SmoothingConfig, smooth_vehicle
 from roadside_perception.ground_truth.tracks import VehicleTrack
+from test_ground_truth_fakes import noisy, trajectory
 
 
 def _track(tr: dict[str, np.ndarray], vid: int = 1) -> VehicleTrack:

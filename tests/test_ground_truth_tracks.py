@@ -6,8 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_ground_truth_fakes import TOP_VIEW
-
 from roadside_perception.errors import GroundTruthError
 from roadside_perception.geometry import angle_diff
 from roadside_perception.ground_truth.tracks import (
@@ -16,6 +14,7 @@ from roadside_perception.ground_truth.tracks import (
     load_uav_tracks,
     parse_column_map,
 )
+from test_ground_truth_fakes import TOP_VIEW
 
 HEADER = "t_s,vehicle_id,x_m,y_m,yaw_rad,width_m,length_m"
 

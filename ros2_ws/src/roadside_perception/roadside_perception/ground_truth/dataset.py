@@ -48,8 +48,15 @@ import numpy as np
 
 from ..errors import ConfigError, DatasetError
 from .labels import format_labels
-from .runs import IMAGE_TOPIC, FrameLabels, LabelConfig, RunInputs, RunLabeller, \
-    image_topic_info, iter_image_frames
+from .runs import (
+    IMAGE_TOPIC,
+    FrameLabels,
+    LabelConfig,
+    RunInputs,
+    RunLabeller,
+    image_topic_info,
+    iter_image_frames,
+)
 from .visibility import REASONS
 
 __all__ = ["FORMAT", "VERSION", "SPLITS", "SplitProtocol", "DatasetConfig", "Progress",
@@ -227,7 +234,7 @@ def build_run(inputs: RunInputs, out: Path, cfg: DatasetConfig,
     if not entries:
         raise DatasetError(f"{inputs.bag}: no image on topic {cfg.image_topic!r}")
     for rec, split in zip(entries, cfg.split.assign(inputs.scenario, inputs.run, len(entries),
-                                                     cfg.seed)):
+                                                     cfg.seed), strict=True):
         rec["split"] = split
     record = {
         "name": name, "scenario": inputs.scenario, "run": inputs.run,

@@ -49,7 +49,11 @@ def encode_labels(x_m: np.ndarray, y_m: np.ndarray, width_m: np.ndarray, length_
 
 def decode_labels(labels: np.ndarray, grid: GridBounds,
                   size_norm_m: float = DEFAULT_SIZE_NORM_M) -> np.ndarray:
-    """Inverse of :func:`encode_labels`: (N, 5) -> (N, 5) ``[x_m, y_m, width_m, length_m, yaw]``."""
+    """Inverse of :func:`encode_labels`.
+
+    (N, 5) ``[x_hat, y_hat, w_hat, l_hat, psi_hat]`` -> (N, 5) ``[x_m, y_m, width_m, length_m,
+    yaw_rad]``.
+    """
     lab = np.asarray(labels, dtype=np.float64).reshape(-1, 5)
     if len(lab) == 0:
         return np.zeros((0, 5))
@@ -67,7 +71,8 @@ def in_grid(labels: np.ndarray) -> np.ndarray:
 def format_labels(vehicle_ids: np.ndarray, labels: np.ndarray) -> str:
     """Text of a label file (possibly empty)."""
     return "".join(f"{int(v)} " + " ".join(f"{c:.6f}" for c in row) + "\n"
-                   for v, row in zip(np.asarray(vehicle_ids).ravel(), np.reshape(labels, (-1, 5))))
+                   for v, row in zip(np.asarray(vehicle_ids).ravel(), np.reshape(labels, (-1, 5)),
+                                      strict=True))
 
 
 def write_label_file(path: Path, vehicle_ids: np.ndarray, labels: np.ndarray) -> None:

@@ -142,7 +142,7 @@ def _segment_slices(t: np.ndarray, gap_factor: float) -> list[slice]:
     dt = np.diff(t)
     cuts = np.flatnonzero(dt > gap_factor * float(np.median(dt))) + 1
     edges = [0, *cuts.tolist(), t.size]
-    return [slice(a, b) for a, b in zip(edges[:-1], edges[1:])]
+    return [slice(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
 
 
 def smooth_vehicle(tr: VehicleTrack, cfg: SmoothingConfig | None = None,

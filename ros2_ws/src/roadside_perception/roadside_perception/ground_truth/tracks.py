@@ -241,7 +241,7 @@ def _number(path: Path, line: int, column: str, text: str) -> float:
 def _vehicle_ids(src_ids: list[str]) -> tuple[np.ndarray, dict[int, str]]:
     try:
         ints = [int(s) for s in src_ids]
-        return np.asarray(ints, dtype=np.int64), {i: s for i, s in zip(ints, src_ids)}
+        return np.asarray(ints, dtype=np.int64), dict(zip(ints, src_ids, strict=True))
     except ValueError:
         order: dict[str, int] = {}
         for s in src_ids:
@@ -256,7 +256,8 @@ def _split_vehicles(path: Path, rows: np.ndarray, src_ids: list[str], lines: np.
     for j, name in ((4, "width"), (5, "length")) + (((6, "height"),) if has_height else ()):
         bad = np.flatnonzero(rows[:, j] <= 0)
         if bad.size:
-            raise GroundTruthError(f"{path}:{lines[bad[0]]}: {name} {float(rows[bad[0], j])!r} <= 0; "
+            k = int(bad[0])
+            raise GroundTruthError(f"{path}:{lines[k]}: {name} {float(rows[k, j])!r} <= 0; "
                                    "expected a positive vehicle size")
     out: dict[int, VehicleTrack] = {}
     for vid in sorted(set(ids.tolist())):
