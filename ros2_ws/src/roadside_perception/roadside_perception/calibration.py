@@ -570,7 +570,7 @@ def _homography(doc: _Doc, d: dict[str, Any], camera: geo.CameraModel,
         H = doc.array(h, "H_ground_to_cam", "homography", (3, 3))
         _check_invertible(H, f"{doc.source}: key 'homography.H_ground_to_cam'")
         if not len(points):
-            return _sign_from_image(H, camera), None
+            return _sign_from_camera(H, camera), None
         H = _normalise_sign(H, gnd, f"{doc.source}: key 'homography.H_ground_to_cam'")
         return H, make_report(camera, H, points, None, thr)
     H, inl = fit_homography(gnd, camera.undistort_px(px), thr,
@@ -581,11 +581,11 @@ def _homography(doc: _Doc, d: dict[str, Any], camera: geo.CameraModel,
     return H, make_report(camera, H, points, inl, thr)
 
 
-def _sign_from_image(H: Array, camera: geo.CameraModel) -> Array:
-    """Without control points: the bottom-centre pixel is taken to see the ground (w > 0)."""
-    bottom = camera.undistort_px([(camera.width - 1) / 2, camera.height - 1])[0]
-    s = np.linalg.inv(H)[2] @ np.array([bottom[0], bottom[1], 1.0])
-    return -H if s < 0 else H
+def _sign_from_camera(H: Array, camera: geo.CameraModel) -> Array:
+    """Without control points: of +-H exactly one puts the camera above the ground; take it."""
+    B = np.linalg.solve(camera.K, H)
+    Rcw = np.column_stack([B[:, 0], B[:, 1], np.cross(B[:, 0], B[:, 1])])
+    return -H if float(-(Rcw.T @ B[:, 2])[2]) < 0 else H
 
 
 def load_calibration(path: str | Path) -> Calibration:

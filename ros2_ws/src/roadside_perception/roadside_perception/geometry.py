@@ -188,6 +188,7 @@ def polygon_area(poly: ArrayLike, *, signed: bool = False) -> float:
     v = _points(poly, 2, "poly")
     if len(v) < 3:
         return 0.0
+    v = v - v.mean(axis=0)  # centred: no cancellation far from the origin
     x, y = v[:, 0], v[:, 1]
     a = 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
     return a if signed else abs(a)
