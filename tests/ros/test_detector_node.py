@@ -202,6 +202,12 @@ def test_integer_accepted_for_float_parameter(ros: RosHarness, fake_perception) 
     assert node.config.conf_threshold == 1.0 and isinstance(node.config.conf_threshold, float)
 
 
+def _handled(node: DetectorNode) -> int:
+    """Frames the worker is done with (processed or rejected)."""
+    s = node.stats.snapshot()
+    return s.frames_processed + s.bad_frames_total
+
+
 def _run_node(*ros_args: str, env: dict | None = None) -> subprocess.CompletedProcess:
     cmd = [sys.executable, "-m", "roadside_perception.ros.detector_node", "--ros-args",
            *ros_args]
@@ -228,3 +234,18 @@ def test_bad_parameter_exits_nonzero() -> None:
     proc = _run_node("-p", "qos_depth:=0")
     assert proc.returncode == 1
     assert "'qos_depth' = 0 is invalid" in proc.stderr
+
+
+def test_repeated_stamp_dropped_and_time_jump_back_resets(ros: RosHarness,
+                                                          fake_perception) -> None:
+    node = make_node(ros, fake_perception, *RELIABLE_INPUT)
+    out = Outputs(ros)
+    pub = ros.publisher(Image, "/cam0/image_raw")
+    ros.wait_matched(pub)
+    for i, stamp in enumerate([500, 500, 400]):        # repeat, then a bag loop
+        pub.publish(image_msg(bgr_frame(1, 1, 1), stamp))
+        assert ros.spin_until(lambda n=i + 1: _handled(node) == n)
+    assert ros.spin_until(lambda: len(out.poses) == 2)
+    assert [stamp_to_ns(p.header.stamp) for p in out.poses] == [500, 400]
+    assert node.stats.snapshot().bad_frames == {"repeated_stamp": 1}
+    assert fake_perception.resets == 1

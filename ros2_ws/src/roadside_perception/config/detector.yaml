@@ -6,6 +6,8 @@
     model_path: ""              # "" -> models/default.pt (or the only models/*.pt)
     calibration: ""             # "" -> <model>.calibration.yaml or calibration.yaml beside it
     device: "cpu"               # torch device, e.g. "cuda:0"
+    backend: "torch"            # torch | onnxruntime (CPU only)
+    num_threads: 0              # CPU inference threads; 0 -> library default
     conf_threshold: 0.25        # detection score threshold [0, 1]
     nms_radius_m: 0.0           # centre-distance NMS radius (m); 0 -> detector default
     frame_id: "intersection"    # frame of every output (ground frame F)

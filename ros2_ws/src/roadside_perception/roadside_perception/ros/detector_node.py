@@ -79,9 +79,12 @@ def build_perception(cfg: DetectorConfig, sensor_id: str,
     from ..tracking import Tracker, TrackerConfig
 
     calibration = load_calibration(calibration_path)
-    detector_kwargs: dict[str, Any] = {"device": cfg.device, "conf_threshold": cfg.conf_threshold}
+    detector_kwargs: dict[str, Any] = {"device": cfg.device, "conf_threshold": cfg.conf_threshold,
+                                       "backend": cfg.backend}
     if cfg.nms_radius_m > 0:
         detector_kwargs["nms_radius_m"] = cfg.nms_radius_m
+    if cfg.num_threads > 0:
+        detector_kwargs["num_threads"] = cfg.num_threads
     detector = GroundPlaneDetector(load_checkpoint(model_path), **detector_kwargs)
     if detector.grid != calibration.grid:
         logger.warning(f"model grid {detector.grid!r} differs from the calibration grid "
@@ -89,7 +92,8 @@ def build_perception(cfg: DetectorConfig, sensor_id: str,
     if calibration.frame_id != cfg.frame_id:
         logger.warning(f"calibration frame_id {calibration.frame_id!r} != parameter frame_id "
                        f"{cfg.frame_id!r}; outputs use {cfg.frame_id!r}")
-    perception = Perception(detector, Tracker(TrackerConfig()), site_id=cfg.site_id or
+    tracker = Tracker(TrackerConfig(on_time_backwards="reset"))   # bag loops restart tracks
+    perception = Perception(detector, tracker, site_id=cfg.site_id or
                             calibration.site_id, sensor_id=sensor_id, frame_id=cfg.frame_id)
     info = {"model_path": str(model_path), "calibration_path": str(calibration_path),
             "model_loaded": "true", "calibration_loaded": "true"}
@@ -185,6 +189,10 @@ class DetectorNode(Node):
         except BadImageMessage as err:
             return self._reject(err.reason, err)
         stamp_ns = stamp_to_ns(msg.header.stamp)
+        if stamp_ns == self._last_stamp_ns:
+            return self._reject("repeated_stamp", ImageError(
+                f"image stamp {stamp_ns!r} ns repeats the previous frame's (same frame on both"
+                " image_raw and image_raw/compressed?); expected increasing stamps"))
         self._check_time(stamp_ns)
         try:
             states = self.perception.process(stamp_ns, image)
@@ -203,11 +211,10 @@ class DetectorNode(Node):
         if last is None or stamp_ns >= last:
             return
         reset = getattr(self.perception, "reset", None)
-        if callable(reset):
+        if callable(reset):                  # else the tracker resets itself (on_time_backwards)
             reset()
-            self._last_stamp_ns = None
-            self.get_logger().warning(f"image stamp went back {(last - stamp_ns) * 1e-9:.3f} s "
-                                      "(bag loop?); tracker reset")
+        self.get_logger().warning(f"image stamp went back {(last - stamp_ns) * 1e-9:.3f} s "
+                                  "(bag loop?); tracks restart")
 
     def _reject(self, reason: str, err: RoadsideError) -> bool:
         self.stats.on_bad(reason)

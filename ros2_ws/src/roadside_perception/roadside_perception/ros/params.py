@@ -24,6 +24,7 @@ from ..errors import ConfigError
 from .markers import MARKER_STYLES
 
 RELIABILITIES = ("best_effort", "reliable")
+BACKENDS = ("torch", "onnxruntime")  # as rp.detector.BACKENDS (not imported: it pulls torch)
 T = TypeVar("T")
 
 
@@ -39,6 +40,8 @@ class DetectorConfig:
     calibration: str = _f("", "site calibration YAML; empty: the calibration beside the model"
                               " (<model>.calibration.yaml or calibration.yaml)")
     device: str = _f("cpu", "torch device for inference, e.g. 'cpu' or 'cuda:0'")
+    backend: str = _f("torch", "inference backend: torch | onnxruntime (CPU only)")
+    num_threads: int = _f(0, "CPU inference threads; 0: the library default")
     conf_threshold: float = _f(0.25, "detection score threshold in [0, 1]")
     nms_radius_m: float = _f(0.0, "centre-distance NMS radius in metres; 0: detector default")
     frame_id: str = _f("intersection", "frame_id of every output (ground frame F)")
@@ -57,6 +60,10 @@ class DetectorConfig:
     def __post_init__(self) -> None:
         if self.qos_reliability not in RELIABILITIES:
             _bad("qos_reliability", self.qos_reliability, f"one of {list(RELIABILITIES)}")
+        if self.backend not in BACKENDS:
+            _bad("backend", self.backend, f"one of {list(BACKENDS)}")
+        if self.num_threads < 0:
+            _bad("num_threads", self.num_threads, "an integer >= 0 (0: library default)")
         if self.qos_depth < 1:
             _bad("qos_depth", self.qos_depth, "an integer >= 1")
         if not 0.0 <= self.conf_threshold <= 1.0:
