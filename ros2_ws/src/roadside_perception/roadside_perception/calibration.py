@@ -38,7 +38,11 @@ Unknown keys are errors (they are usually typos). Lat/lon points go through
 Fitting: pixels are undistorted first, then ``cv2.findHomography`` with RANSAC (threshold in
 undistorted pixels), refined by least squares on the inliers, and the sign of H is chosen so that
 w > 0 for the control points (all of them must then have w > 0, else they lie behind the
-horizon). :class:`FitReport` gives per-point errors in raw pixels (true ground -> H -> distort vs
+horizon). A given H is sign-normalised the same way, or, without control points, so that the
+camera recovered from H and K lies above the ground. A given pose that disagrees with H by more
+than ``POSE_WARN_PX`` on the control points is logged as a warning.
+
+:class:`FitReport` gives per-point errors in raw pixels (true ground -> H -> distort vs
 the measured pixel) and metres (measured pixel -> undistort -> H^-1 vs the true ground), RMS over
 the inliers, and leave-one-out errors (refit without point i, error of point i).
 
@@ -71,6 +75,7 @@ FORMAT = "roadside-calibration"
 VERSION = 1
 COLLINEAR_RATIO = 1e-3   # smallest / largest singular value of the centred ground points
 MIN_FOV_AREA_M2 = 1.0
+POSE_WARN_PX = 5.0       # given pose vs H disagreement (ground control points) worth a warning
 _GROUND_FORMS = ("ground_m", "top_view_px", "latlon_deg")
 _TOP_KEYS = {"format", "version", "site_id", "frame_id", "camera", "pose", "top_view", "geodetic",
              "control_points", "homography", "fit", "fov", "grid"}
@@ -97,7 +102,7 @@ class FitReport:
 
     ``err_px``: |ground -> H -> distort - pixel| in raw pixels; ``err_m``: |pixel -> H^-1 -
     ground| in metres; ``inliers`` bool (N,); ``loo_err_px``/``loo_err_m``: same errors of
-    point i for H refitted without it (None when H was given); RMS over the inliers.
+    point i for H refitted without it (None when H was given); RMS values over the inliers.
     """
 
     pixel_px: Array            # (N, 2)
@@ -119,7 +124,8 @@ class FitReport:
                                            for v in np.ravel(a)]
         loo = {} if self.loo_err_px is None else {
             "loo_err_px": lst(self.loo_err_px), "loo_err_m": lst(self.loo_err_m),
-            "loo_rms_px": _rms(self.loo_err_px), "loo_rms_m": _rms(self.loo_err_m)}
+            "loo_rms_px": _rms(self.loo_err_px[self.inliers]),
+            "loo_rms_m": _rms(None if self.loo_err_m is None else self.loo_err_m[self.inliers])}
         return {"n_points": len(self.err_px), "n_inliers": int(self.inliers.sum()),
                 "fitted": self.fitted,
                 "ransac_reproj_threshold_px": self.ransac_reproj_threshold_px,
@@ -557,6 +563,13 @@ def _parse(d: Any, source: str) -> Calibration:
         raise doc.fail("pose.position_m", f"camera centre {cal.camera_pose.position_m.tolist()!r}"
                                           f" is not above the ground (z > 0 expected)")
     cal.fov_polygon_m()  # validates: raises on an empty / degenerate field of view
+    if pose is not None and points:
+        gnd = np.array([p.ground_m for p in points])
+        gap = np.abs(cal.project_points(np.c_[gnd, np.zeros(len(gnd))])
+                     - cal.ground_to_pixel(gnd, strict=False))
+        if not np.nanmax(gap) <= POSE_WARN_PX:
+            log.warning("%s: the given pose and H disagree by up to %.1f px on the control "
+                        "points", source, float(np.nanmax(gap)))
     return cal
 
 
