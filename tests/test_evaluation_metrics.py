@@ -147,3 +147,19 @@ def test_bag_and_evaluation_never_import_rclpy() -> None:
     assert [n for n in _imports(cli.body) if _forbidden(n)] == []
     assert _forbidden("..ros.bag_play") and _forbidden("sensor_msgs.msg")
     assert not _forbidden("roadside_msgs_py")
+
+
+def test_prefetch_order_errors_and_early_stop() -> None:
+    from roadside_perception.evaluation.frames import prefetch
+
+    assert list(prefetch(iter(range(20)), depth=2)) == list(range(20))
+
+    def boom():  # type: ignore[no-untyped-def]
+        yield 1
+        raise BagError("bad frame 2")
+
+    with pytest.raises(BagError, match="bad frame 2"):
+        list(prefetch(boom()))
+    it = prefetch(iter(range(1000)), depth=1)
+    assert next(it) == 0
+    it.close()  # joins the worker without deadlock

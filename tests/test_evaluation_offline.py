@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -229,3 +232,65 @@ def test_sqlite3_bag_with_raw_images_and_rerun_overwrites(run_dir: Path, tmp_pat
     saved = json.loads((out / "metrics.json").read_text())
     assert saved["position_error_m"]["mean"] == pytest.approx(0.25)
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp files left
+
+
+def test_exact_truth_csv_is_used_when_present(run_dir: Path, tmp_path: Path) -> None:
+    fake = FakePerception(run_dir)
+    lines = ["frame,stamp_ns,vehicle_id,class,x_m,y_m,yaw_rad,width_m,length_m,height_m,"
+             "speed_mps,vx_mps,vy_mps,yaw_rate_rps,in_fov,visible_fraction"]
+    for i, s in enumerate(_stamps()):
+        for v in fake.state(s).vehicles:
+            lines.append(f"{i},{s},{v.track_id - 100},car,{v.x_m + 0.1},{v.y_m},{v.yaw_rad},"
+                         f"{v.width_m},{v.length_m},1.5,{v.speed_mps},0,0,0,1,1.0")
+    (run_dir / "truth.csv").write_text("\n".join(lines) + "\n")
+    m = _eval(run_dir, tmp_path / "o", fake)
+    assert m["position_error_m"]["mean"] == pytest.approx(0.0, abs=1e-9)
+    assert m["exact_truth"]["recall"] == 1.0
+    assert m["exact_truth"]["position_error_m"]["mean"] == pytest.approx(0.1, abs=1e-6)
+
+
+def test_cli_info_damaged_and_play_record_dispatch(run_dir: Path, tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str],
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    data = (run_dir / "bag" / "bag.mcap").read_bytes()
+    (tmp_path / "cut.mcap").write_bytes(data[: len(data) // 2])
+    assert run("info", bag=tmp_path / "cut.mcap") == 0
+    out = capsys.readouterr().out
+    assert "WARNING: damaged bag" in out and "stopped at byte" in out
+    assert run("info", bag=tmp_path / "none.mcap") == 1
+    assert "does not exist" in capsys.readouterr().err
+
+    import types
+
+    calls: list[tuple[str, Any, dict[str, Any]]] = []
+    play = types.ModuleType("roadside_perception.ros.bag_play")
+    play.run_play = lambda bag, **kw: calls.append(("play", bag, kw)) or 0  # type: ignore
+    rec = types.ModuleType("roadside_perception.ros.bag_record")
+    rec.run_record = lambda topics, out, **kw: calls.append(("record", topics, kw)) or 0  # type: ignore
+    monkeypatch.setitem(sys.modules, "roadside_perception.ros.bag_play", play)
+    monkeypatch.setitem(sys.modules, "roadside_perception.ros.bag_record", rec)
+    from roadside_perception.cli.bag_tool import build_parser
+
+    args = vars(build_parser().parse_args(["play", "b", "--rate", "2", "--loop"]))
+    assert run(**args) == 0
+    args = vars(build_parser().parse_args(["record", "/a", "/b:std_msgs/msg/String", "--out",
+                                           "o", "--duration-s", "3"]))
+    assert run(**args) == 0
+    assert calls[0] == ("play", Path("b"), {"rate": 2.0, "loop": True, "topics": None,
+                                            "start_paused": False})
+    assert calls[1][0:2] == ("record", ["/a", "/b:std_msgs/msg/String"])
+    assert calls[1][2]["duration_s"] == 3.0
+
+
+def test_info_and_eval_do_not_load_rclpy(run_dir: Path, tmp_path: Path) -> None:
+    code = ("import sys\n"
+            "from pathlib import Path\n"
+            "from roadside_perception.cli.bag_tool import run\n"
+            f"assert run('info', bag=Path({str(run_dir / 'bag')!r})) == 0\n"
+            f"run('eval', bag=Path({str(run_dir)!r}), out=Path({str(tmp_path / 'o')!r}))\n"
+            "assert 'rclpy' not in sys.modules, 'rclpy was imported'\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
+                         timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert "needs --model" in res.stderr  # eval reached the model step without rclpy

@@ -10,14 +10,19 @@ Recorded runs: ``std_msgs/msg/String`` messages holding ``VehicleStateArray`` JS
 ``vehicle_states`` topic written by ``bag_tool record``); the stamp is the array's header stamp.
 
 Frames that fail to decode are counted per reason in :attr:`FrameSource.failed` and skipped.
+
+:func:`prefetch` runs an iterator (bag reading + JPEG decoding) in a worker thread, a few
+batches ahead, so that decoding overlaps inference (both release the GIL).
 """
 
 from __future__ import annotations
 
 import logging
+import queue
+import threading
 from collections import Counter
-from collections.abc import Iterator
-from typing import Any
+from collections.abc import Iterable, Iterator
+from typing import Any, TypeVar
 
 import cv2
 import numpy as np
@@ -30,6 +35,8 @@ from ..errors import BagError
 log = logging.getLogger(__name__)
 
 IMAGE_TYPES = (COMPRESSED_IMAGE, IMAGE)
+T = TypeVar("T")
+_END = object()
 _CVT = {"rgb8": cv2.COLOR_RGB2BGR, "mono8": cv2.COLOR_GRAY2BGR, "bgra8": cv2.COLOR_BGRA2BGR,
         "rgba8": cv2.COLOR_RGBA2BGR}
 
@@ -138,3 +145,50 @@ class FrameSource:
                 continue
             n += 1
             yield arr
+
+
+class _Failed:
+    def __init__(self, err: BaseException) -> None:
+        self.err = err
+
+
+def prefetch(items: Iterable[T], depth: int = 2) -> Iterator[T]:
+    """Iterate ``items`` produced by a worker thread up to ``depth`` items ahead.
+
+    Exceptions of the producer are re-raised in the consumer; if the consumer stops early the
+    worker is told to stop and joined.
+    """
+    q: queue.Queue[Any] = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+
+    def put(x: Any) -> bool:
+        while not stop.is_set():
+            try:
+                q.put(x, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def work() -> None:
+        try:
+            for x in items:
+                if not put(x):
+                    return
+        except BaseException as err:  # noqa: BLE001 - handed to the consumer
+            put(_Failed(err))
+        put(_END)
+
+    th = threading.Thread(target=work, name="frame-prefetch", daemon=True)
+    th.start()
+    try:
+        while True:
+            x = q.get()
+            if x is _END:
+                return
+            if isinstance(x, _Failed):
+                raise x.err
+            yield x
+    finally:
+        stop.set()
+        th.join()

@@ -32,7 +32,7 @@ from ..ground_truth.align import (
     OffsetSearch,
     estimate_uav_t0,
 )
-from .frames import IMAGE_TYPES, FrameSource, find_topic
+from .frames import IMAGE_TYPES, FrameSource, find_topic, prefetch
 from .matching import Objects
 from .metrics import Frame, evaluate_frames, summarize
 from .progress import Progress
@@ -140,7 +140,7 @@ def _predict(src: FrameSource, perception: Any, cfg: EvalConfig,
     bar = Progress(progress, cfg.max_frames or src.info.count, "eval (model)")
     out: list[VehicleStateArray] = []
     batch_fn = getattr(perception, "process_batch", None)
-    for stamps, images in src.images(cfg.batch_size):
+    for stamps, images in prefetch(src.images(cfg.batch_size)):
         if batch_fn is not None:
             out.extend(batch_fn(stamps, images))
         else:
