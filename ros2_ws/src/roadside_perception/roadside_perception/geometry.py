@@ -24,7 +24,8 @@ Conventions (DESIGN.md, "Conventions"; nothing else in the package may re-define
   Accurate to millimetres over a few hundred metres (the dropped "up" offset is d^2 / 2R).
 
 Batches are ``np.ndarray`` float64: points ``(N, 2)`` or ``(N, 3)``; a single ``(2,)`` point is
-accepted wherever ``(N, 2)`` is and returned as ``(1, 2)``.
+accepted wherever ``(N, 2)`` is and returned as ``(1, 2)``. Angle functions return a float for
+scalar input and an ndarray otherwise.
 """
 
 from __future__ import annotations
