@@ -1,0 +1,192 @@
+"""GroundPlaneDetector: roadside images -> vehicle footprints in frame F (preprocess -> model ->
+decode -> score filter -> ground-plane NMS).
+
+Decoding (see :mod:`rp.model.heads`): per anchor the head gives ``[p, x̂, ŷ, ŵ, l̂, ψ̂]``;
+``(x_m, y_m) = grid.denormalize(x̂, ŷ)`` (``GridBounds`` of the checkpoint), ``width_m = ŵ
+size_norm_m``, ``length_m = l̂ size_norm_m``, ``yaw_rad = unit_to_yaw(ψ̂)`` (full heading, front
+of the vehicle, in (−π, π]), ``score = p``; predictions with ``score < conf_threshold`` go.
+
+NMS on the ground plane. Candidates are visited in descending score; a candidate is suppressed
+by a kept detection when their centres are closer than ``nms_radius_m`` or when either centre lies
+inside the other's footprint (rectangle ``length x width`` rotated by yaw, scaled by
+``nms_footprint_scale``). Rationale: on the ground plane vehicles never overlap, so two
+predictions whose footprints contain each other's centre cannot be two vehicles, while tight but
+real configurations (side by side in adjacent lanes, nose to tail in a queue) keep both centres
+outside the other footprint. This is cheaper than rotated-rectangle IoU (no polygon clipping),
+has no IoU threshold to tune, and treats long trucks (whose duplicates scatter along the length)
+and cars consistently. ``nms_radius_m`` is a floor for predictions with implausibly small sizes.
+
+Backends: ``"torch"`` (CPU or CUDA, half precision on CUDA, ``torch.inference_mode``) or
+``"onnxruntime"`` (CPU; the model with its decode step exported by :mod:`rp.model.export` at
+construction, in memory). Both share preprocessing and the numpy post-processing above.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+
+from roadside_perception.errors import ConfigError, WeightsError
+from roadside_perception.geometry import GridBounds, unit_to_yaw
+from roadside_perception.model.export import INPUT_NAME, export_onnx, ort_session
+from roadside_perception.model.preprocess import preprocess
+from roadside_perception.model.weights import Checkpoint, load_checkpoint
+
+LOG = logging.getLogger(__name__)
+BACKENDS = ("torch", "onnxruntime")
+
+
+class Detection(NamedTuple):
+    """One vehicle footprint in frame F."""
+
+    x_m: float
+    y_m: float
+    width_m: float
+    length_m: float
+    yaw_rad: float
+    score: float
+
+
+def to_ground(pred: np.ndarray, grid: GridBounds, size_norm_m: float,
+              conf_threshold: float) -> np.ndarray:
+    """(N, 6) decoded ``[p, x̂, ŷ, ŵ, l̂, ψ̂]`` -> (M, 6) ``[x_m, y_m, width_m, length_m,
+    yaw_rad, score]`` float64 with score >= conf_threshold, sorted by descending score."""
+    pred = np.asarray(pred, dtype=np.float64)
+    pred = pred[pred[:, 0] >= conf_threshold]
+    pred = pred[np.argsort(-pred[:, 0], kind="stable")]
+    out = np.empty((len(pred), 6))
+    if len(pred):
+        out[:, 0:2] = grid.denormalize(pred[:, 1:3])
+        out[:, 2:4] = pred[:, 3:5] * size_norm_m
+        out[:, 4] = unit_to_yaw(pred[:, 5])
+    out[:, 5] = pred[:, 0]
+    return out
+
+
+def _inside_footprint(boxes: np.ndarray, scale: float) -> np.ndarray:
+    """(M, M) bool: centre of j inside the (scaled) footprint of i."""
+    d = boxes[None, :, 0:2] - boxes[:, None, 0:2]  # d[i, j] = c_j − c_i
+    c, s = np.cos(boxes[:, 4])[:, None], np.sin(boxes[:, 4])[:, None]
+    along = d[..., 0] * c + d[..., 1] * s  # along i's heading
+    across = -d[..., 0] * s + d[..., 1] * c
+    return (np.abs(along) < 0.5 * scale * boxes[:, 3:4]) & \
+        (np.abs(across) < 0.5 * scale * boxes[:, 2:3])
+
+
+def ground_nms(boxes: np.ndarray, radius_m: float = 1.0, footprint_scale: float = 1.0,
+               max_det: int = 100) -> np.ndarray:
+    """Indices kept by the ground-plane NMS (module docstring); ``boxes`` sorted by score."""
+    m = len(boxes)
+    if m == 0:
+        return np.zeros(0, dtype=np.int64)
+    dist = np.linalg.norm(boxes[None, :, 0:2] - boxes[:, None, 0:2], axis=-1)
+    inside = _inside_footprint(boxes, footprint_scale)
+    clash = (dist < radius_m) | inside | inside.T
+    removed = np.zeros(m, dtype=bool)
+    keep: list[int] = []
+    for i in range(m):
+        if removed[i]:
+            continue
+        keep.append(i)
+        if len(keep) >= max_det:
+            break
+        removed |= clash[i]
+    return np.asarray(keep, dtype=np.int64)
+
+
+class GroundPlaneDetector:
+    """Ground-plane vehicle detector for one site (its checkpoint fixes grid, imgsz, sizes)."""
+
+    def __init__(
+        self,
+        checkpoint: str | Path | Checkpoint,
+        device: str = "cpu",
+        conf_threshold: float = 0.25,
+        nms_radius_m: float = 1.0,
+        nms_footprint_scale: float = 1.0,
+        max_det: int = 100,
+        backend: str = "torch",
+        num_threads: int | None = None,
+    ) -> None:
+        ckpt = checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint)
+        self._check_args(ckpt, device, conf_threshold, nms_radius_m, nms_footprint_scale,
+                         max_det, backend)
+        assert ckpt.grid is not None and ckpt.imgsz is not None and ckpt.head is not None
+        self._grid = GridBounds(**ckpt.grid)
+        self._imgsz = int(ckpt.imgsz)
+        self.size_norm_m = float(ckpt.size_norm_m or ckpt.head.size_norm_m)
+        self.conf_threshold = float(conf_threshold)
+        self.nms_radius_m = float(nms_radius_m)
+        self.nms_footprint_scale = float(nms_footprint_scale)
+        self.max_det = int(max_det)
+        self.backend = backend
+        self.device = torch.device(device)
+        model = ckpt.build_model()
+        self._session: Any = None
+        if backend == "onnxruntime":
+            self._session = ort_session(export_onnx(model, self._imgsz), num_threads)
+            self._model = None
+        else:
+            if num_threads is not None:
+                torch.set_num_threads(int(num_threads))
+            self._half = self.device.type == "cuda"
+            self._model = (model.half() if self._half else model).to(self.device).eval()
+        LOG.info("detector: %s, backend %s on %s, imgsz %d, grid %s, conf %.2f, nms %.2f m",
+                 ckpt.path, backend, device, self._imgsz, self._grid, conf_threshold,
+                 nms_radius_m)
+
+    @staticmethod
+    def _check_args(ckpt: Checkpoint, device: str, conf: float, radius: float, scale: float,
+                    max_det: int, backend: str) -> None:
+        if ckpt.head is None or ckpt.head.kind != "ground_plane":
+            kind = None if ckpt.head is None else ckpt.head.kind
+            raise WeightsError(f"{ckpt.path}: detector needs a ground-plane checkpoint, got head "
+                               f"{kind!r} ({ckpt.kind})")
+        if ckpt.grid is None or ckpt.imgsz is None:
+            raise WeightsError(f"{ckpt.path}: checkpoint lacks 'grid' or 'imgsz'")
+        if backend not in BACKENDS:
+            raise ConfigError(f"backend: {backend!r}, expected one of {BACKENDS}")
+        if backend == "onnxruntime" and device != "cpu":
+            raise ConfigError(f"backend 'onnxruntime' runs on CPU only, got device {device!r}")
+        if not 0.0 <= conf <= 1.0:
+            raise ConfigError(f"conf_threshold: {conf!r}, expected in [0, 1]")
+        if radius < 0 or scale < 0 or max_det < 1:
+            raise ConfigError(f"nms_radius_m {radius!r} / nms_footprint_scale {scale!r} / "
+                              f"max_det {max_det!r}: expected >= 0, >= 0, >= 1")
+
+    @property
+    def grid(self) -> GridBounds:
+        return self._grid
+
+    @property
+    def imgsz(self) -> int:
+        return self._imgsz
+
+    def predict(self, x: torch.Tensor) -> np.ndarray:
+        """(B, 3, imgsz, imgsz) float32 batch -> (B, N, 6) decoded predictions (numpy)."""
+        if self._session is not None:
+            return np.asarray(self._session.run(None, {INPUT_NAME: x.numpy()})[0])
+        assert self._model is not None
+        with torch.inference_mode():
+            x = x.to(self.device, torch.float16 if self._half else torch.float32)
+            pred = self._model.decode(self._model(x))
+            return pred.float().cpu().numpy()
+
+    def postprocess(self, pred: np.ndarray) -> list[list[Detection]]:
+        """(B, N, 6) decoded predictions -> detections per image (filter, metres, NMS)."""
+        out = []
+        for p in pred:
+            boxes = to_ground(p, self._grid, self.size_norm_m, self.conf_threshold)
+            keep = ground_nms(boxes, self.nms_radius_m, self.nms_footprint_scale, self.max_det)
+            out.append([Detection(*map(float, boxes[k])) for k in keep])
+        return out
+
+    def detect(self, images: Sequence[np.ndarray], color: str = "bgr") -> list[list[Detection]]:
+        """Detections for each image (uint8 BGR by default; see rp.model.preprocess)."""
+        x, _ = preprocess(images, self._imgsz, color)
+        return self.postprocess(self.predict(x))

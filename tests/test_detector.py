@@ -1,0 +1,147 @@
+"""GroundPlaneDetector: decoding and ground-plane NMS on hand-built arrays, end to end on a tiny
+checkpoint with both backends, and configuration errors."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from roadside_perception.detector import (
+    Detection,
+    GroundPlaneDetector,
+    ground_nms,
+    to_ground,
+)
+from roadside_perception.errors import ConfigError, WeightsError
+from roadside_perception.geometry import GridBounds
+from roadside_perception.model.heads import HeadConfig
+from roadside_perception.model.weights import save_checkpoint
+from roadside_perception.model.yolo import build_model
+
+torch.set_num_threads(1)
+GRID = GridBounds(-32.0, 32.0, -30.0, 34.0)
+
+
+def box(x: float, y: float, w: float, length: float, yaw: float, score: float) -> list[float]:
+    return [x, y, w, length, yaw, score]
+
+
+# ---------------------------------------------------------------------------- decoding
+def test_to_ground_units_filter_and_order() -> None:
+    pred = np.array([
+        [0.30, 0.50, 0.25, 0.09, 0.225, 0.75],  # kept, second
+        [0.90, 0.00, 1.00, 0.10, 0.250, 1.00],  # kept, first
+        [0.10, 0.50, 0.50, 0.10, 0.250, 0.50],  # below threshold
+    ])
+    out = to_ground(pred, GRID, 20.0, conf_threshold=0.25)
+    assert out.shape == (2, 6)
+    np.testing.assert_allclose(out[0], [-32.0, -30.0, 2.0, 5.0, math.pi, 0.9])
+    np.testing.assert_allclose(out[1], [0.0, 18.0, 1.8, 4.5, math.pi / 2, 0.3], atol=1e-12)
+    assert to_ground(pred, GRID, 20.0, conf_threshold=0.95).shape == (0, 6)
+
+
+# ---------------------------------------------------------------------------------- NMS
+def test_nms_merges_duplicates_keeps_neighbours() -> None:
+    boxes = np.array([
+        box(0.0, 0.0, 1.8, 4.5, 0.0, 0.9),
+        box(0.3, 0.2, 1.9, 4.4, 0.05, 0.8),  # duplicate of 0
+        box(0.0, 2.0, 1.8, 4.5, 0.0, 0.7),  # adjacent lane, side by side: kept
+        box(5.0, 0.0, 1.8, 4.5, 0.0, 0.6),  # nose to tail, 0.5 m gap: kept
+        box(20.0, 0.0, 2.5, 10.0, math.pi / 2, 0.5),  # truck heading north
+        box(20.0, 3.5, 2.5, 9.0, math.pi / 2, 0.4),  # duplicate 3.5 m along the truck's axis
+        box(23.0, 0.0, 1.8, 4.5, math.pi / 2, 0.3),  # car in the next lane beside the truck
+    ])
+    keep = ground_nms(boxes, radius_m=1.0)
+    assert keep.tolist() == [0, 2, 3, 4, 6]
+    assert ground_nms(boxes, radius_m=1.0, max_det=2).tolist() == [0, 2]
+    assert ground_nms(np.zeros((0, 6))).shape == (0,)
+
+
+def test_nms_symmetric_and_radius_floor() -> None:
+    # a low-score big footprint contains the high-score small one's centre: suppressed too
+    boxes = np.array([box(0.0, 0.0, 0.2, 0.2, 0.0, 0.9), box(1.5, 0.0, 2.0, 5.0, 0.0, 0.8)])
+    assert ground_nms(boxes, radius_m=0.5).tolist() == [0]
+    tiny = np.array([box(0.0, 0.0, 0.1, 0.1, 0.0, 0.9), box(0.8, 0.0, 0.1, 0.1, 0.0, 0.8)])
+    assert ground_nms(tiny, radius_m=1.0).tolist() == [0]
+    assert ground_nms(tiny, radius_m=0.5).tolist() == [0, 1]
+
+
+# --------------------------------------------------------------------------- end to end
+@pytest.fixture(scope="module")
+def tiny_ckpt(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    torch.manual_seed(0)
+    model = build_model("n")
+    g = torch.Generator().manual_seed(0)
+    with torch.no_grad():  # BN statistics of random images, so that features do not vanish
+        for m in model.modules():
+            if isinstance(m, torch.nn.BatchNorm2d):
+                m.momentum = 1.0
+        model(torch.rand(4, 3, 64, 64, generator=g))
+    model.eval()
+    with torch.no_grad():
+        for conv in model.head.m:  # varied outputs, many confident predictions for NMS to merge
+            conv.weight.copy_(torch.randn(conv.weight.shape, generator=g) * 0.05)
+            conv.bias.view(3, 6)[:, 0] += 7.0
+    path = tmp_path_factory.mktemp("ckpt") / "tiny.pt"
+    return save_checkpoint(path, model, imgsz=64, grid=GRID)
+
+
+@pytest.fixture(scope="module")
+def images() -> list[np.ndarray]:
+    rng = np.random.default_rng(0)
+    return [rng.integers(0, 256, (48, 64, 3), dtype=np.uint8),
+            rng.integers(0, 256, (40, 40), dtype=np.uint8)]
+
+
+def det_input(det: GroundPlaneDetector, images: list[np.ndarray]) -> torch.Tensor:
+    from roadside_perception.model.preprocess import preprocess
+
+    return preprocess(images, det.imgsz)[0]
+
+
+def test_detect_end_to_end(tiny_ckpt: Path, images: list[np.ndarray]) -> None:
+    det = GroundPlaneDetector(tiny_ckpt, conf_threshold=0.5)
+    assert det.grid == GRID and det.imgsz == 64
+    out = det.detect(images)
+    assert len(out) == 2 and all(len(d) > 0 for d in out)
+    for dets in out:
+        assert all(isinstance(d, Detection) for d in dets)
+        scores = [d.score for d in dets]
+        assert scores == sorted(scores, reverse=True) and min(scores) >= 0.5
+        xy = np.array([[d.x_m, d.y_m] for d in dets])
+        # centres reach at most half a cell beyond the grid: 16 m on the 2 x 2 P5 grid at 64 px
+        assert (xy[:, 0] > GRID.x_min_m - 16.01).all() and (xy[:, 0] < GRID.x_max_m + 16.01).all()
+        assert (xy[:, 1] > GRID.y_min_m - 16.01).all() and (xy[:, 1] < GRID.y_max_m + 16.01).all()
+        assert all(-math.pi < d.yaw_rad <= math.pi and d.width_m > 0 for d in dets)
+    assert 0 < len(out[0]) < 0.5 * np.count_nonzero(det.predict(det_input(det, images))[0, :, 0]
+                                                     >= 0.5)  # NMS merged candidates
+    alone = det.detect([images[1]])[0]
+    assert len(alone) == len(out[1])  # batching does not change a frame's result
+    np.testing.assert_allclose(np.array(alone), np.array(out[1]), atol=1e-2)
+
+
+def test_onnxruntime_backend_matches_torch(tiny_ckpt: Path, images: list[np.ndarray]) -> None:
+    ref = GroundPlaneDetector(tiny_ckpt, conf_threshold=0.5).detect(images)
+    ort = GroundPlaneDetector(tiny_ckpt, conf_threshold=0.5, backend="onnxruntime").detect(images)
+    for a, b in zip(ref, ort, strict=True):
+        assert len(a) == len(b) > 0
+        np.testing.assert_allclose(np.array(a), np.array(b), atol=1e-2)  # m, rad, score
+
+
+def test_detector_refuses_wrong_checkpoints_and_args(tmp_path: Path, tiny_ckpt: Path) -> None:
+    d2 = save_checkpoint(tmp_path / "d2.pt", build_model("n", HeadConfig(kind="detect2d")),
+                         imgsz=64, grid=GRID)
+    with pytest.raises(WeightsError, match="needs a ground-plane checkpoint, got head 'detect2d'"):
+        GroundPlaneDetector(d2)
+    no_grid = save_checkpoint(tmp_path / "ng.pt", build_model("n"), imgsz=64, grid=None)
+    with pytest.raises(WeightsError, match="lacks 'grid'"):
+        GroundPlaneDetector(no_grid)
+    with pytest.raises(ConfigError, match="backend: 'tensorrt'"):
+        GroundPlaneDetector(tiny_ckpt, backend="tensorrt")
+    with pytest.raises(ConfigError, match="conf_threshold: 1.5"):
+        GroundPlaneDetector(tiny_ckpt, conf_threshold=1.5)
+    with pytest.raises(ConfigError, match="CPU only"):
+        GroundPlaneDetector(tiny_ckpt, device="cuda", backend="onnxruntime")
