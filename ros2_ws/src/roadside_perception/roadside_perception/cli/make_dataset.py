@@ -57,6 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--yaw-unit", choices=("rad", "deg"), default="rad")
     p.add_argument("--top-yaw-clockwise", action="store_true",
                    help="top_px yaw is atan2(dv, du) (clockwise on screen)")
+    p.add_argument("--vehicles", type=_ints, default=None,
+                   help="only these vehicle ids (comma-separated); an id not in a CSV is an error")
     p.add_argument("--window", type=int, default=41, help="Savitzky-Golay window (odd)")
     p.add_argument("--polyorder", type=int, default=2, help="Savitzky-Golay order")
     p.add_argument("--size-norm-m", type=float, default=20.0)
@@ -92,7 +94,7 @@ def run(runs: list[Path], out: Path, stride: int = 1, offset_ns: int | None = No
         figures: bool = False, image_topic: str = IMAGE_TOPIC, columns: str = "",
         time_unit: str = "s", fps: float | None = None, position_unit: str = "m",
         yaw_unit: str = "rad", top_yaw_clockwise: bool = False, window: int = 41,
-        polyorder: int = 2, size_norm_m: float = 20.0,
+        polyorder: int = 2, size_norm_m: float = 20.0, vehicles: tuple[int, ...] | None = None,
         train_scenarios: tuple[int, ...] = (1, 2, 4), train_runs: tuple[int, ...] = (1, 2, 3, 4),
         test_in_runs: tuple[int, ...] = (5,), test_out_scenarios: tuple[int, ...] = (3,),
         verbose: bool = False) -> int:
@@ -104,7 +106,7 @@ def run(runs: list[Path], out: Path, stride: int = 1, offset_ns: int | None = No
                           top_yaw_clockwise=top_yaw_clockwise)
         labels = LabelConfig(track_format=fmt, smoothing=SmoothingConfig(window, polyorder),
                              visibility=VisibilityConfig(occlusion_threshold),
-                             size_norm_m=size_norm_m)
+                             size_norm_m=size_norm_m, vehicle_ids=vehicles)
         split = SplitProtocol(train_scenarios, train_runs, test_in_runs, test_out_scenarios,
                               val_fraction)
         cfg = DatasetConfig(labels=labels, split=split, stride=stride, seed=seed,
