@@ -99,6 +99,7 @@ class BagReader:
         self.storage = storage
         self.files = files
         self.stopped_at: StoppedAt | None = None
+        self._stop: StoppedAt | None = None
         self.skipped: dict[str, Counter[str]] = defaultdict(Counter)
         self._topics: dict[str, TopicInfo] | None = None
         self._typestore: Typestore = jazzy_typestore()
@@ -204,15 +205,16 @@ class BagReader:
     # -- backends ------------------------------------------------------------------------
     def _raw(self, wanted: set[str] | None,
              declared: dict[str, tuple[str, str]] | None = None) -> Iterator[_Raw]:
-        self.stopped_at = None
+        # stopped_at is only updated by a pass that reaches the end (an early break keeps it)
+        self._stop = None
         read = 0
         source = self._raw_sqlite3 if self.storage == "sqlite3" else self._raw_mcap
         for rec in source(declared):
             read += 1
             if wanted is None or rec.topic in wanted:
                 yield rec
+        self.stopped_at = None if self._stop is None else self._stop._replace(messages_read=read)
         if self.stopped_at is not None:
-            self.stopped_at = self.stopped_at._replace(messages_read=read)
             log.warning("%s", self.stopped_at.describe())
 
     def _raw_mcap(self, declared: dict[str, tuple[str, str]] | None) -> Iterator[_Raw]:
@@ -231,7 +233,7 @@ class BagReader:
                                                    ch.message_encoding))
             end = stream.end
             if end is not None and not end.clean:
-                self.stopped_at = StoppedAt(str(file), end.byte_offset, 0, end.reason)
+                self._stop = StoppedAt(str(file), end.byte_offset, 0, end.reason)
                 return
 
     def _raw_sqlite3(self, declared: dict[str, tuple[str, str]] | None) -> Iterator[_Raw]:
@@ -246,7 +248,7 @@ class BagReader:
                                conn.msgdef.data) if conn.msgdef.data else None)
                     yield _Raw(conn.topic, conn.msgtype, _fmt(conn), schema, stamp, data)
         except (ReaderError, sqlite3.DatabaseError) as err:
-            self.stopped_at = StoppedAt(str(self.path), None, 0, f"{type(err).__name__}: {err}")
+            self._stop = StoppedAt(str(self.path), None, 0, f"{type(err).__name__}: {err}")
 
 
 def _fmt(conn: Any) -> str:
