@@ -161,7 +161,8 @@ def write_outputs(out: Path, metrics: dict[str, Any], rows: Sequence[MatchRow],
         from .figures import gt_series, save_all
 
         tp_count = Counter(r.frame for r in rows if r.kind == "tp")
-        best = max(frames, key=lambda f: (tp_count[f.index], -f.index))
+        mid = frames[len(frames) // 2].index  # most true positives, nearest the middle
+        best = max(frames, key=lambda f: (tp_count[f.index], -abs(f.index - mid)))
         image = src.image_at(best.stamp_ns) if src.info.msgtype != "std_msgs/msg/String" \
             else None
         ctx = {"rows": rows, "fov": np.asarray(cal.fov_polygon_m()),
