@@ -102,6 +102,8 @@ def official_layout(model: YoloModel, classes: dict[str, type]) -> nn.Module:
     detect = classes["Detect"]()
     detect.m = model.head.m
     detect.register_buffer("anchors", model.head.anchors.clone())
+    # early v6 layout: a derived anchor_grid buffer, which the loader must drop
+    detect.register_buffer("anchor_grid", model.head.anchors.clone().view(3, 1, 3, 1, 1, 2))
     detect.stride = torch.tensor([8.0, 16.0, 32.0])
     detect.nc, detect.no, detect.nl, detect.na = 80, 85, 3, 3
     detect.grid = [torch.empty(0)] * 3

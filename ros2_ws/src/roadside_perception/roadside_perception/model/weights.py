@@ -138,7 +138,9 @@ def _official(obj: dict[str, Any], path: Path) -> Checkpoint:
     arch = getattr(stub, "yaml", None)
     if not isinstance(arch, dict) or "backbone" not in arch or "head" not in arch:
         raise WeightsError(f"{path}: official checkpoint without a model.yaml architecture dict")
-    sd = _to_float32(module_state_dict(stub, str(path)), str(path))
+    raw = module_state_dict(stub, str(path))
+    # early v6 files register Detect.anchor_grid (anchors x stride, derived) as a buffer
+    sd = _to_float32({k: v for k, v in raw.items() if not k.endswith(".anchor_grid")}, str(path))
     nc = int(arch.get("nc", 80))
     anchors = arch.get("anchors")
     if not isinstance(anchors, list) and "model.24.anchors" in sd:
