@@ -138,3 +138,19 @@ def compressed_msg(image_bgr: np.ndarray, stamp_ns: int, fmt: str = "jpeg",
     assert ok
     return CompressedImage(header=make_header(stamp_ns, frame_id), format=fmt,
                            data=buf.tobytes())
+
+
+def calibration_doc(site_id: str = "test-site") -> dict:
+    """A site calibration (YAML dict): 640x480 pinhole 30 m south of F's origin, 12 m up."""
+    from roadside_perception.geometry import CameraPose
+
+    k = [[400.0, 0.0, 320.0], [0.0, 400.0, 240.0], [0.0, 0.0, 1.0]]
+    pose = CameraPose.from_look_at([0.0, -30.0, 12.0], [0.0, 5.0, 0.0])
+    return {"format": "roadside-calibration", "version": 1, "site_id": site_id,
+            "frame_id": "intersection",
+            "camera": {"model": "pinhole", "width": 640, "height": 480, "K": k, "dist": []},
+            "pose": {"position_m": pose.position_m.tolist(),
+                     "R_world_cam": pose.R_world_cam.tolist()},
+            "homography": {"H_ground_to_cam": pose.H_ground_to_cam(np.array(k)).tolist()},
+            "fov": {"max_range_m": 80.0},
+            "grid": {"x_min_m": -32, "x_max_m": 32, "y_min_m": -32, "y_max_m": 32}}

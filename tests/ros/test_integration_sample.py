@@ -62,8 +62,8 @@ def test_sample_bag_positions_match_truth(ros: RosHarness) -> None:
     bag_path, truth_path = _sample_paths()
     _default_model()
     from roadside_perception.bag.reader import open_bag
-    from roadside_perception.ros.typesupport import message_class
     from roadside_perception.ros.detector_node import DetectorNode
+    from roadside_perception.ros.typesupport import message_class
 
     node = ros.add_node(DetectorNode(context=ros.ctx, namespace="camera", parameter_overrides=[
         Parameter("qos_reliability", value="reliable"), Parameter("qos_depth", value=5)]))

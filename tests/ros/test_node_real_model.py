@@ -1,0 +1,73 @@
+"""The node's own start-up path with real components: a tiny random-init checkpoint as the
+model, the calibration found beside it, rp.pipeline.Perception + rp.tracking.Tracker.
+
+Checks the plumbing (outputs, stamps, frame, diagnostics, debug overlay through the real
+calibration), not accuracy: the weights are random.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray
+from rclpy.parameter import Parameter
+from roadside_msgs_py import VehicleStateArray
+from ros_helpers import RosHarness, calibration_doc, compressed_msg
+from sensor_msgs.msg import CompressedImage, Image
+from std_msgs.msg import String
+
+pytest.importorskip("roadside_perception.pipeline", reason="rp.pipeline not written yet")
+torch = pytest.importorskip("torch")
+
+from roadside_perception.geometry import GridBounds  # noqa: E402
+from roadside_perception.model.weights import save_checkpoint  # noqa: E402
+from roadside_perception.model.yolo import build_model  # noqa: E402
+from roadside_perception.ros.detector_node import DetectorNode  # noqa: E402
+from roadside_perception.ros.diagnostics import values_of  # noqa: E402
+
+GRID = GridBounds(-32.0, 32.0, -32.0, 32.0)
+
+
+@pytest.fixture(scope="module")
+def model_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("models")
+    torch.manual_seed(0)
+    save_checkpoint(d / "default.pt", build_model("n").eval(), imgsz=64, grid=GRID)
+    (d / "default.calibration.yaml").write_text(yaml.safe_dump(calibration_doc("tiny-site")))
+    return d
+
+
+def test_node_loads_model_and_calibration_beside_it(ros: RosHarness, model_dir: Path) -> None:
+    node = ros.add_node(DetectorNode(context=ros.ctx, namespace="camera", parameter_overrides=[
+        Parameter("model_path", value=str(model_dir / "default.pt")),
+        Parameter("num_threads", value=1), Parameter("conf_threshold", value=0.0),
+        Parameter("publish_debug_image", value=True), Parameter("qos_reliability",
+                                                                value="reliable"),
+        Parameter("diagnostics_period_s", value=0.2)]))
+    assert node._info["calibration_path"] == str(model_dir / "default.calibration.yaml")
+    poses = ros.collect(PoseArray, "/camera/vehicles")
+    states = ros.collect(String, "/camera/vehicle_states")
+    debug = ros.collect(Image, "/camera/debug_image")
+    diags = ros.collect(DiagnosticArray, "/diagnostics")
+    pub = ros.publisher(CompressedImage, "/camera/image_raw/compressed")
+    ros.wait_matched(pub)
+    assert ros.spin_until(lambda: ros.probe.count_publishers("/camera/debug_image") == 1)
+    rng = np.random.default_rng(0)
+    for i in range(3):
+        frame = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+        pub.publish(compressed_msg(frame, 1_000_000_000 + i * 100_000_000))
+        assert ros.spin_until(lambda n=i + 1: len(poses) >= n, timeout_s=20), f"frame {i}"
+    assert [p.header.stamp.nanosec for p in poses] == [0, 100_000_000, 200_000_000]
+    assert {p.header.frame_id for p in poses} == {"intersection"}
+    last = VehicleStateArray.from_json(states[-1].data)
+    assert (last.site_id, last.sensor_id) == ("tiny-site", "camera/detector")
+    assert len(last.vehicles) == len(poses[-1].poses)
+    assert ros.spin_until(lambda: debug and diags)
+    assert (debug[-1].width, debug[-1].height) == (640, 480)
+    values = values_of(diags[-1].status[0])
+    assert values["model_path"] == str(model_dir / "default.pt")
+    assert values["calibration_loaded"] == "true"
