@@ -1,0 +1,92 @@
+"""Tracker configuration: one frozen dataclass, validated on construction (ConfigError).
+
+Units are in the field names; times in seconds are converted from integer-nanosecond stamps by
+the tracker. The defaults come from ``benchmarks/bench_tracking.py`` (results in
+``benchmarks/results/bench_tracking.txt``; detection noise σ = 0.3 m at 10 Hz):
+
+- ``motion_model="cv"``: at equal acceleration noise CV and CTRV give the same speed RMSE
+  (within 0.015 m/s on straight, R = 10/15 m turns, stop-go, start after a stop); CTRV costs
+  ~3.5x the CPU per frame, gains motion-heading accuracy only in turns (5.5° vs 7.7°; the
+  reported yaw comes from the detections anyway) and loses it after a standstill (its polar
+  state forgets ψ; 16° vs 4°, and 1 id switch in 8 starts vs 0). CV's one weak case: a 5-frame
+  dropout in the middle of an R = 10 m turn (1 id switch in 8 runs vs 0).
+- ``accel_std_mps2=0.75``: the largest grid value (0.5, 0.75, 1, 1.5) keeping the speed RMSE
+  at constant speed below 0.3 m/s (0.26); larger values trade that for less lag in braking
+  (0.9 m/s RMSE at 2.5 m/s² with 0.75, 0.74 with 1.5).
+- ``gate_chi2=13.82`` (99.9 %): with 9.21 (99 %) a true detection falls outside the gate in
+  1 % of frames, and together with the lag in turns/braking the track was lost and re-born
+  (3–4 id switches in 8 runs of a 90° turn); 13.82 had none.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from ..errors import ConfigError
+
+__all__ = ["MOTION_MODELS", "TIME_BACKWARDS_POLICIES", "TrackerConfig"]
+
+MOTION_MODELS = ("cv", "ctrv")
+TIME_BACKWARDS_POLICIES = ("raise", "reset")
+
+_POSITIVE = ("accel_std_mps2", "yaw_accel_std_rps2", "meas_std_m", "init_speed_std_mps",
+             "init_yaw_std_rad", "init_yaw_rate_std_rps", "gate_chi2", "max_coast_s")
+_NON_NEGATIVE = ("min_score", "birth_min_score", "heading_min_speed_mps",
+                 "heading_min_speed_sigmas")
+_UNIT_INTERVAL = ("yaw_alpha", "yaw_rate_alpha", "score_alpha")
+_POSITIVE_INT = ("n_confirm", "tentative_max_misses", "size_window")
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Multi-vehicle tracker settings (see :mod:`roadside_perception.tracking`)."""
+
+    motion_model: str = "cv"  # "cv": constant velocity (KalmanFilter); "ctrv": turn rate (UKF)
+    accel_std_mps2: float = 0.75  # white-acceleration intensity: q = accel_std**2 (m^2/s^3)
+    yaw_accel_std_rps2: float = 0.3  # ctrv only: white yaw-acceleration intensity
+    meas_std_m: float = 0.3  # detection position noise, 1 σ per axis (R)
+    init_speed_std_mps: float = 8.0  # P0 velocity (cv: per axis; ctrv: of signed speed)
+    init_yaw_std_rad: float = 0.5  # ctrv only: P0 of the motion heading
+    init_yaw_rate_std_rps: float = 0.5  # ctrv only: P0 of the turn rate
+    gate_chi2: float = 13.82  # Mahalanobis gate, chi-square 2 dof, 99.9 % (9.21 = 99 %)
+    min_score: float = 0.0  # detections below are ignored entirely
+    birth_min_score: float = 0.0  # unmatched detections at or above start a tentative track
+    n_confirm: int = 3  # hits (matched frames, birth included) to become confirmed
+    tentative_max_misses: int = 1  # consecutive misses that delete a tentative track
+    max_coast_s: float = 1.0  # a confirmed track unmatched for longer is deleted
+    size_window: int = 10  # running median over the last matched widths/lengths
+    yaw_alpha: float = 0.3  # exponential smoothing gain of yaw on the circle
+    yaw_rate_alpha: float = 0.3  # exponential smoothing gain of the cv yaw-rate estimate
+    score_alpha: float = 0.3  # exponential smoothing gain of the detection score
+    heading_min_speed_mps: float = 1.0  # "moving": speed above this ...
+    heading_min_speed_sigmas: float = 3.0  # ... and above this many speed σ
+    on_time_backwards: str = "raise"  # "raise" TrackingError, or "reset" (drop all tracks)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name in _POSITIVE_INT:
+                if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                    raise ConfigError(f"TrackerConfig.{f.name}: expected an integer >= 1, "
+                                      f"got {value!r}")
+                continue
+            if f.type != "float":
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value):
+                raise ConfigError(f"TrackerConfig.{f.name}: expected a finite number, "
+                                  f"got {value!r}")
+            if f.name in _POSITIVE and value <= 0:
+                raise ConfigError(f"TrackerConfig.{f.name}: expected > 0, got {value!r}")
+            if f.name in _NON_NEGATIVE and value < 0:
+                raise ConfigError(f"TrackerConfig.{f.name}: expected >= 0, got {value!r}")
+            if f.name in _UNIT_INTERVAL and not 0 < value <= 1:
+                raise ConfigError(f"TrackerConfig.{f.name}: expected a gain in (0, 1], "
+                                  f"got {value!r}")
+        if self.motion_model not in MOTION_MODELS:
+            raise ConfigError(f"TrackerConfig.motion_model: expected one of {MOTION_MODELS}, "
+                              f"got {self.motion_model!r}")
+        if self.on_time_backwards not in TIME_BACKWARDS_POLICIES:
+            raise ConfigError(f"TrackerConfig.on_time_backwards: expected one of "
+                              f"{TIME_BACKWARDS_POLICIES}, got {self.on_time_backwards!r}")

@@ -1,0 +1,265 @@
+"""Per-track motion filters on the ground plane, built by one factory: :func:`make_motion_filter`.
+
+Both models measure the detection's footprint centre ``z = (x_m, y_m)`` in frame F (x East,
+y North), with ``H = [I2 0]`` and ``R = meas_std_m**2 * I2``; the time step ``dt_s`` comes from
+the stamps and may vary per call.
+
+- ``"cv"`` — constant velocity, ``filterpy.kalman.KalmanFilter``, state ``[x, y, vx, vy]``.
+  ``F = [[I, dt I], [0, I]]``; continuous white-acceleration noise of intensity
+  ``q = accel_std_mps2**2`` per axis: ``Q = q [[dt^3/3, dt^2/2], [dt^2/2, dt]]`` (so splitting
+  an interval into two predictions gives the same Q, which matters for dropped frames).
+  ``P0 = diag(meas_std^2, meas_std^2, init_speed_std^2, init_speed_std^2)``, velocity 0.
+- ``"ctrv"`` — constant turn rate and velocity, ``filterpy.kalman.UnscentedKalmanFilter``
+  (Merwe points α=1, β=2, κ=0: all weights ≥ 0), state ``[x, y, v, ψ, ω]`` with *signed* speed
+  ``v`` along the motion heading ψ (so a π-ambiguous initial ψ is absorbed by the sign of v).
+  Q: the same white-acceleration block along the heading, and white yaw acceleration of
+  intensity ``yaw_accel_std_rps2**2`` on (ψ, ω). ψ residuals and means are taken on the circle
+  (``rp.geometry.wrap_angle`` / ``angle_diff``). ψ0 is the detection's yaw.
+
+Speed and its uncertainty: ``speed = |v|``; cv: ``speed_std = sqrt(J P_v Jᵀ)`` with
+``J = vᵀ/|v|`` (the Jacobian of |v|), and ``sqrt(trace(P_v)/2)`` when |v| ≈ 0; ctrv:
+``sqrt(P[v, v])``. ``pos_std_m = sqrt(trace(P_xy)/2)``. Gating uses the innovation covariance
+``S = H P⁻ Hᵀ + R``, exact for both models because the measurement is linear.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+from filterpy.kalman import KalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
+from numpy.typing import NDArray
+
+from ..geometry import angle_diff, wrap_angle
+from .config import TrackerConfig
+
+__all__ = ["MotionFilter", "make_motion_filter", "cv_transition"]
+
+Array = NDArray[np.float64]
+_H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
+_EPS_SPEED = 1e-6
+_MAX_YAW_VAR = 1.0  # rad^2: ψ only matters modulo π (the sign of v absorbs a flip)
+_MAX_YAW_RATE_VAR = 0.25  # (rad/s)^2
+
+
+def _white_accel_block(dt_s: float, q: float) -> Array:
+    """Continuous white-noise (position, rate) block of intensity q over dt_s."""
+    return q * np.array([[dt_s**3 / 3.0, dt_s**2 / 2.0], [dt_s**2 / 2.0, dt_s]])
+
+
+def cv_transition(dt_s: float, accel_std_mps2: float) -> tuple[Array, Array]:
+    """F and Q of the constant-velocity model over ``dt_s`` (state ``[x, y, vx, vy]``)."""
+    F = np.eye(4)
+    F[0, 2] = F[1, 3] = dt_s
+    block = _white_accel_block(dt_s, accel_std_mps2**2)
+    Q = np.zeros((4, 4))
+    for axis in (0, 1):
+        idx = np.ix_([axis, axis + 2], [axis, axis + 2])
+        Q[idx] = block
+    return F, Q
+
+
+class MotionFilter(Protocol):
+    """What the tracker needs from a motion model (all in F, SI units)."""
+
+    def predict(self, dt_s: float) -> None: ...
+    def update(self, xy_m: Array) -> None: ...
+    def innovation(self, xy_m: Array) -> tuple[Array, Array]: ...  # (residual (2,), S (2, 2))
+    @property
+    def xy_m(self) -> Array: ...
+    @property
+    def velocity_mps(self) -> Array: ...
+    @property
+    def speed_mps(self) -> float: ...
+    @property
+    def speed_std_mps(self) -> float: ...
+    @property
+    def pos_std_m(self) -> float: ...
+    @property
+    def pos_cov_m2(self) -> Array: ...
+    @property
+    def yaw_rate_rps(self) -> float | None: ...  # None: the model has no turn rate
+
+
+class ConstantVelocityFilter:
+    """State ``[x, y, vx, vy]`` in a filterpy KalmanFilter (built by the factory)."""
+
+    def __init__(self, kf: KalmanFilter, accel_std_mps2: float) -> None:
+        self.kf = kf
+        self._accel_std = accel_std_mps2
+
+    def predict(self, dt_s: float) -> None:
+        F, Q = cv_transition(dt_s, self._accel_std)
+        self.kf.predict(F=F, Q=Q)
+
+    def update(self, xy_m: Array) -> None:
+        self.kf.update(np.asarray(xy_m, dtype=np.float64).reshape(2, 1))
+
+    def innovation(self, xy_m: Array) -> tuple[Array, Array]:
+        S = self.kf.P[:2, :2] + self.kf.R
+        return np.asarray(xy_m, dtype=np.float64) - self.xy_m, S
+
+    @property
+    def xy_m(self) -> Array:
+        return np.asarray(self.kf.x[:2, 0], dtype=np.float64)
+
+    @property
+    def velocity_mps(self) -> Array:
+        return np.asarray(self.kf.x[2:, 0], dtype=np.float64)
+
+    @property
+    def speed_mps(self) -> float:
+        return float(np.hypot(*self.velocity_mps))
+
+    @property
+    def speed_std_mps(self) -> float:
+        v = self.velocity_mps
+        Pv = self.kf.P[2:, 2:]
+        s = float(np.hypot(*v))
+        if s < _EPS_SPEED:
+            return float(np.sqrt(np.trace(Pv) / 2.0))
+        J = v / s
+        return float(np.sqrt(max(float(J @ Pv @ J), 0.0)))
+
+    @property
+    def pos_cov_m2(self) -> Array:
+        return np.asarray(self.kf.P[:2, :2], dtype=np.float64)
+
+    @property
+    def pos_std_m(self) -> float:
+        return float(np.sqrt(np.trace(self.pos_cov_m2) / 2.0))
+
+    @property
+    def yaw_rate_rps(self) -> float | None:
+        return None
+
+
+def _ctrv_fx(x: Array, dt: float) -> Array:
+    px, py, v, psi, omega = x
+    out = np.array(x, dtype=np.float64)
+    if abs(omega) > 1e-4:
+        out[0] = px + v / omega * (np.sin(psi + omega * dt) - np.sin(psi))
+        out[1] = py + v / omega * (np.cos(psi) - np.cos(psi + omega * dt))
+    else:
+        out[0] = px + v * np.cos(psi) * dt
+        out[1] = py + v * np.sin(psi) * dt
+    out[3] = wrap_angle(psi + omega * dt)
+    return out
+
+
+def _ctrv_hx(x: Array) -> Array:
+    return np.asarray(x[:2], dtype=np.float64)
+
+
+def _ctrv_residual(a: Array, b: Array) -> Array:
+    d = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
+    d[3] = angle_diff(a[3], b[3])
+    return d
+
+
+def _ctrv_mean(sigmas: Array, weights: Array) -> Array:
+    x = np.dot(weights, sigmas)
+    x[3] = np.arctan2(np.dot(weights, np.sin(sigmas[:, 3])), np.dot(weights, np.cos(sigmas[:, 3])))
+    return np.asarray(x, dtype=np.float64)
+
+
+def ctrv_process_noise(x: Array, dt_s: float, accel_std_mps2: float,
+                       yaw_accel_std_rps2: float) -> Array:
+    """Q of the CTRV model at state ``x`` over ``dt_s`` (white accel. along ψ, white yaw acc.)."""
+    c, s = np.cos(x[3]), np.sin(x[3])
+    a = _white_accel_block(dt_s, accel_std_mps2**2)
+    g = np.array([c, s])
+    Q = np.zeros((5, 5))
+    Q[:2, :2] = a[0, 0] * np.outer(g, g)
+    Q[:2, 2] = Q[2, :2] = a[0, 1] * g
+    Q[2, 2] = a[1, 1]
+    Q[3:, 3:] = _white_accel_block(dt_s, yaw_accel_std_rps2**2)
+    return Q + 1e-9 * np.eye(5)
+
+
+def _cap_variance(P: Array, i: int, cap: float) -> None:
+    """Scale row and column i of P in place so that P[i, i] <= cap (keeps P PSD).
+
+    A stopped vehicle gives no information on ψ and ω, whose variance would otherwise grow
+    without bound (and ψ's sigma points would wrap around the circle several times).
+    """
+    if P[i, i] > cap:
+        s = np.sqrt(cap / P[i, i])
+        P[i, :] *= s
+        P[:, i] *= s
+
+
+class ConstantTurnRateFilter:
+    """State ``[x, y, v, ψ, ω]`` in a filterpy UnscentedKalmanFilter (built by the factory)."""
+
+    def __init__(self, ukf: UnscentedKalmanFilter, cfg: TrackerConfig) -> None:
+        self.ukf = ukf
+        self._cfg = cfg
+
+    def predict(self, dt_s: float) -> None:
+        self.ukf.Q = ctrv_process_noise(self.ukf.x, dt_s, self._cfg.accel_std_mps2,
+                                        self._cfg.yaw_accel_std_rps2)
+        self.ukf.predict(dt=dt_s)
+        _cap_variance(self.ukf.P, 3, _MAX_YAW_VAR)
+        _cap_variance(self.ukf.P, 4, _MAX_YAW_RATE_VAR)
+
+    def update(self, xy_m: Array) -> None:
+        self.ukf.update(np.asarray(xy_m, dtype=np.float64))
+        self.ukf.x[3] = wrap_angle(self.ukf.x[3])
+        self.ukf.P = 0.5 * (self.ukf.P + self.ukf.P.T)
+
+    def innovation(self, xy_m: Array) -> tuple[Array, Array]:
+        S = self.ukf.P[:2, :2] + self.ukf.R
+        return np.asarray(xy_m, dtype=np.float64) - self.xy_m, S
+
+    @property
+    def xy_m(self) -> Array:
+        return np.asarray(self.ukf.x[:2], dtype=np.float64)
+
+    @property
+    def velocity_mps(self) -> Array:
+        v, psi = self.ukf.x[2], self.ukf.x[3]
+        return np.array([v * np.cos(psi), v * np.sin(psi)])
+
+    @property
+    def speed_mps(self) -> float:
+        return float(abs(self.ukf.x[2]))
+
+    @property
+    def speed_std_mps(self) -> float:
+        return float(np.sqrt(max(self.ukf.P[2, 2], 0.0)))
+
+    @property
+    def pos_cov_m2(self) -> Array:
+        return np.asarray(self.ukf.P[:2, :2], dtype=np.float64)
+
+    @property
+    def pos_std_m(self) -> float:
+        return float(np.sqrt(np.trace(self.pos_cov_m2) / 2.0))
+
+    @property
+    def yaw_rate_rps(self) -> float | None:
+        return float(self.ukf.x[4])
+
+
+def make_motion_filter(cfg: TrackerConfig, xy_m: Array, yaw_rad: float) -> MotionFilter:
+    """The one factory: H, R, P0 (and F, Q per step) of ``cfg.motion_model`` at a new track.
+
+    ``xy_m`` is the birth detection's position, ``yaw_rad`` its yaw (used by ctrv only).
+    """
+    r = cfg.meas_std_m**2
+    if cfg.motion_model == "cv":
+        kf = KalmanFilter(dim_x=4, dim_z=2)
+        kf.x = np.array([[xy_m[0]], [xy_m[1]], [0.0], [0.0]])
+        kf.H = _H.copy()
+        kf.R = r * np.eye(2)
+        kf.P = np.diag([r, r, cfg.init_speed_std_mps**2, cfg.init_speed_std_mps**2])
+        return ConstantVelocityFilter(kf, cfg.accel_std_mps2)
+    points = MerweScaledSigmaPoints(5, alpha=1.0, beta=2.0, kappa=0.0, subtract=_ctrv_residual)
+    ukf = UnscentedKalmanFilter(dim_x=5, dim_z=2, dt=0.1, hx=_ctrv_hx, fx=_ctrv_fx,
+                                points=points, x_mean_fn=_ctrv_mean, residual_x=_ctrv_residual)
+    ukf.x = np.array([xy_m[0], xy_m[1], 0.0, wrap_angle(yaw_rad), 0.0])
+    ukf.R = r * np.eye(2)
+    ukf.P = np.diag([r, r, cfg.init_speed_std_mps**2, cfg.init_yaw_std_rad**2,
+                     cfg.init_yaw_rate_std_rps**2])
+    return ConstantTurnRateFilter(ukf, cfg)

@@ -1,0 +1,268 @@
+"""Multi-vehicle tracker on the ground plane (ROS-free).
+
+``Tracker(config).update(stamp_ns, detections) -> list[Track]`` once per frame, in stamp order:
+
+1. Time: ``dt_s = (stamp_ns − previous) * 1e-9`` from the integer stamps, so variable intervals
+   and dropped frames are handled by the filters' F(dt), Q(dt). A stamp equal to the previous
+   one raises :class:`TrackingError` (a repeated frame; callers drop it). An earlier stamp
+   raises :class:`TrackingError` with ``on_time_backwards="raise"`` (default) or, with
+   ``"reset"``, drops every track and starts over at that stamp (ids keep increasing).
+2. Predict every track to the stamp; a confirmed track unmatched for more than ``max_coast_s``
+   is deleted *before* association (so a long gap cannot revive it through an inflated gate).
+3. Associate (:mod:`.association`) in two stages: confirmed/coasting tracks first against all
+   detections, then tentative tracks against the rest.
+4. Matched: Kalman update, yaw resolved and smoothed (:mod:`.heading`), width/length = running
+   median of the last ``size_window`` detections, score = exponential average. A tentative track
+   with ``n_confirm`` hits (birth included) becomes confirmed; a coasting one confirmed again.
+5. Unmatched: tentative tracks die after ``tentative_max_misses`` consecutive misses; confirmed
+   ones become ``coasting`` (state = prediction).
+6. Births: every unmatched detection with ``score >= birth_min_score`` starts a tentative track.
+
+Yaw rate: the ctrv filter's ω; with cv, an exponential average (``yaw_rate_alpha``) of the
+smoothed yaw's change per second. ``age`` counts frames since birth (birth frame = 1).
+Detections are anything with float attributes ``x_m, y_m, width_m, length_m, yaw_rad, score``
+(``rp.detector.Detection``); those with ``score < min_score`` are ignored.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+from roadside_msgs_py import TrackStatus
+
+from ..errors import TrackingError
+from ..geometry import angle_diff, wrap_angle
+from .association import associate
+from .config import TrackerConfig
+from .heading import is_moving, resolve_yaw
+from .motion import MotionFilter, make_motion_filter
+
+__all__ = ["DetectionLike", "Track", "Tracker", "TrackStatus"]
+
+log = logging.getLogger(__name__)
+
+Array = NDArray[np.float64]
+_DET_FIELDS = ("x_m", "y_m", "width_m", "length_m", "yaw_rad", "score")
+
+
+class DetectionLike(Protocol):
+    x_m: float
+    y_m: float
+    width_m: float
+    length_m: float
+    yaw_rad: float
+    score: float
+
+
+@dataclass(frozen=True)
+class Track:
+    """Snapshot of one track at ``stamp_ns`` (F frame, SI units; see module docstring)."""
+
+    track_id: int
+    status: TrackStatus
+    stamp_ns: int
+    x_m: float
+    y_m: float
+    vx_mps: float
+    vy_mps: float
+    speed_mps: float
+    speed_std_mps: float  # 1 σ of speed_mps (Jacobian of |v| applied to P_v)
+    pos_std_m: float  # sqrt(trace(P_xy) / 2)
+    yaw_rad: float
+    yaw_rate_rps: float
+    width_m: float
+    length_m: float
+    score: float
+    age: int  # frames since birth, birth = 1
+    hits: int  # matched frames, birth included
+    time_since_update_s: float  # since the last matched detection
+
+
+class _TrackState:
+    """Mutable per-track state (internal)."""
+
+    def __init__(self, track_id: int, cfg: TrackerConfig, det: Array, stamp_ns: int) -> None:
+        self.track_id = track_id
+        self.filter: MotionFilter = make_motion_filter(cfg, det[:2], float(det[4]))
+        self.status = TrackStatus.CONFIRMED if cfg.n_confirm <= 1 else TrackStatus.TENTATIVE
+        self.yaw = float(wrap_angle(det[4]))
+        self.yaw_rate = 0.0
+        self.widths: deque[float] = deque([float(det[2])], maxlen=cfg.size_window)
+        self.lengths: deque[float] = deque([float(det[3])], maxlen=cfg.size_window)
+        self.score = float(det[5])
+        self.age = 1
+        self.hits = 1
+        self.misses = 0
+        self.last_hit_ns = stamp_ns
+
+
+def _detections_array(detections: Sequence[DetectionLike]) -> Array:
+    """(N, 6) array ``[x, y, w, l, yaw, score]``; TrackingError naming a bad entry."""
+    out = np.empty((len(detections), 6))
+    for i, det in enumerate(detections):
+        for k, name in enumerate(_DET_FIELDS):
+            value = getattr(det, name, None)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) \
+                    or not math.isfinite(value):
+                raise TrackingError(f"detections[{i}].{name}: expected a finite number, "
+                                    f"got {value!r}")
+            out[i, k] = value
+        if out[i, 2] < 0 or out[i, 3] < 0:
+            raise TrackingError(f"detections[{i}]: expected width_m, length_m >= 0, got "
+                                f"{out[i, 2]!r}, {out[i, 3]!r}")
+    return out
+
+
+class Tracker:
+    """Gated Hungarian multi-vehicle Kalman tracker (see module docstring)."""
+
+    def __init__(self, config: TrackerConfig | None = None) -> None:
+        self.config = config if config is not None else TrackerConfig()
+        self._tracks: list[_TrackState] = []
+        self._next_id = 1
+        self._last_ns: int | None = None
+
+    @property
+    def last_stamp_ns(self) -> int | None:
+        return self._last_ns
+
+    def reset(self) -> None:
+        """Drop all tracks and the time reference (track ids keep increasing)."""
+        self._tracks = []
+        self._last_ns = None
+
+    def tracks(self) -> list[Track]:
+        """Snapshots of all live tracks at the last stamp, sorted by id."""
+        if self._last_ns is None:
+            return []
+        return [self._snapshot(t, self._last_ns) for t in self._tracks]
+
+    def update(self, stamp_ns: int, detections: Sequence[DetectionLike]) -> list[Track]:
+        """Advance to ``stamp_ns`` with this frame's detections; all live tracks after it."""
+        dt_s = self._advance_time(stamp_ns)
+        dets = _detections_array(detections)
+        dets = dets[dets[:, 5] >= self.config.min_score]
+        if dt_s is not None:
+            self._predict(stamp_ns, dt_s)
+        matched, free = self._associate(dets)
+        for track, j in matched:
+            self._correct(track, dets[j], stamp_ns, dt_s)
+        hit_ids = {t.track_id for t, _ in matched}
+        self._handle_misses(hit_ids)
+        for j in free:
+            if dets[j, 5] >= self.config.birth_min_score:
+                self._tracks.append(_TrackState(self._next_id, self.config, dets[j], stamp_ns))
+                self._next_id += 1
+        return self.tracks()
+
+    # ---- steps -------------------------------------------------------------------------------
+    def _advance_time(self, stamp_ns: int) -> float | None:
+        if isinstance(stamp_ns, bool) or not isinstance(stamp_ns, (int, np.integer)) \
+                or stamp_ns < 0:
+            raise TrackingError(f"stamp_ns: expected a non-negative integer (ns), got "
+                                f"{stamp_ns!r}")
+        stamp_ns = int(stamp_ns)
+        last = self._last_ns
+        if last is not None and stamp_ns == last:
+            raise TrackingError(f"stamp_ns {stamp_ns!r} repeats the previous stamp; expected "
+                                f"strictly increasing stamps (drop the repeated frame)")
+        if last is not None and stamp_ns < last:
+            back_s = (last - stamp_ns) * 1e-9
+            if self.config.on_time_backwards == "raise":
+                raise TrackingError(f"stamp_ns {stamp_ns!r} is {back_s:.3f} s before the "
+                                    f"previous stamp {last!r}; expected increasing stamps "
+                                    f"(call Tracker.reset() or use on_time_backwards='reset')")
+            log.warning("time went backwards by %.3f s: dropping %d tracks", back_s,
+                        len(self._tracks))
+            self.reset()
+            last = None
+        self._last_ns = stamp_ns
+        return None if last is None else (stamp_ns - last) * 1e-9
+
+    def _predict(self, stamp_ns: int, dt_s: float) -> None:
+        cfg = self.config
+        alive = []
+        for t in self._tracks:
+            if t.status != TrackStatus.TENTATIVE and \
+                    (stamp_ns - t.last_hit_ns) * 1e-9 > cfg.max_coast_s:
+                log.debug("track %d deleted after coasting", t.track_id)
+                continue
+            t.filter.predict(dt_s)
+            rate = t.filter.yaw_rate_rps
+            t.yaw = float(wrap_angle(t.yaw + (t.yaw_rate if rate is None else rate) * dt_s))
+            t.age += 1
+            alive.append(t)
+        self._tracks = alive
+
+    def _associate(self, dets: Array) -> tuple[list[tuple[_TrackState, int]], list[int]]:
+        free = list(range(len(dets)))
+        matched: list[tuple[_TrackState, int]] = []
+        stages = ([t for t in self._tracks if t.status != TrackStatus.TENTATIVE],
+                  [t for t in self._tracks if t.status == TrackStatus.TENTATIVE])
+        for group in stages:
+            if not group or not free:
+                continue
+            pred = np.array([t.filter.xy_m for t in group])
+            S = np.array([t.filter.innovation(t.filter.xy_m)[1] for t in group])
+            result = associate(pred, S, dets[free, :2], self.config.gate_chi2)
+            matched += [(group[i], free[j]) for i, j in result.matches]
+            free = [free[j] for j in result.unmatched_detections]
+        return matched, free
+
+    def _correct(self, t: _TrackState, det: Array, stamp_ns: int, dt_s: float | None) -> None:
+        cfg = self.config
+        t.filter.update(det[:2])
+        heading = None
+        if is_moving(t.filter.speed_mps, t.filter.speed_std_mps, cfg.heading_min_speed_mps,
+                     cfg.heading_min_speed_sigmas):
+            v = t.filter.velocity_mps
+            heading = float(np.arctan2(v[1], v[0]))
+        old_yaw = t.yaw
+        t.yaw = resolve_yaw(t.yaw, float(det[4]), heading, cfg.yaw_alpha)
+        if dt_s and t.filter.yaw_rate_rps is None:
+            # change of the smoothed yaw since the last frame (a π flip is not a rotation)
+            step = float(angle_diff(t.yaw, old_yaw - t.yaw_rate * dt_s))
+            if abs(step) > 0.5 * math.pi:
+                step = float(angle_diff(t.yaw, old_yaw - t.yaw_rate * dt_s + math.pi))
+            t.yaw_rate += cfg.yaw_rate_alpha * (step / dt_s - t.yaw_rate)
+        t.widths.append(float(det[2]))
+        t.lengths.append(float(det[3]))
+        t.score += cfg.score_alpha * (float(det[5]) - t.score)
+        t.hits += 1
+        t.misses = 0
+        t.last_hit_ns = stamp_ns
+        if t.status == TrackStatus.COASTING or t.hits >= cfg.n_confirm:
+            t.status = TrackStatus.CONFIRMED
+
+    def _handle_misses(self, hit_ids: set[int]) -> None:
+        alive = []
+        for t in self._tracks:
+            if t.track_id not in hit_ids:
+                t.misses += 1
+                if t.status == TrackStatus.TENTATIVE:
+                    if t.misses >= self.config.tentative_max_misses:
+                        continue
+                else:
+                    t.status = TrackStatus.COASTING
+            alive.append(t)
+        self._tracks = alive
+
+    def _snapshot(self, t: _TrackState, stamp_ns: int) -> Track:
+        f = t.filter
+        xy, v = f.xy_m, f.velocity_mps
+        rate = f.yaw_rate_rps
+        return Track(
+            track_id=t.track_id, status=t.status, stamp_ns=stamp_ns,
+            x_m=float(xy[0]), y_m=float(xy[1]), vx_mps=float(v[0]), vy_mps=float(v[1]),
+            speed_mps=f.speed_mps, speed_std_mps=f.speed_std_mps, pos_std_m=f.pos_std_m,
+            yaw_rad=t.yaw, yaw_rate_rps=float(t.yaw_rate if rate is None else rate),
+            width_m=float(np.median(t.widths)), length_m=float(np.median(t.lengths)),
+            score=t.score, age=t.age, hits=t.hits,
+            time_since_update_s=(stamp_ns - t.last_hit_ns) * 1e-9)
