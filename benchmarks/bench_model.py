@@ -4,8 +4,8 @@ For the ground-plane YOLOv5 at the yolov5n and yolov5s widths: parameter count, 
 (``torch.utils.flop_counter.FlopCounterMode``, 1 FLOP = one multiply or add, so 2 x MACs) at each
 input size, and the median per-frame latency of batch-1 inference (model + decode; no
 preprocessing/NMS) with torch (float32, ``inference_mode``) and onnxruntime (CPU EP), both limited
-to ``--threads`` intra-op threads. The 1-minute load average before and after is printed: latency
-on a shared machine is only comparable under similar load.
+to ``--threads`` intra-op threads, runs of the two interleaved. The 1-minute load average
+before and after is printed: latency on a shared machine is only comparable under similar load.
 
 Example::
 
@@ -30,15 +30,20 @@ from roadside_perception.model.yolo import YoloModel, build_model
 from torch.utils.flop_counter import FlopCounterMode
 
 
-def median_ms(fn: Callable[[], object], repeats: int, warmup: int = 3) -> float:
+def paired_median_ms(fns: Sequence[Callable[[], object]], repeats: int,
+                     warmup: int = 3) -> list[float]:
+    """Median wall time (ms) of each function; runs are interleaved so that load changes on a
+    shared machine hit all of them alike."""
     for _ in range(warmup):
-        fn()
-    times = []
+        for fn in fns:
+            fn()
+    times: list[list[float]] = [[] for _ in fns]
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - t0) * 1e3)
-    return statistics.median(times)
+        for fn, ts in zip(fns, times, strict=True):
+            t0 = time.perf_counter()
+            fn()
+            ts.append((time.perf_counter() - t0) * 1e3)
+    return [statistics.median(ts) for ts in times]
 
 
 def flops(model: YoloModel, imgsz: int) -> int:
@@ -59,8 +64,7 @@ def bench_one(width: str, imgsz: int, threads: int, repeats: int) -> dict[str, f
 
     session = ort_session(export_onnx(model, imgsz), num_threads=threads)
     feed = {"images": x.numpy()}
-    ort_ms = median_ms(lambda: session.run(None, feed), repeats)
-    torch_ms = median_ms(run_torch, repeats)
+    torch_ms, ort_ms = paired_median_ms([run_torch, lambda: session.run(None, feed)], repeats)
     return {"params": float(sum(p.numel() for p in model.parameters())),
             "gflops": flops(model, imgsz) / 1e9, "torch_ms": torch_ms, "ort_ms": ort_ms}
 
