@@ -32,8 +32,8 @@ TIME_BACKWARDS_POLICIES = ("raise", "reset")
 
 _POSITIVE = ("accel_std_mps2", "yaw_accel_std_rps2", "meas_std_m", "init_speed_std_mps",
              "init_yaw_std_rad", "init_yaw_rate_std_rps", "gate_chi2", "max_coast_s")
-_NON_NEGATIVE = ("min_score", "birth_min_score", "heading_min_speed_mps",
-                 "heading_min_speed_sigmas")
+_NON_NEGATIVE = ("min_score", "birth_min_score", "birth_min_separation_m",
+                 "heading_min_speed_mps", "heading_min_speed_sigmas")
 _UNIT_INTERVAL = ("yaw_alpha", "yaw_rate_alpha", "score_alpha")
 _POSITIVE_INT = ("n_confirm", "tentative_max_misses", "size_window")
 
@@ -52,6 +52,7 @@ class TrackerConfig:
     gate_chi2: float = 13.82  # Mahalanobis gate, chi-square 2 dof, 99.9 % (9.21 = 99 %)
     min_score: float = 0.0  # detections below are ignored entirely
     birth_min_score: float = 0.0  # unmatched detections at or above start a tentative track
+    birth_min_separation_m: float = 1.5  # no birth this close to a confirmed/coasting track
     n_confirm: int = 3  # hits (matched frames, birth included) to become confirmed
     tentative_max_misses: int = 1  # consecutive misses that delete a tentative track
     max_coast_s: float = 1.0  # a confirmed track unmatched for longer is deleted

@@ -16,7 +16,9 @@
    with ``n_confirm`` hits (birth included) becomes confirmed; a coasting one confirmed again.
 5. Unmatched: tentative tracks die after ``tentative_max_misses`` consecutive misses; confirmed
    ones become ``coasting`` (state = prediction).
-6. Births: every unmatched detection with ``score >= birth_min_score`` starts a tentative track.
+6. Births: every unmatched detection with ``score >= birth_min_score`` starts a tentative
+   track, unless it lies within ``birth_min_separation_m`` of a confirmed/coasting track (two
+   vehicles' centres cannot be that close; such a detection is an outlier of that track).
 
 Yaw rate: the ctrv filter's ω; with cv, an exponential average (``yaw_rate_alpha``) of the
 smoothed yaw's change per second. ``age`` counts frames since birth (birth frame = 1).
@@ -117,6 +119,9 @@ def _detections_array(detections: Sequence[DetectionLike]) -> Array:
         if out[i, 2] < 0 or out[i, 3] < 0:
             raise TrackingError(f"detections[{i}]: expected width_m, length_m >= 0, got "
                                 f"{out[i, 2]!r}, {out[i, 3]!r}")
+        if not 0.0 <= out[i, 5] <= 1.0:
+            raise TrackingError(f"detections[{i}].score: expected a value in [0, 1], got "
+                                f"{out[i, 5]!r}")
     return out
 
 
@@ -156,10 +161,7 @@ class Tracker:
             self._correct(track, dets[j], stamp_ns, dt_s)
         hit_ids = {t.track_id for t, _ in matched}
         self._handle_misses(hit_ids)
-        for j in free:
-            if dets[j, 5] >= self.config.birth_min_score:
-                self._tracks.append(_TrackState(self._next_id, self.config, dets[j], stamp_ns))
-                self._next_id += 1
+        self._births(dets[free], stamp_ns)
         return self.tracks()
 
     # ---- steps -------------------------------------------------------------------------------
@@ -187,11 +189,10 @@ class Tracker:
         return None if last is None else (stamp_ns - last) * 1e-9
 
     def _predict(self, stamp_ns: int, dt_s: float) -> None:
-        cfg = self.config
+        max_coast_ns = round(self.config.max_coast_s * 1e9)
         alive = []
         for t in self._tracks:
-            if t.status != TrackStatus.TENTATIVE and \
-                    (stamp_ns - t.last_hit_ns) * 1e-9 > cfg.max_coast_s:
+            if t.status != TrackStatus.TENTATIVE and stamp_ns - t.last_hit_ns > max_coast_ns:
                 log.debug("track %d deleted after coasting", t.track_id)
                 continue
             t.filter.predict(dt_s)
@@ -253,6 +254,18 @@ class Tracker:
                     t.status = TrackStatus.COASTING
             alive.append(t)
         self._tracks = alive
+
+    def _births(self, dets: Array, stamp_ns: int) -> None:
+        cfg = self.config
+        held = np.array([t.filter.xy_m for t in self._tracks
+                         if t.status != TrackStatus.TENTATIVE]).reshape(-1, 2)
+        for det in dets:
+            if det[5] < cfg.birth_min_score:
+                continue
+            if len(held) and np.min(np.hypot(*(held - det[:2]).T)) < cfg.birth_min_separation_m:
+                continue  # an outlier of a held track, not a new vehicle
+            self._tracks.append(_TrackState(self._next_id, cfg, det, stamp_ns))
+            self._next_id += 1
 
     def _snapshot(self, t: _TrackState, stamp_ns: int) -> Track:
         f = t.filter

@@ -1,0 +1,115 @@
+"""Perception pipeline: images (or detections) -> tracker -> ``roadside_msgs_py`` messages.
+
+One object serves the ROS node (``process`` per image callback) and the offline bag tool
+(``process_batch``: detection in batches, tracking strictly in stamp order). ROS-free.
+
+- Detector: anything with ``detect(list_of_images) -> list[list[Detection]]`` (one list per
+  image), ``Detection`` having ``x_m, y_m, width_m, length_m, yaw_rad, score`` in frame F
+  (``rp.detector.GroundPlaneDetector``).
+- Tracker: :class:`rp.tracking.Tracker`; its errors (:class:`TrackingError`, e.g. a repeated or
+  backwards stamp) propagate, so the caller drops the frame.
+- Output: :class:`roadside_msgs_py.VehicleStateArray` with ``header = (stamp_ns, frame_id)``
+  holding the confirmed and coasting tracks (plus tentative ones with
+  ``include_tentative=True``), sorted by track id. Field mapping in :func:`track_to_state`.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from typing import Any, Protocol
+
+import numpy as np
+from roadside_msgs_py import Header, TrackStatus, VehicleState, VehicleStateArray
+
+from .errors import ConfigError, ModelError, TrackingError
+from .tracking import DetectionLike, Track, Tracker
+
+__all__ = ["Detector", "Perception", "track_to_state"]
+
+log = logging.getLogger(__name__)
+
+
+class Detector(Protocol):
+    def detect(self, images: Sequence[np.ndarray]) -> Sequence[Sequence[Any]]: ...
+
+
+def track_to_state(track: Track) -> VehicleState:
+    """Message form of a tracker snapshot.
+
+    ``vel_std_mps`` = ``speed_std_mps`` (1 σ of the speed), ``pos_std_m`` as is
+    (``sqrt(trace(P_xy)/2)``), ``age`` in frames; the score is clipped to [0, 1].
+    """
+    return VehicleState(
+        track_id=track.track_id, x_m=track.x_m, y_m=track.y_m, yaw_rad=track.yaw_rad,
+        width_m=max(track.width_m, 0.0), length_m=max(track.length_m, 0.0),
+        speed_mps=track.speed_mps, vx_mps=track.vx_mps, vy_mps=track.vy_mps,
+        yaw_rate_rps=track.yaw_rate_rps, score=min(max(track.score, 0.0), 1.0),
+        pos_std_m=track.pos_std_m, vel_std_mps=track.speed_std_mps, age=track.age,
+        status=track.status)
+
+
+class Perception:
+    """Detector + tracker + message building for one sensor of one site."""
+
+    def __init__(self, detector: Detector, tracker: Tracker, site_id: str, sensor_id: str,
+                 frame_id: str = "intersection", *, include_tentative: bool = False) -> None:
+        for name, value in (("site_id", site_id), ("sensor_id", sensor_id),
+                            ("frame_id", frame_id)):
+            if not isinstance(value, str) or not value:
+                raise ConfigError(f"Perception.{name}: expected a non-empty string, "
+                                  f"got {value!r}")
+        self.detector = detector
+        self.tracker = tracker
+        self.site_id = site_id
+        self.sensor_id = sensor_id
+        self.frame_id = frame_id
+        self.include_tentative = include_tentative
+        self.last_tracks: list[Track] = []  # every live track after the last frame
+        self.last_detections: list[DetectionLike] = []  # the last frame's detector output
+
+    def process(self, stamp_ns: int, image_bgr: np.ndarray) -> VehicleStateArray:
+        """Detect in one (H, W, 3) uint8 BGR image, track, and return the message."""
+        (dets,) = self._detect([image_bgr])
+        return self.process_detections(stamp_ns, dets)
+
+    def process_detections(self, stamp_ns: int,
+                           detections: Sequence[DetectionLike]) -> VehicleStateArray:
+        """Track pre-computed detections of the frame at ``stamp_ns``."""
+        self.last_detections = list(detections)
+        self.last_tracks = self.tracker.update(stamp_ns, self.last_detections)
+        return self._message(int(stamp_ns), self.last_tracks)
+
+    def process_batch(self, stamps_ns: Sequence[int], images: Sequence[np.ndarray], *,
+                      batch_size: int = 8) -> list[VehicleStateArray]:
+        """Detect ``images`` ``batch_size`` at a time, then track frame by frame in order.
+
+        ``stamps_ns[i]`` is the stamp of ``images[i]``; they must increase (tracker rule).
+        """
+        if len(stamps_ns) != len(images):
+            raise TrackingError(f"process_batch: {len(stamps_ns)} stamps for {len(images)} "
+                                f"images; expected one stamp per image")
+        if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+            raise ConfigError(f"process_batch: batch_size expected an integer >= 1, got "
+                              f"{batch_size!r}")
+        out: list[VehicleStateArray] = []
+        for start in range(0, len(images), batch_size):
+            chunk = list(images[start:start + batch_size])
+            for k, dets in enumerate(self._detect(chunk)):
+                out.append(self.process_detections(stamps_ns[start + k], dets))
+        return out
+
+    # ---- helpers --------------------------------------------------------------------------
+    def _detect(self, images: list[np.ndarray]) -> list[list[DetectionLike]]:
+        result = self.detector.detect(images)
+        if len(result) != len(images):
+            raise ModelError(f"detector returned {len(result)} detection lists for "
+                             f"{len(images)} images; expected one list per image")
+        return [list(dets) for dets in result]
+
+    def _message(self, stamp_ns: int, tracks: list[Track]) -> VehicleStateArray:
+        keep = [t for t in tracks
+                if self.include_tentative or t.status != TrackStatus.TENTATIVE]
+        return VehicleStateArray(header=Header(stamp_ns=stamp_ns, frame_id=self.frame_id),
+                                 site_id=self.site_id, sensor_id=self.sensor_id,
+                                 vehicles=tuple(track_to_state(t) for t in keep))

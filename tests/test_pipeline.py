@@ -1,0 +1,164 @@
+"""Perception pipeline with a fake detector: message content, status filter, batch == per-frame,
+error propagation, JSON/SDSM of real output, and the ROS-free rule for tracking + pipeline."""
+
+from __future__ import annotations
+
+import ast
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pytest
+from roadside_msgs_py import TrackStatus, VehicleStateArray, from_json, to_sdsm_dict
+from roadside_perception.errors import ConfigError, ModelError, TrackingError
+from roadside_perception.pipeline import Perception, track_to_state
+from roadside_perception.tracking import Tracker
+from roadside_perception.tracking.scenarios import (
+    Segment,
+    SimDetection,
+    noisy_detections,
+    stamps_ns,
+    trajectory,
+)
+
+RP = Path(__file__).resolve().parents[1] / "ros2_ws/src/roadside_perception/roadside_perception"
+
+
+class FakeDetector:
+    """Looks up detections by the frame number stored in pixel [0, 0, 0] of the image."""
+
+    def __init__(self, frames: list[list[SimDetection]]) -> None:
+        self.frames = frames
+        self.calls: list[int] = []
+
+    def detect(self, images: Sequence[np.ndarray]) -> list[list[SimDetection]]:
+        self.calls.append(len(images))
+        return [self.frames[int(img[0, 0, 0])] for img in images]
+
+
+def scene() -> tuple[np.ndarray, list[list[SimDetection]]]:
+    rng = np.random.default_rng(0)
+    st = stamps_ns(4.0)
+    a = trajectory([Segment(4.0)], st, x0_m=-20.0, yaw0_rad=0.0, speed0_mps=8.0)
+    b = trajectory([Segment(4.0)], st, y0_m=15.0, yaw0_rad=-math.pi / 2, speed0_mps=5.0)
+    da, db = noisy_detections(a, rng), noisy_detections(b, rng)
+    frames = [[da[i], db[i]] for i in range(len(st))]
+    frames[20].append(SimDetection(30.0, -30.0, 1.8, 4.5, 0.0, 0.4))  # one-frame false alarm
+    return st, frames
+
+
+def images(n: int) -> list[np.ndarray]:
+    out = []
+    for i in range(n):
+        img = np.zeros((4, 4, 3), np.uint8)
+        img[0, 0, 0] = i
+        out.append(img)
+    return out
+
+
+def make(frames: list[list[SimDetection]], **kw: bool) -> Perception:
+    return Perception(FakeDetector(frames), Tracker(), "site-a", "cam0", **kw)
+
+
+def test_process_returns_confirmed_and_coasting_only() -> None:
+    st, frames = scene()
+    p = make(frames)
+    msgs = [p.process(int(s), img) for s, img in zip(st, images(len(st)), strict=True)]
+    assert all(isinstance(m, VehicleStateArray) for m in msgs)
+    assert [len(m.vehicles) for m in msgs[:3]] == [0, 0, 2]  # confirmed at the third hit
+    assert len(msgs[20].vehicles) == 2 and len(p.last_tracks) == 2  # the false alarm is gone
+    m = msgs[-1]
+    assert m.header.stamp_ns == int(st[-1]) and m.header.frame_id == "intersection"
+    assert (m.site_id, m.sensor_id) == ("site-a", "cam0")
+    assert [v.track_id for v in m.vehicles] == [1, 2]
+    east, south = m.vehicles
+    assert east.speed_mps == pytest.approx(8.0, abs=0.6)
+    assert abs(east.yaw_rad) < math.radians(6)
+    assert south.vx_mps == pytest.approx(0.0, abs=0.6) and south.vy_mps < -4.0
+    assert all(v.status == TrackStatus.CONFIRMED and v.age == len(st) for v in m.vehicles)
+
+
+def test_include_tentative_and_coasting() -> None:
+    st, frames = scene()
+    p = make(frames, include_tentative=True)
+    first = p.process_detections(int(st[0]), frames[0])
+    assert [v.status for v in first.vehicles] == [TrackStatus.TENTATIVE] * 2
+    for i in range(1, 10):
+        p.process_detections(int(st[i]), frames[i])
+    coasting = p.process_detections(int(st[10]), frames[10][:1])
+    assert [v.status for v in coasting.vehicles] == [TrackStatus.CONFIRMED,
+                                                     TrackStatus.COASTING]
+
+
+def test_batch_equals_per_frame() -> None:
+    """process_batch batches detection but gives exactly the per-frame results."""
+    st, frames = scene()
+    imgs = images(len(st))
+    per_frame = make(frames)
+    expected = [per_frame.process(int(s), img) for s, img in zip(st, imgs, strict=True)]
+    batched = make(frames)
+    got = batched.process_batch([int(s) for s in st], imgs, batch_size=8)
+    assert got == expected
+    det = batched.detector
+    assert isinstance(det, FakeDetector)
+    assert det.calls == [8] * (len(st) // 8) + ([len(st) % 8] if len(st) % 8 else [])
+
+
+def test_errors_propagate() -> None:
+    st, frames = scene()
+    p = make(frames)
+    p.process(int(st[1]), images(2)[1])
+    with pytest.raises(TrackingError, match="before the previous stamp"):
+        p.process(int(st[0]), images(1)[0])
+    with pytest.raises(TrackingError, match="2 stamps for 3 images"):
+        p.process_batch([1, 2], images(3))
+    with pytest.raises(ConfigError, match="batch_size expected an integer >= 1"):
+        p.process_batch([1], images(1), batch_size=0)
+
+    class Broken:
+        def detect(self, imgs: Sequence[np.ndarray]) -> list[list[SimDetection]]:
+            return []
+
+    with pytest.raises(ModelError, match="returned 0 detection lists for 1 images"):
+        Perception(Broken(), Tracker(), "s", "c").process(1, images(1)[0])
+    with pytest.raises(ConfigError, match="Perception.site_id: expected a non-empty string"):
+        Perception(Broken(), Tracker(), "", "c")
+
+
+def test_output_serialises_and_maps_to_sdsm() -> None:
+    st, frames = scene()
+    p = make(frames)
+    for s, dets in zip(st, frames, strict=True):
+        msg = p.process_detections(int(s), dets)
+    assert from_json(msg.to_json()) == msg
+    sdsm = to_sdsm_dict(msg, 42.30, -83.70)
+    east = sdsm["objects"][0]["detObjCommon"]
+    assert east["objectID"] == 1 and abs(east["heading"] - 7200) < 6 / 0.0125
+    assert east["pos"]["offsetX"] == round(msg.vehicles[0].x_m * 10)
+
+
+def test_track_to_state_fields() -> None:
+    st, frames = scene()
+    tracker = Tracker()
+    for s, dets in zip(st[:5], frames[:5], strict=True):
+        tracks = tracker.update(int(s), dets)
+    t = tracks[0]
+    v = track_to_state(t)
+    assert (v.track_id, v.x_m, v.vel_std_mps, v.pos_std_m, v.age) == (
+        t.track_id, t.x_m, t.speed_std_mps, t.pos_std_m, t.age)
+
+
+def test_tracking_and_pipeline_are_ros_free() -> None:
+    files = [*sorted((RP / "tracking").glob("*.py")), RP / "pipeline.py"]
+    assert len(files) >= 6
+    for path in files:
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module]
+            for name in names:
+                root = name.split(".")[0]
+                assert root != "rclpy" and not root.endswith("_msgs"), (path.name, name)
