@@ -162,3 +162,13 @@ def test_tracking_and_pipeline_are_ros_free() -> None:
             for name in names:
                 root = name.split(".")[0]
                 assert root != "rclpy" and not root.endswith("_msgs"), (path.name, name)
+
+
+def test_real_detection_type_is_accepted() -> None:
+    """rp.detector.Detection (the contract type) feeds the tracker unchanged."""
+    from roadside_perception.detector import Detection
+
+    p = Perception(FakeDetector([]), Tracker(), "s", "c", include_tentative=True)
+    msg = p.process_detections(5, [Detection(1.0, 2.0, 1.8, 4.5, 0.5, 0.7)])
+    (v,) = msg.vehicles
+    assert (v.x_m, v.y_m, v.yaw_rad, v.width_m, v.score) == (1.0, 2.0, 0.5, 1.8, 0.7)

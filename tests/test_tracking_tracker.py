@@ -254,3 +254,19 @@ def test_low_scores_ignored_and_births_gated() -> None:
     assert out == []
     out = tracker.update(2, [SimDetection(10.0, 0.0, 1.8, 4.5, 0.0, 0.6)])
     assert len(out) == 1 and out[0].score == pytest.approx(0.6)
+
+
+def test_no_birth_next_to_a_held_track() -> None:
+    """A duplicate 1 m from a confirmed track is not a new vehicle; one 2.5 m away is."""
+    tracker = Tracker()
+    det = SimDetection(0.0, 0.0, 1.8, 4.5, 0.0, 0.9)
+    for k in range(1, 4):
+        tracker.update(k * 100_000_000, [det])
+    out = tracker.update(400_000_000, [det, det._replace(y_m=1.0), det._replace(y_m=-2.5)])
+    assert [(t.track_id, t.status) for t in out] == [(1, TrackStatus.CONFIRMED),
+                                                     (2, TrackStatus.TENTATIVE)]
+    assert out[1].y_m == pytest.approx(-2.5)
+    free = Tracker(TrackerConfig(birth_min_separation_m=0.0))
+    for k in range(1, 4):
+        free.update(k * 100_000_000, [det])
+    assert len(free.update(400_000_000, [det, det._replace(y_m=1.0)])) == 2

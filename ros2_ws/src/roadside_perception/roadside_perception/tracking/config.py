@@ -5,17 +5,18 @@ the tracker. The defaults come from ``benchmarks/bench_tracking.py`` (results in
 ``benchmarks/results/bench_tracking.txt``; detection noise σ = 0.3 m at 10 Hz):
 
 - ``motion_model="cv"``: at equal acceleration noise CV and CTRV give the same speed RMSE
-  (within 0.015 m/s on straight, R = 10/15 m turns, stop-go, start after a stop); CTRV costs
-  ~3.5x the CPU per frame, gains motion-heading accuracy only in turns (5.5° vs 7.7°; the
-  reported yaw comes from the detections anyway) and loses it after a standstill (its polar
-  state forgets ψ; 16° vs 4°, and 1 id switch in 8 starts vs 0). CV's one weak case: a 5-frame
-  dropout in the middle of an R = 10 m turn (1 id switch in 8 runs vs 0).
+  (within 0.015 m/s filter-level on straight, R = 10/15 m turns, stop-go and a start after a
+  stop). CTRV costs ~15x per filter update (0.6 ms vs 0.04 ms; ~3.8x per tracker frame), gains
+  motion-heading accuracy only in turns (5.5° vs 7.7° at R = 15 m) and loses it around a
+  standstill (its polar state forgets ψ: 16° vs 4°). CV's one weak case: a 5-frame dropout in
+  the middle of an R = 10 m turn (1 id switch in 8 runs, CTRV 0); choose "ctrv" for sites with
+  many occlusions in tight turns.
 - ``accel_std_mps2=0.75``: the largest grid value (0.5, 0.75, 1, 1.5) keeping the speed RMSE
   at constant speed below 0.3 m/s (0.26); larger values trade that for less lag in braking
   (0.9 m/s RMSE at 2.5 m/s² with 0.75, 0.74 with 1.5).
 - ``gate_chi2=13.82`` (99.9 %): with 9.21 (99 %) a true detection falls outside the gate in
   1 % of frames, and together with the lag in turns/braking the track was lost and re-born
-  (3–4 id switches in 8 runs of a 90° turn); 13.82 had none.
+  (1–3 id switches in 8 runs of a 90° turn, 7 with a mid-turn dropout); 13.82: none and 1.
 """
 
 from __future__ import annotations
