@@ -94,6 +94,14 @@ def test_ctrv_heading_variance_is_capped_at_standstill() -> None:
     assert np.all(np.linalg.eigvalsh(0.5 * (P + P.T)) > -1e-12)
 
 
+def test_ctrv_recovers_from_indefinite_covariance(caplog: pytest.LogCaptureFixture) -> None:
+    f: Any = make_motion_filter(replace(CFG, motion_model="ctrv"), np.zeros(2), 0.0)
+    f.ukf.P[0, 1] = f.ukf.P[1, 0] = 5.0  # |corr| > 1: not positive definite
+    f.predict(0.1)
+    assert "not positive definite" in caplog.text
+    assert np.all(np.linalg.eigvalsh(f.ukf.P) > 0)
+
+
 def test_innovation_covariance_is_hph_plus_r() -> None:
     f = make_motion_filter(CFG, np.zeros(2), 0.0)
     f.predict(0.5)

@@ -31,8 +31,7 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, fields
-from typing import Any
+from dataclasses import dataclass
 
 __all__ = [
     "MessageError",
@@ -190,8 +189,3 @@ class VehicleStateArray:
         from .codec import from_json
 
         return from_json(text)
-
-
-def field_names(cls: Any) -> tuple[str, ...]:
-    """Field names of a message dataclass, in declaration (= JSON) order."""
-    return tuple(f.name for f in fields(cls))

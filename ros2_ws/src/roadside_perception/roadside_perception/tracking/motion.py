@@ -24,6 +24,7 @@ Speed and its uncertainty: ``speed = |v|``; cv: ``speed_std = sqrt(J P_v Jᵀ)``
 
 from __future__ import annotations
 
+import logging
 from typing import Protocol
 
 import numpy as np
@@ -34,6 +35,8 @@ from ..geometry import angle_diff, wrap_angle
 from .config import TrackerConfig
 
 __all__ = ["MotionFilter", "make_motion_filter", "cv_transition"]
+
+log = logging.getLogger(__name__)
 
 Array = NDArray[np.float64]
 _H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
@@ -199,7 +202,13 @@ class ConstantTurnRateFilter:
     def predict(self, dt_s: float) -> None:
         self.ukf.Q = ctrv_process_noise(self.ukf.x, dt_s, self._cfg.accel_std_mps2,
                                         self._cfg.yaw_accel_std_rps2)
-        self.ukf.predict(dt=dt_s)
+        try:
+            self.ukf.predict(dt=dt_s)
+        except np.linalg.LinAlgError:
+            # P lost positive definiteness (round-off): keep its diagonal and go on
+            log.warning("ctrv covariance not positive definite; resetting to its diagonal")
+            self.ukf.P = np.diag(np.maximum(np.diag(self.ukf.P), 1e-6))
+            self.ukf.predict(dt=dt_s)
         _cap_variance(self.ukf.P, 3, _MAX_YAW_VAR)
         _cap_variance(self.ukf.P, 4, _MAX_YAW_RATE_VAR)
 
