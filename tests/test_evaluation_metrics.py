@@ -42,6 +42,11 @@ def test_gate_and_dont_care() -> None:
     m = match_frame(pred, gt, gate_m=2.0)
     assert m.pairs == [(0, 0)] and m.ignored == [(1, 1)]
     assert m.false_pos == [2] and m.false_neg == [2]
+    outside = Objects.build([9], [[30.0, 0.0]], [0.0], [2.0], [4.5], evaluated=[False])
+    m2 = match_frame(outside, gt, gate_m=2.0)
+    assert m2.false_pos == [] and m2.ignored_pred == [0]
+    rows = evaluate_frames([Frame(0, 0, outside, gt)])
+    assert [r.kind for r in rows].count("ignored") == 1 and summarize(rows, 1)["precision"] is None
     with pytest.raises(EvaluationError, match="gate_m=0.0"):
         match_frame(pred, gt, gate_m=0.0)
 

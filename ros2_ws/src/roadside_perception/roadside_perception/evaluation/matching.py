@@ -5,7 +5,9 @@ Per frame, predictions and ground-truth vehicles are paired by the Hungarian alg
 in metres; pairs farther apart than ``gate_m`` (default 2 m) are not matches. Ground-truth
 vehicles that the visibility rules exclude (outside the FoV, occluded: ``evaluated = False``)
 take part in the assignment as *don't care* objects: a prediction matched to one is neither a
-true nor a false positive, and the vehicle is not a miss.
+true nor a false positive, and the vehicle is not a miss. Likewise an unmatched prediction with
+``evaluated = False`` (its centre outside the evaluated region, FoV ∩ detector grid, where no
+ground truth is ever counted) is not a false positive.
 
 Identity: for every evaluated ground-truth vehicle, the track id of its match is followed over
 frames; a change of the matched track id between two matched frames is one *id switch* (the
@@ -33,8 +35,8 @@ class Objects:
     """Vehicles of one frame (predicted or ground truth). Arrays have shape (n,) or (n, 2).
 
     ``ids``: int64 track ids (predictions) or vehicle ids (ground truth). ``speed_mps`` NaN
-    where unknown. ``evaluated``: ground truth only, False for don't-care vehicles.
-    ``near_edge``: ground truth only, True where the vehicle is near the FoV entry/exit.
+    where unknown. ``evaluated``: False for don't-care ground truth / predictions outside the
+    evaluated region. ``near_edge``: True near the FoV entry/exit (see :mod:`.truth`).
     """
 
     ids: NDArray[np.int64]
@@ -85,8 +87,9 @@ class FrameMatch(NamedTuple):
 
     pairs: list[tuple[int, int]]  # (pred index, gt index) of true positives
     ignored: list[tuple[int, int]]  # matched to a don't-care ground truth
-    false_pos: list[int]  # unmatched prediction indices
+    false_pos: list[int]  # unmatched evaluated prediction indices
     false_neg: list[int]  # unmatched evaluated ground-truth indices
+    ignored_pred: list[int] = []  # unmatched predictions outside the evaluated region
 
 
 def match_frame(pred: Objects, gt: Objects, gate_m: float = 2.0) -> FrameMatch:
@@ -107,9 +110,11 @@ def match_frame(pred: Objects, gt: Objects, gate_m: float = 2.0) -> FrameMatch:
             (pairs if gt.evaluated[g] else ignored).append((p, g))
             matched_p.add(p)
             matched_g.add(g)
-    false_pos = [p for p in range(len(pred)) if p not in matched_p]
+    unmatched = [p for p in range(len(pred)) if p not in matched_p]
+    false_pos = [p for p in unmatched if pred.evaluated[p]]
+    ignored_pred = [p for p in unmatched if not pred.evaluated[p]]
     false_neg = [g for g in range(len(gt)) if g not in matched_g and gt.evaluated[g]]
-    return FrameMatch(pairs, ignored, false_pos, false_neg)
+    return FrameMatch(pairs, ignored, false_pos, false_neg, ignored_pred)
 
 
 def count_id_switches(sequence: list[tuple[int, int]]) -> dict[int, int]:

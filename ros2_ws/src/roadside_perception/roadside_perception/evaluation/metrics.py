@@ -43,8 +43,8 @@ class MatchRow(NamedTuple):
 
     frame: int
     stamp_ns: int
-    kind: str  # "tp" | "fp" | "fn" | "ignored"
-    vehicle_id: int  # -1 for a false positive
+    kind: str  # "tp" | "fp" | "fn" | "ignored" (don't-care match or outside the region)
+    vehicle_id: int  # -1 for a false positive / an ignored unmatched prediction
     track_id: int  # -1 for a miss
     near_edge: bool
     gt_x_m: float
@@ -85,9 +85,10 @@ def _rows(frame: Frame, m: FrameMatch) -> list[MatchRow]:
                    float(np.hypot(pv[4] - gv[4], pv[5] - gv[5])))
             out.append(MatchRow(*head, kind, int(g.ids[gi]), int(p.ids[pi]),
                                 bool(g.near_edge[gi]), *gv, *pv, *err))
-    for pi in m.false_pos:
-        out.append(MatchRow(*head, "fp", -1, int(p.ids[pi]), bool(p.near_edge[pi]), *_NAN6,
-                            *_obj(p, pi), *(np.nan,) * 4))
+    for kind, idx in (("fp", m.false_pos), ("ignored", m.ignored_pred)):
+        for pi in idx:
+            out.append(MatchRow(*head, kind, -1, int(p.ids[pi]), bool(p.near_edge[pi]),
+                                *_NAN6, *_obj(p, pi), *(np.nan,) * 4))
     for gi in m.false_neg:
         out.append(MatchRow(*head, "fn", int(g.ids[gi]), -1, bool(g.near_edge[gi]),
                             *_obj(g, gi), *_NAN6, *(np.nan,) * 4))

@@ -108,18 +108,22 @@ def _run_json_offset(path: Path) -> int:
                               "expected an integer stamp in ns") from err
 
 
-def states_to_objects(arr: VehicleStateArray, poly: np.ndarray | None = None,
-                      edge_distance_m: float = 0.0, in_fov: Any = None) -> Objects:
-    """Predicted vehicles of one frame; near_edge from the FoV border distance."""
+def states_to_objects(arr: VehicleStateArray, cal: Any = None,
+                      edge_distance_m: float = 0.0) -> Objects:
+    """Predicted vehicles of one frame.
+
+    With the calibration ``cal``: ``evaluated`` = centre inside the FoV and the detector grid,
+    ``near_edge`` = within ``edge_distance_m`` of the FoV border or outside the FoV.
+    """
     v = arr.vehicles
     obj = Objects.build([s.track_id for s in v], [[s.x_m, s.y_m] for s in v] or np.zeros((0, 2)),
                         [s.yaw_rad for s in v], [s.width_m for s in v], [s.length_m for s in v],
                         [s.speed_mps for s in v])
-    if poly is not None and len(obj):
-        near = distance_to_border_m(obj.xy_m, poly) < edge_distance_m
-        if in_fov is not None:
-            near |= ~np.asarray(in_fov(obj.xy_m), dtype=bool)
-        obj = Objects(**{**obj.__dict__, "near_edge": near})
+    if cal is not None and len(obj):
+        fov = np.asarray(cal.in_fov(obj.xy_m), dtype=bool)
+        near = (distance_to_border_m(obj.xy_m, cal.fov_polygon_m()) < edge_distance_m) | ~fov
+        region = fov & np.asarray(cal.grid.contains(obj.xy_m), dtype=bool)
+        obj = Objects(**{**obj.__dict__, "near_edge": near, "evaluated": region})
     return obj
 
 
@@ -217,15 +221,13 @@ def run_eval(bag: Path, out: Path, *, gt: Path | None = None, calibration: Path 
         offset, offset_info = _estimate_offset(preds, vehicles, stamps, cfg)
     _check_overlap(stamps, GroundTruthInterpolator(vehicles, offset), inp.gt, inp.bag)
     truth = truth_frames(vehicles, cal, offset, stamps.tolist(), cfg.edge)
-    poly = np.asarray(cal.fov_polygon_m())
-    frames = [Frame(i, int(s), states_to_objects(a, poly, cfg.edge.edge_distance_m, cal.in_fov),
-                    g)
+    frames = [Frame(i, int(s), states_to_objects(a, cal, cfg.edge.edge_distance_m), g)
               for i, (s, a, g) in enumerate(zip(stamps, preds, truth.objects, strict=True))]
     rows = evaluate_frames(frames, cfg.gate_m)
     metrics = summarize(rows, len(frames))
     metrics.update(_run_info(inp, cfg, reader, src, offset, offset_info, detections))
     if inp.truth_csv is not None:
-        exact = exact_truth_frames(inp.truth_csv, stamps.tolist())
+        exact = exact_truth_frames(inp.truth_csv, stamps.tolist(), cal.grid)
         ex_frames = [f._replace(gt=g) for f, g in zip(frames, exact, strict=True)]
         metrics["exact_truth"] = summarize(evaluate_frames(ex_frames, cfg.gate_m), len(frames))
     write_outputs(Path(out), metrics, rows, frames, truth, vehicles, cal, src, preds, cfg)

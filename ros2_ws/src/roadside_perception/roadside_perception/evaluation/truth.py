@@ -19,6 +19,7 @@ import csv
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -150,12 +151,13 @@ def truth_frames(vehicles: dict[int, SmoothedVehicle], cal: object, uav_t0_stamp
                        entries)
 
 
-def exact_truth_frames(truth_csv: Path, stamps_ns: Sequence[int],
+def exact_truth_frames(truth_csv: Path, stamps_ns: Sequence[int], grid: Any = None,
                        min_visible_fraction: float = 0.5) -> list[Objects]:
     """Objects per stamp from a synthetic run's ``truth.csv`` (renderer's exact states).
 
-    Evaluated = ``in_fov`` and ``visible_fraction >= min_visible_fraction``; frames of the bag
-    without rows get no ground truth.
+    Evaluated = ``in_fov``, ``visible_fraction >= min_visible_fraction`` and (with ``grid``, a
+    ``GridBounds``) centre inside the detector grid; frames of the bag without rows get no
+    ground truth.
     """
     by_stamp: dict[int, list[dict[str, str]]] = {}
     try:
@@ -173,10 +175,12 @@ def exact_truth_frames(truth_csv: Path, stamps_ns: Sequence[int],
             return [float(r[k]) for r in rows]
 
         vis = np.array([r["in_fov"].strip().lower() in ("1", "true") for r in rows], bool)
-        vis &= np.array(col("visible_fraction")) >= min_visible_fraction if rows else vis
-        out.append(Objects.build([int(r["vehicle_id"]) for r in rows],
-                                 np.column_stack([col("x_m"), col("y_m")]) if rows
-                                 else np.zeros((0, 2)),
+        xy = np.column_stack([col("x_m"), col("y_m")]) if rows else np.zeros((0, 2))
+        if rows:
+            vis &= np.array(col("visible_fraction")) >= min_visible_fraction
+            if grid is not None:
+                vis &= np.asarray(grid.contains(xy), dtype=bool)
+        out.append(Objects.build([int(r["vehicle_id"]) for r in rows], xy,
                                  col("yaw_rad"), col("width_m"), col("length_m"),
                                  col("speed_mps"), vis))
     return out
