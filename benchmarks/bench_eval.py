@@ -137,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
     dev = torch.cuda.get_device_name() if a.device.startswith("cuda") else "cpu"
     line = (f"device {dev} ({torch.get_num_threads()} threads), {m['frames']} frames, batch "
             f"{a.batch_size}, model {'given' if a.model else 'untrained yolov5n'} imgsz "
-            f"{a.imgsz}: bare inference {bare:.2f} frames/s, offline eval {fps:.2f} frames/s "
+            f"{a.imgsz}, figures {'on' if a.figures else 'off'}: bare inference {bare:.2f} "
+            f"frames/s, offline eval {fps:.2f} frames/s "
             f"(wall {wall:.2f} s incl. model load), ratio eval/bare {fps / bare:.2f}")
     print(line)
     if a.out:
