@@ -1,0 +1,128 @@
+"""Generate synthetic intersection runs (roadside bag + UAV tracks + truth) into OUT/s{S}_r{R}/.
+
+Five vehicles (incl. a truck), four scenarios (1 straight crossings, 2 turns, 3 out-of-context
+turns, 4 following/standing), five runs each, seen by a lamppost camera at the south-west
+corner and a UAV above the centre. Runs already complete with the same settings are skipped
+(use --force to regenerate); the same seed gives byte-identical files.
+
+Examples:
+  synth --out runs/synth                                  # all 4 x 5 runs, 20 s each
+  synth --run-dir bags/sample --scenarios 1 --runs 5 --duration-s 6   # one run, flat
+  synth --out /tmp/tiny --scenarios 2 --runs 1 --duration-s 0.5 --width 160 --height 120
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+
+from ..errors import ConfigError, RoadsideError
+from ..synth.camera import CameraConfig
+from ..synth.recorder import RunConfig, record_run, run_complete, run_dir_name
+from ..synth.scenarios import RUNS, SCENARIOS
+
+log = logging.getLogger("synth")
+
+
+class _Progress:
+    """Periodic progress line on stderr: frames, frames/s, ETA."""
+
+    def __init__(self, total_frames: int, period_s: float = 2.0) -> None:
+        self.total, self.done, self.period = total_frames, 0, period_s
+        self.t0 = self.last = time.monotonic()
+        self.label = ""
+
+    def frame(self, i: int, n: int) -> None:
+        now = time.monotonic()
+        if self.done == 0:
+            self.t0 = self.last = now        # rate from the first frame on (setup excluded)
+        self.done += 1
+        if now - self.last >= self.period or (i == n and self.done == self.total):
+            self.last = now
+            rate = (self.done - 1) / (now - self.t0) if now > self.t0 else 0.0
+            eta = (self.total - self.done) / rate if rate > 0 else float("inf")
+            print(f"synth: {self.label} frame {i}/{n} | {self.done}/{self.total} frames, "
+                  f"{rate:.1f} frames/s, ETA {eta:.0f} s", file=sys.stderr, flush=True)
+
+
+def run(out: Path | None = None, seed: int = 0, scenarios: Sequence[int] = SCENARIOS,
+        runs: Sequence[int] = RUNS, duration_s: float = 20.0, fps: float = 10.0,
+        width: int = 640, height: int = 480, fisheye: bool = False, jpeg_quality: int = 90,
+        topview: bool = False, distractors: bool = False, no_props: bool = False,
+        force: bool = False, run_dir: Path | None = None) -> int:
+    """Generate the requested runs into ``out/s{S}_r{R}`` (or the single run into
+    ``run_dir``); returns the process exit status."""
+    try:
+        if (out is None) == (run_dir is None):
+            raise ConfigError(f"give exactly one of out={out!r} and run_dir={run_dir!r}")
+        if run_dir is not None and len(scenarios) * len(runs) != 1:
+            raise ConfigError(f"run_dir={str(run_dir)!r} takes exactly one run; got scenarios "
+                              f"{list(scenarios)!r} x runs {list(runs)!r}")
+        camera = replace(CameraConfig(), width=width, height=height, fisheye=fisheye)
+        cfgs = [RunConfig(s, r, seed=seed, duration_s=duration_s, fps=fps, camera=camera,
+                          jpeg_quality=jpeg_quality, topview=topview, distractors=distractors,
+                          props=not no_props) for s in scenarios for r in runs]
+        def where(c: RunConfig) -> Path:
+            return run_dir if run_dir is not None else \
+                Path(out or ".") / run_dir_name(c.scenario, c.run)
+
+        todo = [c for c in cfgs if force or not run_complete(where(c), c)]
+        for c in cfgs:
+            if c not in todo:
+                print(f"synth: {where(c)} complete, skipped", file=sys.stderr)
+        prog = _Progress(sum(c.n_frames for c in todo))
+        start = time.monotonic()
+        for c in todo:
+            prog.label = run_dir_name(c.scenario, c.run)
+            record_run(c, where(c), progress=prog.frame)
+    except RoadsideError as err:
+        print(f"synth: error: {err}", file=sys.stderr)
+        return 1
+    elapsed = time.monotonic() - start
+    print(f"synth: {len(todo)} run(s) generated, {len(cfgs) - len(todo)} skipped, "
+          f"{prog.done} frames in {elapsed:.1f} s -> {run_dir or out}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="synth", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--out", type=Path, help="output directory: runs go to OUT/s{S}_r{R}/")
+    where.add_argument("--run-dir", type=Path,
+                       help="write the single selected run directly into this directory")
+    p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
+    p.add_argument("--scenarios", type=int, nargs="+", default=list(SCENARIOS),
+                   choices=SCENARIOS, help="scenarios to generate (default: 1 2 3 4)")
+    p.add_argument("--runs", type=int, nargs="+", default=list(RUNS),
+                   help="run numbers (default: 1 2 3 4 5)")
+    p.add_argument("--duration-s", type=float, default=20.0, help="seconds per run (20)")
+    p.add_argument("--fps", type=float, default=10.0, help="roadside frame rate (10)")
+    p.add_argument("--width", type=int, default=640, help="image width in pixels (640)")
+    p.add_argument("--height", type=int, default=480, help="image height in pixels (480)")
+    p.add_argument("--fisheye", action="store_true", help="fisheye (equidistant) lens")
+    p.add_argument("--jpeg-quality", type=int, default=90, help="JPEG quality 1..100 (90)")
+    p.add_argument("--topview", action="store_true", help="also write UAV frames (topview/)")
+    p.add_argument("--distractors", action="store_true", help="add walking pedestrians")
+    p.add_argument("--no-props", action="store_true", help="no signal poles or trees")
+    p.add_argument("--force", action="store_true", help="regenerate complete runs too")
+    p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    kw = vars(args)
+    kw.pop("verbose")
+    sys.exit(run(**kw))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,199 @@
+"""Longitudinal motion of vehicles along their paths: IDM car-following with curve speed
+limits, stop-line holds and a jerk-limited acceleration response.
+
+Conventions
+- Simulation clock ``t_s`` in seconds (the roadside clock of the run: frame 0 at t = 0; the
+  simulation starts earlier so the UAV, which starts recording first, sees the same motion).
+- Each vehicle moves along its :class:`~rp.synth.paths.Path`: its *centre* is at arc length s;
+  its yaw is the path tangent there (``wrap_angle``), its speed v = ds/dt >= 0 (no reversing),
+  velocity (vx, vy) = v (cos yaw, sin yaw), yaw rate = v * curvature.
+- Model: Intelligent Driver Model (Treiber 2000) towards the desired speed, capped by the
+  curve limit sqrt(a_lat_max / |kappa|) looked up ``LOOKAHEAD_M`` ahead; obstacles are other
+  vehicles whose centre lies in the corridor of the path ahead, and a virtual wall at the stop
+  line while a hold is active. A hold ends at ``hold_until_s`` once the intersection box holds
+  no vehicle from another leg. The commanded acceleration is followed with time constant
+  ``TAU_S`` and a jerk limit (larger for emergency braking).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import ConfigError
+from ..geometry import wrap_angle
+from .paths import DS_M, Path
+
+__all__ = ["Plan", "Trajectory", "States", "simulate", "A_LAT_MAX"]
+
+Array = NDArray[np.float64]
+A_LAT_MAX = 2.2          # m/s^2, comfortable lateral acceleration in turns
+B_COMF = 2.0             # m/s^2, IDM comfortable deceleration
+HEADWAY_S = 1.3
+JAM_GAP_M = 2.0
+LOOKAHEAD_M = 55.0
+TAU_S = 0.4
+JERK_MAX = 4.0           # m/s^3
+JERK_EMERGENCY = 20.0
+STOP_BEHIND_M = 0.8      # front bumper stops this far before the stop line's outer edge
+V_MAX = 15.0
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """What one vehicle does in a run (inputs to :func:`simulate`)."""
+
+    vehicle_id: int
+    class_name: str
+    length_m: float
+    width_m: float
+    path: Path
+    v_des_mps: float
+    s0_m: float                     # centre arc length at the simulation start
+    v0_mps: float
+    a_max_mps2: float = 1.8
+    hold_until_s: float | None = None   # None: no hold; inf: stands for the whole run
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.v_des_mps <= V_MAX or not 0.0 <= self.v0_mps <= V_MAX:
+            raise ConfigError(f"Plan vehicle {self.vehicle_id}: v_des_mps={self.v_des_mps!r}, "
+                              f"v0_mps={self.v0_mps!r}; expected within (0, {V_MAX}] m/s")
+
+
+class States:
+    """Vehicle states at times ``t_s`` (all arrays (T,) float64)."""
+
+    __slots__ = ("t_s", "x_m", "y_m", "yaw_rad", "speed_mps", "vx_mps", "vy_mps",
+                 "yaw_rate_rps")
+
+    def __init__(self, **kw: Array) -> None:
+        for k in self.__slots__:
+            setattr(self, k, kw[k])
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """Simulated motion: ``t_s``, ``s_m``, ``v_mps`` (T,) on the simulation grid."""
+
+    plan: Plan
+    t_s: Array
+    s_m: Array
+    v_mps: Array
+    a_mps2: Array
+
+    def states(self, t_s: Array | Sequence[float]) -> States:
+        """Interpolated states at times ``t_s`` (clamped to the simulated span)."""
+        t = np.asarray(t_s, dtype=np.float64)
+        s = np.interp(t, self.t_s, self.s_m)
+        v = np.interp(t, self.t_s, self.v_mps)
+        x, y, psi, kappa = self.plan.path.at(s)
+        return States(t_s=t, x_m=x, y_m=y, yaw_rad=np.asarray(wrap_angle(psi)), speed_mps=v,
+                      vx_mps=v * np.cos(psi), vy_mps=v * np.sin(psi), yaw_rate_rps=v * kappa)
+
+
+def _curve_limits(p: Plan) -> Array:
+    k = np.abs(p.path.kappa_per_m)
+    return np.minimum(p.v_des_mps, np.sqrt(A_LAT_MAX / np.maximum(k, 1e-6)))
+
+
+def _lead(i: int, plans: Sequence[Plan], s: Array, v: Array, xy: Array,
+          psi: Array) -> tuple[float, float]:
+    """(gap to the nearest obstacle vehicle ahead in i's corridor, its speed along the path)."""
+    p = plans[i]
+    i0 = int(s[i] / DS_M)
+    idx = np.arange(i0, min(i0 + int(LOOKAHEAD_M / DS_M), len(p.path.s_m)), 5)
+    if len(idx) < 2:
+        return np.inf, 0.0
+    win = p.path.xy_m[idx]
+    best = (np.inf, 0.0)
+    for j in range(len(plans)):
+        if j == i:
+            continue
+        d = np.hypot(win[:, 0] - xy[j, 0], win[:, 1] - xy[j, 1])
+        k = int(np.argmin(d))
+        if k == 0:
+            continue
+        dpsi = psi[j] - p.path.psi_rad[idx[k]]
+        c, sn = abs(np.cos(dpsi)), abs(np.sin(dpsi))
+        q = plans[j]
+        lat = q.length_m / 2 * sn + q.width_m / 2 * c
+        if d[k] > p.width_m / 2 + lat + 0.4:
+            continue
+        along = q.length_m / 2 * c + q.width_m / 2 * sn
+        gap = p.path.s_m[idx[k]] - s[i] - p.length_m / 2 - along
+        if gap < best[0]:
+            best = (gap, v[j] * np.cos(dpsi))
+    return best
+
+
+def _idm(p: Plan, v: float, v0: float, gap: float, v_lead: float) -> float:
+    free = 1.0 - (v / max(v0, 0.1)) ** 4
+    if not np.isfinite(gap):
+        return p.a_max_mps2 * free
+    s_star = JAM_GAP_M + max(0.0, v * HEADWAY_S + v * (v - v_lead)
+                             / (2 * np.sqrt(p.a_max_mps2 * B_COMF)))
+    return p.a_max_mps2 * (free - (s_star / max(gap, 0.05)) ** 2)
+
+
+def _box_busy(i: int, plans: Sequence[Plan], xy: Array, half_m: float) -> bool:
+    leg = plans[i].path.movement.frm
+    inside = (np.abs(xy[:, 0]) < half_m) & (np.abs(xy[:, 1]) < half_m)
+    return any(inside[j] and plans[j].path.movement.frm != leg
+               for j in range(len(plans)) if j != i)
+
+
+def _command(i: int, plans: Sequence[Plan], s: Array, v: Array, xy: Array, psi: Array,
+             vlim: list[Array], holding: bool) -> float:
+    p = plans[i]
+    k = int(s[i] / DS_M)
+    ahead = vlim[i][k:k + int(LOOKAHEAD_M / DS_M):5]
+    dist = np.maximum(np.arange(len(ahead)) * 5 * DS_M, 2.0)
+    a_curve = float(np.min((ahead ** 2 - v[i] ** 2) / (2 * dist))) if len(ahead) else 0.0
+    gap, v_lead = _lead(i, plans, s, v, xy, psi)
+    if holding:
+        wall = p.path.stop_s_m - STOP_BEHIND_M + JAM_GAP_M - (s[i] + p.length_m / 2)
+        if wall < gap:
+            gap, v_lead = wall, 0.0
+    a = _idm(p, v[i], float(vlim[i][k]), gap, v_lead)
+    return min(a, a_curve) if a_curve < 0 else a
+
+
+def simulate(plans: Sequence[Plan], t0_s: float, t1_s: float, dt_s: float = 0.02,
+             box_half_m: float = 12.5) -> list[Trajectory]:
+    """Integrate all vehicles together from t0_s to t1_s (explicit Euler, step dt_s)."""
+    n_steps = int(np.ceil((t1_s - t0_s) / dt_s)) + 1
+    t = t0_s + dt_s * np.arange(n_steps)
+    n = len(plans)
+    s = np.array([p.s0_m for p in plans], dtype=np.float64)
+    v = np.array([p.v0_mps for p in plans], dtype=np.float64)
+    a = np.zeros(n)
+    released = [p.hold_until_s is None for p in plans]
+    vlim = [_curve_limits(p) for p in plans]
+    out_s, out_v, out_a = (np.empty((n_steps, n)) for _ in range(3))
+    for step, now in enumerate(t):
+        out_s[step], out_v[step], out_a[step] = s, v, a
+        pos = [p.path.at(s[i]) for i, p in enumerate(plans)]
+        xy = np.array([[q[0], q[1]] for q in pos], dtype=np.float64)
+        psi = np.array([q[2] for q in pos], dtype=np.float64)
+        for i, p in enumerate(plans):
+            if released[i]:
+                continue
+            past = s[i] + p.length_m / 2 > p.path.stop_s_m - STOP_BEHIND_M + 1.0
+            if past or (now >= float(p.hold_until_s or 0.0)
+                        and not _box_busy(i, plans, xy, box_half_m)):
+                released[i] = True
+        for i, p in enumerate(plans):
+            cmd = float(np.clip(_command(i, plans, s, v, xy, psi, vlim, not released[i]),
+                                -7.0, p.a_max_mps2))
+            jerk = JERK_EMERGENCY if cmd < -3.5 else JERK_MAX
+            a[i] += float(np.clip((cmd - a[i]) * dt_s / TAU_S, -jerk * dt_s, jerk * dt_s))
+        v_new = np.clip(v + a * dt_s, 0.0, V_MAX)
+        a = np.where((v_new <= 0.0) & (a < 0), 0.0, a)
+        s = np.minimum(s + 0.5 * (v + v_new) * dt_s,
+                       np.array([p.path.length_m - 1.0 for p in plans]))
+        v = v_new
+    return [Trajectory(p, t, out_s[:, i].copy(), out_v[:, i].copy(), out_a[:, i].copy())
+            for i, p in enumerate(plans)]

@@ -1,0 +1,333 @@
+"""Write one synthetic run directory ``OUT/s{S}_r{R}/`` exactly as DESIGN.md specifies.
+
+Layout::
+
+    bag/              rosbag2 (MCAP) via rp.bag.writer: /camera/image_raw/compressed (JPEG)
+                      and /camera/camera_info, header.frame_id roadside_camera,
+                      header stamp = bag time = capture time
+    truth.csv         exact states of all five vehicles at every roadside frame
+    uav_tracks.csv    60 Hz noisy UAV tracks in the UAV clock (t_s), + height_m column
+    calibration.yaml  rp.calibration file: control points (roadside pixels with noise <->
+                      top-view pixels), pose, top_view, grid (identical for every run)
+    topview/NNNNNN.jpg  optional UAV frames at the roadside frame times (``topview=True``)
+    run.json          scenario, run, seed, fps, uav_t0_stamp_ns, duration_s, vehicles, ...
+                      written last (atomically): its presence marks the run complete
+
+Clocks: roadside stamps start at ``EPOCH_NS`` + a (scenario, run) offset; frame i is at
+``first_stamp_ns + round(i / fps * 1e9)`` plus a capture jitter (sigma 0.3 ms). The UAV starts
+recording ``lead`` seconds earlier: ``t_s = (stamp_ns - uav_t0_stamp_ns) * 1e-9``. The truth
+is evaluated at each frame's exact stamp. Everything is a pure function of the
+:class:`RunConfig` (same config -> byte-identical files).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from ..bag.writer import CAMERA_INFO, COMPRESSED_IMAGE, BagWriter, camera_info, compressed_image
+from ..calibration import Calibration, save_calibration
+from ..errors import ConfigError, ImageError
+from ..geometry import CameraModel, CameraPose, TopViewTransform, wrap_angle
+from .background import M0_PER_PX, TEX_PX
+from .camera import CameraConfig, Lighting
+from .renderer import RoadsideRenderer, SceneObject, default_props
+from .scenarios import SCENARIOS, ScenarioRun, build_scenario
+from .scene import SceneConfig, control_point_candidates
+from .topview import TopViewRenderer
+from .vehicles import Appearance, fleet_appearance, pedestrian_mesh, vehicle_class
+
+__all__ = ["RunConfig", "record_run", "run_dir_name", "run_complete", "EPOCH_NS",
+           "IMAGE_TOPIC", "INFO_TOPIC", "FRAME_ID", "TRUTH_COLUMNS", "UAV_COLUMNS"]
+
+log = logging.getLogger(__name__)
+
+EPOCH_NS = 1_700_000_000 * 1_000_000_000
+IMAGE_TOPIC = "/camera/image_raw/compressed"
+INFO_TOPIC = "/camera/camera_info"
+FRAME_ID = "roadside_camera"
+TRUTH_COLUMNS = ("frame", "stamp_ns", "vehicle_id", "class", "x_m", "y_m", "yaw_rad", "width_m",
+                 "length_m", "height_m", "speed_mps", "vx_mps", "vy_mps", "yaw_rate_rps",
+                 "in_fov", "visible_fraction")
+UAV_COLUMNS = ("t_s", "vehicle_id", "x_m", "y_m", "yaw_rad", "width_m", "length_m", "height_m")
+RUN_FORMAT = "roadside-synth-run"
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything that determines a run's files."""
+
+    scenario: int
+    run: int
+    seed: int = 0
+    duration_s: float = 20.0
+    fps: float = 10.0
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    jpeg_quality: int = 90
+    topview: bool = False
+    distractors: bool = False
+    props: bool = True
+    uav_rate_hz: float = 60.0
+    uav_pos_sigma_m: float = 0.05
+    uav_yaw_sigma_rad: float = float(np.radians(0.5))
+    uav_half_extent_m: float = 40.0
+    grid_m: tuple[float, float, float, float] = (-24.0, 40.0, -24.0, 40.0)
+    n_control_points: int = 12
+    control_sigma_px: float = 0.3
+    site_id: str = "synthetic-4way"
+
+    def __post_init__(self) -> None:
+        if self.scenario not in SCENARIOS or self.run < 1:
+            raise ConfigError(f"RunConfig: scenario={self.scenario!r} run={self.run!r}; "
+                              f"expected scenario in {SCENARIOS!r} and run >= 1")
+        if not 0 < self.fps <= 120 or not 0 < self.duration_s <= 600:
+            raise ConfigError(f"RunConfig: fps={self.fps!r} (0..120], duration_s="
+                              f"{self.duration_s!r} (0..600]")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ConfigError(f"RunConfig.jpeg_quality {self.jpeg_quality!r}; expected 1..100")
+
+    @property
+    def n_frames(self) -> int:
+        return max(1, int(np.floor(self.duration_s * self.fps + 1e-9)))
+
+    def to_dict(self) -> dict[str, Any]:
+        return json.loads(json.dumps(asdict(self)))
+
+
+def run_dir_name(scenario: int, run: int) -> str:
+    return f"s{scenario}_r{run}"
+
+
+def run_complete(run_dir: Path, cfg: RunConfig) -> bool:
+    """True when ``run_dir`` holds a finished run generated with exactly ``cfg``."""
+    meta = run_dir / "run.json"
+    try:
+        d = json.loads(meta.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    files = [run_dir / f for f in d.get("files", [])]
+    return d.get("generator") == cfg.to_dict() and all(f.exists() for f in files)
+
+
+# ---------------------------------------------------------------------------- pieces
+def _stamps(cfg: RunConfig, rng: np.random.Generator) -> tuple[np.ndarray, int, int]:
+    first = EPOCH_NS + ((cfg.scenario - 1) * 3600 + (cfg.run - 1) * 600) * 1_000_000_000 \
+        + int(rng.integers(0, 1_000_000_000))
+    i = np.arange(cfg.n_frames)
+    jitter = np.clip(rng.normal(0.0, 3e5, len(i)), -1e6, 1e6).astype(np.int64)
+    jitter[0] = 0
+    stamps = first + np.round(i * 1e9 / cfg.fps).astype(np.int64) + jitter
+    lead_ns = int(round(rng.uniform(1.0, 3.5) * 1e9))
+    return stamps, first, first - lead_ns
+
+
+def _calibration(cfg: RunConfig, model: CameraModel, pose: CameraPose, src: str) -> Calibration:
+    rng = np.random.default_rng([cfg.seed, 99])
+    cand = control_point_candidates(cfg.scene)
+    uv = model.project(pose.world_to_cam(np.column_stack([cand, np.zeros(len(cand))])))
+    rng_m = np.hypot(*(cand - pose.position_m[:2]).T)
+    ok = np.all(np.isfinite(uv), axis=1) & (uv[:, 0] > 8) & (uv[:, 0] < model.width - 9) \
+        & (uv[:, 1] > 8) & (uv[:, 1] < model.height - 9) & (rng_m < 50.0)
+    idx = np.flatnonzero(ok)
+    if len(idx) < 4:
+        raise ConfigError(f"camera sees only {len(idx)} control-point candidates; expected "
+                          f">= 4 (camera {cfg.camera!r})")
+    chosen = [int(idx[np.argmin(np.linalg.norm(uv[idx] - model.K[:2, 2], axis=1))])]
+    while len(chosen) < min(cfg.n_control_points, len(idx)):   # farthest-point sampling
+        d = np.min(np.linalg.norm(uv[idx, None] - uv[None, chosen], axis=2), axis=1)
+        chosen.append(int(idx[np.argmax(d)]))
+    top = uav_texture_transform(cfg)
+    px = uv[chosen] + rng.normal(0.0, cfg.control_sigma_px, (len(chosen), 2))
+    tv = top.to_top(cand[chosen])
+    gx0, gx1, gy0, gy1 = cfg.grid_m
+    d = {"format": "roadside-calibration", "version": 1, "site_id": cfg.site_id,
+         "frame_id": "intersection", "camera": model.to_dict(),
+         "pose": {"position_m": pose.position_m.tolist(),
+                  "R_world_cam": pose.R_world_cam.tolist()},
+         "top_view": top.to_dict(),
+         "control_points": [{"pixel": [round(float(a), 3) for a in p],
+                             "top_view_px": [round(float(b), 3) for b in q]}
+                            for p, q in zip(px, tv, strict=True)],
+         "fit": {"ransac_reproj_threshold_px": 3.0}, "fov": {"max_range_m": 80.0},
+         "grid": {"x_min_m": gx0, "x_max_m": gx1, "y_min_m": gy0, "y_max_m": gy1}}
+    return Calibration.from_dict(d, source=src)
+
+
+def uav_texture_transform(cfg: RunConfig) -> TopViewTransform:
+    """The UAV image's TopViewTransform (pixel centres; north up), without rendering it."""
+    del cfg
+    return TopViewTransform(M0_PER_PX, 0.0, ((TEX_PX - 1) / 2.0, (TEX_PX - 1) / 2.0))
+
+
+def _pedestrians(cfg: SceneConfig, rng: np.random.Generator, n: int = 4
+                 ) -> list[tuple[np.ndarray, np.ndarray, Appearance]]:
+    """(start xy, velocity xy, appearance) of walkers on the sidewalks."""
+    side = cfg.half_width_m + cfg.curb_width_m + cfg.verge_m + cfg.sidewalk_width_m / 2
+    out = []
+    for _ in range(n):
+        sx, sy = rng.choice([-1.0, 1.0], 2)
+        speed = rng.uniform(1.0, 1.6) * rng.choice([-1.0, 1.0])
+        along = rng.uniform(-35, 35)
+        if rng.random() < 0.5:
+            p0, vel = np.array([along, sy * side]), np.array([speed, 0.0])
+        else:
+            p0, vel = np.array([sx * side, along]), np.array([0.0, speed])
+        clothes = tuple(float(c) for c in rng.uniform(30, 220, 3))
+        out.append((p0, vel, Appearance({"clothes": clothes})))
+    return out
+
+
+def _write_csv(path: Path, header: tuple[str, ...], rows: list[str]) -> None:
+    path.write_text(",".join(header) + "\n" + "".join(rows), encoding="utf-8")
+
+
+def _uav_rows(cfg: RunConfig, sim: ScenarioRun, first: int, uav_t0: int,
+              rng: np.random.Generator) -> list[str]:
+    t_end = (first - uav_t0) * 1e-9 + cfg.duration_s + 0.5
+    t_uav = np.arange(0.0, t_end, 1.0 / cfg.uav_rate_hz)
+    t_sim = t_uav + (uav_t0 - first) * 1e-9
+    cols = []
+    for tr in sim.trajectories:
+        st = tr.states(t_sim)
+        vc = vehicle_class(tr.plan.class_name)
+        n = len(t_uav)
+        x = st.x_m + rng.normal(0.0, cfg.uav_pos_sigma_m, n)
+        y = st.y_m + rng.normal(0.0, cfg.uav_pos_sigma_m, n)
+        yaw = np.asarray(wrap_angle(st.yaw_rad + rng.normal(0.0, cfg.uav_yaw_sigma_rad, n)))
+        half = cfg.uav_half_extent_m
+        seen = (np.abs(st.x_m) <= half) & (np.abs(st.y_m) <= half)
+        cols.append((tr.plan.vehicle_id, vc, x, y, yaw, seen))
+    rows = []
+    for k, t in enumerate(t_uav):
+        for vid, vc, x, y, yaw, seen in cols:
+            if seen[k]:
+                rows.append(f"{t:.6f},{vid},{x[k]:.4f},{y[k]:.4f},{yaw[k]:.6f},"
+                            f"{vc.width_m:.3f},{vc.length_m:.3f},{vc.height_m:.3f}\n")
+    return rows
+
+
+# ------------------------------------------------------------------------------- main
+def record_run(cfg: RunConfig, run_dir: Path | str,
+               progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+    """Generate the run into ``run_dir`` (replaced if present); returns the run.json dict."""
+    run_dir = Path(run_dir)
+    if run_dir.exists():
+        shutil.rmtree(run_dir)
+    run_dir.mkdir(parents=True)
+    rng = np.random.default_rng([cfg.seed, cfg.scenario, cfg.run, 2])
+    stamps, first, uav_t0 = _stamps(cfg, rng)
+    sim = build_scenario(cfg.scenario, cfg.run, cfg.seed, cfg.duration_s, cfg.scene)
+    model, pose = cfg.camera.model(), cfg.camera.pose()
+    cal = _calibration(cfg, model, pose, str(run_dir / "calibration.yaml"))
+    save_calibration(cal, run_dir / "calibration.yaml")
+    light = Lighting.sample(rng)
+    props = default_props(cfg.scene, cfg.camera.position_m[:2]) if cfg.props else ()
+    renderer = RoadsideRenderer(model, pose, cfg.scene, light, n_sub=cfg.camera.edge_subdivisions,
+                                props=props, seed=int(rng.integers(1 << 31)))
+    apps = {tr.plan.vehicle_id: fleet_appearance(tr.plan.vehicle_id, rng)
+            for tr in sim.trajectories}
+    walkers = _pedestrians(cfg.scene, rng) if cfg.distractors else []
+    top = TopViewRenderer(cfg.scene, light, cfg.seed) if cfg.topview else None
+    if top is not None:
+        (run_dir / "topview").mkdir()
+    t_frames = (stamps - first) * 1e-9
+    states = [tr.states(t_frames) for tr in sim.trajectories]
+    frame_rng = np.random.default_rng([cfg.seed, cfg.scenario, cfg.run, 3])
+    truth: list[str] = []
+    with BagWriter(run_dir / "bag", storage="mcap") as bag:
+        bag.add_topic(IMAGE_TOPIC, COMPRESSED_IMAGE)
+        bag.add_topic(INFO_TOPIC, CAMERA_INFO)
+        dm = "equidistant" if model.kind == "fisheye" else "plumb_bob"
+        for i, stamp in enumerate(int(s) for s in stamps):
+            objs = _frame_objects(i, float(t_frames[i]), sim, states, apps, walkers)
+            res = renderer.render(objs, frame_rng)
+            ok, buf = cv2.imencode(".jpg", res.image_bgr,
+                                   [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
+            if not ok:
+                raise ImageError(f"JPEG encoding of frame {i} of {run_dir} failed")
+            bag.write(INFO_TOPIC, stamp, camera_info(stamp, FRAME_ID, model.width, model.height,
+                                                     model.K, model.dist, dm))
+            bag.write(IMAGE_TOPIC, stamp, compressed_image(stamp, FRAME_ID, buf.tobytes()))
+            truth.extend(_truth_rows(i, stamp, sim, states, renderer, res))
+            if top is not None:
+                cv2.imwrite(str(run_dir / "topview" / f"{i:06d}.jpg"), top.render(objs),
+                            [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
+            if progress is not None:
+                progress(i + 1, cfg.n_frames)
+    _write_csv(run_dir / "truth.csv", TRUTH_COLUMNS, truth)
+    _write_csv(run_dir / "uav_tracks.csv", UAV_COLUMNS,
+               _uav_rows(cfg, sim, first, uav_t0, np.random.default_rng([cfg.seed, cfg.scenario,
+                                                                         cfg.run, 4])))
+    meta = _run_meta(cfg, sim, first, uav_t0, light, apps, top is not None)
+    tmp = run_dir / ".run.json.tmp"
+    tmp.write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    os.replace(tmp, run_dir / "run.json")
+    return meta
+
+
+def _frame_objects(i: int, t_s: float, sim: ScenarioRun, states: list[Any],
+                   apps: dict[int, Appearance], walkers: list[Any]) -> list[SceneObject]:
+    objs = [SceneObject(tr.plan.vehicle_id, vehicle_class(tr.plan.class_name).mesh,
+                        apps[tr.plan.vehicle_id], float(st.x_m[i]), float(st.y_m[i]),
+                        float(st.yaw_rad[i])) for tr, st in zip(sim.trajectories, states,
+                                                                strict=True)]
+    objs += [SceneObject(200 + k, pedestrian_mesh(), app, float(p0[0] + v[0] * t_s),
+                         float(p0[1] + v[1] * t_s), float(np.arctan2(v[1], v[0])))
+             for k, (p0, v, app) in enumerate(walkers)]
+    return objs
+
+
+def _truth_rows(i: int, stamp: int, sim: ScenarioRun, states: list[Any],
+                renderer: RoadsideRenderer, res: Any) -> list[str]:
+    xy = np.array([[st.x_m[i], st.y_m[i]] for st in states])
+    inside = renderer.in_image(xy)
+    rows = []
+    for k, (tr, st) in enumerate(zip(sim.trajectories, states, strict=True)):
+        vc = vehicle_class(tr.plan.class_name)
+        vid = tr.plan.vehicle_id
+        rows.append(f"{i},{stamp},{vid},{vc.name},{st.x_m[i]:.4f},{st.y_m[i]:.4f},"
+                    f"{st.yaw_rad[i]:.6f},{vc.width_m:.3f},{vc.length_m:.3f},{vc.height_m:.3f},"
+                    f"{st.speed_mps[i]:.4f},{st.vx_mps[i]:.4f},{st.vy_mps[i]:.4f},"
+                    f"{st.yaw_rate_rps[i]:.5f},{int(inside[k])},"
+                    f"{res.visible_fraction(vid):.4f}\n")
+    return rows
+
+
+def _run_meta(cfg: RunConfig, sim: ScenarioRun, first: int, uav_t0: int, light: Lighting,
+              apps: dict[int, Appearance], topview: bool) -> dict[str, Any]:
+    vehicles = []
+    for tr in sim.trajectories:
+        vc, p = vehicle_class(tr.plan.class_name), tr.plan
+        m = p.path.movement
+        vehicles.append({"vehicle_id": p.vehicle_id, "class": vc.name, "width_m": vc.width_m,
+                         "length_m": vc.length_m, "height_m": vc.height_m,
+                         "movement": m.name, "lane_in": m.lane_in, "lane_out": m.lane_out,
+                         "v_des_mps": round(p.v_des_mps, 4),
+                         "hold_until_s": None if p.hold_until_s is None else
+                         (str(p.hold_until_s) if not np.isfinite(p.hold_until_s)
+                          else round(p.hold_until_s, 4)),
+                         "colours_bgr": {k: [round(c, 2) for c in v]
+                                         for k, v in apps[p.vehicle_id].colours.items()}})
+    files = ["bag", "truth.csv", "uav_tracks.csv", "calibration.yaml"] + \
+        (["topview"] if topview else [])
+    return {"format": RUN_FORMAT, "version": 1, "scenario": cfg.scenario, "run": cfg.run,
+            "seed": cfg.seed, "fps": cfg.fps, "duration_s": cfg.duration_s,
+            "n_frames": cfg.n_frames, "first_stamp_ns": first, "uav_t0_stamp_ns": uav_t0,
+            "uav_rate_hz": cfg.uav_rate_hz, "uav_view_m": [-cfg.uav_half_extent_m,
+                                                           cfg.uav_half_extent_m] * 2,
+            "image_topic": IMAGE_TOPIC, "camera_info_topic": INFO_TOPIC, "frame_id": FRAME_ID,
+            "width": cfg.camera.width, "height": cfg.camera.height,
+            "camera_model": "fisheye" if cfg.camera.fisheye else "pinhole",
+            "lighting": {k: (list(v) if isinstance(v, tuple) else v)
+                         for k, v in asdict(light).items()},
+            "vehicles": vehicles, "files": files, "generator": cfg.to_dict()}
