@@ -185,6 +185,7 @@ def run(model: Path | None, calibration: Path | None, fake_ms: float | None, rat
         executor.shutdown()
         node.destroy_node()
         ctx.try_shutdown()
+        spinner.join(timeout=2.0)
     text = json.dumps(results, indent=2)
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)

@@ -96,6 +96,9 @@ def _play(bag: Path, rate: float, loop: bool, topics: Iterable[str] | None, star
         ctx.init()
     node = Node("bag_play", context=ctx)
     executor = SingleThreadedExecutor(context=ctx)
+    stop = threading.Event()
+    spinner = threading.Thread(target=_spin, args=(executor, stop, ctx), name="bag-play-spin",
+                               daemon=True)
     try:
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         pubs = {t: node.create_publisher(message_class(i.msgtype), t, qos)
@@ -103,7 +106,6 @@ def _play(bag: Path, rate: float, loop: bool, topics: Iterable[str] | None, star
         pause = _Pause(start_paused)
         node.create_subscription(Bool, "~/pause", lambda m: pause.set(bool(m.data)), 10)
         executor.add_node(node)
-        spinner = threading.Thread(target=executor.spin, name="bag-play-spin", daemon=True)
         spinner.start()
         _wait_for_subscribers(pubs.values(), wait_s, ctx)
         if start_paused:
@@ -119,10 +121,18 @@ def _play(bag: Path, rate: float, loop: bool, topics: Iterable[str] | None, star
     except KeyboardInterrupt:
         return 0
     finally:
+        stop.set()
+        if spinner.is_alive():
+            spinner.join(timeout=2.0)       # never exit with a thread inside rclpy's wait
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
         if own:
             ctx.try_shutdown()
+
+
+def _spin(executor: SingleThreadedExecutor, stop: threading.Event, ctx: Context) -> None:
+    while not stop.is_set() and ctx.ok():
+        executor.spin_once(timeout_sec=0.1)
 
 
 def _wait_for_subscribers(pubs: Iterable[Any], wait_s: float, ctx: Context) -> None:
