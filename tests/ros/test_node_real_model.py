@@ -63,9 +63,12 @@ def test_node_loads_model_and_calibration_beside_it(ros: RosHarness, model_dir: 
         assert ros.spin_until(lambda n=i + 1: len(poses) >= n, timeout_s=20), f"frame {i}"
     assert [p.header.stamp.nanosec for p in poses] == [0, 100_000_000, 200_000_000]
     assert {p.header.frame_id for p in poses} == {"intersection"}
-    last = VehicleStateArray.from_json(states[-1].data)
-    assert (last.site_id, last.sensor_id) == ("tiny-site", "camera/detector")
-    assert len(last.vehicles) == len(poses[-1].poses)
+    assert ros.spin_until(lambda: len(states) == 3)
+    for pose_array, state_msg in zip(poses, states, strict=True):
+        parsed = VehicleStateArray.from_json(state_msg.data)
+        assert (parsed.site_id, parsed.sensor_id) == ("tiny-site", "camera/detector")
+        assert parsed.header.stamp_ns % 10**9 == pose_array.header.stamp.nanosec
+        assert len(parsed.vehicles) == len(pose_array.poses)
     assert ros.spin_until(lambda: debug and diags)
     assert (debug[-1].width, debug[-1].height) == (640, 480)
     values = values_of(diags[-1].status[0])
