@@ -142,9 +142,8 @@ def test_augmentation_is_seeded_per_sample_and_epoch(dataset_dir: Path) -> None:
     m = load_manifest(dataset_dir)
     a = GroundPlaneDataset(m, ["train"], 64, AugmentConfig(), seed=3)
     b = GroundPlaneDataset(m, ["train"], 64, AugmentConfig(), seed=3)
-    assert torch.equal(a[2][0], b[2][0])
-    b.set_epoch(1)
-    assert not torch.equal(a[2][0], b[2][0])
+    assert torch.equal(a[2][0], b[2][0]) and torch.equal(a[2][0], b[(0, 2)][0])
+    assert not torch.equal(a[2][0], b[(1, 2)][0])  # the epoch enters the seed
     plain = GroundPlaneDataset(m, ["train"], 64, None)
     off = GroundPlaneDataset(m, ["train"], 64, AugmentConfig.off())
     assert torch.equal(plain[2][0], off[2][0])
@@ -186,7 +185,8 @@ def test_epoch_sampler_shards(n: int, world: int) -> None:
     shards = [EpochSampler(n, seed=5, rank=r, world_size=world) for r in range(world)]
     for s in shards:
         s.set_epoch(2)
-    idx = [list(s) for s in shards]
+    idx = [s.indices() for s in shards]
+    assert list(shards[0])[0] == (2, idx[0][0])  # keys carry the epoch
     assert {len(i) for i in idx} == {len(shards[0])} == {-(-n // world)}
     assert set().union(*map(set, idx)) == set(range(n))
     interleaved = [i for group in zip(*idx, strict=True) for i in group][:n]

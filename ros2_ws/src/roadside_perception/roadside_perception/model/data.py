@@ -28,9 +28,15 @@ letterbox, so the grey padding is the same constant value as at inference.
 Determinism
 Every random draw of a sample comes from ``np.random.default_rng([seed, epoch, index])``: the
 augmentation of image ``index`` in epoch ``epoch`` is the same whatever the number of loader
-workers, the batch composition or the process (rank) that loads it. The shuffling order comes from
-:func:`epoch_permutation` (seeded by ``seed`` and ``epoch``), so a resumed run sees the same data
-order as an uninterrupted one.
+workers, the batch composition or the process (rank) that loads it. The epoch travels with the
+key (:class:`EpochSampler` yields ``(epoch, index)`` pairs), so persistent workers need no state
+update. The shuffling order comes from :func:`epoch_permutation` (seeded by ``seed`` and
+``epoch``), so a resumed run sees the same data order as an uninterrupted one.
+
+Loader workers are started with ``spawn`` and kept for the whole run: forking a process whose
+OpenCV thread pool is already running deadlocks the child in OpenCV (observed with
+``cv2.setNumThreads`` and pool teardown in forked DataLoader workers); spawn also stays safe once
+CUDA is initialised.
 """
 
 from __future__ import annotations
@@ -240,8 +246,8 @@ def epoch_permutation(n: int, seed: int, epoch: int) -> np.ndarray:
 class GroundPlaneDataset(torch.utils.data.Dataset):  # type: ignore[type-arg]
     """Images + ground-plane labels of some splits of a dataset directory.
 
-    ``max_images`` keeps a seeded random subset (for quick runs). ``epoch`` (set with
-    :meth:`set_epoch` before each epoch's loader is created) enters the augmentation seed.
+    ``max_images`` keeps a seeded random subset (for quick runs). Keys are ``index`` (epoch 0)
+    or ``(epoch, index)``; the epoch enters the augmentation seed.
     Label rows whose (x_hat, y_hat) fall outside [0, 1] (outside the detector's grid) are dropped.
     """
 
@@ -264,7 +270,6 @@ class GroundPlaneDataset(torch.utils.data.Dataset):  # type: ignore[type-arg]
         self.imgsz = int(imgsz)
         self.augment = augment
         self.seed = int(seed)
-        self.epoch = 0
         self._labels = [self._load_labels(it) for it in items]
 
     def _load_labels(self, item: DatasetItem) -> np.ndarray:
@@ -274,9 +279,6 @@ class GroundPlaneDataset(torch.utils.data.Dataset):  # type: ignore[type-arg]
             logger.warning("%s: dropped %d label rows outside the grid", item.label,
                            int((~inside).sum()))
         return labels[inside]
-
-    def set_epoch(self, epoch: int) -> None:
-        self.epoch = int(epoch)
 
     def __len__(self) -> int:
         return len(self.items)
@@ -294,10 +296,11 @@ class GroundPlaneDataset(torch.utils.data.Dataset):  # type: ignore[type-arg]
             raise DatasetError(f"{path}: missing or not a decodable image")
         return img
 
-    def __getitem__(self, index: int) -> tuple[torch.Tensor, torch.Tensor, int]:
+    def __getitem__(self, key: int | tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor, int]:
+        epoch, index = (0, int(key)) if not isinstance(key, tuple) else (int(key[0]), int(key[1]))
         img = self.load_image(index)
         if self.augment is not None:
-            rng = np.random.default_rng([self.seed, self.epoch, index])
+            rng = np.random.default_rng([self.seed, epoch, index])
             img = augment_image(img, self.augment, rng)
         canvas, _ = letterbox(to_rgb(img, "bgr"), self.imgsz)  # the detector's input path
         chw = np.ascontiguousarray(canvas.transpose(2, 0, 1))
@@ -323,6 +326,8 @@ class EpochSampler(torch.utils.data.Sampler):  # type: ignore[type-arg]
     Like ``DistributedSampler``, the permutation is padded (by repeating its head) to a multiple of
     ``world_size`` and rank ``r`` takes every ``world_size``-th index starting at ``r``.
     ``world_size = 1`` is plain seeded shuffling; ``shuffle=False`` keeps manifest order.
+    Yields ``(epoch, index)`` keys for :class:`GroundPlaneDataset`; :meth:`indices` gives the
+    bare indices.
     """
 
     def __init__(
@@ -335,7 +340,7 @@ class EpochSampler(torch.utils.data.Sampler):  # type: ignore[type-arg]
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
 
-    def _indices(self) -> list[int]:
+    def indices(self) -> list[int]:
         if self.shuffle:
             idx = epoch_permutation(self.n, self.seed, self.epoch).tolist()
         else:
@@ -345,7 +350,7 @@ class EpochSampler(torch.utils.data.Sampler):  # type: ignore[type-arg]
         return idx[self.rank : total : self.world_size]
 
     def __iter__(self):  # type: ignore[no-untyped-def]
-        return iter(self._indices())
+        return iter([(self.epoch, i) for i in self.indices()])
 
     def __len__(self) -> int:
         return int(math.ceil(self.n / self.world_size))
@@ -357,26 +362,25 @@ def make_loader(
     sampler: EpochSampler,
     workers: int,
 ) -> torch.utils.data.DataLoader:  # type: ignore[type-arg]
-    """A DataLoader with :func:`collate`; workers are re-created each epoch (not persistent)
-    so that they see the dataset's current ``epoch``."""
+    """A DataLoader with :func:`collate`; ``workers`` > 0: persistent spawned worker processes
+    (module docstring)."""
+    extra: dict[str, Any] = {}
+    if workers > 0:
+        extra = {"multiprocessing_context": "spawn", "persistent_workers": True,
+                 "worker_init_fn": _worker_init}
     return torch.utils.data.DataLoader(
-        dataset,
-        batch_size=batch_size,
-        sampler=sampler,
-        num_workers=workers,
-        collate_fn=collate,
-        worker_init_fn=_worker_init,
-        pin_memory=False,
-        drop_last=False,
+        dataset, batch_size=batch_size, sampler=sampler, num_workers=workers,
+        collate_fn=collate, pin_memory=False, drop_last=False, **extra,
     )
 
 
 def _worker_init(worker_id: int) -> None:
-    """Each loader worker: one OpenCV thread, seeded torch/numpy/random (augmentation itself
-    draws from its own per-sample generator, so this only guards third-party randomness)."""
+    """Each (spawned) loader worker: one OpenCV and one torch thread, seeded torch/numpy/random
+    (augmentation draws from its own per-sample generator; this guards third-party code)."""
     import random
 
     cv2.setNumThreads(1)
+    torch.set_num_threads(1)
     seed = torch.initial_seed() % 2**32
     np.random.seed(seed)
     random.seed(seed)

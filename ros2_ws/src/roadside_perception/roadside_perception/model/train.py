@@ -492,6 +492,7 @@ class _Run:
     val_ds: GroundPlaneDataset
     sampler: EpochSampler
     loader: torch.utils.data.DataLoader  # type: ignore[type-arg]
+    val_loader: torch.utils.data.DataLoader | None  # type: ignore[type-arg]
     grid: dict[str, float]
     frozen: list[int]
     accumulate: int
@@ -542,8 +543,10 @@ def _setup(cfg: TrainConfig, dist: DistInfo, device: torch.device, resume: Path 
     run = _Run(cfg, dist, device, model, net, ema, opt,
                torch.amp.GradScaler("cuda", enabled=cfg.amp and device.type == "cuda"),
                build_loss(model, cfg), train_ds, val_ds, sampler,
-               make_loader(train_ds, per_rank, sampler, cfg.workers), manifest.grid, frozen,
-               accumulate)
+               make_loader(train_ds, per_rank, sampler, cfg.workers),
+               make_loader(val_ds, per_rank, EpochSampler(len(val_ds), 0, False), cfg.workers)
+               if len(val_ds) and dist.is_main else None,
+               manifest.grid, frozen, accumulate)
     if ckpt is not None:
         _restore(run, ckpt)
     return run
@@ -573,7 +576,6 @@ def _loss_items(items: dict[str, Any], total: torch.Tensor) -> dict[str, float]:
 
 def _train_epoch(run: _Run, epoch: int) -> dict[str, float]:
     cfg, opt = run.cfg, run.opt
-    run.train_ds.set_epoch(epoch)
     run.sampler.set_epoch(epoch)
     set_train_mode(run.model, run.frozen, cfg.freeze_bn_stats)
     nb = len(run.loader)
@@ -635,12 +637,12 @@ def _progress(run: _Run, epoch: int, i: int, nb: int, n_img: int, dt: float,
 
 
 @torch.no_grad()
-def evaluate_losses(model: nn.Module, loss_fn: Callable[..., Any], dataset: GroundPlaneDataset,
-                    batch: int, device: torch.device, workers: int = 0) -> dict[str, float]:
-    """Mean per-batch losses of ``model`` (eval mode) over ``dataset`` (YOLOv5's val losses)."""
+def evaluate_losses(model: nn.Module, loss_fn: Callable[..., Any],
+                    loader: torch.utils.data.DataLoader,  # type: ignore[type-arg]
+                    device: torch.device) -> dict[str, float]:
+    """Mean per-batch losses of ``model`` (eval mode) over ``loader`` (YOLOv5's val losses)."""
     was_training = model.training
     model.eval()
-    loader = make_loader(dataset, batch, EpochSampler(len(dataset), 0, False), workers)
     sums = dict.fromkeys(LOSS_KEYS, 0.0)
     n = 0
     for imgs, targets, _ in loader:
@@ -659,10 +661,9 @@ def _end_epoch(run: _Run, epoch: int, tr: dict[str, float]) -> bool:
     row.update({f"train_{k}": tr[k] for k in LOSS_KEYS})
     validate = (epoch + 1) % cfg.val_every == 0 or epoch + 1 == cfg.epochs
     val = None
-    if validate and len(run.val_ds):
+    if validate and run.val_loader is not None:
         model = run.ema.ema if run.ema is not None else run.model
-        val = evaluate_losses(model, run.loss_fn, run.val_ds, cfg.batch // run.dist.world_size,
-                              run.device, cfg.workers)
+        val = evaluate_losses(model, run.loss_fn, run.val_loader, run.device)
     row.update({f"val_{k}": (val[k] if val else None) for k in LOSS_KEYS})
     row["images_per_s"] = tr["images_per_s"]
     run.history.append(row)
