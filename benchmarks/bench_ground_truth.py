@@ -5,14 +5,14 @@
    and yaw rate, Savitzky-Golay (order 2, window 41) vs the paper's raw Eq. (1) differences.
 2. Speed: a fake run (``--vehicles`` vehicles, ``--frames`` 640x480 JPEG frames at 30 Hz) is
    labelled frame by frame (labels/s, frames/s) and built into a dataset with I/O.
-3. Filter agreement (``--synth-dir RUN`` or ``--synth``): on a run recorded by ``rp.synth``, the
+3. Filter agreement (``--synth-dir RUN...`` or ``--synth``): on runs recorded by ``rp.synth``, the
    FoV + occlusion decision of every (frame, vehicle) is compared with the renderer's truth
    (visible = ``in_fov`` and ``visible_fraction >= 0.5``), labelling the *exact* truth states
    so that only the filters are compared, and with the UAV pipeline (smoothed noisy tracks).
 
 Example::
 
-    python benchmarks/bench_ground_truth.py --out benchmarks/results/bench_ground_truth.txt
+    python benchmarks/bench_ground_truth.py --synth --out benchmarks/results/bench_ground_truth.txt
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ from roadside_perception.geometry import (
 from roadside_perception.ground_truth.align import FrameStates
 from roadside_perception.ground_truth.dataset import DatasetConfig, build_dataset
 from roadside_perception.ground_truth.runs import RunInputs, RunLabeller, iter_image_frames
-from roadside_perception.ground_truth.smoothing import smooth_vehicle
+from roadside_perception.ground_truth.smoothing import SmoothedVehicle, smooth_vehicle
 from roadside_perception.ground_truth.tracks import VehicleTrack
 from roadside_perception.ground_truth.visibility import classify_frame
 
@@ -190,54 +190,101 @@ def _flag(text: str) -> bool:
     return text.strip().lower() in ("1", "true", "yes")
 
 
-def agreement(run_dir: Path, use_height: bool) -> dict[str, float]:
-    """Agreement of our keep decision with the renderer's visibility on every truth row."""
+def _raw_at(veh: SmoothedVehicle, t_s: float, name: str) -> float:
+    """The raw value of the UAV sample nearest to ``t_s`` (raw data are not interpolated)."""
+    t = veh.concat("t_s")
+    return float(veh.concat(name)[int(np.argmin(np.abs(t - t_s)))])
+
+
+def agreement(run_dir: Path) -> tuple[Counter[str], dict[str, list[float]]]:
+    """Counts of agreeing (frame, vehicle) pairs and errors at the roadside frames.
+
+    Pairs: every truth row whose vehicle has a UAV state at that frame (the label candidates;
+    the UAV sees only its own area). Decisions compared with the renderer's visible =
+    in_fov and visible_fraction >= 0.5: (a) the UAV pipeline (smoothed noisy tracks, CSV
+    heights), (b) the exact truth states with truth heights, (c) the exact states with the
+    default heights by length. The grid check is left out (the renderer knows no grid).
+    """
     lab = RunLabeller(RunInputs.load(run_dir))
-    cal = lab.cal
+    cal, vcfg = lab.cal, lab.cfg.visibility
     c: Counter[str] = Counter()
-    speed_err: list[float] = []
-    yaw_err: list[float] = []
+    err: dict[str, list[float]] = {k: [] for k in ("speed", "yaw", "raw_speed", "raw_yaw")}
     for frame, rows in sorted(_truth_rows(run_dir / "truth.csv").items()):
-        st = _exact_states(rows)
-        if not use_height:
-            st = FrameStates(**{**st.__dict__, "height_m": np.full(len(st), np.nan)})
-        truth_fov = np.array([_flag(r["in_fov"]) for r in rows])
-        truth_vis = truth_fov & np.array([float(r["visible_fraction"]) >= 0.5 for r in rows])
-        # grid check off: the renderer's truth knows nothing of the detector grid
-        res = classify_frame(cal, st, np.ones(len(st), bool), lab.cfg.visibility)
-        ours = res.keep
-        c["n"] += len(st)
-        c["agree"] += int(np.sum(ours == truth_vis))
-        c["fov_agree"] += int(np.sum(res.in_fov == truth_fov))
-        c["ours_only"] += int(np.sum(ours & ~truth_vis))
-        c["truth_only"] += int(np.sum(~ours & truth_vis))
-        fl = lab.label(frame, st.stamp_ns)  # UAV pipeline at the same stamp
-        for i, vid in enumerate(st.vehicle_id):
-            j = np.flatnonzero(fl.states.vehicle_id == vid)
-            if len(j):
-                speed_err.append(fl.states.speed_mps[j[0]] - st.speed_mps[i])
-                yaw_err.append(angle_diff(fl.states.yaw_rad[j[0]], st.yaw_rad[i]))
-        c["pipeline_agree"] += int(np.sum(np.isin(st.vehicle_id[truth_vis], fl.kept_ids)))
-        c["pipeline_agree"] += int(np.sum(~np.isin(st.vehicle_id[~truth_vis], fl.kept_ids)))
+        exact = _exact_states(rows)
+        fl = lab.label(frame, exact.stamp_ns)
+        have = np.isin(exact.vehicle_id, fl.states.vehicle_id)
+        c["far"] += int(np.sum(~have))
+        exact = exact.subset(have)
+        rows = [r for r, h in zip(rows, have, strict=True) if h]
+        truth_fov = np.array([_flag(r["in_fov"]) for r in rows], dtype=bool)
+        truth_vis = truth_fov & np.array([float(r["visible_fraction"]) >= 0.5 for r in rows],
+                                         dtype=bool)
+        no_h = FrameStates(**{**exact.__dict__, "height_m": np.full(len(exact), np.nan)})
+        ok = np.ones(len(exact), bool)
+        res_exact = classify_frame(cal, exact, ok, vcfg)
+        res_no_h = classify_frame(cal, no_h, ok, vcfg)
+        order = [int(np.flatnonzero(fl.states.vehicle_id == v)[0]) for v in exact.vehicle_id]
+        pipe = classify_frame(cal, fl.states, np.ones(len(fl.states), bool), vcfg).keep[order]
+        c["n"] += len(exact)
+        c["pipeline"] += int(np.sum(pipe == truth_vis))
+        c["exact"] += int(np.sum(res_exact.keep == truth_vis))
+        c["exact_default_h"] += int(np.sum(res_no_h.keep == truth_vis))
+        c["fov"] += int(np.sum(res_exact.in_fov == truth_fov))
+        c["ours_only"] += int(np.sum(pipe & ~truth_vis))
+        c["truth_only"] += int(np.sum(~pipe & truth_vis))
+        c["truth_visible"] += int(np.sum(truth_vis))
+        c["truth_occluded"] += int(np.sum(truth_fov & ~truth_vis))
+        c["pipeline_occluded"] += int(np.sum(res_exact.reason == "occluded"))
+        for k, i in enumerate(order):
+            veh = lab.vehicles[int(exact.vehicle_id[k])]
+            err["speed"].append(fl.states.speed_mps[i] - exact.speed_mps[k])
+            err["yaw"].append(angle_diff(fl.states.yaw_rad[i], exact.yaw_rad[k]))
+            err["raw_speed"].append(_raw_at(veh, fl.states.t_uav_s, "raw_speed_mps")
+                                    - exact.speed_mps[k])
+            err["raw_yaw"].append(angle_diff(_raw_at(veh, fl.states.t_uav_s, "raw_yaw_rad"),
+                                             exact.yaw_rad[k]))
+    return c, err
+
+
+def synth_lines(run_dirs: list[Path]) -> list[str]:
     rms = lambda a: float(np.sqrt(np.mean(np.square(a)))) if a else float("nan")  # noqa: E731
-    return {"n": c["n"], "agree": c["agree"] / c["n"], "fov_agree": c["fov_agree"] / c["n"],
-            "ours_only": c["ours_only"], "truth_only": c["truth_only"],
-            "pipeline_agree": c["pipeline_agree"] / c["n"], "speed_rmse": rms(speed_err),
-            "yaw_rmse_deg": float(np.rad2deg(rms(yaw_err)))}
-
-
-def synth_lines(run_dir: Path) -> list[str]:
-    out = [f"3. filter agreement with the renderer's visibility truth ({run_dir.name})"]
-    for use_h in (True, False):
-        a = agreement(run_dir, use_h)
-        h = "truth heights" if use_h else "default heights by length"
-        out.append(f"   exact states, {h}: {a['agree'] * 100:.2f} % of {a['n']} "
-                   f"(FoV alone {a['fov_agree'] * 100:.2f} %; kept by us only {a['ours_only']}, "
-                   f"by truth only {a['truth_only']})")
-    out.append(f"   UAV pipeline (smoothed noisy tracks, default heights): "
-               f"{a['pipeline_agree'] * 100:.2f} %; at the roadside frames speed RMSE "
-               f"{a['speed_rmse']:.3f} m/s, yaw RMSE {a['yaw_rmse_deg']:.3f} deg")
+    pct = lambda c, k: 100.0 * c[k] / max(c["n"], 1)  # noqa: E731
+    out = ["3. filter agreement with the renderer's visibility truth (visible = in_fov and "
+           "visible_fraction >= 0.5)",
+           "   over (frame, vehicle) pairs with a UAV state; UAV pipeline / exact states with "
+           "truth heights / exact states with default heights / FoV test alone"]
+    total: Counter[str] = Counter()
+    errs: dict[str, list[float]] = {}
+    for d in run_dirs:
+        c, e = agreement(d)
+        total.update(c)
+        for k, v in e.items():
+            errs.setdefault(k, []).extend(v)
+        out.append(f"   {d.name}: {c['n']} pairs ({c['truth_visible']} visible, "
+                   f"{c['truth_occluded']} occluded in view (we: {c['pipeline_occluded']}), "
+                   f"{c['far']} rows without UAV state left out): {pct(c, 'pipeline'):.2f}"
+                   f" / {pct(c, 'exact'):.2f} / {pct(c, 'exact_default_h'):.2f} / "
+                   f"{pct(c, 'fov'):.2f} %; pipeline keeps "
+                   f"{c['ours_only']} the renderer hides, drops {c['truth_only']} it shows")
+    out.append(f"   all: {total['n']} pairs: {pct(total, 'pipeline'):.2f} / "
+               f"{pct(total, 'exact'):.2f} / {pct(total, 'exact_default_h'):.2f} / "
+               f"{pct(total, 'fov'):.2f} %  (target >= 98 %)")
+    out.append(f"   kinematics at the roadside frames (vs truth.csv): speed RMSE "
+               f"{rms(errs['speed']):.3f} m/s smoothed, {rms(errs['raw_speed']):.3f} raw; yaw "
+               f"RMSE {np.rad2deg(rms(errs['yaw'])):.3f} deg smoothed, "
+               f"{np.rad2deg(rms(errs['raw_yaw'])):.3f} raw")
     return out
+
+
+def generate_synth(out: Path, duration_s: float) -> list[Path]:
+    from roadside_perception.synth.recorder import RunConfig, record_run, run_dir_name
+    dirs = []
+    for scenario in (1, 2, 3, 4):
+        for run in (1, 2, 3, 4, 5):
+            d = out / run_dir_name(scenario, run)
+            record_run(RunConfig(scenario=scenario, run=run, duration_s=duration_s), d)
+            dirs.append(d)
+    return dirs
 
 
 def main() -> int:
@@ -246,16 +293,23 @@ def main() -> int:
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--vehicles", type=int, default=5)
     p.add_argument("--frames", type=int, default=300)
-    p.add_argument("--synth-dir", type=Path, action="append", default=[],
-                   help="an rp.synth run directory (with truth.csv); repeatable")
+    p.add_argument("--synth-dir", type=Path, nargs="+", default=[],
+                   help="rp.synth run directories (with truth.csv)")
+    p.add_argument("--synth", action="store_true",
+                   help="generate the 4 x 5 synthetic runs (rp.synth defaults) in a temp dir")
+    p.add_argument("--synth-duration-s", type=float, default=20.0)
     p.add_argument("--out", type=Path, default=None)
     args = p.parse_args()
     cv2.setNumThreads(1)
     lines = [f"bench_ground_truth ({time.strftime('%Y-%m-%d')})", ""]
     lines += smoothing_accuracy(args.seeds) + [""]
     lines += speed(args.vehicles, args.frames) + [""]
-    for d in args.synth_dir:
-        lines += synth_lines(d) + [""]
+    with tempfile.TemporaryDirectory() as tmp:
+        dirs = list(args.synth_dir)
+        if args.synth:
+            dirs += generate_synth(Path(tmp), args.synth_duration_s)
+        if dirs:
+            lines += synth_lines(dirs) + [""]
     text = "\n".join(lines)
     print(text)
     if args.out:
