@@ -23,7 +23,7 @@ from std_msgs.msg import String
 
 REPO = Path(__file__).resolve().parents[2]
 SAMPLE = REPO / "bags" / "sample"
-N_FRAMES = 20
+N_FRAMES = 30
 GATE_M = 2.0            # as bag_tool eval's default match gate
 MIN_RECALL = 0.6        # of visible truth vehicles matched within the gate (frames >= 3)
 MAX_MEDIAN_ERR_M = 1.0  # median centre error of the matched ones
@@ -48,12 +48,15 @@ def _default_model() -> None:
         pytest.skip(f"no default model yet: {err}")
 
 
-def _truth(path: Path) -> dict[int, np.ndarray]:
+def _truth(path: Path, grid: object) -> dict[int, np.ndarray]:
+    """Truth centres per stamp: in the FoV, visible enough and inside the model's grid."""
     rows: dict[int, list[tuple[float, float]]] = defaultdict(list)
     with path.open() as f:
         for r in csv.DictReader(f):
+            x, y = float(r["x_m"]), float(r["y_m"])
             visible = float(r["visible_fraction"]) >= MIN_VISIBLE
-            if r["in_fov"].lower() in ("1", "true") and visible:
+            inside = grid.x_min_m <= x <= grid.x_max_m and grid.y_min_m <= y <= grid.y_max_m
+            if r["in_fov"].lower() in ("1", "true") and visible and inside:
                 rows[int(r["stamp_ns"])].append((float(r["x_m"]), float(r["y_m"])))
     return {k: np.asarray(v) for k, v in rows.items()}
 
@@ -78,7 +81,7 @@ def test_sample_bag_positions_match_truth(ros: RosHarness) -> None:
             break
         pub.publish(bytes(m.msg))
         assert ros.spin_until(lambda n=i + 1: len(poses) >= n, timeout_s=30), f"frame {i}"
-    truth = _truth(truth_path)
+    truth = _truth(truth_path, node.calibration.grid)
     errors, required = [], 0
     for k, pa in enumerate(poses):
         stamp = pa.header.stamp.sec * 10**9 + pa.header.stamp.nanosec
