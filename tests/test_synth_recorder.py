@@ -168,3 +168,31 @@ def test_run_dir_topview_fisheye(tmp_path: Path) -> None:
     assert tv.shape == (1600, 1600, 3)
     info = next(iter(open_bag(d / "bag").messages([INFO_TOPIC]))).msg
     assert info.distortion_model == "equidistant" and len(info.d) == 4
+
+
+def test_start_offset_truth_and_uav_agree(tmp_path: Path) -> None:
+    from roadside_perception.synth.scenarios import build_scenario
+
+    d = tmp_path / "s1_r5"
+    assert run(run_dir=d, seed=0, scenarios=[1], runs=[5], start_s=5.0, duration_s=0.5,
+               width=160, height=120) == 0
+    meta = json.loads((d / "run.json").read_text())
+    truth = _rows(d / "truth.csv")
+    sim = build_scenario(1, 5, 0, 5.5)
+    for tr in sim.trajectories:
+        st = tr.states([5.0])                   # frame 0 is at scenario time start_s exactly
+        r = next(r for r in truth if r["frame"] == "0" and int(r["vehicle_id"]) ==
+                 tr.plan.vehicle_id)
+        assert float(r["x_m"]) == pytest.approx(st.x_m[0], abs=1e-3)
+        assert float(r["y_m"]) == pytest.approx(st.y_m[0], abs=1e-3)
+    uav = _rows(d / "uav_tracks.csv")
+    checked = 0
+    for r in truth:
+        t_uav = (int(r["stamp_ns"]) - meta["uav_t0_stamp_ns"]) * 1e-9
+        near = [u for u in uav if u["vehicle_id"] == r["vehicle_id"]
+                and abs(float(u["t_s"]) - t_uav) <= 0.5 / 60 + 1e-6]
+        if near:
+            checked += 1
+            assert np.hypot(float(near[0]["x_m"]) - float(r["x_m"]),
+                            float(near[0]["y_m"]) - float(r["y_m"])) < 0.4
+    assert checked >= 10

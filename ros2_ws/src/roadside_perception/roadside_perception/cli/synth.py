@@ -7,7 +7,7 @@ corner and a UAV above the centre. Runs already complete with the same settings 
 
 Examples:
   synth --out runs/synth                                  # all 4 x 5 runs, 20 s each
-  synth --run-dir bags/sample --scenarios 1 --runs 5 --duration-s 6   # one run, flat
+  synth --run-dir bags/sample --scenarios 1 --runs 5 --start-s 4 --duration-s 6   # flat
   synth --out /tmp/tiny --scenarios 2 --runs 1 --duration-s 0.5 --width 160 --height 120
 """
 
@@ -52,6 +52,7 @@ class _Progress:
 
 def run(out: Path | None = None, seed: int = 0, scenarios: Sequence[int] = SCENARIOS,
         runs: Sequence[int] = RUNS, duration_s: float = 20.0, fps: float = 10.0,
+        start_s: float = 0.0,
         width: int = 640, height: int = 480, fisheye: bool = False, jpeg_quality: int = 90,
         topview: bool = False, distractors: bool = False, no_props: bool = False,
         force: bool = False, run_dir: Path | None = None) -> int:
@@ -64,7 +65,8 @@ def run(out: Path | None = None, seed: int = 0, scenarios: Sequence[int] = SCENA
             raise ConfigError(f"run_dir={str(run_dir)!r} takes exactly one run; got scenarios "
                               f"{list(scenarios)!r} x runs {list(runs)!r}")
         camera = replace(CameraConfig(), width=width, height=height, fisheye=fisheye)
-        cfgs = [RunConfig(s, r, seed=seed, duration_s=duration_s, fps=fps, camera=camera,
+        cfgs = [RunConfig(s, r, seed=seed, duration_s=duration_s, fps=fps, start_s=start_s,
+                          camera=camera,
                           jpeg_quality=jpeg_quality, topview=topview, distractors=distractors,
                           props=not no_props) for s in scenarios for r in runs]
         def where(c: RunConfig) -> Path:
@@ -103,6 +105,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run numbers (default: 1 2 3 4 5)")
     p.add_argument("--duration-s", type=float, default=20.0, help="seconds per run (20)")
     p.add_argument("--fps", type=float, default=10.0, help="roadside frame rate (10)")
+    p.add_argument("--start-s", type=float, default=0.0,
+                   help="scenario time of the first frame, to skip the approach (0)")
     p.add_argument("--width", type=int, default=640, help="image width in pixels (640)")
     p.add_argument("--height", type=int, default=480, help="image height in pixels (480)")
     p.add_argument("--fisheye", action="store_true", help="fisheye (equidistant) lens")

@@ -13,7 +13,8 @@ Layout::
     run.json          scenario, run, seed, fps, uav_t0_stamp_ns, duration_s, vehicles, ...
                       written last (atomically): its presence marks the run complete
 
-Clocks: roadside stamps start at ``EPOCH_NS`` + a (scenario, run) offset; frame i is at
+Clocks: roadside stamps start at ``EPOCH_NS`` + a (scenario, run) offset; frame i (scenario
+time ``start_s + i / fps``) is at
 ``first_stamp_ns + round(i / fps * 1e9)`` plus a capture jitter (sigma 0.3 ms). The UAV starts
 recording ``lead`` seconds earlier: ``t_s = (stamp_ns - uav_t0_stamp_ns) * 1e-9``. The truth
 is evaluated at each frame's exact stamp. Everything is a pure function of the
@@ -71,6 +72,7 @@ class RunConfig:
     seed: int = 0
     duration_s: float = 20.0
     fps: float = 10.0
+    start_s: float = 0.0            # scenario time of the first frame (skip the approach)
     camera: CameraConfig = field(default_factory=CameraConfig)
     scene: SceneConfig = field(default_factory=SceneConfig)
     jpeg_quality: int = 90
@@ -90,9 +92,10 @@ class RunConfig:
         if self.scenario not in SCENARIOS or self.run < 1:
             raise ConfigError(f"RunConfig: scenario={self.scenario!r} run={self.run!r}; "
                               f"expected scenario in {SCENARIOS!r} and run >= 1")
-        if not 0 < self.fps <= 120 or not 0 < self.duration_s <= 600:
+        if not 0 < self.fps <= 120 or not 0 < self.duration_s <= 600 \
+                or not 0 <= self.start_s <= 600:
             raise ConfigError(f"RunConfig: fps={self.fps!r} (0..120], duration_s="
-                              f"{self.duration_s!r} (0..600]")
+                              f"{self.duration_s!r} (0..600], start_s={self.start_s!r} [0..600]")
         if not 1 <= self.jpeg_quality <= 100:
             raise ConfigError(f"RunConfig.jpeg_quality {self.jpeg_quality!r}; expected 1..100")
 
@@ -187,6 +190,20 @@ def _pedestrians(cfg: SceneConfig, rng: np.random.Generator, n: int = 4
     return out
 
 
+_OUTPUTS = ("run.json", ".run.json.tmp", "bag", ".bag.partial", "truth.csv", "uav_tracks.csv",
+            "calibration.yaml", "topview")
+
+
+def _clear(run_dir: Path) -> None:
+    run_dir.mkdir(parents=True, exist_ok=True)
+    for name in _OUTPUTS:          # run.json first: an interrupted clear is never "complete"
+        p = run_dir / name
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p)
+        elif p.exists() or p.is_symlink():
+            p.unlink()
+
+
 def _write_csv(path: Path, header: tuple[str, ...], rows: list[str]) -> None:
     path.write_text(",".join(header) + "\n" + "".join(rows), encoding="utf-8")
 
@@ -195,7 +212,7 @@ def _uav_rows(cfg: RunConfig, sim: ScenarioRun, first: int, uav_t0: int,
               rng: np.random.Generator) -> list[str]:
     t_end = (first - uav_t0) * 1e-9 + cfg.duration_s + 0.5
     t_uav = np.arange(0.0, t_end, 1.0 / cfg.uav_rate_hz)
-    t_sim = t_uav + (uav_t0 - first) * 1e-9
+    t_sim = t_uav + (uav_t0 - first) * 1e-9 + cfg.start_s
     cols = []
     for tr in sim.trajectories:
         st = tr.states(t_sim)
@@ -219,14 +236,17 @@ def _uav_rows(cfg: RunConfig, sim: ScenarioRun, first: int, uav_t0: int,
 # ------------------------------------------------------------------------------- main
 def record_run(cfg: RunConfig, run_dir: Path | str,
                progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
-    """Generate the run into ``run_dir`` (replaced if present); returns the run.json dict."""
+    """Generate the run into ``run_dir``; returns the run.json dict.
+
+    Files of an earlier run there (only the names this module writes) are replaced; other
+    files (a README) are left alone.
+    """
     run_dir = Path(run_dir)
-    if run_dir.exists():
-        shutil.rmtree(run_dir)
-    run_dir.mkdir(parents=True)
+    _clear(run_dir)
     rng = np.random.default_rng([cfg.seed, cfg.scenario, cfg.run, 2])
     stamps, first, uav_t0 = _stamps(cfg, rng)
-    sim = build_scenario(cfg.scenario, cfg.run, cfg.seed, cfg.duration_s, cfg.scene)
+    sim = build_scenario(cfg.scenario, cfg.run, cfg.seed, cfg.start_s + cfg.duration_s,
+                         cfg.scene)
     model, pose = cfg.camera.model(), cfg.camera.pose()
     cal = _calibration(cfg, model, pose, str(run_dir / "calibration.yaml"))
     save_calibration(cal, run_dir / "calibration.yaml")
@@ -240,7 +260,7 @@ def record_run(cfg: RunConfig, run_dir: Path | str,
     top = TopViewRenderer(cfg.scene, light, cfg.seed) if cfg.topview else None
     if top is not None:
         (run_dir / "topview").mkdir()
-    t_frames = (stamps - first) * 1e-9
+    t_frames = cfg.start_s + (stamps - first) * 1e-9
     states = [tr.states(t_frames) for tr in sim.trajectories]
     frame_rng = np.random.default_rng([cfg.seed, cfg.scenario, cfg.run, 3])
     truth: list[str] = []
@@ -322,6 +342,7 @@ def _run_meta(cfg: RunConfig, sim: ScenarioRun, first: int, uav_t0: int, light: 
         (["topview"] if topview else [])
     return {"format": RUN_FORMAT, "version": 1, "scenario": cfg.scenario, "run": cfg.run,
             "seed": cfg.seed, "fps": cfg.fps, "duration_s": cfg.duration_s,
+            "start_s": cfg.start_s,
             "n_frames": cfg.n_frames, "first_stamp_ns": first, "uav_t0_stamp_ns": uav_t0,
             "uav_rate_hz": cfg.uav_rate_hz, "uav_view_m": [-cfg.uav_half_extent_m,
                                                            cfg.uav_half_extent_m] * 2,
