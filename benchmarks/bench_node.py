@@ -5,7 +5,8 @@ Measures, per input rate (default 10 and 30 Hz):
   (median, p95), and its ratio to the bare ``Perception.process`` time on the same image;
 - throughput: outputs per second, frames dropped as stale by the node (newest-frame policy);
 - memory: RSS of this process (node + test publisher/subscriber) sampled every second: start,
-  end, max and the slope over the run (MB/min; a leak shows as a steady slope).
+  end, max and the slope over the second half of the run (MB/min; a leak shows as a steady
+  slope; the first half holds the allocator's warm-up).
 
 The node gets the default model (``models/``) unless ``--model``/``--calibration`` are given;
 ``--fake-ms N`` replaces the model by a stand-in that sleeps N ms (node overhead only). Input is
@@ -136,7 +137,9 @@ def summarise(rate_hz: float, duration_s: float, sent: int, lat: list[float], be
               after: Any, rss: list[tuple[float, float]]) -> dict[str, Any]:
     arr = np.asarray(lat) if lat else np.asarray([np.nan])
     t, mb = np.asarray(rss).T if rss else (np.zeros(1), np.full(1, np.nan))
-    slope = float(np.polyfit(t, mb, 1)[0] * 60.0) if len(t) >= 3 else float("nan")
+    late = t >= 0.5 * duration_s                      # second half: after allocator warm-up
+    slope = (float(np.polyfit(t[late], mb[late], 1)[0] * 60.0) if late.sum() >= 3
+             else float("nan"))
     return {
         "input_rate_hz": rate_hz, "duration_s": duration_s, "sent": sent,
         "received_by_node": after.frames_received - before.frames_received,
