@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from roadside_perception.errors import ConfigError
 from roadside_perception.synth.camera import CameraConfig, Lighting
-from roadside_perception.synth.recorder import RunConfig, _calibration
+from roadside_perception.synth.recorder import RunConfig, site_calibration
 from roadside_perception.synth.renderer import RoadsideRenderer, SceneObject, default_props
 from roadside_perception.synth.scene import SceneConfig, curb_distance_m, ground_texture
 from roadside_perception.synth.vehicles import FLEET, fleet_appearance, vehicle_class
@@ -41,7 +41,7 @@ def _obj(vid: int, x: float, y: float, yaw: float, cls: str | None = None) -> Sc
 
 def test_vehicle_centre_projects_where_the_calibration_says(cam: CameraConfig,
                                                             renderer: RoadsideRenderer) -> None:
-    cal = _calibration(RunConfig(1, 1, camera=cam), cam.model(), cam.pose(), "test")
+    cal = site_calibration(RunConfig(1, 1, camera=cam), cam.model(), cam.pose(), "test")
     assert cal.fit is not None and cal.fit.rms_px < 1.0
     for vid, (x, y, yaw) in enumerate([(0.0, -1.75, 0.0), (5.25, 8.0, 1.57), (-12.0, 5.0, 3.1),
                                        (14.0, -5.2, 0.2)], start=1):

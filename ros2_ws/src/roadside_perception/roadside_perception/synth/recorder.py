@@ -47,8 +47,9 @@ from .scene import SceneConfig, control_point_candidates
 from .topview import TopViewRenderer
 from .vehicles import Appearance, fleet_appearance, pedestrian_mesh, vehicle_class
 
-__all__ = ["RunConfig", "record_run", "run_dir_name", "run_complete", "EPOCH_NS",
-           "IMAGE_TOPIC", "INFO_TOPIC", "FRAME_ID", "TRUTH_COLUMNS", "UAV_COLUMNS"]
+__all__ = ["RunConfig", "record_run", "site_calibration", "uav_top_view", "run_dir_name",
+           "run_complete", "EPOCH_NS", "IMAGE_TOPIC", "INFO_TOPIC", "FRAME_ID", "TRUTH_COLUMNS",
+           "UAV_COLUMNS"]
 
 log = logging.getLogger(__name__)
 
@@ -134,7 +135,11 @@ def _stamps(cfg: RunConfig, rng: np.random.Generator) -> tuple[np.ndarray, int, 
     return stamps, first, first - lead_ns
 
 
-def _calibration(cfg: RunConfig, model: CameraModel, pose: CameraPose, src: str) -> Calibration:
+def site_calibration(cfg: RunConfig, model: CameraModel, pose: CameraPose,
+                     src: str = "<synth>") -> Calibration:
+    """The site calibration the renderer implies: ~12 well-spread marking corners projected
+    with ``control_sigma_px`` noise <-> their exact UAV top-view pixels; H fitted by
+    rp.calibration. Seeded by ``cfg.seed`` only, so every run of a site shares it."""
     rng = np.random.default_rng([cfg.seed, 99])
     cand = control_point_candidates(cfg.scene)
     uv = model.project(pose.world_to_cam(np.column_stack([cand, np.zeros(len(cand))])))
@@ -149,7 +154,7 @@ def _calibration(cfg: RunConfig, model: CameraModel, pose: CameraPose, src: str)
     while len(chosen) < min(cfg.n_control_points, len(idx)):   # farthest-point sampling
         d = np.min(np.linalg.norm(uv[idx, None] - uv[None, chosen], axis=2), axis=1)
         chosen.append(int(idx[np.argmax(d)]))
-    top = uav_texture_transform(cfg)
+    top = uav_top_view()
     px = uv[chosen] + rng.normal(0.0, cfg.control_sigma_px, (len(chosen), 2))
     tv = top.to_top(cand[chosen])
     gx0, gx1, gy0, gy1 = cfg.grid_m
@@ -166,9 +171,8 @@ def _calibration(cfg: RunConfig, model: CameraModel, pose: CameraPose, src: str)
     return Calibration.from_dict(d, source=src)
 
 
-def uav_texture_transform(cfg: RunConfig) -> TopViewTransform:
+def uav_top_view() -> TopViewTransform:
     """The UAV image's TopViewTransform (pixel centres; north up), without rendering it."""
-    del cfg
     return TopViewTransform(M0_PER_PX, 0.0, ((TEX_PX - 1) / 2.0, (TEX_PX - 1) / 2.0))
 
 
@@ -234,21 +238,31 @@ def _uav_rows(cfg: RunConfig, sim: ScenarioRun, first: int, uav_t0: int,
 
 
 # ------------------------------------------------------------------------------- main
-def record_run(cfg: RunConfig, run_dir: Path | str,
-               progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
-    """Generate the run into ``run_dir``; returns the run.json dict.
+@dataclass(frozen=True, eq=False)
+class _Run:
+    """Everything prepared for the frame loop of one run."""
 
-    Files of an earlier run there (only the names this module writes) are replaced; other
-    files (a README) are left alone.
-    """
-    run_dir = Path(run_dir)
-    _clear(run_dir)
+    sim: ScenarioRun
+    model: CameraModel
+    renderer: RoadsideRenderer
+    top: TopViewRenderer | None
+    light: Lighting
+    apps: dict[int, Appearance]
+    walkers: list[Any]
+    stamps: np.ndarray
+    first_ns: int
+    uav_t0_ns: int
+    t_frames: np.ndarray
+    states: list[Any]
+
+
+def _prepare(cfg: RunConfig, run_dir: Path) -> _Run:
     rng = np.random.default_rng([cfg.seed, cfg.scenario, cfg.run, 2])
     stamps, first, uav_t0 = _stamps(cfg, rng)
     sim = build_scenario(cfg.scenario, cfg.run, cfg.seed, cfg.start_s + cfg.duration_s,
                          cfg.scene)
     model, pose = cfg.camera.model(), cfg.camera.pose()
-    cal = _calibration(cfg, model, pose, str(run_dir / "calibration.yaml"))
+    cal = site_calibration(cfg, model, pose, str(run_dir / "calibration.yaml"))
     save_calibration(cal, run_dir / "calibration.yaml")
     light = Lighting.sample(rng)
     props = default_props(cfg.scene, cfg.camera.position_m[:2]) if cfg.props else ()
@@ -258,37 +272,57 @@ def record_run(cfg: RunConfig, run_dir: Path | str,
             for tr in sim.trajectories}
     walkers = _pedestrians(cfg.scene, rng) if cfg.distractors else []
     top = TopViewRenderer(cfg.scene, light, cfg.seed) if cfg.topview else None
-    if top is not None:
-        (run_dir / "topview").mkdir()
     t_frames = cfg.start_s + (stamps - first) * 1e-9
-    states = [tr.states(t_frames) for tr in sim.trajectories]
+    return _Run(sim, model, renderer, top, light, apps, walkers, stamps, first, uav_t0, t_frames,
+                [tr.states(t_frames) for tr in sim.trajectories])
+
+
+def _write_frames(cfg: RunConfig, run_dir: Path, r: _Run,
+                  progress: Callable[[int, int], None] | None) -> list[str]:
+    """Render every frame into the bag (and topview/); returns the truth.csv rows."""
     frame_rng = np.random.default_rng([cfg.seed, cfg.scenario, cfg.run, 3])
     truth: list[str] = []
+    m = r.model
+    dm = "equidistant" if m.kind == "fisheye" else "plumb_bob"
+    if r.top is not None:
+        (run_dir / "topview").mkdir()
     with BagWriter(run_dir / "bag", storage="mcap") as bag:
         bag.add_topic(IMAGE_TOPIC, COMPRESSED_IMAGE)
         bag.add_topic(INFO_TOPIC, CAMERA_INFO)
-        dm = "equidistant" if model.kind == "fisheye" else "plumb_bob"
-        for i, stamp in enumerate(int(s) for s in stamps):
-            objs = _frame_objects(i, float(t_frames[i]), sim, states, apps, walkers)
-            res = renderer.render(objs, frame_rng)
+        for i, stamp in enumerate(int(s) for s in r.stamps):
+            objs = _frame_objects(i, float(r.t_frames[i]), r.sim, r.states, r.apps, r.walkers)
+            res = r.renderer.render(objs, frame_rng)
             ok, buf = cv2.imencode(".jpg", res.image_bgr,
                                    [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
             if not ok:
                 raise ImageError(f"JPEG encoding of frame {i} of {run_dir} failed")
-            bag.write(INFO_TOPIC, stamp, camera_info(stamp, FRAME_ID, model.width, model.height,
-                                                     model.K, model.dist, dm))
+            bag.write(INFO_TOPIC, stamp,
+                      camera_info(stamp, FRAME_ID, m.width, m.height, m.K, m.dist, dm))
             bag.write(IMAGE_TOPIC, stamp, compressed_image(stamp, FRAME_ID, buf.tobytes()))
-            truth.extend(_truth_rows(i, stamp, sim, states, renderer, res))
-            if top is not None:
-                cv2.imwrite(str(run_dir / "topview" / f"{i:06d}.jpg"), top.render(objs),
+            truth.extend(_truth_rows(i, stamp, r.sim, r.states, r.renderer, res))
+            if r.top is not None:
+                cv2.imwrite(str(run_dir / "topview" / f"{i:06d}.jpg"), r.top.render(objs),
                             [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
             if progress is not None:
                 progress(i + 1, cfg.n_frames)
-    _write_csv(run_dir / "truth.csv", TRUTH_COLUMNS, truth)
+    return truth
+
+
+def record_run(cfg: RunConfig, run_dir: Path | str,
+               progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+    """Generate the run into ``run_dir``; returns the run.json dict.
+
+    Files of an earlier run there (only the names this module writes) are replaced; other
+    files (a README) are left alone. ``progress(frames_done, n_frames)`` after each frame.
+    """
+    run_dir = Path(run_dir)
+    _clear(run_dir)
+    r = _prepare(cfg, run_dir)
+    _write_csv(run_dir / "truth.csv", TRUTH_COLUMNS, _write_frames(cfg, run_dir, r, progress))
+    uav_rng = np.random.default_rng([cfg.seed, cfg.scenario, cfg.run, 4])
     _write_csv(run_dir / "uav_tracks.csv", UAV_COLUMNS,
-               _uav_rows(cfg, sim, first, uav_t0, np.random.default_rng([cfg.seed, cfg.scenario,
-                                                                         cfg.run, 4])))
-    meta = _run_meta(cfg, sim, first, uav_t0, light, apps, top is not None)
+               _uav_rows(cfg, r.sim, r.first_ns, r.uav_t0_ns, uav_rng))
+    meta = _run_meta(cfg, r.sim, r.first_ns, r.uav_t0_ns, r.light, r.apps, r.top is not None)
     tmp = run_dir / ".run.json.tmp"
     tmp.write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n", encoding="utf-8")
     os.replace(tmp, run_dir / "run.json")
