@@ -152,6 +152,8 @@ def test_cli_errors_and_parser(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert "run=0" in capsys.readouterr().err
     assert run(run_dir=tmp_path / "x", scenarios=[1, 2], runs=[1], duration_s=0.5) == 1
     assert "exactly one run" in capsys.readouterr().err
+    assert run(tmp_path, scenarios=[1], runs=[1], duration_s=0.5, camera_height_m=2.0) == 1
+    assert "height 2.0 m" in capsys.readouterr().err
     args = build_parser().parse_args(["--run-dir", "d", "--scenarios", "1", "--runs", "5",
                                       "--duration-s", "6", "--fisheye", "--topview"])
     assert args.run_dir == Path("d") and args.fisheye and args.topview and args.runs == [5]

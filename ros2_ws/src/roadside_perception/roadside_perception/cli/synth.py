@@ -55,7 +55,8 @@ def run(out: Path | None = None, seed: int = 0, scenarios: Sequence[int] = SCENA
         start_s: float = 0.0,
         width: int = 640, height: int = 480, fisheye: bool = False, jpeg_quality: int = 90,
         topview: bool = False, distractors: bool = False, no_props: bool = False,
-        force: bool = False, run_dir: Path | None = None) -> int:
+        force: bool = False, run_dir: Path | None = None,
+        camera_height_m: float = 8.0) -> int:
     """Generate the requested runs into ``out/s{S}_r{R}`` (or the single run into
     ``run_dir``); returns the process exit status."""
     try:
@@ -64,7 +65,9 @@ def run(out: Path | None = None, seed: int = 0, scenarios: Sequence[int] = SCENA
         if run_dir is not None and len(scenarios) * len(runs) != 1:
             raise ConfigError(f"run_dir={str(run_dir)!r} takes exactly one run; got scenarios "
                               f"{list(scenarios)!r} x runs {list(runs)!r}")
-        camera = replace(CameraConfig(), width=width, height=height, fisheye=fisheye)
+        base = CameraConfig()
+        camera = replace(base, width=width, height=height, fisheye=fisheye,
+                         position_m=(*base.position_m[:2], float(camera_height_m)))
         cfgs = [RunConfig(s, r, seed=seed, duration_s=duration_s, fps=fps, start_s=start_s,
                           camera=camera,
                           jpeg_quality=jpeg_quality, topview=topview, distractors=distractors,
@@ -110,6 +113,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--width", type=int, default=640, help="image width in pixels (640)")
     p.add_argument("--height", type=int, default=480, help="image height in pixels (480)")
     p.add_argument("--fisheye", action="store_true", help="fisheye (equidistant) lens")
+    p.add_argument("--camera-height-m", type=float, default=8.0,
+                   help="lamppost camera height, 5..30 m (8)")
     p.add_argument("--jpeg-quality", type=int, default=90, help="JPEG quality 1..100 (90)")
     p.add_argument("--topview", action="store_true", help="also write UAV frames (topview/)")
     p.add_argument("--distractors", action="store_true", help="add walking pedestrians")
