@@ -115,10 +115,11 @@ def run(runs: list[Path], out: Path, stride: int = 1, offset_ns: int | None = No
     except RoadsideError as err:
         print(f"make_dataset: error: {err}", file=sys.stderr)
         return 1
-    rate = report.n_images / report.elapsed_s if report.elapsed_s > 0 else 0.0
+    built = sum(r.frames for r in report.runs if not r.skipped)
+    rate = built / report.elapsed_s if report.elapsed_s > 0 else 0.0
     skipped = [r.name for r in report.runs if r.skipped]
     print(f"{report.out_dir}: {report.n_images} images, {report.n_labels} labels "
-          f"({rate:.1f} frames/s); splits {json.dumps(report.splits)}; "
+          f"({built} frames built, {rate:.1f} frames/s); splits {json.dumps(report.splits)}; "
           f"drops {json.dumps(report.drops)}" + (f"; reused {skipped}" if skipped else ""))
     return 0
 

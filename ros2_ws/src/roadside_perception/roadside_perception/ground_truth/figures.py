@@ -118,9 +118,13 @@ def plot_top_view(cal: Any, vehicles: dict[int, SmoothedVehicle], path: str | Pa
     cam = np.asarray(cal.camera_pose.position_m)
     ax.plot(cam[0], cam[1], "r^", ms=10, label="camera")
     ax.set(xlabel="x (East) [m]", ylabel="y (North) [m]", aspect="equal", title=title)
-    pad = 5.0
-    ax.set_xlim(min(g.x_min_m, cam[0]) - pad, max(g.x_max_m, cam[0]) + pad)
-    ax.set_ylim(min(g.y_min_m, cam[1]) - pad, max(g.y_max_m, cam[1]) + pad)
+    xs = [g.x_min_m, g.x_max_m, cam[0]] + [f(v.concat("x_m")) for v in vehicles.values()
+                                          if v.segments for f in (np.min, np.max)]
+    ys = [g.y_min_m, g.y_max_m, cam[1]] + [f(v.concat("y_m")) for v in vehicles.values()
+                                          if v.segments for f in (np.min, np.max)]
+    pad = 3.0
+    ax.set_xlim(min(xs) - pad, max(xs) + pad)
+    ax.set_ylim(min(ys) - pad, max(ys) + pad)
     ax.legend(loc="upper right", fontsize=7)
     return _save(fig, Path(path))
 
