@@ -40,7 +40,7 @@ def _sample_paths() -> tuple[Path, Path]:
 
 
 def _default_model() -> None:
-    from roadside_perception.ros.model_paths import resolve_calibration_path, resolve_model_path
+    from roadside_perception.model_paths import resolve_calibration_path, resolve_model_path
 
     try:
         resolve_calibration_path("", resolve_model_path(""))

@@ -74,6 +74,10 @@ def run_eval_cmd(bag: Path, out: Path, gt: Path | None = None, calibration: Path
                      batch_size=batch_size, topic=topic, max_frames=max_frames, device=device,
                      conf_threshold=conf_threshold, offset_search_s=offset_search_s,
                      figures=not no_figures)
+    if model is None and not detections:
+        from ..model_paths import resolve_model_path
+
+        model = resolve_model_path("")  # the bundled default model (models/default.pt)
     m = run_eval(bag, out, gt=gt, calibration=calibration, model=model, offset_ns=offset_ns,
                  detections=detections, cfg=cfg, progress=sys.stderr)
     f = lambda v, d=3: "-" if v is None else f"{v:.{d}f}"  # noqa: E731
@@ -125,7 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", type=Path, required=True, help="output directory")
     e.add_argument("--gt", type=Path, help="UAV tracks CSV")
     e.add_argument("--calibration", type=Path, help="site calibration YAML")
-    e.add_argument("--model", type=Path, help="checkpoint (not needed with --detections)")
+    e.add_argument("--model", type=Path, help="checkpoint (default: models/default.pt; not needed with --detections)")
     e.add_argument("--offset-ns", type=int, help="uav_t0_stamp_ns (default: run.json/estimate)")
     e.add_argument("--detections", action="store_true",
                    help="evaluate recorded vehicle_states instead of running the model")

@@ -53,7 +53,7 @@ from .conversions import (
 from .diagnostics import NodeStats, diagnostic_array, diagnostic_status
 from .latest import LatestSlot
 from .markers import MarkerBuilder, MarkerStyle
-from .model_paths import resolve_calibration_path, resolve_model_path
+from ..model_paths import resolve_calibration_path, resolve_model_path
 from .params import DetectorConfig, declare_config
 
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from ..errors import ConfigError
+from .errors import ConfigError
 
 PACKAGE = "roadside_perception"
 DEFAULT_MODEL_NAME = "default.pt"
@@ -45,17 +45,12 @@ def model_dirs() -> list[Path]:
 
 
 def _share_dir() -> Path | None:
-    try:
-        from ament_index_python.packages import (
-            PackageNotFoundError,
-            get_package_share_directory,
-        )
-    except ImportError:
-        return None
-    try:
-        return Path(get_package_share_directory(PACKAGE))
-    except PackageNotFoundError:
-        return None
+    """``<prefix>/share/roadside_perception`` of the installed package, looked up in the ament
+    index along ``AMENT_PREFIX_PATH`` exactly as ament_index_python does (kept ROS-free)."""
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if prefix and (Path(prefix) / "share/ament_index/resource_index/packages" / PACKAGE).is_file():
+            return Path(prefix) / "share" / PACKAGE
+    return None
 
 
 def _model_in(directory: Path) -> Path | None:
