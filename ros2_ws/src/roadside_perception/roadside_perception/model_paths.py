@@ -48,7 +48,8 @@ def _share_dir() -> Path | None:
     """``<prefix>/share/roadside_perception`` of the installed package, looked up in the ament
     index along ``AMENT_PREFIX_PATH`` exactly as ament_index_python does (kept ROS-free)."""
     for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        if prefix and (Path(prefix) / "share/ament_index/resource_index/packages" / PACKAGE).is_file():
+        index = Path(prefix) / "share/ament_index/resource_index/packages"
+        if prefix and (index / PACKAGE).is_file():
             return Path(prefix) / "share" / PACKAGE
     return None
 

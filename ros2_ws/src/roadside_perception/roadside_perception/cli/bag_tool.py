@@ -129,7 +129,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", type=Path, required=True, help="output directory")
     e.add_argument("--gt", type=Path, help="UAV tracks CSV")
     e.add_argument("--calibration", type=Path, help="site calibration YAML")
-    e.add_argument("--model", type=Path, help="checkpoint (default: models/default.pt; not needed with --detections)")
+    e.add_argument("--model", type=Path,
+                   help="checkpoint (default: models/default.pt; unused with --detections)")
     e.add_argument("--offset-ns", type=int, help="uav_t0_stamp_ns (default: run.json/estimate)")
     e.add_argument("--detections", action="store_true",
                    help="evaluate recorded vehicle_states instead of running the model")
