@@ -15,8 +15,8 @@ from roadside_perception.errors import ConfigError, ModelError, TrackingError
 from roadside_perception.pipeline import Perception, track_to_state
 from roadside_perception.tracking import Tracker
 from roadside_perception.tracking.scenarios import (
+    Detection,
     Segment,
-    SimDetection,
     noisy_detections,
     stamps_ns,
     trajectory,
@@ -28,23 +28,23 @@ RP = Path(__file__).resolve().parents[1] / "ros2_ws/src/roadside_perception/road
 class FakeDetector:
     """Looks up detections by the frame number stored in pixel [0, 0, 0] of the image."""
 
-    def __init__(self, frames: list[list[SimDetection]]) -> None:
+    def __init__(self, frames: list[list[Detection]]) -> None:
         self.frames = frames
         self.calls: list[int] = []
 
-    def detect(self, images: Sequence[np.ndarray]) -> list[list[SimDetection]]:
+    def detect(self, images: Sequence[np.ndarray]) -> list[list[Detection]]:
         self.calls.append(len(images))
         return [self.frames[int(img[0, 0, 0])] for img in images]
 
 
-def scene() -> tuple[np.ndarray, list[list[SimDetection]]]:
+def scene() -> tuple[np.ndarray, list[list[Detection]]]:
     rng = np.random.default_rng(0)
     st = stamps_ns(4.0)
     a = trajectory([Segment(4.0)], st, x0_m=-20.0, yaw0_rad=0.0, speed0_mps=8.0)
     b = trajectory([Segment(4.0)], st, y0_m=15.0, yaw0_rad=-math.pi / 2, speed0_mps=5.0)
     da, db = noisy_detections(a, rng), noisy_detections(b, rng)
     frames = [[da[i], db[i]] for i in range(len(st))]
-    frames[20].append(SimDetection(30.0, -30.0, 1.8, 4.5, 0.0, 0.4))  # one-frame false alarm
+    frames[20].append(Detection(30.0, -30.0, 1.8, 4.5, 0.0, 0.4))  # one-frame false alarm
     return st, frames
 
 
@@ -57,7 +57,7 @@ def images(n: int) -> list[np.ndarray]:
     return out
 
 
-def make(frames: list[list[SimDetection]], **kw: bool) -> Perception:
+def make(frames: list[list[Detection]], **kw: bool) -> Perception:
     return Perception(FakeDetector(frames), Tracker(), "site-a", "cam0", **kw)
 
 
@@ -117,7 +117,7 @@ def test_errors_propagate() -> None:
         p.process_batch([1], images(1), batch_size=0)
 
     class Broken:
-        def detect(self, imgs: Sequence[np.ndarray]) -> list[list[SimDetection]]:
+        def detect(self, imgs: Sequence[np.ndarray]) -> list[list[Detection]]:
             return []
 
     with pytest.raises(ModelError, match="returned 0 detection lists for 1 images"):

@@ -12,8 +12,8 @@ from roadside_perception.errors import TrackingError
 from roadside_perception.geometry import angle_diff
 from roadside_perception.tracking import Track, Tracker, TrackerConfig, TrackStatus
 from roadside_perception.tracking.scenarios import (
+    Detection,
     Segment,
-    SimDetection,
     Truth,
     noisy_detections,
     stamps_ns,
@@ -21,7 +21,7 @@ from roadside_perception.tracking.scenarios import (
 )
 
 
-def run(tracker: Tracker, stamps: np.ndarray, frames: list[list[SimDetection]]) -> list[
+def run(tracker: Tracker, stamps: np.ndarray, frames: list[list[Detection]]) -> list[
         list[Track]]:
     return [tracker.update(int(s), dets) for s, dets in zip(stamps, frames, strict=True)]
 
@@ -119,11 +119,11 @@ def test_five_frame_dropout_keeps_id() -> None:
 
 def test_birth_confirmation_and_tentative_deletion() -> None:
     tracker = Tracker(TrackerConfig(n_confirm=3))
-    det = SimDetection(5.0, 5.0, 1.8, 4.5, 0.0, 0.9)
+    det = Detection(5.0, 5.0, 1.8, 4.5, 0.0, 0.9)
     statuses = [tracker.update(k * 100_000_000, [det])[0].status for k in range(1, 4)]
     assert statuses == [TrackStatus.TENTATIVE, TrackStatus.TENTATIVE, TrackStatus.CONFIRMED]
     # a one-frame false positive is born tentative and dies at its first miss
-    out = tracker.update(400_000_000, [det, SimDetection(-20.0, 3.0, 1.8, 4.5, 0.0, 0.5)])
+    out = tracker.update(400_000_000, [det, Detection(-20.0, 3.0, 1.8, 4.5, 0.0, 0.5)])
     assert [t.status for t in out] == [TrackStatus.CONFIRMED, TrackStatus.TENTATIVE]
     out = tracker.update(500_000_000, [det])
     assert [t.track_id for t in out] == [1]
@@ -134,7 +134,7 @@ def test_birth_confirmation_and_tentative_deletion() -> None:
 def test_deletion_after_max_coast_seconds(rate_hz: float) -> None:
     """Deletion depends on seconds since the last hit, not on a frame count."""
     tracker = Tracker(TrackerConfig(max_coast_s=0.5, n_confirm=1))
-    det = SimDetection(0.0, 0.0, 1.8, 4.5, 0.0, 0.9)
+    det = Detection(0.0, 0.0, 1.8, 4.5, 0.0, 0.9)
     step = int(1e9 / rate_hz)
     tracker.update(step, [det])
     alive_s = []
@@ -148,15 +148,15 @@ def test_deletion_after_max_coast_seconds(rate_hz: float) -> None:
 def test_long_gap_deletes_before_association() -> None:
     """After a 3 s gap the old track cannot grab a detection through its inflated gate."""
     tracker = Tracker()
-    det = SimDetection(0.0, 0.0, 1.8, 4.5, 0.0, 0.9)
+    det = Detection(0.0, 0.0, 1.8, 4.5, 0.0, 0.9)
     for k in range(1, 6):
         old = tracker.update(k * 100_000_000, [det])[0].track_id
-    out = tracker.update(3_500_000_000, [SimDetection(3.0, 0.0, 1.8, 4.5, 0.0, 0.9)])
+    out = tracker.update(3_500_000_000, [Detection(3.0, 0.0, 1.8, 4.5, 0.0, 0.9)])
     assert len(out) == 1 and out[0].track_id != old and out[0].status == TrackStatus.TENTATIVE
 
 
 def test_time_backwards_raises_or_resets() -> None:
-    det = [SimDetection(0.0, 0.0, 1.8, 4.5, 0.0, 0.9)]
+    det = [Detection(0.0, 0.0, 1.8, 4.5, 0.0, 0.9)]
     tracker = Tracker()
     tracker.update(2_000_000_000, det)
     with pytest.raises(TrackingError, match=r"stamp_ns 1500000000 is 0\.500 s before"):
@@ -175,15 +175,15 @@ def test_time_backwards_raises_or_resets() -> None:
 @pytest.mark.parametrize(
     ("det", "match"),
     [
-        (SimDetection(math.nan, 0.0, 1.8, 4.5, 0.0, 0.9),
+        (Detection(math.nan, 0.0, 1.8, 4.5, 0.0, 0.9),
          r"detections\[1\]\.x_m: expected a finite"),
-        (SimDetection(0.0, 0.0, -1.0, 4.5, 0.0, 0.9), r"detections\[1\]: expected width_m"),
-        (SimDetection(0.0, 0.0, 1.8, 4.5, 0.0, 1.5),
+        (Detection(0.0, 0.0, -1.0, 4.5, 0.0, 0.9), r"detections\[1\]: expected width_m"),
+        (Detection(0.0, 0.0, 1.8, 4.5, 0.0, 1.5),
          r"detections\[1\]\.score: expected a value"),
     ],
 )
-def test_bad_detection_is_named(det: SimDetection, match: str) -> None:
-    good = SimDetection(0.0, 0.0, 1.8, 4.5, 0.0, 0.9)
+def test_bad_detection_is_named(det: Detection, match: str) -> None:
+    good = Detection(0.0, 0.0, 1.8, 4.5, 0.0, 0.9)
     with pytest.raises(TrackingError, match=match):
         Tracker().update(1, [good, det])
 
@@ -249,17 +249,17 @@ def test_size_is_a_running_median() -> None:
 def test_low_scores_ignored_and_births_gated() -> None:
     cfg = TrackerConfig(min_score=0.2, birth_min_score=0.5)
     tracker = Tracker(cfg)
-    out = tracker.update(1, [SimDetection(0.0, 0.0, 1.8, 4.5, 0.0, 0.1),
-                             SimDetection(10.0, 0.0, 1.8, 4.5, 0.0, 0.4)])
+    out = tracker.update(1, [Detection(0.0, 0.0, 1.8, 4.5, 0.0, 0.1),
+                             Detection(10.0, 0.0, 1.8, 4.5, 0.0, 0.4)])
     assert out == []
-    out = tracker.update(2, [SimDetection(10.0, 0.0, 1.8, 4.5, 0.0, 0.6)])
+    out = tracker.update(2, [Detection(10.0, 0.0, 1.8, 4.5, 0.0, 0.6)])
     assert len(out) == 1 and out[0].score == pytest.approx(0.6)
 
 
 def test_no_birth_next_to_a_held_track() -> None:
     """A duplicate 1 m from a confirmed track is not a new vehicle; one 2.5 m away is."""
     tracker = Tracker()
-    det = SimDetection(0.0, 0.0, 1.8, 4.5, 0.0, 0.9)
+    det = Detection(0.0, 0.0, 1.8, 4.5, 0.0, 0.9)
     for k in range(1, 4):
         tracker.update(k * 100_000_000, [det])
     out = tracker.update(400_000_000, [det, det._replace(y_m=1.0), det._replace(y_m=-2.5)])

@@ -55,7 +55,8 @@ def _fallback(args: list[str], prefix: Path) -> subprocess.CompletedProcess[str]
 
 
 def test_fallback_runs_executable_with_arguments(tmp_path: Path) -> None:
-    out = _fallback(["run", "demo_pkg", "hello", "--ros-args", "-p", "a:=1"], _fake_prefix(tmp_path))
+    args = ["run", "demo_pkg", "hello", "--ros-args", "-p", "a:=1"]
+    out = _fallback(args, _fake_prefix(tmp_path))
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "hello --ros-args -p a:=1"
 

@@ -26,11 +26,12 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 import torch
 
+from roadside_perception.detection import Detection
 from roadside_perception.errors import ConfigError, WeightsError
 from roadside_perception.geometry import GridBounds, unit_to_yaw
 from roadside_perception.model.export import INPUT_NAME, export_onnx, ort_session
@@ -39,17 +40,6 @@ from roadside_perception.model.weights import Checkpoint, load_checkpoint
 
 LOG = logging.getLogger(__name__)
 BACKENDS = ("torch", "onnxruntime")
-
-
-class Detection(NamedTuple):
-    """One vehicle footprint in frame F."""
-
-    x_m: float
-    y_m: float
-    width_m: float
-    length_m: float
-    yaw_rad: float
-    score: float
 
 
 def to_ground(pred: np.ndarray, grid: GridBounds, size_norm_m: float,

@@ -13,9 +13,10 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from ..detection import Detection
 from ..geometry import wrap_angle
 
-__all__ = ["Segment", "Truth", "SimDetection", "trajectory", "stamps_ns", "noisy_detections"]
+__all__ = ["Segment", "Truth", "Detection", "trajectory", "stamps_ns", "noisy_detections"]
 
 Array = NDArray[np.float64]
 
@@ -40,17 +41,6 @@ class Truth:
     yaw_rate_rps: Array
     width_m: float = 1.8
     length_m: float = 4.5
-
-
-class SimDetection(NamedTuple):
-    """Same fields as ``rp.detector.Detection``."""
-
-    x_m: float
-    y_m: float
-    width_m: float
-    length_m: float
-    yaw_rad: float
-    score: float
 
 
 def stamps_ns(duration_s: float, rate_hz: float = 10.0, t0_ns: int = 1_000_000_000) -> NDArray[
@@ -94,14 +84,14 @@ def trajectory(segments: list[Segment], stamps: NDArray[np.int64], *, x0_m: floa
 
 def noisy_detections(truth: Truth, rng: np.random.Generator, *, pos_std_m: float = 0.3,
                      yaw_std_rad: float = np.deg2rad(3.0), size_std_m: float = 0.15,
-                     flip_prob: float = 0.0, score: float = 0.9) -> list[SimDetection]:
+                     flip_prob: float = 0.0, score: float = 0.9) -> list[Detection]:
     """One detection per truth sample: Gaussian noise, yaw flipped by π with ``flip_prob``."""
     out = []
     for i in range(len(truth.stamp_ns)):
         yaw = truth.yaw_rad[i] + rng.normal(0.0, yaw_std_rad)
         if rng.random() < flip_prob:
             yaw += np.pi
-        out.append(SimDetection(
+        out.append(Detection(
             x_m=float(truth.x_m[i] + rng.normal(0.0, pos_std_m)),
             y_m=float(truth.y_m[i] + rng.normal(0.0, pos_std_m)),
             width_m=float(max(truth.width_m + rng.normal(0.0, size_std_m), 0.1)),
