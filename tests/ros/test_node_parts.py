@@ -7,9 +7,9 @@ import threading
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 from roadside_perception.errors import ConfigError
+from roadside_perception.model_paths import resolve_calibration_path, resolve_model_path
 from roadside_perception.ros.diagnostics import NodeStats, diagnostic_status, values_of
 from roadside_perception.ros.latest import LatestSlot
-from roadside_perception.model_paths import resolve_calibration_path, resolve_model_path
 from roadside_perception.ros.params import DetectorConfig, describe
 
 

@@ -41,6 +41,7 @@ from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
 from ..errors import ImageError, RoadsideError
+from ..model_paths import resolve_calibration_path, resolve_model_path
 from .annotate import annotate
 from .conversions import (
     BadImageMessage,
@@ -53,7 +54,6 @@ from .conversions import (
 from .diagnostics import NodeStats, diagnostic_array, diagnostic_status
 from .latest import LatestSlot
 from .markers import MarkerBuilder, MarkerStyle
-from ..model_paths import resolve_calibration_path, resolve_model_path
 from .params import DetectorConfig, declare_config
 
 
