@@ -206,7 +206,6 @@ def test_frozen_layers_stay_fixed_bn_stats_follow_paper(toy: Path, tmp_path: Pat
         assert same_stats == freeze_bn_stats  # YOLOv5/paper: statistics keep adapting
 
 
-@pytest.mark.slow
 def test_overfit_box_loss_falls_tenfold(tmp_path: Path) -> None:
     """The issue's done-when: a dozen toy images, scratch nano, 64 px, CPU (~15-25 s)."""
     data = write_fake_dataset(tmp_path / "ds", n_train=12, n_val=2, seed=1)
