@@ -35,6 +35,7 @@ setup(
             f"train = {PACKAGE}.cli.train:main",
             f"freeze_study = {PACKAGE}.cli.freeze_study:main",
             f"bag_tool = {PACKAGE}.cli.bag_tool:main",
+            f"evaluate_model = {PACKAGE}.cli.evaluate_model:main",
         ],
     },
 )
