@@ -200,6 +200,13 @@ def test_report_dict_and_markdown(dataset: Any) -> None:
     assert doc["floors"]["overall"][1]["value"] == pytest.approx(0.5, abs=1e-4)
     md = format_markdown(rep)
     assert "| **overall** | 11 |" in md and "| s3_r2 | 2 |" in md and "recall@2m" in md
+    for line in md.splitlines():  # every table row has as many cells as its header
+        if line.startswith("| group | metric"):
+            width = line.count("|")
+        elif line.startswith("| group | images"):
+            width = line.count("|")
+        elif line.startswith("|"):
+            assert line.count("|") == width, line
 
 
 @pytest.mark.parametrize(("kwargs", "err", "match"), [

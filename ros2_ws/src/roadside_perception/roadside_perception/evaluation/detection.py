@@ -76,7 +76,7 @@ class Floor:
 FLOORS: tuple[Floor, ...] = (
     Floor("recall", ">=", 0.90, "visible, unoccluded vehicles found within the gate"),
     Floor("position_error_m.median", "<=", 0.5, "median position error, m"),
-    Floor("yaw_error_deg.median", "<=", 5.0, "median |delta yaw|, deg"),
+    Floor("yaw_error_deg.median", "<=", 5.0, "median abs(delta yaw), deg"),
 )
 
 
