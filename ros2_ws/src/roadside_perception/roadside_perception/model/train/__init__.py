@@ -195,7 +195,7 @@ def weights_search_path() -> list[Path]:
     """Directories searched for a bare weights name: $RP_WEIGHTS_DIR, ../shared/weights next to
     the repository checkout, ./models (relative to the working directory)."""
     dirs = [Path(p) for p in os.environ.get("RP_WEIGHTS_DIR", "").split(os.pathsep) if p]
-    repo_root = Path(__file__).resolve().parents[5]
+    repo_root = Path(__file__).resolve().parents[6]
     dirs += [repo_root.parent / "shared" / "weights", Path.cwd() / "models"]
     return dirs
 
