@@ -287,10 +287,11 @@ def test_info_and_eval_do_not_load_rclpy(run_dir: Path, tmp_path: Path) -> None:
             "from pathlib import Path\n"
             "from roadside_perception.cli.bag_tool import run\n"
             f"assert run('info', bag=Path({str(run_dir / 'bag')!r})) == 0\n"
-            f"run('eval', bag=Path({str(run_dir)!r}), out=Path({str(tmp_path / 'o')!r}))\n"
+            f"run('eval', bag=Path({str(run_dir)!r}), out=Path({str(tmp_path / 'o')!r}),"
+            f" model=Path({str(tmp_path / 'missing.pt')!r}))\n"
             "assert 'rclpy' not in sys.modules, 'rclpy was imported'\n")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
                          timeout=120)
     assert res.returncode == 0, res.stderr
-    assert "needs --model" in res.stderr  # eval reached the model step without rclpy
+    assert "missing.pt" in res.stderr  # eval reached the model step without rclpy

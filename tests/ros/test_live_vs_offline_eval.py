@@ -137,7 +137,6 @@ def _live_run(ros: RosHarness, model: Path, out: Path, n_frames: int) -> StatsSn
     return stats
 
 
-@pytest.mark.slow
 def test_live_run_metrics_equal_offline_eval(ros: RosHarness, tmp_path: Path) -> None:
     if not (SAMPLE / "bag").is_dir() or not (SAMPLE / "run.json").is_file():
         pytest.skip(f"sample run absent under {SAMPLE} (written by the synth tool)")

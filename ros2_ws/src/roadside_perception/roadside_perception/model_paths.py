@@ -68,6 +68,15 @@ def _model_in(directory: Path) -> Path | None:
     return candidates[0] if candidates else None
 
 
+def find_default_model(search: list[Path] | None = None) -> Path | None:
+    """The default model (see module doc), or None when no ``models/`` directory holds one."""
+    for directory in model_dirs() if search is None else search:
+        found = _model_in(directory)
+        if found is not None:
+            return found
+    return None
+
+
 def resolve_model_path(value: str, search: list[Path] | None = None) -> Path:
     """``value`` if given (must be a file), else the default model (see module doc)."""
     if value:
@@ -77,10 +86,9 @@ def resolve_model_path(value: str, search: list[Path] | None = None) -> Path:
                               " expected a detector checkpoint (.pt)")
         return path
     dirs = model_dirs() if search is None else search
-    for directory in dirs:
-        found = _model_in(directory)
-        if found is not None:
-            return found
+    found = find_default_model(dirs)
+    if found is not None:
+        return found
     looked = ", ".join(str(d) for d in dirs) or "<nowhere>"
     raise ConfigError(f"parameter 'model_path' is empty and no default model was found (looked"
                       f" in {looked}); train one (see README) or pass -p model_path:=PATH")

@@ -17,15 +17,16 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 from roadside_msgs_py import Header, TrackStatus, VehicleState, VehicleStateArray
 
 from .errors import ConfigError, ModelError, TrackingError
-from .tracking import DetectionLike, Track, Tracker
+from .tracking import DetectionLike, Track, Tracker, TrackerConfig
 
-__all__ = ["Detector", "Perception", "track_to_state"]
+__all__ = ["Detector", "Perception", "build_perception", "track_to_state"]
 
 log = logging.getLogger(__name__)
 
@@ -113,3 +114,28 @@ class Perception:
         return VehicleStateArray(header=Header(stamp_ns=stamp_ns, frame_id=self.frame_id),
                                  site_id=self.site_id, sensor_id=self.sensor_id,
                                  vehicles=tuple(track_to_state(t) for t in keep))
+
+
+def build_perception(checkpoint: Path, *, site_id: str, sensor_id: str,
+                     frame_id: str = "intersection", device: str = "cpu",
+                     conf_threshold: float = 0.25, backend: str = "torch",
+                     nms_radius_m: float | None = None, num_threads: int | None = None,
+                     tracker_config: TrackerConfig | None = None) -> Perception:
+    """The one assembly of detector + tracker shared by the detector node and the bag tool.
+
+    ``tracker_config`` defaults to ``TrackerConfig(on_time_backwards="reset")``: a looped bag or
+    a camera clock jump restarts tracking instead of stopping the stream. torch is imported only
+    here, when a model is actually loaded.
+    """
+    from .detector import GroundPlaneDetector
+    from .model.weights import load_checkpoint
+
+    kwargs: dict[str, Any] = {"device": device, "conf_threshold": conf_threshold,
+                              "backend": backend}
+    if nms_radius_m is not None:
+        kwargs["nms_radius_m"] = nms_radius_m
+    if num_threads is not None:
+        kwargs["num_threads"] = num_threads
+    detector = GroundPlaneDetector(load_checkpoint(checkpoint), **kwargs)
+    tracker = Tracker(tracker_config or TrackerConfig(on_time_backwards="reset"))
+    return Perception(detector, tracker, site_id=site_id, sensor_id=sensor_id, frame_id=frame_id)

@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ..errors import RoadsideError
+from ..errors import ConfigError, RoadsideError
 
 
 def run_info(bag: Path, as_json: bool = False) -> int:
@@ -75,9 +75,11 @@ def run_eval_cmd(bag: Path, out: Path, gt: Path | None = None, calibration: Path
                      conf_threshold=conf_threshold, offset_search_s=offset_search_s,
                      figures=not no_figures)
     if model is None and not detections:
-        from ..model_paths import resolve_model_path
+        from ..model_paths import find_default_model
 
-        model = resolve_model_path("")  # the bundled default model (models/default.pt)
+        model = find_default_model()  # the bundled default model (models/default.pt)
+        if model is None:
+            raise ConfigError("eval needs --model: no default model in models/ (see README)")
     m = run_eval(bag, out, gt=gt, calibration=calibration, model=model, offset_ns=offset_ns,
                  detections=detections, cfg=cfg, progress=sys.stderr)
     f = lambda v, d=3: "-" if v is None else f"{v:.{d}f}"  # noqa: E731

@@ -128,15 +128,11 @@ def states_to_objects(arr: VehicleStateArray, cal: Any = None,
 
 
 def _build_perception(model: Path, cal: Any, cfg: EvalConfig) -> Any:
-    from ..detector import GroundPlaneDetector
-    from ..model.weights import load_checkpoint
-    from ..pipeline import Perception
-    from ..tracking import Tracker, TrackerConfig
+    from ..pipeline import build_perception
 
-    detector = GroundPlaneDetector(load_checkpoint(model), device=cfg.device,
-                                   conf_threshold=cfg.conf_threshold)
-    return Perception(detector, Tracker(TrackerConfig()), site_id=cal.site_id,
-                      sensor_id="bag_tool", frame_id=cal.frame_id)
+    return build_perception(model, site_id=cal.site_id, sensor_id="bag_tool",
+                            frame_id=cal.frame_id, device=cfg.device,
+                            conf_threshold=cfg.conf_threshold)
 
 
 def _predict(src: FrameSource, perception: Any, cfg: EvalConfig,

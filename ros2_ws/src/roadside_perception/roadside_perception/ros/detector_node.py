@@ -73,28 +73,21 @@ def build_perception(cfg: DetectorConfig, sensor_id: str,
     calibration_path = resolve_calibration_path(cfg.calibration, model_path)
     # imported here: torch loads only when a model does, and only after the paths checked out
     from ..calibration import load_calibration
-    from ..detector import GroundPlaneDetector
-    from ..model.weights import load_checkpoint
-    from ..pipeline import Perception
-    from ..tracking import Tracker, TrackerConfig
+    from ..pipeline import build_perception as assemble
 
     calibration = load_calibration(calibration_path)
-    detector_kwargs: dict[str, Any] = {"device": cfg.device, "conf_threshold": cfg.conf_threshold,
-                                       "backend": cfg.backend}
-    if cfg.nms_radius_m > 0:
-        detector_kwargs["nms_radius_m"] = cfg.nms_radius_m
-    if cfg.num_threads > 0:
-        detector_kwargs["num_threads"] = cfg.num_threads
-    detector = GroundPlaneDetector(load_checkpoint(model_path), **detector_kwargs)
+    perception = assemble(model_path, site_id=cfg.site_id or calibration.site_id,
+                          sensor_id=sensor_id, frame_id=cfg.frame_id, device=cfg.device,
+                          conf_threshold=cfg.conf_threshold, backend=cfg.backend,
+                          nms_radius_m=cfg.nms_radius_m if cfg.nms_radius_m > 0 else None,
+                          num_threads=cfg.num_threads if cfg.num_threads > 0 else None)
+    detector = perception.detector
     if detector.grid != calibration.grid:
         logger.warning(f"model grid {detector.grid!r} differs from the calibration grid "
                        f"{calibration.grid!r} ({calibration_path}); is this the model's site?")
     if calibration.frame_id != cfg.frame_id:
         logger.warning(f"calibration frame_id {calibration.frame_id!r} != parameter frame_id "
                        f"{cfg.frame_id!r}; outputs use {cfg.frame_id!r}")
-    tracker = Tracker(TrackerConfig(on_time_backwards="reset"))   # bag loops restart tracks
-    perception = Perception(detector, tracker, site_id=cfg.site_id or
-                            calibration.site_id, sensor_id=sensor_id, frame_id=cfg.frame_id)
     info = {"model_path": str(model_path), "calibration_path": str(calibration_path),
             "model_loaded": "true", "calibration_loaded": "true"}
     return perception, calibration, info
