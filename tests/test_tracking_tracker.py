@@ -8,7 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from roadside_perception.errors import TrackingError
+from roadside_perception.errors import ConfigError, TrackingError
 from roadside_perception.geometry import angle_diff
 from roadside_perception.tracking import Track, Tracker, TrackerConfig, TrackStatus
 from roadside_perception.tracking.scenarios import (
@@ -270,3 +270,29 @@ def test_no_birth_next_to_a_held_track() -> None:
     for k in range(1, 4):
         free.update(k * 100_000_000, [det])
     assert len(free.update(400_000_000, [det, det._replace(y_m=1.0)])) == 2
+
+
+@pytest.mark.parametrize("fusion", [True, False])
+def test_motion_fusion_rejects_a_burst_of_bad_detector_yaws(fusion: bool) -> None:
+    """A moving vehicle whose detections say 30° off for 6 frames, then nothing for 5 frames
+    (half hidden, then missed): with motion fusion the yaw stays on the driven direction; without
+    it the yaw follows the bad detections and keeps rotating while coasting."""
+    rng = np.random.default_rng(8)
+    yaw = 0.0
+    truth = straight(10.0, yaw, duration=6.0)
+    dets: list[list[Detection]] = [[d] for d in noisy_detections(truth, rng, yaw_std_rad=0.01)]
+    for i in range(30, 36):
+        dets[i] = [dets[i][0]._replace(yaw_rad=math.radians(-30.0))]
+    for i in range(36, 41):
+        dets[i] = []
+    tracks = run(Tracker(TrackerConfig(motion_yaw_fusion=fusion)), truth.stamp_ns, dets)
+    worst = max(abs(angle_diff(confirmed(tracks[i])[0].yaw_rad, yaw)) for i in range(30, 45))
+    if fusion:
+        assert worst < math.radians(6.0), math.degrees(worst)
+    else:
+        assert worst > math.radians(12.0), math.degrees(worst)
+
+
+def test_motion_fusion_flag_is_validated() -> None:
+    with pytest.raises(ConfigError, match="motion_yaw_fusion: expected a bool"):
+        TrackerConfig(motion_yaw_fusion="yes")  # type: ignore[arg-type]

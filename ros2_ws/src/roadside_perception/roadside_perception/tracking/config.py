@@ -32,7 +32,8 @@ MOTION_MODELS = ("cv", "ctrv")
 TIME_BACKWARDS_POLICIES = ("raise", "reset")
 
 _POSITIVE = ("accel_std_mps2", "yaw_accel_std_rps2", "meas_std_m", "init_speed_std_mps",
-             "init_yaw_std_rad", "init_yaw_rate_std_rps", "gate_chi2", "max_coast_s")
+             "yaw_std_rad", "sideslip_std_rad", "yaw_gate_rad", "init_yaw_std_rad",
+             "init_yaw_rate_std_rps", "gate_chi2", "max_coast_s")
 _NON_NEGATIVE = ("min_score", "birth_min_score", "birth_min_separation_m",
                  "heading_min_speed_mps", "heading_min_speed_sigmas")
 _UNIT_INTERVAL = ("yaw_alpha", "yaw_rate_alpha", "score_alpha")
@@ -63,6 +64,10 @@ class TrackerConfig:
     score_alpha: float = 0.3  # exponential smoothing gain of the detection score
     heading_min_speed_mps: float = 1.0  # "moving": speed above this ...
     heading_min_speed_sigmas: float = 3.0  # ... and above this many speed σ
+    motion_yaw_fusion: bool = True  # pull yaw toward the velocity direction while moving
+    yaw_std_rad: float = 0.05  # 1 σ of the smoothed detector yaw (fusion weight)
+    sideslip_std_rad: float = 0.05  # 1 σ of yaw minus velocity direction (sideslip in turns)
+    yaw_gate_rad: float = 0.35  # while moving, a detector yaw further from the velocity: ignored
     on_time_backwards: str = "raise"  # "raise" TrackingError, or "reset" (drop all tracks)
 
     def __post_init__(self) -> None:
@@ -86,6 +91,9 @@ class TrackerConfig:
             if f.name in _UNIT_INTERVAL and not 0 < value <= 1:
                 raise ConfigError(f"TrackerConfig.{f.name}: expected a gain in (0, 1], "
                                   f"got {value!r}")
+        if not isinstance(self.motion_yaw_fusion, bool):
+            raise ConfigError(f"TrackerConfig.motion_yaw_fusion: expected a bool, got "
+                              f"{self.motion_yaw_fusion!r}")
         if self.motion_model not in MOTION_MODELS:
             raise ConfigError(f"TrackerConfig.motion_model: expected one of {MOTION_MODELS}, "
                               f"got {self.motion_model!r}")

@@ -11,6 +11,15 @@ Per matched frame, with the track's yaw already predicted by ``yaw += yaw_rate *
 2. The detection's yaw is flipped by π if ``|angle_diff(det_yaw, reference)| > 90°``.
 3. Exponential smoothing on the circle: ``yaw += yaw_alpha * angle_diff(det_yaw, yaw)``,
    wrapped by ``rp.geometry.wrap_angle``.
+4. Motion fusion (every frame, matched or coasting, while moving): a vehicle that drives points
+   along its velocity up to a small sideslip angle (a few degrees at the centre in tight turns), so
+   the smoothed yaw is pulled toward the Kalman velocity direction with the inverse-variance
+   weight ``w = σ_yaw² / (σ_yaw² + σ_heading² + σ_slip²)``, ``σ_heading = σ_speed / speed``
+   (:func:`fuse_motion_heading`). This removes the detector's occasional large yaw errors (a
+   vehicle half hidden behind a truck) and stops a coasting track from rotating on a stale yaw
+   rate. While moving, a detection yaw more than ``yaw_gate_rad`` from the velocity direction
+   (after the π alignment) is treated as an outlier and skipped in step 3, so it neither turns the
+   track nor pollutes the yaw-rate estimate. ``motion_yaw_fusion=False`` turns both off.
 
 All angle arithmetic goes through ``rp.geometry.wrap_angle`` / ``angle_diff``.
 """
@@ -21,7 +30,7 @@ import math
 
 from ..geometry import angle_diff, wrap_angle
 
-__all__ = ["is_moving", "align_to", "resolve_yaw"]
+__all__ = ["is_moving", "align_to", "resolve_yaw", "fuse_motion_heading"]
 
 _HALF_PI = 0.5 * math.pi
 
@@ -50,3 +59,12 @@ def resolve_yaw(track_yaw_rad: float, det_yaw_rad: float, motion_heading_rad: fl
     reference = track_yaw_rad if motion_heading_rad is None else motion_heading_rad
     det = align_to(det_yaw_rad, reference)
     return float(wrap_angle(track_yaw_rad + alpha * angle_diff(det, track_yaw_rad)))
+
+
+def fuse_motion_heading(yaw_rad: float, heading_rad: float, heading_std_rad: float,
+                        yaw_std_rad: float, sideslip_std_rad: float) -> float:
+    """Step 4: ``yaw_rad`` pulled toward the motion heading by inverse-variance weighting."""
+    yaw_var = yaw_std_rad * yaw_std_rad
+    w = yaw_var / (yaw_var + heading_std_rad * heading_std_rad
+                   + sideslip_std_rad * sideslip_std_rad)
+    return float(wrap_angle(yaw_rad + w * angle_diff(heading_rad, yaw_rad)))

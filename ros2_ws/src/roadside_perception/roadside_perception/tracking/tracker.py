@@ -43,7 +43,7 @@ from ..errors import TrackingError
 from ..geometry import angle_diff, wrap_angle
 from .association import associate
 from .config import TrackerConfig
-from .heading import is_moving, resolve_yaw
+from .heading import align_to, fuse_motion_heading, is_moving, resolve_yaw
 from .motion import MotionFilter, make_motion_filter
 
 __all__ = ["DetectionLike", "Track", "Tracker", "TrackStatus"]
@@ -160,6 +160,9 @@ class Tracker:
         for track, j in matched:
             self._correct(track, dets[j], stamp_ns, dt_s)
         hit_ids = {t.track_id for t, _ in matched}
+        for track in self._tracks:
+            if track.track_id not in hit_ids:
+                self._fuse_heading(track)  # coasting: keep yaw on the driven direction
         self._handle_misses(hit_ids)
         self._births(dets[free], stamp_ns)
         return self.tracks()
@@ -217,6 +220,16 @@ class Tracker:
             free = [free[j] for j in result.unmatched_detections]
         return matched, free
 
+    def _fuse_heading(self, t: _TrackState) -> None:
+        cfg = self.config
+        speed, speed_std = t.filter.speed_mps, t.filter.speed_std_mps
+        if not cfg.motion_yaw_fusion or not is_moving(
+                speed, speed_std, cfg.heading_min_speed_mps, cfg.heading_min_speed_sigmas):
+            return
+        v = t.filter.velocity_mps
+        t.yaw = fuse_motion_heading(t.yaw, float(np.arctan2(v[1], v[0])), speed_std / speed,
+                                    cfg.yaw_std_rad, cfg.sideslip_std_rad)
+
     def _correct(self, t: _TrackState, det: Array, stamp_ns: int, dt_s: float | None) -> None:
         cfg = self.config
         t.filter.update(det[:2])
@@ -226,7 +239,13 @@ class Tracker:
             v = t.filter.velocity_mps
             heading = float(np.arctan2(v[1], v[0]))
         old_yaw = t.yaw
-        t.yaw = resolve_yaw(t.yaw, float(det[4]), heading, cfg.yaw_alpha)
+        det_yaw = float(det[4])
+        if not (cfg.motion_yaw_fusion and heading is not None
+                and abs(angle_diff(align_to(det_yaw, heading), heading)) > cfg.yaw_gate_rad):
+            t.yaw = resolve_yaw(t.yaw, det_yaw, heading, cfg.yaw_alpha)
+        # else: a detector yaw far from the driven direction is an outlier (a half-hidden
+        # vehicle); the yaw keeps its prediction and the motion fusion below
+        self._fuse_heading(t)
         if dt_s and t.filter.yaw_rate_rps is None:
             # change of the smoothed yaw since the last frame (a π flip is not a rotation)
             step = float(angle_diff(t.yaw, old_yaw - t.yaw_rate * dt_s))
