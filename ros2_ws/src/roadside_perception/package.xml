@@ -19,6 +19,9 @@
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- torch, filterpy, mcap, rosbags, onnx/onnxruntime and matplotlib have no (or no matching)
+       rosdep keys: they are pinned in requirements.lock at the repository root and installed by
+       setup.sh into the workspace's venv. -->
 
   <test_depend>python3-pytest</test_depend>
 
