@@ -25,8 +25,8 @@ REPO = Path(__file__).resolve().parents[2]
 SAMPLE = REPO / "bags" / "sample"
 N_FRAMES = 30
 GATE_M = 2.0            # as bag_tool eval's default match gate
-MIN_RECALL = 0.6        # of visible truth vehicles matched within the gate (frames >= 3)
-MAX_MEDIAN_ERR_M = 1.0  # median centre error of the matched ones
+MIN_RECALL = 0.8        # of visible truth vehicles matched within the gate (frames >= 3)
+MAX_MEDIAN_ERR_M = 0.5  # median centre error of the matched ones (model card: ~0.3 m)
 MIN_VISIBLE = 0.5       # truth rows with visible_fraction below are not required
 
 
