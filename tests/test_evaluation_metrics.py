@@ -109,7 +109,7 @@ def test_decode_images() -> None:
     ok, png = cv2.imencode(".png", bgr)
     np.testing.assert_array_equal(
         decode_image(compressed_image(1, "c", png.tobytes(), "png"), COMPRESSED_IMAGE), bgr)
-    with pytest.raises(BagError, match="does not decode"):
+    with pytest.raises(BagError, match="corrupt_compressed"):
         decode_image(compressed_image(1, "c", b"\xff\xd8 not a jpeg"), COMPRESSED_IMAGE)
     with pytest.raises(BagError, match="encoding '16UC1'"):
         decode_image(image(1, "c", bgr[:, :, 0], "16UC1"), IMAGE)

@@ -24,22 +24,19 @@ from collections import Counter
 from collections.abc import Iterable, Iterator
 from typing import Any, TypeVar
 
-import cv2
 import numpy as np
 from roadside_msgs_py import MessageError, VehicleStateArray
 
 from ..bag.messages import COMPRESSED_IMAGE, IMAGE, STRING, stamp_to_ns
 from ..bag.reader import BagReader, TopicInfo
 from ..errors import BagError
+from ..image_decode import BadImageMessage, compressed_msg_to_bgr, image_msg_to_bgr
 
 log = logging.getLogger(__name__)
 
 IMAGE_TYPES = (COMPRESSED_IMAGE, IMAGE)
 T = TypeVar("T")
 _END = object()
-_CVT = {"rgb8": cv2.COLOR_RGB2BGR, "mono8": cv2.COLOR_GRAY2BGR, "bgra8": cv2.COLOR_BGRA2BGR,
-        "rgba8": cv2.COLOR_RGBA2BGR}
-
 
 def find_topic(reader: BagReader, topic: str | None, msgtypes: tuple[str, ...],
                hint: str) -> TopicInfo:
@@ -59,24 +56,14 @@ def find_topic(reader: BagReader, topic: str | None, msgtypes: tuple[str, ...],
 
 
 def decode_image(msg: Any, msgtype: str) -> np.ndarray:
-    """BGR uint8 (H, W, 3) from an image message; BagError naming the problem."""
-    if msgtype == COMPRESSED_IMAGE:
-        img = cv2.imdecode(np.asarray(msg.data, dtype=np.uint8), cv2.IMREAD_COLOR)
-        if img is None:
-            raise BagError(f"CompressedImage (format {msg.format!r}, {len(msg.data)} bytes) "
-                           "does not decode")
-        return img
-    enc = str(msg.encoding)
-    ch = {"bgr8": 3, "rgb8": 3, "mono8": 1, "bgra8": 4, "rgba8": 4}.get(enc)
-    if ch is None:
-        raise BagError(f"Image encoding {enc!r}; expected one of bgr8, rgb8, mono8, bgra8, rgba8")
-    h, w, step = int(msg.height), int(msg.width), int(msg.step)
-    data = np.asarray(msg.data, dtype=np.uint8)
-    if step < w * ch or data.size < h * step:
-        raise BagError(f"Image {w}x{h} {enc} with step {step} has {data.size} bytes; expected "
-                       f">= {h * w * ch}")
-    img = data[: h * step].reshape(h, step)[:, : w * ch].reshape(h, w, ch)
-    return cv2.cvtColor(img, _CVT[enc]) if enc in _CVT else np.ascontiguousarray(img)
+    """BGR uint8 (H, W, 3) from an image message (the node's decoder, :mod:`rp.image_decode`);
+    BagError naming the problem."""
+    try:
+        if msgtype == COMPRESSED_IMAGE:
+            return compressed_msg_to_bgr(msg)
+        return np.ascontiguousarray(image_msg_to_bgr(msg))
+    except BadImageMessage as err:
+        raise BagError(f"{msgtype} frame dropped ({err.reason}); {err}") from err
 
 
 def _stamp(msg: Any, log_stamp_ns: int) -> int:
