@@ -94,7 +94,7 @@ def _jpeg_bytes() -> bytes:
     ("jpeg", b"", "zero_size", r"no data"),
     ("jpeg", b"\x00garbage" * 20, "corrupt_compressed", r"lacks the start/end markers"),
     ("jpeg", "truncated", "corrupt_compressed", r"truncated or not JPEG"),
-    ("jpeg", "scrambled", "corrupt_compressed", r"could not decode"),
+    ("jpeg", "scrambled", "corrupt_compressed", r"JPEG header: 0xFF 0x00 at byte 2"),
     ("png", b"\x89PNX" + bytes(40), "corrupt_compressed", r"PNG signature"),
     ("theora", b"abc", "unknown_format", r"'theora' is not supported"),
     ("", b"abcdefgh", "unknown_format", r"empty format"),

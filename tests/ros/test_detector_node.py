@@ -12,7 +12,7 @@ import subprocess
 import sys
 
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray
 from rclpy.parameter import Parameter
 from roadside_msgs_py import VehicleStateArray
@@ -190,6 +190,8 @@ def test_two_cameras_in_two_namespaces(ros: RosHarness) -> None:
     (Parameter("conf_threshold", value=1.5), r"'conf_threshold' = 1.5"),
     (Parameter("conf_threshold", value="high"), r"'conf_threshold' = 'high' has type str"),
     (Parameter("marker_style", value="blob"), r"'marker_style' = 'blob'"),
+    (Parameter("expected_size", value="640x480"), r"'expected_size' = '640x480'"),
+    (Parameter("max_image_pixels", value=0), r"'max_image_pixels' = 0"),
 ])
 def test_invalid_parameters_raise_config_error(ros: RosHarness, fake_perception,
                                                param: Parameter, match: str) -> None:
@@ -204,7 +206,7 @@ def test_integer_accepted_for_float_parameter(ros: RosHarness, fake_perception) 
 
 def _handled(node: DetectorNode) -> int:
     """Frames the worker is done with (processed or rejected)."""
-    s = node.stats.snapshot()
+    s = node.stats.snapshot(report=False)
     return s.frames_processed + s.bad_frames_total
 
 
@@ -249,3 +251,88 @@ def test_repeated_stamp_dropped_and_time_jump_back_resets(ros: RosHarness,
     assert [stamp_to_ns(p.header.stamp) for p in out.poses] == [500, 400]
     assert node.stats.snapshot().bad_frames == {"repeated_stamp": 1}
     assert fake_perception.resets == 1
+
+
+class _Flaky(FakePerception):
+    """Raises a non-project exception (a bug) on chosen stamps, else behaves."""
+
+    def __init__(self, fail_on: set[int]) -> None:
+        super().__init__()
+        self.fail_on = fail_on
+
+    def process(self, stamp_ns: int, image_bgr):
+        if stamp_ns in self.fail_on:
+            raise ZeroDivisionError("simulated bug in perception")
+        return super().process(stamp_ns, image_bgr)
+
+
+def _site_calibration(tmp_path):
+    import yaml
+    from roadside_perception.calibration import load_calibration
+    from ros_helpers import calibration_doc
+
+    path = tmp_path / "site.yaml"
+    path.write_text(yaml.safe_dump(calibration_doc()))
+    return load_calibration(path)
+
+
+def test_hostile_frames_never_stop_the_node(ros: RosHarness, tmp_path) -> None:
+    """Bomb headers, a wrong-size frame and a perception bug: each is counted by reason and the
+    good frame published after it is still answered; /diagnostics is ERROR after the bug."""
+    from roadside_perception.fuzzing import jpeg_header_bomb, png_header_bomb
+
+    perception = _Flaky(fail_on={31})
+    node = DetectorNode(perception=perception, calibration=_site_calibration(tmp_path),
+                        context=ros.ctx, namespace="cam0",
+                        parameter_overrides=[*RELIABLE_INPUT,
+                                             Parameter("diagnostics_period_s", value=0.2)])
+    ros.add_node(node)
+    out = Outputs(ros)
+    diags = ros.collect(DiagnosticArray, "/diagnostics")
+    comp = ros.publisher(CompressedImage, "/cam0/image_raw/compressed")
+    raw = ros.publisher(Image, "/cam0/image_raw")
+    ros.wait_matched(comp)
+    ros.wait_matched(raw)
+    cases = [
+        (comp, CompressedImage(header=make_header(11, "c"), format="png",
+                               data=png_header_bomb(100_000, 100_000)), "too_large"),
+        (comp, CompressedImage(header=make_header(21, "c"), format="jpeg",
+                               data=jpeg_header_bomb(30_000, 30_000)), "too_large"),
+        (comp, compressed_msg(bgr_frame(1, 1, 1), 41), "size_mismatch"),     # 32 x 24
+        (raw, image_msg(bgr_frame(1, 1, 1), 51), "size_mismatch"),
+        (comp, compressed_msg(bgr_frame(2, 1, 2, height=480, width=640), 31), "internal_error"),
+    ]
+    for i, (pub, msg, reason) in enumerate(cases):
+        pub.publish(msg)
+        assert ros.spin_until(lambda n=i + 1: _handled(node) == 2 * n - 1), (
+            f"{reason} not handled: {node.stats.snapshot(report=False)}")
+        assert node.stats.snapshot(report=False).bad_frames.get(reason)
+        good_stamp = 1000 + i
+        comp.publish(compressed_msg(bgr_frame(3, 1, 4, height=480, width=640), good_stamp))
+        assert ros.spin_until(lambda s=good_stamp: out.poses and
+                              stamp_to_ns(out.poses[-1].header.stamp) == s), (
+            f"good frame after {reason} not answered")
+    assert node.stats.snapshot(report=False).bad_frames == {"too_large": 2, "size_mismatch": 2,
+                                                 "internal_error": 1}
+    assert node._worker.is_alive()
+    assert ros.spin_until(lambda: diags and values_of(diags[-1].status[0]).get(
+        "bad_frames.internal_error") == "1")
+    assert any(d.status[0].level == DiagnosticStatus.ERROR and "internal error"
+               in d.status[0].message for d in diags), [d.status[0].message for d in diags]
+
+
+def test_expected_size_any_admits_other_sizes(ros: RosHarness, fake_perception,
+                                              tmp_path) -> None:
+    node = DetectorNode(perception=fake_perception, calibration=_site_calibration(tmp_path),
+                        context=ros.ctx, namespace="cam0",
+                        parameter_overrides=[*RELIABLE_INPUT,
+                                             Parameter("expected_size", value="any"),
+                                             Parameter("max_image_pixels", value=32 * 24)])
+    ros.add_node(node)
+    out = Outputs(ros)
+    comp = ros.publisher(CompressedImage, "/cam0/image_raw/compressed")
+    ros.wait_matched(comp)
+    comp.publish(compressed_msg(bgr_frame(1, 1, 1), 5))                    # 32 x 24: admitted
+    assert ros.spin_until(lambda: out.poses)
+    comp.publish(compressed_msg(bgr_frame(1, 1, 1, height=25), 6))         # one row too many
+    assert ros.spin_until(lambda: node.stats.snapshot().bad_frames == {"too_large": 1})

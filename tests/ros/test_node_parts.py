@@ -62,6 +62,18 @@ def test_stats_rates_percentiles_and_levels() -> None:
     assert dead.level == DiagnosticStatus.ERROR
 
 
+def test_internal_errors_turn_error_until_reported() -> None:
+    clock = FakeClock()
+    stats = NodeStats(clock_ns=clock)
+    stats.on_received()
+    stats.on_bad("internal_error", error=True)
+    assert stats.snapshot(report=False).errors_since_last_snapshot == 1      # a peek keeps it
+    status = diagnostic_status(stats.snapshot(), "n", "c", None, {})
+    assert status.level == DiagnosticStatus.ERROR and "1 internal error" in status.message
+    assert values_of(status)["bad_frames.internal_error"] == "1"
+    assert diagnostic_status(stats.snapshot(), "n", "c", None, {}).level == DiagnosticStatus.OK
+
+
 def test_default_model_search(tmp_path) -> None:
     empty, models = tmp_path / "a", tmp_path / "models"
     empty.mkdir()

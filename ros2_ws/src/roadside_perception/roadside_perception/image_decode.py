@@ -12,12 +12,22 @@ imports rclpy.
   must not write into the result. ``is_bigendian`` is ignored: every supported encoding is 8-bit.
 - Compressed frames (JPEG, PNG; ``format`` as written by image_transport, e.g. ``"jpeg"`` or
   ``"bgr8; jpeg compressed bgr8"``) are decoded with ``cv2.imdecode`` (a copy).
+- **Admission before decoding**: the declared width x height of a compressed frame is read from
+  its header by :func:`compressed_size` (the PNG ``IHDR`` / the JPEG ``SOFn`` marker; ~1-3 us,
+  no pixel data touched; a small parser rather than Pillow's lazy open, whose own bomb guard
+  hides the declared size and whose JPEG open costs ~50 us). The frame is refused
+  (``too_large``) above ``max_pixels`` or (``size_mismatch``) when it differs from
+  ``expected_size`` (the calibrated camera's ``(width, height)``), before a byte is
+  decompressed. Raw frames are checked against ``expected_size`` too (their buffer already
+  exists, so only the ``step``/length checks guard memory).
 - A frame that cannot be used raises :class:`BadImageMessage` (an :class:`ImageError`) whose
-  ``reason`` is one of :data:`BAD_FRAME_REASONS`.
+  ``reason`` is one of :data:`BAD_FRAME_REASONS`; no other exception escapes (``cv2.error`` and
+  Pillow's parser errors become ``corrupt_compressed``).
 """
 
 from __future__ import annotations
 
+import struct
 from typing import Any
 
 import cv2
@@ -25,8 +35,8 @@ import numpy as np
 
 from .errors import ImageError
 
-__all__ = ["BAD_FRAME_REASONS", "SUPPORTED_ENCODINGS", "BadImageMessage", "compressed_msg_to_bgr",
-           "image_msg_to_bgr"]
+__all__ = ["BAD_FRAME_REASONS", "DEFAULT_MAX_PIXELS", "SUPPORTED_ENCODINGS", "BadImageMessage",
+           "compressed_msg_to_bgr", "compressed_size", "image_msg_to_bgr"]
 
 #: channels and the BGR view recipe per supported raw encoding
 _ENCODINGS: dict[str, int] = {
@@ -36,8 +46,15 @@ SUPPORTED_ENCODINGS: tuple[str, ...] = tuple(_ENCODINGS)
 
 BAD_FRAME_REASONS: tuple[str, ...] = (
     "zero_size", "bad_step", "data_length", "unknown_encoding", "unknown_format",
-    "corrupt_compressed",
+    "corrupt_compressed", "too_large", "size_mismatch",
 )
+
+#: default admission limit on declared pixels (2**25 = 33.5 MP, ~100 MB as BGR)
+DEFAULT_MAX_PIXELS = 1 << 25
+#: JPEG start-of-frame markers (SOF0..SOF15 without DHT 0xC4, JPG 0xC8, DAC 0xCC)
+_JPEG_SOF = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
+#: JPEG markers without a length field (TEM, RST0..7, SOI, EOI)
+_JPEG_STANDALONE = frozenset([0x01, *range(0xD0, 0xDA)])
 
 _JPEG_SOI = b"\xff\xd8\xff"
 _JPEG_EOI = b"\xff\xd9"
@@ -55,16 +72,18 @@ class BadImageMessage(ImageError):
 
 
 
-def image_msg_to_bgr(msg: Any) -> np.ndarray:
+def image_msg_to_bgr(msg: Any, *, expected_size: tuple[int, int] | None = None) -> np.ndarray:
     """``sensor_msgs/Image`` -> (H, W, 3) uint8 BGR view of ``msg.data`` (see module doc).
 
-    Raises :class:`BadImageMessage` for zero size, an unknown encoding, a ``step`` shorter than a
-    row, or ``len(data) != step * height``.
+    Raises :class:`BadImageMessage` for zero size, a size other than ``expected_size`` (width,
+    height), an unknown encoding, a ``step`` shorter than a row, or ``len(data) != step *
+    height``.
     """
     height, width, step, encoding = int(msg.height), int(msg.width), int(msg.step), msg.encoding
     if height <= 0 or width <= 0:
         raise BadImageMessage("zero_size", f"image has size {width!r}x{height!r} (width x height);"
                               " expected both > 0")
+    _check_expected("image", width, height, expected_size)
     channels = _ENCODINGS.get(encoding)
     if channels is None:
         raise BadImageMessage("unknown_encoding", f"image encoding {encoding!r} is not supported;"
@@ -94,12 +113,71 @@ def _to_bgr_view(pixels: np.ndarray, encoding: str) -> np.ndarray:
     return np.broadcast_to(pixels, (*pixels.shape[:2], 3))  # mono8 / 8UC1
 
 
-def compressed_msg_to_bgr(msg: Any) -> np.ndarray:
+def _check_expected(what: str, width: int, height: int,
+                    expected_size: tuple[int, int] | None) -> None:
+    if expected_size is not None and (width, height) != tuple(expected_size):
+        raise BadImageMessage("size_mismatch", f"{what} is {width}x{height} (width x height);"
+                              f" expected the calibrated camera's {expected_size[0]}x"
+                              f"{expected_size[1]}")
+
+
+def compressed_size(data: bytes | memoryview | np.ndarray, kind: str) -> tuple[int, int]:
+    """Declared ``(width, height)`` from a JPEG/PNG header, nothing decompressed.
+
+    PNG: the ``IHDR`` chunk right after the signature. JPEG: the first start-of-frame marker
+    (baseline, progressive, lossless...) found by walking the marker segments from SOI.
+    Raises :class:`BadImageMessage` (``corrupt_compressed``) when the header cannot be parsed.
+    """
+    head = memoryview(data).cast("B")      # no copy; segments are skipped by their lengths
+    if kind == "png":
+        if len(head) < 24 or head[12:16].tobytes() != b"IHDR":
+            raise BadImageMessage("corrupt_compressed", f"PNG header ({len(head)} bytes) lacks"
+                                  " the IHDR chunk after the signature")
+        width, height = struct.unpack_from(">II", head, 16)
+        return width, height
+    i = 2
+    while True:
+        if i + 4 > len(head):
+            raise BadImageMessage("corrupt_compressed", "JPEG header: no start-of-frame marker"
+                                  f" in {len(head)} bytes")
+        if head[i] != 0xFF:
+            raise BadImageMessage("corrupt_compressed", f"JPEG header: byte {i} is"
+                                  f" 0x{head[i]:02x}, expected a 0xFF marker")
+        marker = head[i + 1]
+        if marker == 0xFF:                     # fill byte
+            i += 1
+            continue
+        if marker == 0x00:                     # a stuffed 0xFF: entropy data, not a header
+            raise BadImageMessage("corrupt_compressed", f"JPEG header: 0xFF 0x00 at byte {i}"
+                                  " (entropy-coded data) before a start-of-frame marker")
+        if marker in _JPEG_STANDALONE:
+            i += 2
+            continue
+        if marker == 0xDA:                     # start of scan before any frame header
+            raise BadImageMessage("corrupt_compressed", "JPEG header: scan data before a"
+                                  " start-of-frame marker")
+        (seg_len,) = struct.unpack_from(">H", head, i + 2)
+        if marker in _JPEG_SOF:
+            if seg_len < 8 or i + 9 > len(head):
+                raise BadImageMessage("corrupt_compressed", f"JPEG start-of-frame at byte {i}"
+                                      " cut short")
+            height, width = struct.unpack_from(">HH", head, i + 5)
+            return width, height
+        if seg_len < 2:
+            raise BadImageMessage("corrupt_compressed", f"JPEG marker 0x{marker:02x} at byte"
+                                  f" {i} has length {seg_len}; expected >= 2")
+        i += 2 + seg_len
+
+
+def compressed_msg_to_bgr(msg: Any, *, expected_size: tuple[int, int] | None = None,
+                          max_pixels: int = DEFAULT_MAX_PIXELS) -> np.ndarray:
     """``sensor_msgs/CompressedImage`` (JPEG or PNG) -> (H, W, 3) uint8 BGR (decoded copy).
 
     ``format`` may be empty (the container is sniffed), ``"jpeg"``/``"jpg"``/``"png"``, or the
-    image_transport form ``"<enc>; <jpeg|png> compressed <enc>"``. Raises
-    :class:`BadImageMessage` (``zero_size``, ``unknown_format``, ``corrupt_compressed``).
+    image_transport form ``"<enc>; <jpeg|png> compressed <enc>"``. The header is checked first
+    (module doc): declared pixels above ``max_pixels`` -> ``too_large``, a size other than
+    ``expected_size`` (width, height) -> ``size_mismatch``. Raises :class:`BadImageMessage`
+    (also ``zero_size``, ``unknown_format``, ``corrupt_compressed``).
     """
     buf = np.frombuffer(msg.data, dtype=np.uint8)
     if buf.size == 0:
@@ -115,10 +193,23 @@ def compressed_msg_to_bgr(msg: Any) -> np.ndarray:
     elif not head.startswith(_PNG_MAGIC):
         raise BadImageMessage("corrupt_compressed", f"PNG data starts with {head!r}; expected the"
                               f" PNG signature {_PNG_MAGIC!r}")
-    image = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+    width, height = compressed_size(buf, kind)
+    if width <= 0 or height <= 0:
+        raise BadImageMessage("zero_size", f"{kind} header declares {width}x{height}")
+    if width * height > max_pixels:
+        raise BadImageMessage("too_large", f"{kind} header declares {width}x{height} = "
+                              f"{width * height} pixels; expected at most {max_pixels}")
+    _check_expected(f"{kind} frame", width, height, expected_size)
+    try:
+        image = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+    except cv2.error as err:
+        raise BadImageMessage("corrupt_compressed", f"cv2.imdecode failed on {buf.size} bytes of"
+                              f" {kind}: {str(err).strip().splitlines()[-1]}") from err
     if image is None or image.size == 0:
         raise BadImageMessage("corrupt_compressed", f"cv2.imdecode could not decode {buf.size}"
                               f" bytes of {kind} (format {msg.format!r})")
+    if image.shape[:2] != (height, width):   # e.g. an EXIF rotation applied by imdecode
+        _check_expected(f"decoded {kind} frame", image.shape[1], image.shape[0], expected_size)
     return image
 
 

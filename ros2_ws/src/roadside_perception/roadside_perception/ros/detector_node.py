@@ -18,7 +18,11 @@ Threading: the subscription callbacks only store the newest message in a
 :class:`~rp.ros.latest.LatestSlot` (an overwritten, unprocessed frame counts as dropped-stale); a
 worker thread converts, runs ``Perception.process(stamp_ns, image_bgr)`` and publishes. Bad frames
 (:class:`ImageError`) and other project errors are logged (throttled), counted per reason and
-skipped. Every output carries the *image's* header stamp.
+skipped; any other exception while processing a frame is logged with its traceback (throttled),
+counted as ``internal_error`` and turns ``/diagnostics`` ERROR, and the worker goes on with the
+next frame. Compressed frames are admitted from their header before decoding
+(``expected_size``, ``max_image_pixels``; :mod:`rp.image_decode`). Every output carries the
+*image's* header stamp.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ import re
 import sys
 import threading
 import time
+import traceback
 from dataclasses import asdict
 from typing import Any, Protocol
 
@@ -121,12 +126,24 @@ class DetectorNode(Node):
                                                   cfg.marker_lifetime_s))
         self._slot: LatestSlot[tuple[str, Any]] = LatestSlot()
         self._last_stamp_ns: int | None = None
+        self._expected_size = self._admission_size(cfg)
         self._make_interfaces(cfg)
         self._stop = threading.Event()
         self._worker = threading.Thread(target=self._work, name="detector-worker", daemon=True)
         self._worker.start()
         shown = {**asdict(cfg), "sensor_id": self.sensor_id, **info}
         self.get_logger().info(f"configuration: {json.dumps(shown, sort_keys=True)}")
+
+    def _admission_size(self, cfg: DetectorConfig) -> tuple[int, int] | None:
+        """(width, height) every frame must have, or None (``expected_size: any``)."""
+        if cfg.expected_size == "any":
+            return None
+        camera = getattr(self.calibration, "camera", None)
+        if camera is None:
+            self.get_logger().warning("expected_size 'calibration' but no calibration loaded;"
+                                      " frame sizes are not checked")
+            return None
+        return int(camera.width), int(camera.height)
 
     def _make_interfaces(self, cfg: DetectorConfig) -> None:
         qos = cfg.input_qos()
@@ -175,10 +192,28 @@ class DetectorNode(Node):
             raise
 
     def process_message(self, kind: str, msg: Any) -> bool:
-        """Convert, run perception, publish. False (counted, logged) when the frame was bad."""
+        """Convert, run perception, publish. False (counted, logged) when the frame was bad.
+
+        Never raises for one frame: an unexpected exception is an ``internal_error``.
+        """
+        try:
+            return self._process(kind, msg)
+        except Exception as err:  # noqa: BLE001 - one frame must never stop the worker
+            self.stats.on_bad("internal_error", error=True)
+            self.get_logger().error(
+                f"internal error on a frame ({type(err).__name__}: {err}); frame dropped, "
+                f"processing goes on\n{traceback.format_exc()}",
+                throttle_duration_sec=self.config.log_throttle_s)
+            return False
+
+    def _process(self, kind: str, msg: Any) -> bool:
         t0 = time.perf_counter_ns()
         try:
-            image = image_msg_to_bgr(msg) if kind == "raw" else compressed_msg_to_bgr(msg)
+            if kind == "raw":
+                image = image_msg_to_bgr(msg, expected_size=self._expected_size)
+            else:
+                image = compressed_msg_to_bgr(msg, expected_size=self._expected_size,
+                                              max_pixels=self.config.max_image_pixels)
         except BadImageMessage as err:
             return self._reject(err.reason, err)
         stamp_ns = stamp_to_ns(msg.header.stamp)

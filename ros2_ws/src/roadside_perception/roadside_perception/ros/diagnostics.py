@@ -9,8 +9,9 @@ Published key/value pairs (one ``DiagnosticStatus`` per node) — see :func:`dia
 ``input_rate_hz``, ``processing_latency_ms_median``/``_p95`` (conversion + model + tracking +
 publishing), ``stamp_age_ms_median``/``_p95`` (publish time − image stamp, node clock),
 ``frames_received``, ``frames_processed``, ``frames_dropped_stale``, ``bad_frames`` (total) and
-``bad_frames.<reason>``, ``seconds_since_last_input`` and the static items the node adds
-(``model_loaded``, ``calibration_loaded``, paths).
+``bad_frames.<reason>`` (``internal_error``: an unexpected exception while processing a frame;
+the level is ERROR while such errors happen), ``seconds_since_last_input`` and the static items
+the node adds (``model_loaded``, ``calibration_loaded``, paths).
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ class StatsSnapshot:
     stamp_age_ms_p95: float = float("nan")
     seconds_since_last_input: float = float("nan")
     bad_since_last_snapshot: int = 0
+    errors_since_last_snapshot: int = 0
 
     @property
     def bad_frames_total(self) -> int:
@@ -65,6 +67,7 @@ class NodeStats:
         self._bad: Counter[str] = Counter()
         self._received = self._processed = self._dropped = 0
         self._bad_reported = 0
+        self._errors = self._errors_reported = 0
         self._last_input_ns: int | None = None
 
     def on_received(self) -> None:
@@ -79,9 +82,11 @@ class NodeStats:
         with self._lock:
             self._dropped += n
 
-    def on_bad(self, reason: str) -> None:
+    def on_bad(self, reason: str, error: bool = False) -> None:
+        """One dropped frame; ``error``: an internal error (diagnostics turn ERROR)."""
         with self._lock:
             self._bad[reason] += 1
+            self._errors += int(error)
 
     def on_processed(self, processing_ns: int, stamp_age_ns: int) -> None:
         with self._lock:
@@ -89,12 +94,16 @@ class NodeStats:
             self._processing_ns.append(processing_ns)
             self._age_ns.append(stamp_age_ns)
 
-    def snapshot(self) -> StatsSnapshot:
+    def snapshot(self, report: bool = True) -> StatsSnapshot:
+        """Counters now; ``report=False`` (a peek) leaves the "since last report" marks alone."""
         now = self._clock_ns()
         with self._lock:
             self._trim(now)
             bad_total = sum(self._bad.values())
-            new_bad, self._bad_reported = bad_total - self._bad_reported, bad_total
+            new_bad = bad_total - self._bad_reported
+            new_errors = self._errors - self._errors_reported
+            if report:
+                self._bad_reported, self._errors_reported = bad_total, self._errors
             proc_med, proc_p95 = _percentiles_ms(self._processing_ns)
             age_med, age_p95 = _percentiles_ms(self._age_ns)
             since = (now - self._last_input_ns) * 1e-9 if self._last_input_ns else float("nan")
@@ -103,7 +112,8 @@ class NodeStats:
                 frames_dropped_stale=self._dropped, bad_frames=dict(self._bad),
                 input_rate_hz=self._rate(), processing_ms_median=proc_med,
                 processing_ms_p95=proc_p95, stamp_age_ms_median=age_med, stamp_age_ms_p95=age_p95,
-                seconds_since_last_input=since, bad_since_last_snapshot=new_bad)
+                seconds_since_last_input=since, bad_since_last_snapshot=new_bad,
+                errors_since_last_snapshot=new_errors)
 
     def _trim(self, now: int) -> None:
         while self._arrivals and now - self._arrivals[0] > self._rate_window_ns:
@@ -127,6 +137,9 @@ def level_and_message(s: StatsSnapshot, problem: str | None) -> tuple[bytes, str
     """(level (1-byte ``bytes``, as in the message), summary); ``problem`` forces ERROR."""
     if problem:
         return DiagnosticStatus.ERROR, problem
+    if s.errors_since_last_snapshot:
+        return DiagnosticStatus.ERROR, (f"{s.errors_since_last_snapshot} internal error(s) since"
+                                        " last report (traceback in the log)")
     if s.frames_received == 0:
         return DiagnosticStatus.WARN, "no input yet"
     if s.seconds_since_last_input > STALE_INPUT_S:

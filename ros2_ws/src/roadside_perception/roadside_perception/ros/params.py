@@ -24,6 +24,8 @@ from ..errors import ConfigError
 from .markers import MARKER_STYLES
 
 RELIABILITIES = ("best_effort", "reliable")
+EXPECTED_SIZES = ("calibration", "any")
+DEFAULT_MAX_IMAGE_PIXELS = 1 << 25  # as rp.image_decode.DEFAULT_MAX_PIXELS
 BACKENDS = ("torch", "onnxruntime")  # as rp.detector.BACKENDS (not imported: it pulls torch)
 T = TypeVar("T")
 
@@ -54,6 +56,11 @@ class DetectorConfig:
     marker_lifetime_s: float = _f(1.0, "marker lifetime in seconds; 0: until deleted")
     vehicle_height_m: float = _f(1.5, "box height of cube markers in metres")
     diagnostics_period_s: float = _f(1.0, "period of /diagnostics in seconds")
+    expected_size: str = _f("calibration", "frame size admission: calibration (a frame must have"
+                                           " the calibrated camera's width x height, checked"
+                                           " in the JPEG/PNG header before decoding) | any")
+    max_image_pixels: int = _f(DEFAULT_MAX_IMAGE_PIXELS, "refuse frames whose header declares"
+                                                         " more pixels (decompression bombs)")
     log_throttle_s: float = _f(5.0, "minimum seconds between repeated bad-frame warnings")
     latency_window: int = _f(300, "frames in the latency percentile window")
 
@@ -62,6 +69,10 @@ class DetectorConfig:
             _bad("qos_reliability", self.qos_reliability, f"one of {list(RELIABILITIES)}")
         if self.backend not in BACKENDS:
             _bad("backend", self.backend, f"one of {list(BACKENDS)}")
+        if self.expected_size not in EXPECTED_SIZES:
+            _bad("expected_size", self.expected_size, f"one of {list(EXPECTED_SIZES)}")
+        if self.max_image_pixels < 1:
+            _bad("max_image_pixels", self.max_image_pixels, "an integer >= 1")
         if self.num_threads < 0:
             _bad("num_threads", self.num_threads, "an integer >= 0 (0: library default)")
         if self.qos_depth < 1:

@@ -1,0 +1,116 @@
+"""Hostile and damaged inputs for robustness tests and the fuzz benchmark (ROS-free).
+
+- :func:`png_header_bomb` / :func:`jpeg_header_bomb`: tiny, well-formed headers declaring huge
+  frames (decompression bombs: a few hundred bytes that would decode to gigabytes).
+- :func:`mutate_image_bytes`: one random damage to an encoded frame (bit flips, truncation,
+  spliced garbage, header size rewrites), seeded, for decoder fuzzing.
+- :func:`mutate_file`: one random damage to a file (truncation, bit flips or garbage in a given
+  byte range), seeded, for bag fuzzing.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+
+import cv2
+import numpy as np
+
+__all__ = ["jpeg_header_bomb", "jpeg_with_size", "mutate_file", "mutate_image_bytes",
+           "png_header_bomb"]
+
+_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _png_chunk(kind: bytes, body: bytes) -> bytes:
+    return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
+
+
+def png_header_bomb(width: int = 100_000, height: int = 100_000) -> bytes:
+    """A valid-looking RGB PNG (~110 bytes) whose IHDR declares ``width x height``."""
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    idat = zlib.compress(b"\x00" * 64, 9)
+    return (_PNG_MAGIC + _png_chunk(b"IHDR", ihdr) + _png_chunk(b"IDAT", idat)
+            + _png_chunk(b"IEND", b""))
+
+
+def jpeg_with_size(jpeg: bytes, width: int, height: int) -> bytes:
+    """``jpeg`` with the width/height of its (first) SOF marker rewritten."""
+    data = bytearray(jpeg)
+    i = 2
+    while i + 4 <= len(data):
+        if data[i] != 0xFF:
+            raise ValueError(f"no JPEG marker at byte {i}")
+        marker = data[i + 1]
+        seg_len = struct.unpack(">H", bytes(data[i + 2:i + 4]))[0]
+        if marker in (0xC0, 0xC1, 0xC2):
+            data[i + 5:i + 9] = struct.pack(">HH", height, width)
+            return bytes(data)
+        i += 2 + seg_len
+    raise ValueError("no SOF0/1/2 marker found")
+
+
+def jpeg_header_bomb(width: int = 30_000, height: int = 30_000) -> bytes:
+    """A ~600-byte baseline JPEG (an 8x8 grey image) whose SOF0 declares ``width x height``."""
+    ok, enc = cv2.imencode(".jpg", np.full((8, 8, 3), 128, np.uint8))
+    assert ok
+    return jpeg_with_size(enc.tobytes(), width, height)
+
+
+def mutate_image_bytes(data: bytes, rng: np.random.Generator) -> bytes:
+    """One seeded random damage to an encoded image (see module doc)."""
+    buf = bytearray(data)
+    kind = int(rng.integers(0, 6))
+    n = len(buf)
+    if kind == 0 and n:                                   # bit flips anywhere
+        for _ in range(int(rng.integers(1, 9))):
+            i = int(rng.integers(0, n))
+            buf[i] ^= 1 << int(rng.integers(0, 8))
+    elif kind == 1 and n:                                 # bit flips in the header
+        for _ in range(int(rng.integers(1, 5))):
+            i = int(rng.integers(0, min(n, 700)))
+            buf[i] ^= 1 << int(rng.integers(0, 8))
+    elif kind == 2:                                       # truncation
+        buf = buf[:int(rng.integers(0, n + 1))]
+    elif kind == 3:                                       # spliced garbage
+        i = int(rng.integers(0, n + 1))
+        buf[i:i + int(rng.integers(0, 64))] = rng.bytes(int(rng.integers(1, 256)))
+    elif kind == 4 and n > 8:                             # random header size rewrite
+        w, h = (int(v) for v in rng.integers(0, 65536, size=2))
+        if buf.startswith(_PNG_MAGIC) and n >= 24:
+            buf[16:24] = struct.pack(">II", w, h)
+        else:
+            try:
+                buf = bytearray(jpeg_with_size(bytes(buf), w, h))
+            except (ValueError, struct.error):
+                buf[4:8] = struct.pack(">HH", h, w)
+    else:                                                 # bytes duplicated / shuffled
+        i = int(rng.integers(0, n + 1))
+        j = int(rng.integers(i, n + 1))
+        buf = buf[:i] + buf[i:j][::-1] + buf[i:]
+    return bytes(buf)
+
+
+def mutate_file(data: bytes, rng: np.random.Generator, *, start: int = 0,
+                end: int | None = None) -> tuple[bytes, str]:
+    """One seeded damage inside ``data[start:end]``: truncation, bit flips or garbage.
+
+    Returns the damaged bytes and a short description (for test ids and reports).
+    """
+    end = len(data) if end is None else end
+    if end <= start:
+        return data, "unchanged (empty range)"
+    kind = int(rng.integers(0, 3))
+    buf = bytearray(data)
+    if kind == 0:
+        cut = int(rng.integers(start, end))
+        return bytes(buf[:cut]), f"truncated at {cut}"
+    if kind == 1:
+        flips = sorted(int(i) for i in rng.integers(start, end, size=int(rng.integers(1, 4))))
+        for i in flips:
+            buf[i] ^= 1 << int(rng.integers(0, 8))
+        return bytes(buf), f"bits flipped at {flips}"
+    i = int(rng.integers(start, end))
+    size = int(rng.integers(1, 1025))
+    buf[i:i + size] = rng.bytes(min(size, len(buf) - i))
+    return bytes(buf), f"{size} garbage bytes at {i}"

@@ -1,0 +1,121 @@
+"""rp.image_decode without ROS: header admission (bombs, wrong sizes) and a decoder fuzz.
+
+The fuzz feeds damaged JPEG/PNG bytes and arbitrary raw-image fields; the only exception allowed
+out of the decoder is the project's own BadImageMessage with a known reason.
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from roadside_perception.fuzzing import jpeg_header_bomb, mutate_image_bytes, png_header_bomb
+from roadside_perception.image_decode import (
+    BAD_FRAME_REASONS,
+    BadImageMessage,
+    compressed_msg_to_bgr,
+    compressed_size,
+    image_msg_to_bgr,
+)
+
+
+def _encoded(ext: str, width: int = 40, height: int = 30) -> bytes:
+    rng = np.random.default_rng(0)
+    ok, buf = cv2.imencode(ext, rng.integers(0, 256, (height, width, 3), dtype=np.uint8))
+    assert ok
+    return buf.tobytes()
+
+
+JPEG, PNG = _encoded(".jpg"), _encoded(".png")
+
+
+def _comp(data: bytes, fmt: str = "") -> SimpleNamespace:
+    return SimpleNamespace(format=fmt, data=data)
+
+
+def _reason(fn, *args, **kw) -> str:
+    with pytest.raises(BadImageMessage) as info:
+        fn(*args, **kw)
+    assert info.value.reason in BAD_FRAME_REASONS
+    return info.value.reason
+
+
+def test_header_size_is_read_without_decoding() -> None:
+    assert compressed_size(JPEG, "jpeg") == (40, 30)
+    assert compressed_size(PNG, "png") == (40, 30)
+    assert compressed_size(png_header_bomb(100_000, 99_999), "png") == (100_000, 99_999)
+
+
+@pytest.mark.parametrize("data", [png_header_bomb(100_000, 100_000),
+                                  jpeg_header_bomb(30_000, 30_000),
+                                  jpeg_header_bomb(65_500, 16_000), png_header_bomb(8000, 8000)],
+                         ids=["png_1e5^2", "jpeg_3e4^2", "jpeg_65500x16000", "png_8000^2"])
+def test_decompression_bombs_refused_from_the_header(data: bytes) -> None:
+    assert len(data) < 1000
+    assert _reason(compressed_msg_to_bgr, _comp(data)) == "too_large"
+
+
+def test_max_pixels_and_expected_size() -> None:
+    assert compressed_msg_to_bgr(_comp(JPEG, "jpeg"), max_pixels=40 * 30).shape == (30, 40, 3)
+    assert _reason(compressed_msg_to_bgr, _comp(JPEG, "jpeg"), max_pixels=40 * 30 - 1) == (
+        "too_large")
+    assert compressed_msg_to_bgr(_comp(PNG), expected_size=(40, 30)).shape == (30, 40, 3)
+    assert _reason(compressed_msg_to_bgr, _comp(PNG), expected_size=(30, 40)) == "size_mismatch"
+    raw = SimpleNamespace(height=2, width=3, step=9, encoding="bgr8", data=bytes(18))
+    assert image_msg_to_bgr(raw, expected_size=(3, 2)).shape == (2, 3, 3)
+    assert _reason(image_msg_to_bgr, raw, expected_size=(640, 480)) == "size_mismatch"
+
+
+def test_cv2_errors_become_bad_image_messages() -> None:
+    # a PNG header above cv2's own pixel limit but below ours would raise cv2.error in imdecode
+    assert _reason(compressed_msg_to_bgr, _comp(png_header_bomb(20_000, 20_000)),
+                   max_pixels=10**9) in ("too_large", "corrupt_compressed")
+    assert _reason(compressed_msg_to_bgr, _comp(png_header_bomb(64, 64))) == "corrupt_compressed"
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**32 - 1), png=st.booleans(),
+       fmt=st.sampled_from(["", "jpeg", "png", "bgr8; jpeg compressed bgr8", "tiff"]),
+       rounds=st.integers(1, 3))
+def test_fuzz_damaged_compressed_frames(seed: int, png: bool, fmt: str, rounds: int) -> None:
+    rng = np.random.default_rng(seed)
+    data = PNG if png else JPEG
+    for _ in range(rounds):
+        data = mutate_image_bytes(data, rng)
+    try:
+        out = compressed_msg_to_bgr(_comp(data, fmt), max_pixels=640 * 480)
+    except BadImageMessage as err:
+        assert err.reason in BAD_FRAME_REASONS
+    else:
+        assert out.dtype == np.uint8 and out.ndim == 3 and out.shape[2] == 3
+        assert out.shape[0] * out.shape[1] <= 640 * 480
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.binary(max_size=300), fmt=st.sampled_from(["", "jpeg", "png"]))
+def test_fuzz_arbitrary_bytes(data: bytes, fmt: str) -> None:
+    for prefix in (b"", b"\xff\xd8\xff", b"\x89PNG\r\n\x1a\n"):
+        try:
+            compressed_msg_to_bgr(_comp(prefix + data, fmt))
+        except BadImageMessage as err:
+            assert err.reason in BAD_FRAME_REASONS
+
+
+@settings(max_examples=300, deadline=None)
+@given(height=st.integers(-2, 40), width=st.integers(-2, 40), step=st.integers(-5, 200),
+       encoding=st.sampled_from(["bgr8", "rgb8", "rgba8", "bgra8", "mono8", "8UC1", "8UC3",
+                                 "16UC1", "", "bayer_rggb8"]),
+       n=st.integers(0, 2000))
+def test_fuzz_raw_fields(height: int, width: int, step: int, encoding: str, n: int) -> None:
+    msg = SimpleNamespace(height=height, width=width, step=step, encoding=encoding,
+                          data=bytes(n))
+    try:
+        out = image_msg_to_bgr(msg)
+    except BadImageMessage as err:
+        assert err.reason in BAD_FRAME_REASONS
+    else:
+        assert out.shape == (height, width, 3)
