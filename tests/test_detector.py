@@ -4,6 +4,7 @@ checkpoint with both backends, and configuration errors."""
 from __future__ import annotations
 
 import math
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ from roadside_perception.detector import (
     Detection,
     GroundPlaneDetector,
     ground_nms,
+    resolve_backend,
     to_ground,
 )
 from roadside_perception.errors import ConfigError, WeightsError
@@ -145,3 +147,36 @@ def test_detector_refuses_wrong_checkpoints_and_args(tmp_path: Path, tiny_ckpt: 
         GroundPlaneDetector(tiny_ckpt, conf_threshold=1.5)
     with pytest.raises(ConfigError, match="CPU only"):
         GroundPlaneDetector(tiny_ckpt, device="cuda", backend="onnxruntime")
+
+
+def test_auto_backend_resolution() -> None:
+    assert resolve_backend("auto", "cpu") == "onnxruntime"
+    assert resolve_backend("auto", "cuda:0") == "torch"  # torch stays for CUDA (fp16)
+    assert resolve_backend("torch", "cpu") == "torch"
+
+
+def test_default_backend_is_onnxruntime_and_matches_torch_on_the_bundled_model(
+        repo_root: Path, tmp_path: Path) -> None:
+    """The CPU default (auto -> onnxruntime, graph from the ONNX cache) gives the torch
+    backend's detections on real frames of bags/sample with the bundled model: same count,
+    same order, equal to float32 noise (measured max difference ~5e-6)."""
+    from roadside_perception.bag.reader import open_bag
+    from roadside_perception.evaluation.frames import IMAGE_TYPES, FrameSource, find_topic
+
+    ckpt = tmp_path / "default.pt"  # a copy: the ONNX cache lands beside it, not in models/
+    shutil.copyfile(repo_root / "models" / "default.pt", ckpt)
+    reader = open_bag(repo_root / "bags" / "sample" / "bag")
+    src = FrameSource(reader, find_topic(reader, None, IMAGE_TYPES, "image"), 60)
+    frames = [im for _, batch in src.images(8) for im in batch][::6]
+    ref = GroundPlaneDetector(ckpt, backend="torch").detect(frames)
+    default = GroundPlaneDetector(ckpt, num_threads=1)
+    assert default.backend == "onnxruntime" and default.onnx_source.startswith("exported:")
+    cached = GroundPlaneDetector(ckpt, num_threads=1)
+    assert cached.onnx_source == default.onnx_source.replace("exported:", "cache:")
+    for det in (default, cached):
+        out = det.detect(frames)
+        assert sum(map(len, out)) >= 20  # vehicles in view: a real comparison
+        for a, b in zip(ref, out, strict=True):
+            assert len(a) == len(b)
+            if a:
+                np.testing.assert_allclose(np.array(b), np.array(a), rtol=0, atol=1e-4)

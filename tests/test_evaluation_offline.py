@@ -18,7 +18,7 @@ import yaml
 from roadside_msgs_py import Header, TrackStatus, VehicleState, VehicleStateArray
 from roadside_perception.bag.writer import BagWriter, compressed_image, image, string
 from roadside_perception.cli.bag_tool import run
-from roadside_perception.errors import EvaluationError
+from roadside_perception.errors import ConfigError, EvaluationError
 from roadside_perception.evaluation.offline import EvalConfig, run_eval
 from roadside_perception.evaluation.truth import load_truth
 from roadside_perception.geometry import CameraPose, wrap_angle
@@ -295,3 +295,23 @@ def test_info_and_eval_do_not_load_rclpy(run_dir: Path, tmp_path: Path) -> None:
                          timeout=120)
     assert res.returncode == 0, res.stderr
     assert "missing.pt" in res.stderr  # eval reached the model step without rclpy
+
+
+def test_cli_eval_backend_and_threads_reach_the_perception(
+        run_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from roadside_perception import pipeline
+    from roadside_perception.cli.bag_tool import build_parser
+
+    seen: list[dict[str, Any]] = []
+
+    def fake_build(model: Path, **kw: Any) -> Any:
+        seen.append(kw)
+        raise ConfigError("stop here")  # the arguments are what this test is about
+
+    monkeypatch.setattr(pipeline, "build_perception", fake_build)
+    argv = ["eval", str(run_dir), "--model", str(tmp_path / "m.pt"), "--out", str(tmp_path / "o")]
+    assert run(**vars(build_parser().parse_args(argv))) == 1
+    assert seen[-1]["backend"] == "auto" and seen[-1]["num_threads"] is None
+    assert run(**vars(build_parser().parse_args(argv + ["--backend", "torch",
+                                                        "--threads", "1"]))) == 1
+    assert seen[-1]["backend"] == "torch" and seen[-1]["num_threads"] == 1

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -9,7 +10,13 @@ import onnx
 import pytest
 import torch
 from roadside_perception.errors import ConfigError
-from roadside_perception.model.export import export_onnx, ort_session
+from roadside_perception.model import export as export_mod
+from roadside_perception.model.export import (
+    cache_candidates,
+    cached_onnx,
+    export_onnx,
+    ort_session,
+)
 from roadside_perception.model.heads import HeadConfig
 from roadside_perception.model.yolo import YoloModel, build_model
 
@@ -50,3 +57,94 @@ def test_onnx_matches_torch(tmp_path: Path, kind: str) -> None:
 def test_export_rejects_bad_imgsz() -> None:
     with pytest.raises(ConfigError, match="imgsz: 50"):
         export_onnx(build_model("n"), 50)
+
+
+# ------------------------------------------------------------------------------ the cache
+@pytest.fixture()
+def ckpt_file(tmp_path: Path) -> Path:
+    from roadside_perception.model.weights import save_checkpoint
+
+    return save_checkpoint(tmp_path / "site" / "m.pt", calibrated(HeadConfig()), imgsz=64,
+                           grid={"x_min_m": -32, "x_max_m": 32, "y_min_m": -32, "y_max_m": 32})
+
+
+def counting_export(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    calls: list[int] = []
+    real = export_mod.export_onnx
+
+    def export(model: YoloModel, imgsz: int, *a: object, **k: object) -> bytes:
+        calls.append(imgsz)
+        return real(model, imgsz, *a, **k)
+
+    monkeypatch.setattr(export_mod, "export_onnx", export)
+    return calls
+
+
+def test_cache_beside_checkpoint_reused_and_keyed_by_content(
+        ckpt_file: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    calls = counting_export(monkeypatch)
+    built: list[int] = []
+
+    def build() -> YoloModel:
+        built.append(1)
+        return calibrated(HeadConfig())
+
+    x = {"images": np.random.default_rng(0).random((1, 3, 64, 64), dtype=np.float32)}
+    s1, src1 = cached_onnx(ckpt_file, build, 64, num_threads=1)
+    onnx_files = sorted(ckpt_file.parent.glob("m.*.onnx"))
+    assert len(onnx_files) == 1 and src1 == f"exported:{onnx_files[0]}"
+    assert calls == [64] and built == [1]
+    s2, src2 = cached_onnx(ckpt_file, build, 64, num_threads=1)  # second start: from the cache
+    assert src2 == f"cache:{onnx_files[0]}" and calls == [64] and built == [1]
+    np.testing.assert_array_equal(s1.run(None, x)[0], s2.run(None, x)[0])
+    # another input size or other checkpoint bytes: another key, never the stale graph
+    cached_onnx(ckpt_file, build, 96, num_threads=1)
+    assert calls == [64, 96] and len(list(ckpt_file.parent.glob("m.*.onnx"))) == 2
+    ckpt_file.write_bytes(ckpt_file.read_bytes() + b"\0")
+    assert cache_candidates(ckpt_file, 64)[0] != onnx_files[0]
+    assert not (tmp_path / "xdg").exists()  # the checkpoint directory was writable
+
+
+def test_cache_falls_back_to_xdg_when_checkpoint_dir_read_only(
+        ckpt_file: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    if os.geteuid() == 0:  # root ignores directory permissions: make the write fail instead
+        real = export_mod._write_atomic
+
+        def write(path: Path, data: bytes) -> None:
+            if path.parent == ckpt_file.parent:
+                raise PermissionError(13, "Permission denied", str(path.parent))
+            real(path, data)
+
+        monkeypatch.setattr(export_mod, "_write_atomic", write)
+    site = ckpt_file.parent
+    site.chmod(0o555)
+    try:
+        monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+        _, src = cached_onnx(ckpt_file, calibrated(HeadConfig()), 64, num_threads=1)
+        cached = list((tmp_path / "xdg" / "roadside_perception" / "onnx").glob("m.*.onnx"))
+        assert len(cached) == 1 and src == f"exported:{cached[0]}"
+        assert not list(site.glob("*.onnx"))
+        calls = counting_export(monkeypatch)
+        _, src = cached_onnx(ckpt_file, calibrated(HeadConfig()), 64, num_threads=1)
+        assert src == f"cache:{cached[0]}" and calls == []
+        # neither writable: exported in memory, still a working session
+        monkeypatch.setenv("XDG_CACHE_HOME", str(site / "nope"))
+        monkeypatch.setattr(export_mod, "_write_atomic", lambda p, d: (_ for _ in ()).throw(
+            PermissionError(13, "Permission denied", str(p))))
+        session, src = cached_onnx(ckpt_file, calibrated(HeadConfig()), 96, num_threads=1)
+        assert src == "exported:memory" and calls == [96]
+        assert session.run(None, {"images": np.zeros((1, 3, 96, 96), np.float32)})[0].ndim == 3
+    finally:
+        site.chmod(0o755)
+
+
+def test_corrupt_cache_is_exported_again(ckpt_file: Path, tmp_path: Path,
+                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    path = cache_candidates(ckpt_file, 64)[0]
+    path.write_bytes(b"not an onnx model")  # e.g. a disk that filled up mid-write elsewhere
+    calls = counting_export(monkeypatch)
+    _, src = cached_onnx(ckpt_file, calibrated(HeadConfig()), 64, num_threads=1)
+    assert src == f"exported:{path}" and calls == [64]
+    assert onnx.load(str(path)).graph.input[0].name == "images"

@@ -16,9 +16,16 @@ outside the other footprint. This is cheaper than rotated-rectangle IoU (no poly
 has no IoU threshold to tune, and treats long trucks (whose duplicates scatter along the length)
 and cars consistently. ``nms_radius_m`` is a floor for predictions with implausibly small sizes.
 
-Backends: ``"torch"`` (CPU or CUDA, half precision on CUDA, ``torch.inference_mode``) or
-``"onnxruntime"`` (CPU; the model with its decode step exported by :mod:`rp.model.export` at
-construction, in memory). Both share preprocessing and the numpy post-processing above.
+Backends: ``"auto"`` (default: ``"onnxruntime"`` on CPU, ``"torch"`` on CUDA), ``"torch"`` (CPU
+or CUDA, half precision on CUDA, ``torch.inference_mode``) or ``"onnxruntime"`` (CPU; the model
+with its decode step exported by :mod:`rp.model.export` once per checkpoint and cached beside it,
+see :func:`~rp.model.export.cached_onnx`). Both share preprocessing and the numpy
+post-processing above; ``tests/test_detector.py`` pins their detections equal on the bundled
+model. onnxruntime is the CPU default because it is 2-3x faster than torch for these graphs and
+its idle threads sleep instead of contending with the node (``benchmarks/results/``).
+
+Threads (``num_threads``): onnxruntime intra-op threads (None: one per physical core, which
+measured best for one camera) or ``torch.set_num_threads`` (process-wide) for torch.
 """
 
 from __future__ import annotations
@@ -34,12 +41,19 @@ import torch
 from roadside_perception.detection import Detection
 from roadside_perception.errors import ConfigError, WeightsError
 from roadside_perception.geometry import GridBounds, unit_to_yaw
-from roadside_perception.model.export import INPUT_NAME, export_onnx, ort_session
+from roadside_perception.model.export import INPUT_NAME, cached_onnx, export_onnx, ort_session
 from roadside_perception.model.preprocess import preprocess
 from roadside_perception.model.weights import Checkpoint, load_checkpoint
 
 LOG = logging.getLogger(__name__)
-BACKENDS = ("torch", "onnxruntime")
+BACKENDS = ("auto", "torch", "onnxruntime")
+
+
+def resolve_backend(backend: str, device: str) -> str:
+    """``"auto"`` -> ``"onnxruntime"`` on CPU, ``"torch"`` elsewhere (CUDA); others as given."""
+    if backend == "auto":
+        return "onnxruntime" if torch.device(device).type == "cpu" else "torch"
+    return backend
 
 
 def to_ground(pred: np.ndarray, grid: GridBounds, size_norm_m: float,
@@ -100,10 +114,13 @@ class GroundPlaneDetector:
         nms_radius_m: float = 1.0,
         nms_footprint_scale: float = 1.0,
         max_det: int = 100,
-        backend: str = "torch",
+        backend: str = "auto",
         num_threads: int | None = None,
     ) -> None:
         ckpt = checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint)
+        if backend not in BACKENDS:
+            raise ConfigError(f"backend: {backend!r}, expected one of {BACKENDS}")
+        backend = resolve_backend(backend, device)
         self._check_args(ckpt, device, conf_threshold, nms_radius_m, nms_footprint_scale,
                          max_det, backend)
         assert ckpt.grid is not None and ckpt.imgsz is not None and ckpt.head is not None
@@ -116,19 +133,26 @@ class GroundPlaneDetector:
         self.max_det = int(max_det)
         self.backend = backend
         self.device = torch.device(device)
-        model = ckpt.build_model()
         self._session: Any = None
+        self.onnx_source: str | None = None  # where the ONNX graph came from (cache or export)
         if backend == "onnxruntime":
-            self._session = ort_session(export_onnx(model, self._imgsz), num_threads)
+            if Path(ckpt.path).is_file():
+                self._session, self.onnx_source = cached_onnx(ckpt.path, ckpt.build_model,
+                                                              self._imgsz, num_threads)
+            else:  # an in-memory checkpoint: nothing to key a cache on
+                self._session = ort_session(export_onnx(ckpt.build_model(), self._imgsz),
+                                            num_threads)
+                self.onnx_source = "exported:memory"
             self._model = None
         else:
             if num_threads is not None:
                 torch.set_num_threads(int(num_threads))
             self._half = self.device.type == "cuda"
+            model = ckpt.build_model()
             self._model = (model.half() if self._half else model).to(self.device).eval()
-        LOG.info("detector: %s, backend %s on %s, imgsz %d, grid %s, conf %.2f, nms %.2f m",
+        LOG.info("detector: %s, backend %s on %s, imgsz %d, grid %s, conf %.2f, nms %.2f m%s",
                  ckpt.path, backend, device, self._imgsz, self._grid, conf_threshold,
-                 nms_radius_m)
+                 nms_radius_m, f", onnx {self.onnx_source}" if self.onnx_source else "")
 
     @staticmethod
     def _check_args(ckpt: Checkpoint, device: str, conf: float, radius: float, scale: float,

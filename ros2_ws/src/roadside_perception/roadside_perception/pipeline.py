@@ -118,7 +118,7 @@ class Perception:
 
 def build_perception(checkpoint: Path, *, site_id: str, sensor_id: str,
                      frame_id: str = "intersection", device: str = "cpu",
-                     conf_threshold: float = 0.25, backend: str = "torch",
+                     conf_threshold: float = 0.25, backend: str = "auto",
                      nms_radius_m: float | None = None, num_threads: int | None = None,
                      tracker_config: TrackerConfig | None = None) -> Perception:
     """The one assembly of detector + tracker shared by the detector node and the bag tool.

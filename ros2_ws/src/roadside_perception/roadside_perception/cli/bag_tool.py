@@ -64,6 +64,7 @@ def run_eval_cmd(bag: Path, out: Path, gt: Path | None = None, calibration: Path
                  detections: bool = False, topic: str | None = None, gate_m: float = 2.0,
                  edge_time_s: float = 1.0, edge_distance_m: float = 2.0, batch_size: int = 8,
                  max_frames: int | None = None, device: str = "cpu",
+                 backend: str = "auto", threads: int | None = None,
                  conf_threshold: float = 0.25, offset_search_s: float = 10.0,
                  no_figures: bool = False) -> int:
     """``bag_tool eval``: see :func:`roadside_perception.evaluation.offline.run_eval`."""
@@ -71,7 +72,8 @@ def run_eval_cmd(bag: Path, out: Path, gt: Path | None = None, calibration: Path
     from ..evaluation.truth import EdgeConfig
 
     cfg = EvalConfig(gate_m=gate_m, edge=EdgeConfig(edge_time_s, edge_distance_m),
-                     batch_size=batch_size, topic=topic, max_frames=max_frames, device=device,
+                     batch_size=batch_size, topic=topic, max_frames=max_frames,
+                     device=device, backend=backend, num_threads=threads,
                      conf_threshold=conf_threshold, offset_search_s=offset_search_s,
                      figures=not no_figures)
     if model is None and not detections:
@@ -145,6 +147,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--batch-size", type=int, default=8)
     e.add_argument("--max-frames", type=int)
     e.add_argument("--device", default="cpu")
+    e.add_argument("--backend", choices=("auto", "torch", "onnxruntime"), default="auto",
+                   help="inference backend (auto: onnxruntime on CPU, torch on CUDA)")
+    e.add_argument("--threads", type=int, help="CPU inference threads (default: library's)")
     e.add_argument("--conf-threshold", type=float, default=0.25)
     e.add_argument("--offset-search-s", type=float, default=10.0,
                    help="half range of the offset search when no offset is known")

@@ -42,8 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="dataset splits to evaluate (test_in test_out)")
     p.add_argument("--gate-m", type=float, default=1.0,
                    help="match gate on centre distance, m (1.0)")
-    p.add_argument("--backend", choices=("torch", "onnxruntime"), default="torch",
-                   help="inference backend (torch)")
+    p.add_argument("--backend", choices=("auto", "torch", "onnxruntime"), default="auto",
+                   help="inference backend (auto: onnxruntime on CPU, torch on CUDA)")
     p.add_argument("--device", default="cpu", help="torch device: cpu | cuda | cuda:N (cpu)")
     p.add_argument("--conf", type=float, default=0.25, help="score threshold (0.25)")
     p.add_argument("--batch-size", type=int, default=8, help="images per detect call (8)")
@@ -90,7 +90,7 @@ def _summary(report: Any) -> list[str]:
 
 
 def run(data: Path, model: Path = Path("models/default.pt"),
-        splits: list[str] | None = None, gate_m: float = 1.0, backend: str = "torch",
+        splits: list[str] | None = None, gate_m: float = 1.0, backend: str = "auto",
         device: str = "cpu", conf: float = 0.25, batch_size: int = 8,
         threads: int | None = None, max_images: int | None = None,
         out: Path = Path("runs/evaluate_model")) -> int:
@@ -109,7 +109,7 @@ def run(data: Path, model: Path = Path("models/default.pt"),
                                      progress=sys.stderr)
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-        doc = {"model": {"path": str(model), "epoch": ckpt.epoch, "backend": backend,
+        doc = {"model": {"path": str(model), "epoch": ckpt.epoch, "backend": detector.backend,
                          "device": device, "conf_threshold": conf, "imgsz": detector.imgsz,
                          "grid": detector.grid.to_dict()},
                "max_images_per_split": max_images, **report.to_dict()}

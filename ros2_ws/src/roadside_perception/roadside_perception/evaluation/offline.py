@@ -53,6 +53,8 @@ class EvalConfig:
     topic: str | None = None
     max_frames: int | None = None
     device: str = "cpu"
+    backend: str = "auto"
+    num_threads: int | None = None
     conf_threshold: float = 0.25
     offset_search_s: float = 10.0
     figures: bool = True
@@ -132,7 +134,8 @@ def _build_perception(model: Path, cal: Any, cfg: EvalConfig) -> Any:
 
     return build_perception(model, site_id=cal.site_id, sensor_id="bag_tool",
                             frame_id=cal.frame_id, device=cfg.device,
-                            conf_threshold=cfg.conf_threshold)
+                            conf_threshold=cfg.conf_threshold, backend=cfg.backend,
+                            num_threads=cfg.num_threads)
 
 
 def _predict(src: FrameSource, perception: Any, cfg: EvalConfig,

@@ -5,13 +5,25 @@ The exported graph (``torch.onnx.export``, TorchScript exporter, opset 17) maps
 ``pred`` float32 (B, N, no): the head's decoded predictions (:meth:`GroundPlaneHead.decode`:
 ``[p, x̂, ŷ, ŵ, l̂, ψ̂]``; :meth:`Detect2D.decode` for the 2-D head). Score filtering and NMS stay in
 numpy (:mod:`rp.detector`), identical for both backends.
+
+Cache (:func:`cached_onnx`): the export of a checkpoint file is written once, atomically, as
+``<stem>.<key>.onnx`` beside the checkpoint, where ``key`` hashes the checkpoint's bytes (SHA-256)
+with ``imgsz``, the opset, :data:`EXPORT_VERSION` and the torch version, so a changed checkpoint or
+exporter never reuses a stale graph. Where the checkpoint's directory is not writable (a read-only
+install) the cache is ``$XDG_CACHE_HOME/roadside_perception/onnx`` (default ``~/.cache``);
+where neither is, the model is exported in memory on every start (logged). A cached file that
+onnxruntime cannot load is exported again and replaced.
 """
 
 from __future__ import annotations
 
+import hashlib
 import io
 import logging
+import os
+import tempfile
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +38,8 @@ LOG = logging.getLogger(__name__)
 OPSET = 17
 INPUT_NAME = "images"
 OUTPUT_NAME = "pred"
+EXPORT_VERSION = 1  # bump when DecodedModel / the export call changes what a graph computes
+CACHE_SUBDIR = Path("roadside_perception") / "onnx"
 
 
 class DecodedModel(nn.Module):
@@ -68,15 +82,99 @@ def _cpu_float_copy(model: YoloModel) -> YoloModel:
     return clone.eval()
 
 
-def ort_session(onnx_model: bytes | str | Path, num_threads: int | None = None) -> Any:
-    """An onnxruntime CPU ``InferenceSession``; ``num_threads`` sets intra-op threads."""
+def file_sha256(path: str | Path) -> str:
+    """Hex SHA-256 of a file's bytes (read in 1 MiB chunks)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def cache_key(checkpoint_sha256: str, imgsz: int, opset: int = OPSET) -> str:
+    """16 hex digits naming the export of one checkpoint at one input size (module docstring)."""
+    text = (f"{checkpoint_sha256}|imgsz={imgsz}|opset={opset}|export={EXPORT_VERSION}"
+            f"|torch={torch.__version__}")
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def user_cache_dir() -> Path:
+    """``$XDG_CACHE_HOME/roadside_perception/onnx`` (``~/.cache/...`` when unset)."""
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / CACHE_SUBDIR
+
+
+def cache_candidates(checkpoint: str | Path, imgsz: int) -> list[Path]:
+    """Where the export of ``checkpoint`` is looked for and written, in order: beside the
+    checkpoint, then the user cache directory."""
+    ckpt = Path(checkpoint).resolve()
+    name = f"{ckpt.stem}.{cache_key(file_sha256(ckpt), imgsz)}.onnx"
+    return [ckpt.with_name(name), user_cache_dir() / name]
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)  # concurrent writers: the last complete file wins, never a torn one
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def cached_onnx(checkpoint: str | Path, model: YoloModel | Callable[[], YoloModel], imgsz: int,
+                num_threads: int | None = None, **session_kwargs: Any) -> tuple[Any, str]:
+    """An onnxruntime session for ``model`` (loaded from ``checkpoint``; a callable is called
+    only when an export is needed) and where its graph came from: ``"cache:<path>"``,
+    ``"exported:<path>"`` or ``"exported:memory"``.
+
+    Looks in :func:`cache_candidates`; exports (and writes to the first writable candidate)
+    when no cached file loads.
+    """
+    candidates = cache_candidates(checkpoint, imgsz)
+    for path in candidates:
+        if path.is_file():
+            try:
+                return ort_session(path, num_threads, **session_kwargs), f"cache:{path}"
+            except Exception as err:  # noqa: BLE001 - a corrupt/truncated cache: export again
+                LOG.warning("ONNX cache %s unusable (%s); exporting again", path, err)
+    data = export_onnx(model if isinstance(model, YoloModel) else model(), imgsz)
+    session = ort_session(data, num_threads, **session_kwargs)
+    for path in candidates:
+        try:
+            _write_atomic(path, data)
+        except OSError as err:
+            LOG.info("ONNX cache %s not writable (%s)", path.parent, err)
+            continue
+        LOG.info("exported %s to ONNX cache %s", checkpoint, path)
+        return session, f"exported:{path}"
+    LOG.warning("no writable ONNX cache for %s (tried %s); exported in memory, the next start "
+                "exports again", checkpoint, ", ".join(str(p.parent) for p in candidates))
+    return session, "exported:memory"
+
+
+def ort_session(onnx_model: bytes | str | Path, num_threads: int | None = None, *,
+                spinning: bool = False) -> Any:
+    """An onnxruntime CPU ``InferenceSession``.
+
+    ``num_threads`` sets the intra-op threads (None: onnxruntime's default, one per physical
+    core); inter-op is 1 (the graph is a chain). ``spinning=False`` (default) makes idle pool
+    threads sleep instead of busy-waiting after each run, so that between frames they leave
+    the cores to the node's other threads, other camera nodes and other processes
+    (benchmarks/results/bench_threads.txt).
+    """
     try:
         import onnxruntime as ort
     except ImportError as err:  # pragma: no cover - onnxruntime is in requirements
         raise ModelError("backend 'onnxruntime' needs the onnxruntime package") from err
     opts = ort.SessionOptions()
+    opts.inter_op_num_threads = 1
     if num_threads is not None:
         opts.intra_op_num_threads = int(num_threads)
-        opts.inter_op_num_threads = 1
+    flag = "1" if spinning else "0"
+    opts.add_session_config_entry("session.intra_op.allow_spinning", flag)
+    opts.add_session_config_entry("session.inter_op.allow_spinning", flag)
     source = onnx_model if isinstance(onnx_model, bytes) else str(onnx_model)
     return ort.InferenceSession(source, sess_options=opts, providers=["CPUExecutionProvider"])

@@ -26,7 +26,8 @@ from .markers import MARKER_STYLES
 RELIABILITIES = ("best_effort", "reliable")
 EXPECTED_SIZES = ("calibration", "any")
 DEFAULT_MAX_IMAGE_PIXELS = 1 << 25  # as rp.image_decode.DEFAULT_MAX_PIXELS
-BACKENDS = ("torch", "onnxruntime")  # as rp.detector.BACKENDS (not imported: it pulls torch)
+# as rp.detector.BACKENDS (not imported: it pulls torch)
+BACKENDS = ("auto", "torch", "onnxruntime")
 T = TypeVar("T")
 
 
@@ -42,8 +43,10 @@ class DetectorConfig:
     calibration: str = _f("", "site calibration YAML; empty: the calibration beside the model"
                               " (<model>.calibration.yaml or calibration.yaml)")
     device: str = _f("cpu", "torch device for inference, e.g. 'cpu' or 'cuda:0'")
-    backend: str = _f("torch", "inference backend: torch | onnxruntime (CPU only)")
-    num_threads: int = _f(0, "CPU inference threads; 0: the library default")
+    backend: str = _f("auto", "inference backend: auto (onnxruntime on CPU, torch on CUDA) | "
+                              "torch | onnxruntime (CPU only)")
+    num_threads: int = _f(0, "CPU inference threads; 0: the library default (onnxruntime: one "
+                             "per physical core)")
     conf_threshold: float = _f(0.25, "detection score threshold in [0, 1]")
     nms_radius_m: float = _f(0.0, "centre-distance NMS radius in metres; 0: detector default")
     frame_id: str = _f("intersection", "frame_id of every output (ground frame F)")
