@@ -69,6 +69,11 @@ class Perception:
         self.last_tracks: list[Track] = []  # every live track after the last frame
         self.last_detections: list[DetectionLike] = []  # the last frame's detector output
 
+    def reset(self) -> None:
+        """Drop every track (the caller saw time jump back, e.g. a looped bag)."""
+        self.tracker.reset()
+        self.last_tracks = []
+
     def process(self, stamp_ns: int, image_bgr: np.ndarray) -> VehicleStateArray:
         """Detect in one (H, W, 3) uint8 BGR image, track, and return the message."""
         (dets,) = self._detect([image_bgr])

@@ -5,7 +5,7 @@ Examples:
   ros2 run roadside_perception bag_tool eval run/s1_r5 --model best.pt --out eval/s1_r5
   ros2 run roadside_perception bag_tool eval live.mcap --gt uav.csv --calibration site.yaml \\
       --detections --out eval/live
-  ros2 run roadside_perception bag_tool play run/s1_r5/bag --rate 2 --loop
+  ros2 run roadside_perception bag_tool play run/s1_r5/bag --clock --rate 2 --loop
   ros2 run roadside_perception bag_tool record /camera/image_raw/compressed /vehicle_states \\
       --out live_run --duration-s 60
 
@@ -105,9 +105,17 @@ def run(command: str, **kwargs: Any) -> int:
         if command == "play":
             from ..ros.bag_play import run_play
 
+            keyboard = (sys.stdin.fileno() if not kwargs.get("disable_keyboard_controls")
+                        and sys.stdin.isatty() else None)
             return run_play(kwargs["bag"], rate=kwargs.get("rate", 1.0),
                             loop=kwargs.get("loop", False), topics=kwargs.get("topics"),
-                            start_paused=kwargs.get("start_paused", False))
+                            start_paused=kwargs.get("start_paused", False),
+                            clock_hz=kwargs.get("clock"),
+                            start_offset_s=kwargs.get("start_offset", 0.0),
+                            duration_s=kwargs.get("duration"), remap=kwargs.get("remap") or (),
+                            qos_profile_overrides_path=kwargs.get("qos_profile_overrides_path"),
+                            restamp=kwargs.get("restamp", False), keyboard_fd=keyboard,
+                            wait_for_subscribers_s=kwargs.get("wait_for_subscribers", 1.0))
         if command == "record":
             from ..ros.bag_record import run_record
 
@@ -119,6 +127,33 @@ def run(command: str, **kwargs: Any) -> int:
         return 1
     print(f"bag_tool: unknown command {command!r}", file=sys.stderr)
     return 2
+
+
+_PLAY_HELP = """Publish a bag's messages with the recorded timing, as `ros2 bag play` does.
+
+Replay for the detector with simulated time (latency then measured against bag time):
+  bag_tool play bags/sample/bag --clock --loop
+  detector --ros-args -r __ns:=/camera -p use_sim_time:=true
+  v2i_consumer --ros-args -r __ns:=/camera -p use_sim_time:=true
+
+Keys (when stdin is a terminal): space pause/resume, right arrow (or s) publish the next
+message while paused, up/down (or +/-) rate x1.1 / /1.1. ~/pause (std_msgs/Bool) pauses too.
+A progress line shows the state, bag time, position, rate, loop and messages published.
+"""
+
+
+def _positive(text: str) -> float:
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a number > 0")
+    return value
+
+
+def _non_negative(text: str) -> float:
+    value = float(text)
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a number >= 0")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -154,18 +189,48 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--offset-search-s", type=float, default=10.0,
                    help="half range of the offset search when no offset is known")
     e.add_argument("--no-figures", action="store_true")
-    pl = sub.add_parser("play", help="publish a bag onto the ROS graph (rclpy)")
-    pl.add_argument("bag", type=Path)
-    pl.add_argument("--rate", type=float, default=1.0)
-    pl.add_argument("--loop", action="store_true")
-    pl.add_argument("--topics", nargs="+")
-    pl.add_argument("--start-paused", action="store_true")
+    pl = sub.add_parser("play", help="publish a bag onto the ROS graph (rclpy), as ros2 bag play",
+                        description=_PLAY_HELP,
+                        formatter_class=argparse.RawDescriptionHelpFormatter)
+    pl.add_argument("bag", type=Path, help="rosbag2 directory (mcap/sqlite3) or .mcap file")
+    pl.add_argument("-r", "--rate", type=_positive, default=1.0,
+                    help="playback speed factor, > 0 (default 1.0)")
+    pl.add_argument("-l", "--loop", action="store_true",
+                    help="restart at the beginning (of the --start-offset/--duration window) "
+                         "at the end, forever; the detector resets its tracks on each loop")
+    pl.add_argument("--topics", nargs="+", metavar="TOPIC",
+                    help="play only these topics (bag names; default: all)")
+    pl.add_argument("--clock", type=_positive, nargs="?", const=40.0, default=None,
+                    metavar="HZ",
+                    help="publish /clock (rosgraph_msgs/Clock) from bag time at HZ "
+                         "(default 40 when given without a value) and before every message; "
+                         "run the nodes with -p use_sim_time:=true")
+    pl.add_argument("--start-offset", type=_non_negative, default=0.0, metavar="S",
+                    help="start S seconds into the bag (default 0)")
+    pl.add_argument("--duration", type=_positive, default=None, metavar="S",
+                    help="play only S seconds of bag time from the start offset (default: to "
+                         "the end)")
+    pl.add_argument("-m", "--remap", nargs="+", metavar="FROM:=TO",
+                    help="publish topic FROM under the name TO (rcl remapping rules)")
+    pl.add_argument("--qos-profile-overrides-path", type=Path, metavar="YAML",
+                    help="per-topic QoS in the ros2 bag play YAML form (topic: {reliability: "
+                         "best_effort, depth: 5, ...}); default reliable, keep last 10")
+    pl.add_argument("--restamp", action="store_true",
+                    help="rewrite header.stamp to the current clock (the /clock time with "
+                         "--clock, else the system clock): latency tests against wall time")
+    pl.add_argument("-p", "--start-paused", action="store_true",
+                    help="start paused (resume with space, or false on ~/pause)")
+    pl.add_argument("--disable-keyboard-controls", action="store_true",
+                    help="ignore the terminal's keys (they are only read when stdin is a TTY)")
+    pl.add_argument("--wait-for-subscribers", type=_non_negative, default=1.0, metavar="S",
+                    help="wait up to S seconds for a subscriber before the first message "
+                         "(default 1)")
     r = sub.add_parser("record", help="record live topics into an MCAP bag (rclpy)")
     r.add_argument("topics", nargs="+", help="/name or /name:pkg/msg/Type")
-    r.add_argument("--out", type=Path, required=True)
-    r.add_argument("--duration-s", type=float)
-    r.add_argument("--max-messages", type=int)
-    r.add_argument("--overwrite", action="store_true")
+    r.add_argument("--out", type=Path, required=True, help="bag directory to write")
+    r.add_argument("--duration-s", type=float, help="stop after S seconds (default: Ctrl-C)")
+    r.add_argument("--max-messages", type=int, help="stop after N messages (all topics)")
+    r.add_argument("--overwrite", action="store_true", help="replace an existing --out bag")
     return p
 
 

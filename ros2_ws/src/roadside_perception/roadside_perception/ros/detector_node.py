@@ -23,6 +23,12 @@ counted as ``internal_error`` and turns ``/diagnostics`` ERROR, and the worker g
 next frame. Compressed frames are admitted from their header before decoding
 (``expected_size``, ``max_image_pixels``; :mod:`rp.image_decode`). Every output carries the
 *image's* header stamp.
+
+Time: the node clock honours rclpy's ``use_sim_time`` (``bag_tool play --clock`` publishes
+``/clock``); the stamp age in ``/diagnostics`` is node clock − image stamp, and a frame whose age
+is beyond ``clock_mismatch_s`` (either sign) is counted as a clock mismatch (logged once) instead
+of feeding nonsense into the latency figures. Library warnings (``logging`` under
+``roadside_perception``, e.g. the tracker's) reach the user through this node's logger only.
 """
 
 from __future__ import annotations
@@ -58,6 +64,7 @@ from .conversions import (
 )
 from .diagnostics import NodeStats, diagnostic_array, diagnostic_status
 from .latest import LatestSlot
+from .log_bridge import LogBridge
 from .markers import MarkerBuilder, MarkerStyle
 from .params import DetectorConfig, declare_config
 
@@ -105,9 +112,11 @@ class DetectorNode(Node):
                  calibration: Any | None = None, node_name: str = "detector",
                  **node_kwargs: Any) -> None:
         super().__init__(node_name, **node_kwargs)
+        self._log_bridge = LogBridge(self.get_logger())
         try:
             self._setup(perception, calibration)
         except BaseException:
+            self._log_bridge.close()
             super().destroy_node()
             raise
 
@@ -230,7 +239,15 @@ class DetectorNode(Node):
             return self._reject(_reason(err), err)
         self._last_stamp_ns = stamp_ns
         self._publish(states, stamp_ns, image, msg)
-        age_ns = self.get_clock().now().nanoseconds - stamp_ns
+        age_ns: int | None = self.get_clock().now().nanoseconds - stamp_ns
+        if abs(age_ns) > self.config.clock_mismatch_s * 1e9:
+            self.get_logger().warning(
+                f"image stamps are {age_ns * 1e-9:.3f} s from the node clock (use_sim_time "
+                f"{self.get_parameter('use_sim_time').value}; more than clock_mismatch_s = "
+                f"{self.config.clock_mismatch_s} s): stamp age is not meaningful and left out of"
+                " /diagnostics. Replaying a bag? Run `bag_tool play --clock` with "
+                "`-p use_sim_time:=true`, or play with `--restamp`.", once=True)
+            age_ns = None
         self.stats.on_processed(time.perf_counter_ns() - t0, age_ns)
         return True
 
@@ -238,11 +255,12 @@ class DetectorNode(Node):
         last = self._last_stamp_ns
         if last is None or stamp_ns >= last:
             return
+        dropped = len(getattr(self.perception, "last_tracks", ()))
         reset = getattr(self.perception, "reset", None)
         if callable(reset):                  # else the tracker resets itself (on_time_backwards)
             reset()
         self.get_logger().warning(f"image stamp went back {(last - stamp_ns) * 1e-9:.3f} s "
-                                  "(bag loop?); tracks restart")
+                                  f"(bag loop?): dropping {dropped} tracks, tracking restarts")
 
     def _reject(self, reason: str, err: RoadsideError) -> bool:
         self.stats.on_bad(reason)
@@ -264,6 +282,8 @@ class DetectorNode(Node):
             self._stop.set()
             self._slot.close()
             self._worker.join(timeout=5.0)
+        if hasattr(self, "_log_bridge"):
+            self._log_bridge.close()
         super().destroy_node()
 
 

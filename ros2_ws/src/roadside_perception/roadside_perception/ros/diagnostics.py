@@ -8,6 +8,8 @@ injected ``clock_ns`` (default ``time.monotonic_ns``), so tests can drive it.
 Published key/value pairs (one ``DiagnosticStatus`` per node) — see :func:`diagnostic_status`:
 ``input_rate_hz``, ``processing_latency_ms_median``/``_p95`` (conversion + model + tracking +
 publishing), ``stamp_age_ms_median``/``_p95`` (publish time − image stamp, node clock),
+``stamp_clock_mismatch_frames`` (frames whose stamp age was beyond the node's
+``clock_mismatch_s``: stamps and node clock disagree, so their age is left out of the figures),
 ``frames_received``, ``frames_processed``, ``frames_dropped_stale``, ``bad_frames`` (total) and
 ``bad_frames.<reason>`` (``internal_error``: an unexpected exception while processing a frame;
 the level is ERROR while such errors happen), ``seconds_since_last_input`` and the static items
@@ -47,6 +49,8 @@ class StatsSnapshot:
     seconds_since_last_input: float = float("nan")
     bad_since_last_snapshot: int = 0
     errors_since_last_snapshot: int = 0
+    stamp_clock_mismatch: int = 0
+    mismatch_since_last_snapshot: int = 0
 
     @property
     def bad_frames_total(self) -> int:
@@ -68,6 +72,7 @@ class NodeStats:
         self._received = self._processed = self._dropped = 0
         self._bad_reported = 0
         self._errors = self._errors_reported = 0
+        self._mismatch = self._mismatch_reported = 0
         self._last_input_ns: int | None = None
 
     def on_received(self) -> None:
@@ -88,11 +93,15 @@ class NodeStats:
             self._bad[reason] += 1
             self._errors += int(error)
 
-    def on_processed(self, processing_ns: int, stamp_age_ns: int) -> None:
+    def on_processed(self, processing_ns: int, stamp_age_ns: int | None) -> None:
+        """``stamp_age_ns`` None: the age is not meaningful (stamps and clock disagree)."""
         with self._lock:
             self._processed += 1
             self._processing_ns.append(processing_ns)
-            self._age_ns.append(stamp_age_ns)
+            if stamp_age_ns is None:
+                self._mismatch += 1
+            else:
+                self._age_ns.append(stamp_age_ns)
 
     def snapshot(self, report: bool = True) -> StatsSnapshot:
         """Counters now; ``report=False`` (a peek) leaves the "since last report" marks alone."""
@@ -102,8 +111,10 @@ class NodeStats:
             bad_total = sum(self._bad.values())
             new_bad = bad_total - self._bad_reported
             new_errors = self._errors - self._errors_reported
+            new_mismatch = self._mismatch - self._mismatch_reported
             if report:
                 self._bad_reported, self._errors_reported = bad_total, self._errors
+                self._mismatch_reported = self._mismatch
             proc_med, proc_p95 = _percentiles_ms(self._processing_ns)
             age_med, age_p95 = _percentiles_ms(self._age_ns)
             since = (now - self._last_input_ns) * 1e-9 if self._last_input_ns else float("nan")
@@ -113,7 +124,8 @@ class NodeStats:
                 input_rate_hz=self._rate(), processing_ms_median=proc_med,
                 processing_ms_p95=proc_p95, stamp_age_ms_median=age_med, stamp_age_ms_p95=age_p95,
                 seconds_since_last_input=since, bad_since_last_snapshot=new_bad,
-                errors_since_last_snapshot=new_errors)
+                errors_since_last_snapshot=new_errors, stamp_clock_mismatch=self._mismatch,
+                mismatch_since_last_snapshot=new_mismatch)
 
     def _trim(self, now: int) -> None:
         while self._arrivals and now - self._arrivals[0] > self._rate_window_ns:
@@ -146,6 +158,9 @@ def level_and_message(s: StatsSnapshot, problem: str | None) -> tuple[bytes, str
         return DiagnosticStatus.WARN, f"no input for {s.seconds_since_last_input:.1f} s"
     if s.bad_since_last_snapshot:
         return DiagnosticStatus.WARN, f"{s.bad_since_last_snapshot} bad frame(s) since last report"
+    if s.mismatch_since_last_snapshot:
+        return DiagnosticStatus.WARN, ("image stamps disagree with the node clock (replayed bag: "
+                                       "play --clock with use_sim_time, or --restamp)")
     return DiagnosticStatus.OK, f"{s.input_rate_hz:.1f} Hz in, {s.frames_processed} processed"
 
 
@@ -158,6 +173,7 @@ def diagnostic_status(s: StatsSnapshot, name: str, hardware_id: str, problem: st
         "processing_latency_ms_p95": f"{s.processing_ms_p95:.2f}",
         "stamp_age_ms_median": f"{s.stamp_age_ms_median:.2f}",
         "stamp_age_ms_p95": f"{s.stamp_age_ms_p95:.2f}",
+        "stamp_clock_mismatch_frames": str(s.stamp_clock_mismatch),
         "frames_received": str(s.frames_received),
         "frames_processed": str(s.frames_processed),
         "frames_dropped_stale": str(s.frames_dropped_stale),

@@ -66,6 +66,9 @@ class DetectorConfig:
                                                          " more pixels (decompression bombs)")
     log_throttle_s: float = _f(5.0, "minimum seconds between repeated bad-frame warnings")
     latency_window: int = _f(300, "frames in the latency percentile window")
+    clock_mismatch_s: float = _f(10.0, "a |node clock - image stamp| beyond this many seconds "
+                                       "marks the stamp age not meaningful (replayed bag without"
+                                       " --clock/use_sim_time)")
 
     def __post_init__(self) -> None:
         if self.qos_reliability not in RELIABILITIES:
@@ -89,7 +92,7 @@ class DetectorConfig:
         for name in ("marker_lifetime_s", "log_throttle_s"):
             if not getattr(self, name) >= 0.0:
                 _bad(name, getattr(self, name), "a number >= 0")
-        for name in ("vehicle_height_m", "diagnostics_period_s"):
+        for name in ("vehicle_height_m", "diagnostics_period_s", "clock_mismatch_s"):
             if not getattr(self, name) > 0.0:
                 _bad(name, getattr(self, name), "a number > 0")
         if self.latency_window < 1:

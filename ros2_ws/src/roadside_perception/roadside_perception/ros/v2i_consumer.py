@@ -3,17 +3,23 @@
 Subscribes to ``vehicle_states`` (std_msgs/String with roadside_msgs_py VehicleStateArray JSON;
 relative and remappable), parses every message strictly (``VehicleStateArray.from_json``; a
 failure is counted as invalid and logged, throttled) and reports the end-to-end latency
-``now - header.stamp`` (node clock; with live cameras the stamp is the image capture time).
+``now - header.stamp`` against the *node clock* (with live cameras the stamp is the image capture
+time). The node honours rclpy's ``use_sim_time``: replaying a bag with ``bag_tool play --clock``
+and ``-p use_sim_time:=true`` on the detector and here gives the true processing latency. A
+latency beyond ``clock_mismatch_s`` (either sign) means the stamps and the node clock disagree
+(a bag replayed against wall time): such messages are counted, logged once, left out of the
+latency figures (CSV cell empty) and the summary says the latency is not meaningful.
 
 Examples::
 
     ros2 run roadside_perception v2i_consumer
     ros2 run roadside_perception v2i_consumer --csv states.csv --duration-s 60
     ros2 run roadside_perception v2i_consumer --ros-args -r vehicle_states:=/cam1/vehicle_states
+    ros2 run roadside_perception v2i_consumer --ros-args -r __ns:=/camera -p use_sim_time:=true
 
 CSV columns: ``receive_ns,stamp_ns,latency_ms,site_id,sensor_id,`` + every VehicleState field,
 one row per vehicle. ``--csv`` may also come from the ROS parameter ``csv_path``. On exit a
-summary line gives messages, invalid, latency median/p95.
+summary line gives messages, invalid, latency median/p95 (or why it is not meaningful).
 """
 
 from __future__ import annotations
@@ -40,6 +46,8 @@ from ..errors import ConfigError, RoadsideError
 _STATE_FIELDS = tuple(f.name for f in fields(VehicleState))
 CSV_COLUMNS = ("receive_ns", "stamp_ns", "latency_ms", "site_id", "sensor_id", *_STATE_FIELDS)
 _LATENCY_WINDOW = 10_000
+#: default of the ``clock_mismatch_s`` parameter
+CLOCK_MISMATCH_S = 10.0
 
 
 class V2IConsumer(Node):
@@ -50,7 +58,18 @@ class V2IConsumer(Node):
         param = self.declare_parameter("csv_path", "", ParameterDescriptor(
             description="write one CSV row per vehicle here (the --csv flag wins)")).value
         self.csv_path = csv_path if csv_path is not None else (Path(param) if param else None)
+        self.clock_mismatch_s = float(self.declare_parameter(
+            "clock_mismatch_s", CLOCK_MISMATCH_S, ParameterDescriptor(
+                description="a |node clock - stamp| beyond this many seconds marks the latency "
+                            "not meaningful (stamps and clock disagree: replayed bag without "
+                            "--clock/use_sim_time)")).value)
+        if not self.clock_mismatch_s > 0:
+            super().destroy_node()
+            raise ConfigError(f"parameter 'clock_mismatch_s' = {self.clock_mismatch_s!r} is "
+                              "invalid; expected a number > 0")
         self.received = self.invalid = 0
+        self.clock_mismatched = 0             # valid messages whose latency is not meaningful
+        self.last_mismatch_s: float | None = None
         self.latest: VehicleStateArray | None = None
         self.latencies_ms: list[float] = []
         self._csv_file: IO[str] | None = None
@@ -81,13 +100,22 @@ class V2IConsumer(Node):
             self.get_logger().warning(f"invalid vehicle_states message: {err}",
                                       throttle_duration_sec=5.0)
             return
-        latency_ms = (now_ns - states.header.stamp_ns) * 1e-6
-        if len(self.latencies_ms) < _LATENCY_WINDOW:
+        latency_ms: float | None = (now_ns - states.header.stamp_ns) * 1e-6
+        if abs(latency_ms) > self.clock_mismatch_s * 1e3:
+            self.clock_mismatched += 1
+            self.last_mismatch_s = latency_ms * 1e-3
+            self.get_logger().warning(
+                f"vehicle_states stamps are {latency_ms * 1e-3:.3f} s from this node's clock "
+                f"(more than clock_mismatch_s = {self.clock_mismatch_s} s): latency is not "
+                f"meaningful. {_MISMATCH_HINT}", once=True)
+            latency_ms = None
+        elif len(self.latencies_ms) < _LATENCY_WINDOW:
             self.latencies_ms.append(latency_ms)
         self.latest = states
         if self._csv is not None:
+            cell = "" if latency_ms is None else f"{latency_ms:.3f}"
             for v in states.vehicles:
-                self._csv.writerow([now_ns, states.header.stamp_ns, f"{latency_ms:.3f}",
+                self._csv.writerow([now_ns, states.header.stamp_ns, cell,
                                     states.site_id, states.sensor_id,
                                     *(_cell(getattr(v, name)) for name in _STATE_FIELDS)])
 
@@ -99,9 +127,18 @@ class V2IConsumer(Node):
         return float(np.median(arr)), float(np.percentile(arr, 95))
 
     def summary(self) -> str:
+        head = f"{self.received} messages, {self.invalid} invalid"
         med, p95 = self.latency_summary()
-        return (f"{self.received} messages, {self.invalid} invalid, latency median "
-                f"{med:.1f} ms, p95 {p95:.1f} ms")
+        latency = (f"latency median {med:.1f} ms, p95 {p95:.1f} ms" if self.latencies_ms
+                   else "latency -")
+        if self.clock_mismatched:
+            latency = (f"latency not meaningful for {self.clock_mismatched} message(s): stamps "
+                       f"{self.last_mismatch_s:.3f} s from the node clock (use_sim_time "
+                       f"{self.use_sim_time()}); " + latency)
+        return f"{head}, {latency}"
+
+    def use_sim_time(self) -> bool:
+        return bool(self.get_parameter("use_sim_time").value)
 
     def table(self) -> str:
         """Compact text table of the latest message."""
@@ -118,6 +155,10 @@ class V2IConsumer(Node):
                          f"{np.degrees(v.yaw_rad):>8.1f} {v.speed_mps:>7.2f} {v.width_m:>5.2f} "
                          f"{v.length_m:>5.2f} {v.score:>5.2f} {_cell(v.status)}")
         return "\n".join(lines)
+
+
+_MISMATCH_HINT = ("Replaying a bag? Run `bag_tool play --clock` and give the detector and this "
+                  "node `-p use_sim_time:=true`, or play with `--restamp`.")
 
 
 def _cell(value: object) -> object:
