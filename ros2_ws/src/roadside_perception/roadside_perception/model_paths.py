@@ -7,6 +7,9 @@ Default model (parameter ``model_path`` empty): the first ``models/`` directory 
 that holds a model; in it ``default.pt`` if present, else the only ``*.pt``. Several ``*.pt``
 and no ``default.pt`` is an error that lists them.
 
+Mode ``two_stage`` (2-D detector + homography): the default model is ``coco_yolov5n.pt`` in the
+first of those directories that holds it (:func:`find_default_2d_model`).
+
 Default calibration (parameter ``calibration`` empty): beside the model,
 ``<model stem>.calibration.yaml``, else ``calibration.yaml`` in the model's directory — the site
 calibration the model was trained for (the training run writes it there).
@@ -21,6 +24,7 @@ from .errors import ConfigError
 
 PACKAGE = "roadside_perception"
 DEFAULT_MODEL_NAME = "default.pt"
+DEFAULT_2D_MODEL_NAME = "coco_yolov5n.pt"  # mode two_stage: the bundled COCO 2-D weights
 
 
 def model_dirs() -> list[Path]:
@@ -77,8 +81,26 @@ def find_default_model(search: list[Path] | None = None) -> Path | None:
     return None
 
 
-def resolve_model_path(value: str, search: list[Path] | None = None) -> Path:
-    """``value`` if given (must be a file), else the default model (see module doc)."""
+def find_default_2d_model(search: list[Path] | None = None) -> Path | None:
+    """``coco_yolov5n.pt`` in the first ``models/`` directory holding it, else None."""
+    for directory in model_dirs() if search is None else search:
+        if (directory / DEFAULT_2D_MODEL_NAME).is_file():
+            return directory / DEFAULT_2D_MODEL_NAME
+    return None
+
+
+def resolve_model_path(value: str, search: list[Path] | None = None,
+                       mode: str = "one_stage") -> Path:
+    """``value`` if given (must be a file), else the default model of ``mode`` (module doc)."""
+    if not value and mode == "two_stage":
+        dirs = model_dirs() if search is None else search
+        found = find_default_2d_model(dirs)
+        if found is None:
+            looked = ", ".join(str(d) for d in dirs) or "<nowhere>"
+            raise ConfigError(f"parameter 'model_path' is empty and no {DEFAULT_2D_MODEL_NAME}"
+                              f" was found (looked in {looked}); pass -p model_path:=PATH to a"
+                              " 2-D YOLOv5 checkpoint")
+        return found
     if value:
         path = Path(value).expanduser()
         if not path.is_file():

@@ -6,6 +6,10 @@ One object serves the ROS node (``process`` per image callback) and the offline 
 - Detector: anything with ``detect(list_of_images) -> list[list[Detection]]`` (one list per
   image), ``Detection`` having ``x_m, y_m, width_m, length_m, yaw_rad, score`` in frame F
   (``rp.detector.GroundPlaneDetector``).
+- Ground lifter (``mode="two_stage"`` only): the detector returns image boxes
+  (:class:`rp.box_detector.BoxDetector`) and :class:`rp.ground_lift.GroundLifter` turns each
+  frame's boxes into ground detections in :meth:`Perception.process_detections`, with the yaw of
+  the tracks after the previous frame; the tracker and the messages are the same in both modes.
 - Tracker: :class:`rp.tracking.Tracker`; its errors (:class:`TrackingError`, e.g. a repeated or
   backwards stamp) propagate, so the caller drops the frame.
 - Output: :class:`roadside_msgs_py.VehicleStateArray` with ``header = (stamp_ns, frame_id)``
@@ -26,13 +30,20 @@ from roadside_msgs_py import Header, TrackStatus, VehicleState, VehicleStateArra
 from .errors import ConfigError, ModelError, TrackingError
 from .tracking import DetectionLike, Track, Tracker, TrackerConfig
 
-__all__ = ["Detector", "Perception", "build_perception", "track_to_state"]
+__all__ = ["MODES", "Detector", "Perception", "build_perception", "track_to_state"]
+
+MODES = ("one_stage", "two_stage")
 
 log = logging.getLogger(__name__)
 
 
 class Detector(Protocol):
     def detect(self, images: Sequence[np.ndarray]) -> Sequence[Sequence[Any]]: ...
+
+
+class Lifter(Protocol):
+    def lift(self, stamp_ns: int, raw: Sequence[Any],
+             tracks: Sequence[Track]) -> list[DetectionLike]: ...
 
 
 def track_to_state(track: Track) -> VehicleState:
@@ -54,7 +65,8 @@ class Perception:
     """Detector + tracker + message building for one sensor of one site."""
 
     def __init__(self, detector: Detector, tracker: Tracker, site_id: str, sensor_id: str,
-                 frame_id: str = "intersection", *, include_tentative: bool = False) -> None:
+                 frame_id: str = "intersection", *, include_tentative: bool = False,
+                 lifter: Lifter | None = None) -> None:
         for name, value in (("site_id", site_id), ("sensor_id", sensor_id),
                             ("frame_id", frame_id)):
             if not isinstance(value, str) or not value:
@@ -66,6 +78,9 @@ class Perception:
         self.sensor_id = sensor_id
         self.frame_id = frame_id
         self.include_tentative = include_tentative
+        self.lifter = lifter  # two_stage: image boxes -> ground detections
+        self.mode = "one_stage" if lifter is None else "two_stage"
+        self.last_raw: list[Any] = []  # two_stage: the last frame's image boxes
         self.last_tracks: list[Track] = []  # every live track after the last frame
         self.last_detections: list[DetectionLike] = []  # the last frame's detector output
 
@@ -81,7 +96,11 @@ class Perception:
 
     def process_detections(self, stamp_ns: int,
                            detections: Sequence[DetectionLike]) -> VehicleStateArray:
-        """Track pre-computed detections of the frame at ``stamp_ns``."""
+        """Track pre-computed detections of the frame at ``stamp_ns`` (two_stage: the frame's
+        image boxes, lifted to the ground here)."""
+        if self.lifter is not None:
+            self.last_raw = list(detections)
+            detections = self.lifter.lift(int(stamp_ns), self.last_raw, self.last_tracks)
         self.last_detections = list(detections)
         self.last_tracks = self.tracker.update(stamp_ns, self.last_detections)
         return self._message(int(stamp_ns), self.last_tracks)
@@ -125,22 +144,43 @@ def build_perception(checkpoint: Path, *, site_id: str, sensor_id: str,
                      frame_id: str = "intersection", device: str = "cpu",
                      conf_threshold: float = 0.25, backend: str = "auto",
                      nms_radius_m: float | None = None, num_threads: int | None = None,
-                     tracker_config: TrackerConfig | None = None) -> Perception:
+                     tracker_config: TrackerConfig | None = None, mode: str = "one_stage",
+                     calibration: Any = None, ground_method: str = "ray_corrected",
+                     imgsz: int | None = None) -> Perception:
     """The one assembly of detector + tracker shared by the detector node and the bag tool.
 
+    ``mode="one_stage"``: the ground-plane checkpoint (``GroundPlaneDetector``). ``"two_stage"``:
+    a 2-D checkpoint (``BoxDetector``, ``imgsz`` default: the checkpoint's, else 640) and a
+    ``GroundLifter(calibration, ground_method)``; ``calibration`` (a loaded
+    ``rp.calibration.Calibration``) is required there, ``nms_radius_m`` does not apply.
     ``tracker_config`` defaults to ``TrackerConfig(on_time_backwards="reset")``: a looped bag or
     a camera clock jump restarts tracking instead of stopping the stream. torch is imported only
     here, when a model is actually loaded.
     """
-    from .detector import GroundPlaneDetector
     from .model.weights import load_checkpoint
 
+    if mode not in MODES:
+        raise ConfigError(f"mode {mode!r}: expected one of {MODES}")
     kwargs: dict[str, Any] = {"device": device, "conf_threshold": conf_threshold,
                               "backend": backend}
-    if nms_radius_m is not None:
-        kwargs["nms_radius_m"] = nms_radius_m
     if num_threads is not None:
         kwargs["num_threads"] = num_threads
-    detector = GroundPlaneDetector(load_checkpoint(checkpoint), **kwargs)
+    lifter = None
+    if mode == "one_stage":
+        from .detector import GroundPlaneDetector
+
+        if nms_radius_m is not None:
+            kwargs["nms_radius_m"] = nms_radius_m
+        detector: Any = GroundPlaneDetector(load_checkpoint(checkpoint), **kwargs)
+    else:
+        from .box_detector import BoxDetector
+        from .ground_lift import GroundLifter
+
+        if calibration is None:
+            raise ConfigError("mode 'two_stage' needs the site calibration (camera pose and "
+                              "homography) to put image boxes on the ground")
+        lifter = GroundLifter(calibration, ground_method)
+        detector = BoxDetector(load_checkpoint(checkpoint), imgsz=imgsz, **kwargs)
     tracker = Tracker(tracker_config or TrackerConfig(on_time_backwards="reset"))
-    return Perception(detector, tracker, site_id=site_id, sensor_id=sensor_id, frame_id=frame_id)
+    return Perception(detector, tracker, site_id=site_id, sensor_id=sensor_id, frame_id=frame_id,
+                      lifter=lifter)

@@ -3,6 +3,7 @@
 Examples:
   ros2 run roadside_perception bag_tool info run/s1_r5/bag
   ros2 run roadside_perception bag_tool eval run/s1_r5 --model best.pt --out eval/s1_r5
+  ros2 run roadside_perception bag_tool eval bags/sample --mode two_stage --out eval/coco
   ros2 run roadside_perception bag_tool eval live.mcap --gt uav.csv --calibration site.yaml \\
       --detections --out eval/live
   ros2 run roadside_perception bag_tool play run/s1_r5/bag --clock --rate 2 --loop
@@ -66,7 +67,8 @@ def run_eval_cmd(bag: Path, out: Path, gt: Path | None = None, calibration: Path
                  max_frames: int | None = None, device: str = "cpu",
                  backend: str = "auto", threads: int | None = None,
                  conf_threshold: float = 0.25, offset_search_s: float = 10.0,
-                 no_figures: bool = False) -> int:
+                 no_figures: bool = False, mode: str = "one_stage",
+                 ground_method: str = "ray_corrected", imgsz: int | None = None) -> int:
     """``bag_tool eval``: see :func:`roadside_perception.evaluation.offline.run_eval`."""
     from ..evaluation.offline import EvalConfig, run_eval
     from ..evaluation.truth import EdgeConfig
@@ -75,13 +77,16 @@ def run_eval_cmd(bag: Path, out: Path, gt: Path | None = None, calibration: Path
                      batch_size=batch_size, topic=topic, max_frames=max_frames,
                      device=device, backend=backend, num_threads=threads,
                      conf_threshold=conf_threshold, offset_search_s=offset_search_s,
-                     figures=not no_figures)
+                     figures=not no_figures, mode=mode, ground_method=ground_method,
+                     imgsz=imgsz)
     if model is None and not detections:
-        from ..model_paths import find_default_model
+        from ..model_paths import find_default_2d_model, find_default_model
 
-        model = find_default_model()  # the bundled default model (models/default.pt)
+        # the bundled default model (models/default.pt; two_stage: models/coco_yolov5n.pt)
+        model = find_default_model() if mode == "one_stage" else find_default_2d_model()
         if model is None:
-            raise ConfigError("eval needs --model: no default model in models/ (see README)")
+            raise ConfigError(f"eval needs --model: no default {mode} model in models/ "
+                              "(see README)")
     m = run_eval(bag, out, gt=gt, calibration=calibration, model=model, offset_ns=offset_ns,
                  detections=detections, cfg=cfg, progress=sys.stderr)
     f = lambda v, d=3: "-" if v is None else f"{v:.{d}f}"  # noqa: E731
@@ -189,6 +194,14 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--offset-search-s", type=float, default=10.0,
                    help="half range of the offset search when no offset is known")
     e.add_argument("--no-figures", action="store_true")
+    e.add_argument("--mode", choices=("one_stage", "two_stage"), default="one_stage",
+                   help="one_stage: ground-plane model (default); two_stage: 2-D boxes + "
+                        "homography (default model models/coco_yolov5n.pt)")
+    e.add_argument("--ground-method", choices=("ray_corrected", "bottom_center"),
+                   default="ray_corrected",
+                   help="two_stage: box -> ground position (default ray_corrected)")
+    e.add_argument("--imgsz", type=int,
+                   help="two_stage: 2-D input size (default: the checkpoint's, else 640)")
     pl = sub.add_parser("play", help="publish a bag onto the ROS graph (rclpy), as ros2 bag play",
                         description=_PLAY_HELP,
                         formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -58,6 +58,9 @@ class EvalConfig:
     conf_threshold: float = 0.25
     offset_search_s: float = 10.0
     figures: bool = True
+    mode: str = "one_stage"  # or "two_stage" (2-D boxes -> ground, rp.ground_lift)
+    ground_method: str = "ray_corrected"  # two_stage: or "bottom_center"
+    imgsz: int | None = None  # two_stage: 2-D input size (None: the checkpoint's, else 640)
 
     def __post_init__(self) -> None:
         if not self.gate_m > 0:
@@ -66,6 +69,11 @@ class EvalConfig:
             raise ConfigError(f"eval batch_size {self.batch_size!r}: expected >= 1")
         if self.max_frames is not None and self.max_frames < 1:
             raise ConfigError(f"eval max_frames {self.max_frames!r}: expected >= 1")
+        if self.mode not in ("one_stage", "two_stage"):
+            raise ConfigError(f"eval mode {self.mode!r}: expected one_stage or two_stage")
+        if self.ground_method not in ("bottom_center", "ray_corrected"):
+            raise ConfigError(f"eval ground_method {self.ground_method!r}: expected "
+                              "bottom_center or ray_corrected")
 
 
 @dataclass(frozen=True)
@@ -135,7 +143,8 @@ def _build_perception(model: Path, cal: Any, cfg: EvalConfig) -> Any:
     return build_perception(model, site_id=cal.site_id, sensor_id="bag_tool",
                             frame_id=cal.frame_id, device=cfg.device,
                             conf_threshold=cfg.conf_threshold, backend=cfg.backend,
-                            num_threads=cfg.num_threads)
+                            num_threads=cfg.num_threads, mode=cfg.mode, calibration=cal,
+                            ground_method=cfg.ground_method, imgsz=cfg.imgsz)
 
 
 def _predict(src: FrameSource, perception: Any, cfg: EvalConfig,
