@@ -68,7 +68,8 @@ def run_eval_cmd(bag: Path, out: Path, gt: Path | None = None, calibration: Path
                  backend: str = "auto", threads: int | None = None,
                  conf_threshold: float = 0.25, offset_search_s: float = 10.0,
                  no_figures: bool = False, mode: str = "one_stage",
-                 ground_method: str = "ray_corrected", imgsz: int | None = None) -> int:
+                 ground_method: str = "ray_corrected", imgsz: int | None = None,
+                 oracle_boxes: bool = False) -> int:
     """``bag_tool eval``: see :func:`roadside_perception.evaluation.offline.run_eval`."""
     from ..evaluation.offline import EvalConfig, run_eval
     from ..evaluation.truth import EdgeConfig
@@ -78,8 +79,8 @@ def run_eval_cmd(bag: Path, out: Path, gt: Path | None = None, calibration: Path
                      device=device, backend=backend, num_threads=threads,
                      conf_threshold=conf_threshold, offset_search_s=offset_search_s,
                      figures=not no_figures, mode=mode, ground_method=ground_method,
-                     imgsz=imgsz)
-    if model is None and not detections:
+                     imgsz=imgsz, oracle_boxes=oracle_boxes)
+    if model is None and not detections and not oracle_boxes:
         from ..model_paths import find_default_2d_model, find_default_model
 
         # the bundled default model (models/default.pt; two_stage: models/coco_yolov5n.pt)
@@ -200,6 +201,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--ground-method", choices=("ray_corrected", "bottom_center"),
                    default="ray_corrected",
                    help="two_stage: box -> ground position (default ray_corrected)")
+    e.add_argument("--oracle-boxes", action="store_true",
+                   help="two_stage on a synthetic run: the renderer's exact boxes (truth.csv) "
+                        "instead of a detector (the geometric floor of the method)")
     e.add_argument("--imgsz", type=int,
                    help="two_stage: 2-D input size (default: the checkpoint's, else 640)")
     pl = sub.add_parser("play", help="publish a bag onto the ROS graph (rclpy), as ros2 bag play",

@@ -61,6 +61,7 @@ class EvalConfig:
     mode: str = "one_stage"  # or "two_stage" (2-D boxes -> ground, rp.ground_lift)
     ground_method: str = "ray_corrected"  # two_stage: or "bottom_center"
     imgsz: int | None = None  # two_stage: 2-D input size (None: the checkpoint's, else 640)
+    oracle_boxes: bool = False  # two_stage: exact boxes from the run's truth.csv, no detector
 
     def __post_init__(self) -> None:
         if not self.gate_m > 0:
@@ -147,6 +148,24 @@ def _build_perception(model: Path, cal: Any, cfg: EvalConfig) -> Any:
                             ground_method=cfg.ground_method, imgsz=cfg.imgsz)
 
 
+class _OracleRun:
+    """Two-stage perception fed with the exact boxes of ``truth.csv`` (images unused)."""
+
+    def __init__(self, truth_csv: Path, cal: Any, cfg: EvalConfig) -> None:
+        from ..ground_lift import GroundLifter
+        from ..ground_truth.boxes2d import OracleBoxes
+        from ..pipeline import Perception
+        from ..tracking import Tracker, TrackerConfig
+
+        self.oracle = OracleBoxes(truth_csv, cal)
+        self.perception = Perception(self.oracle, Tracker(TrackerConfig(
+            on_time_backwards="reset")), site_id=cal.site_id, sensor_id="bag_tool",
+            frame_id=cal.frame_id, lifter=GroundLifter(cal, cfg.ground_method))
+
+    def process_batch(self, stamps_ns: list[int], images: Any) -> list[VehicleStateArray]:
+        return [self.perception.process_detections(s, self.oracle.boxes_at(s)) for s in stamps_ns]
+
+
 def _predict(src: FrameSource, perception: Any, cfg: EvalConfig,
              progress: TextIO | None) -> list[VehicleStateArray]:
     bar = Progress(progress, cfg.max_frames or src.info.count, "eval (model)")
@@ -212,6 +231,12 @@ def run_eval(bag: Path, out: Path, *, gt: Path | None = None, calibration: Path 
     else:
         src = FrameSource(reader, find_topic(reader, cfg.topic, IMAGE_TYPES, "image"),
                           cfg.max_frames)
+        if perception is None and cfg.oracle_boxes:
+            if inp.truth_csv is None or cfg.mode != "two_stage":
+                raise EvaluationError("oracle boxes need mode two_stage and a synthetic run "
+                                      f"directory with truth.csv; got mode {cfg.mode!r}, bag "
+                                      f"{str(bag)!r}")
+            perception = _OracleRun(inp.truth_csv, cal, cfg)
         if perception is None:
             if model is None:
                 raise EvaluationError("eval needs --model (or --detections to evaluate the "
@@ -257,6 +282,10 @@ def _run_info(inp: EvalInputs, cfg: EvalConfig, reader: Any, src: FrameSource, o
         "time_offset": {"uav_t0_stamp_ns": int(offset), "source": inp.offset_source,
                         **offset_info},
         "inputs": {"bag": str(inp.bag), "gt": str(inp.gt), "calibration": str(inp.calibration),
-                   "topic": src.info.topic, "mode": "detections" if detections else "model"},
+                   "topic": src.info.topic, "mode": "detections" if detections else "model",
+                   "perception": (None if detections else
+                                  {"mode": cfg.mode} if cfg.mode == "one_stage" else
+                                  {"mode": cfg.mode, "ground_method": cfg.ground_method,
+                                   "boxes": "oracle" if cfg.oracle_boxes else "detector"})},
         "config": {**asdict(cfg)},
     }
