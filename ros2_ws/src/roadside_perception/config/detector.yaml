@@ -3,8 +3,11 @@
 # so one file serves several cameras. Empty strings mean "resolve the default at start-up".
 /**/detector:
   ros__parameters:
-    model_path: ""              # "" -> models/default.pt (or the only models/*.pt)
+    mode: "one_stage"           # one_stage (ground-plane model) | two_stage (2-D + homography)
+    model_path: ""              # "" -> models/default.pt (two_stage: models/coco_yolov5n.pt)
     calibration: ""             # "" -> <model>.calibration.yaml or calibration.yaml beside it
+    ground_method: "ray_corrected"   # two_stage: ray_corrected | bottom_center
+    imgsz: 0                    # two_stage: 2-D input size; 0 -> the checkpoint's (640)
     device: "cpu"               # torch device, e.g. "cuda:0"
     backend: "torch"            # torch | onnxruntime (CPU only)
     num_threads: 0              # CPU inference threads; 0 -> library default

@@ -81,7 +81,7 @@ def _reason(err: RoadsideError) -> str:
 def build_perception(cfg: DetectorConfig, sensor_id: str,
                      logger: Any) -> tuple[PerceptionLike, Any, dict[str, str]]:
     """Load model + calibration named by ``cfg`` (defaults resolved) into a ``Perception``."""
-    model_path = resolve_model_path(cfg.model_path)
+    model_path = resolve_model_path(cfg.model_path, mode=cfg.mode)
     calibration_path = resolve_calibration_path(cfg.calibration, model_path)
     # imported here: torch loads only when a model does, and only after the paths checked out
     from ..calibration import load_calibration
@@ -92,9 +92,11 @@ def build_perception(cfg: DetectorConfig, sensor_id: str,
                           sensor_id=sensor_id, frame_id=cfg.frame_id, device=cfg.device,
                           conf_threshold=cfg.conf_threshold, backend=cfg.backend,
                           nms_radius_m=cfg.nms_radius_m if cfg.nms_radius_m > 0 else None,
-                          num_threads=cfg.num_threads if cfg.num_threads > 0 else None)
+                          num_threads=cfg.num_threads if cfg.num_threads > 0 else None,
+                          mode=cfg.mode, calibration=calibration,
+                          ground_method=cfg.ground_method, imgsz=cfg.imgsz or None)
     detector = perception.detector
-    if detector.grid != calibration.grid:
+    if cfg.mode == "one_stage" and detector.grid != calibration.grid:
         logger.warning(f"model grid {detector.grid!r} differs from the calibration grid "
                        f"{calibration.grid!r} ({calibration_path}); is this the model's site?")
     if calibration.frame_id != cfg.frame_id:

@@ -28,6 +28,8 @@ EXPECTED_SIZES = ("calibration", "any")
 DEFAULT_MAX_IMAGE_PIXELS = 1 << 25  # as rp.image_decode.DEFAULT_MAX_PIXELS
 # as rp.detector.BACKENDS (not imported: it pulls torch)
 BACKENDS = ("auto", "torch", "onnxruntime")
+MODES = ("one_stage", "two_stage")  # as rp.pipeline.MODES (not imported: keep params light)
+GROUND_METHODS = ("ray_corrected", "bottom_center")  # as rp.ground_lift.GROUND_METHODS
 T = TypeVar("T")
 
 
@@ -39,9 +41,15 @@ def _f(default: Any, description: str) -> Any:
 class DetectorConfig:
     """Detector node parameters (see README "Topics and parameters")."""
 
-    model_path: str = _f("", "detector checkpoint (.pt); empty: the default model in models/")
+    mode: str = _f("one_stage", "one_stage: ground-plane model (the paper's method) | "
+                                "two_stage: 2-D boxes + site homography (day one at a new site)")
+    model_path: str = _f("", "detector checkpoint (.pt); empty: the default model in models/"
+                             " (two_stage: models/coco_yolov5n.pt)")
     calibration: str = _f("", "site calibration YAML; empty: the calibration beside the model"
                               " (<model>.calibration.yaml or calibration.yaml)")
+    ground_method: str = _f("ray_corrected", "two_stage: box -> ground position: ray_corrected"
+                                             " (bottom edge moved to the centre) | bottom_center")
+    imgsz: int = _f(0, "two_stage: 2-D detector input size; 0: the checkpoint's (640)")
     device: str = _f("cpu", "torch device for inference, e.g. 'cpu' or 'cuda:0'")
     backend: str = _f("auto", "inference backend: auto (onnxruntime on CPU, torch on CUDA) | "
                               "torch | onnxruntime (CPU only)")
@@ -71,6 +79,12 @@ class DetectorConfig:
                                        " --clock/use_sim_time)")
 
     def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            _bad("mode", self.mode, f"one of {list(MODES)}")
+        if self.ground_method not in GROUND_METHODS:
+            _bad("ground_method", self.ground_method, f"one of {list(GROUND_METHODS)}")
+        if self.imgsz < 0 or self.imgsz % 32:
+            _bad("imgsz", self.imgsz, "0 or a positive multiple of 32")
         if self.qos_reliability not in RELIABILITIES:
             _bad("qos_reliability", self.qos_reliability, f"one of {list(RELIABILITIES)}")
         if self.backend not in BACKENDS:

@@ -1,0 +1,90 @@
+"""End to end, mode two_stage: bags/sample images -> detector node with ``mode:=two_stage`` (the
+bundled COCO 2-D weights ``models/coco_yolov5n.pt``, the sample's site calibration, nothing
+trained for the site) -> PoseArray / JSON on a real rclpy graph, compared with the sample's
+truth.csv, exactly like the one_stage test (tests/ros/test_integration_sample.py).
+
+Thresholds: measured on these 30 frames with the shipped weights: recall 0.667 within 2 m (54
+truth rows), median error 0.636 m with the ray correction (offline on all 60 frames: recall 0.83).
+The floors leave room for float noise, not for a broken geometry: the uncorrected bottom-centre
+puts most vehicles > 2 m off (bag_tool eval on the sample: recall 0.03).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseArray
+from rclpy.parameter import Parameter
+from roadside_msgs_py import VehicleStateArray
+from ros_helpers import RosHarness
+from std_msgs.msg import String
+from test_integration_sample import GATE_M, N_FRAMES, SAMPLE, _sample_paths, _truth
+
+REPO = Path(__file__).resolve().parents[2]
+COCO = REPO / "models" / "coco_yolov5n.pt"
+MIN_RECALL = 0.6
+MAX_MEDIAN_ERR_M = 0.8
+
+
+def test_two_stage_on_the_sample_bag(ros: RosHarness) -> None:
+    bag_path, truth_path = _sample_paths()
+    if not COCO.is_file():
+        pytest.fail(f"{COCO} is missing: the day-one 2-D weights ship with the repository")
+    from roadside_perception.bag.reader import open_bag
+    from roadside_perception.ros.detector_node import DetectorNode
+    from roadside_perception.ros.typesupport import message_class
+
+    node = ros.add_node(DetectorNode(context=ros.ctx, namespace="camera", parameter_overrides=[
+        Parameter("mode", value="two_stage"),
+        Parameter("calibration", value=str(SAMPLE / "calibration.yaml")),
+        Parameter("qos_reliability", value="reliable"), Parameter("qos_depth", value=5)]))
+    assert node.perception.mode == "two_stage"
+    assert Path(node._info["model_path"]).name == "coco_yolov5n.pt"
+    poses = ros.collect(PoseArray, "/camera/vehicles")
+    states = ros.collect(String, "/camera/vehicle_states")
+    bag = open_bag(bag_path)
+    topic = next(t for t, i in bag.topics().items() if i.msgtype.endswith("CompressedImage"))
+    pub = ros.publisher(message_class(bag.topics()[topic].msgtype), "/camera/image_raw/compressed")
+    ros.wait_matched(pub)
+    for i, m in enumerate(bag.messages([topic], raw=True)):
+        if i == N_FRAMES:
+            break
+        pub.publish(bytes(m.msg))
+        assert ros.spin_until(lambda n=i + 1: len(poses) >= n, timeout_s=60), f"frame {i}"
+    truth = _truth(truth_path, node.calibration.grid)
+    errors, required = [], 0
+    for k, pa in enumerate(poses):
+        stamp = pa.header.stamp.sec * 10**9 + pa.header.stamp.nanosec
+        assert pa.header.frame_id == "intersection"
+        gt = truth.get(stamp, np.zeros((0, 2)))
+        if k < 3 or len(gt) == 0:                 # tracks need a few frames to confirm
+            continue
+        xy = np.asarray([(p.position.x, p.position.y) for p in pa.poses]).reshape(-1, 2)
+        required += len(gt)
+        if len(xy):
+            d = np.linalg.norm(gt[:, None] - xy[None], axis=-1).min(axis=1)
+            errors += list(d[d <= GATE_M])
+    assert required > 0, "no visible truth vehicles in the first frames"
+    recall = len(errors) / required
+    print(f"two_stage sample: recall {recall:.3f} ({required} truth rows), median error "
+          f"{np.median(errors):.3f} m")
+    assert recall >= MIN_RECALL, f"recall {recall:.2f} < {MIN_RECALL} ({required} truth rows)"
+    assert float(np.median(errors)) <= MAX_MEDIAN_ERR_M, f"median error {np.median(errors):.2f} m"
+    last = VehicleStateArray.from_json(states[-1].data)
+    assert last.header.frame_id == "intersection" and last.vehicles
+    assert all(v.width_m > 0 and v.length_m > 0 for v in last.vehicles)
+    assert node.stats.snapshot().bad_frames == {}
+
+
+def test_two_stage_without_a_calibration_exits_with_one_line(ros: RosHarness) -> None:
+    from roadside_perception.errors import ConfigError
+    from roadside_perception.ros.detector_node import DetectorNode
+
+    with pytest.raises(ConfigError, match="no calibration was found beside the model"):
+        DetectorNode(context=ros.ctx, namespace="cam2", parameter_overrides=[
+            Parameter("mode", value="two_stage")])
+    with pytest.raises(ConfigError, match="parameter 'mode'"):
+        DetectorNode(context=ros.ctx, namespace="cam3", parameter_overrides=[
+            Parameter("mode", value="three_stage")])
