@@ -125,3 +125,17 @@ def test_coco_finds_the_sample_vehicles_and_two_stage_puts_them_on_the_ground() 
         build_perception(COCO, site_id="s", sensor_id="t", mode="two_stage")
     with pytest.raises(ConfigError, match="mode"):
         build_perception(COCO, site_id="s", sensor_id="t", mode="three_stage")
+
+
+def test_onnxruntime_and_torch_give_the_same_boxes() -> None:
+    from roadside_perception.calibration import load_calibration
+    from roadside_perception.ground_truth.boxes2d import OracleBoxes
+
+    cal = load_calibration(SAMPLE / "calibration.yaml")
+    _, image = _busiest_sample_frame(OracleBoxes(SAMPLE / "truth.csv", cal))
+    (a,) = BoxDetector(COCO, backend="torch").detect([image])
+    (b,) = BoxDetector(COCO, backend="onnxruntime").detect([image])
+    assert len(a) == len(b) > 0
+    for x, y in zip(sorted(a), sorted(b), strict=True):
+        assert x.label == y.label
+        assert np.allclose(x[:5], y[:5], atol=1e-2)

@@ -9,7 +9,7 @@
     ground_method: "ray_corrected"   # two_stage: ray_corrected | bottom_center
     imgsz: 0                    # two_stage: 2-D input size; 0 -> the checkpoint's (640)
     device: "cpu"               # torch device, e.g. "cuda:0"
-    backend: "torch"            # torch | onnxruntime (CPU only)
+    backend: "auto"             # auto (onnxruntime on CPU, torch on CUDA) | torch | onnxruntime
     num_threads: 0              # CPU inference threads; 0 -> library default
     conf_threshold: 0.25        # detection score threshold [0, 1]
     nms_radius_m: 0.0           # centre-distance NMS radius (m); 0 -> detector default
@@ -23,5 +23,7 @@
     marker_lifetime_s: 1.0      # 0 -> markers stay until deleted
     vehicle_height_m: 1.5       # cube marker height
     diagnostics_period_s: 1.0   # /diagnostics period
+    expected_size: "calibration"     # frame size admission: calibration | any
+    max_image_pixels: 33554432  # refuse frames whose header declares more pixels
     log_throttle_s: 5.0         # min seconds between repeated bad-frame warnings
     latency_window: 300         # frames in the latency percentiles

@@ -14,8 +14,9 @@ NMS (``cv2.dnn.NMSBoxes``, IoU ``iou_threshold``: one vehicle often scores as bo
 -> boxes mapped back to source-image pixels and clipped to the image. Output:
 :class:`rp.ground_lift.Box2D` (raw pixels, score, label).
 
-Backends as :class:`rp.detector.GroundPlaneDetector`: ``torch`` (half precision on CUDA) or
-``onnxruntime`` (CPU, exported in memory at construction).
+Backends as :class:`rp.detector.GroundPlaneDetector`: ``auto`` (onnxruntime on CPU, torch on
+CUDA), ``torch`` (half precision on CUDA) or ``onnxruntime`` (CPU; the export is cached beside
+the checkpoint, :func:`rp.model.export.cached_onnx`).
 """
 
 from __future__ import annotations
@@ -29,16 +30,16 @@ import cv2
 import numpy as np
 import torch
 
+from .detector import BACKENDS, resolve_backend
 from .errors import ConfigError, WeightsError
 from .ground_lift import Box2D
-from .model.export import INPUT_NAME, export_onnx, ort_session
+from .model.export import INPUT_NAME, cached_onnx, export_onnx, ort_session
 from .model.preprocess import Letterbox, check_imgsz, preprocess
 from .model.weights import Checkpoint, load_checkpoint
 
 __all__ = ["COCO_VEHICLE_CLASSES", "BoxDetector"]
 
 LOG = logging.getLogger(__name__)
-BACKENDS = ("torch", "onnxruntime")
 # COCO class index -> label (the vehicle classes of the 80 COCO classes)
 COCO_VEHICLE_CLASSES: dict[int, str] = {2: "car", 3: "motorcycle", 5: "bus", 7: "truck"}
 
@@ -49,7 +50,7 @@ class BoxDetector:
     def __init__(self, checkpoint: str | Path | Checkpoint, device: str = "cpu",
                  conf_threshold: float = 0.25, iou_threshold: float = 0.45,
                  imgsz: int | None = None, classes: Mapping[int, str] | None = None,
-                 max_det: int = 100, backend: str = "torch",
+                 max_det: int = 100, backend: str = "auto",
                  num_threads: int | None = None) -> None:
         ckpt = checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint)
         if ckpt.head is None or ckpt.head.kind != "detect2d":
@@ -59,6 +60,7 @@ class BoxDetector:
                                f"({ckpt.kind}); use mode one_stage for ground-plane models")
         if backend not in BACKENDS:
             raise ConfigError(f"backend: {backend!r}, expected one of {BACKENDS}")
+        backend = resolve_backend(backend, device)
         if backend == "onnxruntime" and device != "cpu":
             raise ConfigError(f"backend 'onnxruntime' runs on CPU only, got device {device!r}")
         for name, v in (("conf_threshold", conf_threshold), ("iou_threshold", iou_threshold)):
@@ -79,12 +81,17 @@ class BoxDetector:
         self.max_det = int(max_det)
         self.backend = backend
         self.device = torch.device(device)
-        model = ckpt.build_model()
         self._session: Any = None
         self._model: Any = None
         if backend == "onnxruntime":
-            self._session = ort_session(export_onnx(model, self.imgsz), num_threads)
+            if Path(ckpt.path).is_file():
+                self._session, _ = cached_onnx(ckpt.path, ckpt.build_model, self.imgsz,
+                                               num_threads)
+            else:
+                self._session = ort_session(export_onnx(ckpt.build_model(), self.imgsz),
+                                            num_threads)
         else:
+            model = ckpt.build_model()
             if num_threads is not None:
                 torch.set_num_threads(int(num_threads))
             self._half = self.device.type == "cuda"
