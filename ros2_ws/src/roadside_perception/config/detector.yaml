@@ -27,3 +27,4 @@
     max_image_pixels: 33554432  # refuse frames whose header declares more pixels
     log_throttle_s: 5.0         # min seconds between repeated bad-frame warnings
     latency_window: 300         # frames in the latency percentiles
+    clock_mismatch_s: 10.0      # latency not meaningful when image stamps and node clock differ more

@@ -88,6 +88,9 @@ class Perception:
         """Drop every track (the caller saw time jump back, e.g. a looped bag)."""
         self.tracker.reset()
         self.last_tracks = []
+        reset = getattr(self.lifter, "reset", None)
+        if callable(reset):
+            reset()
 
     def process(self, stamp_ns: int, image_bgr: np.ndarray) -> VehicleStateArray:
         """Detect in one (H, W, 3) uint8 BGR image, track, and return the message."""
