@@ -6,9 +6,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
+from roadside_perception.bag.reader import open_bag
 from roadside_perception.bag.writer import (
     CAMERA_INFO,
     COMPRESSED_IMAGE,
+    STRING,
     BagWriter,
     camera_info,
     compressed_image,
@@ -18,6 +21,8 @@ from roadside_perception.bag.writer import (
 )
 from roadside_perception.errors import BagError
 from rosbags.highlevel import AnyReader
+
+T0 = 1_700_000_000_000_000_000
 
 
 def _read_all(path: Path) -> list[tuple[str, int, object]]:
@@ -76,3 +81,69 @@ def test_wrong_type_and_unknown_storage(tmp_path: Path) -> None:
             bag.write("/img", 1, string("x"))
         with pytest.raises(BagError, match="'foo_msgs/msg/Bar' for topic '/f'"):
             bag.add_topic("/f", "foo_msgs/msg/Bar")
+
+
+# -- splitting and compression (bag_tool record -b / -d / --compression) ----------------------
+
+def _write_strings(path: Path, n: int, **kwargs) -> BagWriter:
+    with BagWriter(path, **kwargs) as bag:
+        bag.add_topic("/a", STRING)
+        bag.add_topic("/b", STRING)
+        for i in range(n):
+            bag.write("/a" if i % 3 else "/b", T0 + i * 100_000_000, string("x" * 400))
+    return bag
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_split_by_size_reads_back_as_one_bag(tmp_path: Path, storage: str) -> None:
+    bag = _write_strings(tmp_path / "b", 60, storage=storage, max_bag_size_bytes=4_400)
+    suffix = ".mcap" if storage == "mcap" else ".db3"
+    assert bag.files == [f"b_{k}{suffix}" for k in range(len(bag.files))]
+    assert len(bag.files) == 6                     # 10 records of 409 + 31 bytes reach 4400
+    assert sorted(p.name for p in (tmp_path / "b").iterdir()) == sorted([*bag.files,
+                                                                         "metadata.yaml"])
+    meta = yaml.safe_load((tmp_path / "b" / "metadata.yaml").read_text())
+    info = meta["rosbag2_bagfile_information"]
+    assert info["relative_file_paths"] == bag.files and info["message_count"] == 60
+    assert [f["message_count"] for f in info["files"]] == [10] * 6
+    assert {t["topic_metadata"]["name"]: t["message_count"]
+            for t in info["topics_with_message_count"]} == {"/a": 40, "/b": 20}
+    assert info["duration"]["nanoseconds"] == 59 * 100_000_000
+    reader = open_bag(tmp_path / "b")
+    assert len(reader.files) == 6
+    topics = reader.topics()
+    assert (topics["/a"].count, topics["/b"].count) == (40, 20)
+    assert reader.time_range_ns() == (T0, T0 + 59 * 100_000_000)
+    stamps = [m.stamp_ns for m in reader.messages()]
+    assert stamps == [T0 + i * 100_000_000 for i in range(60)]
+
+
+def test_split_by_duration_and_zstd_chunks(tmp_path: Path) -> None:
+    from mcap.reader import make_reader
+
+    bag = _write_strings(tmp_path / "b", 50, max_bag_duration_s=1.0, compression="zstd")
+    assert len(bag.files) == 5                     # 10 messages (0.0 .. 0.9 s) per file
+    for name in bag.files:
+        with open(tmp_path / "b" / name, "rb") as f:
+            summary = make_reader(f).get_summary()
+        assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
+    assert sum(1 for _ in open_bag(tmp_path / "b").messages()) == 50
+    plain = _write_strings(tmp_path / "p", 50)
+    assert plain.files == []                       # not split: one file, the usual name
+    assert (tmp_path / "p" / "p.mcap").exists()
+    zsize = sum((tmp_path / "b" / n).stat().st_size for n in bag.files)
+    assert zsize < (tmp_path / "p" / "p.mcap").stat().st_size / 2
+
+
+def test_split_and_compression_arguments_checked(tmp_path: Path) -> None:
+    with pytest.raises(BagError, match="storage 'sqlite3' does not support it"):
+        BagWriter(tmp_path / "x", storage="sqlite3", compression="zstd")
+    with pytest.raises(BagError, match="compression 'lz5' unknown"):
+        BagWriter(tmp_path / "x", compression="lz5")
+    with pytest.raises(BagError, match="max bag size 0 bytes"):
+        BagWriter(tmp_path / "x", max_bag_size_bytes=0)
+    with pytest.raises(BagError, match="max bag duration -1"):
+        BagWriter(tmp_path / "x", max_bag_duration_s=-1)
+    empty = _write_strings(tmp_path / "e", 0, max_bag_size_bytes=10)
+    assert empty.files == ["e_0.mcap"]
+    assert open_bag(tmp_path / "e").topics()["/a"].count == 0

@@ -276,8 +276,9 @@ def test_cli_info_damaged_and_play_record_dispatch(run_dir: Path, tmp_path: Path
     args = vars(build_parser().parse_args(["record", "/a", "/b:std_msgs/msg/String", "--out",
                                            "o", "--duration-s", "3"]))
     assert run(**args) == 0
-    assert calls[0] == ("play", Path("b"), {"rate": 2.0, "loop": True, "topics": None,
-                                            "start_paused": False})
+    assert calls[0][:2] == ("play", Path("b"))
+    assert calls[0][2] | {"rate": 2.0, "loop": True, "topics": None, "start_paused": False,
+                          "clock_hz": None, "restamp": False} == calls[0][2]
     assert calls[1][0:2] == ("record", ["/a", "/b:std_msgs/msg/String"])
     assert calls[1][2]["duration_s"] == 3.0
 

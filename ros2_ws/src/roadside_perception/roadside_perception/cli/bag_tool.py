@@ -9,6 +9,8 @@ Examples:
   ros2 run roadside_perception bag_tool play run/s1_r5/bag --clock --rate 2 --loop
   ros2 run roadside_perception bag_tool record /camera/image_raw/compressed /vehicle_states \\
       --out live_run --duration-s 60
+  ros2 run roadside_perception bag_tool record --all --compression zstd --max-bag-size 100000000 \\
+      --out live_all
 
 ``info`` and ``eval`` never import rclpy; ``play`` and ``record`` load the ROS adapters lazily.
 ``eval`` BAG may be a synthetic run directory (defaults: ``uav_tracks.csv``, ``calibration.yaml``,
@@ -125,8 +127,17 @@ def run(command: str, **kwargs: Any) -> int:
         if command == "record":
             from ..ros.bag_record import run_record
 
-            return run_record(kwargs["topics"], kwargs["out"], duration_s=kwargs.get("duration_s"),
+            return run_record([*kwargs.get("topics", []), *kwargs.get("more_topics", [])],
+                              kwargs["out"], duration_s=kwargs.get("duration_s"),
                               max_messages=kwargs.get("max_messages"),
+                              all_topics=kwargs.get("all_topics", False),
+                              regex=kwargs.get("regex"), exclude=kwargs.get("exclude"),
+                              include_hidden=kwargs.get("include_hidden", False),
+                              storage=kwargs.get("storage", "mcap"),
+                              compression=kwargs.get("compression"),
+                              max_bag_size_bytes=kwargs.get("max_bag_size"),
+                              max_bag_duration_s=kwargs.get("max_bag_duration"),
+                              discovery_timeout_s=kwargs.get("discovery_timeout", 5.0),
                               overwrite=kwargs.get("overwrite", False))
     except RoadsideError as err:
         print(f"bag_tool {command}: {err}", file=sys.stderr)
@@ -152,6 +163,23 @@ def _positive(text: str) -> float:
     value = float(text)
     if not value > 0:
         raise argparse.ArgumentTypeError(f"{text!r}: expected a number > 0")
+    return value
+
+
+_RECORD_HELP = """Record live topics into a rosbag2 directory, as `ros2 bag record` does.
+
+  bag_tool record /camera/vehicle_states /camera/vehicles -o live
+  bag_tool record --all --exclude '^/(rosout|parameter_events)$' -o all --compression zstd
+  bag_tool record --regex '^/camera/' -o cam -b 100000000      # files of ~100 MB, one bag
+Messages are written as received (raw CDR), stamped with the receive time (node clock).
+`info`, `eval` and `play` read a split bag (NAME_0.mcap, NAME_1.mcap, ...) as one bag.
+"""
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 1")
     return value
 
 
@@ -242,11 +270,41 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--wait-for-subscribers", type=_non_negative, default=1.0, metavar="S",
                     help="wait up to S seconds for a subscriber before the first message "
                          "(default 1)")
-    r = sub.add_parser("record", help="record live topics into an MCAP bag (rclpy)")
-    r.add_argument("topics", nargs="+", help="/name or /name:pkg/msg/Type")
-    r.add_argument("--out", type=Path, required=True, help="bag directory to write")
-    r.add_argument("--duration-s", type=float, help="stop after S seconds (default: Ctrl-C)")
-    r.add_argument("--max-messages", type=int, help="stop after N messages (all topics)")
+    r = sub.add_parser("record", help="record live topics into a bag (rclpy), as ros2 bag record",
+                       description=_RECORD_HELP,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    r.add_argument("topics", nargs="*", metavar="TOPIC",
+                   help="/name or /name:pkg/msg/Type (same as --topics)")
+    r.add_argument("--topics", dest="more_topics", nargs="+", metavar="TOPIC", default=[],
+                   help="topics to record: /name or /name:pkg/msg/Type")
+    r.add_argument("-a", "--all", dest="all_topics", action="store_true",
+                   help="record every topic on the graph (also those appearing later; hidden "
+                        "topics only with --include-hidden-topics)")
+    r.add_argument("-e", "--regex", metavar="REGEX",
+                   help="record every topic whose name matches REGEX (re.search; also those "
+                        "appearing later)")
+    r.add_argument("-x", "--exclude", metavar="REGEX",
+                   help="leave out topics whose name matches REGEX (re.search)")
+    r.add_argument("--include-hidden-topics", dest="include_hidden", action="store_true",
+                   help="with --all/--regex, also record hidden topics (a name part starting "
+                        "with _)")
+    r.add_argument("-o", "--out", type=Path, required=True,
+                   help="bag directory to write (must not exist unless --overwrite)")
+    r.add_argument("-s", "--storage", choices=["mcap", "sqlite3"], default="mcap",
+                   help="storage format (default mcap)")
+    r.add_argument("--compression", choices=["zstd"], default=None,
+                   help="compress the MCAP chunks with zstd (mcap storage only)")
+    r.add_argument("-b", "--max-bag-size", type=_positive_int, metavar="BYTES",
+                   help="start a new file of the bag once the current one holds BYTES of "
+                        "message records (uncompressed)")
+    r.add_argument("-d", "--max-bag-duration", type=_positive, metavar="S",
+                   help="start a new file of the bag once the current one spans S seconds")
+    r.add_argument("--duration-s", type=_positive, metavar="S",
+                   help="stop after S seconds (default: Ctrl-C)")
+    r.add_argument("--max-messages", type=_positive_int, metavar="N",
+                   help="stop after N messages (all topics together)")
+    r.add_argument("--discovery-timeout", type=_positive, default=5.0, metavar="S",
+                   help="wait up to S seconds for named topics to appear (default 5)")
     r.add_argument("--overwrite", action="store_true", help="replace an existing --out bag")
     return p
 
