@@ -103,6 +103,23 @@ def run_eval_cmd(bag: Path, out: Path, gt: Path | None = None, calibration: Path
     return 0
 
 
+def _foreground_tty(stream: Any) -> int | None:
+    """The stream's fd when it is a terminal and we are its foreground job, else None.
+
+    A background job (``bag_tool play ... &``) must not touch the terminal: changing its mode
+    or reading it would stop the job (SIGTTOU / SIGTTIN).
+    """
+    import os
+
+    try:
+        if not stream.isatty():
+            return None
+        fd = stream.fileno()
+        return fd if os.tcgetpgrp(fd) == os.getpgrp() else None
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
 def run(command: str, **kwargs: Any) -> int:
     """Dispatch one sub-command; RoadsideError -> one line on stderr, exit code 1."""
     try:
@@ -113,8 +130,8 @@ def run(command: str, **kwargs: Any) -> int:
         if command == "play":
             from ..ros.bag_play import run_play
 
-            keyboard = (sys.stdin.fileno() if not kwargs.get("disable_keyboard_controls")
-                        and sys.stdin.isatty() else None)
+            keyboard = (None if kwargs.get("disable_keyboard_controls")
+                        else _foreground_tty(sys.stdin))
             return run_play(kwargs["bag"], rate=kwargs.get("rate", 1.0),
                             loop=kwargs.get("loop", False), topics=kwargs.get("topics"),
                             start_paused=kwargs.get("start_paused", False),
