@@ -1,19 +1,30 @@
-"""Benchmark the detector node on a live in-process rclpy graph (numbers for the issue note).
+"""Benchmark detector nodes on a live rclpy graph: one or several cameras, one process or many.
 
-Measures, per input rate (default 10 and 30 Hz):
-- end-to-end latency: image header stamp (set at publish) -> PoseArray received by a subscriber
-  (median, p95), and its ratio to the bare ``Perception.process`` time on the same image;
-- throughput: outputs per second, frames dropped as stale by the node (newest-frame policy);
-- memory: RSS of this process (node + test publisher/subscriber) sampled every second: start,
-  end, max and the slope over the second half of the run (MB/min; a leak shows as a steady
-  slope; the first half holds the allocator's warm-up).
+Per backend, camera count and input rate (``--backends``, ``--cameras``, ``--rates``), a probe
+publishes the same JPEG ``CompressedImage`` to every camera at the rate (phases staggered,
+header stamp = publish time) and measures per camera:
 
-The node gets the default model (``models/``) unless ``--model``/``--calibration`` are given;
-``--fake-ms N`` replaces the model by a stand-in that sleeps N ms (node overhead only). Input is
-a JPEG CompressedImage (the first frame of ``--bag``, or a synthetic 640x480 image). Examples::
+- end-to-end latency: image header stamp -> ``PoseArray`` received by the probe (median, p95),
+  and its ratio to the bare ``decode + Perception.process`` time on the same JPEG (**decode is
+  included on both sides**; the bare time is measured in this process, with the same backend and
+  threads, before *and* after each run, and the mean of the two medians is used);
+- throughput: outputs/s, frames dropped as stale by the node (newest-frame policy), bad frames;
+- memory: RSS sampled every second (this process in ``inprocess`` mode, the sum of the node
+  processes in ``processes`` mode): start, end, max, slope over the second half (MB/min).
 
-    python benchmarks/bench_node.py --fake-ms 20 --duration-s 10
-    python benchmarks/bench_node.py --rates 10 30 --duration-s 300 --out out/bench_node.json
+Modes (``--mode``): ``inprocess`` = N ``DetectorNode`` s in this process on one executor (what
+``ros2 run roadside_perception detectors --namespaces ...`` does: composition), the probe in the
+same process; ``processes`` = N ``detector`` processes (``python -m ...ros.detector_node``, what
+``multi_camera.launch.py`` starts), the probe here, the node counters read from ``/diagnostics``.
+
+The 1-minute load average is printed with every run: on a shared machine absolute times only
+mean something side by side, so compared variants run interleaved (backends alternate per
+rate). ``--fake-ms N`` replaces the model by a stand-in that sleeps N ms (node overhead only).
+Examples::
+
+    python benchmarks/bench_node.py --bag bags/sample/bag --rates 30 --duration-s 60
+    python benchmarks/bench_node.py --backends torch onnxruntime --rates 30 --duration-s 20
+    python benchmarks/bench_node.py --cameras 3 --rates 10 --mode processes --num-threads 1
 """
 
 from __future__ import annotations
@@ -21,7 +32,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
+import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -34,6 +48,7 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 50))
 
 import rclpy  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseArray  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
@@ -46,11 +61,15 @@ from roadside_perception.ros.conversions import (  # noqa: E402
     stamp_to_ns,
 )
 from roadside_perception.ros.detector_node import DetectorNode  # noqa: E402
+from roadside_perception.ros.diagnostics import values_of  # noqa: E402
 from sensor_msgs.msg import CompressedImage  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 class FakePerception:
-    """Sleeps ``delay_s`` (releasing the GIL, like torch) and returns no vehicles."""
+    """Sleeps ``delay_s`` (releasing the GIL, like the inference backends) and returns no
+    vehicles."""
 
     def __init__(self, delay_s: float) -> None:
         self.delay_s = delay_s
@@ -60,12 +79,19 @@ class FakePerception:
         return VehicleStateArray(Header(stamp_ns, "intersection"), "bench", "bench", ())
 
 
-def rss_mb() -> float:
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
+def rss_mb(pid: int | str = "self") -> float:
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
     return float("nan")
+
+
+def load1() -> float:
+    return os.getloadavg()[0]
 
 
 def input_jpeg(bag: Path | None) -> bytes:
@@ -83,118 +109,296 @@ def input_jpeg(bag: Path | None) -> bytes:
     return buf.tobytes()
 
 
-def bare_process_ms(perception: Any, jpeg: bytes, n: int = 30) -> float:
-    """Median ms of decode + Perception.process (what the node adds to it is the overhead)."""
+def bare_process_ms(perception: Any, jpeg: bytes, rate_hz: float, n: int = 30) -> float:
+    """Median ms of decode + Perception.process on ``jpeg``, paced at ``rate_hz`` like the
+    camera (inference pools idle between frames as they do live); the node's overhead is what
+    its latency adds to this."""
     msg = CompressedImage(format="jpeg", data=jpeg)
     times = []
+    base = time.time_ns()
+    tick = time.perf_counter()
     for i in range(n + 3):
         t0 = time.perf_counter()
-        perception.process(10**18 + i * 10**8, compressed_msg_to_bgr(msg))
+        perception.process(base + i * 10**8, compressed_msg_to_bgr(msg))
         if i >= 3:                                  # warm-up
             times.append((time.perf_counter() - t0) * 1e3)
+        tick += 1.0 / rate_hz
+        time.sleep(max(0.0, tick - time.perf_counter()))
     return float(np.median(times))
 
 
-def run_rate(node: DetectorNode, ctx: Context, jpeg: bytes, rate_hz: float,
-             duration_s: float) -> dict[str, Any]:
-    probe = rclpy.create_node("bench_probe", context=ctx)
-    latencies_ms: list[float] = []
-    probe.create_subscription(
-        PoseArray, "/bench/vehicles",
-        lambda m: latencies_ms.append(
-            (probe.get_clock().now().nanoseconds - stamp_to_ns(m.header.stamp)) * 1e-6), 100)
-    pub = probe.create_publisher(CompressedImage, "/bench/image_raw/compressed",
-                                 QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(probe)
-    while pub.get_subscription_count() == 0:
-        executor.spin_once(timeout_sec=0.05)
-    before = node.stats.snapshot()
+class Probe:
+    """The camera drivers and the consumer: publishes to every camera, collects PoseArrays and
+    the nodes' /diagnostics."""
+
+    def __init__(self, ctx: Context, namespaces: list[str]) -> None:
+        self.node = rclpy.create_node("bench_probe", context=ctx)
+        self.lat: dict[str, list[float]] = {ns: [] for ns in namespaces}
+        self.diag: dict[str, dict[str, str]] = {}
+        self.pubs = {}
+        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+        for ns in namespaces:
+            self.node.create_subscription(PoseArray, f"{ns}/vehicles",
+                                          lambda m, ns=ns: self._on_pose(ns, m), 100)
+            self.pubs[ns] = self.node.create_publisher(CompressedImage,
+                                                       f"{ns}/image_raw/compressed", qos)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
+        self.executor = SingleThreadedExecutor(context=ctx)
+        self.executor.add_node(self.node)
+        self.recording = False
+
+    def _on_pose(self, ns: str, m: PoseArray) -> None:
+        if self.recording:
+            now = self.node.get_clock().now().nanoseconds
+            self.lat[ns].append((now - stamp_to_ns(m.header.stamp)) * 1e-6)
+
+    def _on_diag(self, m: DiagnosticArray) -> None:
+        for st in m.status:
+            ns = "/" + st.name.split(":")[0].strip("/").rsplit("/", 1)[0]
+            self.diag[ns] = values_of(st)
+
+    def wait_ready(self, timeout_s: float = 60.0) -> None:
+        end = time.monotonic() + timeout_s
+        while any(p.get_subscription_count() == 0 for p in self.pubs.values()) or \
+                any(ns not in self.diag for ns in self.pubs):
+            if time.monotonic() > end:
+                raise RuntimeError("detector nodes did not come up (subscribers/diagnostics)")
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+def counters(stats: dict[str, Any]) -> dict[str, int]:
+    return {"received": int(stats["frames_received"]),
+            "dropped_stale": int(stats["frames_dropped_stale"]),
+            "bad": int(stats["bad_frames"]),
+            "processing_ms": float(stats["processing_latency_ms_median"])}
+
+
+def run_rate(probe: Probe, jpeg: bytes, rate_hz: float, duration_s: float, read_counters: Any,
+             read_rss: Any) -> list[dict[str, Any]]:
+    for lat in probe.lat.values():
+        lat.clear()
+    before = read_counters()
     rss: list[tuple[float, float]] = []
+    names = list(probe.pubs)
+    period = 1.0 / rate_hz
     t_start = time.monotonic()
-    next_pub, next_rss, sent = t_start, t_start, 0
+    next_pub = [t_start + k * period / len(names) for k in range(len(names))]  # staggered
+    next_rss, sent = t_start, dict.fromkeys(names, 0)
+    probe.recording = True
     while (now := time.monotonic()) < t_start + duration_s:
-        if now >= next_pub:
-            stamp = probe.get_clock().now().nanoseconds
-            pub.publish(CompressedImage(header=make_header(stamp, "cam"), format="jpeg",
-                                        data=jpeg))
-            sent += 1
-            next_pub += 1.0 / rate_hz
+        for k, ns in enumerate(names):
+            if now >= next_pub[k]:
+                stamp = probe.node.get_clock().now().nanoseconds
+                probe.pubs[ns].publish(CompressedImage(header=make_header(stamp, "cam"),
+                                                       format="jpeg", data=jpeg))
+                sent[ns] += 1
+                next_pub[k] += period
         if now >= next_rss:
-            rss.append((now - t_start, rss_mb()))
+            rss.append((now - t_start, read_rss()))
             next_rss += 1.0
-        executor.spin_once(timeout_sec=max(0.0, min(next_pub, next_rss) - time.monotonic()))
-    end = time.monotonic() + 1.0                      # collect the last outputs
-    while time.monotonic() < end:
-        executor.spin_once(timeout_sec=0.05)
-    after = node.stats.snapshot()
-    executor.shutdown()
-    probe.destroy_node()
-    return summarise(rate_hz, duration_s, sent, latencies_ms, before, after, rss)
+        wake = min(min(next_pub), next_rss) - time.monotonic()
+        probe.executor.spin_once(timeout_sec=max(0.0, wake))
+    probe.spin_for(1.0)                                # collect the last outputs
+    probe.recording = False
+    probe.spin_for(1.5)                                # one more /diagnostics period
+    after = read_counters()
+    return [summarise(ns, rate_hz, duration_s, sent[ns], probe.lat[ns], before[ns], after[ns],
+                      rss) for ns in names]
 
 
-def summarise(rate_hz: float, duration_s: float, sent: int, lat: list[float], before: Any,
-              after: Any, rss: list[tuple[float, float]]) -> dict[str, Any]:
+def summarise(ns: str, rate_hz: float, duration_s: float, sent: int, lat: list[float],
+              before: dict[str, int], after: dict[str, int],
+              rss: list[tuple[float, float]]) -> dict[str, Any]:
     arr = np.asarray(lat) if lat else np.asarray([np.nan])
     t, mb = np.asarray(rss).T if rss else (np.zeros(1), np.full(1, np.nan))
     late = t >= 0.5 * duration_s                      # second half: after allocator warm-up
     slope = (float(np.polyfit(t[late], mb[late], 1)[0] * 60.0) if late.sum() >= 3
              else float("nan"))
     return {
-        "input_rate_hz": rate_hz, "duration_s": duration_s, "sent": sent,
-        "received_by_node": after.frames_received - before.frames_received,
+        "camera": ns, "input_rate_hz": rate_hz, "duration_s": duration_s, "sent": sent,
+        "received_by_node": after["received"] - before["received"],
         "outputs": len(lat), "output_rate_hz": len(lat) / duration_s,
-        "dropped_stale": after.frames_dropped_stale - before.frames_dropped_stale,
-        "bad_frames": after.bad_frames_total - before.bad_frames_total,
+        "dropped_stale": after["dropped_stale"] - before["dropped_stale"],
+        "bad_frames": after["bad"] - before["bad"],
+        "node_processing_ms_median": after["processing_ms"],  # decode -> published, in the node
         "latency_ms_median": float(np.median(arr)),
         "latency_ms_p95": float(np.percentile(arr, 95)),
-        "node_processing_ms_median": after.processing_ms_median,
         "rss_mb_start": float(mb[0]), "rss_mb_end": float(mb[-1]), "rss_mb_max": float(mb.max()),
         "rss_slope_mb_per_min": slope,
     }
 
 
+def node_params(backend: str, num_threads: int, model: Path | None,
+                calibration: Path | None) -> dict[str, Any]:
+    p: dict[str, Any] = {"backend": backend, "num_threads": num_threads,
+                         "diagnostics_period_s": 1.0}
+    if model is not None:
+        p["model_path"] = str(model)
+    if calibration is not None:
+        p["calibration"] = str(calibration)
+    return p
+
+
+class InProcess:
+    """N DetectorNodes in this process, spun by one executor thread (composition)."""
+
+    def __init__(self, ctx: Context, namespaces: list[str], params: dict[str, Any],
+                 fake_ms: float | None) -> None:
+        self.nodes = []
+        for ns in namespaces:
+            perception = FakePerception(fake_ms / 1e3) if fake_ms is not None else None
+            self.nodes.append(DetectorNode(
+                perception=perception, context=ctx, namespace=ns,
+                parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]))
+        self.executor = SingleThreadedExecutor(context=ctx)
+        for n in self.nodes:
+            self.executor.add_node(n)
+        self.spinner = threading.Thread(target=self.executor.spin, daemon=True)
+        self.spinner.start()
+        self.perception = self.nodes[0].perception
+
+    def counters(self) -> dict[str, dict[str, int]]:
+        out = {}
+        for n in self.nodes:
+            s = n.stats.snapshot()
+            out[n.get_namespace()] = {"received": s.frames_received,
+                                      "dropped_stale": s.frames_dropped_stale,
+                                      "bad": s.bad_frames_total,
+                                      "processing_ms": s.processing_ms_median}
+        return out
+
+    def rss(self) -> float:
+        return rss_mb()
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        for n in self.nodes:
+            n.destroy_node()
+        self.spinner.join(timeout=2.0)
+
+
+class Processes:
+    """N ``detector`` node processes (as multi_camera.launch.py starts them)."""
+
+    def __init__(self, probe: Probe, namespaces: list[str], params: dict[str, Any],
+                 log_dir: Path) -> None:
+        self.probe = probe
+        self.procs = []
+        for ns in namespaces:
+            cmd = [sys.executable, "-m", "roadside_perception.ros.detector_node", "--ros-args",
+                   "-r", f"__ns:={ns}"]
+            for k, v in params.items():
+                cmd += ["-p", f"{k}:={v}"]
+            log = open(log_dir / f"{ns.strip('/').replace('/', '_')}.log", "w")  # noqa: SIM115
+            self.procs.append(subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT))
+
+    def counters(self) -> dict[str, dict[str, int]]:
+        return {ns: counters(d) for ns, d in self.probe.diag.items() if ns in self.probe.pubs}
+
+    def rss(self) -> float:
+        return float(sum(rss_mb(p.pid) for p in self.procs))
+
+    def close(self) -> None:
+        for p in self.procs:
+            p.terminate()
+        for p in self.procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+def bare_perception(backend: str, num_threads: int, model: Path | None,
+                    fake_ms: float | None) -> Any:
+    if fake_ms is not None:
+        return FakePerception(fake_ms / 1e3)
+    from roadside_perception.model_paths import resolve_model_path
+    from roadside_perception.pipeline import build_perception
+
+    return build_perception(resolve_model_path(str(model) if model else ""), site_id="bench",
+                            sensor_id="bare", backend=backend,
+                            num_threads=num_threads if num_threads > 0 else None)
+
+
 def run(model: Path | None, calibration: Path | None, fake_ms: float | None, rates: list[float],
-        duration_s: float, bag: Path | None, device: str, num_threads: int,
-        out: Path | None) -> int:
+        duration_s: float, bag: Path | None, backends: list[str], num_threads: int,
+        cameras: int, mode: str, out: Path | None) -> int:
+    jpeg = input_jpeg(bag)
     ctx = Context()
     ctx.init()
-    params = [Parameter("device", value=device), Parameter("num_threads", value=num_threads)]
-    if model is not None:
-        params.append(Parameter("model_path", value=str(model)))
-    if calibration is not None:
-        params.append(Parameter("calibration", value=str(calibration)))
-    perception = FakePerception(fake_ms / 1e3) if fake_ms is not None else None
-    t0 = time.perf_counter()
-    node = DetectorNode(perception=perception, context=ctx, namespace="bench",
-                        parameter_overrides=params)
-    load_s = time.perf_counter() - t0
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
-    jpeg = input_jpeg(bag)
-    bare_ms = bare_process_ms(node.perception, jpeg)
-    results = {"model": node._info.get("model_path"), "fake_ms": fake_ms, "device": device,
-               "load_s": load_s, "bare_process_ms_median": bare_ms, "jpeg_bytes": len(jpeg),
-               "runs": []}
+    namespaces = [f"/bench/cam{k}" for k in range(cameras)]
+    probe = Probe(ctx, namespaces)
+    results: dict[str, Any] = {"mode": mode, "cameras": cameras, "fake_ms": fake_ms,
+                               "num_threads": num_threads, "jpeg_bytes": len(jpeg),
+                               "cpus": os.cpu_count(), "runs": []}
+    print(f"# bench_node: mode {mode}, {cameras} camera(s), backends {backends}, rates {rates} "
+          f"Hz, {duration_s:g} s each, num_threads {num_threads}; load average (1 min) "
+          f"{load1():.2f}", file=sys.stderr, flush=True)
+    log_dir = Path(tempfile.mkdtemp(prefix="bench_node_"))
     try:
         for rate in rates:
-            r = run_rate(node, ctx, jpeg, rate, duration_s)
-            r["latency_over_bare"] = r["latency_ms_median"] / bare_ms
-            results["runs"].append(r)
-            print(json.dumps(r), file=sys.stderr)
+            for backend in backends:                  # interleaved: backends alternate
+                params = node_params(backend, num_threads, model, calibration)
+                bare = bare_perception(backend, num_threads, model, fake_ms)
+                t0 = time.perf_counter()
+                group = (InProcess(ctx, namespaces, params, fake_ms) if mode == "inprocess"
+                         else Processes(probe, namespaces, params, log_dir))
+                try:
+                    probe.diag.clear()
+                    probe.wait_ready()
+                    load_s = time.perf_counter() - t0
+                    bare_before = bare_process_ms(bare, jpeg, rate)
+                    load_before = load1()
+                    runs = run_rate(probe, jpeg, rate, duration_s, group.counters, group.rss)
+                    load_after = load1()
+                    bare_after = bare_process_ms(bare, jpeg, rate)
+                finally:
+                    group.close()
+                bare_ms = 0.5 * (bare_before + bare_after)
+                for r in runs:
+                    r.update(backend=backend, bare_process_ms=bare_ms,
+                             bare_ms_before_after=[bare_before, bare_after],
+                             latency_over_bare=r["latency_ms_median"] / bare_ms,
+                             load1_before_after=[load_before, load_after], start_s=load_s)
+                    results["runs"].append(r)
+                    print(json.dumps(r), file=sys.stderr, flush=True)
     finally:
-        executor.shutdown()
-        node.destroy_node()
+        probe.close()
         ctx.try_shutdown()
-        spinner.join(timeout=2.0)
+        shutil.rmtree(log_dir, ignore_errors=True)
+    print_table(results)
     text = json.dumps(results, indent=2)
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(text + "\n")
-    print(text)
     return 0
+
+
+def print_table(results: dict[str, Any]) -> None:
+    print("\n| backend | mode | cameras | rate Hz | out Hz (min cam) | dropped stale (sum) | "
+          "latency median ms (max cam) | bare ms | ratio (max cam) | RSS slope MB/min | "
+          "load 1 min |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    keys = sorted({(r["backend"], r["input_rate_hz"]) for r in results["runs"]},
+                  key=lambda k: (k[1], k[0]))
+    for backend, rate in keys:
+        rs = [r for r in results["runs"] if r["backend"] == backend and r["input_rate_hz"] == rate]
+        worst = max(rs, key=lambda r: r["latency_over_bare"])
+        print(f"| {backend} | {results['mode']} | {results['cameras']} | {rate:g} | "
+              f"{min(r['output_rate_hz'] for r in rs):.1f} | "
+              f"{sum(r['dropped_stale'] for r in rs)} / {sum(r['sent'] for r in rs)} | "
+              f"{worst['latency_ms_median']:.1f} | {worst['bare_process_ms']:.1f} | "
+              f"{worst['latency_over_bare']:.2f} | {rs[0]['rss_slope_mb_per_min']:+.2f} | "
+              f"{rs[0]['load1_before_after'][0]:.2f}-{rs[0]['load1_before_after'][1]:.2f} |")
 
 
 def main() -> None:
@@ -203,13 +407,21 @@ def main() -> None:
     p.add_argument("--model", type=Path, help="checkpoint (default: models/)")
     p.add_argument("--calibration", type=Path, help="calibration (default: beside the model)")
     p.add_argument("--fake-ms", type=float, help="no model: a stand-in sleeping N ms")
-    p.add_argument("--rates", type=float, nargs="+", default=[10.0, 30.0], help="input Hz")
-    p.add_argument("--duration-s", type=float, default=10.0, help="seconds per rate (300: 5 min)")
-    p.add_argument("--bag", type=Path, help="take the input JPEG from this bag")
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--num-threads", type=int, default=0, help="torch CPU threads (0: default)")
+    p.add_argument("--rates", type=float, nargs="+", default=[30.0], help="input Hz")
+    p.add_argument("--duration-s", type=float, default=20.0, help="seconds per run")
+    p.add_argument("--bag", type=Path, default=ROOT / "bags" / "sample" / "bag",
+                   help="take the input JPEG from this bag (bags/sample)")
+    p.add_argument("--backend", "--backends", dest="backends", nargs="+", default=["auto"],
+                   choices=["auto", "torch", "onnxruntime"], help="node backend(s), interleaved")
+    p.add_argument("--num-threads", type=int, default=0,
+                   help="node num_threads parameter (0: library default)")
+    p.add_argument("--cameras", type=int, default=1, help="detector nodes, one per camera")
+    p.add_argument("--mode", choices=["inprocess", "processes"], default="inprocess")
     p.add_argument("--out", type=Path, help="write the JSON results here")
-    sys.exit(run(**vars(p.parse_args())))
+    a = p.parse_args()
+    if a.fake_ms is not None and a.mode == "processes":
+        p.error("--fake-ms needs --mode inprocess")
+    sys.exit(run(**vars(a)))
 
 
 if __name__ == "__main__":

@@ -74,3 +74,47 @@ def test_node_loads_model_and_calibration_beside_it(ros: RosHarness, model_dir: 
     values = values_of(diags[-1].status[0])
     assert values["model_path"] == str(model_dir / "default.pt")
     assert values["calibration_loaded"] == "true"
+
+
+def test_detectors_serves_several_cameras_in_one_process(ros: RosHarness, model_dir: Path,
+                                                         tmp_path: Path) -> None:
+    """`ros2 run roadside_perception detectors --namespaces a b` (composition): a real process,
+    one node per namespace with its own parameters from a params file, each answering its own
+    camera with the image's stamp and its own sensor id."""
+    import os
+    import subprocess
+    import sys
+
+    params = tmp_path / "cameras.yaml"
+    params.write_text(yaml.safe_dump({
+        f"/{ns}/detector": {"ros__parameters": {
+            "model_path": str(model_dir / "default.pt"), "num_threads": 1,
+            "conf_threshold": 0.0, "sensor_id": f"{ns}-cam"}} for ns in ("north", "south")}))
+    poses = {ns: ros.collect(PoseArray, f"/{ns}/vehicles") for ns in ("north", "south")}
+    states = {ns: ros.collect(String, f"/{ns}/vehicle_states") for ns in ("north", "south")}
+    pubs = {ns: ros.publisher(CompressedImage, f"/{ns}/image_raw/compressed")
+            for ns in ("north", "south")}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "roadside_perception.ros.multi_detector", "--namespaces",
+         "north", "south", "--ros-args", "--params-file", str(params)],
+        env=os.environ.copy(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        for pub in pubs.values():
+            ros.wait_matched(pub, timeout_s=60)
+        frame = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)
+        for k, (ns, pub) in enumerate(pubs.items()):
+            pub.publish(compressed_msg(frame, 5_000_000_000 + k))
+            assert ros.spin_until(lambda ns=ns: poses[ns] and states[ns], timeout_s=30), ns
+        for k, ns in enumerate(("north", "south")):
+            assert [p.header.stamp.nanosec for p in poses[ns]] == [k]
+            assert VehicleStateArray.from_json(states[ns][0].data).sensor_id == f"{ns}-cam"
+    finally:
+        proc.terminate()
+        out, _ = proc.communicate(timeout=20)
+    assert proc.returncode == 0, out
+
+
+def test_detectors_refuses_repeated_namespaces() -> None:
+    from roadside_perception.ros.multi_detector import main
+
+    assert main(["detectors", "--namespaces", "a", "a"]) == 1

@@ -27,6 +27,7 @@ setup(
         "console_scripts": [
             # ROS nodes (import rclpy)
             f"detector = {PACKAGE}.ros.detector_node:main",
+            f"detectors = {PACKAGE}.ros.multi_detector:main",
             f"v2i_consumer = {PACKAGE}.ros.v2i_consumer:main",
             # offline tools (ROS-free; bag_tool play/record start rclpy on demand)
             f"synth = {PACKAGE}.cli.synth:main",

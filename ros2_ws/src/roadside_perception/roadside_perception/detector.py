@@ -42,7 +42,7 @@ from roadside_perception.detection import Detection
 from roadside_perception.errors import ConfigError, WeightsError
 from roadside_perception.geometry import GridBounds, unit_to_yaw
 from roadside_perception.model.export import INPUT_NAME, cached_onnx, export_onnx, ort_session
-from roadside_perception.model.preprocess import preprocess
+from roadside_perception.model.preprocess import preprocess_array
 from roadside_perception.model.weights import Checkpoint, load_checkpoint
 
 LOG = logging.getLogger(__name__)
@@ -181,12 +181,15 @@ class GroundPlaneDetector:
     def imgsz(self) -> int:
         return self._imgsz
 
-    def predict(self, x: torch.Tensor) -> np.ndarray:
+    def predict(self, x: np.ndarray | torch.Tensor) -> np.ndarray:
         """(B, 3, imgsz, imgsz) float32 batch -> (B, N, 6) decoded predictions (numpy)."""
-        if self._session is not None:
-            return np.asarray(self._session.run(None, {INPUT_NAME: x.numpy()})[0])
+        if self._session is not None:  # no torch op on this path (see rp.model.preprocess)
+            arr = x.numpy() if isinstance(x, torch.Tensor) else x
+            return np.asarray(self._session.run(None, {INPUT_NAME: arr})[0])
         assert self._model is not None
         with torch.inference_mode():
+            if isinstance(x, np.ndarray):
+                x = torch.from_numpy(x)
             x = x.to(self.device, torch.float16 if self._half else torch.float32)
             pred = self._model.decode(self._model(x))
             return pred.float().cpu().numpy()
@@ -202,5 +205,5 @@ class GroundPlaneDetector:
 
     def detect(self, images: Sequence[np.ndarray], color: str = "bgr") -> list[list[Detection]]:
         """Detections for each image (uint8 BGR by default; see rp.model.preprocess)."""
-        x, _ = preprocess(images, self._imgsz, color)
+        x, _ = preprocess_array(images, self._imgsz, color)
         return self.postprocess(self.predict(x))

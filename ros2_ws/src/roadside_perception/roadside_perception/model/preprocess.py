@@ -13,7 +13,12 @@ Letterbox: the image is scaled by ``r = imgsz / max(H, W)`` (aspect kept; ``cv2.
 shrinking, ``INTER_LINEAR`` when enlarging) to ``(round(H r), round(W r))`` and centred on a square
 ``imgsz x imgsz`` canvas of gray 114; the left/top padding is ``(imgsz − new) // 2``. Letterboxed
 pixel ``u' = u r + pad_x`` (same for v), see :class:`Letterbox`. The network input is then
-``float32`` NCHW **RGB** in [0, 1].
+``float32`` NCHW **RGB** in [0, 1] (``uint8 / 255`` in float32).
+
+The arithmetic is numpy (:func:`preprocess_array`); :func:`preprocess` wraps the same array
+as a torch tensor without a copy. Doing it in torch cost ~25 ms a frame instead of ~1 ms
+next to onnxruntime: torch's OpenMP workers spin after each op and fight onnxruntime's pool
+for the cores (benchmarks/results/bench_node_overhead.txt).
 """
 
 from __future__ import annotations
@@ -100,10 +105,15 @@ def letterbox(image_rgb: np.ndarray, imgsz: int) -> tuple[np.ndarray, Letterbox]
     return canvas, Letterbox(r, px, py, w, h, imgsz)
 
 
-def canvas_to_tensor(canvases: Sequence[np.ndarray]) -> torch.Tensor:
-    """List of (S, S, 3) uint8 RGB canvases -> (B, 3, S, S) float32 in [0, 1]."""
+def canvas_to_array(canvases: Sequence[np.ndarray]) -> np.ndarray:
+    """List of (S, S, 3) uint8 RGB canvases -> contiguous (B, 3, S, S) float32 in [0, 1]."""
     batch = np.stack(canvases).transpose(0, 3, 1, 2)
-    return torch.from_numpy(np.ascontiguousarray(batch)).float().div_(255.0)
+    return np.divide(batch, np.float32(255.0), dtype=np.float32)  # C-contiguous result
+
+
+def canvas_to_tensor(canvases: Sequence[np.ndarray]) -> torch.Tensor:
+    """List of (S, S, 3) uint8 RGB canvases -> (B, 3, S, S) float32 tensor in [0, 1]."""
+    return torch.from_numpy(canvas_to_array(canvases))
 
 
 def preprocess_image(image: np.ndarray, imgsz: int, color: str = "bgr"
@@ -116,6 +126,13 @@ def preprocess_image(image: np.ndarray, imgsz: int, color: str = "bgr"
 def preprocess(images: Sequence[np.ndarray], imgsz: int, color: str = "bgr"
                ) -> tuple[torch.Tensor, list[Letterbox]]:
     """Images -> (B, 3, imgsz, imgsz) float32 RGB tensor in [0, 1] and one Letterbox each."""
+    x, boxes = preprocess_array(images, imgsz, color)
+    return torch.from_numpy(x), boxes
+
+
+def preprocess_array(images: Sequence[np.ndarray], imgsz: int, color: str = "bgr"
+                     ) -> tuple[np.ndarray, list[Letterbox]]:
+    """:func:`preprocess` as a numpy (B, 3, imgsz, imgsz) float32 array (no torch op)."""
     if isinstance(images, np.ndarray) and images.ndim != 4:
         raise ImageError(f"images: a single array of shape {images.shape!r}; pass a list of "
                          "images (or a (B, H, W, C) array)")
@@ -129,4 +146,4 @@ def preprocess(images: Sequence[np.ndarray], imgsz: int, color: str = "bgr"
             raise ImageError(f"images[{i}]: {err}") from err
         canvases.append(canvas)
         boxes.append(lb)
-    return canvas_to_tensor(canvases), boxes
+    return canvas_to_array(canvases), boxes
