@@ -274,8 +274,7 @@ class DetectorNode(Node):
         frame_id = self.config.frame_id
         self._pose_pub.publish(states_to_pose_array(states, frame_id, stamp_ns))
         self._json_pub.publish(String(data=states.to_json()))
-        if self._marker_pub.get_subscription_count() > 0:  # stateless (DELETEALL + adds)
-            self._marker_pub.publish(self._markers.build(states, frame_id, stamp_ns))
+        self._marker_pub.publish(self._markers.build(states, frame_id, stamp_ns))
         if self._debug_pub is not None and self._debug_pub.get_subscription_count() > 0:
             overlay = annotate(image, states, self.calibration)
             self._debug_pub.publish(bgr_to_image_msg(overlay, msg.header))
