@@ -71,3 +71,6 @@ def test_launch_files_name_real_executables_and_files() -> None:
     assert '"config", "detector.yaml"' in single
     multi = (PKG / "launch" / "multi_camera.launch.py").read_text()
     assert '"detector.launch.py"' in multi and 'CAMERAS = ("north", "south")' in multi
+    # replay with bag_tool play --clock: both files pass use_sim_time on to every node
+    assert 'DeclareLaunchArgument("use_sim_time"' in single and "parameters=[_sim_time" in single
+    assert '"use_sim_time": LaunchConfiguration("use_sim_time")' in multi

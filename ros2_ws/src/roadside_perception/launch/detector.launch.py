@@ -10,7 +10,8 @@ Parameters come from ``params_file`` (default: this package's config/detector.ya
 only when given (empty = keep the file's value). The node runs in ``namespace`` (default
 ``camera``, so it reads ``/camera/image_raw[/compressed]`` as recorded in the sample bags) and
 publishes ``<namespace>/vehicles``, ``vehicle_states``, ``vehicle_markers``, ``debug_image``.
-``consumer:=true`` also starts a v2i_consumer on the same namespace.
+``consumer:=true`` also starts a v2i_consumer on the same namespace. ``use_sim_time:=true``
+gives both nodes the ``/clock`` time (replay with ``bag_tool play BAG --clock``).
 """
 
 from launch import LaunchDescription
@@ -24,6 +25,10 @@ PACKAGE = "roadside_perception"
 OVERRIDABLE = ("model_path", "calibration", "device", "publish_debug_image")
 
 
+def _sim_time(context):
+    return {"use_sim_time": LaunchConfiguration("use_sim_time").perform(context).lower() == "true"}
+
+
 def _detector(context, *args, **kwargs):
     overrides = {}
     for name in OVERRIDABLE:
@@ -31,7 +36,7 @@ def _detector(context, *args, **kwargs):
         if value != "":
             overrides[name] = value.lower() == "true" if name == "publish_debug_image" else value
     params_file = LaunchConfiguration("params_file").perform(context)
-    parameters = [params_file] + ([overrides] if overrides else [])
+    parameters = [params_file] + ([overrides] if overrides else []) + [_sim_time(context)]
     return [Node(
         package=PACKAGE,
         executable="detector",
@@ -44,6 +49,19 @@ def _detector(context, *args, **kwargs):
         ],
         output="screen",
         emulate_tty=True,
+    )]
+
+
+def _consumer(context, *args, **kwargs):
+    return [Node(
+        package=PACKAGE,
+        executable="v2i_consumer",
+        name="v2i_consumer",
+        namespace=LaunchConfiguration("namespace"),
+        parameters=[_sim_time(context)],
+        output="screen",
+        emulate_tty=True,
+        condition=IfCondition(LaunchConfiguration("consumer")),
     )]
 
 
@@ -68,14 +86,9 @@ def generate_launch_description():
                               description="compressed image input (relative to namespace)"),
         DeclareLaunchArgument("consumer", default_value="false",
                               description="also start a v2i_consumer (live table)"),
+        DeclareLaunchArgument("use_sim_time", default_value="false",
+                              description="true: node clocks follow /clock (bag_tool play "
+                                          "--clock)"),
         OpaqueFunction(function=_detector),
-        Node(
-            package=PACKAGE,
-            executable="v2i_consumer",
-            name="v2i_consumer",
-            namespace=LaunchConfiguration("namespace"),
-            output="screen",
-            emulate_tty=True,
-            condition=IfCondition(LaunchConfiguration("consumer")),
-        ),
+        OpaqueFunction(function=_consumer),
     ])

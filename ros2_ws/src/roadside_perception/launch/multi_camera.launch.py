@@ -22,7 +22,8 @@ CAMERAS = ("north", "south")
 def generate_launch_description():
     single = PathJoinSubstitution([FindPackageShare("roadside_perception"), "launch",
                                    "detector.launch.py"])
-    actions = []
+    actions = [DeclareLaunchArgument("use_sim_time", default_value="false",
+                                     description="true: every node's clock follows /clock")]
     for cam in CAMERAS:
         actions += [
             DeclareLaunchArgument(f"{cam}_namespace", default_value=f"cam_{cam}"),
@@ -37,6 +38,7 @@ def generate_launch_description():
                 "namespace": LaunchConfiguration(f"{cam}_namespace"),
                 "model_path": LaunchConfiguration(f"{cam}_model"),
                 "calibration": LaunchConfiguration(f"{cam}_calibration"),
+                "use_sim_time": LaunchConfiguration("use_sim_time"),
             }.items(),
         ))
     return LaunchDescription(actions)
