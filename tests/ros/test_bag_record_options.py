@@ -86,6 +86,12 @@ def test_record_option_errors(tmp_path, capsys) -> None:
     assert "named and also excluded" in capsys.readouterr().err
     assert run_record(["/a"], tmp_path / "x", max_bag_size_bytes=0) == 1
     assert not (tmp_path / "x").exists()
+    (tmp_path / "old").mkdir()
+    assert run_record(["/a:std_msgs/msg/String"], tmp_path / "old", duration_s=0.2) == 1
+    assert "exists; pass overwrite=True" in capsys.readouterr().err
+    assert run_record(["/a:std_msgs/msg/String"], tmp_path / "old", duration_s=0.2,
+                      overwrite=True) == 0
+    assert open_bag(tmp_path / "old").topics()["/a"].count == 0
 
 
 def _truth_states() -> list[tuple[int, str]]:
