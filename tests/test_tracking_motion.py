@@ -18,7 +18,7 @@ from roadside_perception.tracking.association import associate, mahalanobis_sq
 from roadside_perception.tracking.heading import align_to, is_moving, resolve_yaw
 from roadside_perception.tracking.motion import _ctrv_fx, cv_transition
 
-CFG = TrackerConfig()
+CFG = TrackerConfig(motion_model="cv")
 
 
 def test_cv_factory_matrices() -> None:
@@ -162,7 +162,7 @@ def test_resolve_yaw_flips_track_and_detection_to_motion() -> None:
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"motion_model": "imm"}, "motion_model: expected one of"),
+        ({"motion_model": "kalman"}, "motion_model: expected one of"),
         ({"gate_chi2": 0.0}, "gate_chi2: expected > 0"),
         ({"max_coast_s": math.nan}, "max_coast_s: expected a finite number"),
         ({"n_confirm": 0}, "n_confirm: expected an integer >= 1"),

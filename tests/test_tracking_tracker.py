@@ -122,12 +122,14 @@ def test_birth_confirmation_and_tentative_deletion() -> None:
     det = Detection(5.0, 5.0, 1.8, 4.5, 0.0, 0.9)
     statuses = [tracker.update(k * 100_000_000, [det])[0].status for k in range(1, 4)]
     assert statuses == [TrackStatus.TENTATIVE, TrackStatus.TENTATIVE, TrackStatus.CONFIRMED]
-    # a one-frame false positive is born tentative and dies at its first miss
+    # a one-frame false positive is born tentative, survives one miss, dies at the second
     out = tracker.update(400_000_000, [det, Detection(-20.0, 3.0, 1.8, 4.5, 0.0, 0.5)])
     assert [t.status for t in out] == [TrackStatus.CONFIRMED, TrackStatus.TENTATIVE]
     out = tracker.update(500_000_000, [det])
+    assert [t.track_id for t in out] == [1, 2]
+    out = tracker.update(600_000_000, [det])
     assert [t.track_id for t in out] == [1]
-    assert out[0].age == 5 and out[0].hits == 5
+    assert out[0].age == 6 and out[0].hits == 6
 
 
 @pytest.mark.parametrize("rate_hz", [10.0, 20.0])
@@ -266,7 +268,7 @@ def test_no_birth_next_to_a_held_track() -> None:
     assert [(t.track_id, t.status) for t in out] == [(1, TrackStatus.CONFIRMED),
                                                      (2, TrackStatus.TENTATIVE)]
     assert out[1].y_m == pytest.approx(-2.5)
-    free = Tracker(TrackerConfig(birth_min_separation_m=0.0))
+    free = Tracker(TrackerConfig(birth_min_separation_m=0.0, birth_gate_chi2=0.0))
     for k in range(1, 4):
         free.update(k * 100_000_000, [det])
     assert len(free.update(400_000_000, [det, det._replace(y_m=1.0)])) == 2

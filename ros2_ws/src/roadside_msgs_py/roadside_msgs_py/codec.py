@@ -3,13 +3,18 @@
 Document shape (compact: no spaces, fields in this order, floats as Python's shortest repr, so
 ``from_json(to_json(a)) == a`` exactly)::
 
-    {"schema":"roadside_msgs_py/VehicleStateArray","version":1,
+    {"schema":"roadside_msgs_py/VehicleStateArray","version":2,
      "header":{"stamp_ns":1700000000000000000,"frame_id":"intersection"},
      "site_id":"synthetic-4way","sensor_id":"cam0",
-     "vehicles":[{"track_id":3,"x_m":1.5,...,"age":12,"status":"confirmed"}]}
+     "vehicles":[{"track_id":3,"x_m":1.5,...,"age":12,"status":"confirmed","moving":true}]}
 
-Parsing is strict: the ``schema`` string and ``version`` must match, every field must be present,
-no unknown field is allowed, JSON integers are required for integer fields (``1.0`` is refused),
+Versions: 2 added the optional ``moving`` (bool, default true) to each vehicle. The writer emits
+:data:`SCHEMA_VERSION`; the reader accepts every version in :data:`READABLE_VERSIONS` and fills a
+field that a document's version does not have (or that is optional and absent) with its
+default.
+
+Parsing is strict: the ``schema`` string and ``version`` must be known, every required field
+must be present (fields with a dataclass default are optional), no unknown field is allowed, JSON integers are required for integer fields (``1.0`` is refused),
 floats may be written as integers, ``NaN``/``Infinity`` and duplicate keys are refused. Any
 failure raises :class:`MessageError` (a ``ValueError``) whose ``path`` names the field, e.g.
 ``vehicles[2].yaw_rad``. ``stamp_ns`` exceeds 2**53: JavaScript consumers must parse it as a
@@ -19,7 +24,7 @@ big integer.
 from __future__ import annotations
 
 import json
-from dataclasses import fields
+from dataclasses import MISSING, fields
 from functools import lru_cache
 from importlib import resources
 from typing import Any
@@ -29,6 +34,7 @@ from .messages import Header, MessageError, TrackStatus, VehicleState, VehicleSt
 __all__ = [
     "SCHEMA_NAME",
     "SCHEMA_VERSION",
+    "READABLE_VERSIONS",
     "SCHEMA_FILE",
     "to_dict",
     "from_dict",
@@ -38,7 +44,8 @@ __all__ = [
 ]
 
 SCHEMA_NAME = "roadside_msgs_py/VehicleStateArray"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 SCHEMA_FILE = "vehicle_state_array.schema.json"
 
 _TOP_KEYS = ("schema", "version", "header", "site_id", "sensor_id", "vehicles")
@@ -70,7 +77,8 @@ def to_json(array: VehicleStateArray) -> str:
                       ensure_ascii=False)
 
 
-def _check_keys(obj: Any, expected: tuple[str, ...], path: str) -> dict[str, Any]:
+def _check_keys(obj: Any, expected: tuple[str, ...], path: str,
+                optional: tuple[str, ...] = ()) -> dict[str, Any]:
     if not isinstance(obj, dict):
         raise MessageError(path, f"expected a JSON object, got {obj!r}")
     unknown = [k for k in obj if k not in expected]
@@ -78,7 +86,7 @@ def _check_keys(obj: Any, expected: tuple[str, ...], path: str) -> dict[str, Any
         where = f"{path}.{unknown[0]}" if path else unknown[0]
         raise MessageError(where, f"unknown field (expected only {list(expected)})")
     for key in expected:
-        if key not in obj:
+        if key not in obj and key not in optional:
             raise MessageError(f"{path}.{key}" if path else key, "missing field")
     return obj
 
@@ -91,6 +99,9 @@ def _typed(value: Any, kind: str, path: str) -> Any:
     elif kind == "float":
         ok = isinstance(value, (int, float)) and not isinstance(value, bool)
         expected = "a JSON number"
+    elif kind == "bool":
+        ok = isinstance(value, bool)
+        expected = "a JSON boolean"
     elif kind == "str":
         ok = isinstance(value, str)
         expected = "a JSON string"
@@ -106,10 +117,15 @@ def _typed(value: Any, kind: str, path: str) -> Any:
     return float(value) if kind == "float" else value
 
 
-def _build(cls: Any, obj: Any, path: str) -> Any:
-    names = tuple(f.name for f in fields(cls))
-    data = _check_keys(obj, names, path)
-    kwargs = {f.name: _typed(data[f.name], str(f.type), f"{path}.{f.name}") for f in fields(cls)}
+_ADDED_IN: dict[str, int] = {"moving": 2}  # VehicleState field -> first version with it
+
+
+def _build(cls: Any, obj: Any, path: str, version: int = SCHEMA_VERSION) -> Any:
+    known = [f for f in fields(cls) if _ADDED_IN.get(f.name, 1) <= version]
+    optional = tuple(f.name for f in known if f.default is not MISSING)
+    data = _check_keys(obj, tuple(f.name for f in known), path, optional)
+    kwargs = {f.name: _typed(data[f.name], str(f.type), f"{path}.{f.name}") for f in known
+              if f.name in data}
     try:
         return cls(**kwargs)
     except MessageError as err:
@@ -123,15 +139,16 @@ def from_dict(doc: Any) -> VehicleStateArray:
     if doc.get("schema") != SCHEMA_NAME:
         raise MessageError("schema", f"expected {SCHEMA_NAME!r}, got {doc.get('schema')!r}")
     version = doc.get("version")
-    if isinstance(version, bool) or version != SCHEMA_VERSION:
-        raise MessageError("version", f"expected {SCHEMA_VERSION!r} (this reader's version), "
-                                      f"got {version!r}")
+    if isinstance(version, bool) or version not in READABLE_VERSIONS:
+        raise MessageError("version", f"expected one of {list(READABLE_VERSIONS)} (the "
+                                      f"versions this reader knows), got {version!r}")
     _check_keys(doc, _TOP_KEYS, "")
     header = _build(Header, doc["header"], "header")
     vehicles_doc = doc["vehicles"]
     if not isinstance(vehicles_doc, list):
         raise MessageError("vehicles", f"expected a JSON array, got {vehicles_doc!r}")
-    vehicles = tuple(_build(VehicleState, v, f"vehicles[{i}]") for i, v in enumerate(vehicles_doc))
+    vehicles = tuple(_build(VehicleState, v, f"vehicles[{i}]", version)
+                     for i, v in enumerate(vehicles_doc))
     return VehicleStateArray(
         header=header,
         site_id=_typed(doc["site_id"], "str", "site_id"),

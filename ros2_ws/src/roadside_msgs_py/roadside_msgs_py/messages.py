@@ -20,6 +20,11 @@ Conventions (the project's frame F, see docs/DESIGN.md):
 - ``status``: :class:`TrackStatus` — ``tentative`` (born, not yet confirmed), ``confirmed``
   (matched this frame, enough hits), ``coasting`` (confirmed earlier, not matched this frame: the
   state is a prediction).
+- ``moving`` (optional, default ``True``; schema version 2): ``False`` while the tracker holds
+  the vehicle *stopped* (a state with hysteresis, so a queue does not flicker): then
+  ``speed_mps``, ``vx_mps``, ``vy_mps`` and ``yaw_rate_rps`` are exactly 0 and ``yaw_rad`` is
+  the vehicle's standing orientation. A ``coasting`` status flags a state predicted without a
+  detection this frame.
 - ``Header.stamp_ns``: integer nanoseconds (ROS time) at which every state in the array holds.
 
 Every constructor validates its fields in ``__post_init__`` and raises :class:`MessageError`
@@ -133,9 +138,12 @@ class VehicleState:
     vel_std_mps: float
     age: int
     status: TrackStatus
+    moving: bool = True
 
     def __post_init__(self) -> None:
         _int_field(self, "track_id")
+        if not isinstance(self.moving, bool):
+            raise MessageError("moving", f"expected a bool, got {self.moving!r}")
         for name in ("x_m", "y_m", "vx_mps", "vy_mps", "yaw_rate_rps"):
             _float_field(self, name)
         _float_field(self, "yaw_rad", minimum=-math.pi, maximum=math.pi)

@@ -24,7 +24,8 @@ pos_std_m            posConfidence.pos           smallest class >= 2.4477 * pos_
                                                  radius of an isotropic 2-D Gaussian); classes
                                                  1 = 500 m ... 15 = 1 cm; 0 if > 500 m
 (ground plane)       posConfidence.elevation     0 = unavailable
-speed_mps            speed (0.02 m/s units)      round(speed / 0.02), 8190 caps >= 163.8 m/s
+speed_mps            speed (0.02 m/s units)      round(speed / 0.02), 8190 caps >= 163.8 m/s;
+                                                 moving = false (stopped): speed 0
 vel_std_mps          speedConfidence             smallest class >= 1.96 * vel_std_mps;
                                                  1 = 100 m/s ... 7 = 0.01 m/s; 0 if > 100 m/s
 yaw_rad              heading (0.0125 deg)        heading_deg = (90 - deg(yaw_rad)) mod 360,
@@ -33,6 +34,7 @@ vel_std / speed      headingConf                 sigma_psi ~ vel_std_mps / speed
                                                  direction), class >= 1.96 sigma_psi in degrees:
                                                  1 = 10 deg, 2 = 5, 3 = 1, 4 = 0.1, 5 = 0.05,
                                                  6 = 0.01, 7 = 0.0125; 0 below min speed
+                                                 and for a stopped vehicle (moving = false)
 width_m, length_m    detVeh.size.width/length    centimetres, clipped to 1023 / 4095
 ===================  ==========================  ============================================
 
@@ -140,7 +142,7 @@ def _offset(value_m: float, path: str) -> int:
 def _heading_conf(v: VehicleState, heading_std_deg: float | None, min_speed_mps: float) -> int:
     if heading_std_deg is not None:
         return heading_confidence(heading_std_deg)
-    if v.speed_mps < min_speed_mps:
+    if not v.moving or v.speed_mps < min_speed_mps:
         return 0
     return heading_confidence(math.degrees(v.vel_std_mps / v.speed_mps))
 

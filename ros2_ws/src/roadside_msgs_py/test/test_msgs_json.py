@@ -5,7 +5,7 @@ from __future__ import annotations
 import copy
 import json
 import math
-from dataclasses import fields
+from dataclasses import MISSING, fields, replace
 from typing import Any
 
 import pytest
@@ -34,6 +34,7 @@ _TYPES = {
     "string": lambda v: isinstance(v, str),
     "integer": lambda v: isinstance(v, int) and not isinstance(v, bool),
     "number": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
+    "boolean": lambda v: isinstance(v, bool),
 }
 
 
@@ -93,7 +94,7 @@ states = st.builds(
     yaw_rad=st.floats(-math.pi, math.pi), width_m=nonneg, length_m=nonneg, speed_mps=nonneg,
     vx_mps=finite, vy_mps=finite, yaw_rate_rps=finite, score=st.floats(0.0, 1.0),
     pos_std_m=nonneg, vel_std_mps=nonneg, age=st.integers(1, 10**9),
-    status=st.sampled_from(TrackStatus),
+    status=st.sampled_from(TrackStatus), moving=st.booleans(),
 )
 arrays = st.builds(
     VehicleStateArray,
@@ -132,7 +133,7 @@ def test_output_is_compact_and_versioned() -> None:
     text = to_json(sample_array())
     assert " " not in text and "\n" not in text
     doc = json.loads(text)
-    assert doc["schema"] == SCHEMA_NAME and doc["version"] == 1
+    assert doc["schema"] == SCHEMA_NAME and doc["version"] == 2
     assert list(doc) == ["schema", "version", "header", "site_id", "sensor_id", "vehicles"]
     assert doc["header"]["stamp_ns"] == 1_700_000_000_123_456_789
 
@@ -142,7 +143,9 @@ def test_schema_matches_dataclasses() -> None:
     schema = load_schema()
     veh = schema["$defs"]["VehicleState"]
     names = [f.name for f in fields(VehicleState)]
-    assert list(veh["properties"]) == names and veh["required"] == names
+    required = [f.name for f in fields(VehicleState) if f.default is MISSING]
+    assert list(veh["properties"]) == names and veh["required"] == required
+    assert required != names  # optional fields (moving) exist and are not required
     assert veh["properties"]["status"]["enum"] == [s.value for s in TrackStatus]
     hdr = schema["$defs"]["Header"]
     assert hdr["required"] == [f.name for f in fields(Header)]
@@ -155,6 +158,7 @@ def test_validator_rejects_bad_documents() -> None:
     bad = copy.deepcopy(doc)
     bad["vehicles"][1]["width_m"] = -1.0
     bad["vehicles"][0]["extra"] = 1
+    bad["vehicles"][2]["moving"] = 1
     bad["header"]["stamp_ns"] = 1.5
     del bad["site_id"]
     errors = validate(bad, schema, schema)
@@ -162,6 +166,7 @@ def test_validator_rejects_bad_documents() -> None:
     assert "$.vehicles[0].extra: additional property" in errors
     assert "$.header.stamp_ns: not of type integer" in errors
     assert "$.site_id: required" in errors
+    assert "$.vehicles[2].moving: not of type boolean" in errors
 
 
 # ---- strict parsing --------------------------------------------------------------------------
@@ -186,9 +191,12 @@ def _mutated(mutate: Any) -> str:
         (lambda d: d["vehicles"][1].update(status="lost"), "vehicles[1].status",
          "expected one of"),
         (lambda d: d["vehicles"][1].update(track_id=0), "vehicles[1].track_id", "duplicate"),
-        (lambda d: d.update(version=2), "version", "expected 1"),
-        (lambda d: d.update(version=True), "version", "expected 1"),
-        (lambda d: d.pop("version"), "version", "expected 1"),
+        (lambda d: d.update(version=3), "version", r"expected one of \[1, 2\]"),
+        (lambda d: d.update(version=True), "version", "expected one of"),
+        (lambda d: d.pop("version"), "version", "expected one of"),
+        (lambda d: d["vehicles"][0].update(moving=0), "vehicles[0].moving",
+         "expected a JSON boolean"),
+        (lambda d: d.update(version=1), "vehicles[0].moving", "unknown field"),
         (lambda d: d.update(schema="other/Thing"), "schema", "expected 'roadside_msgs_py"),
         (lambda d: d.update(extra=1), "extra", "unknown field"),
         (lambda d: d.pop("sensor_id"), "sensor_id", "missing field"),
@@ -239,3 +247,26 @@ def test_parse_accepts_integer_literals_for_floats() -> None:
 def test_from_dict_equals_from_json() -> None:
     a = sample_array()
     assert from_dict(json.loads(to_json(a))) == from_json(to_json(a)) == a
+
+
+def test_version_1_payloads_stay_readable() -> None:
+    """A version-1 producer (no ``moving``) parses; the field takes its default (moving)."""
+    doc = to_dict(sample_array())
+    doc["version"] = 1
+    for v in doc["vehicles"]:
+        del v["moving"]
+    back = from_json(json.dumps(doc))
+    assert all(v.moving for v in back.vehicles)
+    assert back == sample_array()
+
+
+def test_moving_false_round_trips() -> None:
+    arr = sample_array()
+    stopped = replace(arr.vehicles[0], speed_mps=0.0, vx_mps=0.0, vy_mps=0.0, moving=False)
+    arr = replace(arr, vehicles=(stopped, *arr.vehicles[1:]))
+    doc = json.loads(to_json(arr))
+    assert doc["vehicles"][0]["moving"] is False
+    assert from_json(to_json(arr)) == arr
+    doc2 = to_dict(sample_array())
+    del doc2["vehicles"][0]["moving"]  # optional in version 2 as well
+    assert from_json(json.dumps(doc2)).vehicles[0].moving is True

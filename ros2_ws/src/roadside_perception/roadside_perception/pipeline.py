@@ -50,7 +50,8 @@ def track_to_state(track: Track) -> VehicleState:
     """Message form of a tracker snapshot.
 
     ``vel_std_mps`` = ``speed_std_mps`` (1 σ of the speed), ``pos_std_m`` as is
-    (``sqrt(trace(P_xy)/2)``), ``age`` in frames; the score is clipped to [0, 1].
+    (``sqrt(trace(P_xy)/2)``), ``age`` in frames, ``moving`` = not stopped (the tracker's
+    stopped state: speed and velocity are then 0); the score is clipped to [0, 1].
     """
     return VehicleState(
         track_id=track.track_id, x_m=track.x_m, y_m=track.y_m, yaw_rad=track.yaw_rad,
@@ -58,7 +59,7 @@ def track_to_state(track: Track) -> VehicleState:
         speed_mps=track.speed_mps, vx_mps=track.vx_mps, vy_mps=track.vy_mps,
         yaw_rate_rps=track.yaw_rate_rps, score=min(max(track.score, 0.0), 1.0),
         pos_std_m=track.pos_std_m, vel_std_mps=track.speed_std_mps, age=track.age,
-        status=track.status)
+        status=track.status, moving=track.moving)
 
 
 class Perception:

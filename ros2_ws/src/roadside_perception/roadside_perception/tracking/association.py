@@ -14,7 +14,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
-__all__ = ["Assignment", "mahalanobis_sq", "associate"]
+__all__ = ["Assignment", "mahalanobis_sq", "pairwise_mahalanobis_sq", "associate",
+           "associate_pairwise"]
 
 Array = NDArray[np.float64]
 _FORBIDDEN = 1e9
@@ -35,12 +36,16 @@ def mahalanobis_sq(pred_xy: Array, S: Array, det_xy: Array) -> Array:
     return np.asarray(np.einsum("tdi,tij,tdj->td", resid, S_inv, resid), dtype=np.float64)
 
 
-def associate(pred_xy: Array, S: Array, det_xy: Array, gate_chi2: float) -> Assignment:
-    """Gated minimum-cost assignment of T predicted tracks to D detections."""
-    n_t, n_d = len(pred_xy), len(det_xy)
-    if n_t == 0 or n_d == 0:
-        return Assignment([], list(range(n_t)), list(range(n_d)))
-    cost = mahalanobis_sq(pred_xy, S, det_xy)
+def pairwise_mahalanobis_sq(pred_xy: Array, P: Array, det_xy: Array, R: Array) -> Array:
+    """(T, D) squared distances with ``S_ij = P_i + R_j``: track position covariance ``P``
+    (T, 2, 2) plus each detection's own measurement covariance ``R`` (D, 2, 2)."""
+    resid = det_xy[None, :, :] - pred_xy[:, None, :]  # (T, D, 2)
+    S_inv = np.linalg.inv(P[:, None, :, :] + R[None, :, :, :])  # (T, D, 2, 2)
+    return np.asarray(np.einsum("tdi,tdij,tdj->td", resid, S_inv, resid), dtype=np.float64)
+
+
+def _assign(cost: Array, gate_chi2: float) -> Assignment:
+    n_t, n_d = cost.shape
     gated = np.where(cost <= gate_chi2, cost, _FORBIDDEN)
     rows, cols = linear_sum_assignment(gated)
     matches = [(int(r), int(c)) for r, c in zip(rows, cols, strict=True)
@@ -49,3 +54,20 @@ def associate(pred_xy: Array, S: Array, det_xy: Array, gate_chi2: float) -> Assi
     used_d = {c for _, c in matches}
     return Assignment(matches, [i for i in range(n_t) if i not in used_t],
                       [j for j in range(n_d) if j not in used_d])
+
+
+def associate_pairwise(pred_xy: Array, P: Array, det_xy: Array, R: Array,
+                       gate_chi2: float) -> Assignment:
+    """:func:`associate` with per-detection measurement covariances (``S_ij = P_i + R_j``)."""
+    n_t, n_d = len(pred_xy), len(det_xy)
+    if n_t == 0 or n_d == 0:
+        return Assignment([], list(range(n_t)), list(range(n_d)))
+    return _assign(pairwise_mahalanobis_sq(pred_xy, P, det_xy, R), gate_chi2)
+
+
+def associate(pred_xy: Array, S: Array, det_xy: Array, gate_chi2: float) -> Assignment:
+    """Gated minimum-cost assignment of T predicted tracks to D detections."""
+    n_t, n_d = len(pred_xy), len(det_xy)
+    if n_t == 0 or n_d == 0:
+        return Assignment([], list(range(n_t)), list(range(n_d)))
+    return _assign(mahalanobis_sq(pred_xy, S, det_xy), gate_chi2)

@@ -28,15 +28,17 @@ from ..errors import ConfigError
 
 __all__ = ["MOTION_MODELS", "TIME_BACKWARDS_POLICIES", "TrackerConfig"]
 
-MOTION_MODELS = ("cv", "ctrv")
+MOTION_MODELS = ("imm", "cv", "ctrv")
 TIME_BACKWARDS_POLICIES = ("raise", "reset")
 
-_POSITIVE = ("accel_std_mps2", "yaw_accel_std_rps2", "meas_std_m", "init_speed_std_mps",
+_POSITIVE = ("stationary_entry_speed_mps", "jerk_std_mps3", "stationary_pos_std_m", "stationary_sojourn_s", "cv_sojourn_s",
+             "ca_sojourn_s", "init_accel_std_mps2", "accel_std_mps2", "yaw_accel_std_rps2", "meas_std_m", "init_speed_std_mps",
              "yaw_std_rad", "sideslip_std_rad", "yaw_gate_rad", "init_yaw_std_rad",
              "init_yaw_rate_std_rps", "gate_chi2", "max_coast_s")
-_NON_NEGATIVE = ("min_score", "birth_min_score", "birth_min_separation_m",
+_NON_NEGATIVE = ("birth_gate_chi2", "meas_floor_std_m", "meas_pixel_std_px", "meas_score_gain", "stop_enter_speed_mps",
+                 "stop_exit_speed_mps", "min_score", "birth_min_score", "birth_min_separation_m",
                  "heading_min_speed_mps", "heading_min_speed_sigmas")
-_UNIT_INTERVAL = ("yaw_alpha", "yaw_rate_alpha", "score_alpha")
+_UNIT_INTERVAL = ("stop_enter_prob", "stop_exit_prob", "yaw_alpha", "yaw_rate_alpha", "score_alpha")
 _POSITIVE_INT = ("n_confirm", "tentative_max_misses", "size_window")
 
 
@@ -44,8 +46,18 @@ _POSITIVE_INT = ("n_confirm", "tentative_max_misses", "size_window")
 class TrackerConfig:
     """Multi-vehicle tracker settings (see :mod:`roadside_perception.tracking`)."""
 
-    motion_model: str = "cv"  # "cv": constant velocity (KalmanFilter); "ctrv": turn rate (UKF)
+    # "imm": stationary / constant velocity / constant acceleration IMM (KalmanFilters);
+    # "cv": constant velocity (KalmanFilter); "ctrv": turn rate (UKF)
+    motion_model: str = "imm"
     accel_std_mps2: float = 0.75  # white-acceleration intensity: q = accel_std**2 (m^2/s^3)
+    jerk_std_mps3: float = 2.0  # imm "ca" mode: white-jerk intensity (m^2/s^5 = jerk_std**2)
+    stationary_pos_std_m: float = 0.02  # imm "stationary" mode: position random walk per √s
+    stationary_sojourn_s: float = 5.0  # imm: mean time in each mode (mode-switch rates)
+    stationary_entry_speed_mps: float = 1.0  # imm: moving -> stationary only near this speed
+    cv_sojourn_s: float = 4.0
+    ca_sojourn_s: float = 2.0
+    imm_initial_probs: tuple[float, float, float] = (0.05, 0.75, 0.2)  # at birth: stop, cv, ca
+    init_accel_std_mps2: float = 1.0  # imm: P0 of the acceleration (per axis)
     yaw_accel_std_rps2: float = 0.3  # ctrv only: white yaw-acceleration intensity
     meas_std_m: float = 0.3  # detection position noise, 1 σ per axis (R)
     init_speed_std_mps: float = 8.0  # P0 velocity (cv: per axis; ctrv: of signed speed)
@@ -55,8 +67,9 @@ class TrackerConfig:
     min_score: float = 0.0  # detections below are ignored entirely
     birth_min_score: float = 0.0  # unmatched detections at or above start a tentative track
     birth_min_separation_m: float = 1.5  # no birth this close to a confirmed/coasting track
+    birth_gate_chi2: float = 25.0  # ... nor within this Mahalanobis d² (S = P + R); 0: off
     n_confirm: int = 3  # hits (matched frames, birth included) to become confirmed
-    tentative_max_misses: int = 1  # consecutive misses that delete a tentative track
+    tentative_max_misses: int = 2  # consecutive misses that delete a tentative track
     max_coast_s: float = 1.0  # a confirmed track unmatched for longer is deleted
     size_window: int = 10  # running median over the last matched widths/lengths
     yaw_alpha: float = 0.3  # exponential smoothing gain of yaw on the circle
@@ -69,6 +82,17 @@ class TrackerConfig:
     sideslip_std_rad: float = 0.05  # 1 σ of yaw minus velocity direction (sideslip in turns)
     yaw_gate_rad: float = 0.35  # while moving, a detector yaw further from the velocity: ignored
     on_time_backwards: str = "raise"  # "raise" TrackingError, or "reset" (drop all tracks)
+    # stopped state (hysteresis): imm uses the stationary-mode probability, cv/ctrv the speed
+    stop_enter_prob: float = 0.7  # imm: stopped once P(stationary) is above ...
+    stop_exit_prob: float = 0.3  # ... and moving again once it falls below
+    stop_enter_speed_mps: float = 0.3  # cv/ctrv: stopped below this speed ...
+    stop_exit_speed_mps: float = 0.8  # ... moving again above this one
+    # measurement noise (with a SensorModel, e.g. build_tracker(config, calibration)):
+    # R = (meas_pixel_std_px² J Jᵀ) (1 + meas_score_gain (1 − score))² + meas_floor_std_m² I,
+    # J = d(ground)/d(pixel) at the detection; without a sensor model R = meas_std_m² I
+    meas_pixel_std_px: float = 1.0
+    meas_score_gain: float = 1.0
+    meas_floor_std_m: float = 0.1
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -94,6 +118,18 @@ class TrackerConfig:
         if not isinstance(self.motion_yaw_fusion, bool):
             raise ConfigError(f"TrackerConfig.motion_yaw_fusion: expected a bool, got "
                               f"{self.motion_yaw_fusion!r}")
+        probs = self.imm_initial_probs
+        if not isinstance(probs, tuple) or len(probs) != 3 or any(
+                isinstance(p, bool) or not isinstance(p, (int, float)) or not math.isfinite(p)
+                or p < 0 for p in probs) or sum(probs) <= 0:
+            raise ConfigError(f"TrackerConfig.imm_initial_probs: expected 3 numbers >= 0 "
+                              f"(stationary, cv, ca) with a positive sum, got {probs!r}")
+        if self.stop_exit_prob >= self.stop_enter_prob:
+            raise ConfigError(f"TrackerConfig.stop_exit_prob {self.stop_exit_prob!r}: expected "
+                              f"< stop_enter_prob {self.stop_enter_prob!r} (hysteresis)")
+        if self.stop_exit_speed_mps <= self.stop_enter_speed_mps:
+            raise ConfigError(f"TrackerConfig.stop_exit_speed_mps {self.stop_exit_speed_mps!r}:"
+                              f" expected > stop_enter_speed_mps {self.stop_enter_speed_mps!r}")
         if self.motion_model not in MOTION_MODELS:
             raise ConfigError(f"TrackerConfig.motion_model: expected one of {MOTION_MODELS}, "
                               f"got {self.motion_model!r}")

@@ -25,21 +25,31 @@ Speed and its uncertainty: ``speed = |v|``; cv: ``speed_std = sqrt(J P_v Jᵀ)``
 from __future__ import annotations
 
 import logging
+import math
 from typing import Protocol
 
 import numpy as np
-from filterpy.kalman import KalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
+from filterpy.kalman import (
+    IMMEstimator,
+    KalmanFilter,
+    MerweScaledSigmaPoints,
+    UnscentedKalmanFilter,
+)
 from numpy.typing import NDArray
 
 from ..geometry import angle_diff, wrap_angle
 from .config import TrackerConfig
 
-__all__ = ["MotionFilter", "make_motion_filter", "cv_transition"]
+__all__ = ["IMM_MODES", "InteractingMultipleModelFilter", "MotionFilter", "cv_transition",
+           "imm_transition_matrix", "make_motion_filter"]
 
 log = logging.getLogger(__name__)
 
 Array = NDArray[np.float64]
 _H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
+_H6 = np.hstack([np.eye(2), np.zeros((2, 4))])
+_IMM_EPS_VAR = 1e-6  # per second: keeps the zeroed velocity / acceleration blocks regular
+_IMM_MIN_PROB = 1e-6  # floor of a mode probability (a mode can always come back)
 _EPS_SPEED = 1e-6
 _MAX_YAW_VAR = 1.0  # rad^2: ψ only matters modulo π (the sign of v absorbs a flip)
 _MAX_YAW_RATE_VAR = 0.25  # (rad/s)^2
@@ -66,8 +76,9 @@ class MotionFilter(Protocol):
     """What the tracker needs from a motion model (all in F, SI units)."""
 
     def predict(self, dt_s: float) -> None: ...
-    def update(self, xy_m: Array) -> None: ...
-    def innovation(self, xy_m: Array) -> tuple[Array, Array]: ...  # (residual (2,), S (2, 2))
+    def update(self, xy_m: Array, R: Array | None = None) -> None: ...  # R: (2, 2) or default
+    def innovation(self, xy_m: Array, R: Array | None = None
+                   ) -> tuple[Array, Array]: ...  # (residual (2,), S (2, 2))
     @property
     def xy_m(self) -> Array: ...
     @property
@@ -82,6 +93,8 @@ class MotionFilter(Protocol):
     def pos_cov_m2(self) -> Array: ...
     @property
     def yaw_rate_rps(self) -> float | None: ...  # None: the model has no turn rate
+    @property
+    def stationary_prob(self) -> float | None: ...  # imm: P(stationary mode); else None
 
 
 class ConstantVelocityFilter:
@@ -95,11 +108,11 @@ class ConstantVelocityFilter:
         F, Q = cv_transition(dt_s, self._accel_std)
         self.kf.predict(F=F, Q=Q)
 
-    def update(self, xy_m: Array) -> None:
-        self.kf.update(np.asarray(xy_m, dtype=np.float64).reshape(2, 1))
+    def update(self, xy_m: Array, R: Array | None = None) -> None:
+        self.kf.update(np.asarray(xy_m, dtype=np.float64).reshape(2, 1), R=R)
 
-    def innovation(self, xy_m: Array) -> tuple[Array, Array]:
-        S = self.kf.P[:2, :2] + self.kf.R
+    def innovation(self, xy_m: Array, R: Array | None = None) -> tuple[Array, Array]:
+        S = self.kf.P[:2, :2] + (self.kf.R if R is None else R)
         return np.asarray(xy_m, dtype=np.float64) - self.xy_m, S
 
     @property
@@ -134,6 +147,10 @@ class ConstantVelocityFilter:
 
     @property
     def yaw_rate_rps(self) -> float | None:
+        return None
+
+    @property
+    def stationary_prob(self) -> float | None:
         return None
 
 
@@ -212,13 +229,13 @@ class ConstantTurnRateFilter:
         _cap_variance(self.ukf.P, 3, _MAX_YAW_VAR)
         _cap_variance(self.ukf.P, 4, _MAX_YAW_RATE_VAR)
 
-    def update(self, xy_m: Array) -> None:
-        self.ukf.update(np.asarray(xy_m, dtype=np.float64))
+    def update(self, xy_m: Array, R: Array | None = None) -> None:
+        self.ukf.update(np.asarray(xy_m, dtype=np.float64), R=R)
         self.ukf.x[3] = wrap_angle(self.ukf.x[3])
         self.ukf.P = 0.5 * (self.ukf.P + self.ukf.P.T)
 
-    def innovation(self, xy_m: Array) -> tuple[Array, Array]:
-        S = self.ukf.P[:2, :2] + self.ukf.R
+    def innovation(self, xy_m: Array, R: Array | None = None) -> tuple[Array, Array]:
+        S = self.ukf.P[:2, :2] + (self.ukf.R if R is None else R)
         return np.asarray(xy_m, dtype=np.float64) - self.xy_m, S
 
     @property
@@ -250,25 +267,200 @@ class ConstantTurnRateFilter:
     def yaw_rate_rps(self) -> float | None:
         return float(self.ukf.x[4])
 
+    @property
+    def stationary_prob(self) -> float | None:
+        return None
 
-def make_motion_filter(cfg: TrackerConfig, xy_m: Array, yaw_rad: float) -> MotionFilter:
+
+IMM_MODES = ("stationary", "cv", "ca")
+
+
+def _axis_blocks(dt_s: float, cfg: TrackerConfig) -> list[tuple[Array, Array]]:
+    """Per-axis (F, Q) over the (position, velocity, acceleration) of each IMM mode."""
+    d = dt_s
+    eps = _IMM_EPS_VAR * d
+    f_stop = np.diag([1.0, 0.0, 0.0])
+    q_stop = np.diag([cfg.stationary_pos_std_m**2 * d, eps, eps])
+    f_cv = np.array([[1.0, d, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]])
+    q_cv = np.zeros((3, 3))
+    q_cv[:2, :2] = _white_accel_block(d, cfg.accel_std_mps2**2)
+    q_cv[2, 2] = eps
+    f_ca = np.array([[1.0, d, 0.5 * d * d], [0.0, 1.0, d], [0.0, 0.0, 1.0]])
+    q_ca = cfg.jerk_std_mps3**2 * np.array([[d**5 / 20, d**4 / 8, d**3 / 6],
+                                             [d**4 / 8, d**3 / 3, d**2 / 2],
+                                             [d**3 / 6, d**2 / 2, d]])
+    return [(f_stop, q_stop), (f_cv, q_cv), (f_ca, q_ca)]
+
+
+def _expand(block: Array) -> Array:
+    """(3, 3) per-axis block -> (6, 6) over ``[x, y, vx, vy, ax, ay]`` (axes independent)."""
+    out = np.zeros((6, 6))
+    out[0::2, 0::2] = block
+    out[1::2, 1::2] = block
+    return out
+
+
+def imm_transition_matrix(dt_s: float, sojourn_s: tuple[float, float, float],
+                          speed_mps: float = 0.0, entry_speed_mps: float = math.inf) -> Array:
+    """Markov mode-switch matrix over ``dt_s`` (modes :data:`IMM_MODES`).
+
+    ``M[i, j]`` = P(mode j at k | mode i at k−1) (filterpy's convention). Mode i is kept with
+    probability ``exp(−dt/τ_i)`` (τ = mean sojourn times, so the switching *rates* do not depend
+    on the frame rate) and otherwise left for the two other modes evenly, except that a vehicle
+    comes to a standstill only through low speed: the share of a moving mode that goes to
+    *stationary* is scaled by ``exp(−½ (speed/entry_speed)²)`` (``speed_mps``: the current
+    combined estimate) and the rest goes to the other moving mode. Without that, a 2σ detection
+    error of a car at 8 m/s makes "stationary" as likely as "moving".
+    """
+    stay = np.exp(-dt_s / np.asarray(sojourn_s, dtype=np.float64))
+    n = len(stay)
+    M = np.repeat(((1.0 - stay) / (n - 1))[:, None], n, axis=1)
+    M[np.arange(n), np.arange(n)] = stay
+    g = math.exp(-0.5 * (speed_mps / entry_speed_mps) ** 2) if math.isfinite(entry_speed_mps) \
+        else 1.0
+    for i, other in ((1, 2), (2, 1)):
+        leave = M[i, 0] * (1.0 - g)
+        M[i, 0] -= leave
+        M[i, other] += leave
+    M = np.maximum(M, _IMM_MIN_PROB * 1e-3)  # no exact zero: c̄ = μ M stays > 0
+    return np.asarray(M / M.sum(axis=1, keepdims=True))
+
+
+class InteractingMultipleModelFilter:
+    """Stationary / constant velocity / constant acceleration IMM (filterpy ``IMMEstimator``).
+
+    All three modes share the state ``[x, y, vx, vy, ax, ay]`` (one filterpy KalmanFilter
+    each): *stationary* zeroes velocity and acceleration (position random walk of
+    ``stationary_pos_std_m`` per √s), *cv* keeps the velocity (white acceleration
+    ``accel_std_mps2``) with zero acceleration, *ca* integrates the acceleration (white jerk
+    ``jerk_std_mps3``). Mode switches follow :func:`imm_transition_matrix` with the mean sojourn
+    times ``imm_sojourn_s``, re-evaluated for each ``dt`` (so 10 Hz and 30 Hz behave alike).
+
+    Between a prediction and an update the mode probabilities are the predicted ones
+    (``c̄ = μ M``), and the combined prior (used by gating and by a coasting track) is weighted
+    by them; an unmatched frame keeps ``μ = c̄`` for the next step.
+    """
+
+    def __init__(self, imm: IMMEstimator, cfg: TrackerConfig) -> None:
+        self.imm = imm
+        self._cfg = cfg
+        self._sojourn = (cfg.stationary_sojourn_s, cfg.cv_sojourn_s, cfg.ca_sojourn_s)
+
+    def predict(self, dt_s: float) -> None:
+        imm = self.imm
+        imm.M = imm_transition_matrix(dt_s, self._sojourn, self.speed_mps,
+                                      self._cfg.stationary_entry_speed_mps)
+        imm._compute_mixing_probabilities()
+        for f, (F, Q) in zip(imm.filters, _axis_blocks(dt_s, self._cfg), strict=True):
+            f.F, f.Q = _expand(F), _expand(Q)
+        imm.predict()
+        imm.mu = imm.cbar.copy()
+        imm._compute_state_estimate()
+
+    def update(self, xy_m: Array, R: Array | None = None) -> None:
+        for f in self.imm.filters:
+            f.R = self.R if R is None else np.asarray(R, dtype=np.float64)
+        self.imm.update(np.asarray(xy_m, dtype=np.float64).reshape(2, 1))
+        mu = np.maximum(self.imm.mu, _IMM_MIN_PROB)
+        self.imm.mu = mu / mu.sum()
+        self.imm._compute_state_estimate()
+
+    @property
+    def R(self) -> Array:
+        return np.asarray(self._cfg.meas_std_m**2 * np.eye(2))
+
+    def innovation(self, xy_m: Array, R: Array | None = None) -> tuple[Array, Array]:
+        S = self.imm.P[:2, :2] + (self.R if R is None else R)
+        return np.asarray(xy_m, dtype=np.float64) - self.xy_m, S
+
+    @property
+    def mode_probabilities(self) -> Array:
+        """Current probabilities of :data:`IMM_MODES` (predicted ones after a prediction)."""
+        return np.asarray(self.imm.mu, dtype=np.float64).copy()
+
+    @property
+    def stationary_prob(self) -> float | None:
+        return float(self.imm.mu[0])
+
+    @property
+    def xy_m(self) -> Array:
+        return np.asarray(self.imm.x[:2, 0], dtype=np.float64)
+
+    @property
+    def velocity_mps(self) -> Array:
+        return np.asarray(self.imm.x[2:4, 0], dtype=np.float64)
+
+    @property
+    def acceleration_mps2(self) -> Array:
+        return np.asarray(self.imm.x[4:6, 0], dtype=np.float64)
+
+    @property
+    def speed_mps(self) -> float:
+        return float(np.hypot(*self.velocity_mps))
+
+    @property
+    def speed_std_mps(self) -> float:
+        v = self.velocity_mps
+        Pv = self.imm.P[2:4, 2:4]
+        s = float(np.hypot(*v))
+        if s < _EPS_SPEED:
+            return float(np.sqrt(max(np.trace(Pv) / 2.0, 0.0)))
+        J = v / s
+        return float(np.sqrt(max(float(J @ Pv @ J), 0.0)))
+
+    @property
+    def pos_cov_m2(self) -> Array:
+        return np.asarray(self.imm.P[:2, :2], dtype=np.float64)
+
+    @property
+    def pos_std_m(self) -> float:
+        return float(np.sqrt(np.trace(self.pos_cov_m2) / 2.0))
+
+    @property
+    def yaw_rate_rps(self) -> float | None:
+        return None
+
+
+def make_motion_filter(cfg: TrackerConfig, xy_m: Array, yaw_rad: float,
+                       R: Array | None = None) -> MotionFilter:
     """The one factory: H, R, P0 (and F, Q per step) of ``cfg.motion_model`` at a new track.
 
-    ``xy_m`` is the birth detection's position, ``yaw_rad`` its yaw (used by ctrv only).
+    ``xy_m`` is the birth detection's position, ``yaw_rad`` its yaw (used by ctrv only), ``R``
+    its (2, 2) measurement covariance (default ``meas_std_m² I``), which is also P0 of the
+    position.
     """
     r = cfg.meas_std_m**2
+    R0 = r * np.eye(2) if R is None else np.asarray(R, dtype=np.float64).reshape(2, 2)
+    if cfg.motion_model == "imm":
+        p0 = np.diag([r, r, cfg.init_speed_std_mps**2, cfg.init_speed_std_mps**2,
+                      cfg.init_accel_std_mps2**2, cfg.init_accel_std_mps2**2])
+        p0[:2, :2] = R0
+        filters = []
+        for _ in IMM_MODES:
+            kf = KalmanFilter(dim_x=6, dim_z=2)
+            kf.x = np.array([[xy_m[0]], [xy_m[1]], [0.0], [0.0], [0.0], [0.0]])
+            kf.H = _H6.copy()
+            kf.R = R0.copy()
+            kf.P = p0.copy()
+            filters.append(kf)
+        mu0 = np.array(cfg.imm_initial_probs, dtype=np.float64)
+        imm = IMMEstimator(filters, mu0, imm_transition_matrix(
+            0.1, (cfg.stationary_sojourn_s, cfg.cv_sojourn_s, cfg.ca_sojourn_s)))
+        return InteractingMultipleModelFilter(imm, cfg)
     if cfg.motion_model == "cv":
         kf = KalmanFilter(dim_x=4, dim_z=2)
         kf.x = np.array([[xy_m[0]], [xy_m[1]], [0.0], [0.0]])
         kf.H = _H.copy()
-        kf.R = r * np.eye(2)
+        kf.R = R0.copy()
         kf.P = np.diag([r, r, cfg.init_speed_std_mps**2, cfg.init_speed_std_mps**2])
+        kf.P[:2, :2] = R0
         return ConstantVelocityFilter(kf, cfg.accel_std_mps2)
     points = MerweScaledSigmaPoints(5, alpha=1.0, beta=2.0, kappa=0.0, subtract=_ctrv_residual)
     ukf = UnscentedKalmanFilter(dim_x=5, dim_z=2, dt=0.1, hx=_ctrv_hx, fx=_ctrv_fx,
                                 points=points, x_mean_fn=_ctrv_mean, residual_x=_ctrv_residual)
     ukf.x = np.array([xy_m[0], xy_m[1], 0.0, wrap_angle(yaw_rad), 0.0])
-    ukf.R = r * np.eye(2)
+    ukf.R = R0.copy()
     ukf.P = np.diag([r, r, cfg.init_speed_std_mps**2, cfg.init_yaw_std_rad**2,
                      cfg.init_yaw_rate_std_rps**2])
+    ukf.P[:2, :2] = R0
     return ConstantTurnRateFilter(ukf, cfg)

@@ -41,10 +41,11 @@ from roadside_msgs_py import TrackStatus
 
 from ..errors import TrackingError
 from ..geometry import angle_diff, wrap_angle
-from .association import associate
+from .association import associate_pairwise, pairwise_mahalanobis_sq
 from .config import TrackerConfig
 from .heading import align_to, fuse_motion_heading, is_moving, resolve_yaw
 from .motion import MotionFilter, make_motion_filter
+from .sensor import SensorModel
 
 __all__ = ["DetectionLike", "Track", "Tracker", "TrackStatus"]
 
@@ -85,14 +86,17 @@ class Track:
     age: int  # frames since birth, birth = 1
     hits: int  # matched frames, birth included
     time_since_update_s: float  # since the last matched detection
+    moving: bool = True  # False: stopped (speed, velocity and yaw rate reported as 0)
+    stationary_prob: float | None = None  # imm: probability of the stationary mode
 
 
 class _TrackState:
     """Mutable per-track state (internal)."""
 
-    def __init__(self, track_id: int, cfg: TrackerConfig, det: Array, stamp_ns: int) -> None:
+    def __init__(self, track_id: int, cfg: TrackerConfig, det: Array, stamp_ns: int,
+                 R: Array | None = None) -> None:
         self.track_id = track_id
-        self.filter: MotionFilter = make_motion_filter(cfg, det[:2], float(det[4]))
+        self.filter: MotionFilter = make_motion_filter(cfg, det[:2], float(det[4]), R)
         self.status = TrackStatus.CONFIRMED if cfg.n_confirm <= 1 else TrackStatus.TENTATIVE
         self.yaw = float(wrap_angle(det[4]))
         self.yaw_rate = 0.0
@@ -103,6 +107,7 @@ class _TrackState:
         self.hits = 1
         self.misses = 0
         self.last_hit_ns = stamp_ns
+        self.stopped = False
 
 
 def _detections_array(detections: Sequence[DetectionLike]) -> Array:
@@ -128,8 +133,10 @@ def _detections_array(detections: Sequence[DetectionLike]) -> Array:
 class Tracker:
     """Gated Hungarian multi-vehicle Kalman tracker (see module docstring)."""
 
-    def __init__(self, config: TrackerConfig | None = None) -> None:
+    def __init__(self, config: TrackerConfig | None = None,
+                 sensor: SensorModel | None = None) -> None:
         self.config = config if config is not None else TrackerConfig()
+        self.sensor = sensor
         self._tracks: list[_TrackState] = []
         self._next_id = 1
         self._last_ns: int | None = None
@@ -156,15 +163,18 @@ class Tracker:
         dets = dets[dets[:, 5] >= self.config.min_score]
         if dt_s is not None:
             self._predict(stamp_ns, dt_s)
-        matched, free = self._associate(dets)
+        R = self._measurement_covs(dets)
+        matched, free = self._associate(dets, R)
         for track, j in matched:
-            self._correct(track, dets[j], stamp_ns, dt_s)
+            self._correct(track, dets[j], R[j], stamp_ns, dt_s)
         hit_ids = {t.track_id for t, _ in matched}
         for track in self._tracks:
             if track.track_id not in hit_ids:
                 self._fuse_heading(track)  # coasting: keep yaw on the driven direction
         self._handle_misses(hit_ids)
-        self._births(dets[free], stamp_ns)
+        for track in self._tracks:
+            self._update_stopped(track)
+        self._births(dets[free], stamp_ns, R[free])
         return self.tracks()
 
     # ---- steps -------------------------------------------------------------------------------
@@ -199,13 +209,25 @@ class Tracker:
                 log.debug("track %d deleted after coasting", t.track_id)
                 continue
             t.filter.predict(dt_s)
+            if self.sensor is not None and not self.sensor.contains(t.filter.xy_m)[0]:
+                log.debug("track %d deleted: its prediction left the field of view",
+                          t.track_id)
+                continue
             rate = t.filter.yaw_rate_rps
             t.yaw = float(wrap_angle(t.yaw + (t.yaw_rate if rate is None else rate) * dt_s))
             t.age += 1
             alive.append(t)
         self._tracks = alive
 
-    def _associate(self, dets: Array) -> tuple[list[tuple[_TrackState, int]], list[int]]:
+    def _measurement_covs(self, dets: Array) -> Array:
+        """(N, 2, 2) R of each detection (:class:`SensorModel`, else ``meas_std_m² I``)."""
+        if self.sensor is None:
+            return np.repeat((self.config.meas_std_m**2 * np.eye(2))[None], len(dets), axis=0)
+        return np.array([self.sensor.measurement_cov(d[:2], float(d[5])) for d in dets]
+                        ).reshape(-1, 2, 2)
+
+    def _associate(self, dets: Array, R: Array
+                   ) -> tuple[list[tuple[_TrackState, int]], list[int]]:
         free = list(range(len(dets)))
         matched: list[tuple[_TrackState, int]] = []
         stages = ([t for t in self._tracks if t.status != TrackStatus.TENTATIVE],
@@ -214,8 +236,9 @@ class Tracker:
             if not group or not free:
                 continue
             pred = np.array([t.filter.xy_m for t in group])
-            S = np.array([t.filter.innovation(t.filter.xy_m)[1] for t in group])
-            result = associate(pred, S, dets[free, :2], self.config.gate_chi2)
+            P = np.array([t.filter.pos_cov_m2 for t in group])
+            result = associate_pairwise(pred, P, dets[free, :2], R[free],
+                                        self.config.gate_chi2)
             matched += [(group[i], free[j]) for i, j in result.matches]
             free = [free[j] for j in result.unmatched_detections]
         return matched, free
@@ -230,9 +253,10 @@ class Tracker:
         t.yaw = fuse_motion_heading(t.yaw, float(np.arctan2(v[1], v[0])), speed_std / speed,
                                     cfg.yaw_std_rad, cfg.sideslip_std_rad)
 
-    def _correct(self, t: _TrackState, det: Array, stamp_ns: int, dt_s: float | None) -> None:
+    def _correct(self, t: _TrackState, det: Array, R: Array, stamp_ns: int,
+                 dt_s: float | None) -> None:
         cfg = self.config
-        t.filter.update(det[:2])
+        t.filter.update(det[:2], R)
         heading = None
         if is_moving(t.filter.speed_mps, t.filter.speed_std_mps, cfg.heading_min_speed_mps,
                      cfg.heading_min_speed_sigmas):
@@ -274,27 +298,53 @@ class Tracker:
             alive.append(t)
         self._tracks = alive
 
-    def _births(self, dets: Array, stamp_ns: int) -> None:
+    def _update_stopped(self, t: _TrackState) -> None:
+        """Stopped/moving hysteresis (config ``stop_*``; module docstring)."""
         cfg = self.config
-        held = np.array([t.filter.xy_m for t in self._tracks
-                         if t.status != TrackStatus.TENTATIVE]).reshape(-1, 2)
-        for det in dets:
+        p = t.filter.stationary_prob
+        if p is not None:
+            if t.stopped and p < cfg.stop_exit_prob:
+                t.stopped = False
+            elif not t.stopped and p > cfg.stop_enter_prob:
+                t.stopped = True
+            return
+        speed = t.filter.speed_mps
+        if t.stopped and speed > cfg.stop_exit_speed_mps:
+            t.stopped = False
+        elif not t.stopped and speed < cfg.stop_enter_speed_mps:
+            t.stopped = True
+
+    def _births(self, dets: Array, stamp_ns: int, R: Array) -> None:
+        cfg = self.config
+        held = [t for t in self._tracks if t.status != TrackStatus.TENTATIVE]
+        d2 = (pairwise_mahalanobis_sq(np.array([t.filter.xy_m for t in held]),
+                                      np.array([t.filter.pos_cov_m2 for t in held]),
+                                      dets[:, :2], R)
+              if held and len(dets) else np.full((0, len(dets)), np.inf))
+        xy = np.array([t.filter.xy_m for t in held]).reshape(-1, 2)
+        for k, det in enumerate(dets):
             if det[5] < cfg.birth_min_score:
                 continue
-            if len(held) and np.min(np.hypot(*(held - det[:2]).T)) < cfg.birth_min_separation_m:
+            if len(held) and (np.min(np.hypot(*(xy - det[:2]).T)) < cfg.birth_min_separation_m
+                              or np.min(d2[:, k]) < cfg.birth_gate_chi2):
                 continue  # an outlier of a held track, not a new vehicle
-            self._tracks.append(_TrackState(self._next_id, cfg, det, stamp_ns))
+            self._tracks.append(_TrackState(self._next_id, cfg, det, stamp_ns, R[k]))
             self._next_id += 1
 
     def _snapshot(self, t: _TrackState, stamp_ns: int) -> Track:
         f = t.filter
         xy, v = f.xy_m, f.velocity_mps
         rate = f.yaw_rate_rps
+        yaw_rate = float(t.yaw_rate if rate is None else rate)
+        speed = f.speed_mps
+        if t.stopped:
+            v, speed, yaw_rate = np.zeros(2), 0.0, 0.0
         return Track(
             track_id=t.track_id, status=t.status, stamp_ns=stamp_ns,
             x_m=float(xy[0]), y_m=float(xy[1]), vx_mps=float(v[0]), vy_mps=float(v[1]),
-            speed_mps=f.speed_mps, speed_std_mps=f.speed_std_mps, pos_std_m=f.pos_std_m,
-            yaw_rad=t.yaw, yaw_rate_rps=float(t.yaw_rate if rate is None else rate),
+            speed_mps=speed, speed_std_mps=f.speed_std_mps, pos_std_m=f.pos_std_m,
+            yaw_rad=t.yaw, yaw_rate_rps=yaw_rate,
             width_m=float(np.median(t.widths)), length_m=float(np.median(t.lengths)),
             score=t.score, age=t.age, hits=t.hits,
-            time_since_update_s=(stamp_ns - t.last_hit_ns) * 1e-9)
+            time_since_update_s=(stamp_ns - t.last_hit_ns) * 1e-9, moving=not t.stopped,
+            stationary_prob=f.stationary_prob)

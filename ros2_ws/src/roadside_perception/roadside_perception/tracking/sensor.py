@@ -1,0 +1,116 @@
+"""What the tracker knows about its camera: where it sees, and how noisy a detection is there.
+
+:class:`SensorModel` answers two questions for the tracker (ROS-free, no torch):
+
+- ``contains(xy_m)``: is a ground point inside the camera's field of view *and* the detector's
+  grid? A track whose *prediction* leaves this region is deleted at once (it cannot be
+  observed any more; publishing its extrapolation would be a ghost).
+- ``measurement_cov(xy_m, score)``: the (2, 2) covariance R of a detection at ``xy_m``. A
+  ground-plane detector's error grows with the ground footprint of one image pixel, which
+  grows with range and with grazing viewing angles, elongated along the line of sight. With
+  ``J = ∂(ground)/∂(pixel)`` of the calibration at the detection (central differences of
+  ``Calibration.pixel_to_ground`` around ``ground_to_pixel(xy)``, ±0.5 px)::
+
+      R = (σ_px · (1 + g · (1 − score)))² · J Jᵀ + σ_floor² · I
+
+  with ``σ_px = meas_pixel_std_px``, ``g = meas_score_gain`` and ``σ_floor = meas_std_m``
+  (the error that does not scale with the pixel footprint) from :class:`TrackerConfig`.
+  Without a calibration (``SensorModel(region=...)`` only, or no sensor model at all) R is
+  ``meas_std_m² I``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..errors import ConfigError
+from .config import TrackerConfig
+
+__all__ = ["SensorModel", "polygon_contains"]
+
+Array = NDArray[np.float64]
+_HALF_PX = 0.5
+
+
+def polygon_contains(poly_m: Array, xy_m: ArrayLike) -> NDArray[np.bool_]:
+    """(N,) even-odd point-in-polygon test of ``xy_m`` (N, 2) against ``poly_m`` (K, 2)."""
+    p = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
+    a = np.asarray(poly_m, dtype=np.float64)
+    b = np.roll(a, -1, axis=0)
+    x, y = p[:, 0:1], p[:, 1:2]
+    crosses = (a[None, :, 1] > y) != (b[None, :, 1] > y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x_at = a[None, :, 0] + (y - a[None, :, 1]) * (b[None, :, 0] - a[None, :, 0]) / (
+            b[None, :, 1] - a[None, :, 1])
+    return np.asarray(np.sum(crosses & (x < x_at), axis=1) % 2 == 1)
+
+
+class SensorModel:
+    """Field of view and per-detection measurement covariance (see the module docstring).
+
+    ``region``: callable (N, 2) -> (N,) bool, the observable area (None: everywhere).
+    ``pixel_jacobian``: callable (2,) -> (2, 2) ``∂(ground)/∂(pixel)`` (None: constant R).
+    """
+
+    def __init__(self, config: TrackerConfig, *,
+                 region: Callable[[Array], NDArray[np.bool_]] | None = None,
+                 pixel_jacobian: Callable[[Array], Array | None] | None = None) -> None:
+        self.config = config
+        self._region = region
+        self._jacobian = pixel_jacobian
+
+    @classmethod
+    def from_polygon(cls, config: TrackerConfig, polygon_m: ArrayLike) -> SensorModel:
+        poly = np.asarray(polygon_m, dtype=np.float64)
+        if poly.ndim != 2 or poly.shape[1] != 2 or len(poly) < 3 \
+                or not np.all(np.isfinite(poly)):
+            raise ConfigError(f"SensorModel polygon: expected (K >= 3, 2) finite metres, got "
+                              f"shape {poly.shape}")
+        return cls(config, region=lambda xy: polygon_contains(poly, xy))
+
+    @classmethod
+    def from_calibration(cls, config: TrackerConfig, calibration: Any,
+                         grid: Any | None = None) -> SensorModel:
+        """Region = the calibration's FoV ∩ ``grid`` (default: the calibration's grid)."""
+        cal = calibration
+        grid = grid if grid is not None else getattr(cal, "grid", None)
+
+        def region(xy: Array) -> NDArray[np.bool_]:
+            inside = np.asarray(cal.in_fov(xy), dtype=bool)
+            if grid is not None:
+                inside &= np.asarray(grid.contains(xy), dtype=bool)
+            return inside
+
+        def jacobian(xy: Array) -> Array | None:
+            uv = np.asarray(cal.ground_to_pixel(np.asarray(xy).reshape(1, 2), strict=False))[0]
+            if not np.all(np.isfinite(uv)):
+                return None
+            probe = uv + _HALF_PX * np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+            g = np.asarray(cal.pixel_to_ground(probe, strict=False))
+            if not np.all(np.isfinite(g)):
+                return None
+            return np.column_stack([(g[0] - g[1]) / (2 * _HALF_PX),
+                                    (g[2] - g[3]) / (2 * _HALF_PX)])
+
+        return cls(config, region=region, pixel_jacobian=jacobian)
+
+    def contains(self, xy_m: ArrayLike) -> NDArray[np.bool_]:
+        xy = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
+        if self._region is None:
+            return np.ones(len(xy), dtype=bool)
+        return np.asarray(self._region(xy), dtype=bool).reshape(len(xy))
+
+    def measurement_cov(self, xy_m: ArrayLike, score: float) -> Array:
+        cfg = self.config
+        if self._jacobian is None or cfg.meas_pixel_std_px == 0:
+            return cfg.meas_std_m**2 * np.eye(2)
+        J = self._jacobian(np.asarray(xy_m, dtype=np.float64).reshape(2))
+        if J is None:
+            return cfg.meas_std_m**2 * np.eye(2)
+        floor = cfg.meas_floor_std_m**2 * np.eye(2)
+        s = cfg.meas_pixel_std_px * (1.0 + cfg.meas_score_gain * (1.0 - float(score)))
+        return np.asarray(s * s * (J @ J.T) + floor)
