@@ -28,7 +28,7 @@ import numpy as np
 from roadside_msgs_py import Header, TrackStatus, VehicleState, VehicleStateArray
 
 from .errors import ConfigError, ModelError, TrackingError
-from .tracking import DetectionLike, Track, Tracker, TrackerConfig
+from .tracking import DetectionLike, Track, Tracker, TrackerConfig, build_tracker
 
 __all__ = ["MODES", "Detector", "Perception", "build_perception", "track_to_state"]
 
@@ -158,8 +158,9 @@ def build_perception(checkpoint: Path, *, site_id: str, sensor_id: str,
     ``GroundLifter(calibration, ground_method)``; ``calibration`` (a loaded
     ``rp.calibration.Calibration``) is required there, ``nms_radius_m`` does not apply.
     ``tracker_config`` defaults to ``TrackerConfig(on_time_backwards="reset")``: a looped bag or
-    a camera clock jump restarts tracking instead of stopping the stream. torch is imported only
-    here, when a model is actually loaded.
+    a camera clock jump restarts tracking instead of stopping the stream. With ``calibration``
+    the tracker knows the camera's field of view and per-detection noise
+    (:func:`rp.tracking.build_tracker`). torch is imported only here, when a model is loaded.
     """
     from .model.weights import load_checkpoint
 
@@ -185,6 +186,7 @@ def build_perception(checkpoint: Path, *, site_id: str, sensor_id: str,
                               "homography) to put image boxes on the ground")
         lifter = GroundLifter(calibration, ground_method)
         detector = BoxDetector(load_checkpoint(checkpoint), imgsz=imgsz, **kwargs)
-    tracker = Tracker(tracker_config or TrackerConfig(on_time_backwards="reset"))
+    tracker = build_tracker(tracker_config or TrackerConfig(on_time_backwards="reset"),
+                            calibration, grid=getattr(detector, "grid", None))
     return Perception(detector, tracker, site_id=site_id, sensor_id=sensor_id, frame_id=frame_id,
                       lifter=lifter)

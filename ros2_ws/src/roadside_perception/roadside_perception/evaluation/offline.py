@@ -155,11 +155,11 @@ class _OracleRun:
         from ..ground_lift import GroundLifter
         from ..ground_truth.boxes2d import OracleBoxes
         from ..pipeline import Perception
-        from ..tracking import Tracker, TrackerConfig
+        from ..tracking import TrackerConfig, build_tracker
 
         self.oracle = OracleBoxes(truth_csv, cal)
-        self.perception = Perception(self.oracle, Tracker(TrackerConfig(
-            on_time_backwards="reset")), site_id=cal.site_id, sensor_id="bag_tool",
+        self.perception = Perception(self.oracle, build_tracker(TrackerConfig(
+            on_time_backwards="reset"), cal), site_id=cal.site_id, sensor_id="bag_tool",
             frame_id=cal.frame_id, lifter=GroundLifter(cal, cfg.ground_method))
 
     def process_batch(self, stamps_ns: list[int], images: Any) -> list[VehicleStateArray]:

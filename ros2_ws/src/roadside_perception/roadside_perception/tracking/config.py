@@ -35,7 +35,7 @@ _POSITIVE = ("stationary_entry_speed_mps", "jerk_std_mps3", "stationary_pos_std_
              "ca_sojourn_s", "init_accel_std_mps2", "accel_std_mps2", "yaw_accel_std_rps2", "meas_std_m", "init_speed_std_mps",
              "yaw_std_rad", "sideslip_std_rad", "yaw_gate_rad", "init_yaw_std_rad",
              "init_yaw_rate_std_rps", "gate_chi2", "max_coast_s")
-_NON_NEGATIVE = ("birth_gate_chi2", "meas_floor_std_m", "meas_pixel_std_px", "meas_score_gain", "stop_enter_speed_mps",
+_NON_NEGATIVE = ("meas_adapt_gain", "birth_gate_chi2", "meas_floor_std_m", "meas_pixel_std_px", "meas_score_gain", "stop_enter_speed_mps",
                  "stop_exit_speed_mps", "min_score", "birth_min_score", "birth_min_separation_m",
                  "heading_min_speed_mps", "heading_min_speed_sigmas")
 _UNIT_INTERVAL = ("stop_enter_prob", "stop_exit_prob", "yaw_alpha", "yaw_rate_alpha", "score_alpha")
@@ -90,9 +90,12 @@ class TrackerConfig:
     # measurement noise (with a SensorModel, e.g. build_tracker(config, calibration)):
     # R = (meas_pixel_std_px² J Jᵀ) (1 + meas_score_gain (1 − score))² + meas_floor_std_m² I,
     # J = d(ground)/d(pixel) at the detection; without a sensor model R = meas_std_m² I
-    meas_pixel_std_px: float = 1.0
+    meas_pixel_std_px: float = 0.3
     meas_score_gain: float = 1.0
-    meas_floor_std_m: float = 0.1
+    meas_floor_std_m: float = 0.15
+    # online scale of R (all detections): EMA gain of the moment estimate
+    # (|r|² − tr P⁻) / tr R per confirmed match, clipped to [0.25, 16]; 0: off
+    meas_adapt_gain: float = 0.01
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -236,14 +236,15 @@ def traffic_detections(stamps: NDArray[np.int64], vehicles: list[VehicleTruth],
 
 def score_tracking(stamps: NDArray[np.int64], vehicles: list[VehicleTruth],
                    outputs: list[list[Any]], gate_m: float = 2.0,
-                   stopped_below_mps: float = 0.05) -> dict[str, float]:
+                   stopped_below_mps: float = 0.05, min_stand_s: float = 2.0
+                   ) -> dict[str, float]:
     """Scores of published tracks (``outputs[k]``: the tracks published at ``stamps[k]``,
     anything with ``track_id, x_m, y_m, speed_mps, yaw_rad``) against the truth.
 
     Per frame, published tracks and in-view vehicles are paired by minimum total centre
     distance within ``gate_m`` (Hungarian). Keys: ``speed_rmse``, ``speed_p95`` (|Δv|),
-    ``stopped_mean_speed`` (mean reported speed of matched vehicles standing, truth speed <
-    ``stopped_below_mps``), ``rmse_first_s`` / ``rmse_settled`` (the first second after a track is
+    ``stopped_mean_speed`` (mean reported speed of matched vehicles standing: truth speed <
+    ``stopped_below_mps`` throughout a standstill of at least ``min_stand_s``, all its frames), ``rmse_first_s`` / ``rmse_settled`` (the first second after a track is
     first published / later), ``heading_p95_deg`` (|Δyaw|), ``rmse_low_accel`` / ``rmse_high_accel``
     (|a| < 0.5 / > 1.5 m/s²), ``ghost_frames_max`` / ``ghost_frames_mean`` (frames a vehicle's
     last track is still published after the vehicle left the view), ``id_switches``,
@@ -255,10 +256,22 @@ def score_tracking(stamps: NDArray[np.int64], vehicles: list[VehicleTruth],
 
     index = {int(s): k for k, s in enumerate(stamps)}
     per_frame: list[list[tuple[int, int]]] = [[] for _ in stamps]  # (vehicle idx, row idx)
+    standing = []
     for v_i, veh in enumerate(vehicles):
         for r, s in enumerate(veh.truth.stamp_ns):
             if veh.in_view[r]:
                 per_frame[index[int(s)]].append((v_i, r))
+        slow = veh.truth.speed_mps < stopped_below_mps
+        stand = np.zeros(len(slow), dtype=bool)
+        i = 0
+        while i < len(slow):
+            j = i
+            while j < len(slow) and slow[j]:
+                j += 1
+            if j > i and (veh.truth.stamp_ns[j - 1] - veh.truth.stamp_ns[i]) * 1e-9 >= min_stand_s:
+                stand[i:j] = True
+            i = j + 1 if j == i else j
+        standing.append(stand)
     dv, dyaw, accel, stopped, young = [], [], [], [], []
     first_seen: dict[int, int] = {}
     ids: list[list[int]] = [[] for _ in vehicles]
@@ -298,7 +311,7 @@ def score_tracking(stamps: NDArray[np.int64], vehicles: list[VehicleTruth],
                 lo, hi = max(r - 1, 0), min(r + 1, len(tr.speed_mps) - 1)
                 dt = (int(tr.stamp_ns[hi]) - int(tr.stamp_ns[lo])) * 1e-9
                 accel.append((tr.speed_mps[hi] - tr.speed_mps[lo]) / dt if dt > 0 else 0.0)
-                if tr.speed_mps[r] < stopped_below_mps:
+                if standing[v_i][r]:
                     stopped.append(float(t.speed_mps))
                 ids[v_i].append(int(t.track_id))
                 last_id[v_i] = int(t.track_id)

@@ -52,6 +52,7 @@ __all__ = ["DetectionLike", "Track", "Tracker", "TrackStatus"]
 log = logging.getLogger(__name__)
 
 Array = NDArray[np.float64]
+_NOISE_SCALE_MIN, _NOISE_SCALE_MAX = 0.25, 16.0
 _DET_FIELDS = ("x_m", "y_m", "width_m", "length_m", "yaw_rad", "score")
 
 
@@ -137,6 +138,7 @@ class Tracker:
                  sensor: SensorModel | None = None) -> None:
         self.config = config if config is not None else TrackerConfig()
         self.sensor = sensor
+        self.noise_scale = 1.0  # adaptive factor on every R (meas_adapt_gain; docstring)
         self._tracks: list[_TrackState] = []
         self._next_id = 1
         self._last_ns: int | None = None
@@ -146,7 +148,7 @@ class Tracker:
         return self._last_ns
 
     def reset(self) -> None:
-        """Drop all tracks and the time reference (track ids keep increasing)."""
+        """Drop all tracks and the time reference (track ids and the noise scale stay)."""
         self._tracks = []
         self._last_ns = None
 
@@ -222,9 +224,23 @@ class Tracker:
     def _measurement_covs(self, dets: Array) -> Array:
         """(N, 2, 2) R of each detection (:class:`SensorModel`, else ``meas_std_m² I``)."""
         if self.sensor is None:
-            return np.repeat((self.config.meas_std_m**2 * np.eye(2))[None], len(dets), axis=0)
-        return np.array([self.sensor.measurement_cov(d[:2], float(d[5])) for d in dets]
-                        ).reshape(-1, 2, 2)
+            R = np.repeat((self.config.meas_std_m**2 * np.eye(2))[None], len(dets), axis=0)
+        else:
+            R = np.array([self.sensor.measurement_cov(d[:2], float(d[5])) for d in dets]
+                         ).reshape(-1, 2, 2)
+        return self.noise_scale * R
+
+    def _adapt_noise(self, t: _TrackState, det: Array, R: Array) -> None:
+        """Moment estimate of the R scale from one matched innovation (before the update)."""
+        gain = self.config.meas_adapt_gain
+        if gain == 0 or t.hits < self.config.n_confirm:
+            return
+        r = det[:2] - t.filter.xy_m
+        model_R = np.trace(R) / self.noise_scale
+        observed = (float(r @ r) - float(np.trace(t.filter.pos_cov_m2))) / model_R
+        target = min(max(observed, _NOISE_SCALE_MIN), _NOISE_SCALE_MAX)
+        self.noise_scale += gain * (target - self.noise_scale)
+        self.noise_scale = min(max(self.noise_scale, _NOISE_SCALE_MIN), _NOISE_SCALE_MAX)
 
     def _associate(self, dets: Array, R: Array
                    ) -> tuple[list[tuple[_TrackState, int]], list[int]]:
@@ -256,6 +272,7 @@ class Tracker:
     def _correct(self, t: _TrackState, det: Array, R: Array, stamp_ns: int,
                  dt_s: float | None) -> None:
         cfg = self.config
+        self._adapt_noise(t, det, R)
         t.filter.update(det[:2], R)
         heading = None
         if is_moving(t.filter.speed_mps, t.filter.speed_std_mps, cfg.heading_min_speed_mps,

@@ -1,0 +1,147 @@
+"""Issue 15: IMM kinematics, the stopped state, FoV-aware lifetime, detector-following noise."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from roadside_msgs_py import TrackStatus
+from roadside_perception.calibration import load_calibration
+from roadside_perception.detection import Detection
+from roadside_perception.tracking import SensorModel, Tracker, TrackerConfig, build_tracker
+from roadside_perception.tracking.motion import imm_transition_matrix
+from roadside_perception.tracking.scenarios import (
+    Segment,
+    intersection_traffic,
+    noisy_detections,
+    score_tracking,
+    stamps_ns,
+    traffic_detections,
+    trajectory,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+CAL = ROOT / "models" / "default.calibration.yaml"
+
+
+def _run(tracker: Tracker, stamps: np.ndarray, dets: list[list[Detection]]) -> list:
+    return [tracker.update(int(s), d) for s, d in zip(stamps, dets, strict=True)]
+
+
+def test_transition_matrix_is_stochastic_and_speed_gated() -> None:
+    M = imm_transition_matrix(0.1, (5.0, 4.0, 2.0))
+    np.testing.assert_allclose(M.sum(axis=1), 1.0)
+    assert M[0, 0] == pytest.approx(np.exp(-0.1 / 5.0))
+    fast = imm_transition_matrix(0.1, (5.0, 4.0, 2.0), speed_mps=8.0, entry_speed_mps=1.0)
+    np.testing.assert_allclose(fast.sum(axis=1), 1.0)
+    assert fast[1, 0] < 1e-6 < M[1, 0]  # a car at 8 m/s does not stop within one frame
+    # rates, not per-frame probabilities: three 1/30 s steps switch like one 0.1 s step
+    M30 = imm_transition_matrix(0.1 / 3, (5.0, 4.0, 2.0))
+    assert np.linalg.matrix_power(M30, 3)[0, 0] == pytest.approx(M[0, 0], abs=2e-3)
+
+
+@pytest.mark.parametrize("rate_hz", [10.0, 30.0])
+def test_brake_stand_pull_away(rate_hz: float) -> None:
+    """Stopped reads exactly 0 without flicker; the IMM lags less than CV when braking."""
+    segs = [Segment(3.0), Segment(4.0, -2.5), Segment(8.0), Segment(5.0, 2.0)]
+    st = stamps_ns(20.0, rate_hz)
+    truth = trajectory(segs, st, speed0_mps=10.0)
+    errs: dict[str, list[float]] = {"imm": [], "cv": []}
+    for model in errs:
+        for seed in range(3):
+            dets = [[d] for d in noisy_detections(truth, np.random.default_rng(seed))]
+            out = _run(Tracker(TrackerConfig(motion_model=model)), st, dets)
+            t_s = (st - st[0]) * 1e-9
+            braking = (t_s > 3.5) & (t_s < 7.0)
+            errs[model] += [abs(o[0].speed_mps - truth.speed_mps[i])
+                            for i, o in enumerate(out) if braking[i]]
+            if model != "imm":
+                continue
+            standing = (t_s > 9.0) & (t_s < 15.0)
+            states = [o[0] for i, o in enumerate(out) if standing[i]]
+            stopped = [s for s in states if not s.moving]
+            assert len(stopped) >= 0.97 * len(states)
+            assert all(s.speed_mps == 0.0 and s.vx_mps == 0.0 and s.vy_mps == 0.0
+                       and s.yaw_rate_rps == 0.0 for s in stopped)
+            toggles = sum(a.moving != b.moving for a, b in zip(states, states[1:]))
+            assert toggles <= 2
+            # moving again within ~2 s of pulling away (1 m/s² · 2 s: 4 m, 4 m/s), for good
+            go = [i for i, o in enumerate(out) if t_s[i] >= 15.0 and o[0].moving]
+            assert go and t_s[go[0]] < 17.2
+            assert all(out[i][0].moving for i in range(go[0], len(out)))
+    assert np.mean(errs["imm"]) < 0.8 * np.mean(errs["cv"])
+
+
+def test_track_ends_when_its_prediction_leaves_the_view() -> None:
+    """A car driving out of a square view: at most one published frame outside it."""
+    cfg = TrackerConfig()
+    view = SensorModel.from_polygon(cfg, [(-20, -20), (20, -20), (20, 20), (-20, 20)])
+    st = stamps_ns(6.0)
+    truth = trajectory([Segment(6.0)], st, x0_m=-10.0, speed0_mps=10.0)
+    dets = [[d] if abs(truth.x_m[i]) < 20 else []
+            for i, d in enumerate(noisy_detections(truth, np.random.default_rng(0)))]
+    out = _run(Tracker(cfg, view), st, dets)
+    outside = [i for i in range(len(st)) if truth.x_m[i] >= 20]
+    published = [i for i in outside if any(t.status != TrackStatus.TENTATIVE for t in out[i])]
+    assert len(published) <= 1
+    # without the view the same track coasts (and is published) for max_coast_s
+    out = _run(Tracker(cfg), st, dets)
+    assert sum(1 for i in outside if out[i]) >= 5
+
+
+def test_measurement_covariance_follows_range_angle_and_score() -> None:
+    cal = load_calibration(CAL)
+    cfg = TrackerConfig()
+    sm = SensorModel.from_calibration(cfg, cal)
+    near = sm.measurement_cov(np.array([0.0, 0.0]), 0.9)
+    far = sm.measurement_cov(np.array([30.0, 30.0]), 0.9)
+    assert np.trace(far) > 4 * np.trace(near)
+    # elongated along the line of sight from the camera
+    w, v = np.linalg.eigh(far)
+    cam = cal.camera_pose.position_m[:2]
+    los = (np.array([30.0, 30.0]) - cam) / np.linalg.norm(np.array([30.0, 30.0]) - cam)
+    assert w[1] > 4 * w[0] and abs(float(v[:, 1] @ los)) > 0.95
+    assert np.trace(sm.measurement_cov(np.array([30.0, 30.0]), 0.3)) > np.trace(far)
+    assert not sm.contains(np.array([[-60.0, -60.0]]))[0] and sm.contains(np.zeros((1, 2)))[0]
+    assert build_tracker(cfg, cal).sensor is not None and build_tracker(cfg).sensor is None
+
+
+def test_noise_scale_adapts_to_the_detector() -> None:
+    """R set for 0.3 m, detections at 0.5 m: the tracker's R scale moves to ~(0.5/0.3)²."""
+    st = stamps_ns(30.0)
+    a = trajectory([Segment(30.0)], st, y0_m=0.0, x0_m=-150, speed0_mps=10.0)
+    b = trajectory([Segment(30.0)], st, y0_m=3.5, x0_m=-140, speed0_mps=10.0)
+    rng = np.random.default_rng(3)
+    da = noisy_detections(a, rng, pos_std_m=0.5)
+    db = noisy_detections(b, rng, pos_std_m=0.5)
+    tracker = Tracker(TrackerConfig(meas_std_m=0.3))
+    out = _run(tracker, st, [[x, y] for x, y in zip(da, db, strict=True)])
+    assert 1.8 < tracker.noise_scale < 4.5
+    assert len({t.track_id for o in out[20:] for t in o}) == 2  # no duplicate, no switch
+    fixed = Tracker(TrackerConfig(meas_std_m=0.3, meas_adapt_gain=0.0))
+    _run(fixed, st, [[x, y] for x, y in zip(da, db, strict=True)])
+    assert fixed.noise_scale == 1.0
+
+
+def test_intersection_traffic_imm_vs_cv() -> None:
+    """Queues, stops, pull-aways and turns at 10 Hz, σ 0.3 m, 5 % flips and misses."""
+    cfg = TrackerConfig()
+    view = SensorModel.from_calibration(cfg, load_calibration(CAL))
+    stamps, vehicles = intersection_traffic(0, 16, 10.0, region=view)
+    assert any(v.truth.speed_mps.min() == 0.0 for v in vehicles)  # someone stands
+    assert any(np.abs(v.truth.yaw_rate_rps).max() > 0.3 for v in vehicles)  # someone turns
+    dets = traffic_detections(stamps, vehicles, np.random.default_rng(1))
+    scores = {}
+    for model in ("imm", "cv"):
+        tr = Tracker(TrackerConfig(motion_model=model), view)
+        outs = [[t for t in tr.update(int(s), d) if t.status != TrackStatus.TENTATIVE]
+                for s, d in zip(stamps, dets, strict=True)]
+        scores[model] = score_tracking(stamps, vehicles, outs)
+    imm, cv = scores["imm"], scores["cv"]
+    assert imm["speed_rmse"] < cv["speed_rmse"]
+    assert imm["stopped_mean_speed"] < 0.5 * cv["stopped_mean_speed"]
+    assert imm["stopped_mean_speed"] <= 0.1
+    assert imm["ghost_frames_max"] <= 1 and imm["id_switches"] <= 2
+    assert imm["heading_p95_deg"] < cv["heading_p95_deg"]
+    assert imm["coverage"] > 0.95
