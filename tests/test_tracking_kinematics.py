@@ -64,7 +64,7 @@ def test_brake_stand_pull_away(rate_hz: float) -> None:
             assert len(stopped) >= 0.97 * len(states)
             assert all(s.speed_mps == 0.0 and s.vx_mps == 0.0 and s.vy_mps == 0.0
                        and s.yaw_rate_rps == 0.0 for s in stopped)
-            toggles = sum(a.moving != b.moving for a, b in zip(states, states[1:]))
+            toggles = sum(a.moving != b.moving for a, b in zip(states, states[1:], strict=False))
             assert toggles <= 2
             # moving again within ~2 s of pulling away (1 m/s² · 2 s: 4 m, 4 m/s), for good
             go = [i for i, o in enumerate(out) if t_s[i] >= 15.0 and o[0].moving]

@@ -14,7 +14,8 @@ field that a document's version does not have (or that is optional and absent) w
 default.
 
 Parsing is strict: the ``schema`` string and ``version`` must be known, every required field
-must be present (fields with a dataclass default are optional), no unknown field is allowed, JSON integers are required for integer fields (``1.0`` is refused),
+must be present (fields with a dataclass default are optional), no unknown field is allowed,
+JSON integers are required for integer fields (``1.0`` is refused),
 floats may be written as integers, ``NaN``/``Infinity`` and duplicate keys are refused. Any
 failure raises :class:`MessageError` (a ``ValueError``) whose ``path`` names the field, e.g.
 ``vehicles[2].yaw_rad``. ``stamp_ns`` exceeds 2**53: JavaScript consumers must parse it as a

@@ -31,14 +31,17 @@ __all__ = ["MOTION_MODELS", "TIME_BACKWARDS_POLICIES", "TrackerConfig"]
 MOTION_MODELS = ("imm", "cv", "ctrv")
 TIME_BACKWARDS_POLICIES = ("raise", "reset")
 
-_POSITIVE = ("stationary_entry_speed_mps", "jerk_std_mps3", "stationary_pos_std_m", "stationary_sojourn_s", "cv_sojourn_s",
-             "ca_sojourn_s", "init_accel_std_mps2", "accel_std_mps2", "yaw_accel_std_rps2", "meas_std_m", "init_speed_std_mps",
+_POSITIVE = ("stationary_entry_speed_mps", "jerk_std_mps3", "stationary_pos_std_m",
+             "stationary_sojourn_s", "cv_sojourn_s", "ca_sojourn_s", "init_accel_std_mps2",
+             "accel_std_mps2", "yaw_accel_std_rps2", "meas_std_m", "init_speed_std_mps",
              "yaw_std_rad", "sideslip_std_rad", "yaw_gate_rad", "init_yaw_std_rad",
              "init_yaw_rate_std_rps", "gate_chi2", "max_coast_s")
-_NON_NEGATIVE = ("meas_adapt_gain", "birth_gate_chi2", "meas_floor_std_m", "meas_pixel_std_px", "meas_score_gain", "stop_enter_speed_mps",
-                 "stop_exit_speed_mps", "min_score", "birth_min_score", "birth_min_separation_m",
-                 "heading_min_speed_mps", "heading_min_speed_sigmas")
-_UNIT_INTERVAL = ("stop_enter_prob", "stop_exit_prob", "yaw_alpha", "yaw_rate_alpha", "score_alpha")
+_NON_NEGATIVE = ("meas_adapt_gain", "birth_gate_chi2", "meas_floor_std_m", "meas_pixel_std_px",
+                 "meas_score_gain", "stop_enter_speed_mps", "stop_exit_speed_mps", "min_score",
+                 "birth_min_score", "birth_min_separation_m", "heading_min_speed_mps",
+                 "heading_min_speed_sigmas")
+_UNIT_INTERVAL = ("stop_enter_prob", "stop_exit_prob", "yaw_alpha", "yaw_rate_alpha",
+                  "score_alpha")
 _POSITIVE_INT = ("n_confirm", "tentative_max_misses", "size_window")
 
 

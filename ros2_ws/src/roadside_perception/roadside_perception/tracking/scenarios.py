@@ -244,8 +244,9 @@ def score_tracking(stamps: NDArray[np.int64], vehicles: list[VehicleTruth],
     Per frame, published tracks and in-view vehicles are paired by minimum total centre
     distance within ``gate_m`` (Hungarian). Keys: ``speed_rmse``, ``speed_p95`` (|Δv|),
     ``stopped_mean_speed`` (mean reported speed of matched vehicles standing: truth speed <
-    ``stopped_below_mps`` throughout a standstill of at least ``min_stand_s``, all its frames), ``rmse_first_s`` / ``rmse_settled`` (the first second after a track is
-    first published / later), ``heading_p95_deg`` (|Δyaw|), ``rmse_low_accel`` / ``rmse_high_accel``
+    ``stopped_below_mps`` throughout a standstill of at least ``min_stand_s``, all its frames),
+    ``rmse_first_s`` / ``rmse_settled`` (the first second after a track is first published /
+    later), ``heading_p95_deg`` (|Δyaw|), ``rmse_low_accel`` / ``rmse_high_accel``
     (|a| < 0.5 / > 1.5 m/s²), ``ghost_frames_max`` / ``ghost_frames_mean`` (frames a vehicle's
     last track is still published after the vehicle left the view), ``id_switches``,
     ``fragmented`` (vehicles matched to more than one id), ``false_tracks`` (published
