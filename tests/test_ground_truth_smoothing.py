@@ -6,7 +6,11 @@ import numpy as np
 import pytest
 from roadside_perception.errors import ConfigError, GroundTruthError
 from roadside_perception.geometry import angle_diff
-from roadside_perception.ground_truth.smoothing import SmoothingConfig, smooth_vehicle
+from roadside_perception.ground_truth.smoothing import (
+    SmoothingConfig,
+    smooth_vehicle,
+    window_samples,
+)
 from roadside_perception.ground_truth.tracks import VehicleTrack
 from test_ground_truth_fakes import noisy, trajectory
 
@@ -63,17 +67,19 @@ def test_yaw_crossing_pi_is_smoothed_on_the_circle() -> None:
 
 
 def test_short_tracks_shrink_refuse_or_drop() -> None:
-    t = np.arange(10) / 60
+    t = np.arange(14) / 60
     tr = _track({"t_s": t, "x_m": 2 * t, "y_m": 0 * t, "yaw_rad": 0 * t})
     veh, rep = smooth_vehicle(tr)
-    assert rep.shrunk == ((1, 9),) and veh.segments[0].window == 9
+    assert rep.shrunk == ((1, 13),) and veh.segments[0].window == 13
     assert np.allclose(veh.segments[0].vx_mps, 2.0)
-    with pytest.raises(GroundTruthError, match=r"vehicle '1' has a segment of 10 samples, "
+    with pytest.raises(GroundTruthError, match=r"vehicle '1' has a segment of 14 samples, "
                                                r"shorter than the smoothing window 41"):
         smooth_vehicle(tr, SmoothingConfig(short_track="refuse"), source="x.csv")
-    tiny = _track({"t_s": t[:2], "x_m": t[:2], "y_m": t[:2], "yaw_rad": t[:2]})
-    veh, rep = smooth_vehicle(tiny)
-    assert veh.segments == () and rep.dropped == ((1, 2),)
+    # below min_samples (12) no speed is derived: the segment is dropped and counted
+    short = _track({"t_s": t[:11], "x_m": t[:11], "y_m": t[:11], "yaw_rad": t[:11]})
+    veh, rep = smooth_vehicle(short)
+    assert veh.segments == () and rep.dropped == ((1, 11),)
+    assert rep.to_dict()["dropped_samples"] == 11
 
 
 def test_gap_splits_track_into_segments() -> None:
@@ -84,8 +90,47 @@ def test_gap_splits_track_into_segments() -> None:
     assert np.allclose(veh.concat("vx_mps"), 1.0)
 
 
-@pytest.mark.parametrize("kw", [{"window": 40}, {"window": 1}, {"polyorder": 41},
-                                {"polyorder": 0}, {"short_track": "skip"}])
+@pytest.mark.parametrize("kw", [{"window": 40}, {"window": 1}, {"window": 41, "polyorder": 41},
+                                {"polyorder": 0}, {"short_track": "skip"}, {"window_s": 0.0}])
 def test_bad_config(kw: dict[str, object]) -> None:
     with pytest.raises(ConfigError):
         SmoothingConfig(**kw)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(("hz", "expected"), [(60.0, 41), (30.0, 21), (10.0, 7)])
+def test_window_is_a_duration(hz: float, expected: int) -> None:
+    truth = trajectory(duration_s=20.0, hz=hz)
+    (seg,) = smooth_vehicle(_track(noisy(truth, np.random.default_rng(0))))[0].segments
+    assert seg.window == expected
+    assert window_samples(SmoothingConfig(window=41), 1 / hz) == 41  # explicit samples win
+
+
+@pytest.mark.parametrize("hz", [60.0, 10.0])
+def test_dropped_frames_use_true_stamps(hz: float) -> None:
+    """10 % of the frames dropped at random: speed bias < 0.05 m/s (median dt alone: ~+0.4)."""
+    truth = trajectory(duration_s=30.0, hz=hz)
+    rng = np.random.default_rng(1)
+    keep = rng.random(len(truth["t_s"])) > 0.1
+    keep[[0, -1]] = True
+    tr = {k: v[keep] for k, v in noisy(truth, rng).items()}
+    veh, rep = smooth_vehicle(_track(tr))
+    speed = veh.concat("speed_mps")
+    bias = float(np.mean(speed - np.interp(veh.concat("t_s"), truth["t_s"], truth["speed_mps"])))
+    assert abs(bias) < 0.05, bias
+    assert rep.resampled  # the non-uniform segment was noticed
+
+
+@pytest.mark.parametrize("hz", [60.0, 30.0, 10.0])
+def test_isolated_pi_flip_does_not_spin_the_yaw(hz: float) -> None:
+    truth = trajectory(duration_s=10.0, hz=hz)
+    base = noisy(truth, np.random.default_rng(2))
+    flipped = {k: v.copy() for k, v in base.items()}
+    k = len(flipped["t_s"]) // 2
+    flipped["yaw_rad"][k] = np.asarray(angle_diff(flipped["yaw_rad"][k] + np.pi, 0.0))
+    (ref,) = smooth_vehicle(_track(base))[0].segments
+    veh, rep = smooth_vehicle(_track(flipped))
+    (seg,) = veh.segments
+    moved = np.rad2deg(np.max(np.abs(angle_diff(seg.yaw_rad, ref.yaw_rad))))
+    assert moved < 2.0, moved
+    assert rep.flipped == ((1, 1),)
+    assert rep.to_dict()["flipped_yaw_samples"] == 1

@@ -59,7 +59,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="top_px yaw is atan2(dv, du) (clockwise on screen)")
     p.add_argument("--vehicles", type=_ints, default=None,
                    help="only these vehicle ids (comma-separated); an id not in a CSV is an error")
-    p.add_argument("--window", type=int, default=41, help="Savitzky-Golay window (odd)")
+    p.add_argument("--window", type=int, default=None,
+                   help="Savitzky-Golay window in samples (odd); default: --window-s")
+    p.add_argument("--window-s", type=float, default=41 / 60,
+                   help="Savitzky-Golay window in seconds (default 41/60: the paper's 41 "
+                        "samples at 60 Hz; 7 samples at 10 Hz)")
     p.add_argument("--polyorder", type=int, default=2, help="Savitzky-Golay order")
     p.add_argument("--size-norm-m", type=float, default=20.0)
     p.add_argument("--train-scenarios", type=_ints, default=(1, 2, 4))
@@ -93,8 +97,8 @@ def run(runs: list[Path], out: Path, stride: int = 1, offset_ns: int | None = No
         occlusion_threshold: float = 0.5, seed: int = 0, val_fraction: float = 0.2,
         figures: bool = False, image_topic: str = IMAGE_TOPIC, columns: str = "",
         time_unit: str = "s", fps: float | None = None, position_unit: str = "m",
-        yaw_unit: str = "rad", top_yaw_clockwise: bool = False, window: int = 41,
-        polyorder: int = 2, size_norm_m: float = 20.0, vehicles: tuple[int, ...] | None = None,
+        yaw_unit: str = "rad", top_yaw_clockwise: bool = False, window: int | None = None,
+        window_s: float = 41 / 60, polyorder: int = 2, size_norm_m: float = 20.0, vehicles: tuple[int, ...] | None = None,
         train_scenarios: tuple[int, ...] = (1, 2, 4), train_runs: tuple[int, ...] = (1, 2, 3, 4),
         test_in_runs: tuple[int, ...] = (5,), test_out_scenarios: tuple[int, ...] = (3,),
         verbose: bool = False) -> int:
@@ -104,7 +108,8 @@ def run(runs: list[Path], out: Path, stride: int = 1, offset_ns: int | None = No
         fmt = TrackFormat(columns=parse_column_map(columns), time_unit=time_unit, fps=fps,
                           position_unit=position_unit, yaw_unit=yaw_unit,
                           top_yaw_clockwise=top_yaw_clockwise)
-        labels = LabelConfig(track_format=fmt, smoothing=SmoothingConfig(window, polyorder),
+        smoothing = SmoothingConfig(window, polyorder, window_s=window_s)
+        labels = LabelConfig(track_format=fmt, smoothing=smoothing,
                              visibility=VisibilityConfig(occlusion_threshold),
                              size_norm_m=size_norm_m, vehicle_ids=vehicles)
         split = SplitProtocol(train_scenarios, train_runs, test_in_runs, test_out_scenarios,

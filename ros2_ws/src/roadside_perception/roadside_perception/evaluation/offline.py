@@ -36,7 +36,13 @@ from .frames import IMAGE_TYPES, FrameSource, find_topic, prefetch
 from .matching import Objects
 from .metrics import Frame, evaluate_frames, summarize
 from .progress import Progress
-from .truth import EdgeConfig, distance_to_border_m, exact_truth_frames, load_truth, truth_frames
+from .truth import (
+    EdgeConfig,
+    distance_to_border_m,
+    exact_truth_frames,
+    load_truth_report,
+    truth_frames,
+)
 
 log = logging.getLogger(__name__)
 
@@ -248,7 +254,7 @@ def run_eval(bag: Path, out: Path, *, gt: Path | None = None, calibration: Path 
                               f"{src.info.topic!r} (failures: {dict(src.failed)})")
     preds.sort(key=lambda a: a.header.stamp_ns)
     stamps = np.array([a.header.stamp_ns for a in preds], dtype=np.int64)
-    vehicles = load_truth(inp.gt)
+    vehicles, smoothing = load_truth_report(inp.gt)
     offset, offset_info = inp.offset_ns, {}
     if offset is None:
         offset, offset_info = _estimate_offset(preds, vehicles, stamps, cfg)
@@ -259,6 +265,7 @@ def run_eval(bag: Path, out: Path, *, gt: Path | None = None, calibration: Path 
     rows = evaluate_frames(frames, cfg.gate_m)
     metrics = summarize(rows, len(frames))
     metrics.update(_run_info(inp, cfg, reader, src, offset, offset_info, detections))
+    metrics["truth_smoothing"] = smoothing.to_dict()
     if inp.truth_csv is not None:
         exact = exact_truth_frames(inp.truth_csv, stamps.tolist(), cal.grid)
         ex_frames = [f._replace(gt=g) for f, g in zip(frames, exact, strict=True)]

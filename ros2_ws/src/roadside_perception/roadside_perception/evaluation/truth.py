@@ -27,12 +27,12 @@ from numpy.typing import NDArray
 from ..errors import ConfigError, EvaluationError
 from ..ground_truth.align import FrameStates, GroundTruthInterpolator
 from ..ground_truth.labels import encode_labels, in_grid
-from ..ground_truth.smoothing import SmoothedVehicle, smooth_tracks
+from ..ground_truth.smoothing import SmoothedVehicle, SmoothingReport, smooth_tracks
 from ..ground_truth.tracks import load_uav_tracks
 from ..ground_truth.visibility import VisibilityConfig, classify_frame
 from .matching import Objects
 
-__all__ = ["EdgeConfig", "TruthFrames", "load_truth", "truth_frames", "distance_to_border_m",
+__all__ = ["EdgeConfig", "TruthFrames", "load_truth", "load_truth_report", "truth_frames", "distance_to_border_m",
            "flag_entry_exit", "exact_truth_frames"]
 
 
@@ -61,11 +61,16 @@ class TruthFrames:
 
 def load_truth(uav_csv: Path) -> dict[int, SmoothedVehicle]:
     """UAV CSV -> smoothed vehicles (the training pipeline's own functions)."""
-    vehicles, _ = smooth_tracks(load_uav_tracks(uav_csv))
+    return load_truth_report(uav_csv)[0]
+
+
+def load_truth_report(uav_csv: Path) -> tuple[dict[int, SmoothedVehicle], SmoothingReport]:
+    """:func:`load_truth` and the smoother's report (``metrics.json`` ``truth_smoothing``)."""
+    vehicles, report = smooth_tracks(load_uav_tracks(uav_csv))
     if not vehicles:
         raise EvaluationError(f"{str(uav_csv)!r}: no vehicle track survived smoothing; expected "
-                              "at least one track with >= 3 samples")
-    return vehicles
+                              "at least one track with >= 12 samples")
+    return vehicles, report
 
 
 def distance_to_border_m(xy_m: np.ndarray, poly: np.ndarray) -> NDArray[np.float64]:
