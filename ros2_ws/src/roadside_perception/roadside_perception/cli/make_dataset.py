@@ -98,7 +98,8 @@ def run(runs: list[Path], out: Path, stride: int = 1, offset_ns: int | None = No
         figures: bool = False, image_topic: str = IMAGE_TOPIC, columns: str = "",
         time_unit: str = "s", fps: float | None = None, position_unit: str = "m",
         yaw_unit: str = "rad", top_yaw_clockwise: bool = False, window: int | None = None,
-        window_s: float = 41 / 60, polyorder: int = 2, size_norm_m: float = 20.0, vehicles: tuple[int, ...] | None = None,
+        window_s: float = 41 / 60, polyorder: int = 2, size_norm_m: float = 20.0,
+        vehicles: tuple[int, ...] | None = None,
         train_scenarios: tuple[int, ...] = (1, 2, 4), train_runs: tuple[int, ...] = (1, 2, 3, 4),
         test_in_runs: tuple[int, ...] = (5,), test_out_scenarios: tuple[int, ...] = (3,),
         verbose: bool = False) -> int:

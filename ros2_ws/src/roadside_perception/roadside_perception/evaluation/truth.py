@@ -32,7 +32,8 @@ from ..ground_truth.tracks import load_uav_tracks
 from ..ground_truth.visibility import VisibilityConfig, classify_frame
 from .matching import Objects
 
-__all__ = ["EdgeConfig", "TruthFrames", "load_truth", "load_truth_report", "truth_frames", "distance_to_border_m",
+__all__ = ["EdgeConfig", "TruthFrames", "load_truth", "load_truth_report", "truth_frames",
+           "distance_to_border_m",
            "flag_entry_exit", "exact_truth_frames"]
 
 
