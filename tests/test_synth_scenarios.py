@@ -114,8 +114,8 @@ def test_path_follows_lane_centres(m: Movement) -> None:
 
 
 def test_bad_inputs_raise() -> None:
-    with pytest.raises(ConfigError, match="U-turns"):
-        Movement("N", "N")
+    with pytest.raises(ConfigError, match="legs must be"):
+        Movement("N", "X")
     with pytest.raises(ConfigError, match="scenario 7"):
         scenario_specs(7)
     with pytest.raises(ConfigError, match="duration_s"):

@@ -8,6 +8,7 @@ DATASET skips runs already complete with the same inputs and options.
 
 Examples:
   make_dataset --runs synth_out/s1_r1 synth_out/s3_r2 --out DATASET --stride 2
+  make_dataset --runs flown/s[124]_r[1-4] twin/s10_r* --out MIXED --train-all-scenarios 10
   make_dataset --runs real/s*_r* --out DATASET --columns t=time,id=track,x=X,y=Y \\
       --position-unit top_px --yaw-unit deg --time-unit frame --fps 59.94 --figures
 """
@@ -70,6 +71,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--train-runs", type=_ints, default=(1, 2, 3, 4))
     p.add_argument("--test-in-runs", type=_ints, default=(5,))
     p.add_argument("--test-out-scenarios", type=_ints, default=(3,))
+    p.add_argument("--train-all-scenarios", type=_ints, default=(),
+                   help="scenarios whose every run goes to train/val (site-twin runs, e.g. 10)")
     p.add_argument("-v", "--verbose", action="store_true")
     return p
 
@@ -102,7 +105,7 @@ def run(runs: list[Path], out: Path, stride: int = 1, offset_ns: int | None = No
         vehicles: tuple[int, ...] | None = None,
         train_scenarios: tuple[int, ...] = (1, 2, 4), train_runs: tuple[int, ...] = (1, 2, 3, 4),
         test_in_runs: tuple[int, ...] = (5,), test_out_scenarios: tuple[int, ...] = (3,),
-        verbose: bool = False) -> int:
+        train_all_scenarios: tuple[int, ...] = (), verbose: bool = False) -> int:
     logging.basicConfig(level=logging.INFO if verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     try:
@@ -114,7 +117,7 @@ def run(runs: list[Path], out: Path, stride: int = 1, offset_ns: int | None = No
                              visibility=VisibilityConfig(occlusion_threshold),
                              size_norm_m=size_norm_m, vehicle_ids=vehicles)
         split = SplitProtocol(train_scenarios, train_runs, test_in_runs, test_out_scenarios,
-                              val_fraction)
+                              val_fraction, train_all_scenarios)
         cfg = DatasetConfig(labels=labels, split=split, stride=stride, seed=seed,
                             image_topic=image_topic, offset_ns=offset_ns, figures=figures)
         report = build_dataset(runs, out, cfg, progress=_ProgressLine())

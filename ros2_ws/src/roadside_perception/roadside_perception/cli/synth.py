@@ -5,8 +5,16 @@ turns, 4 following/standing), five runs each, seen by a lamppost camera at the s
 corner and a UAV above the centre. Runs already complete with the same settings are skipped
 (use --force to regenerate); the same seed gives byte-identical files.
 
+Site twin (diverse traffic, randomised catalogue and look; never the five flown vehicles):
+  --traffic random draws every legal movement with random departures, speeds, gaps, holds,
+  lane changes and densities (scenario number 10+, runs 1..N); --look random randomises sun,
+  exposure, haze, noise, blur, JPEG quality and the ground; --distractors adds walking and
+  crossing pedestrians and cyclists (never labelled).
+
 Examples:
   synth --out runs/synth                                  # all 4 x 5 runs, 20 s each
+  synth --out runs/twin --traffic random --look random --distractors --runs 1-80 \
+      --duration-s 30 --fps 2                             # 80 twin runs, 60 frames each
   synth --run-dir bags/sample --scenarios 1 --runs 5 --start-s 4 --duration-s 6   # flat
   synth --out /tmp/tiny --scenarios 2 --runs 1 --duration-s 0.5 --width 160 --height 120
 """
@@ -25,6 +33,7 @@ from ..errors import ConfigError, RoadsideError
 from ..synth.camera import CameraConfig
 from ..synth.recorder import RunConfig, record_run, run_complete, run_dir_name
 from ..synth.scenarios import RUNS, SCENARIOS
+from ..synth.traffic import DENSITIES, TRAFFIC_SCENARIO
 
 log = logging.getLogger("synth")
 
@@ -56,7 +65,8 @@ def run(out: Path | None = None, seed: int = 0, scenarios: Sequence[int] = SCENA
         width: int = 640, height: int = 480, fisheye: bool = False, jpeg_quality: int = 90,
         topview: bool = False, distractors: bool = False, no_props: bool = False,
         force: bool = False, run_dir: Path | None = None,
-        camera_height_m: float = 8.0) -> int:
+        camera_height_m: float = 8.0, traffic: str = "paper", look: str = "standard",
+        density: str | None = None) -> int:
     """Generate the requested runs into ``out/s{S}_r{R}`` (or the single run into
     ``run_dir``); returns the process exit status."""
     try:
@@ -68,10 +78,13 @@ def run(out: Path | None = None, seed: int = 0, scenarios: Sequence[int] = SCENA
         base = CameraConfig()
         camera = replace(base, width=width, height=height, fisheye=fisheye,
                          position_m=(*base.position_m[:2], float(camera_height_m)))
+        if traffic == "random" and tuple(scenarios) == SCENARIOS:
+            scenarios = (TRAFFIC_SCENARIO,)
         cfgs = [RunConfig(s, r, seed=seed, duration_s=duration_s, fps=fps, start_s=start_s,
                           camera=camera,
                           jpeg_quality=jpeg_quality, topview=topview, distractors=distractors,
-                          props=not no_props) for s in scenarios for r in runs]
+                          props=not no_props, traffic=traffic, look=look, density=density)
+                for s in scenarios for r in runs]
         def where(c: RunConfig) -> Path:
             return run_dir if run_dir is not None else \
                 Path(out or ".") / run_dir_name(c.scenario, c.run)
@@ -94,6 +107,27 @@ def run(out: Path | None = None, seed: int = 0, scenarios: Sequence[int] = SCENA
     return 0
 
 
+def _run_numbers(text: str) -> list[int]:
+    try:
+        if "-" in text:
+            a, b = (int(v) for v in text.split("-", 1))
+            if a > b:
+                raise ValueError
+            return list(range(a, b + 1))
+        return [int(text)]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a run number or a range A-B "
+                                         "with A <= B") from None
+
+
+class _Flatten(argparse.Action):
+    """``--runs 1 3-5`` -> [1, 3, 4, 5] (sorted, unique)."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: object, option_string: str | None = None) -> None:
+        setattr(namespace, self.dest, sorted({r for g in values for r in g}))  # type: ignore
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="synth", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -103,9 +137,16 @@ def build_parser() -> argparse.ArgumentParser:
                        help="write the single selected run directly into this directory")
     p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
     p.add_argument("--scenarios", type=int, nargs="+", default=list(SCENARIOS),
-                   choices=SCENARIOS, help="scenarios to generate (default: 1 2 3 4)")
-    p.add_argument("--runs", type=int, nargs="+", default=list(RUNS),
-                   help="run numbers (default: 1 2 3 4 5)")
+                   help="scenarios to generate (default: 1 2 3 4; with --traffic random: "
+                        f"{TRAFFIC_SCENARIO}, any number >= {TRAFFIC_SCENARIO})")
+    p.add_argument("--runs", type=_run_numbers, nargs="+", default=list(RUNS), action=_Flatten,
+                   help="run numbers or ranges, e.g. 1 2 3 or 1-80 (default: 1 2 3 4 5)")
+    p.add_argument("--traffic", choices=("paper", "random"), default="paper",
+                   help="paper scenarios 1-4, or random diverse traffic (site twin)")
+    p.add_argument("--look", choices=("standard", "random"), default="standard",
+                   help="standard look, or randomised appearance per run (site twin)")
+    p.add_argument("--density", choices=DENSITIES, default=None,
+                   help="random traffic: fix the density (default: drawn per run)")
     p.add_argument("--duration-s", type=float, default=20.0, help="seconds per run (20)")
     p.add_argument("--fps", type=float, default=10.0, help="roadside frame rate (10)")
     p.add_argument("--start-s", type=float, default=0.0,
@@ -117,7 +158,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="lamppost camera height, 5..30 m (8)")
     p.add_argument("--jpeg-quality", type=int, default=90, help="JPEG quality 1..100 (90)")
     p.add_argument("--topview", action="store_true", help="also write UAV frames (topview/)")
-    p.add_argument("--distractors", action="store_true", help="add walking pedestrians")
+    p.add_argument("--distractors", action="store_true",
+                   help="add walking pedestrians (random traffic: also crossing ones and "
+                        "cyclists); never labelled")
     p.add_argument("--no-props", action="store_true", help="no signal poles or trees")
     p.add_argument("--force", action="store_true", help="regenerate complete runs too")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")

@@ -18,8 +18,9 @@ no vehicle is visible. ``drops`` counts every (frame, vehicle) pair that got no 
 Splits (:class:`SplitProtocol`, paper protocol by default): scenarios 1, 2, 4 with runs 1–4 are
 split at random 80/20 into ``train`` / ``val`` per run, with ``numpy.random.default_rng([seed,
 scenario, run])`` (so a run's split does not depend on which other runs are built); runs 5 of
-those scenarios are ``test_in``; scenario 3 (any run) is ``test_out``. A run the protocol does
-not cover is an error.
+those scenarios are ``test_in``; scenario 3 (any run) is ``test_out``. Every run of a scenario in
+``trainval_all_scenarios`` (site-twin runs, scenario 10+) is split into ``train`` / ``val`` the
+same way, whatever its run number. A run the protocol does not cover is an error.
 
 Rerunning into an existing directory is safe: a run whose ``runs/<name>.json`` exists with the
 same fingerprint (configuration, offset and the size/mtime of its input files) is skipped;
@@ -78,13 +79,20 @@ class SplitProtocol:
     test_in_runs: tuple[int, ...] = (5,)
     test_out_scenarios: tuple[int, ...] = (3,)
     val_fraction: float = 0.2
+    trainval_all_scenarios: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.val_fraction < 1.0:
             raise ConfigError(f"val_fraction {self.val_fraction!r}: expected 0 <= f < 1")
-        both = set(self.trainval_scenarios) & set(self.test_out_scenarios)
+        for name in ("trainval_scenarios", "trainval_all_scenarios"):
+            both = set(getattr(self, name)) & set(self.test_out_scenarios)
+            if both:
+                raise ConfigError(f"scenarios {sorted(both)!r} are both train/val ({name}) and "
+                                  "test_out")
+        both = set(self.trainval_scenarios) & set(self.trainval_all_scenarios)
         if both:
-            raise ConfigError(f"scenarios {sorted(both)!r} are both train/val and test_out")
+            raise ConfigError(f"scenarios {sorted(both)!r} are in both trainval_scenarios and "
+                              "trainval_all_scenarios")
         both = set(self.trainval_runs) & set(self.test_in_runs)
         if both:
             raise ConfigError(f"runs {sorted(both)!r} are both train/val and test_in")
@@ -93,6 +101,8 @@ class SplitProtocol:
         """'trainval', 'test_in', 'test_out' or None (not covered)."""
         if scenario in self.test_out_scenarios:
             return "test_out"
+        if scenario in self.trainval_all_scenarios:
+            return "trainval"
         if scenario in self.trainval_scenarios:
             if run in self.trainval_runs:
                 return "trainval"
@@ -138,6 +148,8 @@ class DatasetConfig:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d.pop("figures")
+        if not d["split"]["trainval_all_scenarios"]:      # as before the option existed
+            d["split"].pop("trainval_all_scenarios")
         return json.loads(json.dumps(d, default=str))
 
 

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..geometry import CameraModel, CameraPose
-from .camera import Lighting
+from .camera import Lighting, Look
 from .scene import SceneConfig, ground_texture
 
 __all__ = ["GroundMap", "ground_map", "compose", "M0_PER_PX", "TEX_PX"]
@@ -170,11 +170,18 @@ def ground_map(camera: CameraModel, pose: CameraPose, cfg: SceneConfig) -> Groun
     return _CACHE[key]
 
 
-def compose(gm: GroundMap, light: Lighting, rng: np.random.Generator) -> NDArray[np.uint8]:
-    """The run's background image (H, W, 3) uint8: lit ground, haze, trees, sky."""
+def compose(gm: GroundMap, light: Lighting, rng: np.random.Generator,
+            look: Look | None = None) -> NDArray[np.uint8]:
+    """The run's background image (H, W, 3) uint8: lit ground, haze, trees, sky.
+
+    ``look`` (randomised look only) scales the haze's optical depth and tints the ground."""
     exposure = np.asarray(light.exposure_bgr, np.float32)
     hz = gm.haze[..., None]
-    ground = gm.ground_bgr * (1 - hz) + HAZE_BGR * hz
+    ground_bgr = gm.ground_bgr
+    if look is not None:
+        hz = 1.0 - (1.0 - hz) ** np.float32(look.haze_gain)
+        ground_bgr = ground_bgr * np.asarray(look.ground_gain_bgr, np.float32)
+    ground = ground_bgr * (1 - hz) + HAZE_BGR * hz
     tree_tex = 1.0 + 0.12 * rng.standard_normal(gm.tree_weight.shape).astype(np.float32)
     trees = TREE_BGR * tree_tex[..., None] * 0.6 + HAZE_BGR * 0.4
     gw, tw = gm.ground_weight[..., None], gm.tree_weight[..., None]

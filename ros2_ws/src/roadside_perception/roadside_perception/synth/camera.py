@@ -17,7 +17,10 @@ from numpy.typing import NDArray
 from ..errors import ConfigError
 from ..geometry import CameraModel, CameraPose
 
-__all__ = ["CameraConfig", "Lighting"]
+__all__ = ["CameraConfig", "Lighting", "Look", "TEXTURE_POOL"]
+
+#: ground-texture seeds of the randomised look (never the standard site's seed 7)
+TEXTURE_POOL = (11, 23, 31, 47)
 
 
 @dataclass(frozen=True)
@@ -93,6 +96,17 @@ class Lighting:
                         tuple(float(gain * (1 + w)) for w in wb),  # type: ignore[arg-type]
                         float(rng.uniform(1.2, 3.0)), float(rng.uniform(0.4, 0.8)))
 
+    @staticmethod
+    def sample_wide(rng: np.random.Generator) -> Lighting:
+        """The randomised look's lighting: low to high sun, overcast to harsh, under- to
+        over-exposed, clean to noisy and soft sensors."""
+        wb = rng.normal(0.0, 0.06, 3)
+        gain = rng.uniform(0.7, 1.3)
+        return Lighting(float(rng.uniform(-np.pi, np.pi)), float(rng.uniform(0.25, 1.4)),
+                        float(rng.uniform(0.35, 0.85)), float(rng.uniform(0.1, 0.9)),
+                        tuple(float(gain * (1 + w)) for w in wb),  # type: ignore[arg-type]
+                        float(rng.uniform(0.5, 6.0)), float(rng.uniform(0.3, 1.4)))
+
     @property
     def sun_dir(self) -> NDArray[np.float64]:
         """Unit vector in F pointing towards the sun."""
@@ -111,3 +125,25 @@ class Lighting:
     def shadow_factor(self) -> float:
         """Brightness of the ground in a cast shadow relative to sunlit ground."""
         return float(self.ambient / (self.ambient + self.diffuse * np.sin(self.sun_elevation_rad)))
+
+
+@dataclass(frozen=True)
+class Look:
+    """Per-run appearance beyond the lighting (randomised look of the site twin).
+
+    ``haze_gain`` multiplies the haze's optical depth (0.3 clear .. 4 hazy), ``ground_gain_bgr``
+    tints the ground (asphalt age, paint, dirt), ``texture_seed`` picks the ground texture,
+    ``jpeg_quality`` the stream's compression."""
+
+    haze_gain: float = 1.0
+    ground_gain_bgr: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    texture_seed: int = 7
+    jpeg_quality: int = 90
+
+    @staticmethod
+    def sample(rng: np.random.Generator, run: int) -> Look:
+        g = rng.uniform(0.8, 1.2)
+        tint = rng.normal(0.0, 0.04, 3)
+        return Look(float(np.exp(rng.uniform(np.log(0.3), np.log(4.0)))),
+                    tuple(float(g * (1 + t)) for t in tint),  # type: ignore[arg-type]
+                    TEXTURE_POOL[run % len(TEXTURE_POOL)], int(rng.integers(55, 96)))

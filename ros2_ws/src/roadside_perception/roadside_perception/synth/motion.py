@@ -109,23 +109,30 @@ def _lead(i: int, plans: Sequence[Plan], s: Array, v: Array, xy: Array,
         return np.inf, 0.0
     win = p.path.xy_m[idx]
     best = (np.inf, 0.0)
-    for j in range(len(plans)):
-        if j == i:
-            continue
-        d = np.hypot(win[:, 0] - xy[j, 0], win[:, 1] - xy[j, 1])
-        k = int(np.argmin(d))
-        if k == 0:
-            continue
-        dpsi = psi[j] - p.path.psi_rad[idx[k]]
-        c, sn = abs(np.cos(dpsi)), abs(np.sin(dpsi))
-        q = plans[j]
-        lat = q.length_m / 2 * sn + q.width_m / 2 * c
-        if d[k] > p.width_m / 2 + lat + 0.4:
-            continue
-        along = q.length_m / 2 * c + q.width_m / 2 * sn
-        gap = p.path.s_m[idx[k]] - s[i] - p.length_m / 2 - along
-        if gap < best[0]:
-            best = (gap, v[j] * np.cos(dpsi))
+    # a vehicle this far away cannot be in the corridor ahead (the window lies within
+    # LOOKAHEAD_M of vehicle i, a footprint reaches < 10 m): skipping it changes nothing
+    near = np.hypot(xy[:, 0] - xy[i, 0], xy[:, 1] - xy[i, 1]) <= LOOKAHEAD_M + 20.0
+    near[i] = False
+    js = np.flatnonzero(near)
+    if len(js) == 0:
+        return best
+    d = np.hypot(win[None, :, 0] - xy[js, 0, None], win[None, :, 1] - xy[js, 1, None])
+    k = np.argmin(d, axis=1)
+    dk = d[np.arange(len(js)), k]
+    dpsi = psi[js] - p.path.psi_rad[idx[k]]
+    c, sn = np.abs(np.cos(dpsi)), np.abs(np.sin(dpsi))
+    half_l = np.array([plans[j].length_m for j in js]) / 2
+    half_w = np.array([plans[j].width_m for j in js]) / 2
+    lat = half_l * sn + half_w * c
+    ok = (k != 0) & ~(dk > p.width_m / 2 + lat + 0.4)
+    if not ok.any():
+        return best
+    along = half_l * c + half_w * sn
+    gap = p.path.s_m[idx[k]] - s[i] - p.length_m / 2 - along
+    gap = np.where(ok, gap, np.inf)
+    m = int(np.argmin(gap))
+    if gap[m] < best[0]:
+        best = (float(gap[m]), float(v[js[m]] * np.cos(dpsi[m])))
     return best
 
 

@@ -36,6 +36,8 @@ EXIT_M = 300.0
 SMOOTH_M = 2.0
 LEFT_RADIUS_M = 11.0
 RIGHT_RADIUS_M = 7.5
+U_APEX_M = 3.0            # a U-turn's half circle reaches this far past the centre
+U_MIN_RADIUS_M = 2.5
 #: heading of a vehicle that enters from a leg (coming from W means driving east)
 HEADING_IN = {"W": 0.0, "S": np.pi / 2, "E": np.pi, "N": -np.pi / 2}
 #: heading of a vehicle that leaves by a leg
@@ -52,9 +54,9 @@ class Movement:
     lane_out: int = 0
 
     def __post_init__(self) -> None:
-        if self.frm not in HEADING_IN or self.to not in HEADING_OUT or self.frm == self.to:
-            raise ConfigError(f"Movement {self.frm!r}->{self.to!r}: legs must be two different "
-                              f"of {sorted(HEADING_IN)!r} (no U-turns)")
+        if self.frm not in HEADING_IN or self.to not in HEADING_OUT:
+            raise ConfigError(f"Movement {self.frm!r}->{self.to!r}: legs must be of "
+                              f"{sorted(HEADING_IN)!r} (the same leg twice: a U-turn)")
 
     @property
     def name(self) -> str:
@@ -62,7 +64,10 @@ class Movement:
 
 
 def turn_kind(m: Movement) -> str:
-    """'straight', 'left' or 'right'."""
+    """'straight', 'left', 'right' or 'u' (``frm == to``: a U-turn, leaving by the leg it
+    entered from)."""
+    if m.frm == m.to:
+        return "u"
     d = (HEADING_OUT[m.to] - HEADING_IN[m.frm] + np.pi) % (2 * np.pi) - np.pi
     return "straight" if abs(d) < 1e-9 else ("left" if d > 0 else "right")
 
@@ -88,6 +93,8 @@ def _raw_polyline(cfg: SceneConfig, m: Movement, exit_m: float) -> Array:
     kind = turn_kind(m)
     if kind == "straight":
         return _line(e_in - ENTRY_M * _unit(h_in), e_in + exit_m * _unit(h_in))
+    if kind == "u":
+        return _u_turn(e_in, e_out, h_in, exit_m)
     # corner point: intersection of the entry and exit lane lines
     A = np.column_stack([_unit(h_in), -_unit(h_out)])
     a, _ = np.linalg.solve(A, e_out - e_in)
@@ -104,6 +111,25 @@ def _raw_polyline(cfg: SceneConfig, m: Movement, exit_m: float) -> Array:
     start = e_in - ENTRY_M * _unit(h_in)
     end = e_out + exit_m * _unit(h_out)
     return np.concatenate([_line(start, p_in)[:-1], arc, _line(p_out, end)[1:]])
+
+
+def _u_turn(e_in: Array, e_out: Array, h_in: float, exit_m: float) -> Array:
+    """Entry lane line, a half circle to the left whose apex is ``U_APEX_M`` past the centre,
+    exit lane line back out along the same leg."""
+    fwd = _unit(h_in)
+    left = -_right(h_in)
+    r = float(np.dot(e_out - e_in, left)) / 2.0
+    if r < U_MIN_RADIUS_M:
+        raise ConfigError(f"U-turn radius {r:.2f} m (half the distance between the entry and "
+                          f"exit lane centres); expected >= {U_MIN_RADIUS_M} m")
+    p_in = e_in + (U_APEX_M - r) * fwd
+    centre = p_in + r * left
+    a0 = np.arctan2(*(p_in - centre)[::-1])
+    ang = np.linspace(a0, a0 + np.pi, max(8, int(np.ceil(r * np.pi / DS_M))))
+    arc = centre + r * np.column_stack([np.cos(ang), np.sin(ang)])
+    p_out = arc[-1]
+    return np.concatenate([_line(e_in - ENTRY_M * fwd, p_in)[:-1], arc,
+                           _line(p_out, p_out - (exit_m + U_APEX_M) * fwd)[1:]])
 
 
 def _resample(xy: Array) -> tuple[Array, Array]:
@@ -146,9 +172,14 @@ class Path:
 
 
 def build_path(cfg: SceneConfig, m: Movement, offset_m: float = 0.0, sway_m: float = 0.0,
-               sway_phase_rad: float = 0.0, exit_m: float = EXIT_M) -> Path:
+               sway_phase_rad: float = 0.0, exit_m: float = EXIT_M,
+               lane_change: tuple[float, float, float] | None = None) -> Path:
     """The lane-following path of ``m`` with a lateral offset (to the left, metres), running
-    ``ENTRY_M`` before the centre and ``exit_m`` after it."""
+    ``ENTRY_M`` before the centre and ``exit_m`` after it.
+
+    ``lane_change = (shift_m, end_s_m, length_m)``: the vehicle starts ``shift_m`` to the left
+    of ``m.lane_in`` (one lane width: coming from the neighbouring lane) and moves over into it
+    along a smooth S-curve that ends at arc length ``end_s_m`` (before the stop line)."""
     _, xy = _resample(_raw_polyline(cfg, m, exit_m))
     n_sig = SMOOTH_M / DS_M
     xy = np.column_stack([gaussian_filter1d(xy[:, k], n_sig, mode="nearest") for k in (0, 1)])
@@ -157,6 +188,12 @@ def build_path(cfg: SceneConfig, m: Movement, offset_m: float = 0.0, sway_m: flo
     t /= np.linalg.norm(t, axis=1, keepdims=True)
     left = np.column_stack([-t[:, 1], t[:, 0]])
     off = offset_m + sway_m * np.sin(2 * np.pi * s / 70.0 + sway_phase_rad)
+    if lane_change is not None:
+        shift, end_s, length = lane_change
+        if not 0.0 < length < end_s:
+            raise ConfigError(f"lane_change {lane_change!r}: expected 0 < length_m < end_s_m")
+        u = np.clip((s - (end_s - length)) / length, 0.0, 1.0)
+        off = off + shift * (1.0 - u * u * (3.0 - 2.0 * u))
     s, xy = _resample(xy + left * off[:, None])
     d = np.gradient(xy, DS_M, axis=0)
     psi = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))

@@ -28,7 +28,7 @@ import logging
 import os
 import shutil
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -40,12 +40,14 @@ from ..calibration import Calibration, save_calibration
 from ..errors import ConfigError, ImageError
 from ..geometry import CameraModel, CameraPose, TopViewTransform, wrap_angle
 from .background import M0_PER_PX, TEX_PX
-from .camera import CameraConfig, Lighting
+from .camera import CameraConfig, Lighting, Look
+from .catalogue import cyclist_mesh
 from .renderer import RoadsideRenderer, SceneObject, default_props
 from .scenarios import SCENARIOS, ScenarioRun, build_scenario
 from .scene import SceneConfig, control_point_candidates
 from .topview import TopViewRenderer
-from .vehicles import Appearance, fleet_appearance, pedestrian_mesh, vehicle_class
+from .traffic import DENSITIES, TRAFFIC_SCENARIO, Walker, build_traffic, walkers
+from .vehicles import Appearance, fleet_appearance, pedestrian_mesh
 
 __all__ = ["RunConfig", "record_run", "site_calibration", "uav_top_view", "run_dir_name",
            "run_complete", "EPOCH_NS", "IMAGE_TOPIC", "INFO_TOPIC", "FRAME_ID", "TRUTH_COLUMNS",
@@ -88,11 +90,25 @@ class RunConfig:
     n_control_points: int = 12
     control_sigma_px: float = 0.3
     site_id: str = "synthetic-4way"
+    traffic: str = "paper"          # "paper": scenarios 1-4; "random": rp.synth.traffic
+    look: str = "standard"          # "standard" or "random" (Lighting.sample_wide + Look)
+    density: str | None = None      # random traffic: one of traffic.DENSITIES (None: drawn)
 
     def __post_init__(self) -> None:
-        if self.scenario not in SCENARIOS or self.run < 1:
+        if self.traffic not in ("paper", "random") or self.look not in ("standard", "random"):
+            raise ConfigError(f"RunConfig: traffic={self.traffic!r} (paper|random), look="
+                              f"{self.look!r} (standard|random)")
+        if self.traffic == "paper" and (self.scenario not in SCENARIOS or self.run < 1):
             raise ConfigError(f"RunConfig: scenario={self.scenario!r} run={self.run!r}; "
                               f"expected scenario in {SCENARIOS!r} and run >= 1")
+        if self.traffic == "random" and (self.scenario < TRAFFIC_SCENARIO or self.run < 1):
+            raise ConfigError(f"RunConfig: random traffic scenario={self.scenario!r} run="
+                              f"{self.run!r}; expected scenario >= {TRAFFIC_SCENARIO} (so it "
+                              f"never names a paper scenario) and run >= 1")
+        if self.density is not None and (self.traffic != "random"
+                                         or self.density not in DENSITIES):
+            raise ConfigError(f"RunConfig.density {self.density!r}: only with random traffic, "
+                              f"one of {DENSITIES!r}")
         if not 0 < self.fps <= 120 or not 0 < self.duration_s <= 600 \
                 or not 0 <= self.start_s <= 600:
             raise ConfigError(f"RunConfig: fps={self.fps!r} (0..120], duration_s="
@@ -105,7 +121,16 @@ class RunConfig:
         return max(1, int(np.floor(self.duration_s * self.fps + 1e-9)))
 
     def to_dict(self) -> dict[str, Any]:
-        return json.loads(json.dumps(asdict(self)))
+        """Plain data; the twin's fields are left out at their defaults, so a standard run's
+        run.json is the same as before they existed."""
+        d = json.loads(json.dumps(asdict(self)))
+        for key, default in _TWIN_DEFAULTS.items():
+            if d.get(key) == default:
+                d.pop(key)
+        return d
+
+
+_TWIN_DEFAULTS: dict[str, Any] = {"traffic": "paper", "look": "standard", "density": None}
 
 
 def run_dir_name(scenario: int, run: int) -> str:
@@ -220,7 +245,7 @@ def _uav_rows(cfg: RunConfig, sim: ScenarioRun, first: int, uav_t0: int,
     cols = []
     for tr in sim.trajectories:
         st = tr.states(t_sim)
-        vc = vehicle_class(tr.plan.class_name)
+        vc = sim.vehicle(tr.plan.vehicle_id, tr.plan.class_name)
         n = len(t_uav)
         x = st.x_m + rng.normal(0.0, cfg.uav_pos_sigma_m, n)
         y = st.y_m + rng.normal(0.0, cfg.uav_pos_sigma_m, n)
@@ -247,6 +272,7 @@ class _Run:
     renderer: RoadsideRenderer
     top: TopViewRenderer | None
     light: Lighting
+    look: Look | None
     apps: dict[int, Appearance]
     walkers: list[Any]
     stamps: np.ndarray
@@ -254,27 +280,53 @@ class _Run:
     uav_t0_ns: int
     t_frames: np.ndarray
     states: list[Any]
+    other_states: list[Any]
+    jpeg_quality: int
 
 
 def _prepare(cfg: RunConfig, run_dir: Path) -> _Run:
     rng = np.random.default_rng([cfg.seed, cfg.scenario, cfg.run, 2])
     stamps, first, uav_t0 = _stamps(cfg, rng)
-    sim = build_scenario(cfg.scenario, cfg.run, cfg.seed, cfg.start_s + cfg.duration_s,
-                         cfg.scene)
+    if cfg.traffic == "paper":
+        sim = build_scenario(cfg.scenario, cfg.run, cfg.seed, cfg.start_s + cfg.duration_s,
+                             cfg.scene)
+    else:
+        sim = build_traffic(cfg.run, cfg.seed, cfg.start_s + cfg.duration_s, cfg.scene,
+                            scenario=cfg.scenario, density=cfg.density,
+                            cyclists=cfg.distractors)
     model, pose = cfg.camera.model(), cfg.camera.pose()
     cal = site_calibration(cfg, model, pose, str(run_dir / "calibration.yaml"))
     save_calibration(cal, run_dir / "calibration.yaml")
-    light = Lighting.sample(rng)
+    look: Look | None = None
+    scene = cfg.scene
+    if cfg.look == "random":          # own stream: the standard look's draws stay untouched
+        look_rng = np.random.default_rng([cfg.seed, cfg.scenario, cfg.run, 5])
+        light = Lighting.sample_wide(look_rng)
+        look = Look.sample(look_rng, cfg.run)
+        scene = replace(cfg.scene, texture_seed=look.texture_seed)
+    else:
+        light = Lighting.sample(rng)
     props = default_props(cfg.scene, cfg.camera.position_m[:2]) if cfg.props else ()
-    renderer = RoadsideRenderer(model, pose, cfg.scene, light, n_sub=cfg.camera.edge_subdivisions,
-                                props=props, seed=int(rng.integers(1 << 31)))
-    apps = {tr.plan.vehicle_id: fleet_appearance(tr.plan.vehicle_id, rng)
-            for tr in sim.trajectories}
-    walkers = _pedestrians(cfg.scene, rng) if cfg.distractors else []
+    renderer = RoadsideRenderer(model, pose, scene, light, n_sub=cfg.camera.edge_subdivisions,
+                                props=props, seed=int(rng.integers(1 << 31)), look=look)
+    if sim.appearances is not None:
+        apps = dict(sim.appearances)
+    else:
+        apps = {tr.plan.vehicle_id: fleet_appearance(tr.plan.vehicle_id, rng)
+                for tr in sim.trajectories}
+    if not cfg.distractors:
+        people: list[Any] = []
+    elif cfg.traffic == "paper":
+        people = _pedestrians(cfg.scene, rng)
+    else:
+        people = walkers(cfg.scene, np.random.default_rng([cfg.seed, cfg.scenario, cfg.run, 6]),
+                         sim.t0_s, sim.t1_s)
     top = TopViewRenderer(cfg.scene, light, cfg.seed) if cfg.topview else None
     t_frames = cfg.start_s + (stamps - first) * 1e-9
-    return _Run(sim, model, renderer, top, light, apps, walkers, stamps, first, uav_t0, t_frames,
-                [tr.states(t_frames) for tr in sim.trajectories])
+    return _Run(sim, model, renderer, top, light, look, apps, people, stamps, first, uav_t0,
+                t_frames, [tr.states(t_frames) for tr in sim.trajectories],
+                [tr.states(t_frames) for tr in sim.others],
+                cfg.jpeg_quality if look is None else look.jpeg_quality)
 
 
 def _write_frames(cfg: RunConfig, run_dir: Path, r: _Run,
@@ -290,10 +342,11 @@ def _write_frames(cfg: RunConfig, run_dir: Path, r: _Run,
         bag.add_topic(IMAGE_TOPIC, COMPRESSED_IMAGE)
         bag.add_topic(INFO_TOPIC, CAMERA_INFO)
         for i, stamp in enumerate(int(s) for s in r.stamps):
-            objs = _frame_objects(i, float(r.t_frames[i]), r.sim, r.states, r.apps, r.walkers)
+            objs = _frame_objects(i, float(r.t_frames[i]), r.sim, r.states, r.apps, r.walkers,
+                                  r.other_states)
             res = r.renderer.render(objs, frame_rng)
             ok, buf = cv2.imencode(".jpg", res.image_bgr,
-                                   [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
+                                   [cv2.IMWRITE_JPEG_QUALITY, r.jpeg_quality])
             if not ok:
                 raise ImageError(f"JPEG encoding of frame {i} of {run_dir} failed")
             bag.write(INFO_TOPIC, stamp,
@@ -323,6 +376,11 @@ def record_run(cfg: RunConfig, run_dir: Path | str,
     _write_csv(run_dir / "uav_tracks.csv", UAV_COLUMNS,
                _uav_rows(cfg, r.sim, r.first_ns, r.uav_t0_ns, uav_rng))
     meta = _run_meta(cfg, r.sim, r.first_ns, r.uav_t0_ns, r.light, r.apps, r.top is not None)
+    if r.look is not None:
+        meta["look"] = {k: (list(v) if isinstance(v, tuple) else v)
+                        for k, v in asdict(r.look).items()}
+    if r.sim.info:
+        meta["traffic"] = dict(r.sim.info)
     tmp = run_dir / ".run.json.tmp"
     tmp.write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n", encoding="utf-8")
     os.replace(tmp, run_dir / "run.json")
@@ -330,15 +388,31 @@ def record_run(cfg: RunConfig, run_dir: Path | str,
 
 
 def _frame_objects(i: int, t_s: float, sim: ScenarioRun, states: list[Any],
-                   apps: dict[int, Appearance], walkers: list[Any]) -> list[SceneObject]:
-    objs = [SceneObject(tr.plan.vehicle_id, vehicle_class(tr.plan.class_name).mesh,
+                   apps: dict[int, Appearance], walkers: list[Any],
+                   other_states: list[Any] = ()) -> list[SceneObject]:  # type: ignore[assignment]
+    objs = [SceneObject(tr.plan.vehicle_id, sim.vehicle(tr.plan.vehicle_id,
+                                                        tr.plan.class_name).mesh,
                         apps[tr.plan.vehicle_id], float(st.x_m[i]), float(st.y_m[i]),
                         float(st.yaw_rad[i])) for tr, st in zip(sim.trajectories, states,
                                                                 strict=True)]
-    objs += [SceneObject(200 + k, pedestrian_mesh(), app, float(p0[0] + v[0] * t_s),
-                         float(p0[1] + v[1] * t_s), float(np.arctan2(v[1], v[0])))
-             for k, (p0, v, app) in enumerate(walkers)]
+    for k, w in enumerate(walkers):
+        if isinstance(w, Walker):
+            x, y, yaw = w.pose(t_s)
+            objs.append(SceneObject(200 + k, pedestrian_mesh(), w.appearance, x, y, yaw))
+        else:
+            p0, v, app = w
+            objs.append(SceneObject(200 + k, pedestrian_mesh(), app, float(p0[0] + v[0] * t_s),
+                                    float(p0[1] + v[1] * t_s), float(np.arctan2(v[1], v[0]))))
+    for tr, st in zip(sim.others, other_states, strict=True):
+        oid = tr.plan.vehicle_id
+        objs.append(SceneObject(oid, cyclist_mesh(), _rider(sim, oid), float(st.x_m[i]),
+                                float(st.y_m[i]), float(st.yaw_rad[i])))
     return objs
+
+
+def _rider(sim: ScenarioRun, object_id: int) -> Appearance:
+    rng = np.random.default_rng([sim.seed, sim.scenario, sim.run, object_id, 8])
+    return Appearance({"clothes": tuple(float(c) for c in rng.uniform(30, 220, 3))})
 
 
 def _truth_rows(i: int, stamp: int, sim: ScenarioRun, states: list[Any],
@@ -347,7 +421,7 @@ def _truth_rows(i: int, stamp: int, sim: ScenarioRun, states: list[Any],
     inside = renderer.in_image(xy)
     rows = []
     for k, (tr, st) in enumerate(zip(sim.trajectories, states, strict=True)):
-        vc = vehicle_class(tr.plan.class_name)
+        vc = sim.vehicle(tr.plan.vehicle_id, tr.plan.class_name)
         vid = tr.plan.vehicle_id
         rows.append(f"{i},{stamp},{vid},{vc.name},{st.x_m[i]:.4f},{st.y_m[i]:.4f},"
                     f"{st.yaw_rad[i]:.6f},{vc.width_m:.3f},{vc.length_m:.3f},{vc.height_m:.3f},"
@@ -361,7 +435,7 @@ def _run_meta(cfg: RunConfig, sim: ScenarioRun, first: int, uav_t0: int, light: 
               apps: dict[int, Appearance], topview: bool) -> dict[str, Any]:
     vehicles = []
     for tr in sim.trajectories:
-        vc, p = vehicle_class(tr.plan.class_name), tr.plan
+        vc, p = sim.vehicle(tr.plan.vehicle_id, tr.plan.class_name), tr.plan
         m = p.path.movement
         vehicles.append({"vehicle_id": p.vehicle_id, "class": vc.name, "width_m": vc.width_m,
                          "length_m": vc.length_m, "height_m": vc.height_m,

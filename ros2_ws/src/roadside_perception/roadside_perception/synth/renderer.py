@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 from ..errors import ConfigError
 from ..geometry import CameraModel, CameraPose, image_border_px
 from .background import compose, ground_map
-from .camera import Lighting
+from .camera import Lighting, Look
 from .scene import SceneConfig
 from .vehicles import FIXED_COLOURS, Appearance, Mesh, pole_mesh, tree_mesh
 
@@ -152,7 +152,7 @@ class RoadsideRenderer:
 
     def __init__(self, camera: CameraModel, pose: CameraPose, scene: SceneConfig,
                  lighting: Lighting, *, n_sub: int = 1, props: Sequence[SceneObject] = (),
-                 seed: int = 0) -> None:
+                 seed: int = 0, look: Look | None = None) -> None:
         self.camera, self.pose, self.light, self.n_sub = camera, pose, lighting, int(n_sub)
         self.props = tuple(props)
         h, w = camera.height, camera.width
@@ -160,7 +160,7 @@ class RoadsideRenderer:
         self._tx = float(np.max(np.abs(rays[:, 0] / rays[:, 2]))) * 1.15 + 0.02
         self._ty = float(np.max(np.abs(rays[:, 1] / rays[:, 2]))) * 1.15 + 0.02
         rng = np.random.default_rng([seed, 77])
-        bg = compose(ground_map(camera, pose, scene), lighting, rng)
+        bg = compose(ground_map(camera, pose, scene), lighting, rng, look)
         for p in self.props:
             self._shadow(bg, p)
         self.background = bg

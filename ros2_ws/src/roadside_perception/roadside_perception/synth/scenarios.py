@@ -15,8 +15,9 @@ t = 0); vehicles are placed so that moving ones start far outside the camera's v
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -24,7 +25,7 @@ from ..errors import ConfigError
 from .motion import V_MAX, Plan, Trajectory, simulate
 from .paths import Movement, build_path
 from .scene import SceneConfig
-from .vehicles import FLEET, vehicle_class
+from .vehicles import FLEET, Appearance, VehicleClass, vehicle_class
 
 __all__ = ["SCENARIOS", "RUNS", "Spec", "scenario_specs", "ScenarioRun", "build_scenario",
            "movements_of"]
@@ -82,7 +83,11 @@ def movements_of(scenario: int) -> set[str]:
 
 @dataclass(frozen=True, eq=False)
 class ScenarioRun:
-    """One simulated run: trajectories of the five vehicles over [t0_s, t1_s]."""
+    """One simulated run: trajectories of the truth vehicles over [t0_s, t1_s].
+
+    ``vehicles`` / ``appearances``: per vehicle id its class and paint when they are not the
+    fleet's (random traffic, :mod:`.traffic`); ``others``: simulated road users that are not
+    truth vehicles (cyclists); ``info``: how the run was drawn (density, control)."""
 
     scenario: int
     run: int
@@ -90,6 +95,16 @@ class ScenarioRun:
     trajectories: tuple[Trajectory, ...]
     t0_s: float
     t1_s: float
+    vehicles: Mapping[int, VehicleClass] | None = None
+    appearances: Mapping[int, Appearance] | None = None
+    others: tuple[Trajectory, ...] = ()
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def vehicle(self, vehicle_id: int, class_name: str) -> VehicleClass:
+        """The class (box and mesh) of a truth vehicle."""
+        if self.vehicles is not None and vehicle_id in self.vehicles:
+            return self.vehicles[vehicle_id]
+        return vehicle_class(class_name)
 
 
 def _plan(cfg: SceneConfig, spec: Spec, rng: np.random.Generator, t0_s: float,
