@@ -74,7 +74,7 @@ def test_truncated_mcap_reads_sound_prefix(tmp_path: Path) -> None:
     assert "stopped at byte" in reader.stopped_at.describe()
 
 
-def test_corrupt_chunk_crc_stops_there(tmp_path: Path) -> None:
+def test_corrupt_chunk_crc_is_skipped_and_reading_resumes(tmp_path: Path) -> None:
     path = tmp_path / "crc.mcap"
     with open(path, "wb") as f:  # the mcap library writes chunk CRCs (rosbags writes 0)
         w = McapWriter(f, chunk_size=4096, compression=CompressionType.NONE)
@@ -90,8 +90,12 @@ def test_corrupt_chunk_crc_stops_there(tmp_path: Path) -> None:
     path.write_bytes(bytes(data))
     reader = open_bag(path)
     count = sum(1 for _ in reader.messages())
-    assert 0 < count < N and count % 4 == 0  # whole 4-message chunks before the bad one
-    assert reader.stopped_at is not None and "fails its CRC" in reader.stopped_at.reason
+    assert count == N - 4            # only the bad 4-message chunk is lost: reading resumes
+    assert reader.stopped_at is None
+    [damage] = reader.damaged
+    assert "fails its CRC" in damage.reason and damage.messages_lost == 4
+    assert damage.resumed_at > damage.byte_offset
+    assert len(reader.warnings) == 1 and "4 message(s) lost" in reader.warnings[0]
 
 
 def test_missing_topic_lists_present(tmp_path: Path) -> None:

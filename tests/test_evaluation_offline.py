@@ -254,9 +254,13 @@ def test_cli_info_damaged_and_play_record_dispatch(run_dir: Path, tmp_path: Path
                                                    monkeypatch: pytest.MonkeyPatch) -> None:
     data = (run_dir / "bag" / "bag.mcap").read_bytes()
     (tmp_path / "cut.mcap").write_bytes(data[: len(data) // 2])
-    assert run("info", bag=tmp_path / "cut.mcap") == 0
-    out = capsys.readouterr().out
-    assert "WARNING: damaged bag" in out and "stopped at byte" in out
+    proc = subprocess.run([sys.executable, "-m", "roadside_perception.cli.bag_tool", "info",
+                           str(tmp_path / "cut.mcap")], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    warned = [ln for ln in proc.stderr.splitlines() if ln.startswith("WARNING:")]
+    assert len(warned) == 1 and "damaged bag" in warned[0] and "stopped at byte" in warned[0]
+    assert "Traceback" not in proc.stderr and "1 warning(s)" in proc.stdout
     assert run("info", bag=tmp_path / "none.mcap") == 1
     assert "does not exist" in capsys.readouterr().err
 

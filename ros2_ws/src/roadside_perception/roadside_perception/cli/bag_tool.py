@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -44,6 +46,8 @@ def run_info(bag: Path, as_json: bool = False) -> int:
                        "rate_hz": i.rate_hz, "serialization_format": i.serialization_format}
                    for t, i in topics.items()},
         "stopped_at": (reader.stopped_at.describe() if reader.stopped_at else None),
+        "damaged": [d._asdict() for d in reader.damaged],
+        "warnings": list(reader.warnings),   # each also logged once on stderr
     }
     if as_json:
         print(json.dumps(doc, indent=2))
@@ -56,9 +60,11 @@ def run_info(bag: Path, as_json: bool = False) -> int:
     print(f"{'topic':<{width}}  {'type':<34} {'count':>7} {'rate':>9}  encoding")
     for t, i in topics.items():
         rate = f"{i.rate_hz:.2f} Hz" if i.rate_hz is not None else "-"
-        print(f"{t:<{width}}  {i.msgtype:<34} {i.count:>7} {rate:>9}  {i.serialization_format}")
-    if reader.stopped_at is not None:
-        print(f"WARNING: damaged bag, {reader.stopped_at.describe()}")
+        stored = f" (stored as {i.stored_type})" if i.stored_type else ""
+        print(f"{t:<{width}}  {i.msgtype:<34} {i.count:>7} {rate:>9}  "
+              f"{i.serialization_format}{stored}")
+    if reader.warnings:      # each was logged (stderr) when found
+        print(f"{len(reader.warnings)} warning(s), see above")
     return 0
 
 
@@ -97,8 +103,8 @@ def run_eval_cmd(bag: Path, out: Path, gt: Path | None = None, calibration: Path
           f"pos {f(m['position_error_m']['mean'])} m  |dyaw| "
           f"{f(m['yaw_error_deg']['mean'], 2)} deg  |dv| {f(m['speed_error_mps']['mean'])} m/s"
           f"  id switches {m['id_switches']}")
-    if m.get("stopped_at"):
-        print(f"WARNING: stopped early: {m['stopped_at'].get('description', m['stopped_at'])}")
+    if m.get("stopped_at") and "description" not in m["stopped_at"]:   # else logged already
+        print(f"stopped early: {m['stopped_at']['reason']}")
     print(f"wrote {out / 'metrics.json'}, {out / 'frames.csv'}, {out / 'report.md'}")
     return 0
 
@@ -328,7 +334,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> None:
     args = vars(build_parser().parse_args(argv))
-    sys.exit(run(**args))
+    logging.basicConfig(level=logging.WARNING, stream=sys.stderr,
+                        format="%(levelname)s: %(message)s")
+    try:
+        code = run(**args)
+        sys.stdout.flush()
+    except BrokenPipeError:
+        # the reader of our output went away (`info --json | head`): stop quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        code = 0
+    sys.exit(code)
 
 
 if __name__ == "__main__":

@@ -52,7 +52,7 @@ def find_topic(reader: BagReader, topic: str | None, msgtypes: tuple[str, ...],
         present = ", ".join(f"{t} [{i.msgtype}]" for t, i in topics.items()) or "none"
         raise BagError(f"bag {str(reader.path)!r} has no topic of type {list(msgtypes)}; "
                        f"present: {present}")
-    return cands[0]
+    return reader.require_topic(cands[0].topic, msgtypes)   # names an undecodable encoding
 
 
 def decode_image(msg: Any, msgtype: str) -> np.ndarray:

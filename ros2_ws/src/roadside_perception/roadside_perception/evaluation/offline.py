@@ -250,8 +250,12 @@ def run_eval(bag: Path, out: Path, *, gt: Path | None = None, calibration: Path 
             perception = _build_perception(Path(model), cal, cfg)
         preds = _predict(src, perception, cfg, progress)
     if not preds:
+        skipped = dict(reader.skipped.get(src.info.topic, {}))
+        why = "; ".join([f"{n} x {r}" for r, n in {**src.failed, **skipped}.items()]
+                        + [w for w in reader.warnings if "stopped" in w or "damaged" in w][:1])
         raise EvaluationError(f"bag {str(inp.bag)!r}: no frame could be read from topic "
-                              f"{src.info.topic!r} (failures: {dict(src.failed)})")
+                              f"{src.info.topic!r} ({src.info.count} message(s); "
+                              f"{why or 'no failure recorded'})")
     preds.sort(key=lambda a: a.header.stamp_ns)
     stamps = np.array([a.header.stamp_ns for a in preds], dtype=np.int64)
     vehicles, smoothing = load_truth_report(inp.gt)
@@ -286,6 +290,8 @@ def _run_info(inp: EvalInputs, cfg: EvalConfig, reader: Any, src: FrameSource, o
         "stopped_at": stopped_at,
         "decode_failures": dict(src.failed),
         "skipped_messages": {t: dict(c) for t, c in reader.skipped.items()},
+        "damaged": [d._asdict() for d in reader.damaged],
+        "bag_warnings": list(reader.warnings),
         "time_offset": {"uav_t0_stamp_ns": int(offset), "source": inp.offset_source,
                         **offset_info},
         "inputs": {"bag": str(inp.bag), "gt": str(inp.gt), "calibration": str(inp.calibration),
