@@ -6,18 +6,22 @@
   spliced garbage, header size rewrites), seeded, for decoder fuzzing.
 - :func:`mutate_file`: one random damage to a file (truncation, bit flips or garbage in a given
   byte range), seeded, for bag fuzzing.
+- :func:`rewrite_mcap`: a bag's messages as an MCAP written by the mcap library (CRCs, indexes,
+  small zstd/lz4/uncompressed chunks, or rosbag2-style per-message zstd);
+  :func:`mcap_chunks` / :func:`intact_messages`: which messages lie outside a damaged range.
 """
 
 from __future__ import annotations
 
 import struct
 import zlib
+from pathlib import Path
 
 import cv2
 import numpy as np
 
-__all__ = ["jpeg_header_bomb", "jpeg_with_size", "mutate_file", "mutate_image_bytes",
-           "png_header_bomb"]
+__all__ = ["intact_messages", "jpeg_header_bomb", "jpeg_with_size", "mcap_chunks", "mutate_file",
+           "mutate_image_bytes", "png_header_bomb", "rewrite_mcap"]
 
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -114,3 +118,68 @@ def mutate_file(data: bytes, rng: np.random.Generator, *, start: int = 0,
     size = int(rng.integers(1, 1025))
     buf[i:i + size] = rng.bytes(min(size, len(buf) - i))
     return bytes(buf), f"{size} garbage bytes at {i}"
+
+
+# -- bags -----------------------------------------------------------------------------------
+
+def rewrite_mcap(src: Path | str, out_file: Path | str, *, compression: str = "zstd",
+                 chunk_size: int = 64 * 1024, message_compression: str = "") -> int:
+    """Rewrite the messages of bag ``src`` into one MCAP file with the mcap library (chunk CRCs,
+    message indexes, statistics), ``compression`` ``zstd | lz4 | none`` per chunk, or each
+    message compressed alone (``message_compression='zstd'``, rosbag2's MESSAGE mode).
+    Returns the number of messages written."""
+    from mcap.writer import CompressionType, Writer
+
+    from .bag.mcap_stream import _zstd
+    from .bag.messages import typestore
+    from .bag.reader import open_bag
+
+    reader = open_bag(src)
+    kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+             "none": CompressionType.NONE}
+    ts = typestore()
+    n = 0
+    with open(out_file, "wb") as f:
+        w = Writer(f, chunk_size=chunk_size, compression=kinds[compression])
+        w.start(profile="ros2", library="roadside-perception fuzzing")
+        channels: dict[str, int] = {}
+        for info in reader.topics().values():
+            text = ts.generate_msgdef(info.msgtype, ros_version=2)[0]
+            sid = w.register_schema(info.msgtype, "ros2msg", text.encode())
+            channels[info.topic] = w.register_channel(info.topic, "cdr", sid)
+        for m in reader.messages(raw=True):
+            data = bytes(m.msg)
+            if message_compression == "zstd":
+                data = _zstd().compress(data)
+            w.add_message(channels[m.topic], log_time=m.stamp_ns, publish_time=m.stamp_ns,
+                          data=data, sequence=n)
+            n += 1
+        w.finish()
+    return n
+
+
+def mcap_chunks(path: Path | str) -> list[tuple[int, int, list[tuple[str, int]]]]:
+    """``(start, end, [(topic, log_time_ns), ...])`` per chunk of an intact MCAP file (the
+    byte range of each chunk record and the messages in it), from the summary."""
+    from mcap.reader import ReadDataStream, breakup_chunk, make_reader
+    from mcap.records import Chunk, Message
+
+    out = []
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+        assert summary is not None, f"{path} has no summary"
+        topics = {cid: ch.topic for cid, ch in summary.channels.items()}
+        for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+            f.seek(ci.chunk_start_offset + 9)
+            chunk = Chunk.read(ReadDataStream(f))
+            msgs = [(topics[r.channel_id], r.log_time) for r in breakup_chunk(chunk)
+                    if isinstance(r, Message)]
+            out.append((ci.chunk_start_offset, ci.chunk_start_offset + ci.chunk_length, msgs))
+    return out
+
+
+def intact_messages(chunks: list[tuple[int, int, list[tuple[str, int]]]], damage_start: int,
+                    damage_end: int) -> set[tuple[str, int]]:
+    """Messages of the chunks that lie wholly outside the damaged byte range."""
+    return {m for start, end, msgs in chunks
+            if end <= damage_start or start >= damage_end for m in msgs}

@@ -87,6 +87,7 @@ class McapStream:
         self.statistics: Statistics | None = None
         self.unknown_channel_records = 0
         self._chunk_no = 0
+        self._chunk_len: int | None = None
         self._kept = self._indexed = 0
         self._counting: int | None = None     # index into damage whose lost count grows
 
@@ -129,7 +130,12 @@ class McapStream:
             body = f.read(length)
             if opcode == Opcode.CHUNK:
                 self._counting = None
+                n_damage = len(self.damage)
                 yield from self._chunk(body, length, offset)
+                if len(self.damage) > n_damage or self._chunk_len not in (None, length):
+                    self._after_bad_chunk(f, size, offset, length)
+                    if self.end is not None:
+                        return
                 continue
             if opcode == Opcode.FOOTER:
                 self.end = StreamEnd(True, f.tell(), "footer")
@@ -198,7 +204,9 @@ class McapStream:
             pos += clen
             (rlen,) = struct.unpack_from("<Q", body, pos)
             pos += 8
+            self._chunk_len = pos + rlen
         except (struct.error, UnicodeDecodeError):
+            self._chunk_len = None
             if complete:
                 self._damaged(offset, f"{where}: chunk header unreadable", end, 0)
             else:
@@ -253,6 +261,29 @@ class McapStream:
         return msgs
 
     # -- resynchronisation ----------------------------------------------------------------
+    def _after_bad_chunk(self, f: BinaryIO, size: int, offset: int, length: int) -> None:
+        """Where to go on after a damaged chunk: its declared end if a sound record starts
+        there (the damage was inside), else the end its header implies, else a scan."""
+        for cand in (offset + 9 + length,
+                     None if self._chunk_len is None else offset + 9 + self._chunk_len):
+            if cand is not None and _sound_record_at(f, cand, size):
+                f.seek(cand)
+                return
+        found = _find_chunk(f, offset + 1, size)
+        if found is None:
+            self.end = StreamEnd(False, offset, f"{self.path}: nothing sound after the damaged "
+                                 f"chunk at byte {offset}")
+            return
+        d = self.damage[-1] if self.damage and self.damage[-1].byte_offset == offset else None
+        if d is None:
+            self.damage.append(Damage(offset, f"{self.path}: chunk {self._chunk_no} at byte "
+                                      f"{offset}: length field inconsistent", 0, found))
+        else:
+            self.damage[-1] = d._replace(resumed_at=found)
+        self._counting = None
+        f.seek(found)
+
+
     def _resync(self, f: BinaryIO, size: int, offset: int, reason: str) -> None:
         """Seek to the next well-formed chunk after ``offset``; ``end`` if there is none."""
         found = _find_chunk(f, offset + 1, size)
@@ -283,6 +314,32 @@ def _find_chunk(f: BinaryIO, start: int, size: int) -> int | None:
             i = block.find(b"\x06", i + 1)
         pos += _SCAN_BLOCK
     return None
+
+
+def _sound_record_at(f: BinaryIO, pos: int, size: int) -> bool:
+    """Whether a record that may follow a chunk (chunk, message index, data end, footer)
+    starts at ``pos`` and is self-consistent."""
+    if pos == size:
+        return True              # the file ends right after it (no footer: truncated later)
+    if pos + 9 > size:
+        return False
+    f.seek(pos)
+    head = f.read(9 + 64)
+    opcode, length = struct.unpack_from("<BQ", head, 0)
+    if pos + 9 + length > size:
+        return False
+    if opcode == Opcode.CHUNK:
+        return _chunk_at(head, 0, pos, size)
+    if opcode == Opcode.MESSAGE_INDEX:
+        if len(head) < 15:
+            return False
+        (records_len,) = struct.unpack_from("<I", head, 11)
+        return length == 6 + records_len and records_len % 16 == 0
+    if opcode == Opcode.DATA_END:
+        return length == 4
+    if opcode == Opcode.FOOTER:
+        return length == 20
+    return False
 
 
 def _chunk_at(block: bytes, i: int, file_pos: int, size: int) -> bool:
