@@ -16,12 +16,13 @@ from __future__ import annotations
 import struct
 import zlib
 from pathlib import Path
+from typing import NamedTuple
 
 import cv2
 import numpy as np
 
-__all__ = ["intact_messages", "jpeg_header_bomb", "jpeg_with_size", "mcap_chunks", "mutate_file",
-           "mutate_image_bytes", "png_header_bomb", "rewrite_mcap"]
+__all__ = ["Mutation", "intact_messages", "jpeg_header_bomb", "jpeg_with_size", "mcap_chunks",
+           "mutate_file", "mutate_image_bytes", "png_header_bomb", "rewrite_mcap"]
 
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -95,29 +96,37 @@ def mutate_image_bytes(data: bytes, rng: np.random.Generator) -> bytes:
     return bytes(buf)
 
 
-def mutate_file(data: bytes, rng: np.random.Generator, *, start: int = 0,
-                end: int | None = None) -> tuple[bytes, str]:
-    """One seeded damage inside ``data[start:end]``: truncation, bit flips or garbage.
+class Mutation(NamedTuple):
+    """A damaged copy: the bytes, what was done, and the byte range ``[start, end)`` it touched
+    (truncation: from the cut to the original end)."""
 
-    Returns the damaged bytes and a short description (for test ids and reports).
-    """
+    data: bytes
+    description: str
+    start: int
+    end: int
+
+
+def mutate_file(data: bytes, rng: np.random.Generator, *, start: int = 0,
+                end: int | None = None) -> Mutation:
+    """One seeded damage inside ``data[start:end]``: truncation, 1-3 bit flips or up to 1 KiB
+    of garbage."""
     end = len(data) if end is None else end
     if end <= start:
-        return data, "unchanged (empty range)"
+        return Mutation(data, "unchanged (empty range)", 0, 0)
     kind = int(rng.integers(0, 3))
     buf = bytearray(data)
     if kind == 0:
         cut = int(rng.integers(start, end))
-        return bytes(buf[:cut]), f"truncated at {cut}"
+        return Mutation(bytes(buf[:cut]), f"truncated at {cut}", cut, len(data))
     if kind == 1:
         flips = sorted(int(i) for i in rng.integers(start, end, size=int(rng.integers(1, 4))))
         for i in flips:
             buf[i] ^= 1 << int(rng.integers(0, 8))
-        return bytes(buf), f"bits flipped at {flips}"
+        return Mutation(bytes(buf), f"bits flipped at {flips}", flips[0], flips[-1] + 1)
     i = int(rng.integers(start, end))
-    size = int(rng.integers(1, 1025))
-    buf[i:i + size] = rng.bytes(min(size, len(buf) - i))
-    return bytes(buf), f"{size} garbage bytes at {i}"
+    size = min(int(rng.integers(1, 1025)), len(buf) - i)
+    buf[i:i + size] = rng.bytes(size)
+    return Mutation(bytes(buf), f"{size} garbage bytes at {i}", i, i + size)
 
 
 # -- bags -----------------------------------------------------------------------------------

@@ -97,7 +97,38 @@ class McapStream:
             if f.read(len(MAGIC)) != MAGIC:
                 self.end = StreamEnd(False, 0, "not an MCAP file (bad magic)")
                 return
+            self._preload_summary(f, size)
+            f.seek(len(MAGIC))
             yield from self._walk(f, size)
+
+    def _preload_summary(self, f: BinaryIO, size: int) -> None:
+        """Schemas and channels from the summary section, if the footer is sound: a damaged
+        chunk that held the only copy of a channel record then loses only its own messages."""
+        tail = 9 + 20 + len(MAGIC)
+        if size < len(MAGIC) + tail:
+            return
+        f.seek(size - tail)
+        foot = f.read(tail)
+        if foot[-len(MAGIC):] != MAGIC or foot[0] != Opcode.FOOTER:
+            return
+        (summary_start,) = struct.unpack_from("<Q", foot, 9)
+        if not len(MAGIC) <= summary_start < size - tail:
+            return
+        f.seek(summary_start)
+        while f.tell() < size - tail:
+            head = f.read(9)
+            if len(head) < 9:
+                return
+            opcode, length = struct.unpack("<BQ", head)
+            if f.tell() + length > size - tail:
+                return
+            body = f.read(length)
+            if opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
+                try:
+                    self._record(opcode, body)
+                except _RECORD_ERRORS:
+                    return
+        self._counting = None
 
     # -- the walk -------------------------------------------------------------------------
     def _walk(self, f: BinaryIO, size: int) -> Iterator[RawMessage]:

@@ -359,6 +359,9 @@ class BagReader:
                     declared.setdefault(ch.topic, (sch.name if sch else "",
                                                    ch.message_encoding))
             self._damage.extend(stream.damage)
+            if stream.unknown_channel_records:
+                self._warn(f"{str(file)!r}: {stream.unknown_channel_records} message(s) refer to"
+                           " a channel whose definition was lost; skipped")
             if stream.statistics is not None:
                 for cid, n in stream.statistics.channel_message_counts.items():
                     ch = stream.channels.get(cid)

@@ -103,6 +103,12 @@ def run_eval_cmd(bag: Path, out: Path, gt: Path | None = None, calibration: Path
           f"pos {f(m['position_error_m']['mean'])} m  |dyaw| "
           f"{f(m['yaw_error_deg']['mean'], 2)} deg  |dv| {f(m['speed_error_mps']['mean'])} m/s"
           f"  id switches {m['id_switches']}")
+    failed = sum(m.get("decode_failures", {}).values())
+    if failed:
+        reasons = "; ".join(f"{n} x {r}" for r, n in m["decode_failures"].items())
+        logging.getLogger("roadside_perception.bag_tool").warning(
+            "%d frame(s) of %s could not be decoded and were skipped: %s", failed,
+            m["inputs"]["topic"], reasons)
     if m.get("stopped_at") and "description" not in m["stopped_at"]:   # else logged already
         print(f"stopped early: {m['stopped_at']['reason']}")
     print(f"wrote {out / 'metrics.json'}, {out / 'frames.csv'}, {out / 'report.md'}")
