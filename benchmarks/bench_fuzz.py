@@ -143,7 +143,8 @@ def _image_worker(config: str, n: int, seed: int, with_model: bool, q: Any) -> N
         if dt > slowest[0]:
             slowest = (dt, f"{kind} {len(data)} B")
     q.put({"config": config, "with_model": with_model, "inputs": len(inputs),
-           "escaped": dict(escaped), "reasons": dict(reasons), "slowest_s": slowest[0], "slowest_input": slowest[1],
+           "escaped": dict(escaped), "reasons": dict(reasons), "slowest_s": slowest[0],
+           "slowest_input": slowest[1],
            "total_s": time.perf_counter() - t_all, "normal_rss_mb": normal_mb,
            "peak_rss_mb": max(_peak_mb(), peak_before), "peak_before_mb": peak_before})
 
