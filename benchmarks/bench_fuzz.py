@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import hashlib
 import io
 import json
 import logging
@@ -40,9 +39,11 @@ import sys
 import tempfile
 import time
 import traceback
+import zlib
 from collections import Counter
 from pathlib import Path
 from types import SimpleNamespace
+from collections.abc import Iterator
 from typing import Any
 
 import cv2
@@ -73,29 +74,28 @@ def _sample_frames() -> list[bytes]:
     return [bytes(m.msg.data) for m in open_bag(SAMPLE / "bag").messages([TOPIC])]
 
 
-def _image_inputs(frames: list[bytes], n: int, seed: int) -> list[tuple[str, bytes]]:
+def _image_inputs(frames: list[bytes], n: int, seed: int) -> Iterator[tuple[str, bytes]]:
+    """``n`` malformed inputs, generated one at a time (a list would itself be 600 MB)."""
     from roadside_perception.fuzzing import jpeg_header_bomb, mutate_image_bytes, png_header_bomb
 
     rng = np.random.default_rng(seed)
     pngs = [cv2.imencode(".png", cv2.imdecode(np.frombuffer(f, np.uint8), cv2.IMREAD_COLOR))[1]
             .tobytes() for f in frames[:4]]
-    out: list[tuple[str, bytes]] = []
-    while len(out) < n:
+    for _ in range(n):
         r = rng.random()
         if r < 0.04:
             w, h = (int(v) for v in rng.integers(1, 65536, 2))
             bomb = png_header_bomb if rng.random() < 0.5 else jpeg_header_bomb
-            out.append(("bomb", bomb(w, h)))
+            yield "bomb", bomb(w, h)
         elif r < 0.08:
-            out.append(("random", rng.bytes(int(rng.integers(0, 2000)))))
+            yield "random", rng.bytes(int(rng.integers(0, 2000)))
         else:
             src = pngs[int(rng.integers(len(pngs)))] if r < 0.2 else frames[
                 int(rng.integers(len(frames)))]
             data = src
             for _ in range(int(rng.integers(1, 4))):
                 data = mutate_image_bytes(data, rng)
-            out.append(("png" if r < 0.2 else "jpeg", data))
-    return out
+            yield "png" if r < 0.2 else "jpeg", data
 
 
 def _node_perception() -> Any:
@@ -124,12 +124,13 @@ def _image_worker(config: str, n: int, seed: int, with_model: bool, q: Any) -> N
             perception.process(10**18 + i * 10**8, image)
     normal_mb = _rss_mb()
     peak_before = _peak_mb()
-    inputs = _image_inputs(frames, n, seed)
     reasons: Counter[str] = Counter()
     escaped: Counter[str] = Counter()
     slowest = (0.0, "")
     t_all = time.perf_counter()
-    for i, (kind, data) in enumerate(inputs):
+    count = 0
+    for i, (kind, data) in enumerate(_image_inputs(frames, n, seed)):
+        count += 1
         fmt = ["", "jpeg", "png"][i % 3]
         t0 = time.perf_counter()
         try:
@@ -142,7 +143,7 @@ def _image_worker(config: str, n: int, seed: int, with_model: bool, q: Any) -> N
         dt = time.perf_counter() - t0
         if dt > slowest[0]:
             slowest = (dt, f"{kind} {len(data)} B")
-    q.put({"config": config, "with_model": with_model, "inputs": len(inputs),
+    q.put({"config": config, "with_model": with_model, "inputs": count,
            "escaped": dict(escaped), "reasons": dict(reasons), "slowest_s": slowest[0],
            "slowest_input": slowest[1],
            "total_s": time.perf_counter() - t_all, "normal_rss_mb": normal_mb,
@@ -164,7 +165,7 @@ def bench_images(n: int, seed: int) -> list[dict[str, Any]]:
 # -- part 2: bags -------------------------------------------------------------------------
 
 class StubPerception:
-    """Hashes every frame it is given; reports no vehicles."""
+    """Checksums every frame it is given (CRC-32 of the pixels); reports no vehicles."""
 
     def __init__(self) -> None:
         self.seen: dict[int, str] = {}
@@ -174,7 +175,7 @@ class StubPerception:
 
         out = []
         for s, im in zip(stamps, images, strict=True):
-            self.seen[int(s)] = hashlib.sha1(np.ascontiguousarray(im).tobytes()).hexdigest()
+            self.seen[int(s)] = zlib.crc32(np.ascontiguousarray(im).data)
             out.append(VehicleStateArray(header=Header(stamp_ns=int(s), frame_id="intersection"),
                                          site_id="x", sensor_id="y", vehicles=()))
         return out

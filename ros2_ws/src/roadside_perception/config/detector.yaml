@@ -24,7 +24,7 @@
     vehicle_height_m: 1.5       # cube marker height
     diagnostics_period_s: 1.0   # /diagnostics period
     expected_size: "calibration"     # frame size admission: calibration | any
-    max_image_pixels: 33554432  # refuse frames whose header declares more pixels
+    max_image_pixels: 16777216  # refuse frames whose header declares more pixels
     log_throttle_s: 5.0         # min seconds between repeated bad-frame warnings
     latency_window: 300         # frames in the latency percentiles
     clock_mismatch_s: 10.0      # latency not meaningful when image stamps and node clock differ more

@@ -49,8 +49,8 @@ BAD_FRAME_REASONS: tuple[str, ...] = (
     "corrupt_compressed", "too_large", "size_mismatch",
 )
 
-#: default admission limit on declared pixels (2**25 = 33.5 MP, ~100 MB as BGR)
-DEFAULT_MAX_PIXELS = 1 << 25
+#: default admission limit on declared pixels (2**24 = 16.8 MP: 4096 x 4096 or 5K; 50 MB as BGR)
+DEFAULT_MAX_PIXELS = 1 << 24
 #: JPEG start-of-frame markers (SOF0..SOF15 without DHT 0xC4, JPG 0xC8, DAC 0xCC)
 _JPEG_SOF = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
 #: JPEG markers without a length field (TEM, RST0..7, SOI, EOI)

@@ -25,7 +25,7 @@ from .markers import MARKER_STYLES
 
 RELIABILITIES = ("best_effort", "reliable")
 EXPECTED_SIZES = ("calibration", "any")
-DEFAULT_MAX_IMAGE_PIXELS = 1 << 25  # as rp.image_decode.DEFAULT_MAX_PIXELS
+DEFAULT_MAX_IMAGE_PIXELS = 1 << 24  # as rp.image_decode.DEFAULT_MAX_PIXELS
 # as rp.detector.BACKENDS (not imported: it pulls torch)
 BACKENDS = ("auto", "torch", "onnxruntime")
 MODES = ("one_stage", "two_stage")  # as rp.pipeline.MODES (not imported: keep params light)
