@@ -222,3 +222,18 @@ def test_bag_mutation_fuzz(bags, tmp_path: Path, kind: str, capsys) -> None:
             assert expected <= got, (how, sorted(expected - got)[:3])
     capsys.readouterr()
     assert reported >= 10, f"only {reported} of 25 damaged {kind} bags were reported"
+
+
+def test_non_cdr_image_topic_named_before_any_model_loads(tmp_path: Path) -> None:
+    path = tmp_path / "wrong.mcap"
+    with open(path, "wb") as f:
+        w = McapWriter(f)
+        w.start()
+        sid = w.register_schema(COMPRESSED_IMAGE, "ros2msg", b"")
+        cid = w.register_channel(TOPIC, "wrong_format", sid)
+        for i in range(3):
+            w.add_message(cid, log_time=i, publish_time=i, data=b"\x00" * 16)
+        w.finish()
+    reader = open_bag(path)
+    with pytest.raises(BagError, match=r"message encoding 'wrong_format'; expected 'cdr'"):
+        find_topic(reader, None, IMAGE_TYPES, "image")
