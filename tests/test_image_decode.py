@@ -119,3 +119,14 @@ def test_fuzz_raw_fields(height: int, width: int, step: int, encoding: str, n: i
         assert err.reason in BAD_FRAME_REASONS
     else:
         assert out.shape == (height, width, 3)
+
+
+def test_data_too_short_for_the_declared_size_is_refused_before_decoding() -> None:
+    bomb = jpeg_header_bomb(3000, 3000)           # 9 MP in ~600 bytes: below max_pixels
+    assert _reason(compressed_msg_to_bgr, _comp(bomb)) == "corrupt_compressed"
+    with pytest.raises(BadImageMessage, match=r"declares 3000x3000 but the data holds only"):
+        compressed_msg_to_bgr(_comp(bomb))
+    uniform = cv2.imencode(".png", np.zeros((2000, 2000), np.uint8))[1].tobytes()
+    assert compressed_msg_to_bgr(_comp(uniform)).shape == (2000, 2000, 3)   # real, tiny PNG
+    flat = cv2.imencode(".jpg", np.full((1000, 1000, 3), 90, np.uint8))[1].tobytes()
+    assert compressed_msg_to_bgr(_comp(flat)).shape == (1000, 1000, 3)

@@ -18,8 +18,10 @@ imports rclpy.
   hides the declared size and whose JPEG open costs ~50 us). The frame is refused
   (``too_large``) above ``max_pixels`` or (``size_mismatch``) when it differs from
   ``expected_size`` (the calibrated camera's ``(width, height)``), before a byte is
-  decompressed. Raw frames are checked against ``expected_size`` too (their buffer already
-  exists, so only the ``step``/length checks guard memory).
+  decompressed; so is a frame whose data is far too short for its declared size (more than
+  4096 pixels per byte for JPEG, 65536 for PNG: truncated, or a bomb). Raw frames are checked
+  against ``expected_size`` too (their buffer already exists, so only the ``step``/length
+  checks guard memory).
 - A frame that cannot be used raises :class:`BadImageMessage` (an :class:`ImageError`) whose
   ``reason`` is one of :data:`BAD_FRAME_REASONS`; no other exception escapes (``cv2.error`` and
   Pillow's parser errors become ``corrupt_compressed``).
@@ -51,6 +53,9 @@ BAD_FRAME_REASONS: tuple[str, ...] = (
 
 #: default admission limit on declared pixels (2**24 = 16.8 MP: 4096 x 4096 or 5K; 50 MB as BGR)
 DEFAULT_MAX_PIXELS = 1 << 24
+#: declared pixels per compressed byte above which a frame cannot be real: a uniform frame
+#: compresses to ~85 px/byte as baseline JPEG and <= ~8300 px/byte as 1-bit PNG (deflate's limit)
+_MAX_PIXELS_PER_BYTE = {"jpeg": 4096, "png": 65536}
 #: JPEG start-of-frame markers (SOF0..SOF15 without DHT 0xC4, JPG 0xC8, DAC 0xCC)
 _JPEG_SOF = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
 #: JPEG markers without a length field (TEM, RST0..7, SOI, EOI)
@@ -200,6 +205,11 @@ def compressed_msg_to_bgr(msg: Any, *, expected_size: tuple[int, int] | None = N
         raise BadImageMessage("too_large", f"{kind} header declares {width}x{height} = "
                               f"{width * height} pixels; expected at most {max_pixels}")
     _check_expected(f"{kind} frame", width, height, expected_size)
+    if width * height > _MAX_PIXELS_PER_BYTE[kind] * buf.size:
+        raise BadImageMessage("corrupt_compressed", f"{kind} header declares {width}x{height} "
+                              f"but the data holds only {buf.size} bytes (at most "
+                              f"{_MAX_PIXELS_PER_BYTE[kind]} pixels per byte); truncated, or a"
+                              " decompression bomb")
     try:
         image = cv2.imdecode(buf, cv2.IMREAD_COLOR)
     except cv2.error as err:
