@@ -20,8 +20,10 @@ Conventions (DESIGN.md, "Conventions"; nothing else in the package may re-define
   columns of ``R_world_cam`` are the camera axes in F; ``position_m`` is the camera centre in F.
 - Grid ``GridBounds``: x_hat = (x - x_min)/(x_max - x_min), y_hat = (y_max - y)/(y_max - y_min)
   (raster coordinates of a north-up map).
-- WGS84 -> F: exact ECEF -> local ENU rotation at the geodetic origin, heights 0, keeping (E, N).
-  Accurate to millimetres over a few hundred metres (the dropped "up" offset is d^2 / 2R).
+- WGS84 <-> F: exact ECEF -> local ENU rotation at the geodetic origin, heights 0, keeping (E, N)
+  (:func:`enu_from_wgs84`); :func:`wgs84_from_enu` is its exact inverse (round trip well below
+  1 mm within 2 km). The dropped "up" offset is d^2 / 2R (0.3 m at 2 km), so (E, N) are the
+  tangent-plane coordinates that SAE J2735 offsets from a reference position use.
 
 Batches are ``np.ndarray`` float64: points ``(N, 2)`` or ``(N, 3)``; a single ``(2,)`` point is
 accepted wherever ``(N, 2)`` is and returned as ``(1, 2)``. Angle functions return a float for
@@ -30,6 +32,7 @@ scalar input and an ndarray otherwise.
 
 from __future__ import annotations
 
+import functools
 import logging
 from dataclasses import dataclass
 from typing import Any
@@ -44,7 +47,8 @@ __all__ = [
     "wrap_angle", "angle_diff", "yaw_to_unit", "unit_to_yaw", "apply_homography",
     "homography_w", "footprint_corners", "box_corners_3d", "point_in_polygon", "polygon_area",
     "polygon_is_simple", "enu_from_wgs84", "image_border_px", "GridBounds", "TopViewTransform",
-    "CameraModel", "CameraPose", "pixel_to_ground", "ground_to_pixel", "fov_polygon_m",
+    "CameraModel", "CameraPose", "pixel_to_ground", "ground_to_pixel", "ground_rays",
+    "fov_polygon_m", "wgs84_from_enu",
 ]
 
 log = logging.getLogger(__name__)
@@ -222,20 +226,60 @@ def _ecef(lat_rad: Array, lon_rad: Array) -> Array:
                      n * (1.0 - WGS84_E2) * np.sin(lat_rad)], axis=-1)
 
 
+def _enu_axes(lat0_deg: float, lon0_deg: float) -> tuple[Array, Array, Array, Array]:
+    """(ECEF origin, east, north, up) unit axes of the tangent plane at (lat0, lon0), h = 0."""
+    if not (np.isfinite(lat0_deg) and np.isfinite(lon0_deg)) or abs(lat0_deg) > 90.0:
+        raise GeometryError(f"geodetic origin ({lat0_deg!r}, {lon0_deg!r}): expected a finite "
+                            f"latitude in [-90, 90] deg and a finite longitude")
+    p0, q0 = np.radians(lat0_deg), np.radians(lon0_deg)
+    east = np.array([-np.sin(q0), np.cos(q0), 0.0])
+    north = np.array([-np.sin(p0) * np.cos(q0), -np.sin(p0) * np.sin(q0), np.cos(p0)])
+    up = np.array([np.cos(p0) * np.cos(q0), np.cos(p0) * np.sin(q0), np.sin(p0)])
+    return _ecef(np.array(p0), np.array(q0)), east, north, up
+
+
 def enu_from_wgs84(lat_deg: ArrayLike, lon_deg: ArrayLike, lat0_deg: float,
                    lon0_deg: float) -> Array:
-    """(N, 2) east/north metres of WGS84 points in the tangent plane at (lat0, lon0), h = 0."""
+    """(N, 2) east/north metres of WGS84 points (h = 0) in the tangent plane at (lat0, lon0).
+
+    The ECEF offset from the origin is rotated into (east, north); "up" is dropped.
+    :func:`wgs84_from_enu` is the exact inverse.
+    """
     lat = np.radians(np.atleast_1d(np.asarray(lat_deg, dtype=np.float64)).ravel())
     lon = np.radians(np.atleast_1d(np.asarray(lon_deg, dtype=np.float64)).ravel())
     if lat.shape != lon.shape:
         raise GeometryError(f"enu_from_wgs84: {lat.shape!r} latitudes vs {lon.shape!r} longitudes")
-    if np.any(np.abs(lat) > np.pi / 2) or abs(lat0_deg) > 90.0:
+    if np.any(~(np.abs(lat) <= np.pi / 2)) or abs(lat0_deg) > 90.0:
         raise GeometryError(f"enu_from_wgs84: latitude outside [-90, 90] deg (lat0={lat0_deg!r})")
-    p0, q0 = np.radians(lat0_deg), np.radians(lon0_deg)
-    d = _ecef(lat, lon) - _ecef(np.array(p0), np.array(q0))
-    east = np.array([-np.sin(q0), np.cos(q0), 0.0])
-    north = np.array([-np.sin(p0) * np.cos(q0), -np.sin(p0) * np.sin(q0), np.cos(p0)])
+    o, east, north, _ = _enu_axes(lat0_deg, lon0_deg)
+    d = _ecef(lat, lon) - o
     return np.stack([d @ east, d @ north], axis=-1)
+
+
+def wgs84_from_enu(xy_m: ArrayLike, lat0_deg: float, lon0_deg: float) -> Array:
+    """(N, 2) [lat, lon] degrees of tangent-plane points (east, north) at (lat0, lon0).
+
+    Exact inverse of :func:`enu_from_wgs84`: the point of the ellipsoid (h = 0) on the line
+    through origin + east x + north y along "up" (the root of a quadratic nearest the plane),
+    then the closed-form geodetic latitude of an ellipsoid point, tan(lat) = z / ((1 - e2) p).
+    GeometryError for points so far away that the line misses the ellipsoid.
+    """
+    p = _points(xy_m, 2, "xy_m")
+    o, east, north, up = _enu_axes(lat0_deg, lon0_deg)
+    a = o + p[:, :1] * east + p[:, 1:] * north                  # (N, 3) on the tangent plane
+    w = np.array([1.0, 1.0, 1.0 / (1.0 - WGS84_E2)]) / WGS84_A_M ** 2   # ellipsoid x^T D x = 1
+    alpha = float(up @ (w * up))
+    beta = (a * w) @ up
+    c = np.einsum("ij,ij->i", a * w, a) - 1.0
+    disc = beta ** 2 - alpha * c
+    if np.any(~(disc >= 0)):
+        raise GeometryError(f"wgs84_from_enu: points {np.flatnonzero(~(disc >= 0)).tolist()!r} "
+                            f"are too far from the origin to lie on the ellipsoid")
+    t = -c / (beta + np.sqrt(disc))                             # root nearest 0 (beta > 0)
+    e = a + t[:, None] * up
+    lat = np.arctan2(e[:, 2], (1.0 - WGS84_E2) * np.hypot(e[:, 0], e[:, 1]))
+    lon = np.arctan2(e[:, 1], e[:, 0])
+    return np.degrees(np.stack([lat, lon], axis=-1))
 
 
 # ---------------------------------------------------------------------------- grid, top view
@@ -340,8 +384,22 @@ class CameraModel:
     """Intrinsics + lens distortion of the roadside camera.
 
     ``kind``: "pinhole" (OpenCV ``dist`` order k1, k2, p1, p2[, k3[, k4, k5, k6]]: 4, 5 or 8
-    coefficients, or 0 for none) or "fisheye" (cv2.fisheye equidistant, exactly k1..k4).
+    coefficients, or 0 for none) or "fisheye" (cv2.fisheye equidistant, exactly k1..k4:
+    theta_d = theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8), raw pixel =
+    K (theta_d cos phi, theta_d sin phi, 1) for a ray at theta off the optical axis and azimuth
+    phi). All-zero fisheye coefficients are the pure equidistant lens r = f theta: it is *not*
+    the identity on pixels (only the zero-coefficient pinhole is).
     ``K`` (3, 3) float64, ``dist`` (k,) float64; both stored read-only.
+
+    Field of view of the model (:attr:`max_theta_rad`): the largest off-axis angle up to which
+    the lens mapping is monotonic (fisheye: d theta_d / d theta > 0, at most pi, so a 180 deg
+    lens has rays 90 deg off-axis and beyond, behind the image plane; pinhole: the distorted
+    radius grows with the ideal one, at most 89.5 deg). Beyond it the mapping folds back and
+    has no unique inverse, so every method returns NaN rows there (never a folded value):
+    :meth:`project` for rays beyond it (or behind a pinhole), :meth:`rays` and
+    :meth:`undistort_px` for raw pixels beyond its image radius. :meth:`undistort_px` is also
+    NaN for fisheye pixels whose ray is >= 90 deg off-axis (no ideal pinhole pixel exists);
+    :meth:`rays` is defined there.
     """
 
     kind: str
@@ -381,45 +439,134 @@ class CameraModel:
 
     __hash__ = None  # type: ignore[assignment]
 
+    def describe(self) -> str:
+        """One line naming the lens model and its coefficients (for error messages)."""
+        f = f"f=({self.K[0, 0]:.1f}, {self.K[1, 1]:.1f}) px, c=({self.K[0, 2]:.1f}, " \
+            f"{self.K[1, 2]:.1f}) px"
+        lens = "equidistant fisheye (cv2.fisheye)" if self.kind == "fisheye" else \
+            "pinhole (OpenCV)"
+        return f"{lens} {self.width}x{self.height}, {f}, dist={self.dist.tolist()!r}"
+
+    # ------------------------------------------------------------------ lens mapping
+    @functools.cached_property
+    def _limit(self) -> tuple[float, float]:
+        """(max_theta_rad, normalised distorted radius there): end of the monotonic range."""
+        if self.kind == "fisheye":
+            th = np.linspace(0.0, np.pi, 20001)
+            k1, k2, k3, k4 = self.dist
+            slope = 1 + 3 * k1 * th**2 + 5 * k2 * th**4 + 7 * k3 * th**6 + 9 * k4 * th**8
+            bad = np.flatnonzero(slope <= 0)
+            t_max = float(th[bad[0] - 1]) if len(bad) else float(np.pi)
+            return t_max, float(_fisheye_thd(np.array([t_max]), self.dist)[0])
+        cap = np.radians(89.5)
+        if not np.any(self.dist):
+            return cap, float(np.tan(cap))
+        r = np.tan(np.linspace(0.0, cap, 20001))
+        rho, den = _pinhole_radial(r, self.dist)
+        bad = np.flatnonzero((np.diff(rho, prepend=-1.0) <= 0) | (den <= 0))
+        i = int(bad[0] - 1) if len(bad) else len(r) - 1
+        return float(np.arctan(r[i])), float(rho[i])
+
+    @property
+    def max_theta_rad(self) -> float:
+        """Largest off-axis ray angle the lens model maps one-to-one (class docstring)."""
+        return self._limit[0]
+
+    def _normalised(self, uv: Array) -> Array:
+        """Raw pixels -> normalised distorted coordinates K^-1 (u, v, 1)."""
+        y = (uv[:, 1] - self.K[1, 2]) / self.K[1, 1]
+        x = (uv[:, 0] - self.K[0, 2] - self.K[0, 1] * y) / self.K[0, 0]
+        return np.stack([x, y], axis=1)
+
+    def _fisheye_theta(self, uv: Array) -> tuple[Array, Array]:
+        """(theta (N,), unit azimuth (N, 2)) of raw fisheye pixels; theta NaN beyond the lens."""
+        xd = self._normalised(uv)
+        thd = np.hypot(xd[:, 0], xd[:, 1])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            az = np.where(thd[:, None] > 0, xd / thd[:, None], np.array([1.0, 0.0]))
+        t_max, thd_max = self._limit
+        ok = thd <= thd_max * (1 + 1e-12)
+        th = np.full(len(thd), np.nan)
+        th[ok] = _fisheye_inverse(thd[ok], self.dist, t_max)
+        return th, az
+
     def undistort_px(self, uv_px: ArrayLike) -> Array:
-        """(N, 2) raw pixels -> (N, 2) undistorted pixels (same K), iterative inversion."""
+        """(N, 2) raw pixels -> (N, 2) undistorted (ideal pinhole, same K) pixels.
+
+        NaN rows beyond the lens model's field of view, and for fisheye rays >= 90 deg off-axis.
+        """
         p = _points(uv_px, 2, "uv_px")
-        if len(p) == 0 or not np.any(self.dist):
+        if len(p) == 0:
             return p.copy()
         if self.kind == "fisheye":
-            out = cv2.fisheye.undistortPoints(_cv_pts(p), self.K, self.dist, R=np.eye(3),
-                                              P=self.K, criteria=_CRITERIA)
-        else:
-            out = cv2.undistortPoints(_cv_pts(p), self.K, self.dist, R=np.eye(3), P=self.K,
-                                      criteria=_CRITERIA)
-        return np.asarray(out, dtype=np.float64).reshape(-1, 2)
+            th, az = self._fisheye_theta(p)
+            with np.errstate(invalid="ignore"):
+                ok = th < np.pi / 2
+            xn = np.full((len(p), 2), np.nan)
+            xn[ok] = np.tan(th[ok])[:, None] * az[ok]
+            return np.asarray(xn @ self.K[:2, :2].T + self.K[:2, 2])
+        if not np.any(self.dist):
+            return p.copy()
+        out = cv2.undistortPoints(_cv_pts(p), self.K, self.dist, R=np.eye(3), P=self.K,
+                                  criteria=_CRITERIA)
+        out = np.asarray(out, dtype=np.float64).reshape(-1, 2)
+        # the iteration has no notion of the fold: keep only points that map back to p
+        back = self.distort_px(out)
+        tol = 1e-6 * max(1.0, float(self.K[0, 0]))
+        bad = ~(np.linalg.norm(back - p, axis=1) <= tol)
+        out[bad] = np.nan
+        return out
 
     def distort_px(self, uv_undist_px: ArrayLike) -> Array:
-        """(N, 2) undistorted pixels -> (N, 2) raw pixels."""
+        """(N, 2) undistorted pixels -> (N, 2) raw pixels (NaN beyond the lens's FoV)."""
         p = _points(uv_undist_px, 2, "uv_undist_px")
-        if len(p) == 0 or not np.any(self.dist):
+        if len(p) == 0 or (self.kind == "pinhole" and not np.any(self.dist)):
             return p.copy()
         xn = (p - self.K[:2, 2]) @ np.linalg.inv(self.K[:2, :2]).T
         return self.project(np.concatenate([xn, np.ones((len(p), 1))], axis=1))
 
     def project(self, xyz_cam: ArrayLike) -> Array:
-        """(N, 3) points in the camera frame -> (N, 2) raw pixels; NaN where z <= 0."""
+        """(N, 3) points in the camera frame -> (N, 2) raw pixels.
+
+        NaN rows for the zero vector, beyond :attr:`max_theta_rad` and (pinhole) where z <= 0.
+        A fisheye projects rays behind the image plane (z <= 0) within its field of view.
+        """
         p = _points(xyz_cam, 3, "xyz_cam")
         out = np.full((len(p), 2), np.nan)
+        rho = np.hypot(p[:, 0], p[:, 1])
+        if self.kind == "fisheye":
+            th = np.arctan2(rho, p[:, 2])
+            ok = (th <= self.max_theta_rad) & ((rho > 0) | (p[:, 2] > 0))
+            if not np.any(ok):
+                return out
+            thd = _fisheye_thd(th[ok], self.dist)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                s = np.where(rho[ok] > 0, thd / rho[ok], 0.0)
+            xd = p[ok, :2] * s[:, None]
+            out[ok] = xd @ self.K[:2, :2].T + self.K[:2, 2]
+            return out
         ok = p[:, 2] > 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ok &= np.arctan2(rho, p[:, 2]) <= self.max_theta_rad
         if not np.any(ok):
             return out
         z = np.zeros(3)
-        if self.kind == "fisheye":
-            uv, _ = cv2.fisheye.projectPoints(_cv_pts(p[ok]), z, z, self.K, self.dist)
-        else:
-            uv, _ = cv2.projectPoints(_cv_pts(p[ok]), z, z, self.K, self.dist)
+        uv, _ = cv2.projectPoints(_cv_pts(p[ok]), z, z, self.K, self.dist)
         out[ok] = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
         return out
 
     def rays(self, uv_px: ArrayLike) -> Array:
-        """(N, 2) raw pixels -> (N, 3) unit viewing rays in the camera frame (z > 0)."""
-        u = self.undistort_px(uv_px)
+        """(N, 2) raw pixels -> (N, 3) unit viewing rays in the camera frame.
+
+        Pinhole rays have z > 0; fisheye rays may point behind the image plane (theta >= 90
+        deg). NaN rows beyond the lens model's field of view.
+        """
+        p = _points(uv_px, 2, "uv_px")
+        if self.kind == "fisheye":
+            th, az = self._fisheye_theta(p)
+            st = np.sin(th)
+            return np.column_stack([st * az[:, 0], st * az[:, 1], np.cos(th)])
+        u = self.undistort_px(p)
         xn = (u - self.K[:2, 2]) @ np.linalg.inv(self.K[:2, :2]).T
         r = np.concatenate([xn, np.ones((len(u), 1))], axis=1)
         return np.asarray(r / np.linalg.norm(r, axis=1, keepdims=True))
@@ -427,6 +574,42 @@ class CameraModel:
     def to_dict(self) -> dict[str, Any]:
         return {"model": self.kind, "width": self.width, "height": self.height,
                 "K": self.K.tolist(), "dist": self.dist.tolist()}
+
+
+def _fisheye_thd(th: Array, d: Array) -> Array:
+    t2 = th * th
+    return np.asarray(th * (1 + t2 * (d[0] + t2 * (d[1] + t2 * (d[2] + t2 * d[3])))))
+
+
+def _fisheye_inverse(thd: Array, d: Array, t_max: float) -> Array:
+    """theta in [0, t_max] with theta_d(theta) = thd (monotonic there): safeguarded Newton."""
+    if not np.any(d):
+        return thd.copy()
+    lo, hi = np.zeros_like(thd), np.full_like(thd, t_max)
+    th = np.clip(thd, 0.0, t_max)
+    for _ in range(60):
+        t2 = th * th
+        f = _fisheye_thd(th, d) - thd
+        df = 1 + t2 * (3 * d[0] + t2 * (5 * d[1] + t2 * (7 * d[2] + t2 * 9 * d[3])))
+        lo, hi = np.where(f < 0, th, lo), np.where(f > 0, th, hi)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step = th - f / df
+        bisect = ~((step > lo) & (step < hi))
+        new = np.where(bisect, 0.5 * (lo + hi), step)
+        if np.all(np.abs(new - th) <= 1e-15 * np.maximum(1.0, th)):
+            return new
+        th = new
+    return th
+
+
+def _pinhole_radial(r: Array, d: Array) -> tuple[Array, Array]:
+    """(distorted radius, rational denominator) of the OpenCV radial model at radius r."""
+    k = np.zeros(8)
+    k[:len(d)] = d
+    r2 = r * r
+    num = 1 + r2 * (k[0] + r2 * (k[1] + r2 * k[4]))
+    den = 1 + r2 * (k[5] + r2 * (k[6] + r2 * k[7]))
+    return r * num / den, den
 
 
 def image_border_px(width: int, height: int, n_per_edge: int = 50) -> Array:
@@ -526,23 +709,82 @@ class CameraPose:
 
 
 # -------------------------------------------------------------------- pixel <-> ground, FoV
-def pixel_to_ground(camera: CameraModel, H_ground_to_cam: ArrayLike, uv_px: ArrayLike, *,
-                    strict: bool = True) -> Array:
-    """(N, 2) raw pixels -> undistort -> H^-1 -> (N, 2) F metres.
+def _beyond_lens(camera: CameraModel, uv: Array, bad: NDArray[np.bool_], where: str) -> None:
+    i = int(np.flatnonzero(bad)[0])
+    raise GeometryError(
+        f"{where}: pixel {i} {uv[i].tolist()!r} is beyond the field of view of the lens model "
+        f"({int(bad.sum())} of {len(uv)} pixels; max {np.degrees(camera.max_theta_rad):.1f} deg "
+        f"off-axis for {camera.describe()})")
 
-    Above the horizon: GeometryError if ``strict``, else NaN rows.
+
+def ground_rays(camera: CameraModel, H_ground_to_cam: ArrayLike, uv_px: ArrayLike) -> Array:
+    """(N, 3) ``H^-1 K ray(uv)``: homogeneous ground points (X, Y, s) of raw pixels.
+
+    The ray through a pixel meets the ground at (X / s, Y / s) when s > 0; s <= 0 is above the
+    horizon. Unlike undistorted pixels this covers fisheye rays behind the image plane (for a
+    pinhole it equals ``H^-1 (undistorted u, v, 1)`` up to a positive factor). NaN rows beyond
+    the lens's field of view.
     """
     Hinv = np.linalg.inv(_matrix(H_ground_to_cam, (3, 3), "H_ground_to_cam"))
-    return apply_homography(Hinv, camera.undistort_px(uv_px), strict=strict)
+    return np.asarray(camera.rays(uv_px) @ (Hinv @ camera.K).T)
+
+
+def pixel_to_ground(camera: CameraModel, H_ground_to_cam: ArrayLike, uv_px: ArrayLike, *,
+                    strict: bool = True) -> Array:
+    """(N, 2) raw pixels -> (N, 2) F metres: the pixel's ray (:meth:`CameraModel.rays`)
+    through H^-1 (pinhole: undistort, then H^-1).
+
+    Above the horizon or beyond the lens's field of view: GeometryError if ``strict``, else
+    NaN rows.
+    """
+    uv = _points(uv_px, 2, "uv_px")
+    if camera.kind == "pinhole":
+        und = camera.undistort_px(uv)
+        nan = ~np.all(np.isfinite(und), axis=1)
+        if strict and np.any(nan):
+            _beyond_lens(camera, uv, nan, "pixel_to_ground")
+        Hinv = np.linalg.inv(_matrix(H_ground_to_cam, (3, 3), "H_ground_to_cam"))
+        out = np.full((len(uv), 2), np.nan)
+        out[~nan] = apply_homography(Hinv, und[~nan], strict=strict)
+        return out
+    q = ground_rays(camera, H_ground_to_cam, uv)
+    nan = ~np.all(np.isfinite(q), axis=1)
+    if strict and np.any(nan):
+        _beyond_lens(camera, uv, nan, "pixel_to_ground")
+    s = q[:, 2]
+    with np.errstate(invalid="ignore"):
+        bad = ~nan & ~(s > 1e-12 * np.abs(q[:, :2]).max(axis=1))
+    if strict and np.any(bad):
+        i = int(np.flatnonzero(bad)[0])
+        raise GeometryError(f"pixel_to_ground: pixel {i} {uv[i].tolist()!r} is above the "
+                            f"horizon ({int(bad.sum())} of {len(uv)} pixels)")
+    out = np.full((len(uv), 2), np.nan)
+    ok = ~nan & ~bad
+    out[ok] = q[ok, :2] / s[ok, None]
+    return out
 
 
 def ground_to_pixel(camera: CameraModel, H_ground_to_cam: ArrayLike, xy_m: ArrayLike, *,
                     strict: bool = True) -> Array:
-    """(N, 2) F metres -> H -> distort -> (N, 2) raw pixels (behind the camera: error / NaN)."""
-    und = apply_homography(H_ground_to_cam, xy_m, strict=strict)
-    out = np.full_like(und, np.nan)
-    ok = np.all(np.isfinite(und), axis=1)
-    out[ok] = camera.distort_px(und[ok])
+    """(N, 2) F metres -> (N, 2) raw pixels (pinhole: H, then distort; fisheye: the camera-
+    frame direction K^-1 H (x, y, 1) through the lens, so points behind the image plane but
+    inside a fisheye's field of view project too). Unseen points: GeometryError / NaN rows."""
+    if camera.kind == "pinhole":
+        und = apply_homography(H_ground_to_cam, xy_m, strict=strict)
+        out = np.full_like(und, np.nan)
+        ok = np.all(np.isfinite(und), axis=1)
+        out[ok] = camera.distort_px(und[ok])
+    else:
+        Hm = _matrix(H_ground_to_cam, (3, 3), "H_ground_to_cam")
+        p = _points(xy_m, 2, "xy_m")
+        d = np.linalg.solve(camera.K, (p @ Hm[:, :2].T + Hm[:, 2]).T).T
+        out = camera.project(d)
+    bad = ~np.all(np.isfinite(out), axis=1)
+    if strict and np.any(bad):
+        i = int(np.flatnonzero(bad)[0])
+        raise GeometryError(f"ground_to_pixel: ground point {i} is behind the camera or beyond "
+                            f"the field of view of the lens ({int(bad.sum())} points; "
+                            f"{camera.describe()})")
     return out
 
 
@@ -550,7 +792,9 @@ def fov_polygon_m(camera: CameraModel, H_ground_to_cam: ArrayLike, camera_ground
                   max_range_m: float, n_per_edge: int = 50) -> Array:
     """Ground polygon (M, 2), counter-clockwise, seen by the camera within ``max_range_m``.
 
-    The raw image border (:func:`image_border_px`) is undistorted and pulled back with H^-1.
+    The raw image border (:func:`image_border_px`) is pulled back with H^-1 (pinhole: its
+    undistorted pixels; fisheye: its rays, :func:`ground_rays`; samples beyond the lens's field
+    of view are dropped).
     Each border ray's horizontal direction from the camera's ground point c is
     (X - s c_x, Y - s c_y) for (X, Y, s) = H^-1 (u, v, 1), valid above the horizon too. A
     sample above the horizon or beyond the range is moved to ``max_range_m`` along that
@@ -563,8 +807,16 @@ def fov_polygon_m(camera: CameraModel, H_ground_to_cam: ArrayLike, camera_ground
         raise GeometryError(f"fov_polygon_m: max_range_m must be > 0, got {max_range_m!r}")
     c = np.asarray(camera_ground_m, dtype=np.float64).ravel()[:2]
     Hinv = np.linalg.inv(_matrix(H_ground_to_cam, (3, 3), "H_ground_to_cam"))
-    und = camera.undistort_px(image_border_px(camera.width, camera.height, n_per_edge))
-    q = np.concatenate([und, np.ones((len(und), 1))], axis=1) @ Hinv.T
+    border = image_border_px(camera.width, camera.height, n_per_edge)
+    if camera.kind == "pinhole":
+        und = camera.undistort_px(border)
+        q = np.concatenate([und, np.ones((len(und), 1))], axis=1) @ Hinv.T
+    else:  # rays: a fisheye border may look behind the image plane
+        q = ground_rays(camera, H_ground_to_cam, border)
+    q = q[np.all(np.isfinite(q), axis=1)]  # border samples beyond the lens's field of view
+    if len(q) == 0:
+        raise GeometryError(f"fov_polygon_m: the whole image border is beyond the field of "
+                            f"view of the lens model ({camera.describe()})")
     s = q[:, 2]
     ground = s > 1e-12 * np.abs(q[:, :2]).max(axis=1)
     if not np.any(ground):
