@@ -146,24 +146,33 @@ def test_noise_free_fit_is_exact(kind: str) -> None:
     np.testing.assert_allclose(pose.R_world_cam, POSE.R_world_cam, atol=1e-5)
 
 
-def test_fit_report_errors_outlier_and_loo() -> None:
+def test_mis_clicked_point_is_named_not_dropped() -> None:
+    """Least squares (the default for 12 points) keeps every point and refuses the fit,
+    naming the point; a robust fit on request drops it and reports it as an outlier."""
     d = site_dict("pinhole", 1)
     d["control_points"][4]["pixel"][0] += 25.0  # a mis-clicked point
+    with pytest.raises(CalibrationError, match=r"control points \[4\] disagree with the other "
+                                               r"11 .*25 px.*pairing"):
+        Calibration.from_dict(copy.deepcopy(d))
+    d["fit"]["method"] = "ransac"
     cal = Calibration.from_dict(d)
     f = cal.fit
-    assert f is not None and f.fitted
-    assert f.inliers.tolist() == [i != 4 for i in range(12)]
+    assert f is not None and f.fitted and f.method == "ransac"
+    assert f.inliers.tolist() == [i != 4 for i in range(12)] and f.suspects == (4,)
     assert f.err_px[4] > 20.0 and f.err_m[4] > 0.5
     assert f.rms_px < 1.0 and np.max(f.err_px[f.inliers]) < 1.5
     assert f.loo_err_px is not None and f.loo_err_m is not None
     assert f.loo_err_px.shape == (12,) and np.all(np.isfinite(f.loo_err_px))
     assert np.all(f.loo_err_px[f.inliers] >= f.err_px[f.inliers] - 0.3)  # held out: larger
-    assert f.loo_err_px[4] > 20.0
+    assert f.loo_err_px[4] > 20.0 and f.worst(1) == [4]
     np.testing.assert_allclose(f.reproj_px, cal.ground_to_pixel(f.ground_m))
     rep = f.to_dict()
-    assert rep["n_inliers"] == 11 and rep["inliers"][4] is False
+    assert rep["n_inliers"] == 11 and rep["inliers"][4] is False and rep["suspects"] == [4]
     assert rep["rms_px"] == pytest.approx(np.sqrt(np.mean(f.err_px[f.inliers] ** 2)))
+    s = rep["summary"]["loo_err_px"]   # over ALL points: the outlier is the max
+    assert s["max"] == pytest.approx(f.loo_err_px[4]) and s["median"] < 2.0
     json.dumps(rep)
+    assert Calibration.from_dict(cal.to_dict()).fit_options.method == "ransac"   # round trip
 
 
 # ------------------------------------------------------------------- ground-side forms
@@ -295,7 +304,8 @@ BAD_CASES = [
     (lambda d: _points(d, [{"pixel": [100.0 + 10 * i, 300.0], "ground_m": [i, 2.0 * i + 1]}
                            for i in range(6)]), r"key 'control_points': .*collinear"),
     (lambda d: _points(d, d["control_points"] + [BEHIND]),
-     r"key 'control_points': control points \[12\] are behind the camera"),
+     r"key 'control_points': control points \[12\] disagree with the other 12 \(off by "
+     r"[0-9.]+ m, behind the camera"),
     (_set("control_points.0.latlon_deg", [42.3, -83.7]), r"control_points\[0\]': give the "
                                                          r"ground side in exactly one"),
     (lambda d: d["control_points"][0].update(ground_m=None, latlon_deg=[42.3, -83.7])
@@ -309,7 +319,9 @@ BAD_CASES = [
      r"key 'homography\.H_ground_to_cam'.*not invertible"),
     (lambda d: d.update(homography={"H_ground_to_cam": POSE.H_ground_to_cam(
         CAMERAS["pinhole"].K).tolist()}, control_points=d["control_points"] + [BEHIND]),
-     r"key 'homography\.H_ground_to_cam': control points \[12\] are behind"),
+     r"key 'homography\.H_ground_to_cam': control points \[12\] are behind the camera / above "
+     r"the horizon under the given homography with the lens model pinhole \(OpenCV\) 640x480, "
+     r"f=\(600\.0, 600\.0\) px, .*dist=\[-0\.12, 0\.03"),
     (lambda d: d.update(homography={"H_ground_to_cam": UP_H}, control_points=[]),
      r"site\.yaml: empty field of view: .*above the horizon"),
     (_set("fov.max_range_m", 1.0), r"site\.yaml: degenerate field of view"),

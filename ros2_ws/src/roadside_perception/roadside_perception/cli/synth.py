@@ -17,6 +17,8 @@ Examples:
       --duration-s 30 --fps 2                             # 80 twin runs, 60 frames each
   synth --run-dir bags/sample --scenarios 1 --runs 5 --start-s 4 --duration-s 6   # flat
   synth --out /tmp/tiny --scenarios 2 --runs 1 --duration-s 0.5 --width 160 --height 120
+  synth --run-dir /tmp/fe --scenarios 1 --runs 1 --duration-s 1 --fisheye --width 1280 \
+      --height 960 --camera-height-m 10                  # pure equidistant fisheye site
 """
 
 from __future__ import annotations
@@ -66,7 +68,7 @@ def run(out: Path | None = None, seed: int = 0, scenarios: Sequence[int] = SCENA
         topview: bool = False, distractors: bool = False, no_props: bool = False,
         force: bool = False, run_dir: Path | None = None,
         camera_height_m: float = 8.0, traffic: str = "paper", look: str = "standard",
-        density: str | None = None) -> int:
+        density: str | None = None, fisheye_dist: Sequence[float] | None = None) -> int:
     """Generate the requested runs into ``out/s{S}_r{R}`` (or the single run into
     ``run_dir``); returns the process exit status."""
     try:
@@ -78,6 +80,11 @@ def run(out: Path | None = None, seed: int = 0, scenarios: Sequence[int] = SCENA
         base = CameraConfig()
         camera = replace(base, width=width, height=height, fisheye=fisheye,
                          position_m=(*base.position_m[:2], float(camera_height_m)))
+        if fisheye_dist is not None:
+            if len(fisheye_dist) != 4:
+                raise ConfigError(f"--fisheye-dist: expected 4 coefficients k1..k4, got "
+                                  f"{list(fisheye_dist)!r}")
+            camera = replace(camera, dist_fisheye=tuple(float(k) for k in fisheye_dist))
         if traffic == "random" and tuple(scenarios) == SCENARIOS:
             scenarios = (TRAFFIC_SCENARIO,)
         cfgs = [RunConfig(s, r, seed=seed, duration_s=duration_s, fps=fps, start_s=start_s,
@@ -153,7 +160,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="scenario time of the first frame, to skip the approach (0)")
     p.add_argument("--width", type=int, default=640, help="image width in pixels (640)")
     p.add_argument("--height", type=int, default=480, help="image height in pixels (480)")
-    p.add_argument("--fisheye", action="store_true", help="fisheye (equidistant) lens")
+    p.add_argument("--fisheye", action="store_true",
+                   help="equidistant fisheye lens (cv2.fisheye, coefficients 0 0 0 0 unless "
+                        "--fisheye-dist); its calibration.yaml has 17 WGS84 control points")
+    p.add_argument("--fisheye-dist", type=float, nargs=4, metavar="K", default=None,
+                   help="fisheye coefficients k1 k2 k3 k4 (default 0 0 0 0)")
     p.add_argument("--camera-height-m", type=float, default=8.0,
                    help="lamppost camera height, 5..30 m (8)")
     p.add_argument("--jpeg-quality", type=int, default=90, help="JPEG quality 1..100 (90)")

@@ -38,7 +38,7 @@ import numpy as np
 from ..bag.writer import CAMERA_INFO, COMPRESSED_IMAGE, BagWriter, camera_info, compressed_image
 from ..calibration import Calibration, save_calibration
 from ..errors import ConfigError, ImageError
-from ..geometry import CameraModel, CameraPose, TopViewTransform, wrap_angle
+from ..geometry import CameraModel, CameraPose, TopViewTransform, wgs84_from_enu, wrap_angle
 from .background import M0_PER_PX, TEX_PX
 from .camera import CameraConfig, Lighting, Look
 from .catalogue import cyclist_mesh
@@ -64,6 +64,8 @@ TRUTH_COLUMNS = ("frame", "stamp_ns", "vehicle_id", "class", "x_m", "y_m", "yaw_
                  "in_fov", "visible_fraction")
 UAV_COLUMNS = ("t_s", "vehicle_id", "x_m", "y_m", "yaw_rad", "width_m", "length_m", "height_m")
 RUN_FORMAT = "roadside-synth-run"
+SYNTH_GEODETIC_DEG = (42.30, -83.70)   # WGS84 origin of F of the synthetic fisheye site
+FISHEYE_GROUND_SIGMA_M = 0.1           # map-tool noise of its lat/lon control points
 
 
 @dataclass(frozen=True)
@@ -162,9 +164,11 @@ def _stamps(cfg: RunConfig, rng: np.random.Generator) -> tuple[np.ndarray, int, 
 
 def site_calibration(cfg: RunConfig, model: CameraModel, pose: CameraPose,
                      src: str = "<synth>") -> Calibration:
-    """The site calibration the renderer implies: ~12 well-spread marking corners projected
-    with ``control_sigma_px`` noise <-> their exact UAV top-view pixels; H fitted by
-    rp.calibration. Seeded by ``cfg.seed`` only, so every run of a site shares it."""
+    """The site calibration the renderer implies: ``n_control_points`` well-spread marking
+    corners projected with ``control_sigma_px`` noise <-> their exact UAV top-view pixels
+    (pinhole), or, for a fisheye, <-> WGS84 lat/lon as a map tool gives them (origin
+    ``SYNTH_GEODETIC_DEG``, ``FISHEYE_GROUND_SIGMA_M`` ground noise; at least 17 points); H
+    fitted by rp.calibration. Seeded by ``cfg.seed`` only, so every run of a site shares it."""
     rng = np.random.default_rng([cfg.seed, 99])
     cand = control_point_candidates(cfg.scene)
     uv = model.project(pose.world_to_cam(np.column_stack([cand, np.zeros(len(cand))])))
@@ -176,23 +180,32 @@ def site_calibration(cfg: RunConfig, model: CameraModel, pose: CameraPose,
         raise ConfigError(f"camera sees only {len(idx)} control-point candidates; expected "
                           f">= 4 (camera {cfg.camera!r})")
     chosen = [int(idx[np.argmin(np.linalg.norm(uv[idx] - model.K[:2, 2], axis=1))])]
-    while len(chosen) < min(cfg.n_control_points, len(idx)):   # farthest-point sampling
+    n_points = max(cfg.n_control_points, 17) if model.kind == "fisheye" else cfg.n_control_points
+    while len(chosen) < min(n_points, len(idx)):   # farthest-point sampling
         d = np.min(np.linalg.norm(uv[idx, None] - uv[None, chosen], axis=2), axis=1)
         chosen.append(int(idx[np.argmax(d)]))
     top = uav_top_view()
     px = uv[chosen] + rng.normal(0.0, cfg.control_sigma_px, (len(chosen), 2))
-    tv = top.to_top(cand[chosen])
     gx0, gx1, gy0, gy1 = cfg.grid_m
     d = {"format": "roadside-calibration", "version": 1, "site_id": cfg.site_id,
          "frame_id": "intersection", "camera": model.to_dict(),
          "pose": {"position_m": pose.position_m.tolist(),
                   "R_world_cam": pose.R_world_cam.tolist()},
-         "top_view": top.to_dict(),
-         "control_points": [{"pixel": [round(float(a), 3) for a in p],
-                             "top_view_px": [round(float(b), 3) for b in q]}
-                            for p, q in zip(px, tv, strict=True)],
-         "fit": {"ransac_reproj_threshold_px": 3.0}, "fov": {"max_range_m": 80.0},
-         "grid": {"x_min_m": gx0, "x_max_m": gx1, "y_min_m": gy0, "y_max_m": gy1}}
+         "top_view": top.to_dict()}
+    if model.kind == "fisheye":  # as from a map tool: WGS84 points with 0.1 m ground noise
+        gnd = cand[chosen] + rng.normal(0.0, FISHEYE_GROUND_SIGMA_M, (len(chosen), 2))
+        ll = wgs84_from_enu(gnd, *SYNTH_GEODETIC_DEG)
+        d["geodetic"] = {"lat0_deg": SYNTH_GEODETIC_DEG[0], "lon0_deg": SYNTH_GEODETIC_DEG[1]}
+        d["control_points"] = [{"pixel": [round(float(a), 3) for a in p],
+                                "latlon_deg": [round(float(b), 9) for b in q]}
+                               for p, q in zip(px, ll, strict=True)]
+    else:
+        tv = top.to_top(cand[chosen])
+        d["control_points"] = [{"pixel": [round(float(a), 3) for a in p],
+                                "top_view_px": [round(float(b), 3) for b in q]}
+                               for p, q in zip(px, tv, strict=True)]
+    d |= {"fit": {"ransac_reproj_threshold_px": 3.0}, "fov": {"max_range_m": 80.0},
+          "grid": {"x_min_m": gx0, "x_max_m": gx1, "y_min_m": gy0, "y_max_m": gy1}}
     return Calibration.from_dict(d, source=src)
 
 
