@@ -353,7 +353,8 @@ def test_cli_report_and_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     out, fig = tmp_path / "report.json", tmp_path / "fig.png"
     assert cli.run(path, out, fig) == 0
     text = capsys.readouterr().out
-    assert "RMS (inliers 12/12)" in text and "leave-one-out RMS" in text
+    assert "fit: lsq on 12 of 12 points" in text and "calibration usable" in text
+    assert "leave-one-out over all 12 points [m]: median" in text and "worst points: #" in text
     assert len([ln for ln in text.splitlines() if ln.strip().startswith(("0 ", "11 "))]) == 2
     rep = json.loads(out.read_text())
     assert rep["fit"]["n_points"] == 12 and rep["fit"]["rms_px"] < 1.0

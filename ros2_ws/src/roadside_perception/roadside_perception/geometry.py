@@ -510,11 +510,16 @@ class CameraModel:
         out = cv2.undistortPoints(_cv_pts(p), self.K, self.dist, R=np.eye(3), P=self.K,
                                   criteria=_CRITERIA)
         out = np.asarray(out, dtype=np.float64).reshape(-1, 2)
-        # the iteration has no notion of the fold: keep only points that map back to p
-        back = self.distort_px(out)
+        # OpenCV's fixed-point iteration diverges under strong distortion and knows nothing
+        # of the fold: where it did not map back to p, solve again (radial bisection inside
+        # the monotonic range, then Newton), and keep only what maps back
         tol = 1e-6 * max(1.0, float(self.K[0, 0]))
-        bad = ~(np.linalg.norm(back - p, axis=1) <= tol)
-        out[bad] = np.nan
+        bad = ~(np.linalg.norm(self.distort_px(out) - p, axis=1) <= tol)
+        if np.any(bad):
+            xn = _pinhole_inverse(self._normalised(p[bad]), self.dist, np.tan(self._limit[0]))
+            out[bad] = xn @ self.K[:2, :2].T + self.K[:2, 2]
+            still = ~(np.linalg.norm(self.distort_px(out[bad]) - p[bad], axis=1) <= tol)
+            out[np.flatnonzero(bad)[still]] = np.nan
         return out
 
     def distort_px(self, uv_undist_px: ArrayLike) -> Array:
@@ -600,6 +605,42 @@ def _fisheye_inverse(thd: Array, d: Array, t_max: float) -> Array:
             return new
         th = new
     return th
+
+
+def _pinhole_distort(xn: Array, d: Array) -> Array:
+    """The OpenCV pinhole distortion of normalised points (N, 2)."""
+    k = np.zeros(8)
+    k[:len(d)] = d
+    x, y = xn[:, 0], xn[:, 1]
+    r2 = x * x + y * y
+    rad = (1 + r2 * (k[0] + r2 * (k[1] + r2 * k[4]))) / (1 + r2 * (k[5] + r2 * (k[6] + r2 * k[7])))
+    return np.stack([x * rad + 2 * k[2] * x * y + k[3] * (r2 + 2 * x * x),
+                     y * rad + k[2] * (r2 + 2 * y * y) + 2 * k[3] * x * y], axis=1)
+
+
+def _pinhole_inverse(xd: Array, d: Array, r_max: float) -> Array:
+    """Normalised ideal points whose distortion is ``xd``: radial-only bisection on
+    [0, r_max] (monotonic there), then Newton steps on the full model (numeric Jacobian)."""
+    rho_d = np.hypot(xd[:, 0], xd[:, 1])
+    lo, hi = np.zeros_like(rho_d), np.full_like(rho_d, r_max)
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        small = _pinhole_radial(mid, d)[0] < rho_d
+        lo, hi = np.where(small, mid, lo), np.where(small, hi, mid)
+    r = 0.5 * (lo + hi)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = np.where(rho_d[:, None] > 0, xd * (r / rho_d)[:, None], 0.0)
+    h = 1e-7
+    for _ in range(8):
+        f = _pinhole_distort(x, d) - xd
+        jx = (_pinhole_distort(x + [h, 0.0], d) - _pinhole_distort(x - [h, 0.0], d)) / (2 * h)
+        jy = (_pinhole_distort(x + [0.0, h], d) - _pinhole_distort(x - [0.0, h], d)) / (2 * h)
+        det = jx[:, 0] * jy[:, 1] - jy[:, 0] * jx[:, 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dx = (jy[:, 1] * f[:, 0] - jy[:, 0] * f[:, 1]) / det
+            dy = (-jx[:, 1] * f[:, 0] + jx[:, 0] * f[:, 1]) / det
+        x = x - np.stack([dx, dy], axis=1)
+    return np.asarray(x)
 
 
 def _pinhole_radial(r: Array, d: Array) -> tuple[Array, Array]:

@@ -209,7 +209,9 @@ def _stats(e: Array | None) -> dict[str, float | None]:
         return {"median": None, "p95": None, "max": None}
     def val(x: float) -> float | None:
         return float(x) if np.isfinite(x) else None
-    return {"median": val(np.median(e)), "p95": val(np.percentile(e, 95)), "max": val(np.max(e))}
+    with np.errstate(invalid="ignore"):   # inf entries (unmappable points) stay inf / None
+        return {"median": val(np.median(e)), "p95": val(np.percentile(e, 95)),
+                "max": val(np.max(e))}
 
 
 def _rms(e: Array) -> float:

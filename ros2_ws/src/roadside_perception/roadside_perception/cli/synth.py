@@ -61,6 +61,23 @@ class _Progress:
                   f"{rate:.1f} frames/s, ETA {eta:.0f} s", file=sys.stderr, flush=True)
 
 
+def camera_config(width: int = 640, height: int = 480, fisheye: bool = False,
+                  camera_height_m: float = 8.0,
+                  fisheye_dist: Sequence[float] | None = None) -> CameraConfig:
+    """The lamppost camera of the command line: ``--fisheye`` is the pure equidistant lens
+    (coefficients 0 0 0 0) unless ``--fisheye-dist`` says otherwise."""
+    base = CameraConfig()
+    camera = replace(base, width=width, height=height, fisheye=fisheye,
+                     position_m=(*base.position_m[:2], float(camera_height_m)))
+    if fisheye:
+        k = (0.0, 0.0, 0.0, 0.0) if fisheye_dist is None else tuple(fisheye_dist)
+        if len(k) != 4:
+            raise ConfigError(f"--fisheye-dist: expected 4 coefficients k1..k4, got "
+                              f"{list(k)!r}")
+        camera = replace(camera, dist_fisheye=tuple(float(v) for v in k))
+    return camera
+
+
 def run(out: Path | None = None, seed: int = 0, scenarios: Sequence[int] = SCENARIOS,
         runs: Sequence[int] = RUNS, duration_s: float = 20.0, fps: float = 10.0,
         start_s: float = 0.0,
@@ -77,14 +94,7 @@ def run(out: Path | None = None, seed: int = 0, scenarios: Sequence[int] = SCENA
         if run_dir is not None and len(scenarios) * len(runs) != 1:
             raise ConfigError(f"run_dir={str(run_dir)!r} takes exactly one run; got scenarios "
                               f"{list(scenarios)!r} x runs {list(runs)!r}")
-        base = CameraConfig()
-        camera = replace(base, width=width, height=height, fisheye=fisheye,
-                         position_m=(*base.position_m[:2], float(camera_height_m)))
-        if fisheye_dist is not None:
-            if len(fisheye_dist) != 4:
-                raise ConfigError(f"--fisheye-dist: expected 4 coefficients k1..k4, got "
-                                  f"{list(fisheye_dist)!r}")
-            camera = replace(camera, dist_fisheye=tuple(float(k) for k in fisheye_dist))
+        camera = camera_config(width, height, fisheye, camera_height_m, fisheye_dist)
         if traffic == "random" and tuple(scenarios) == SCENARIOS:
             scenarios = (TRAFFIC_SCENARIO,)
         cfgs = [RunConfig(s, r, seed=seed, duration_s=duration_s, fps=fps, start_s=start_s,

@@ -2,8 +2,10 @@
 
 Conventions: the camera is a :class:`rp.geometry.CameraModel` + :class:`rp.geometry.CameraPose`
 (OpenCV camera frame, pose in F); ``hfov_deg`` is the horizontal field of view of the ideal
-lens (pinhole: tan model; fisheye: equidistant, r = f * theta, by default with all four
-cv2.fisheye coefficients zero, as real equidistant lenses are). Lighting directions are in F:
+lens (pinhole: tan model; fisheye: equidistant, r = f * theta, with ``dist_fisheye``; the
+``synth --fisheye`` command sets all four cv2.fisheye coefficients to zero, the pure equidistant
+lens of real fisheye cameras; the default here stays as it was, since ``run.json`` records the
+whole config of every run). Lighting directions are in F:
 the sun at ``sun_azimuth_rad`` (from +x, counter-clockwise) and ``sun_elevation_rad`` above
 the horizon. Colours are BGR.
 """
@@ -37,7 +39,7 @@ class CameraConfig:
     fisheye_hfov_deg: float = 130.0
     fisheye_look_at_m: tuple[float, float, float] = (-2.0, -2.0, 0.0)
     dist_pinhole: tuple[float, ...] = (-0.05, 0.01, 0.0, 0.0, 0.0)
-    dist_fisheye: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # pure equidistant
+    dist_fisheye: tuple[float, float, float, float] = (0.02, -0.006, 0.001, 0.0)
 
     def __post_init__(self) -> None:
         if not (16 <= self.width <= 8192 and 16 <= self.height <= 8192):
