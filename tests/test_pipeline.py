@@ -7,6 +7,7 @@ import ast
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -57,7 +58,7 @@ def images(n: int) -> list[np.ndarray]:
     return out
 
 
-def make(frames: list[list[Detection]], **kw: bool) -> Perception:
+def make(frames: list[list[Detection]], **kw: Any) -> Perception:
     return Perception(FakeDetector(frames), Tracker(), "site-a", "cam0", **kw)
 
 
@@ -136,6 +137,33 @@ def test_output_serialises_and_maps_to_sdsm() -> None:
     east = sdsm["objects"][0]["detObjCommon"]
     assert east["objectID"] == 1 and abs(east["heading"] - 7200) < 6 / 0.0125
     assert east["pos"]["offsetX"] == round(msg.vehicles[0].x_m * 10)
+
+
+def test_wgs84_in_messages_and_sdsm_use_one_conversion() -> None:
+    """With a geodetic origin every state carries lat/lon = wgs84_from_enu(x, y); the SDSM view
+    with that origin as refPos decodes (refPos + East/North offsets) to the same lat/lon."""
+    from roadside_perception.geometry import enu_from_wgs84, wgs84_from_enu
+
+    origin = (42.30, -83.70)
+    st, frames = scene()
+    p, plain = make(frames, geodetic_deg=origin), make(frames)
+    for s, dets in zip(st, frames, strict=True):
+        msg = p.process_detections(int(s), dets)
+        ref = plain.process_detections(int(s), dets)
+    assert msg.vehicles and all(v.lat_deg is not None for v in msg.vehicles)
+    assert all(v.lat_deg is None for v in ref.vehicles)
+    for v in msg.vehicles:
+        assert (v.lat_deg, v.lon_deg) == tuple(wgs84_from_enu([v.x_m, v.y_m], *origin)[0])
+        back = enu_from_wgs84(v.lat_deg, v.lon_deg, *origin)[0]
+        assert np.hypot(back[0] - v.x_m, back[1] - v.y_m) < 1e-6
+    assert from_json(msg.to_json()) == msg
+    sdsm = to_sdsm_dict(msg, *origin)
+    lat0, lon0 = sdsm["refPos"]["lat"] * 1e-7, sdsm["refPos"]["long"] * 1e-7
+    for v, obj in zip(msg.vehicles, sdsm["objects"], strict=True):
+        off = obj["detObjCommon"]["pos"]
+        ll = wgs84_from_enu([off["offsetX"] / 10, off["offsetY"] / 10], lat0, lon0)[0]
+        d = enu_from_wgs84(ll[0], ll[1], v.lat_deg, v.lon_deg)[0]
+        assert np.hypot(*d) < 0.08   # 0.1 m offset units, 1e-7 deg refPos: same conversion
 
 
 def test_track_to_state_fields() -> None:

@@ -3,12 +3,15 @@
 Document shape (compact: no spaces, fields in this order, floats as Python's shortest repr, so
 ``from_json(to_json(a)) == a`` exactly)::
 
-    {"schema":"roadside_msgs_py/VehicleStateArray","version":2,
+    {"schema":"roadside_msgs_py/VehicleStateArray","version":3,
      "header":{"stamp_ns":1700000000000000000,"frame_id":"intersection"},
      "site_id":"synthetic-4way","sensor_id":"cam0",
-     "vehicles":[{"track_id":3,"x_m":1.5,...,"age":12,"status":"confirmed","moving":true}]}
+     "vehicles":[{"track_id":3,"x_m":1.5,...,"age":12,"status":"confirmed","moving":true,
+                  "lat_deg":42.3000135,"lon_deg":-83.6999818}]}
 
-Versions: 2 added the optional ``moving`` (bool, default true) to each vehicle. The writer emits
+Versions: 2 added the optional ``moving`` (bool, default true) to each vehicle; 3 the optional
+``lat_deg`` / ``lon_deg`` (WGS84, both or neither, written only when the producer knows the
+site's geodetic origin). The writer emits
 :data:`SCHEMA_VERSION`; the reader accepts every version in :data:`READABLE_VERSIONS` and fills a
 field that a document's version does not have (or that is optional and absent) with its
 default.
@@ -45,8 +48,8 @@ __all__ = [
 ]
 
 SCHEMA_NAME = "roadside_msgs_py/VehicleStateArray"
-SCHEMA_VERSION = 2
-READABLE_VERSIONS = (1, 2)
+SCHEMA_VERSION = 3
+READABLE_VERSIONS = (1, 2, 3)
 SCHEMA_FILE = "vehicle_state_array.schema.json"
 
 _TOP_KEYS = ("schema", "version", "header", "site_id", "sensor_id", "vehicles")
@@ -56,6 +59,8 @@ def _state_dict(v: VehicleState) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for f in fields(VehicleState):
         value = getattr(v, f.name)
+        if value is None:  # an optional field without a value is left out
+            continue
         out[f.name] = value.value if isinstance(value, TrackStatus) else value
     return out
 
@@ -94,6 +99,8 @@ def _check_keys(obj: Any, expected: tuple[str, ...], path: str,
 
 def _typed(value: Any, kind: str, path: str) -> Any:
     """``value`` checked against the JSON type for annotation ``kind``."""
+    if kind.endswith(" | None"):
+        return None if value is None else _typed(value, kind[:-len(" | None")], path)
     if kind == "int":
         ok = isinstance(value, int) and not isinstance(value, bool)
         expected = "a JSON integer"
@@ -118,7 +125,8 @@ def _typed(value: Any, kind: str, path: str) -> Any:
     return float(value) if kind == "float" else value
 
 
-_ADDED_IN: dict[str, int] = {"moving": 2}  # VehicleState field -> first version with it
+# VehicleState field -> first version with it
+_ADDED_IN: dict[str, int] = {"moving": 2, "lat_deg": 3, "lon_deg": 3}
 
 
 def _build(cls: Any, obj: Any, path: str, version: int = SCHEMA_VERSION) -> Any:

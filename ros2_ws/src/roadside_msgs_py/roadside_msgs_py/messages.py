@@ -25,6 +25,10 @@ Conventions (the project's frame F, see docs/DESIGN.md):
   ``speed_mps``, ``vx_mps``, ``vy_mps`` and ``yaw_rate_rps`` are exactly 0 and ``yaw_rad`` is
   the vehicle's standing orientation. A ``coasting`` status flags a state predicted without a
   detection this frame.
+- ``lat_deg``, ``lon_deg`` (optional, both or neither; schema version 3): WGS84 degrees of
+  (``x_m``, ``y_m``), present when the site calibration has a geodetic origin. The producer
+  converts with ``rp.geometry.wgs84_from_enu`` (F is the local east-north tangent plane at that
+  origin, heights 0), so they agree with the SDSM view's ``refPos`` + East/North offsets.
 - ``Header.stamp_ns``: integer nanoseconds (ROS time) at which every state in the array holds.
 
 Every constructor validates its fields in ``__post_init__`` and raises :class:`MessageError`
@@ -139,11 +143,19 @@ class VehicleState:
     age: int
     status: TrackStatus
     moving: bool = True
+    lat_deg: float | None = None
+    lon_deg: float | None = None
 
     def __post_init__(self) -> None:
         _int_field(self, "track_id")
         if not isinstance(self.moving, bool):
             raise MessageError("moving", f"expected a bool, got {self.moving!r}")
+        if (self.lat_deg is None) != (self.lon_deg is None):
+            raise MessageError("lat_deg" if self.lat_deg is None else "lon_deg",
+                               "give both lat_deg and lon_deg, or neither")
+        if self.lat_deg is not None:
+            _float_field(self, "lat_deg", minimum=-90.0, maximum=90.0)
+            _float_field(self, "lon_deg", minimum=-180.0, maximum=180.0)
         for name in ("x_m", "y_m", "vx_mps", "vy_mps", "yaw_rate_rps"):
             _float_field(self, name)
         _float_field(self, "yaw_rad", minimum=-math.pi, maximum=math.pi)

@@ -19,7 +19,10 @@ track_id             objectID (0..65535)         track_id mod 65536
 header.stamp_ns      measurementTime (ms)        (stamp_ns - SDSM time stamp) / 1e6, |.| <= 1500
 (none)               timeConfidence              0 = unavailable
 x_m, y_m             pos.offsetX/offsetY         East/North offset from refPos in 0.1 m units,
-                                                 |.| <= 32767 (the refPos is F's origin)
+                                                 |.| <= 32767 (the refPos is F's origin: give
+                                                 the calibration's geodetic origin, then refPos
+                                                 + offsets is the lat_deg / lon_deg the
+                                                 producer wrote, one tangent-plane conversion)
 pos_std_m            posConfidence.pos           smallest class >= 2.4477 * pos_std_m (95 %
                                                  radius of an isotropic 2-D Gaussian); classes
                                                  1 = 500 m ... 15 = 1 cm; 0 if > 500 m

@@ -51,7 +51,7 @@ def validate(inst: Any, schema: dict[str, Any], root: dict[str, Any],
     """Errors of ``inst`` against ``schema`` (raises on keywords this validator lacks)."""
     unknown = set(schema) - _ANNOTATIONS - {
         "$ref", "type", "const", "enum", "properties", "required", "additionalProperties",
-        "items", "minimum", "maximum", "minLength"}
+        "items", "minimum", "maximum", "minLength", "dependentRequired"}
     assert not unknown, f"schema uses keywords the test validator lacks: {unknown}"
     if "$ref" in schema:
         return validate(inst, _resolve(schema["$ref"], root), root, path)
@@ -76,6 +76,9 @@ def validate(inst: Any, schema: dict[str, Any], root: dict[str, Any],
         for key, sub in props.items():
             if key in inst:
                 errors += validate(inst[key], sub, root, f"{path}.{key}")
+        for key, needs in schema.get("dependentRequired", {}).items():
+            if key in inst:
+                errors += [f"{path}.{k}: required by {key}" for k in needs if k not in inst]
     if isinstance(inst, list) and "items" in schema:
         for i, item in enumerate(inst):
             errors += validate(item, schema["items"], root, f"{path}[{i}]")
@@ -95,7 +98,10 @@ states = st.builds(
     vx_mps=finite, vy_mps=finite, yaw_rate_rps=finite, score=st.floats(0.0, 1.0),
     pos_std_m=nonneg, vel_std_mps=nonneg, age=st.integers(1, 10**9),
     status=st.sampled_from(TrackStatus), moving=st.booleans(),
-)
+).flatmap(lambda v: st.one_of(
+    st.just(v),
+    st.builds(lambda lat, lon: replace(v, lat_deg=lat, lon_deg=lon),
+              st.floats(-90.0, 90.0), st.floats(-180.0, 180.0))))
 arrays = st.builds(
     VehicleStateArray,
     header=st.builds(Header, stamp_ns=st.integers(0, 2**63), frame_id=ids),
@@ -133,7 +139,8 @@ def test_output_is_compact_and_versioned() -> None:
     text = to_json(sample_array())
     assert " " not in text and "\n" not in text
     doc = json.loads(text)
-    assert doc["schema"] == SCHEMA_NAME and doc["version"] == 2
+    assert doc["schema"] == SCHEMA_NAME and doc["version"] == 3
+    assert "lat_deg" not in doc["vehicles"][0]   # optional fields without a value: left out
     assert list(doc) == ["schema", "version", "header", "site_id", "sensor_id", "vehicles"]
     assert doc["header"]["stamp_ns"] == 1_700_000_000_123_456_789
 
@@ -167,6 +174,9 @@ def test_validator_rejects_bad_documents() -> None:
     assert "$.header.stamp_ns: not of type integer" in errors
     assert "$.site_id: required" in errors
     assert "$.vehicles[2].moving: not of type boolean" in errors
+    one = copy.deepcopy(doc)
+    one["vehicles"][0]["lat_deg"] = 42.3
+    assert validate(one, schema, schema) == ["$.vehicles[0].lon_deg: required by lat_deg"]
 
 
 # ---- strict parsing --------------------------------------------------------------------------
@@ -191,7 +201,15 @@ def _mutated(mutate: Any) -> str:
         (lambda d: d["vehicles"][1].update(status="lost"), "vehicles[1].status",
          "expected one of"),
         (lambda d: d["vehicles"][1].update(track_id=0), "vehicles[1].track_id", "duplicate"),
-        (lambda d: d.update(version=3), "version", r"expected one of \[1, 2\]"),
+        (lambda d: d.update(version=4), "version", r"expected one of \[1, 2, 3\]"),
+        (lambda d: d["vehicles"][0].update(lat_deg=42.3), "vehicles[0].lon_deg",
+         "give both lat_deg and lon_deg"),
+        (lambda d: d["vehicles"][0].update(lat_deg=91.0, lon_deg=0.0), "vehicles[0].lat_deg",
+         "expected <= 90.0"),
+        (lambda d: d["vehicles"][0].update(lat_deg="N", lon_deg=0.0), "vehicles[0].lat_deg",
+         "expected a JSON number"),
+        (lambda d: d.update(version=2) or d["vehicles"][0].update(lat_deg=1.0, lon_deg=2.0),
+         "vehicles[0].lat_deg", "unknown field"),
         (lambda d: d.update(version=True), "version", "expected one of"),
         (lambda d: d.pop("version"), "version", "expected one of"),
         (lambda d: d["vehicles"][0].update(moving=0), "vehicles[0].moving",
@@ -270,3 +288,19 @@ def test_moving_false_round_trips() -> None:
     doc2 = to_dict(sample_array())
     del doc2["vehicles"][0]["moving"]  # optional in version 2 as well
     assert from_json(json.dumps(doc2)).vehicles[0].moving is True
+
+
+def test_wgs84_fields_round_trip_and_version_2_stays_readable() -> None:
+    """Version 3: optional lat/lon written only when known; a version-2 document (no lat/lon)
+    parses to None."""
+    a = sample_array()
+    geo_a = replace(a, vehicles=tuple(replace(v, lat_deg=42.3 + 1e-5 * i, lon_deg=-83.7)
+                                      for i, v in enumerate(a.vehicles)))
+    doc = json.loads(to_json(geo_a))
+    assert doc["vehicles"][1]["lat_deg"] == 42.30001 and doc["vehicles"][1]["lon_deg"] == -83.7
+    assert list(doc["vehicles"][0])[-2:] == ["lat_deg", "lon_deg"]
+    assert from_json(to_json(geo_a)) == geo_a
+    old = to_dict(a)
+    old["version"] = 2
+    back = from_json(json.dumps(old))
+    assert back == a and all(v.lat_deg is None and v.lon_deg is None for v in back.vehicles)

@@ -15,6 +15,9 @@ One object serves the ROS node (``process`` per image callback) and the offline 
 - Output: :class:`roadside_msgs_py.VehicleStateArray` with ``header = (stamp_ns, frame_id)``
   holding the confirmed and coasting tracks (plus tentative ones with
   ``include_tentative=True``), sorted by track id. Field mapping in :func:`track_to_state`.
+  With the calibration's geodetic origin (``geodetic_deg``) each state also carries its WGS84
+  ``lat_deg`` / ``lon_deg`` (:func:`rp.geometry.wgs84_from_enu`), and the SDSM view
+  ``to_sdsm_dict(array, *calibration.geodetic_deg)`` puts the same origin in ``refPos``.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ import numpy as np
 from roadside_msgs_py import Header, TrackStatus, VehicleState, VehicleStateArray
 
 from .errors import ConfigError, ModelError, TrackingError
+from .geometry import wgs84_from_enu
 from .tracking import DetectionLike, Track, Tracker, TrackerConfig, build_tracker
 
 __all__ = ["MODES", "Detector", "Perception", "build_perception", "track_to_state"]
@@ -46,20 +50,23 @@ class Lifter(Protocol):
              tracks: Sequence[Track]) -> list[DetectionLike]: ...
 
 
-def track_to_state(track: Track) -> VehicleState:
+def track_to_state(track: Track, latlon_deg: Sequence[float] | None = None) -> VehicleState:
     """Message form of a tracker snapshot.
 
     ``vel_std_mps`` = ``speed_std_mps`` (1 σ of the speed), ``pos_std_m`` as is
     (``sqrt(trace(P_xy)/2)``), ``age`` in frames, ``moving`` = not stopped (the tracker's
-    stopped state: speed and velocity are then 0); the score is clipped to [0, 1].
+    stopped state: speed and velocity are then 0); the score is clipped to [0, 1];
+    ``latlon_deg``: the WGS84 position of (x_m, y_m), if the site has a geodetic origin.
     """
+    ll = {} if latlon_deg is None else {"lat_deg": float(latlon_deg[0]),
+                                        "lon_deg": float(latlon_deg[1])}
     return VehicleState(
         track_id=track.track_id, x_m=track.x_m, y_m=track.y_m, yaw_rad=track.yaw_rad,
         width_m=max(track.width_m, 0.0), length_m=max(track.length_m, 0.0),
         speed_mps=track.speed_mps, vx_mps=track.vx_mps, vy_mps=track.vy_mps,
         yaw_rate_rps=track.yaw_rate_rps, score=min(max(track.score, 0.0), 1.0),
         pos_std_m=track.pos_std_m, vel_std_mps=track.speed_std_mps, age=track.age,
-        status=track.status, moving=track.moving)
+        status=track.status, moving=track.moving, **ll)
 
 
 class Perception:
@@ -67,7 +74,8 @@ class Perception:
 
     def __init__(self, detector: Detector, tracker: Tracker, site_id: str, sensor_id: str,
                  frame_id: str = "intersection", *, include_tentative: bool = False,
-                 lifter: Lifter | None = None) -> None:
+                 lifter: Lifter | None = None,
+                 geodetic_deg: tuple[float, float] | None = None) -> None:
         for name, value in (("site_id", site_id), ("sensor_id", sensor_id),
                             ("frame_id", frame_id)):
             if not isinstance(value, str) or not value:
@@ -80,6 +88,7 @@ class Perception:
         self.frame_id = frame_id
         self.include_tentative = include_tentative
         self.lifter = lifter  # two_stage: image boxes -> ground detections
+        self.geodetic_deg = geodetic_deg  # WGS84 origin of F: messages then carry lat/lon
         self.mode = "one_stage" if lifter is None else "two_stage"
         self.last_raw: list[Any] = []  # two_stage: the last frame's image boxes
         self.last_tracks: list[Track] = []  # every live track after the last frame
@@ -139,9 +148,14 @@ class Perception:
     def _message(self, stamp_ns: int, tracks: list[Track]) -> VehicleStateArray:
         keep = [t for t in tracks
                 if self.include_tentative or t.status != TrackStatus.TENTATIVE]
+        lls: list[Any] = [None] * len(keep)
+        if self.geodetic_deg is not None and keep:
+            lls = list(wgs84_from_enu(np.array([[t.x_m, t.y_m] for t in keep]),
+                                      *self.geodetic_deg))
         return VehicleStateArray(header=Header(stamp_ns=stamp_ns, frame_id=self.frame_id),
                                  site_id=self.site_id, sensor_id=self.sensor_id,
-                                 vehicles=tuple(track_to_state(t) for t in keep))
+                                 vehicles=tuple(track_to_state(t, ll)
+                                                for t, ll in zip(keep, lls, strict=True)))
 
 
 def build_perception(checkpoint: Path, *, site_id: str, sensor_id: str,
@@ -160,7 +174,8 @@ def build_perception(checkpoint: Path, *, site_id: str, sensor_id: str,
     ``tracker_config`` defaults to ``TrackerConfig(on_time_backwards="reset")``: a looped bag or
     a camera clock jump restarts tracking instead of stopping the stream. With ``calibration``
     the tracker knows the camera's field of view and per-detection noise
-    (:func:`rp.tracking.build_tracker`). torch is imported only here, when a model is loaded.
+    (:func:`rp.tracking.build_tracker`), and the messages carry WGS84 positions when it has a
+    geodetic origin. torch is imported only here, when a model is loaded.
     """
     from .model.weights import load_checkpoint
 
@@ -189,4 +204,4 @@ def build_perception(checkpoint: Path, *, site_id: str, sensor_id: str,
     tracker = build_tracker(tracker_config or TrackerConfig(on_time_backwards="reset"),
                             calibration, grid=getattr(detector, "grid", None))
     return Perception(detector, tracker, site_id=site_id, sensor_id=sensor_id, frame_id=frame_id,
-                      lifter=lifter)
+                      lifter=lifter, geodetic_deg=getattr(calibration, "geodetic_deg", None))
