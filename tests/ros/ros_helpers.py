@@ -154,3 +154,29 @@ def calibration_doc(site_id: str = "test-site") -> dict:
             "homography": {"H_ground_to_cam": pose.H_ground_to_cam(np.array(k)).tolist()},
             "fov": {"max_range_m": 80.0},
             "grid": {"x_min_m": -32, "x_max_m": 32, "y_min_m": -32, "y_max_m": 32}}
+
+
+class BackgroundRun:
+    """``fn(*args, context=<own Context>, **kwargs)`` in a daemon thread (a player, a recorder).
+
+    ``stop()`` shuts the Context down (the run ends as on Ctrl-C) and joins the thread, so a
+    failing test never leaves a thread inside rclpy at interpreter exit.
+    """
+
+    def __init__(self, fn: Callable[..., int], *args: Any, **kwargs: Any) -> None:
+        import threading
+
+        self.ctx = Context()
+        self.ctx.init()
+        self.result: list[int] = []
+        self.thread = threading.Thread(
+            target=lambda: self.result.append(fn(*args, context=self.ctx, **kwargs)),
+            daemon=True)
+        self.thread.start()
+
+    def done(self) -> bool:
+        return not self.thread.is_alive()
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        self.ctx.try_shutdown()
+        self.thread.join(timeout_s)

@@ -10,7 +10,6 @@ import threading
 import time
 
 import pytest
-from rclpy.context import Context
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from roadside_perception.bag.writer import COMPRESSED_IMAGE, STRING, BagWriter
 from roadside_perception.bag.writer import compressed_image as bag_compressed_image
@@ -19,7 +18,7 @@ from roadside_perception.cli.bag_tool import build_parser
 from roadside_perception.errors import ConfigError
 from roadside_perception.ros.bag_play import load_qos_overrides, run_play
 from roadside_perception.ros.conversions import stamp_to_ns
-from ros_helpers import RosHarness, bgr_frame, compressed_msg
+from ros_helpers import BackgroundRun, RosHarness, bgr_frame, compressed_msg
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CompressedImage
 from std_msgs.msg import Bool, String
@@ -41,21 +40,28 @@ def _make_bag(path, n: int = 5) -> None:
         bag.write("/note", T0, bag_string("hello"))
 
 
-def _start(fn, *args, **kwargs) -> tuple[threading.Thread, list[int]]:
-    result: list[int] = []
-    t = threading.Thread(target=lambda: result.append(fn(*args, **kwargs)), daemon=True)
-    t.start()
-    return t, result
+@pytest.fixture()
+def start():
+    """start(fn, *args, **kwargs) -> (thread, result); every run is stopped at teardown."""
+    runs: list[BackgroundRun] = []
+
+    def _start(fn, *args, **kwargs) -> tuple[threading.Thread, list[int]]:
+        runs.append(BackgroundRun(fn, *args, **kwargs))
+        return runs[-1].thread, runs[-1].result
+
+    yield _start
+    for run in runs:
+        run.stop()
 
 
 def _stamps(msgs) -> list[int]:
     return [stamp_to_ns(m.header.stamp) for m in msgs]
 
 
-def test_start_offset_and_duration_select_a_window(ros: RosHarness, tmp_path) -> None:
+def test_start_offset_and_duration_select_a_window(ros: RosHarness, start, tmp_path) -> None:
     _make_bag(tmp_path / "bag")
     images = ros.collect(CompressedImage, IMAGES)
-    thread, result = _start(run_play, tmp_path / "bag", rate=4.0, topics=[IMAGES],
+    thread, result = start(run_play, tmp_path / "bag", rate=4.0, topics=[IMAGES],
                             start_offset_s=0.3, duration_s=0.5, wait_for_subscribers_s=5)
     assert ros.spin_until(lambda: not thread.is_alive(), timeout_s=15)
     ros.spin_until(lambda: False, timeout_s=0.2)
@@ -66,27 +72,26 @@ def test_start_offset_and_duration_select_a_window(ros: RosHarness, tmp_path) ->
 def test_loop_restarts_until_shutdown(ros: RosHarness, tmp_path) -> None:
     _make_bag(tmp_path / "bag", n=3)
     images = ros.collect(CompressedImage, IMAGES)
-    ctx = Context()
-    ctx.init()
-    thread, result = _start(run_play, tmp_path / "bag", rate=8.0, loop=True, topics=[IMAGES],
-                            wait_for_subscribers_s=5, context=ctx)
+    run = BackgroundRun(run_play, tmp_path / "bag", rate=8.0, loop=True, topics=[IMAGES],
+                        wait_for_subscribers_s=5)
     try:
         assert ros.spin_until(lambda: len(images) >= 7, timeout_s=20)
     finally:
-        ctx.try_shutdown()
-    thread.join(10)
-    assert result == [0]
+        run.stop()
+    assert run.result == [0]
     assert _stamps(images)[:7] == [T0, T0 + PERIOD_NS, T0 + 2 * PERIOD_NS] * 2 + [T0]
 
 
-def test_remap_and_qos_overrides(ros: RosHarness, tmp_path) -> None:
+def test_remap_and_qos_overrides(ros: RosHarness, start, tmp_path) -> None:
     _make_bag(tmp_path / "bag", n=2)
     qos_yaml = tmp_path / "qos.yaml"
     qos_yaml.write_text(f"{IMAGES}:\n  reliability: best_effort\n  durability: transient_local\n"
                         "  history: keep_last\n  depth: 3\n  deadline: {sec: 2, nsec: 5}\n")
-    images = ros.collect(CompressedImage, "/other/image", BEST_EFFORT)
+    images: list[CompressedImage] = []
+    image_sub = ros.probe.create_subscription(CompressedImage, "/other/image", images.append,
+                                              BEST_EFFORT)
     notes = ros.collect(String, "/note")
-    thread, result = _start(run_play, tmp_path / "bag", remap=[f"{IMAGES}:=/other/image"],
+    thread, result = start(run_play, tmp_path / "bag", remap=[f"{IMAGES}:=/other/image"],
                             qos_profile_overrides_path=qos_yaml, start_paused=True,
                             wait_for_subscribers_s=5)
     assert ros.spin_until(lambda: ros.probe.get_publishers_info_by_topic("/other/image"))
@@ -95,12 +100,18 @@ def test_remap_and_qos_overrides(ros: RosHarness, tmp_path) -> None:
     assert info.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
     assert info.qos_profile.deadline.nanoseconds == 2_000_000_005
     assert not ros.probe.get_publishers_info_by_topic(IMAGES)       # published under TO only
+    assert ros.spin_until(lambda: image_sub.get_publisher_count() > 0)
     (note_pub,) = ros.probe.get_publishers_info_by_topic("/note")
     assert note_pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE   # default kept
     pause = ros.publisher(Bool, "/bag_play/pause")
     ros.wait_matched(pause)
-    pause.publish(Bool(data=False))
-    assert ros.spin_until(lambda: not thread.is_alive() and len(images) == 2, timeout_s=15)
+
+    def resumed() -> bool:
+        pause.publish(Bool(data=False))          # again until seen: discovery is asymmetric
+        return not thread.is_alive()
+
+    assert ros.spin_until(resumed, timeout_s=15)
+    assert ros.spin_until(lambda: len(images) == 2, timeout_s=2)
     assert result == [0] and len(notes) == 1
 
 
@@ -124,13 +135,13 @@ def test_qos_overrides_errors_name_file_topic_and_key(tmp_path, capsys) -> None:
     assert "past the end of the bag" in capsys.readouterr().err
 
 
-def test_clock_publishes_bag_time_and_restamp_rewrites_headers(ros: RosHarness,
+def test_clock_publishes_bag_time_and_restamp_rewrites_headers(ros: RosHarness, start,
                                                                tmp_path) -> None:
     _make_bag(tmp_path / "bag", n=4)
     clocks = ros.collect(Clock, "/clock", BEST_EFFORT)
     images = ros.collect(CompressedImage, IMAGES)
     before = time.time_ns()
-    thread, result = _start(run_play, tmp_path / "bag", clock_hz=50.0, restamp=True,
+    thread, result = start(run_play, tmp_path / "bag", clock_hz=50.0, restamp=True,
                             topics=[IMAGES], wait_for_subscribers_s=5)
     assert ros.spin_until(lambda: not thread.is_alive() and len(images) == 4, timeout_s=15)
     assert result == [0]
@@ -144,20 +155,20 @@ def test_clock_publishes_bag_time_and_restamp_rewrites_headers(ros: RosHarness,
     assert all(s != T0 + i * PERIOD_NS for i, s in enumerate(stamps))   # rewritten
     # without --clock: the system clock
     images.clear()
-    thread, result = _start(run_play, tmp_path / "bag", restamp=True, rate=4.0,
+    thread, result = start(run_play, tmp_path / "bag", restamp=True, rate=4.0,
                             topics=[IMAGES], wait_for_subscribers_s=5)
     assert ros.spin_until(lambda: not thread.is_alive() and len(images) == 4, timeout_s=15)
     assert all(before < s <= time.time_ns() for s in _stamps(images))
     assert bytes(images[0].data) == bytes(compressed_msg(bgr_frame(0, 1, 0), 0).data)
 
 
-def test_keyboard_step_and_resume_on_a_terminal(ros: RosHarness, tmp_path) -> None:
+def test_keyboard_step_and_resume_on_a_terminal(ros: RosHarness, start, tmp_path) -> None:
     _make_bag(tmp_path / "bag", n=4)
     images = ros.collect(CompressedImage, IMAGES)
     master, slave = pty.openpty()
     progress = _TtyText()
     try:
-        thread, result = _start(run_play, tmp_path / "bag", topics=[IMAGES], start_paused=True,
+        thread, result = start(run_play, tmp_path / "bag", topics=[IMAGES], start_paused=True,
                                 keyboard_fd=slave, progress=progress, wait_for_subscribers_s=5)
         ros.spin_until(lambda: False, timeout_s=1.0)
         assert images == []                                   # paused
@@ -184,14 +195,14 @@ class _TtyText(io.StringIO):
         return True
 
 
-def test_progress_lines_when_not_a_terminal(ros: RosHarness, tmp_path, monkeypatch) -> None:
+def test_progress_lines_when_not_a_terminal(ros: RosHarness, start, tmp_path, monkeypatch) -> None:
     import roadside_perception.ros.bag_play as bag_play
 
     monkeypatch.setattr(bag_play, "_PROGRESS_PERIOD_S", 0.2)
     _make_bag(tmp_path / "bag", n=5)
     ros.collect(CompressedImage, IMAGES)
     out = io.StringIO()
-    thread, result = _start(run_play, tmp_path / "bag", topics=[IMAGES], progress=out,
+    thread, result = start(run_play, tmp_path / "bag", topics=[IMAGES], progress=out,
                             wait_for_subscribers_s=5)
     assert ros.spin_until(lambda: not thread.is_alive(), timeout_s=15)
     lines = out.getvalue().splitlines()
@@ -215,3 +226,18 @@ def test_every_play_and_record_option_has_a_help_line() -> None:
     assert parser.parse_args(["play", "b"]).clock is None
     with pytest.raises(SystemExit):
         parser.parse_args(["play", "b", "--rate", "0"])
+
+
+def test_keyboard_fd_not_a_terminal_and_empty_window(tmp_path, capsys) -> None:
+    _make_bag(tmp_path / "bag", n=3)
+    read, write = os.pipe()
+    try:
+        assert run_play(tmp_path / "bag", keyboard_fd=read, wait_for_subscribers_s=0) == 1
+        assert "is not a terminal" in capsys.readouterr().err
+    finally:
+        os.close(read)
+        os.close(write)
+    # /note has its only message at the start: a window after it has nothing; loop stops
+    assert run_play(tmp_path / "bag", topics=["/note"], start_offset_s=0.1, loop=True,
+                    wait_for_subscribers_s=0) == 0
+    assert "no message of the played topics in the window" in capsys.readouterr().err

@@ -10,23 +10,31 @@ import threading
 import time
 from pathlib import Path
 
+import pytest
 from roadside_msgs_py import Header, TrackStatus, VehicleState, VehicleStateArray
 from roadside_perception.bag.reader import open_bag
 from roadside_perception.bag.writer import STRING, BagWriter
 from roadside_perception.bag.writer import string as bag_string
 from roadside_perception.cli.bag_tool import run
 from roadside_perception.ros.bag_record import run_record
-from ros_helpers import RosHarness
+from ros_helpers import BackgroundRun, RosHarness
 from std_msgs.msg import String
 
 SAMPLE = Path(__file__).resolve().parents[2] / "bags" / "sample"
 
 
-def _start(fn, *args, **kwargs) -> tuple[threading.Thread, list[int]]:
-    result: list[int] = []
-    t = threading.Thread(target=lambda: result.append(fn(*args, **kwargs)), daemon=True)
-    t.start()
-    return t, result
+@pytest.fixture()
+def start():
+    """start(fn, *args, **kwargs) -> (thread, result); every run is stopped at teardown."""
+    runs: list[BackgroundRun] = []
+
+    def _start(fn, *args, **kwargs) -> tuple[threading.Thread, list[int]]:
+        runs.append(BackgroundRun(fn, *args, **kwargs))
+        return runs[-1].thread, runs[-1].result
+
+    yield _start
+    for background in runs:
+        background.stop()
 
 
 def _publish_while(ros: RosHarness, thread: threading.Thread, pubs, period_s: float = 0.05,
@@ -42,10 +50,10 @@ def _publish_while(ros: RosHarness, thread: threading.Thread, pubs, period_s: fl
     thread.join(5)
 
 
-def test_all_regex_exclude_and_late_topics(ros: RosHarness, tmp_path) -> None:
+def test_all_regex_exclude_and_late_topics(ros: RosHarness, start, tmp_path) -> None:
     pubs = [ros.publisher(String, t) for t in ("/rec/a", "/rec/b", "/other/c", "/rec/_hid/d")]
     late = ros.publisher(String, "/rec/late")          # starts publishing after ~1 s
-    thread, result = _start(run_record, [], tmp_path / "all", duration_s=3.0, all_topics=True,
+    thread, result = start(run_record, [], tmp_path / "all", duration_s=3.0, all_topics=True,
                             exclude=r"^/(rosout|parameter_events)$|^/other/")
     _publish_while(ros, thread, list(pubs), late=late)
     assert result == [0]
@@ -53,16 +61,16 @@ def test_all_regex_exclude_and_late_topics(ros: RosHarness, tmp_path) -> None:
     assert set(topics) == {"/rec/a", "/rec/b", "/rec/late"}      # no hidden, no excluded
     assert all(i.count > 0 for i in topics.values())
     assert topics["/rec/late"].count < topics["/rec/a"].count
-    thread, result = _start(run_record, [], tmp_path / "re", duration_s=2.0, regex=r"b$|_hid",
+    thread, result = start(run_record, [], tmp_path / "re", duration_s=2.0, regex=r"b$|_hid",
                             include_hidden=True)
     _publish_while(ros, thread, list(pubs))
     assert result == [0]
     assert set(open_bag(tmp_path / "re").topics()) == {"/rec/b", "/rec/_hid/d"}
 
 
-def test_sqlite3_storage_split_by_duration(ros: RosHarness, tmp_path) -> None:
+def test_sqlite3_storage_split_by_duration(ros: RosHarness, start, tmp_path) -> None:
     pub = ros.publisher(String, "/rec/a")
-    thread, result = _start(run_record, ["/rec/a"], tmp_path / "d", duration_s=2.5,
+    thread, result = start(run_record, ["/rec/a"], tmp_path / "d", duration_s=2.5,
                             storage="sqlite3", max_bag_duration_s=0.5)
     _publish_while(ros, thread, [pub])
     assert result == [0]
@@ -115,11 +123,11 @@ def _truth_states() -> list[tuple[int, str]]:
 
 
 def test_split_by_size_and_zstd_recording_is_one_bag_for_info_and_eval(
-        ros: RosHarness, tmp_path, capsys) -> None:
+        ros: RosHarness, start, tmp_path, capsys) -> None:
     states = _truth_states()
     pub = ros.publisher(String, "/camera/vehicle_states")
     rec = tmp_path / "rec"
-    thread, result = _start(run_record, ["/camera/vehicle_states"], rec, duration_s=30,
+    thread, result = start(run_record, ["/camera/vehicle_states"], rec, duration_s=30,
                             max_messages=len(states), max_bag_size_bytes=4_000,
                             compression="zstd")
     assert ros.spin_until(

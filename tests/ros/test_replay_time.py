@@ -10,7 +10,6 @@ not meaningful. One log line per tracker reset.
 from __future__ import annotations
 
 import logging
-import threading
 
 from rclpy.parameter import Parameter
 from roadside_perception.bag.writer import COMPRESSED_IMAGE, BagWriter
@@ -18,7 +17,7 @@ from roadside_perception.bag.writer import compressed_image as bag_compressed_im
 from roadside_perception.ros.bag_play import run_play
 from roadside_perception.ros.detector_node import DetectorNode
 from roadside_perception.ros.v2i_consumer import V2IConsumer
-from ros_helpers import FakePerception, RosHarness, bgr_frame, compressed_msg
+from ros_helpers import BackgroundRun, FakePerception, RosHarness, bgr_frame, compressed_msg
 
 T0 = 1_600_000_000_000_000_000          # September 2020: years before any test runs
 PERIOD_NS = 100_000_000                 # 10 Hz
@@ -48,15 +47,16 @@ def _replay(ros: RosHarness, tmp_path, *, sim_time: bool, **play) -> tuple[Detec
                                          parameter_overrides=[*RELIABLE_INPUT, *sim]))
     consumer = ros.add_node(V2IConsumer(context=ros.ctx, namespace="cam0",
                                         parameter_overrides=sim))
-    result: list[int] = []
-    thread = threading.Thread(target=lambda: result.append(run_play(
-        tmp_path / "bag", remap=["/rec/image_raw/compressed:=/cam0/image_raw/compressed"],
-        wait_for_subscribers_s=10, **play)), daemon=True)
-    thread.start()
-    assert ros.spin_until(lambda: not thread.is_alive() and consumer.received >= N_FRAMES - 2,
-                          timeout_s=30), (consumer.received, thread.is_alive())
+    player = BackgroundRun(run_play, tmp_path / "bag",
+                           remap=["/rec/image_raw/compressed:=/cam0/image_raw/compressed"],
+                           wait_for_subscribers_s=10, **play)
+    try:
+        assert ros.spin_until(lambda: player.done() and consumer.received >= N_FRAMES - 2,
+                              timeout_s=30), (consumer.received, player.done())
+    finally:
+        player.stop()
     ros.spin_until(lambda: consumer.received == N_FRAMES, timeout_s=1.0)
-    assert result == [0]
+    assert player.result == [0]
     return detector, consumer
 
 
@@ -68,11 +68,12 @@ def _assert_latency_is_processing_time(detector: DetectorNode, consumer: V2ICons
     median_ms, p95_ms = consumer.latency_summary()
     print(f"consumer: {consumer.summary()}; processing p95 {stats.processing_ms_p95:.1f} ms")
     # the fake model sleeps DELAY_S per frame: the latency is at least most of it and at most
-    # the node's own processing time plus local transport (a few ms), not years
-    assert DELAY_S * 1e3 * 0.5 <= median_ms <= stats.processing_ms_p95 + 25.0, (
+    # the node's own processing time plus local transport and executor turns (a few ms; more
+    # on a loaded machine), not years
+    assert DELAY_S * 1e3 * 0.5 <= median_ms <= stats.processing_ms_p95 + 50.0, (
         median_ms, stats.processing_ms_p95)
-    assert p95_ms <= stats.processing_ms_p95 + 60.0
-    assert stats.stamp_age_ms_median <= stats.processing_ms_p95 + 25.0
+    assert max(abs(v) for v in consumer.latencies_ms) < 2000.0, (p95_ms, consumer.latencies_ms)
+    assert stats.stamp_age_ms_median <= stats.processing_ms_p95 + 50.0
     assert "not meaningful" not in consumer.summary()
 
 

@@ -143,7 +143,11 @@ class _Keyboard:
         import tty
 
         self.fd = fd
-        self._saved = termios.tcgetattr(fd)
+        try:
+            self._saved = termios.tcgetattr(fd)
+        except termios.error as err:
+            raise ConfigError(f"keyboard controls: fd {fd} is not a terminal ({err}); "
+                              "expected a TTY (or no keyboard controls)") from err
         tty.setcbreak(fd)
 
     def commands(self) -> list[str]:
@@ -228,8 +232,10 @@ class _Player:
         stop = threading.Event()
         spinner = threading.Thread(target=_spin, args=(executor, stop, ctx),
                                    name="bag-play-spin", daemon=True)
-        keyboard = _Keyboard(self.keyboard_fd) if self.keyboard_fd is not None else None
+        keyboard: _Keyboard | None = None
         try:
+            if self.keyboard_fd is not None:
+                keyboard = _Keyboard(self.keyboard_fd)
             self.node, self.ctx = node, ctx
             self.pubs = {t: node.create_publisher(self._classes[t], t,
                                                   self.overrides.get(t, default_qos()))
@@ -252,9 +258,14 @@ class _Player:
             if keyboard is not None:
                 print(f"play: {KEY_HELP}", file=sys.stderr)
             while ctx.ok():
+                before = self.published
                 if not self._play_once():
                     break
                 self.passes += 1
+                if self.published == before:
+                    print("play: no message of the played topics in the window "
+                          f"[{self.start_ns}, {self.end_ns}] ns", file=sys.stderr)
+                    break
                 if not self.loop:
                     break
             self._end_progress()
