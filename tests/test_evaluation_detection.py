@@ -22,6 +22,7 @@ from roadside_perception.detector import Detection
 from roadside_perception.errors import DatasetError, EvaluationError
 from roadside_perception.evaluation.detection import (
     DetectionEvalReport,
+    aggregate,
     check_floors,
     evaluate_detections,
     evaluate_image,
@@ -290,3 +291,24 @@ def test_cli_help_has_examples() -> None:
     assert "examples:" in text and "ros2 run roadside_perception evaluate_model" in text
     for flag in ("--gate-m", "--backend", "--max-images", "--splits", "--conf"):
         assert flag in text
+
+
+def test_ungated_errors_count_misses_at_the_gate(dataset: Any) -> None:
+    """A detector that finds half of the vehicles precisely keeps a small gated median but its
+    ungated median (misses at the gate) is halfway to the gate."""
+    gt = np.array([[0.0, 0.0, 1.8, 4.5, 0.0], [10.0, 0.0, 1.8, 4.5, 0.0],
+                   [20.0, 0.0, 1.8, 4.5, 0.0], [30.0, 0.0, 1.8, 4.5, 0.0]])
+    dets = [Detection(0.2, 0.0, 1.8, 4.5, 0.0, 0.9), Detection(10.2, 0.0, 1.8, 4.5, 0.1, 0.9)]
+    m = aggregate([evaluate_image(dets, gt, (1.0,))], (1.0,))
+    assert m.recall == 0.5 and m.position_error_m["median"] == pytest.approx(0.2)
+    assert m.position_error_m_ungated["n"] == 4
+    assert m.position_error_m_ungated["median"] == pytest.approx(0.6)  # of 0.2, 0.2, 1, 1
+    assert m.position_error_m_ungated["max"] == pytest.approx(1.0)
+    assert m.yaw_error_deg_ungated["median"] == pytest.approx((math.degrees(0.1) + 180) / 2)
+    root, truth = dataset
+    none = evaluate_detections(FakeDetector(truth, dx_m=1.5), root, ("test_in",)).overall
+    assert none.position_error_m["median"] is None
+    assert none.position_error_m_ungated["median"] == pytest.approx(1.0)  # the 1 m gate
+    assert none.yaw_error_deg_ungated["median"] == pytest.approx(180.0)
+    md = format_markdown(evaluate_detections(FakeDetector(truth), root, ("test_in",)))
+    assert "pos med m, misses at gate" in md

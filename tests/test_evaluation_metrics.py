@@ -168,3 +168,20 @@ def test_prefetch_order_errors_and_early_stop() -> None:
     it = prefetch(iter(range(1000)), depth=1)
     assert next(it) == 0
     it.close()  # joins the worker without deadlock
+
+
+def test_ungated_errors_count_every_evaluated_truth() -> None:
+    """Two of four vehicles matched at 0.1 / 0.3 m, two missed: the gated errors describe the
+    two matches only, the ungated ones all four with each miss at the gate (yaw: 180°)."""
+    pred = _objs([(0.1, 0.0), (10.3, 0.0)], yaw=[0.0, math.radians(4.0)])
+    gt = _objs([(0.0, 0.0), (10.0, 0.0), (20.0, 0.0), (30.0, 0.0)])
+    m = summarize(evaluate_frames([Frame(0, 0, pred, gt)], gate_m=2.0), 1, gate_m=2.0)
+    assert m["gate_m"] == 2.0 and m["recall"] == 0.5
+    assert m["position_error_m"]["median"] == pytest.approx(0.2)
+    u = m["position_error_m_ungated"]
+    assert u["n"] == 4 and u["median"] == pytest.approx((0.3 + 2.0) / 2) and u["max"] == 2.0
+    assert m["yaw_error_deg_ungated"]["median"] == pytest.approx((4.0 + 180.0) / 2)
+    assert m["inside"]["position_error_m_ungated"]["n"] == 4
+    assert m["per_vehicle"]["2"]["position_error_m_ungated"]["median"] == 2.0
+    none = summarize(evaluate_frames([Frame(0, 0, Objects.empty(), gt)], gate_m=1.5), 1, 1.5)
+    assert none["position_error_m"]["n"] == 0 and none["position_error_m_ungated"]["p95"] == 1.5

@@ -18,6 +18,7 @@ import yaml
 from roadside_msgs_py import Header, TrackStatus, VehicleState, VehicleStateArray
 from roadside_perception.bag.writer import BagWriter, compressed_image, image, string
 from roadside_perception.cli.bag_tool import run
+from roadside_perception.detection import Detection
 from roadside_perception.errors import ConfigError, EvaluationError
 from roadside_perception.evaluation.offline import EvalConfig, run_eval
 from roadside_perception.evaluation.truth import load_truth
@@ -103,6 +104,28 @@ class FakePerception:
     def process_batch(self, stamps: list[int], images: list[np.ndarray]) -> list[Any]:
         assert all(im.shape == (480, 640, 3) for im in images)
         return [self.state(s) for s in stamps]
+
+
+class SplitPerception(FakePerception):
+    """Exposes the detector / tracker split of :class:`rp.pipeline.Perception`: the detector
+    output has the yaw off by ``det_dyaw_rad``, the tracked states are exact (as a tracker that
+    takes its yaw from the direction of motion would give)."""
+
+    def __init__(self, run_dir: Path, det_dyaw_rad: float) -> None:
+        super().__init__(run_dir)
+        self.det_dyaw = det_dyaw_rad
+        self.pending: list[int] = []
+        self.last_detections: list[Detection] = []
+
+    def detect(self, images: list[np.ndarray]) -> list[list[Detection]]:
+        stamps, self.pending = self.pending[:len(images)], self.pending[len(images):]
+        return [[Detection(v.x_m, v.y_m, v.width_m, v.length_m,
+                           float(wrap_angle(v.yaw_rad + self.det_dyaw)), 0.9)
+                 for v in self.state(s).vehicles] for s in stamps]
+
+    def process_detections(self, stamp_ns: int, detections: list[Detection]) -> Any:
+        self.last_detections = list(detections)
+        return self.state(stamp_ns)
 
 
 def _eval(run_dir: Path, out: Path, perception: Any, **kw: Any) -> dict[str, Any]:
@@ -320,3 +343,23 @@ def test_cli_eval_backend_and_threads_reach_the_perception(
     assert run(**vars(build_parser().parse_args(argv + ["--backend", "torch",
                                                         "--threads", "1"]))) == 1
     assert seen[-1]["backend"] == "torch" and seen[-1]["num_threads"] == 1
+
+
+def test_detector_output_is_scored_beside_the_tracked_states(run_dir: Path,
+                                                             tmp_path: Path) -> None:
+    fake = SplitPerception(run_dir, det_dyaw_rad=math.radians(30.0))
+    fake.pending = _stamps()  # the fake detector's frames, in bag order
+    m = _eval(run_dir, tmp_path / "o", fake)
+    assert m["yaw_error_deg"]["max"] == pytest.approx(0.0, abs=1e-9)
+    det = m["detector"]
+    assert det["counts"] == m["counts"] and det["recall"] == 1.0
+    assert det["yaw_error_deg"]["median"] == pytest.approx(30.0, abs=1e-6)
+    assert det["position_error_m"]["max"] == pytest.approx(0.0, abs=1e-9)
+    assert det["speed_error_mps"]["n"] == 0  # detections carry no speed
+    assert "id_switches" not in det and "per_vehicle" not in det
+    assert m["position_error_m_ungated"]["n"] == m["counts"]["tp"] + m["counts"]["fn"]
+    report = (tmp_path / "o" / "report.md").read_text()
+    assert "| detector, before tracking | 1.000 | 1.000 |" in report
+    assert "30.00" in report.split("| detector, before tracking |")[1].splitlines()[0]
+    plain = _eval(run_dir, tmp_path / "p", FakePerception(run_dir))  # no detect(): no section
+    assert "detector" not in plain

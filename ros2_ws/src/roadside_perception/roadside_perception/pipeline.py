@@ -104,7 +104,7 @@ class Perception:
 
     def process(self, stamp_ns: int, image_bgr: np.ndarray) -> VehicleStateArray:
         """Detect in one (H, W, 3) uint8 BGR image, track, and return the message."""
-        (dets,) = self._detect([image_bgr])
+        (dets,) = self.detect([image_bgr])
         return self.process_detections(stamp_ns, dets)
 
     def process_detections(self, stamp_ns: int,
@@ -133,18 +133,19 @@ class Perception:
         out: list[VehicleStateArray] = []
         for start in range(0, len(images), batch_size):
             chunk = list(images[start:start + batch_size])
-            for k, dets in enumerate(self._detect(chunk)):
+            for k, dets in enumerate(self.detect(chunk)):
                 out.append(self.process_detections(stamps_ns[start + k], dets))
         return out
 
-    # ---- helpers --------------------------------------------------------------------------
-    def _detect(self, images: list[np.ndarray]) -> list[list[DetectionLike]]:
+    def detect(self, images: Sequence[np.ndarray]) -> list[list[DetectionLike]]:
+        """The detector alone (no tracking): one detection list per image, checked."""
         result = self.detector.detect(images)
         if len(result) != len(images):
             raise ModelError(f"detector returned {len(result)} detection lists for "
                              f"{len(images)} images; expected one list per image")
         return [list(dets) for dets in result]
 
+    # ---- helpers --------------------------------------------------------------------------
     def _message(self, stamp_ns: int, tracks: list[Track]) -> VehicleStateArray:
         keep = [t for t in tracks
                 if self.include_tentative or t.status != TrackStatus.TENTATIVE]

@@ -100,9 +100,16 @@ def run_eval_cmd(bag: Path, out: Path, gt: Path | None = None, calibration: Path
                  detections=detections, cfg=cfg, progress=sys.stderr)
     f = lambda v, d=3: "-" if v is None else f"{v:.{d}f}"  # noqa: E731
     print(f"frames {m['frames']}  precision {f(m['precision'])}  recall {f(m['recall'])}  "
-          f"pos {f(m['position_error_m']['mean'])} m  |dyaw| "
-          f"{f(m['yaw_error_deg']['mean'], 2)} deg  |dv| {f(m['speed_error_mps']['mean'])} m/s"
-          f"  id switches {m['id_switches']}")
+          f"pos median {f(m['position_error_m']['median'])} m (misses at the gate: "
+          f"{f(m['position_error_m_ungated']['median'])} m)  |dyaw| median "
+          f"{f(m['yaw_error_deg']['median'], 2)} deg  |dv| median "
+          f"{f(m['speed_error_mps']['median'])} m/s  id switches {m['id_switches']}")
+    if "detector" in m:
+        d = m["detector"]
+        print(f"detector (before tracking): precision {f(d['precision'])}  recall "
+              f"{f(d['recall'])}  pos median {f(d['position_error_m']['median'])} m (misses at "
+              f"the gate: {f(d['position_error_m_ungated']['median'])} m)  |dyaw| median / p95 "
+              f"{f(d['yaw_error_deg']['median'], 2)} / {f(d['yaw_error_deg']['p95'], 2)} deg")
     failed = sum(m.get("decode_failures", {}).values())
     if failed:
         reasons = "; ".join(f"{n} x {r}" for r, n in m["decode_failures"].items())

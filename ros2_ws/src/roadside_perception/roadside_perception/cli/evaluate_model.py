@@ -79,7 +79,8 @@ def _summary(report: Any) -> list[str]:
         lines.append(
             f"{name:>9}: {m.n_images} images, {m.n_labels} labels, recall {rec}, precision "
             f"{num(m.precision, '.3f')}, position median "
-            f"{num(m.position_error_m['median'], '.3f')} m, |dyaw| median "
+            f"{num(m.position_error_m['median'], '.3f')} m (misses at the gate: "
+            f"{num(m.position_error_m_ungated['median'], '.3f')} m), |dyaw| median "
             f"{num(m.yaw_error_deg['median'], '.2f')} deg, flips "
             f"{num(m.yaw_error_deg['flipped_fraction'], '.3f')}")
     checks = report.floors()["overall"]

@@ -20,6 +20,10 @@ the detector's output is compared with the image's labels:
   ``flipped_fraction`` = share with |Δψ| > 90° (front/back confusion) and the signed
   ``bias_deg``; |Δwidth|, |Δlength| in metres. Statistics ``{n, mean, median, p95, max}``
   (:func:`rp.evaluation.metrics.stats`, None when empty).
+- Ungated forms beside them (:func:`rp.evaluation.metrics.ungated`): ``position_error_m_ungated``
+  and ``yaw_error_deg_ungated`` count every label, a miss at ``gate_m`` / 180°, so a model that
+  finds only the easy vehicles cannot look accurate (with recall below 0.5 the ungated median
+  is the gate itself).
 
 Results are given overall, per split, per scenario (``s3``) and per run (``s3_r2``).
 ``max_images`` keeps, per split, that many images evenly spaced in manifest order (all runs
@@ -44,7 +48,7 @@ from ..geometry import GridBounds, angle_diff
 from ..ground_truth.labels import decode_labels, in_grid, read_label_file
 from ..model.data import DatasetItem, DatasetManifest, load_manifest
 from .matching import Objects, match_frame
-from .metrics import stats
+from .metrics import MISSED_YAW_DEG, stats, ungated
 from .progress import Progress
 
 __all__ = ["FLOORS", "Floor", "ImageDetector", "ImageResult", "GroupMetrics",
@@ -133,6 +137,8 @@ class GroupMetrics:
     yaw_error_deg: dict[str, Any]  # of |Δψ|; plus bias_deg, flipped_fraction
     width_error_m: dict[str, Any]  # of |Δwidth|
     length_error_m: dict[str, Any]  # of |Δlength|
+    position_error_m_ungated: dict[str, Any]  # misses at gate_m
+    yaw_error_deg_ungated: dict[str, Any]  # misses at 180°
 
     def value(self, path: str) -> float | None:
         """``"recall"`` or ``"position_error_m.median"`` -> the number (None when undefined)."""
@@ -243,6 +249,7 @@ def aggregate(results: Sequence[ImageResult], gates_m: Sequence[float]) -> Group
     cat = lambda name: np.concatenate(  # noqa: E731
         [np.zeros(0)] + [getattr(r, name) for r in results])
     dyaw = np.degrees(cat("yaw_error_rad"))
+    pos = cat("position_error_m")
     yaw = stats(np.abs(dyaw))
     yaw["bias_deg"] = float(dyaw.mean()) if dyaw.size else None
     yaw["flipped_fraction"] = float(np.mean(np.abs(dyaw) > 90.0)) if dyaw.size else None
@@ -254,9 +261,11 @@ def aggregate(results: Sequence[ImageResult], gates_m: Sequence[float]) -> Group
                      for k, g in enumerate(gates_m)},
         fp_on_empty_images=sum(r.n_detections for r in results if r.n_labels == 0),
         labels_outside_grid=sum(r.labels_outside_grid for r in results),
-        position_error_m=stats(cat("position_error_m")), yaw_error_deg=yaw,
+        position_error_m=stats(pos), yaw_error_deg=yaw,
         width_error_m=stats(np.abs(cat("width_error_m"))),
-        length_error_m=stats(np.abs(cat("length_error_m"))))
+        length_error_m=stats(np.abs(cat("length_error_m"))),
+        position_error_m_ungated=ungated(pos, n_labels - tp, float(gates_m[0])),
+        yaw_error_deg_ungated=ungated(np.abs(dyaw), n_labels - tp, MISSED_YAW_DEG))
 
 
 def _group(results: Sequence[ImageResult], key: Callable[[ImageResult], tuple[Any, str]],
@@ -393,9 +402,12 @@ def _f(v: float | None, spec: str) -> str:
 def _row(name: str, m: GroupMetrics, gates_m: Sequence[float]) -> str:
     rec = " | ".join(_f(m.recall_at_m[f"{g:g}"], ".3f") for g in gates_m)
     p, y = m.position_error_m, m.yaw_error_deg
+    pu, yu = m.position_error_m_ungated, m.yaw_error_deg_ungated
     return (f"| {name} | {m.n_images} | {m.n_labels} | {rec} | {_f(m.precision, '.3f')} | "
-            f"{_f(p['median'], '.3f')} | {_f(p['p95'], '.3f')} | {_f(y['median'], '.2f')} | "
-            f"{_f(y['p95'], '.2f')} | {_f(y['flipped_fraction'], '.3f')} | "
+            f"{_f(p['median'], '.3f')} | {_f(p['p95'], '.3f')} | {_f(pu['median'], '.3f')} | "
+            f"{_f(pu['p95'], '.3f')} | {_f(y['median'], '.2f')} | {_f(y['p95'], '.2f')} | "
+            f"{_f(yu['median'], '.2f')} | {_f(yu['p95'], '.2f')} | "
+            f"{_f(y['flipped_fraction'], '.3f')} | "
             f"{_f(m.width_error_m['median'], '.3f')} | {_f(m.length_error_m['median'], '.3f')} |")
 
 
@@ -403,12 +415,14 @@ def format_markdown(report: DetectionEvalReport, title: str = "Detector evaluati
     """A short Markdown report: floors, then one table row per split and per run."""
     gates = report.gates_m
     head = ("| group | images | labels | " + " | ".join(f"recall@{g:g}m" for g in gates)
-            + " | precision | pos med m | pos p95 m | dyaw med deg | dyaw p95 deg | flips "
-            "| dw med m | dl med m |")
-    sep = "|" + "---|" * (11 + len(gates))
+            + " | precision | pos med m | pos p95 m | pos med m, misses at gate | pos p95 m, "
+            "misses at gate | dyaw med deg | dyaw p95 deg | dyaw med deg, misses at 180 | dyaw "
+            "p95 deg, misses at 180 | flips | dw med m | dl med m |")
+    sep = "|" + "---|" * (15 + len(gates))
     lines = [f"# {title}", "", f"Dataset `{report.dataset}`, splits {', '.join(report.splits)}; "
              f"Hungarian matching on centre distance, gate {report.gate_m:g} m (errors of the "
-             f"matches within it).", "", "## Floors", "",
+             f"matches within it; the *misses at gate* columns count every label, a miss at "
+             f"{report.gate_m:g} m / 180°).", "", "## Floors", "",
              "| group | metric | floor | value | pass |", "|---|---|---|---|---|"]
     for group, checks in report.floors().items():
         lines += [f"| {group} | {c['text']} | {c['op']} {c['floor']:g} | "

@@ -10,6 +10,13 @@ Per matched pair (see :mod:`.matching`):
 - speed error Δv = ``v − v_gt`` (tracker Kalman speed vs. smoothed ground-truth speed), m/s;
   statistics use |Δv|; pairs without a predicted speed are left out.
 
+Errors are those of the matches, so they are truncated at the gate: a detector that finds only
+the easy half of the vehicles shows small errors. Beside them, the *ungated* forms count every
+evaluated ground-truth vehicle, a miss at the largest error the gate allows:
+``position_error_m_ungated`` (misses at ``gate_m``) and ``yaw_error_deg_ungated`` (misses at
+180°). With recall r, their median equals the gated one's quantile 0.5 / r, and exceeds the gate
+once r < 0.5; they are the figures to compare between models of different recall.
+
 Statistics are ``{n, mean, median, p95, max}`` (None when n = 0). Precision = TP/(TP+FP),
 recall = TP/(TP+FN), coverage of a vehicle = matched frames / evaluated frames. Results are
 given overall, per vehicle, and split into ``near_fov_edge`` (ground truth flagged near the FoV
@@ -26,7 +33,10 @@ import numpy as np
 from ..geometry import angle_diff
 from .matching import FrameMatch, Objects, count_id_switches, match_frame
 
-__all__ = ["Frame", "MatchRow", "evaluate_frames", "summarize", "stats"]
+__all__ = ["Frame", "MatchRow", "evaluate_frames", "summarize", "stats", "ungated",
+           "MISSED_YAW_DEG"]
+
+MISSED_YAW_DEG = 180.0  # |Δψ| a miss counts as in the ungated yaw statistics
 
 
 class Frame(NamedTuple):
@@ -113,8 +123,17 @@ def stats(values: Sequence[float] | np.ndarray) -> dict[str, float | int | None]
             "p95": float(np.percentile(v, 95)), "max": float(v.max())}
 
 
-def _errors(rows: Sequence[MatchRow]) -> dict[str, Any]:
+def ungated(errors: Sequence[float] | np.ndarray, n_missed: int, miss_value: float
+            ) -> dict[str, float | int | None]:
+    """:func:`stats` of the matched ``errors`` plus ``n_missed`` entries of ``miss_value`` (the
+    largest error the gate allows): every evaluated truth counts (module docstring)."""
+    v = np.asarray(errors, dtype=np.float64).reshape(-1)
+    return stats(np.concatenate([v, np.full(int(n_missed), float(miss_value))]))
+
+
+def _errors(rows: Sequence[MatchRow], gate_m: float) -> dict[str, Any]:
     tp = [r for r in rows if r.kind == "tp"]
+    n_fn = sum(1 for r in rows if r.kind == "fn")
     dyaw = np.degrees([r.yaw_error_rad for r in tp])
     dv = np.array([r.speed_error_mps for r in tp], dtype=np.float64)
     yaw = stats(np.abs(dyaw))
@@ -125,8 +144,12 @@ def _errors(rows: Sequence[MatchRow]) -> dict[str, Any]:
     size = stats([r.size_error_m for r in tp])
     size["width_abs"] = stats([abs(r.width_m - r.gt_width_m) for r in tp])
     size["length_abs"] = stats([abs(r.length_m - r.gt_length_m) for r in tp])
-    return {"position_error_m": stats([r.position_error_m for r in tp]),
-            "size_error_m": size, "yaw_error_deg": yaw, "speed_error_mps": speed}
+    pos = [r.position_error_m for r in tp]
+    return {"position_error_m": stats(pos),
+            "position_error_m_ungated": ungated(pos, n_fn, gate_m),
+            "size_error_m": size, "yaw_error_deg": yaw,
+            "yaw_error_deg_ungated": ungated(np.abs(dyaw), n_fn, MISSED_YAW_DEG),
+            "speed_error_mps": speed}
 
 
 def _counts(rows: Sequence[MatchRow]) -> dict[str, Any]:
@@ -136,31 +159,35 @@ def _counts(rows: Sequence[MatchRow]) -> dict[str, Any]:
     return {"counts": n, "precision": prec, "recall": rec}
 
 
-def _vehicle(rows: Sequence[MatchRow], switches: int) -> dict[str, Any]:
+def _vehicle(rows: Sequence[MatchRow], switches: int, gate_m: float) -> dict[str, Any]:
     c = _counts(rows)
     evaluated = c["counts"]["tp"] + c["counts"]["fn"]
     tids = sorted({r.track_id for r in rows if r.kind == "tp"})
     return {"frames": evaluated, "matched": c["counts"]["tp"],
             "coverage": c["counts"]["tp"] / evaluated if evaluated else None,
-            "recall": c["recall"], "id_switches": switches, "track_ids": tids, **_errors(rows)}
+            "recall": c["recall"], "id_switches": switches, "track_ids": tids,
+            **_errors(rows, gate_m)}
 
 
-def summarize(rows: Sequence[MatchRow], n_frames: int) -> dict[str, Any]:
-    """metrics.json content (the caller adds run information such as ``stopped_at``)."""
+def summarize(rows: Sequence[MatchRow], n_frames: int, gate_m: float = 2.0) -> dict[str, Any]:
+    """metrics.json content (the caller adds run information such as ``stopped_at``);
+    ``gate_m``: the gate ``rows`` were matched with (:func:`evaluate_frames`), the value a miss
+    counts as in ``position_error_m_ungated``."""
     seq = [(r.vehicle_id, r.track_id) for r in rows if r.kind == "tp"]
     switches = count_id_switches(seq)
     vids = sorted({r.vehicle_id for r in rows if r.kind in ("tp", "fn")})
-    per_vehicle = {str(v): _vehicle([r for r in rows if r.vehicle_id == v], switches.get(v, 0))
-                   for v in vids}
+    per_vehicle = {str(v): _vehicle([r for r in rows if r.vehicle_id == v], switches.get(v, 0),
+                            gate_m) for v in vids}
     edge = [r for r in rows if r.near_edge]
     inside = [r for r in rows if not r.near_edge]
     return {
         "frames": n_frames,
         **_counts(rows),
         "coverage_per_vehicle": {k: v["coverage"] for k, v in per_vehicle.items()},
-        **_errors(rows),
+        "gate_m": float(gate_m),
+        **_errors(rows, gate_m),
         "id_switches": int(sum(switches.values())),
         "per_vehicle": per_vehicle,
-        "near_fov_edge": {**_counts(edge), **_errors(edge)},
-        "inside": {**_counts(inside), **_errors(inside)},
+        "near_fov_edge": {**_counts(edge), **_errors(edge, gate_m)},
+        "inside": {**_counts(inside), **_errors(inside, gate_m)},
     }

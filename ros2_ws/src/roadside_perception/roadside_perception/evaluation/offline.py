@@ -9,12 +9,20 @@ detector + tracker through :class:`roadside_perception.pipeline.Perception` on t
 predictions) -> per-frame matching and metrics (:mod:`.metrics`) -> ``metrics.json``,
 ``frames.csv``, ``matches.csv``, figures and ``report.md`` in ``out`` (:mod:`.report`; every
 file replaced atomically, so rerunning into the same directory is safe).
+
+When the model runs (not ``detections=True``), the detector's own per-frame output (the ground
+detections the tracker is fed, before tracking) is matched to the same ground truth with the
+same rules and reported under ``metrics["detector"]``: the tracker fuses yaw with the direction
+of motion, so the tracked |Δψ| mostly measures the velocity heading (a detector with a constant
+yaw still gets a small tracked |Δψ| on straight driving); the detector's |Δψ| is the model's own
+heading accuracy. Its ids are per-frame indices, so it has no id switches or per-vehicle figures.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -46,7 +54,8 @@ from .truth import (
 
 log = logging.getLogger(__name__)
 
-__all__ = ["EvalConfig", "EvalInputs", "resolve_inputs", "run_eval", "states_to_objects"]
+__all__ = ["EvalConfig", "EvalInputs", "resolve_inputs", "run_eval", "states_to_objects",
+           "detections_to_objects"]
 
 
 @dataclass(frozen=True)
@@ -136,6 +145,21 @@ def states_to_objects(arr: VehicleStateArray, cal: Any = None,
     obj = Objects.build([s.track_id for s in v], [[s.x_m, s.y_m] for s in v] or np.zeros((0, 2)),
                         [s.yaw_rad for s in v], [s.width_m for s in v], [s.length_m for s in v],
                         [s.speed_mps for s in v])
+    return _flag_region(obj, cal, edge_distance_m)
+
+
+def detections_to_objects(detections: Sequence[Any], cal: Any = None,
+                          edge_distance_m: float = 0.0) -> Objects:
+    """Ground detections of one frame (objects with ``x_m, y_m, width_m, length_m, yaw_rad``):
+    ids = indices in the list, no speed; ``evaluated`` / ``near_edge`` as
+    :func:`states_to_objects`."""
+    d = list(detections)
+    obj = Objects.build(np.arange(len(d)), [[x.x_m, x.y_m] for x in d] or np.zeros((0, 2)),
+                        [x.yaw_rad for x in d], [x.width_m for x in d], [x.length_m for x in d])
+    return _flag_region(obj, cal, edge_distance_m)
+
+
+def _flag_region(obj: Objects, cal: Any, edge_distance_m: float) -> Objects:
     if cal is not None and len(obj):
         fov = np.asarray(cal.in_fov(obj.xy_m), dtype=bool)
         near = (distance_to_border_m(obj.xy_m, cal.fov_polygon_m()) < edge_distance_m) | ~fov
@@ -172,19 +196,30 @@ class _OracleRun:
         return [self.perception.process_detections(s, self.oracle.boxes_at(s)) for s in stamps_ns]
 
 
-def _predict(src: FrameSource, perception: Any, cfg: EvalConfig,
-             progress: TextIO | None) -> list[VehicleStateArray]:
+def _predict(src: FrameSource, perception: Any, cfg: EvalConfig, progress: TextIO | None
+             ) -> tuple[list[VehicleStateArray], list[list[Any]] | None]:
+    """Tracked states per frame and, when ``perception`` exposes ``detect``,
+    ``process_detections`` and ``last_detections`` (:class:`rp.pipeline.Perception`), the ground
+    detections the tracker got in each frame."""
     bar = Progress(progress, cfg.max_frames or src.info.count, "eval (model)")
     out: list[VehicleStateArray] = []
+    split = callable(getattr(perception, "detect", None)) and \
+        callable(getattr(perception, "process_detections", None)) and \
+        hasattr(perception, "last_detections")
+    dets_out: list[list[Any]] | None = [] if split else None
     batch_fn = getattr(perception, "process_batch", None)
     for stamps, images in prefetch(src.images(cfg.batch_size)):
-        if batch_fn is not None:
+        if dets_out is not None:
+            for s, d in zip(stamps, perception.detect(images), strict=True):
+                out.append(perception.process_detections(s, d))
+                dets_out.append(list(perception.last_detections))
+        elif batch_fn is not None:
             out.extend(batch_fn(stamps, images))
         else:
             out.extend(perception.process(s, im) for s, im in zip(stamps, images, strict=True))
         bar.update(len(stamps))
     bar.done()
-    return out
+    return out, dets_out
 
 
 def _check_overlap(stamps: np.ndarray, interp: GroundTruthInterpolator, gt: Path,
@@ -230,6 +265,7 @@ def run_eval(bag: Path, out: Path, *, gt: Path | None = None, calibration: Path 
     inp = resolve_inputs(bag, gt, calibration, offset_ns)
     cal = load_calibration(inp.calibration)
     reader = open_bag(inp.bag)
+    dets: list[list[Any]] | None = None
     if detections:
         src = FrameSource(reader, find_topic(reader, cfg.topic, (STRING,), "vehicle_states"),
                           cfg.max_frames)
@@ -248,7 +284,7 @@ def run_eval(bag: Path, out: Path, *, gt: Path | None = None, calibration: Path 
                 raise EvaluationError("eval needs --model (or --detections to evaluate the "
                                       "recorded vehicle_states of a live run)")
             perception = _build_perception(Path(model), cal, cfg)
-        preds = _predict(src, perception, cfg, progress)
+        preds, dets = _predict(src, perception, cfg, progress)
     if not preds:
         skipped = dict(reader.skipped.get(src.info.topic, {}))
         why = "; ".join([f"{n} x {r}" for r, n in {**src.failed, **skipped}.items()]
@@ -256,7 +292,9 @@ def run_eval(bag: Path, out: Path, *, gt: Path | None = None, calibration: Path 
         raise EvaluationError(f"bag {str(inp.bag)!r}: no frame could be read from topic "
                               f"{src.info.topic!r} ({src.info.count} message(s); "
                               f"{why or 'no failure recorded'})")
-    preds.sort(key=lambda a: a.header.stamp_ns)
+    order = sorted(range(len(preds)), key=lambda i: preds[i].header.stamp_ns)
+    preds = [preds[i] for i in order]
+    dets = None if dets is None else [dets[i] for i in order]
     stamps = np.array([a.header.stamp_ns for a in preds], dtype=np.int64)
     vehicles, smoothing = load_truth_report(inp.gt)
     offset, offset_info = inp.offset_ns, {}
@@ -267,15 +305,29 @@ def run_eval(bag: Path, out: Path, *, gt: Path | None = None, calibration: Path 
     frames = [Frame(i, int(s), states_to_objects(a, cal, cfg.edge.edge_distance_m), g)
               for i, (s, a, g) in enumerate(zip(stamps, preds, truth.objects, strict=True))]
     rows = evaluate_frames(frames, cfg.gate_m)
-    metrics = summarize(rows, len(frames))
+    metrics = summarize(rows, len(frames), cfg.gate_m)
+    if dets is not None:
+        det_frames = [f._replace(pred=detections_to_objects(d, cal, cfg.edge.edge_distance_m))
+                      for f, d in zip(frames, dets, strict=True)]
+        metrics["detector"] = _detector_summary(det_frames, cfg.gate_m)
     metrics.update(_run_info(inp, cfg, reader, src, offset, offset_info, detections))
     metrics["truth_smoothing"] = smoothing.to_dict()
     if inp.truth_csv is not None:
         exact = exact_truth_frames(inp.truth_csv, stamps.tolist(), cal.grid)
         ex_frames = [f._replace(gt=g) for f, g in zip(frames, exact, strict=True)]
-        metrics["exact_truth"] = summarize(evaluate_frames(ex_frames, cfg.gate_m), len(frames))
+        metrics["exact_truth"] = summarize(evaluate_frames(ex_frames, cfg.gate_m), len(frames),
+                                           cfg.gate_m)
     write_outputs(Path(out), metrics, rows, frames, truth, vehicles, cal, src, preds, cfg)
     return metrics
+
+
+def _detector_summary(frames: Sequence[Frame], gate_m: float) -> dict[str, Any]:
+    """:func:`summarize` of the per-frame ground detections, without the identity figures
+    (detection ids are indices within a frame)."""
+    out = summarize(evaluate_frames(frames, gate_m), len(frames), gate_m)
+    for key in ("id_switches", "per_vehicle", "coverage_per_vehicle"):
+        out.pop(key)
+    return out
 
 
 def _run_info(inp: EvalInputs, cfg: EvalConfig, reader: Any, src: FrameSource, offset: int,

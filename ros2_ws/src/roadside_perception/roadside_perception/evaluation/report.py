@@ -103,18 +103,26 @@ def _fmt(v: Any, digits: int = 3) -> str:
     return "–" if v is None else (f"{v:.{digits}f}" if isinstance(v, float) else str(v))
 
 
+def _trio(m: dict[str, Any], keys: Sequence[str], digits: int = 3) -> str:
+    return " / ".join(_fmt(m[k], digits) for k in keys)
+
+
 def _table_row(name: str, m: dict[str, Any]) -> str:
     pos, yaw, spd = m["position_error_m"], m["yaw_error_deg"], m["speed_error_mps"]
-    return (f"| {name} | {_fmt(m['precision'])} | {_fmt(m['recall'])} | {_fmt(pos['mean'])} | "
-            f"{_fmt(pos['p95'])} | {_fmt(yaw['mean'], 2)} | {_fmt(yaw['p95'], 2)} | "
-            f"{_fmt(spd['mean'])} | {_fmt(spd['p95'])} |")
+    pos_u, yaw_u = m["position_error_m_ungated"], m["yaw_error_deg_ungated"]
+    return (f"| {name} | {_fmt(m['precision'])} | {_fmt(m['recall'])} | "
+            f"{_trio(pos, ('mean', 'median', 'p95'))} | {_trio(pos_u, ('median', 'p95'))} | "
+            f"{_trio(yaw, ('mean', 'median', 'p95'), 2)} | {_trio(yaw_u, ('median', 'p95'), 2)} | "
+            f"{_fmt(m['size_error_m']['median'])} | {_trio(spd, ('mean', 'p95'))} |")
 
 
 def render_markdown(metrics: dict[str, Any], figures: dict[str, str]) -> str:
     """report.md text: run summary, metrics table, per-vehicle table, the figures."""
-    head = ("| subset | precision | recall | pos. err. mean [m] | pos. p95 [m] | \\|Δψ\\| mean "
-            "[deg] | \\|Δψ\\| p95 [deg] | \\|Δv\\| mean [m/s] | \\|Δv\\| p95 [m/s] |\n"
-            "|---|---|---|---|---|---|---|---|---|")
+    gate = metrics.get("gate_m", 2.0)
+    head = ("| subset | precision | recall | pos. err. mean / median / p95 [m] | pos. err. "
+            "median / p95, misses at the gate [m] | \\|Δψ\\| mean / median / p95 [deg] | "
+            "\\|Δψ\\| median / p95, misses at 180° [deg] | size err. median [m] | \\|Δv\\| "
+            "mean / p95 [m/s] |\n|---|---|---|---|---|---|---|---|---|")
     lines = ["# Evaluation report", "",
              f"- bag: `{metrics['inputs']['bag']}` (topic `{metrics['inputs']['topic']}`, "
              f"mode {metrics['inputs']['mode']})",
@@ -130,9 +138,17 @@ def render_markdown(metrics: dict[str, Any], figures: dict[str, str]) -> str:
         lines.append(f"- frames that failed to decode: {metrics['decode_failures']}")
     if metrics.get("skipped_messages"):
         lines.append(f"- skipped messages: {metrics['skipped_messages']}")
-    lines += ["", "## Metrics", "", head, _table_row("all", metrics),
+    lines += ["", "## Metrics", "",
+              f"Hungarian matching on centre distance, gate {gate:g} m. Errors are over the "
+              "matches; the *misses at the gate* columns count every evaluated vehicle, a miss "
+              f"at {gate:g} m (position) or 180° (yaw). Rows: the tracked states (all, near the "
+              "FoV edge, inside), and the detector's own output before tracking (the tracker "
+              "fuses yaw with the direction of motion, so only the detector row measures the "
+              "model's heading).", "", head, _table_row("all", metrics),
               _table_row("near FoV edge", metrics["near_fov_edge"]),
               _table_row("inside", metrics["inside"])]
+    if "detector" in metrics:
+        lines.append(_table_row("detector, before tracking", metrics["detector"]))
     if "exact_truth" in metrics:
         lines.append(_table_row("all, exact truth.csv", metrics["exact_truth"]))
     lines += ["", "## Per vehicle", "",
