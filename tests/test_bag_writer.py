@@ -135,9 +135,24 @@ def test_split_by_duration_and_zstd_chunks(tmp_path: Path) -> None:
     assert zsize < (tmp_path / "p" / "p.mcap").stat().st_size / 2
 
 
+def test_sqlite3_zstd_is_message_compression_split_too(tmp_path: Path) -> None:
+    bag = _write_strings(tmp_path / "s", 30, storage="sqlite3", compression="zstd",
+                         max_bag_size_bytes=4_400)
+    assert len(bag.files) == 3
+    info = yaml.safe_load((tmp_path / "s" / "metadata.yaml").read_text())
+    info = info["rosbag2_bagfile_information"]
+    assert (info["compression_mode"], info["compression_format"]) == ("message", "zstd")
+    messages = list(open_bag(tmp_path / "s").messages())
+    assert len(messages) == 30 and messages[0].msg.data == "x" * 400
+    import sqlite3
+
+    for db in (tmp_path / "s").glob("*.db3"):         # stored blobs: zstd of 409 CDR bytes
+        with sqlite3.connect(db) as conn:
+            (longest,) = conn.execute("SELECT max(length(data)) FROM messages").fetchone()
+        assert longest < 100
+
+
 def test_split_and_compression_arguments_checked(tmp_path: Path) -> None:
-    with pytest.raises(BagError, match="storage 'sqlite3' does not support it"):
-        BagWriter(tmp_path / "x", storage="sqlite3", compression="zstd")
     with pytest.raises(BagError, match="compression 'lz5' unknown"):
         BagWriter(tmp_path / "x", compression="lz5")
     with pytest.raises(BagError, match="max bag size 0 bytes"):

@@ -68,10 +68,10 @@ def test_all_regex_exclude_and_late_topics(ros: RosHarness, start, tmp_path) -> 
     assert set(open_bag(tmp_path / "re").topics()) == {"/rec/b", "/rec/_hid/d"}
 
 
-def test_sqlite3_storage_split_by_duration(ros: RosHarness, start, tmp_path) -> None:
+def test_sqlite3_zstd_storage_split_by_duration(ros: RosHarness, start, tmp_path) -> None:
     pub = ros.publisher(String, "/rec/a")
     thread, result = start(run_record, ["/rec/a"], tmp_path / "d", duration_s=2.5,
-                            storage="sqlite3", max_bag_duration_s=0.5)
+                           storage="sqlite3", compression="zstd", max_bag_duration_s=0.5)
     _publish_while(ros, thread, [pub])
     assert result == [0]
     bag = open_bag(tmp_path / "d")
@@ -80,6 +80,7 @@ def test_sqlite3_storage_split_by_duration(ros: RosHarness, start, tmp_path) -> 
     stamps = [m.stamp_ns for m in bag.messages()]
     assert len(stamps) == bag.topics()["/rec/a"].count >= 20
     assert stamps == sorted(stamps)
+    assert all(m.msg.data == "/rec/a" for m in bag.messages())      # per-message zstd undone
 
 
 def test_record_option_errors(tmp_path, capsys) -> None:
@@ -87,9 +88,8 @@ def test_record_option_errors(tmp_path, capsys) -> None:
     assert "record needs topics, --all or --regex" in capsys.readouterr().err
     assert run_record([], tmp_path / "x", regex="([") == 1
     assert "--regex '([' is not a valid regular expression" in capsys.readouterr().err
-    assert run_record(["/a:std_msgs/msg/String"], tmp_path / "x", storage="sqlite3",
-                      compression="zstd") == 1
-    assert "does not support it" in capsys.readouterr().err
+    assert run_record(["/a:std_msgs/msg/String"], tmp_path / "x", compression="lz4") == 1
+    assert "compression 'lz4' unknown" in capsys.readouterr().err
     assert run_record(["/a"], tmp_path / "x", exclude="^/a$") == 1
     assert "named and also excluded" in capsys.readouterr().err
     assert run_record(["/a"], tmp_path / "x", max_bag_size_bytes=0) == 1

@@ -17,7 +17,9 @@ Stamps are integer nanoseconds; the record stamp given to ``write`` is the bag (
 normally equal to the message's header stamp.
 
 ``compression="zstd"`` compresses MCAP chunks with zstd (what ``ros2 bag record`` does with
-the MCAP storage presets; readers need no rosbag2 decompression step). ``max_bag_size_bytes`` /
+the MCAP storage presets; readers need no rosbag2 decompression step); with sqlite3 storage it
+compresses each message (rosbag2 ``compression_mode: message``, as ``ros2 bag record
+--compression-mode message --compression-format zstd``). ``max_bag_size_bytes`` /
 ``max_bag_duration_s`` split the bag as ``ros2 bag record -b`` / ``-d`` do: the data go into
 ``NAME_0.mcap``, ``NAME_1.mcap``, ... (``.db3`` for sqlite3) inside the one bag directory, and
 one ``metadata.yaml`` lists them all with per-file and per-topic counts, so the files read back
@@ -79,7 +81,7 @@ class BagWriter:
         storage: ``"mcap"`` (default) or ``"sqlite3"``.
         overwrite: replace an existing ``path`` (after the new bag is complete).
         version: rosbag2 metadata version (8 or 9).
-        compression: ``None`` or ``"zstd"`` (MCAP chunk compression; MCAP storage only).
+        compression: ``None`` or ``"zstd"`` (MCAP chunks; sqlite3: per message).
         max_bag_size_bytes / max_bag_duration_s: split into several files (module docstring).
     """
 
@@ -92,9 +94,6 @@ class BagWriter:
         if compression is not None and compression not in COMPRESSIONS:
             raise BagError(f"bag compression {compression!r} unknown; expected one of "
                            f"{list(COMPRESSIONS)} or none")
-        if compression is not None and storage != "mcap":
-            raise BagError(f"bag compression {compression!r} is MCAP chunk compression; storage "
-                           f"{storage!r} does not support it (use storage 'mcap')")
         if max_bag_size_bytes is not None and (isinstance(max_bag_size_bytes, bool)
                                                or int(max_bag_size_bytes) < 1):
             raise BagError(f"max bag size {max_bag_size_bytes!r} bytes; expected an integer >= 1")
@@ -141,8 +140,9 @@ class BagWriter:
         try:
             writer = Writer(self._writer_dir(), version=self._version,  # type: ignore[arg-type]
                             storage_plugin=_STORAGES[self.storage])
-            if self.compression == "zstd":
-                writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+            if self.compression == "zstd":      # mcap: chunks; sqlite3: each message
+                writer.set_compression(CompressionMode.STORAGE if self.storage == "mcap"
+                                       else CompressionMode.MESSAGE, CompressionFormat.ZSTD)
             writer.open()
         except WriterError as err:
             raise BagError(f"cannot create bag {str(self.path)!r}: {err}") from err

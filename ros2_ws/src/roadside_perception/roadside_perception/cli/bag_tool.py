@@ -329,7 +329,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("-s", "--storage", choices=["mcap", "sqlite3"], default="mcap",
                    help="storage format (default mcap)")
     r.add_argument("--compression", choices=["zstd"], default=None,
-                   help="compress the MCAP chunks with zstd (mcap storage only)")
+                   help="zstd: MCAP chunk compression (sqlite3: each message, rosbag2 "
+                        "compression_mode message)")
     r.add_argument("-b", "--max-bag-size", type=_positive_int, metavar="BYTES",
                    help="start a new file of the bag once the current one holds BYTES of "
                         "message records (uncompressed)")

@@ -19,9 +19,10 @@ Subscriptions are ``raw=True``: rclpy hands over the CDR bytes, which ``rp.bag.w
 writes unchanged, stamped with the receive time (node clock, so ``use_sim_time`` works). QoS
 follows the publishers: reliable when every discovered publisher is reliable, else best effort;
 keep last 100. Storage ``mcap`` (default) or ``sqlite3``; ``compression="zstd"`` (MCAP chunk
-compression); ``max_bag_size_bytes`` / ``max_bag_duration_s`` split the bag into several files
-of one bag (see ``BagWriter``). Stops after ``duration_s``, after ``max_messages`` (all topics
-together), or on Ctrl-C; the bag is finished (metadata.yaml) in every case.
+compression; sqlite3: per message); ``max_bag_size_bytes`` / ``max_bag_duration_s`` split the
+bag into several files of one bag (see ``BagWriter``). Stops after ``duration_s``, after
+``max_messages`` (all topics together), or on Ctrl-C; the bag is finished (metadata.yaml) in
+every case.
 """
 
 from __future__ import annotations
