@@ -237,3 +237,33 @@ def test_non_cdr_image_topic_named_before_any_model_loads(tmp_path: Path) -> Non
     reader = open_bag(path)
     with pytest.raises(BagError, match=r"message encoding 'wrong_format'; expected 'cdr'"):
         find_topic(reader, None, IMAGE_TYPES, "image")
+
+
+def test_foxglove_msgs_cdr_image_read_as_sensor_msgs(tmp_path: Path) -> None:
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    text = "builtin_interfaces/Time timestamp\nstring frame_id\nuint8[] data\nstring format\n"
+    name = "foxglove_msgs/msg/CompressedImage"
+    store = get_typestore(Stores.ROS2_JAZZY)
+    store.register(get_types_from_msg(text, name))
+    cls = store.types[name]
+    time_cls = store.types["builtin_interfaces/msg/Time"]
+    png = cv2.imencode(".png", np.full((4, 5, 3), 7, np.uint8))[1]
+    msg = cls(timestamp=time_cls(sec=12, nanosec=34), frame_id="cam", data=png, format="png")
+    path = tmp_path / "fox_cdr.mcap"
+    with open(path, "wb") as f:
+        w = McapWriter(f)
+        w.start()
+        sid = w.register_schema(name, "ros2msg", text.encode())
+        cid = w.register_channel("/fox", "cdr", sid)
+        w.add_message(cid, log_time=1, publish_time=1,
+                      data=bytes(store.serialize_cdr(msg, name)))
+        w.finish()
+    reader = open_bag(path)
+    assert reader.topics()["/fox"].msgtype == COMPRESSED_IMAGE
+    [m] = list(reader.messages(["/fox"]))
+    assert m.msgtype == COMPRESSED_IMAGE and m.msg.header.stamp.sec == 12
+    assert m.msg.header.stamp.nanosec == 34 and m.msg.format == "png"
+    src = FrameSource(reader, find_topic(reader, "/fox", IMAGE_TYPES, "image"))
+    [(stamps, images)] = list(src.images(4))
+    assert stamps == [12 * 10**9 + 34] and images[0].shape == (4, 5, 3)
