@@ -130,3 +130,20 @@ def test_data_too_short_for_the_declared_size_is_refused_before_decoding() -> No
     assert compressed_msg_to_bgr(_comp(uniform)).shape == (2000, 2000, 3)   # real, tiny PNG
     flat = cv2.imencode(".jpg", np.full((1000, 1000, 3), 90, np.uint8))[1].tobytes()
     assert compressed_msg_to_bgr(_comp(flat)).shape == (1000, 1000, 3)
+
+
+def test_damaged_jpeg_data_is_refused_not_smeared() -> None:
+    """Garbage inside the entropy-coded data: cv2.imdecode returns a damaged image without a
+    word; the strict decoder refuses the frame (strict_jpeg=False decodes it as cv2 does)."""
+    good = _encoded(".jpg", 320, 240)
+    buf = bytearray(good)
+    mid = len(buf) // 2
+    buf[mid:mid + 200] = np.random.default_rng(3).bytes(200)
+    bad = bytes(buf)
+    assert cv2.imdecode(np.frombuffer(bad, np.uint8), cv2.IMREAD_COLOR) is not None
+    with pytest.raises(BadImageMessage, match=r"does not decode cleanly \(libjpeg: ") as info:
+        compressed_msg_to_bgr(_comp(bad, "jpeg"))
+    assert info.value.reason == "corrupt_compressed"
+    assert compressed_msg_to_bgr(_comp(bad, "jpeg"), strict_jpeg=False).shape == (240, 320, 3)
+    np.testing.assert_array_equal(compressed_msg_to_bgr(_comp(good, "jpeg")),
+                                  cv2.imdecode(np.frombuffer(good, np.uint8), cv2.IMREAD_COLOR))

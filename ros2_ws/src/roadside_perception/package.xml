@@ -20,7 +20,7 @@
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- torch, filterpy, mcap, rosbags, onnx/onnxruntime and matplotlib have no (or no matching)
+  <!-- torch, filterpy, mcap, rosbags, simplejpeg, onnx/onnxruntime and matplotlib have no (or no matching)
        rosdep keys: they are pinned in requirements.lock at the repository root and installed by
        setup.sh into the workspace's venv. -->
 

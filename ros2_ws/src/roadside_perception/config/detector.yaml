@@ -25,6 +25,7 @@
     diagnostics_period_s: 1.0   # /diagnostics period
     expected_size: "calibration"     # frame size admission: calibration | any
     max_image_pixels: 16777216  # refuse frames whose header declares more pixels
+    jpeg_strict: true           # refuse JPEGs libjpeg warns about (damaged data)
     log_throttle_s: 5.0         # min seconds between repeated bad-frame warnings
     latency_window: 300         # frames in the latency percentiles
     clock_mismatch_s: 10.0      # latency not meaningful when image stamps and node clock differ more

@@ -11,7 +11,11 @@ imports rclpy.
   of rgba8/bgra8 is sliced off, mono8 is broadcast to three channels (read-only view). Callers
   must not write into the result. ``is_bigendian`` is ignored: every supported encoding is 8-bit.
 - Compressed frames (JPEG, PNG; ``format`` as written by image_transport, e.g. ``"jpeg"`` or
-  ``"bgr8; jpeg compressed bgr8"``) are decoded with ``cv2.imdecode`` (a copy).
+  ``"bgr8; jpeg compressed bgr8"``) are decoded into a new array: JPEG by libjpeg-turbo through
+  ``simplejpeg`` (pixel-identical to ``cv2.imdecode``, no EXIF rotation), *strictly* by default:
+  a frame libjpeg warns about (garbage or flipped bits in the entropy-coded data, which
+  ``cv2.imdecode`` silently decodes into a damaged image) is refused; PNG by ``cv2.imdecode``
+  (libpng checks each chunk's CRC).
 - **Admission before decoding**: the declared width x height of a compressed frame is read from
   its header by :func:`compressed_size` (the PNG ``IHDR`` / the JPEG ``SOFn`` marker; ~1-3 us,
   no pixel data touched; a small parser rather than Pillow's lazy open, whose own bomb guard
@@ -34,6 +38,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+import simplejpeg
 
 from .errors import ImageError
 
@@ -175,14 +180,17 @@ def compressed_size(data: bytes | memoryview | np.ndarray, kind: str) -> tuple[i
 
 
 def compressed_msg_to_bgr(msg: Any, *, expected_size: tuple[int, int] | None = None,
-                          max_pixels: int = DEFAULT_MAX_PIXELS) -> np.ndarray:
+                          max_pixels: int = DEFAULT_MAX_PIXELS,
+                          strict_jpeg: bool = True) -> np.ndarray:
     """``sensor_msgs/CompressedImage`` (JPEG or PNG) -> (H, W, 3) uint8 BGR (decoded copy).
 
     ``format`` may be empty (the container is sniffed), ``"jpeg"``/``"jpg"``/``"png"``, or the
     image_transport form ``"<enc>; <jpeg|png> compressed <enc>"``. The header is checked first
     (module doc): declared pixels above ``max_pixels`` -> ``too_large``, a size other than
-    ``expected_size`` (width, height) -> ``size_mismatch``. Raises :class:`BadImageMessage`
-    (also ``zero_size``, ``unknown_format``, ``corrupt_compressed``).
+    ``expected_size`` (width, height) -> ``size_mismatch``. ``strict_jpeg``: a JPEG that
+    libjpeg warns about (damaged entropy data) is ``corrupt_compressed`` rather than a damaged
+    image. Raises :class:`BadImageMessage` (also ``zero_size``, ``unknown_format``,
+    ``corrupt_compressed``).
     """
     buf = np.frombuffer(msg.data, dtype=np.uint8)
     if buf.size == 0:
@@ -210,6 +218,8 @@ def compressed_msg_to_bgr(msg: Any, *, expected_size: tuple[int, int] | None = N
                               f"but the data holds only {buf.size} bytes (at most "
                               f"{_MAX_PIXELS_PER_BYTE[kind]} pixels per byte); truncated, or a"
                               " decompression bomb")
+    if kind == "jpeg":
+        return _decode_jpeg(buf, strict_jpeg, (width, height), expected_size)
     try:
         image = cv2.imdecode(buf, cv2.IMREAD_COLOR)
     except cv2.error as err:
@@ -220,6 +230,23 @@ def compressed_msg_to_bgr(msg: Any, *, expected_size: tuple[int, int] | None = N
                               f" bytes of {kind} (format {msg.format!r})")
     if image.shape[:2] != (height, width):   # e.g. an EXIF rotation applied by imdecode
         _check_expected(f"decoded {kind} frame", image.shape[1], image.shape[0], expected_size)
+    return image
+
+
+def _decode_jpeg(buf: np.ndarray, strict: bool, size: tuple[int, int],
+                 expected_size: tuple[int, int] | None) -> np.ndarray:
+    """libjpeg-turbo via simplejpeg; ``strict``: any libjpeg warning (corrupt entropy data,
+    extraneous bytes, premature end) refuses the frame instead of returning a damaged image."""
+    try:
+        image = simplejpeg.decode_jpeg(buf, colorspace="BGR", strict=strict)
+    except ValueError as err:
+        raise BadImageMessage("corrupt_compressed", f"JPEG ({buf.size} bytes) does not decode "
+                              f"{'cleanly ' if strict else ''}(libjpeg: {str(err).strip()})"
+                              ) from err
+    if image.ndim != 3 or image.shape[2] != 3 or image.shape[:2] != (size[1], size[0]):
+        raise BadImageMessage("corrupt_compressed", f"JPEG decoded to shape {image.shape}; its"
+                              f" header declares {size[0]}x{size[1]}")
+    _check_expected("decoded jpeg frame", image.shape[1], image.shape[0], expected_size)
     return image
 
 

@@ -224,7 +224,8 @@ class DetectorNode(Node):
                 image = image_msg_to_bgr(msg, expected_size=self._expected_size)
             else:
                 image = compressed_msg_to_bgr(msg, expected_size=self._expected_size,
-                                              max_pixels=self.config.max_image_pixels)
+                                              max_pixels=self.config.max_image_pixels,
+                                              strict_jpeg=self.config.jpeg_strict)
         except BadImageMessage as err:
             return self._reject(err.reason, err)
         stamp_ns = stamp_to_ns(msg.header.stamp)

@@ -72,6 +72,9 @@ class DetectorConfig:
                                            " in the JPEG/PNG header before decoding) | any")
     max_image_pixels: int = _f(DEFAULT_MAX_IMAGE_PIXELS, "refuse frames whose header declares"
                                                          " more pixels (decompression bombs)")
+    jpeg_strict: bool = _f(True, "refuse JPEG frames that libjpeg warns about (damaged data);"
+                                 " false: process them as decoded (for cameras whose JPEGs"
+                                 " always carry a benign warning)")
     log_throttle_s: float = _f(5.0, "minimum seconds between repeated bad-frame warnings")
     latency_window: int = _f(300, "frames in the latency percentile window")
     clock_mismatch_s: float = _f(10.0, "a |node clock - image stamp| beyond this many seconds "
