@@ -31,6 +31,7 @@ import numpy as np
 import yaml
 from roadside_perception.bag.writer import COMPRESSED_IMAGE, BagWriter, compressed_image
 from roadside_perception.calibration import Calibration
+from roadside_perception.evaluation.truth import truth_visible
 from roadside_perception.geometry import (
     CameraModel,
     CameraPose,
@@ -217,8 +218,7 @@ def agreement(run_dir: Path) -> tuple[Counter[str], dict[str, list[float]]]:
         exact = exact.subset(have)
         rows = [r for r, h in zip(rows, have, strict=True) if h]
         truth_fov = np.array([_flag(r["in_fov"]) for r in rows], dtype=bool)
-        truth_vis = truth_fov & np.array([float(r["visible_fraction"]) >= 0.5 for r in rows],
-                                         dtype=bool)
+        truth_vis = truth_visible(rows)  # no grid: the renderer knows none
         no_h = FrameStates(**{**exact.__dict__, "height_m": np.full(len(exact), np.nan)})
         ok = np.ones(len(exact), bool)
         res_exact = classify_frame(cal, exact, ok, vcfg)

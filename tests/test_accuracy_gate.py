@@ -16,8 +16,8 @@ median (misses counted at the gate), size error, |Δψ| median / p95, tracked |�
 The floors sit just below what today's ``models/default.pt`` reaches (the ``today`` column;
 about 10 % of margin, so float noise between CPUs and a better model pass) and far above what
 a broken model gives: :func:`test_accuracy_gate_fails_broken_models` builds four broken copies
-of the model (objectness bias +3, 30 % noise on every convolution weight, constant sizes,
-constant yaw) and proves that each fails the gate on the floors that measure its defect.
+of the model under test (objectness bias +3, 30 % noise on every convolution weight, constant
+sizes, constant yaw) and proves that each fails the gate on the floors that measure its defect.
 
 Run the gate alone against any checkpoint (a retrained model must pass it too; lowering a floor
 needs a reason in the commit)::
@@ -211,7 +211,7 @@ def _save_copy(ckpt: Checkpoint, state_dict: dict[str, torch.Tensor], path: Path
 
 @pytest.mark.parametrize("name", list(BROKEN))
 def test_accuracy_gate_fails_broken_models(name: str, tmp_path: Path) -> None:
-    ckpt = load_checkpoint(DEFAULT_MODEL)
+    ckpt = load_checkpoint(_model_under_test())
     breaker, must_fail = BROKEN[name]
     broken = _save_copy(ckpt, breaker(ckpt.state_dict), tmp_path / f"{name}.pt")
     checks = gate(evaluate(broken, tmp_path / "eval"))

@@ -15,7 +15,7 @@ from roadside_perception.bag.writer import (
     BagWriter,
     camera_info,
     compressed_image,
-    pose_array,
+    header,
     string,
     typestore,
 )
@@ -31,6 +31,16 @@ def _read_all(path: Path) -> list[tuple[str, int, object]]:
                 for c, t, raw in reader.messages()]
 
 
+def _pose_array(stamp_ns: int, x: float, y: float, yaw: float) -> object:
+    t = typestore().types
+    q = t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=float(np.sin(yaw / 2)),
+                                          w=float(np.cos(yaw / 2)))
+    pose = t["geometry_msgs/msg/Pose"](position=t["geometry_msgs/msg/Point"](x=x, y=y, z=0.0),
+                                       orientation=q)
+    return t["geometry_msgs/msg/PoseArray"](header=header(stamp_ns, "intersection"),
+                                            poses=[pose])
+
+
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_round_trip(tmp_path: Path, storage: str) -> None:
     path = tmp_path / "bag"
@@ -44,7 +54,7 @@ def test_round_trip(tmp_path: Path, storage: str) -> None:
         bag.write("/info", 5, camera_info(5, "roadside_camera", 640, 480, K, [0.1, 0, 0, 0, 0],
                                           "plumb_bob"))
         bag.write("/s", 6, string("hello"))
-        bag.write("/p", 7, pose_array(7, "intersection", [(1.0, 2.0, np.pi / 2)]))
+        bag.write("/p", 7, _pose_array(7, 1.0, 2.0, np.pi / 2))  # any typestore message
     assert bag.counts == {"/img": 3, "/info": 1, "/s": 1, "/p": 1}
     assert not (tmp_path / ".bag.partial").exists()
     msgs = _read_all(path)

@@ -290,3 +290,23 @@ def test_fov_polygon_sky_and_full_disk() -> None:
     down = geo.CameraPose(R, [0.0, 0.0, 50.0])
     poly = geo.fov_polygon_m(cam, down.H_ground_to_cam(K), [0, 0], 5.0)
     assert geo.polygon_area(poly) == pytest.approx(PI * 25, rel=1e-3)  # whole disk visible
+
+
+def test_yaw_quaternion_and_stamp_conventions_round_trip() -> None:
+    """The one home of yaw <-> quaternion (rp.geometry) and stamp <-> (sec, nanosec)
+    (rp.stamps), used by the ROS adapters and the bag writer alike."""
+    from types import SimpleNamespace
+
+    from roadside_perception.geometry import quaternion_to_yaw, yaw_to_quaternion
+    from roadside_perception.stamps import split_stamp_ns, stamp_to_ns
+
+    for yaw in (0.0, 0.5, -2.0, np.pi, -np.pi + 1e-9, 3.0):
+        q = yaw_to_quaternion(yaw)
+        assert np.isclose(np.linalg.norm(q), 1.0) and q[:2] == (0.0, 0.0)
+        assert abs(geo.wrap_angle(quaternion_to_yaw(*q) - yaw)) < 1e-12
+    assert quaternion_to_yaw(*yaw_to_quaternion(np.pi / 2)) == pytest.approx(np.pi / 2)
+    for ns in (0, 1, 999_999_999, 1_700_000_000_123_456_789, -1):
+        sec, nanosec = split_stamp_ns(ns)
+        assert 0 <= nanosec < 10**9
+        assert stamp_to_ns(SimpleNamespace(sec=sec, nanosec=nanosec)) == ns
+    assert split_stamp_ns(1_700_000_000_123_456_789) == (1_700_000_000, 123_456_789)

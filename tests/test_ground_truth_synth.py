@@ -8,12 +8,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from roadside_perception.evaluation.truth import truth_visible
 from roadside_perception.geometry import angle_diff
 from roadside_perception.ground_truth.dataset import DatasetConfig, build_dataset
 from roadside_perception.ground_truth.labels import decode_labels, read_label_file
 from roadside_perception.ground_truth.runs import RunInputs, RunLabeller
+from roadside_perception.synth import recorder
 
-recorder = pytest.importorskip("roadside_perception.synth.recorder")
+pytestmark = pytest.mark.slow  # the module's synthetic run takes ~12 s to render
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +47,7 @@ def test_filters_agree_with_renderer_visibility(synth_run: Path) -> None:
                 continue
             i = ids.index(vid)
             in_fov = r["in_fov"] == "1"
-            visible = in_fov and float(r["visible_fraction"]) >= 0.5
+            (visible,) = truth_visible([r])  # the renderer knows nothing of the grid
             reason = fl.visibility.reason[i]
             ours = reason in ("", "outside_grid")  # the renderer knows nothing of the grid
             n += 1

@@ -40,6 +40,7 @@ def _worker(rank: int, world: int, port: int, data: str, out: str, dump: str) ->
                Path(dump) / f"rank{rank}.pt")
 
 
+@pytest.mark.slow  # ~13 s: two processes
 def test_two_rank_gloo_training(tmp_path: Path) -> None:
     data = write_fake_dataset(tmp_path / "ds", n_train=8, n_val=2)
     out = tmp_path / "run"

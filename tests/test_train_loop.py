@@ -172,6 +172,7 @@ def test_checkpoint_contents_and_safe_loading(toy: Path, tmp_path: Path) -> None
         resume_config(res.best_path)
 
 
+@pytest.mark.slow  # ~15 s: two training runs
 def test_resume_reproduces_uninterrupted_run(toy: Path, tmp_path: Path) -> None:
     """3 epochs straight vs 1 epoch + resume: identical weights and loss history. Covers
     augmentation, warm-up across the epoch boundary, accumulation and EMA state."""
@@ -206,6 +207,7 @@ def test_frozen_layers_stay_fixed_bn_stats_follow_paper(toy: Path, tmp_path: Pat
         assert same_stats == freeze_bn_stats  # YOLOv5/paper: statistics keep adapting
 
 
+@pytest.mark.slow  # ~30 s of CPU training
 def test_overfit_box_loss_falls_tenfold(tmp_path: Path) -> None:
     """The issue's done-when: a dozen toy images, scratch nano, 64 px, CPU (~15-25 s)."""
     data = write_fake_dataset(tmp_path / "ds", n_train=12, n_val=2, seed=1)

@@ -14,7 +14,7 @@ noise of batched convolutions) against the default batch of 8. Stamps of every r
 must be the image stamps of the bag.
 
 Model: ``$RP_TEST_MODEL`` if set (any checkpoint, e.g. a copy of a training run's ``last.pt``),
-else the default model (``models/default.pt``); skips with the reason while there is none. The
+else the default model (``models/default.pt``; its absence is a failure: it is committed). The
 node gets the sample's calibration explicitly (the model's site is the sample's site).
 """
 
@@ -32,18 +32,14 @@ from typing import Any
 
 import pytest
 from rclpy.parameter import Parameter
+from roadside_msgs_py import VehicleStateArray
+from roadside_perception.bag.reader import open_bag
+from roadside_perception.errors import ConfigError
+from roadside_perception.evaluation.offline import EvalConfig, run_eval
+from roadside_perception.ros.bag_play import run_play
+from roadside_perception.ros.bag_record import run_record
+from roadside_perception.ros.diagnostics import StatsSnapshot
 from ros_helpers import RosHarness
-
-pytest.importorskip("roadside_perception.pipeline", reason="rp.pipeline not written yet")
-pytest.importorskip("torch")
-
-from roadside_msgs_py import VehicleStateArray  # noqa: E402
-from roadside_perception.bag.reader import open_bag  # noqa: E402
-from roadside_perception.errors import ConfigError  # noqa: E402
-from roadside_perception.evaluation.offline import EvalConfig, run_eval  # noqa: E402
-from roadside_perception.ros.bag_play import run_play  # noqa: E402
-from roadside_perception.ros.bag_record import run_record  # noqa: E402
-from roadside_perception.ros.diagnostics import StatsSnapshot  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 SAMPLE = REPO / "bags" / "sample"
@@ -93,8 +89,8 @@ def _model() -> Path:
 
     try:
         return resolve_model_path("")
-    except ConfigError as err:
-        pytest.skip(f"no default model yet (set RP_TEST_MODEL=PATH to test another): {err}")
+    except ConfigError as err:  # the bundled model is part of the repository
+        pytest.fail(f"no default model (set RP_TEST_MODEL=PATH to test another): {err}")
 
 
 def _in_thread(fn: Callable[..., int], *args: Any, **kwargs: Any,
@@ -137,9 +133,10 @@ def _live_run(ros: RosHarness, model: Path, out: Path, n_frames: int) -> StatsSn
     return stats
 
 
+@pytest.mark.slow  # ~15 s: 60 frames live at half rate
 def test_live_run_metrics_equal_offline_eval(ros: RosHarness, tmp_path: Path) -> None:
-    if not (SAMPLE / "bag").is_dir() or not (SAMPLE / "run.json").is_file():
-        pytest.skip(f"sample run absent under {SAMPLE} (written by the synth tool)")
+    assert (SAMPLE / "bag").is_dir() and (SAMPLE / "run.json").is_file(), (
+        f"the committed sample run is missing under {SAMPLE}")
     model = _model()
     stamps = _image_stamps(SAMPLE / "bag")
     t0 = time.monotonic()

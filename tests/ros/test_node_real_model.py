@@ -11,23 +11,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
 from rclpy.parameter import Parameter
 from roadside_msgs_py import VehicleStateArray
+from roadside_perception.geometry import GridBounds
+from roadside_perception.model.weights import save_checkpoint
+from roadside_perception.model.yolo import build_model
+from roadside_perception.ros.detector_node import DetectorNode
+from roadside_perception.ros.diagnostics import values_of
 from ros_helpers import RosHarness, calibration_doc, compressed_msg
 from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import String
-
-pytest.importorskip("roadside_perception.pipeline", reason="rp.pipeline not written yet")
-torch = pytest.importorskip("torch")
-
-from roadside_perception.geometry import GridBounds  # noqa: E402
-from roadside_perception.model.weights import save_checkpoint  # noqa: E402
-from roadside_perception.model.yolo import build_model  # noqa: E402
-from roadside_perception.ros.detector_node import DetectorNode  # noqa: E402
-from roadside_perception.ros.diagnostics import values_of  # noqa: E402
 
 GRID = GridBounds(-32.0, 32.0, -32.0, 32.0)
 

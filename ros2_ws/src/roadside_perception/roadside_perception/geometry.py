@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -44,7 +45,8 @@ from numpy.typing import ArrayLike, NDArray
 from .errors import GeometryError
 
 __all__ = [
-    "wrap_angle", "angle_diff", "yaw_to_unit", "unit_to_yaw", "apply_homography",
+    "wrap_angle", "angle_diff", "yaw_to_quaternion", "quaternion_to_yaw", "yaw_to_unit",
+    "unit_to_yaw", "apply_homography",
     "homography_w", "footprint_corners", "box_corners_3d", "point_in_polygon", "polygon_area",
     "polygon_is_simple", "enu_from_wgs84", "image_border_px", "GridBounds", "TopViewTransform",
     "CameraModel", "CameraPose", "pixel_to_ground", "ground_to_pixel", "ground_rays",
@@ -67,6 +69,18 @@ def wrap_angle(a: ArrayLike) -> Any:
     out = np.where((arr > -np.pi) & (arr <= np.pi), arr, np.mod(arr + np.pi, TWO_PI) - np.pi)
     out = np.where(out <= -np.pi, np.pi, out)
     return float(out) if out.ndim == 0 else out
+
+
+def yaw_to_quaternion(yaw_rad: float) -> tuple[float, float, float, float]:
+    """Rotation by ``yaw_rad`` about +z (frame F) as a unit quaternion ``(x, y, z, w)``."""
+    half = 0.5 * float(yaw_rad)
+    return 0.0, 0.0, math.sin(half), math.cos(half)
+
+
+def quaternion_to_yaw(x: float, y: float, z: float, w: float) -> float:
+    """Yaw about +z of the quaternion ``(x, y, z, w)`` (its z-rotation part; exact for pure
+    yaw), in (−π, π]."""
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def angle_diff(a: ArrayLike, b: ArrayLike) -> Any:

@@ -1,13 +1,12 @@
 """Message builders: rosbags typestore (ROS 2 Jazzy) dataclasses, no rclpy.
 
-Conventions: stamps are integer nanoseconds (``stamp_ns``) and become ``header.stamp`` as
-``sec = stamp_ns // 1e9``, ``nanosec = stamp_ns % 1e9``. Ground poses (``pose_array``) are
-``(x_m, y_m, yaw_rad)`` in frame F with z = 0 and a yaw-only quaternion.
+Conventions: stamps are integer nanoseconds (``stamp_ns``) and become ``header.stamp`` through
+:func:`rp.stamps.split_stamp_ns` (read back with :func:`rp.stamps.stamp_to_ns`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from functools import lru_cache
 from typing import Any
 
@@ -16,12 +15,12 @@ from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
 from ..errors import BagError
+from ..stamps import split_stamp_ns
 
 COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
 IMAGE = "sensor_msgs/msg/Image"
 CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 STRING = "std_msgs/msg/String"
-POSE_ARRAY = "geometry_msgs/msg/PoseArray"
 
 
 @lru_cache(maxsize=1)
@@ -39,14 +38,9 @@ def header(stamp_ns: int, frame_id: str) -> Any:
     stamp_ns = int(stamp_ns)
     if stamp_ns < 0:
         raise BagError(f"header stamp_ns={stamp_ns!r} is negative; expected >= 0")
-    time = _t("builtin_interfaces/msg/Time")(sec=stamp_ns // 1_000_000_000,
-                                             nanosec=stamp_ns % 1_000_000_000)
+    sec, nanosec = split_stamp_ns(stamp_ns)
+    time = _t("builtin_interfaces/msg/Time")(sec=sec, nanosec=nanosec)
     return _t("std_msgs/msg/Header")(stamp=time, frame_id=str(frame_id))
-
-
-def stamp_to_ns(hdr: Any) -> int:
-    """Integer nanoseconds of a message header (``header.stamp``)."""
-    return int(hdr.stamp.sec) * 1_000_000_000 + int(hdr.stamp.nanosec)
 
 
 def compressed_image(stamp_ns: int, frame_id: str, data: bytes, fmt: str = "jpeg") -> Any:
@@ -88,17 +82,3 @@ def camera_info(stamp_ns: int, frame_id: str, width: int, height: int,
 def string(data: str) -> Any:
     """``std_msgs/msg/String`` (no header: the bag record stamp is the time)."""
     return _t(STRING)(data=str(data))
-
-
-def pose_array(stamp_ns: int, frame_id: str,
-               poses_xy_yaw: Iterable[Sequence[float]]) -> Any:
-    """``geometry_msgs/msg/PoseArray`` from ``(x_m, y_m, yaw_rad)`` ground poses (z = 0)."""
-    point, quat, pose = (_t("geometry_msgs/msg/Point"), _t("geometry_msgs/msg/Quaternion"),
-                         _t("geometry_msgs/msg/Pose"))
-    poses = []
-    for row in poses_xy_yaw:
-        x, y, yaw = (float(v) for v in row)
-        poses.append(pose(position=point(x=x, y=y, z=0.0),
-                          orientation=quat(x=0.0, y=0.0, z=float(np.sin(yaw / 2)),
-                                           w=float(np.cos(yaw / 2)))))
-    return _t(POSE_ARRAY)(header=header(stamp_ns, frame_id), poses=poses)

@@ -48,20 +48,18 @@ from .messages import (
     CAMERA_INFO,
     COMPRESSED_IMAGE,
     IMAGE,
-    POSE_ARRAY,
     STRING,
     camera_info,
     compressed_image,
     header,
     image,
-    pose_array,
     string,
     typestore,
 )
 
 __all__ = [
-    "BagWriter", "CAMERA_INFO", "COMPRESSED_IMAGE", "IMAGE", "POSE_ARRAY", "STRING",
-    "camera_info", "compressed_image", "header", "image", "pose_array", "string", "typestore",
+    "BagWriter", "CAMERA_INFO", "COMPRESSED_IMAGE", "IMAGE", "STRING",
+    "camera_info", "compressed_image", "header", "image", "string", "typestore",
 ]
 
 log = logging.getLogger(__name__)

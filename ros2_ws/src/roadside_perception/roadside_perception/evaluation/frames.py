@@ -27,10 +27,11 @@ from typing import Any, TypeVar
 import numpy as np
 from roadside_msgs_py import MessageError, VehicleStateArray
 
-from ..bag.messages import COMPRESSED_IMAGE, IMAGE, STRING, stamp_to_ns
+from ..bag.messages import COMPRESSED_IMAGE, IMAGE, STRING
 from ..bag.reader import BagReader, TopicInfo
 from ..errors import BagError
 from ..image_decode import BadImageMessage, compressed_msg_to_bgr, image_msg_to_bgr
+from ..stamps import stamp_to_ns
 
 log = logging.getLogger(__name__)
 
@@ -68,7 +69,7 @@ def decode_image(msg: Any, msgtype: str) -> np.ndarray:
 
 def _stamp(msg: Any, log_stamp_ns: int) -> int:
     hdr = getattr(msg, "header", None)
-    s = stamp_to_ns(hdr) if hdr is not None else 0
+    s = stamp_to_ns(hdr.stamp) if hdr is not None else 0
     return s if s > 0 else log_stamp_ns
 
 

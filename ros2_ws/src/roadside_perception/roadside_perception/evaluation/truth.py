@@ -34,7 +34,8 @@ from .matching import Objects
 
 __all__ = ["EdgeConfig", "TruthFrames", "load_truth", "load_truth_report", "truth_frames",
            "distance_to_border_m",
-           "flag_entry_exit", "exact_truth_frames"]
+           "flag_entry_exit", "exact_truth_frames", "read_truth_csv", "truth_visible",
+           "MIN_VISIBLE_FRACTION"]
 
 
 @dataclass(frozen=True)
@@ -157,14 +158,12 @@ def truth_frames(vehicles: dict[int, SmoothedVehicle], cal: object, uav_t0_stamp
                        entries)
 
 
-def exact_truth_frames(truth_csv: Path, stamps_ns: Sequence[int], grid: Any = None,
-                       min_visible_fraction: float = 0.5) -> list[Objects]:
-    """Objects per stamp from a synthetic run's ``truth.csv`` (renderer's exact states).
+MIN_VISIBLE_FRACTION = 0.5  # renderer's visible share of a vehicle for it to count as seen
 
-    Evaluated = ``in_fov``, ``visible_fraction >= min_visible_fraction`` and (with ``grid``, a
-    ``GridBounds``) centre inside the detector grid; frames of the bag without rows get no
-    ground truth.
-    """
+
+def read_truth_csv(truth_csv: Path) -> dict[int, list[dict[str, str]]]:
+    """A synthetic run's ``truth.csv`` (written by :mod:`rp.synth.recorder`) as rows per
+    ``stamp_ns``, in file order; EvaluationError naming the file when unreadable."""
     by_stamp: dict[int, list[dict[str, str]]] = {}
     try:
         with open(truth_csv, newline="") as f:
@@ -173,6 +172,29 @@ def exact_truth_frames(truth_csv: Path, stamps_ns: Sequence[int], grid: Any = No
     except (OSError, KeyError, ValueError) as err:
         raise EvaluationError(f"{str(truth_csv)!r}: unreadable truth.csv (column stamp_ns): "
                               f"{err!r}") from err
+    return by_stamp
+
+
+def truth_visible(rows: Sequence[dict[str, str]], grid: Any = None,
+                  min_visible_fraction: float = MIN_VISIBLE_FRACTION) -> NDArray[np.bool_]:
+    """The one "visible truth" rule for ``truth.csv`` rows: ``in_fov``, ``visible_fraction >=
+    min_visible_fraction`` and, with ``grid`` (a ``GridBounds``), the centre inside it."""
+    vis = np.array([r["in_fov"].strip().lower() in ("1", "true") for r in rows], dtype=bool)
+    if rows:
+        vis &= np.array([float(r["visible_fraction"]) for r in rows]) >= min_visible_fraction
+        if grid is not None:
+            xy = np.array([[float(r["x_m"]), float(r["y_m"])] for r in rows])
+            vis &= np.asarray(grid.contains(xy), dtype=bool)
+    return vis
+
+
+def exact_truth_frames(truth_csv: Path, stamps_ns: Sequence[int], grid: Any = None,
+                       min_visible_fraction: float = MIN_VISIBLE_FRACTION) -> list[Objects]:
+    """Objects per stamp from a synthetic run's ``truth.csv`` (renderer's exact states).
+
+    Evaluated = :func:`truth_visible`; frames of the bag without rows get no ground truth.
+    """
+    by_stamp = read_truth_csv(truth_csv)
     out = []
     for s in stamps_ns:
         rows = by_stamp.get(int(s), [])
@@ -180,13 +202,9 @@ def exact_truth_frames(truth_csv: Path, stamps_ns: Sequence[int], grid: Any = No
         def col(k: str, rows: list[dict[str, str]] = rows) -> list[float]:
             return [float(r[k]) for r in rows]
 
-        vis = np.array([r["in_fov"].strip().lower() in ("1", "true") for r in rows], bool)
         xy = np.column_stack([col("x_m"), col("y_m")]) if rows else np.zeros((0, 2))
-        if rows:
-            vis &= np.array(col("visible_fraction")) >= min_visible_fraction
-            if grid is not None:
-                vis &= np.asarray(grid.contains(xy), dtype=bool)
         out.append(Objects.build([int(r["vehicle_id"]) for r in rows], xy,
                                  col("yaw_rad"), col("width_m"), col("length_m"),
-                                 col("speed_mps"), vis))
+                                 col("speed_mps"), truth_visible(rows, grid,
+                                                                 min_visible_fraction)))
     return out

@@ -29,10 +29,10 @@ from typing import Any
 
 import numpy as np
 
-from ..bag.messages import stamp_to_ns
 from ..bag.reader import TopicInfo, open_bag
 from ..calibration import load_calibration
 from ..errors import DatasetError, GroundTruthError
+from ..stamps import stamp_to_ns
 from .align import FrameStates, GroundTruthInterpolator
 from .labels import DEFAULT_SIZE_NORM_M, encode_labels, in_grid
 from .smoothing import SmoothingConfig, smooth_tracks
@@ -218,5 +218,5 @@ def iter_image_frames(bag_path: Path, topic: str = IMAGE_TOPIC,
             if "jpeg" not in fmt.lower() and "jpg" not in fmt.lower():
                 raise DatasetError(f"{bag_path}: topic {topic!r} message {i}: format {fmt!r}; "
                                    "expected JPEG ('jpeg'), copied without re-encoding")
-            yield ImageFrame(frame=i, stamp_ns=stamp_to_ns(m.msg.header), fmt=fmt,
+            yield ImageFrame(frame=i, stamp_ns=stamp_to_ns(m.msg.header.stamp), fmt=fmt,
                              data=np.asarray(m.msg.data, dtype=np.uint8).tobytes())

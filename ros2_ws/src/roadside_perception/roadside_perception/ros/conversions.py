@@ -9,7 +9,6 @@ Conventions
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable
 
 import numpy as np
@@ -18,6 +17,7 @@ from geometry_msgs.msg import Pose, PoseArray, Quaternion
 from sensor_msgs.msg import Image
 from std_msgs.msg import Header
 
+from .. import geometry
 from ..errors import ImageError
 from ..image_decode import (  # noqa: F401  (re-exported: the node's decoders live in the core)
     BAD_FRAME_REASONS,
@@ -26,17 +26,13 @@ from ..image_decode import (  # noqa: F401  (re-exported: the node's decoders li
     compressed_msg_to_bgr,
     image_msg_to_bgr,
 )
+from ..stamps import split_stamp_ns, stamp_to_ns  # noqa: F401  (stamp_to_ns re-exported)
 
 # --------------------------------------------------------------------------- stamps, yaw
 
-def stamp_to_ns(stamp: Time) -> int:
-    """``builtin_interfaces/Time`` -> integer nanoseconds."""
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
 def ns_to_stamp(stamp_ns: int) -> Time:
-    """Integer nanoseconds -> ``builtin_interfaces/Time`` (nanosec in [0, 1e9))."""
-    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    """Integer nanoseconds -> ``builtin_interfaces/Time`` (:func:`rp.stamps.split_stamp_ns`)."""
+    sec, nanosec = split_stamp_ns(stamp_ns)
     return Time(sec=sec, nanosec=nanosec)
 
 
@@ -45,16 +41,15 @@ def make_header(stamp_ns: int, frame_id: str) -> Header:
 
 
 def yaw_to_quaternion(yaw_rad: float) -> Quaternion:
-    """Rotation by ``yaw_rad`` about +z as a unit quaternion (x, y, z, w)."""
-    half = 0.5 * float(yaw_rad)
-    return Quaternion(x=0.0, y=0.0, z=math.sin(half), w=math.cos(half))
+    """Rotation by ``yaw_rad`` about +z as a ``geometry_msgs/Quaternion``
+    (:func:`rp.geometry.yaw_to_quaternion`)."""
+    x, y, z, w = geometry.yaw_to_quaternion(yaw_rad)
+    return Quaternion(x=x, y=y, z=z, w=w)
 
 
 def quaternion_to_yaw(q: Quaternion) -> float:
-    """Yaw about +z of a quaternion (the z-rotation part; exact for pure yaw)."""
-    siny = 2.0 * (q.w * q.z + q.x * q.y)
-    cosy = 1.0 - 2.0 * (q.y * q.y + q.z * q.z)
-    return math.atan2(siny, cosy)
+    """Yaw about +z of a ``geometry_msgs/Quaternion`` (:func:`rp.geometry.quaternion_to_yaw`)."""
+    return geometry.quaternion_to_yaw(q.x, q.y, q.z, q.w)
 
 
 # --------------------------------------------------------------------------- raw images

@@ -78,23 +78,23 @@ def _reason(err: RoadsideError) -> str:
     return re.sub(r"(?<!^)(?=[A-Z])", "_", type(err).__name__).lower()
 
 
-def build_perception(cfg: DetectorConfig, sensor_id: str,
-                     logger: Any) -> tuple[PerceptionLike, Any, dict[str, str]]:
-    """Load model + calibration named by ``cfg`` (defaults resolved) into a ``Perception``."""
+def load_perception(cfg: DetectorConfig, sensor_id: str,
+                    logger: Any) -> tuple[PerceptionLike, Any, dict[str, str]]:
+    """Resolve the model and calibration files named by ``cfg`` (defaults: rp.model_paths), load
+    the calibration and hand both to the one assembly, :func:`rp.pipeline.build_perception`."""
     model_path = resolve_model_path(cfg.model_path, mode=cfg.mode)
     calibration_path = resolve_calibration_path(cfg.calibration, model_path)
     # imported here: torch loads only when a model does, and only after the paths checked out
     from ..calibration import load_calibration
-    from ..pipeline import build_perception as assemble
+    from ..pipeline import build_perception
 
     calibration = load_calibration(calibration_path)
-    perception = assemble(model_path, site_id=cfg.site_id or calibration.site_id,
-                          sensor_id=sensor_id, frame_id=cfg.frame_id, device=cfg.device,
-                          conf_threshold=cfg.conf_threshold, backend=cfg.backend,
-                          nms_radius_m=cfg.nms_radius_m if cfg.nms_radius_m > 0 else None,
-                          num_threads=cfg.num_threads if cfg.num_threads > 0 else None,
-                          mode=cfg.mode, calibration=calibration,
-                          ground_method=cfg.ground_method, imgsz=cfg.imgsz or None)
+    perception = build_perception(
+        model_path, site_id=cfg.site_id or calibration.site_id, sensor_id=sensor_id,
+        frame_id=cfg.frame_id, device=cfg.device, conf_threshold=cfg.conf_threshold,
+        backend=cfg.backend, nms_radius_m=cfg.nms_radius_m if cfg.nms_radius_m > 0 else None,
+        num_threads=cfg.num_threads if cfg.num_threads > 0 else None, mode=cfg.mode,
+        calibration=calibration, ground_method=cfg.ground_method, imgsz=cfg.imgsz or None)
     detector = perception.detector
     if cfg.mode == "one_stage" and detector.grid != calibration.grid:
         logger.warning(f"model grid {detector.grid!r} differs from the calibration grid "
@@ -126,7 +126,7 @@ class DetectorNode(Node):
         self.config = cfg = declare_config(self, DetectorConfig)
         self.sensor_id = cfg.sensor_id or self.get_fully_qualified_name().lstrip("/")
         if perception is None:
-            perception, calibration, info = build_perception(cfg, self.sensor_id,
+            perception, calibration, info = load_perception(cfg, self.sensor_id,
                                                              self.get_logger())
         else:
             info = {"model_path": "<injected>", "calibration_path": "<injected>",
@@ -313,4 +313,4 @@ if __name__ == "__main__":
     sys.exit(main())
 
 
-__all__ = ["DetectorConfig", "DetectorNode", "build_perception", "main"]
+__all__ = ["DetectorConfig", "DetectorNode", "load_perception", "main"]

@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 from scipy.ndimage import gaussian_filter1d
 
 from ..errors import ConfigError
+from ..geometry import wrap_angle
 from .scene import SceneConfig, lane_offset_m
 
 __all__ = ["Movement", "Path", "build_path", "HEADING_IN", "turn_kind", "DS_M", "ENTRY_M",
@@ -68,7 +69,7 @@ def turn_kind(m: Movement) -> str:
     entered from)."""
     if m.frm == m.to:
         return "u"
-    d = (HEADING_OUT[m.to] - HEADING_IN[m.frm] + np.pi) % (2 * np.pi) - np.pi
+    d = float(wrap_angle(HEADING_OUT[m.to] - HEADING_IN[m.frm]))
     return "straight" if abs(d) < 1e-9 else ("left" if d > 0 else "right")
 
 
