@@ -37,6 +37,7 @@ setup(
             f"freeze_study = {PACKAGE}.cli.freeze_study:main",
             f"bag_tool = {PACKAGE}.cli.bag_tool:main",
             f"evaluate_model = {PACKAGE}.cli.evaluate_model:main",
+            f"uav_extract = {PACKAGE}.cli.uav_extract:main",
         ],
     },
 )

@@ -1,0 +1,549 @@
+"""Vehicles on stabilised top-view frames: background, foreground blobs, template-matched tracks.
+
+All geometry here is in **reference pixels** (u right, v down) of the stabilised footage; an
+angle ``phi`` is the image angle of a vehicle's front direction, ``atan2(dv, du)``. The caller
+converts to F with the calibration's ``top_view``.
+
+- **Background**: the per-pixel median of frames spread over the footage (moving vehicles
+  vanish), or, when the user has one, a *clean plate* (the empty scene in reference pixels)
+  matched to the footage's exposure by one gain per channel. A vehicle that stands for more than
+  half the footage is part of a median background and cannot be separated from it: give a clean
+  plate (the paper's experiments start with an empty intersection), which makes every vehicle
+  foreground, parked ones included.
+- **Foreground**: the largest channel difference to the background above ``diff_threshold``,
+  minus cast shadows (a pixel darker than the background by a common ratio on all channels that
+  keeps the background's texture: local normalised cross-correlation with the background), then
+  morphological opening/closing; blobs are connected components with an oriented box
+  (``cv2.minAreaRect``).
+- **Tracks**: a blob that no track explains, fully inside the view, of vehicle size, starts a
+  track with its box as a template (the canonical crop: front along +u). In every later frame
+  the track is found by normalised cross-correlation (``cv2.matchTemplate``) over position and a
+  fan of yaw offsets around its constant-velocity prediction, with sub-pixel / sub-step parabolic
+  peaks: the paper's correlation-based template matching. Blobs only start tracks, so vehicles
+  that merge into one blob or split again keep their tracks; a track ends when its footprint
+  leaves the view or it is not found for ``max_misses`` frames.
+- **Final pose and size** (when a track ends): the crops of all its frames, aligned by the
+  matched poses, are averaged (and those of the background at the same poses); the vehicle's
+  rectangle in that sharp mean image gives the robust size and a constant correction of the
+  centre and yaw of the template's first guess. The heading (front vs back) is resolved by the
+  track's motion; a track that never moves more than ``resolve_motion_px`` keeps the blob's
+  orientation and is reported as unresolved.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["ExtractConfig", "Blob", "TrackPose", "VehicleTrackPx", "median_background",
+           "match_plate", "foreground", "segment", "blobs", "TemplateTracker"]
+
+Array = NDArray[np.float64]
+U8 = NDArray[np.uint8]
+log = logging.getLogger(__name__)
+_DEBUG_DIR = ""          # set to a directory to dump the per-track fit images (debugging)
+
+
+@dataclass(frozen=True)
+class ExtractConfig:
+    m_per_px: float = 0.05
+    diff_threshold: int = 28
+    shadow_ratio: tuple[float, float] = (0.25, 0.93)
+    shadow_ratio_tol: float = 0.05
+    shadow_spread: float = 0.14
+    shadow_texture_ncc: float = 0.45
+    regrow: float = 1.15
+    regrow_young_frames: int = 15
+    fit_mask_level: float = 0.6
+    min_area_m2: float = 2.0
+    max_width_m: float = 3.3
+    max_length_m: float = 13.0
+    min_fill: float = 0.75
+    border_margin_px: int = 6
+    pad_px: int = 4
+    search_px: int = 6
+    max_speed_mps: float = 20.0
+    yaw_step_deg: float = 0.6
+    yaw_steps: int = 3
+    min_score: float = 0.35
+    match_blur_sigma: float = 1.0
+    max_misses: int = 15
+    resolve_motion_px: float = 40.0
+    fit_margin_m: float = 1.2
+
+
+@dataclass(frozen=True)
+class Blob:
+    centre: tuple[float, float]
+    size: tuple[float, float]        # (length, width) px, length >= width
+    phi: float                       # long-axis image angle (mod pi)
+    area_px: int
+    bbox: tuple[int, int, int, int]  # x, y, w, h
+
+
+@dataclass
+class TrackPose:
+    frame: int
+    t_s: float
+    u: float
+    v: float
+    phi: float
+    score: float
+    inside: bool
+
+
+@dataclass
+class VehicleTrackPx:
+    """A finished track in reference pixels (final poses, sizes, flags)."""
+
+    track_id: int
+    poses: list[TrackPose]
+    length_px: float
+    width_px: float
+    heading_resolved: bool
+
+
+def median_background(frames: list[U8]) -> U8:
+    """Per-pixel median of stabilised frames (uint8, same shape)."""
+    return np.median(np.stack(frames), axis=0).astype(np.uint8)
+
+
+def match_plate(plate: U8, median_bg: U8, valid: U8 | None = None) -> U8:
+    """The clean plate scaled per channel to the footage's exposure (robust gain)."""
+    p = plate.astype(np.float32) + 1.0
+    m = median_bg.astype(np.float32) + 1.0
+    sel = np.all(np.abs(m - p) < 40, axis=2)
+    if valid is not None:
+        sel &= valid > 0
+    if sel.sum() < 1000:
+        return plate
+    gain = np.median(m[sel] / p[sel], axis=0)
+    return np.clip(plate.astype(np.float32) * gain, 0, 255).astype(np.uint8)
+
+
+def _local_ncc(a: NDArray[np.float32], b: NDArray[np.float32], k: int = 9
+               ) -> NDArray[np.float32]:
+    box = (k, k)
+    ma, mb = cv2.blur(a, box), cv2.blur(b, box)
+    cov = cv2.blur(a * b, box) - ma * mb
+    va = cv2.blur(a * a, box) - ma * ma
+    vb = cv2.blur(b * b, box) - mb * mb
+    return cov / np.sqrt(np.maximum(va * vb, 1e-3))
+
+
+def _shadow_cues(img: U8, bg: U8, cfg: ExtractConfig, shadow_k: float | None = None
+                 ) -> tuple[NDArray[np.bool_], NDArray[np.float32], NDArray[np.bool_],
+                            NDArray[np.bool_]]:
+    """(foreground before shadow removal, mean ratio to the background, confirmed shadow,
+    shadow candidates). Candidates darken all channels by one common ratio (the scene's
+    ``shadow_k`` within ``shadow_ratio_tol`` once known); confirmed ones also keep the
+    background's texture (local normalised cross-correlation)."""
+    d = cv2.absdiff(img, bg)
+    fg = np.maximum(np.maximum(d[..., 0], d[..., 1]), d[..., 2]) > cfg.diff_threshold
+    r = (img.astype(np.float32) + 1.0) / (bg.astype(np.float32) + 1.0)
+    rmin = np.minimum(np.minimum(r[..., 0], r[..., 1]), r[..., 2])
+    rmax = np.maximum(np.maximum(r[..., 0], r[..., 1]), r[..., 2])
+    rm = cv2.blur((r[..., 0] + r[..., 1] + r[..., 2]) / 3.0, (3, 3))   # less sensor noise
+    lo, hi = cfg.shadow_ratio
+    cand = fg & (rmax < hi) & (rmin > lo) & (rmax - rmin < cfg.shadow_spread)
+    if shadow_k is not None:
+        cand &= np.abs(rm - shadow_k) < cfg.shadow_ratio_tol
+    like = cand.copy()
+    if like.any():
+        g1 = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).astype(np.float32)
+        g0 = cv2.cvtColor(bg, cv2.COLOR_BGR2GRAY).astype(np.float32)
+        like &= _local_ncc(g1, g0) > cfg.shadow_texture_ncc
+    return fg, rm, like, cand
+
+
+def _mode_ratio(samples: NDArray[np.float32]) -> float | None:
+    if len(samples) < 200:
+        return None
+    h, e = np.histogram(samples, bins=70, range=(0.25, 0.95))
+    k = int(np.argmax(np.convolve(h, np.ones(3), "same")))
+    return float(0.5 * (e[k] + e[k + 1]))
+
+
+def segment(img: U8, bg: U8, valid: U8 | None, cfg: ExtractConfig,
+            shadow_k: float | None = None) -> tuple[U8, float | None]:
+    """(255 where a vehicle, not its shadow, covers the background; this frame's estimate of
+    the scene's shadow ratio or None). ``shadow_k``, the running estimate (one sun for the
+    scene), keeps dark vehicles whose ratio differs from the shadows'. Only the regions that
+    differ from the background are examined (cheap on sparse traffic)."""
+    d = cv2.absdiff(img, bg)
+    fg = (np.maximum(np.maximum(d[..., 0], d[..., 1]), d[..., 2]) > cfg.diff_threshold) \
+        .astype(np.uint8)
+    if valid is not None:
+        fg &= (valid > 0).astype(np.uint8)
+    out = np.zeros_like(fg)
+    n, _, stats, _ = cv2.connectedComponentsWithStats(cv2.dilate(fg, np.ones((7, 7), np.uint8)),
+                                                      connectivity=8)
+    min_px = 0.3 * cfg.min_area_m2 / cfg.m_per_px ** 2
+    h, w = fg.shape
+    samples = []
+    for k in range(1, n):
+        x, y, bw, bh, area = (int(v) for v in stats[k])
+        if area < min_px:
+            continue
+        x0, y0, x1, y1 = max(x - 8, 0), max(y - 8, 0), min(x + bw + 8, w), min(y + bh + 8, h)
+        sub_fg, rm, like, cand = _shadow_cues(img[y0:y1, x0:x1], bg[y0:y1, x0:x1], cfg,
+                                              shadow_k)
+        samples.append(rm[like])
+        # texture confirms shadow away from the vehicle's edge; the pixels next to the body
+        # (where the texture window straddles it) join through the ratio test alone
+        nl, lab = cv2.connectedComponents(cand.astype(np.uint8), connectivity=8)
+        keep = np.zeros(nl, bool)
+        keep[np.unique(lab[like])] = True
+        keep[0] = False
+        shadow = keep[lab]
+        m = (sub_fg & ~shadow).astype(np.uint8) * 255
+        if valid is not None:
+            m &= valid[y0:y1, x0:x1]
+        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+        m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
+        out[y0:y1, x0:x1] |= m
+    est = _mode_ratio(np.concatenate(samples)) if samples else None
+    return out, est
+
+
+def foreground(img: U8, bg: U8, valid: U8 | None, cfg: ExtractConfig,
+               shadow_k: float | None = None) -> U8:
+    """The vehicle mask of :func:`segment` alone."""
+    return segment(img, bg, valid, cfg, shadow_k)[0]
+
+
+def blobs(mask: U8, cfg: ExtractConfig) -> list[Blob]:
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    min_px = cfg.min_area_m2 / cfg.m_per_px ** 2
+    out = []
+    for k in range(1, n):
+        x, y, w, h, area = (int(v) for v in stats[k])
+        if area < min_px:
+            continue
+        sub = (lab[y:y + h, x:x + w] == k).astype(np.uint8)
+        cnts, _ = cv2.findContours(sub, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        pts = (np.vstack([c.reshape(-1, 2) for c in cnts]) + [x, y]).astype(np.float32)
+        (cu, cv_), (a, b), ang = cv2.minAreaRect(pts)
+        phi = np.radians(ang) if a >= b else np.radians(ang + 90.0)
+        out.append(Blob((float(cu), float(cv_)), (float(max(a, b)), float(min(a, b))),
+                        float(phi), area, (x, y, w, h)))
+    return out
+
+
+def _affine(c: tuple[float, float], phi: float, size: tuple[int, int]) -> NDArray[np.float64]:
+    """2x3 map crop (col, row) -> reference px for a crop centred at c, +col along phi."""
+    co, si = np.cos(phi), np.sin(phi)
+    R = np.array([[co, -si], [si, co]])
+    q0 = np.array([(size[0] - 1) / 2.0, (size[1] - 1) / 2.0])
+    return np.c_[R, np.asarray(c) - R @ q0]
+
+
+def crop(img: U8, c: tuple[float, float], phi: float, size: tuple[int, int]) -> U8:
+    return cv2.warpAffine(img, _affine(c, phi, size), size,
+                          flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_REPLICATE)
+
+
+def _parabola(m1: float, m0: float, p1: float) -> float:
+    d = m1 - 2 * m0 + p1
+    return 0.0 if abs(d) < 1e-12 else float(np.clip(0.5 * (m1 - p1) / d, -0.5, 0.5))
+
+
+def _footprint(u: float, v: float, phi: float, length: float, width: float) -> Array:
+    co, si = np.cos(phi), np.sin(phi)
+    f, s = np.array([co, si]) * length / 2, np.array([-si, co]) * width / 2
+    c = np.array([u, v])
+    return np.array([c + f + s, c + f - s, c - f - s, c - f + s])
+
+
+@dataclass
+class _Track:
+    track_id: int
+    template: U8
+    length_px: float
+    width_px: float
+    poses: list[TrackPose] = field(default_factory=list)
+    misses: int = 0
+    sum_mask: NDArray[np.float32] | None = None
+    n_sum: int = 0
+    birth_phi_ambiguous: bool = True
+
+
+class TemplateTracker:
+    """Template-matching tracker over stabilised frames (see the module docstring)."""
+
+    def __init__(self, cfg: ExtractConfig, background: U8) -> None:
+        self.cfg = cfg
+        self.bg = background
+        self.active: list[_Track] = []
+        self.finished: list[VehicleTrackPx] = []
+        self._next_id = 1
+        fm = int(round(cfg.fit_margin_m / cfg.m_per_px))
+        self._fit_margin = fm
+        self.shadow_k: float | None = None
+
+    # -------------------------------------------------------------------------- per frame
+    def step(self, frame: int, t_s: float, img: U8, valid: U8, found: list[Blob],
+             mask: U8 | None = None) -> None:
+        """One stabilised frame: its image, valid region, blobs and vehicle mask."""
+        cfg = self.cfg
+        self._mask = mask if mask is not None else np.zeros(img.shape[:2], np.uint8)
+        for tr in list(self.active):
+            pose = self._match(tr, img, frame, t_s)
+            fp = _footprint(pose.u, pose.v, pose.phi, tr.length_px, tr.width_px)
+            inside = self._inside(fp, valid)
+            if not self._centre_in_view(pose.u, pose.v, valid):
+                log.debug("track %d left the view at frame %d", tr.track_id, frame)
+                self._finish(tr)
+                continue
+            if pose.score < cfg.min_score + 0.1:
+                log.debug("track %d frame %d score %.2f phi %.1f", tr.track_id, frame,
+                          pose.score, np.degrees(pose.phi))
+            if pose.score < cfg.min_score:
+                tr.misses += 1
+                if tr.misses > cfg.max_misses:
+                    log.debug("track %d lost at frame %d (score %.2f)", tr.track_id, frame,
+                              pose.score)
+                    self._finish(tr)
+                continue
+            tr.misses = 0
+            pose.inside = inside
+            tr.poses.append(pose)
+            self._accumulate(tr, img, pose)
+
+        for b in found:
+            owners = self._explained(b)
+            if len(owners) == 1:
+                self._maybe_regrow(owners[0], b, img, valid, frame, t_s)
+            if owners:
+                continue
+            L, W = b.size
+            if W * cfg.m_per_px > cfg.max_width_m or L * cfg.m_per_px > cfg.max_length_m \
+                    or b.area_px < cfg.min_fill * L * W:
+                continue                               # merged blob: wait until it splits
+            fp = _footprint(b.centre[0], b.centre[1], b.phi, L, W)
+            if not self._inside(fp, valid, margin=cfg.border_margin_px):
+                continue                               # entering: start when fully inside
+            self._birth(frame, t_s, img, b)
+
+    def close(self) -> list[VehicleTrackPx]:
+        for tr in list(self.active):
+            self._finish(tr)
+        return sorted(self.finished, key=lambda t: t.track_id)
+
+    # ---------------------------------------------------------------------------- pieces
+    @staticmethod
+    def _inside(fp: Array, valid: U8, margin: float = 0.0) -> bool:
+        """Every corner of the footprint at least ``margin`` px inside the image and valid."""
+        h, w = valid.shape
+        if np.any(fp[:, 0] < margin) or np.any(fp[:, 0] > w - 1 - margin) \
+                or np.any(fp[:, 1] < margin) or np.any(fp[:, 1] > h - 1 - margin):
+            return False
+        iu = np.clip(np.round(fp[:, 0]).astype(int), 0, w - 1)
+        iv = np.clip(np.round(fp[:, 1]).astype(int), 0, h - 1)
+        return bool(np.all(valid[iv, iu] > 0))
+
+    @staticmethod
+    def _centre_in_view(u: float, v: float, valid: U8) -> bool:
+        h, w = valid.shape
+        iu, iv = int(round(u)), int(round(v))
+        return bool(0 <= iu < w and 0 <= iv < h and valid[iv, iu] > 0)
+
+    def _explained(self, b: Blob) -> list[_Track]:
+        """The active tracks whose last box overlaps the blob (with a 10 px tolerance)."""
+        out = []
+        for tr in self.active:
+            if not tr.poses:
+                continue
+            p = tr.poses[-1]
+            d = np.array(b.centre) - [p.u, p.v]
+            co, si = np.cos(p.phi), np.sin(p.phi)
+            along, across = d @ [co, si], d @ [-si, co]
+            if abs(along) < tr.length_px / 2 + b.size[0] / 2 + 10 and \
+                    abs(across) < tr.width_px / 2 + b.size[1] / 2 + 10:
+                out.append(tr)
+        return out
+
+    def _maybe_regrow(self, tr: _Track, b: Blob, img: U8, valid: U8, frame: int,
+                      t_s: float) -> None:
+        """Restart the template of a track born on part of a vehicle (entering, or a dark
+        vehicle before the shadow ratio was known) when its one blob is clearly larger."""
+        cfg = self.cfg
+        L, W = b.size
+        if not (L > cfg.regrow * tr.length_px or W > cfg.regrow * tr.width_px):
+            return
+        if W * cfg.m_per_px > cfg.max_width_m or L * cfg.m_per_px > cfg.max_length_m:
+            return
+        if sum(len(self._explained_by(t2, b)) for t2 in self.active if t2 is not tr):
+            return
+        fp = _footprint(b.centre[0], b.centre[1], b.phi, L, W)
+        if not self._inside(fp, valid, margin=cfg.border_margin_px):
+            return
+        phi = b.phi
+        last = tr.poses[-1].phi if tr.poses else phi
+        if np.cos(phi - last) < 0:
+            phi += np.pi
+        p = cfg.pad_px
+        tr.template = self._smooth(crop(img, b.centre, phi,
+                                        (int(round(L)) + 2 * p, int(round(W)) + 2 * p)))
+        tr.length_px, tr.width_px = L, W
+        tr.sum_mask = None
+        tr.n_sum = 0
+        pose = TrackPose(frame, t_s, b.centre[0], b.centre[1], phi, 1.0, True)
+        if len(tr.poses) <= cfg.regrow_young_frames:
+            tr.poses = [pose]      # a young track followed part of the vehicle: start again
+        else:
+            # keep the older poses in the new template's convention: shift them by the new
+            # centre's offset from this frame's match, expressed in the vehicle's axes
+            ref = next((q for q in reversed(tr.poses) if q.frame == frame), None)
+            if ref is not None:
+                co, si = np.cos(ref.phi), np.sin(ref.phi)
+                d = np.array([b.centre[0] - ref.u, b.centre[1] - ref.v])
+                da, db = d @ [co, si], d @ [-si, co]
+                for q in tr.poses:
+                    c2, s2 = np.cos(q.phi), np.sin(q.phi)
+                    q.u, q.v = q.u + c2 * da - s2 * db, q.v + s2 * da + c2 * db
+                    q.phi += phi - ref.phi
+                tr.poses[-1] = pose
+            else:
+                tr.poses.append(pose)
+        self._accumulate(tr, img, pose)
+        log.debug("track %d regrown to %.0fx%.0f px at frame %d", tr.track_id, L, W, frame)
+
+    @staticmethod
+    def _explained_by(tr: _Track, b: Blob) -> list[int]:
+        if not tr.poses:
+            return []
+        p = tr.poses[-1]
+        d = np.array(b.centre) - [p.u, p.v]
+        co, si = np.cos(p.phi), np.sin(p.phi)
+        return [1] if abs(d @ [co, si]) < tr.length_px / 2 + b.size[0] / 2 and \
+            abs(d @ [-si, co]) < tr.width_px / 2 + b.size[1] / 2 else []
+
+    def _birth(self, frame: int, t_s: float, img: U8, b: Blob) -> None:
+        L, W = b.size
+        p = self.cfg.pad_px
+        size = (int(round(L)) + 2 * p, int(round(W)) + 2 * p)
+        tpl = self._smooth(crop(img, b.centre, b.phi, size))
+        tr = _Track(self._next_id, tpl, L, W)
+        self._next_id += 1
+        pose = TrackPose(frame, t_s, b.centre[0], b.centre[1], b.phi, 1.0, True)
+        tr.poses.append(pose)
+        self._accumulate(tr, img, pose)
+        self.active.append(tr)
+
+    def _smooth(self, img: U8) -> U8:
+        """Sensor noise off flat vehicle bodies before correlation (edges carry the match)."""
+        sg = self.cfg.match_blur_sigma
+        return cv2.GaussianBlur(img, (0, 0), sg) if sg > 0 else img
+
+    def _predict(self, tr: _Track) -> tuple[float, float, float]:
+        p = tr.poses[-1]
+        if len(tr.poses) < 3:
+            return p.u, p.v, p.phi
+        q = tr.poses[-3]
+        k = (p.frame - q.frame) or 1
+        gap = 1 + tr.misses
+        du, dv = (p.u - q.u) / k * gap, (p.v - q.v) / k * gap
+        dphi = float(np.angle(np.exp(1j * (p.phi - q.phi)))) / k * gap
+        return p.u + du, p.v + dv, p.phi + dphi
+
+    def _match(self, tr: _Track, img: U8, frame: int, t_s: float) -> TrackPose:
+        cfg = self.cfg
+        u, v, phi = self._predict(tr)
+        r = cfg.search_px * (1 + min(tr.misses, 3))
+        if len(tr.poses) < 3:          # no velocity yet: search as far as a vehicle can go
+            dt = max(t_s - tr.poses[-1].t_s, 1e-3)
+            r = max(r, min(int(np.ceil(cfg.max_speed_mps * dt / cfg.m_per_px)), 80))
+        th, tw = tr.template.shape[:2]
+        size = (tw + 2 * r, th + 2 * r)
+        step = np.radians(cfg.yaw_step_deg)
+        offs = np.arange(-cfg.yaw_steps, cfg.yaw_steps + 1) * step
+        best = []
+        for d in offs:
+            s = self._smooth(crop(img, (u, v), phi + d, size))
+            res = cv2.matchTemplate(s, tr.template, cv2.TM_CCOEFF_NORMED)
+            _, mx, _, loc = cv2.minMaxLoc(res)
+            best.append((mx, loc, res))
+        scores = np.array([b[0] for b in best])
+        k = int(np.argmax(scores))
+        mx, (x, y), res = best[k]
+        dx = _parabola(res[y, x - 1], res[y, x], res[y, x + 1]) if 0 < x < res.shape[1] - 1 \
+            else 0.0
+        dy = _parabola(res[y - 1, x], res[y, x], res[y + 1, x]) if 0 < y < res.shape[0] - 1 \
+            else 0.0
+        dk = _parabola(scores[k - 1], scores[k], scores[k + 1]) if 0 < k < len(scores) - 1 \
+            else 0.0
+        phi_b = phi + offs[k]
+        a, b = x + dx - r, y + dy - r            # template offset in the crop axes
+        co, si = np.cos(phi_b), np.sin(phi_b)
+        cu, cv_ = u + co * a - si * b, v + si * a + co * b
+        return TrackPose(frame, t_s, float(cu), float(cv_), float(phi_b + dk * step),
+                         float(mx), False)
+
+    def _fit_size(self, tr: _Track) -> tuple[int, int]:
+        m = self._fit_margin
+        return (int(round(tr.length_px)) + 2 * m, int(round(tr.width_px)) + 2 * m)
+
+    def _accumulate(self, tr: _Track, img: U8, pose: TrackPose) -> None:
+        """Add this frame's vehicle mask around the track, aligned to its pose."""
+        size = self._fit_size(tr)
+        m = crop(self._mask, (pose.u, pose.v), pose.phi, size).astype(np.float32)
+        if tr.sum_mask is None:
+            tr.sum_mask = m
+        else:
+            tr.sum_mask += m
+        tr.n_sum += 1
+
+    def _finish(self, tr: _Track) -> None:
+        self.active.remove(tr)
+        if len(tr.poses) < 3 or tr.sum_mask is None:
+            return
+        # the vehicle's mean mask in its own frame: each frame's mask has its shadow removed
+        # (ratio + texture), and the average is sharp because the crops follow the track
+        # (a shadow the per-frame test missed is foreground in only some frames: threshold high)
+        fg = ((tr.sum_mask / tr.n_sum) > 255 * self.cfg.fit_mask_level).astype(np.uint8) * 255
+        da = db = dphi = 0.0
+        length, width = tr.length_px, tr.width_px
+        n, lab, stats, cents = cv2.connectedComponentsWithStats(fg, connectivity=8)
+        if n > 1:
+            h, w = fg.shape
+            k = 1 + int(np.argmin([np.hypot(*(cents[j] - [(w - 1) / 2, (h - 1) / 2]))
+                                   for j in range(1, n)]))
+            ys, xs = np.nonzero(lab == k)
+            pts = np.c_[xs, ys].astype(np.float32)
+            (cx, cy), (ra, rb), ang = cv2.minAreaRect(pts)
+            if ra < rb:
+                ra, rb, ang = rb, ra, ang + 90.0
+            ang = (ang + 90.0) % 180.0 - 90.0             # long axis near the crop's +u
+            if abs(ang) < 15 and ra > 0.5 * tr.length_px:
+                length, width = float(ra) + 1.0, float(rb) + 1.0
+                da, db, dphi = cx - (w - 1) / 2, cy - (h - 1) / 2, float(np.radians(ang))
+            log.debug("track %d fit: %.1fx%.1f px -> %.1fx%.1f px, offset (%.2f, %.2f) px, "
+                      "%.2f deg", tr.track_id, tr.length_px, tr.width_px, length, width, da, db,
+                      np.degrees(dphi))
+            if log.isEnabledFor(logging.DEBUG) and _DEBUG_DIR:
+                cv2.imwrite(f"{_DEBUG_DIR}/fit_{tr.track_id}.png",
+                            np.clip(tr.sum_mask / tr.n_sum, 0, 255).astype(np.uint8))
+        poses = []
+        for p in tr.poses:
+            co, si = np.cos(p.phi), np.sin(p.phi)
+            poses.append(TrackPose(p.frame, p.t_s, p.u + co * da - si * db,
+                                   p.v + si * da + co * db, p.phi + dphi, p.score, p.inside))
+        uv = np.array([[p.u, p.v] for p in poses])
+        disp = uv[-1] - uv[0]
+        resolved = bool(np.hypot(*disp) >= self.cfg.resolve_motion_px)
+        if resolved:
+            mov = np.diff(uv, axis=0)
+            fwd = np.array([np.cos(p.phi) for p in poses[1:]]) * mov[:, 0] + \
+                np.array([np.sin(p.phi) for p in poses[1:]]) * mov[:, 1]
+            if fwd.sum() < 0:
+                for p in poses:
+                    p.phi += np.pi
+        for p in poses:
+            p.phi = float(np.angle(np.exp(1j * p.phi)))
+        self.finished.append(VehicleTrackPx(tr.track_id, poses, length, width, resolved))

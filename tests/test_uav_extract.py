@@ -1,0 +1,189 @@
+"""uav_extract: stabilisation to one reference, template-matched vehicles, the CSV make_dataset
+reads; measured on synthetic shaky hover videos with exact truth (small frames, short clips)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from roadside_perception.errors import ConfigError, ImageError
+from roadside_perception.ground_truth.extraction import (
+    STAB_COLUMNS,
+    TRACK_COLUMNS,
+    extract_uav_tracks,
+    load_top_view,
+    open_frames,
+)
+from roadside_perception.ground_truth.extraction.evaluate import evaluate_extraction
+from roadside_perception.ground_truth.extraction.stabilise import Stabiliser
+from roadside_perception.ground_truth.tracks import load_uav_tracks
+from roadside_perception.synth.uav_video import HoverConfig, hover_homographies, render_uav_video
+
+HC = HoverConfig(width=960, height=540, fps=15, duration_s=3.0, start_s=8.0, codec="jpg")
+
+
+def _extract(video: Path, out: Path, **kw: object):
+    return extract_uav_tracks(video / "frames", load_top_view(video / "top_view.yaml"), out,
+                              fps=HC.fps, clean_plate=video / "clean_plate.png", **kw)
+
+
+@pytest.fixture(scope="module")
+def turns(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
+    """Scenario 2 (turns), 3 s: a van, an SUV turning left and a compact car."""
+    d = tmp_path_factory.mktemp("uav_turns")
+    render_uav_video(2, 1, 0, HC, d / "video")
+    return d, _extract(d / "video", d / "ext")
+
+
+@pytest.fixture(scope="module")
+def standing(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
+    """Scenario 4, 3 s: a truck driving past a car that stands for the whole run."""
+    d = tmp_path_factory.mktemp("uav_standing")
+    render_uav_video(4, 1, 0, HC, d / "video")
+    return d, _extract(d / "video", d / "ext")
+
+
+def _truth_residual(video: Path, ext: Path) -> np.ndarray:
+    """Per frame RMS over a grid of |H_est(p) - H_true(p)| in frame pixels."""
+    Ht = np.loadtxt(video / "hover.csv", delimiter=",", skiprows=1)[:, 2:].reshape(-1, 3, 3)
+    with (ext / "stabilisation.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    He = np.array([[float(r[c]) for c in STAB_COLUMNS[7:]] for r in rows]).reshape(-1, 3, 3)
+    gx, gy = np.meshgrid(np.linspace(40, HC.width - 40, 10), np.linspace(40, HC.height - 40, 6))
+    G = np.c_[gx.ravel(), gy.ravel(), np.ones(gx.size)]
+    out = []
+    for a, b in zip(He, Ht, strict=True):
+        pa, pb = G @ a.T, G @ b.T
+        out.append(np.sqrt(np.mean(np.sum((pa[:, :2] / pa[:, 2:] - pb[:, :2] / pb[:, 2:]) ** 2,
+                                          axis=1))))
+    return np.array(out)
+
+
+def test_hover_motion_starts_nominal_and_moves(tmp_path: Path) -> None:
+    Hs = hover_homographies(HoverConfig(duration_s=20.0, fps=60), seed=3)
+    assert np.allclose(Hs[0], np.eye(3))
+    centre = np.array([959.5, 539.5, 1.0])
+    shift = np.array([(H @ centre)[:2] / (H @ centre)[2] - centre[:2] for H in Hs])
+    assert 5.0 < np.abs(shift).max() < 200.0                 # drifts tens of pixels
+    assert np.abs(np.diff(shift, axis=0)).max() < 5.0        # but smoothly, frame to frame
+    assert not np.allclose(Hs[1:, 2, :2], 0.0)               # tilt (perspective) present
+
+
+def test_stabilisation_is_sub_pixel_against_the_truth(turns: tuple[Path, object]) -> None:
+    d, res = turns
+    resid = _truth_residual(d / "video", d / "ext")
+    assert res.n_flagged == 0
+    assert np.sqrt(np.mean(resid ** 2)) < 0.3, resid
+    assert res.residual_px_rms < 0.5           # the reported per-frame residual agrees
+
+
+def test_vehicles_extracted_against_the_truth(turns: tuple[Path, object]) -> None:
+    d, res = turns
+    m = evaluate_extraction(d / "ext" / "uav_tracks.csv", d / "video" / "truth.csv")
+    assert m["found_fraction"] >= 0.95, m
+    assert m["id_switches"] == 0, m
+    assert m["extra_detections"] <= 2, m
+    assert m["centre_rms_m"] <= 0.15, m
+    assert m["yaw_rms_deg"] <= 2.0, m
+    assert m["size_max_abs_err_m"] <= 0.3, m
+    assert res.unresolved_heading == []
+
+
+def test_output_is_the_uav_track_csv_make_dataset_reads(turns: tuple[Path, object]) -> None:
+    d, _ = turns
+    path = d / "ext" / "uav_tracks.csv"
+    assert path.read_text().splitlines()[0] == ",".join(TRACK_COLUMNS)
+    tracks = load_uav_tracks(path)
+    assert len(tracks.ids) >= 3
+    for v in tracks.vehicles.values():
+        assert np.all(np.diff(v.t_s) > 0)
+        assert np.ptp(v.width_m) == 0.0 and np.ptp(v.length_m) == 0.0   # one robust size
+    summary = json.loads((d / "ext" / "summary.json").read_text())
+    assert summary["n_frames"] == HC.n_frames and summary["n_flagged"] == 0
+    assert (d / "ext" / "qa.png").stat().st_size > 10_000
+
+
+def test_standing_vehicle_found_with_clean_plate(standing: tuple[Path, object]) -> None:
+    d, res = standing
+    m = evaluate_extraction(d / "ext" / "uav_tracks.csv", d / "video" / "truth.csv")
+    assert m["id_switches"] == 0 and m["extra_detections"] == 0, m
+    assert set(m["sizes"]) >= {1, 5}, m                 # the truck and the standing car
+    assert m["centre_rms_m"] <= 0.15, m
+    assert m["size_max_abs_err_m"] <= 0.3, m
+    # the standing car never moved and no traffic passed along its lane: its front/back
+    # cannot be known and is reported, not guessed
+    assert len(res.unresolved_heading) == 1
+
+
+def test_interrupted_stabilisation_resumes_to_the_same_result(turns: tuple[Path, object],
+                                                              tmp_path: Path) -> None:
+    d, _ = turns
+    full = (d / "ext" / "stabilisation.csv").read_text().splitlines()
+    out = tmp_path / "ext"
+    out.mkdir()
+    half = full[: len(full) // 2]
+    (out / "stabilisation.csv").write_text("\n".join(half) + "\n" + full[len(full) // 2][:17])
+    _extract(d / "video", out, qa=False)
+    assert (out / "stabilisation.csv").read_text().splitlines() == full
+    assert (out / "uav_tracks.csv").read_text() == (d / "ext" / "uav_tracks.csv").read_text()
+
+
+def test_a_frame_that_cannot_be_registered_is_flagged_not_guessed(turns: tuple[Path, object]
+                                                                  ) -> None:
+    d, _ = turns
+    frames = sorted((d / "video" / "frames").iterdir())
+    stab = Stabiliser(cv2.imread(str(frames[0])))
+    good = stab.register(cv2.imread(str(frames[3])))
+    assert good.ok and good.residual_px < 0.5
+    noise = np.random.default_rng(0).integers(0, 255, (HC.height, HC.width, 3), np.uint8)
+    bad = stab.register(noise)
+    assert not bad.ok and bad.reason
+
+
+def test_sources_and_errors(turns: tuple[Path, object], tmp_path: Path) -> None:
+    d, _ = turns
+    seq = open_frames(str(d / "video" / "frames" / "*.jpg"), fps=15)
+    assert seq.kind == "images" and seq.n_frames == HC.n_frames
+    idx = [i for i, _, _ in seq.frames(start=42)]
+    assert idx == [42, 43, 44]
+    with pytest.raises(ImageError, match="does not exist"):
+        open_frames(tmp_path / "nope.mp4")
+    (tmp_path / "cal.yaml").write_text("camera: {}\n")
+    with pytest.raises(ConfigError, match="top_view"):
+        load_top_view(tmp_path / "cal.yaml")
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(ImageError, match="no image"):
+        open_frames(empty)
+
+
+def test_video_file_input_and_cli(turns: tuple[Path, object], tmp_path: Path,
+                                  capsys: pytest.CaptureFixture[str]) -> None:
+    from roadside_perception.cli.uav_extract import main
+    d, _ = turns
+    frames = sorted((d / "video" / "frames").iterdir())[:12]
+    vid = tmp_path / "clip.avi"
+    w = cv2.VideoWriter(str(vid), cv2.VideoWriter_fourcc(*"MJPG"), 15.0, (HC.width, HC.height))
+    for f in frames:
+        w.write(cv2.imread(str(f)))
+    w.release()
+    src = open_frames(vid)
+    assert src.kind == "video" and src.fps == pytest.approx(15.0)
+    out = tmp_path / "ext"
+    rc = main(["extract", str(vid), "--top-view", str(d / "video" / "top_view.yaml"),
+               "--out", str(out), "--clean-plate", str(d / "video" / "clean_plate.png"),
+               "--no-qa"])
+    assert rc == 0
+    assert "12 frames (0 flagged" in capsys.readouterr().out
+    rows = load_uav_tracks(out / "uav_tracks.csv")
+    assert rows.ids
+    shutil.rmtree(out)
+    rc = main(["extract", str(tmp_path / "missing.avi"), "--top-view",
+               str(d / "video" / "top_view.yaml"), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 1 and err.count("\n") == 1 and "missing.avi" in err
