@@ -51,7 +51,8 @@ from .renderer import SceneObject
 from .scenarios import build_scenario
 from .scene import SceneConfig
 from .topview import TopViewRenderer
-from .vehicles import fleet_appearance, vehicle_class
+from .traffic import TRAFFIC_SCENARIO, build_traffic
+from .vehicles import fleet_appearance
 
 __all__ = ["HoverConfig", "hover_homographies", "render_uav_video", "reference_top_view"]
 
@@ -162,9 +163,11 @@ def _noise_bank(hc: HoverConfig, seed: int, k: int = 4) -> list[NDArray[np.int16
 
 
 def render_uav_video(scenario: int, run: int, seed: int, hc: HoverConfig, out: Path | str,
-                     scene: SceneConfig | None = None,
+                     scene: SceneConfig | None = None, density: str | None = None,
                      progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
-    """Render the hover video of (scenario, run, seed) into ``out``; returns the meta dict."""
+    """Render the hover video of (scenario, run, seed) into ``out``; returns the meta dict.
+    Scenarios 1-4 are the paper's; ``scenario >= TRAFFIC_SCENARIO`` is random traffic of
+    ``density`` (rp.synth.traffic, without cyclists: the CSV holds vehicles only)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     meta_path = out / "uav_video.json"
@@ -173,9 +176,16 @@ def render_uav_video(scenario: int, run: int, seed: int, hc: HoverConfig, out: P
     scene = scene or SceneConfig()
     rng = np.random.default_rng([seed, scenario, run, 2])
     light = Lighting.sample(rng)
-    sim = build_scenario(scenario, run, seed, hc.start_s + hc.duration_s, scene)
-    apps = {tr.plan.vehicle_id: fleet_appearance(tr.plan.vehicle_id, rng)
-            for tr in sim.trajectories}
+    if scenario >= TRAFFIC_SCENARIO:     # random traffic (rp.synth.traffic), its own catalogue
+        sim = build_traffic(run, seed, hc.start_s + hc.duration_s, scene, scenario=scenario,
+                            density=density, cyclists=False)
+    else:
+        sim = build_scenario(scenario, run, seed, hc.start_s + hc.duration_s, scene)
+    if sim.appearances is not None:
+        apps = dict(sim.appearances)
+    else:
+        apps = {tr.plan.vehicle_id: fleet_appearance(tr.plan.vehicle_id, rng)
+                for tr in sim.trajectories}
     ref = reference_top_view(hc)
     half = hc.m_per_px * (np.hypot(hc.width, hc.height) / 2 + 4 * hc.drift_px + 64)
     top = TopViewRenderer(scene, light, seed, half_extent_m=float(half))
@@ -209,7 +219,7 @@ def render_uav_video(scenario: int, run: int, seed: int, hc: HoverConfig, out: P
             objs = []
             for tr, st in zip(sim.trajectories, states, strict=True):
                 vid = tr.plan.vehicle_id
-                objs.append(SceneObject(vid, vehicle_class(tr.plan.class_name).mesh, apps[vid],
+                objs.append(SceneObject(vid, sim.vehicle(vid, tr.plan.class_name).mesh, apps[vid],
                                         float(st.x_m[i]), float(st.y_m[i]),
                                         float(st.yaw_rad[i])))
             img = top.background.copy()
@@ -229,7 +239,7 @@ def render_uav_video(scenario: int, run: int, seed: int, hc: HoverConfig, out: P
             hover_rows.append(f"{i},{t_video[i]:.6f}," +
                               ",".join(f"{v:.9g}" for v in Hs[i].ravel()) + "\n")
             for tr, st in zip(sim.trajectories, states, strict=True):
-                vc = vehicle_class(tr.plan.class_name)
+                vc = sim.vehicle(tr.plan.vehicle_id, tr.plan.class_name)
                 fp = footprint_corners(st.x_m[i], st.y_m[i], st.yaw_rad[i], vc.width_m,
                                        vc.length_m)
                 c_ref = ref.to_top(fp)

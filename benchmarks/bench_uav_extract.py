@@ -1,0 +1,165 @@
+"""uav_extract on synthetic shaky hover videos: accuracy against exact truth and throughput.
+
+Two parts (each resumable: finished videos and extractions in --work are reused):
+
+  --part hd        60 s of 1920x1080 at 60 Hz (random traffic, rp.synth.traffic), the paper's
+                   drone format: stabilisation residual against the true hover homographies
+                   (all frames), the residual uav_extract reports, vehicle errors, speed after
+                   Savitzky-Golay smoothing, frames/s of rendering and of each extraction pass.
+  --part standard  the 20 standard runs (scenarios 1-4 x runs 1-5, 20 s) at --std-size and
+                   --std-fps (smaller and slower than the drone's, to fit a 2-core CPU): id
+                   switches and found fractions over all runs.
+
+  python benchmarks/bench_uav_extract.py --part hd --work /tmp/bench_uav --out benchmarks/results
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from roadside_perception.ground_truth.extraction import (STAB_COLUMNS, extract_uav_tracks,
+                                                         load_top_view)
+from roadside_perception.ground_truth.extraction.evaluate import evaluate_extraction
+from roadside_perception.synth.traffic import TRAFFIC_SCENARIO
+from roadside_perception.synth.uav_video import HoverConfig, render_uav_video
+
+
+def truth_residual(video: Path, ext: Path, hc: HoverConfig) -> np.ndarray:
+    """Per-frame RMS of |H_est(p) - H_true(p)| over a 12 x 8 grid of frame points (px)."""
+    Ht = np.loadtxt(video / "hover.csv", delimiter=",", skiprows=1)[:, 2:].reshape(-1, 3, 3)
+    with (ext / "stabilisation.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    He = np.array([[float(r[c]) for c in STAB_COLUMNS[7:]] for r in rows]).reshape(-1, 3, 3)
+    gx, gy = np.meshgrid(np.linspace(0.05, 0.95, 12) * hc.width,
+                         np.linspace(0.05, 0.95, 8) * hc.height)
+    G = np.c_[gx.ravel(), gy.ravel(), np.ones(gx.size)]
+    out = []
+    for a, b in zip(He, Ht, strict=True):
+        pa, pb = G @ a.T, G @ b.T
+        out.append(np.sqrt(np.mean(np.sum((pa[:, :2] / pa[:, 2:] - pb[:, :2] / pb[:, 2:]) ** 2,
+                                          axis=1))))
+    return np.array(out)
+
+
+class Timer:
+    def __init__(self) -> None:
+        self.t: dict[str, list[float]] = {}
+        self.n: dict[str, int] = {}
+
+    def __call__(self, stage: str, done: int, total: int | None) -> None:
+        now = time.monotonic()
+        self.t.setdefault(stage, [now, now])[1] = now
+        self.n[stage] = done
+
+    def rates(self) -> dict[str, float]:
+        return {k: self.n[k] / max(v[1] - v[0], 1e-9) for k, v in self.t.items()}
+
+
+def one(work: Path, name: str, scenario: int, run: int, hc: HoverConfig,
+        density: str | None = None) -> dict:
+    d = work / name
+    res_path = d / "result.json"
+    if res_path.exists():
+        return json.loads(res_path.read_text())
+    video = d / "video"
+    t0 = time.monotonic()
+    if not (video / "uav_video.json").exists():
+        render_uav_video(scenario, run, 0, hc, video, density=density)
+    t_render = time.monotonic() - t0
+    timer = Timer()
+    t0 = time.monotonic()
+    res = extract_uav_tracks(video / "video.avi", load_top_view(video / "top_view.yaml"),
+                             d / "ext", clean_plate=video / "clean_plate.png", progress=timer)
+    t_extract = time.monotonic() - t0
+    resid = truth_residual(video, d / "ext", hc)
+    m = evaluate_extraction(d / "ext" / "uav_tracks.csv", video / "truth.csv")
+    out = {"name": name, "scenario": scenario, "run": run, "frames": hc.n_frames,
+           "size": [hc.width, hc.height], "fps": hc.fps,
+           "stab_truth_rms_px": float(np.sqrt(np.mean(resid ** 2))),
+           "stab_truth_max_px": float(resid.max()),
+           "stab_reported_rms_px": res.residual_px_rms, "flagged": res.n_flagged,
+           "unresolved_heading": res.unresolved_heading,
+           "render_s": t_render, "extract_s": t_extract,
+           "pass_frames_per_s": timer.rates(), "metrics": m}
+    res_path.write_text(json.dumps(out, indent=1))
+    if os.environ.get("BENCH_UAV_KEEP_VIDEO") != "1" and (video / "video.avi").exists():
+        (video / "video.avi").unlink()       # a few GB per HD minute; truth stays
+    return out
+
+
+def fmt(r: dict) -> str:
+    m = r["metrics"]
+    return (f"{r['name']:<10} {r['frames']:>5} {r['stab_truth_rms_px']:8.3f} "
+            f"{r['stab_truth_max_px']:8.3f} {r['stab_reported_rms_px']:8.3f} {r['flagged']:>4} "
+            f"{m['found_fraction']:6.3f} {m['centre_rms_m']:7.3f} {m['yaw_rms_deg']:6.2f} "
+            f"{m['size_max_abs_err_m']:6.2f} {m['speed_rmse_mps']:6.3f} {m['id_switches']:>3} "
+            f"{m['extra_detections']:>5}")
+
+
+HEAD = ("run         frames stab|tru|rms max[px] rep.rms flag  found  centre  yaw    size  "
+        "speed  idsw extra\n"
+        "                   (vs true H)         (px)        frac  RMS m  RMS deg max m "
+        "RMSE")
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--part", choices=("hd", "standard"), required=True)
+    p.add_argument("--work", type=Path, default=Path("/tmp/bench_uav"))
+    p.add_argument("--out", type=Path, default=Path("benchmarks/results"))
+    p.add_argument("--hd-duration-s", type=float, default=60.0)
+    p.add_argument("--std-size", default="960x540")
+    p.add_argument("--std-fps", type=float, default=15.0)
+    a = p.parse_args()
+    a.work.mkdir(parents=True, exist_ok=True)
+    a.out.mkdir(parents=True, exist_ok=True)
+    load = os.getloadavg()
+    lines = [f"# bench_uav_extract --part {a.part}  (load average at start {load[0]:.1f} "
+             f"{load[1]:.1f} {load[2]:.1f} on {os.cpu_count()} cores)", HEAD]
+    results = []
+    if a.part == "hd":
+        hc = HoverConfig(duration_s=a.hd_duration_s, fps=60.0, start_s=4.0)
+        r = one(a.work, "hd_traffic", TRAFFIC_SCENARIO, 1, hc, density="medium")
+        results.append(r)
+        lines.append(fmt(r))
+        lines.append(f"render {r['frames'] / r['render_s']:.2f} frames/s (1920x1080); extraction "
+                     f"{r['frames'] / r['extract_s']:.2f} frames/s overall; per pass "
+                     + ", ".join(f"{k} {v:.1f}/s" for k, v in r["pass_frames_per_s"].items()))
+        qa = a.work / "hd_traffic" / "ext" / "qa.png"
+        if qa.exists():
+            shutil.copy(qa, a.out / "uav_extract_qa.png")
+    else:
+        w, h = (int(v) for v in a.std_size.split("x"))
+        hc = HoverConfig(width=w, height=h, fps=a.std_fps, duration_s=20.0)
+        for s in (1, 2, 3, 4):
+            for run in (1, 2, 3, 4, 5):
+                r = one(a.work, f"s{s}_r{run}", s, run, hc)
+                results.append(r)
+                lines.append(fmt(r))
+                print(lines[-1], flush=True)
+        ms = [r["metrics"] for r in results]
+        tot = sum(m["truth_vehicle_frames"] for m in ms)
+        lines.append(f"all 20 runs: found {sum(m['found'] for m in ms)}/{tot} "
+                     f"({sum(m['found'] for m in ms) / tot:.4f}), id switches "
+                     f"{sum(m['id_switches'] for m in ms)}, extra "
+                     f"{sum(m['extra_detections'] for m in ms)}, worst centre RMS "
+                     f"{max(m['centre_rms_m'] for m in ms):.3f} m, worst yaw RMS "
+                     f"{max(m['yaw_rms_deg'] for m in ms):.2f} deg")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    (a.out / f"bench_uav_extract_{a.part}.txt").write_text(text)
+    (a.out / f"bench_uav_extract_{a.part}.json").write_text(json.dumps(results, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
