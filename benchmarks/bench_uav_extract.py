@@ -24,9 +24,11 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-from roadside_perception.ground_truth.extraction import (STAB_COLUMNS, extract_uav_tracks,
-                                                         load_top_view)
+from roadside_perception.ground_truth.extraction import (
+    STAB_COLUMNS,
+    extract_uav_tracks,
+    load_top_view,
+)
 from roadside_perception.ground_truth.extraction.evaluate import evaluate_extraction
 from roadside_perception.synth.traffic import TRAFFIC_SCENARIO
 from roadside_perception.synth.uav_video import HoverConfig, render_uav_video
