@@ -1,4 +1,6 @@
-"""roadside_msgs_py: vehicle-state messages for V2I consumers (pure Python, stdlib only).
+"""roadside_msgs_py: road-user state messages for V2I consumers (pure Python, stdlib only).
+
+Road users: vehicles, pedestrians and cyclists (``VehicleState.object_class``).
 
 - :mod:`.messages`: frozen, validated dataclasses :class:`Header`, :class:`VehicleState`,
   :class:`VehicleStateArray`, the :class:`TrackStatus` enum and :class:`MessageError` (a
@@ -22,13 +24,29 @@ from .codec import (
     to_dict,
     to_json,
 )
-from .messages import Header, MessageError, TrackStatus, VehicleState, VehicleStateArray
+from .messages import (
+    VEHICLE_CLASSES,
+    VRU_CLASSES,
+    Header,
+    MessageError,
+    ObjectClass,
+    TrackStatus,
+    VehicleState,
+    VehicleStateArray,
+    is_vehicle,
+    is_vru,
+)
 from .sdsm import to_sdsm_dict
 
 __all__ = [
     "Header",
     "MessageError",
+    "ObjectClass",
     "TrackStatus",
+    "VEHICLE_CLASSES",
+    "VRU_CLASSES",
+    "is_vehicle",
+    "is_vru",
     "VehicleState",
     "VehicleStateArray",
     "SCHEMA_FILE",

@@ -3,15 +3,17 @@
 Document shape (compact: no spaces, fields in this order, floats as Python's shortest repr, so
 ``from_json(to_json(a)) == a`` exactly)::
 
-    {"schema":"roadside_msgs_py/VehicleStateArray","version":3,
+    {"schema":"roadside_msgs_py/VehicleStateArray","version":4,
      "header":{"stamp_ns":1700000000000000000,"frame_id":"intersection"},
      "site_id":"synthetic-4way","sensor_id":"cam0",
      "vehicles":[{"track_id":3,"x_m":1.5,...,"age":12,"status":"confirmed","moving":true,
-                  "lat_deg":42.3000135,"lon_deg":-83.6999818}]}
+                  "lat_deg":42.3000135,"lon_deg":-83.6999818,"object_class":"car"}]}
 
 Versions: 2 added the optional ``moving`` (bool, default true) to each vehicle; 3 the optional
 ``lat_deg`` / ``lon_deg`` (WGS84, both or neither, written only when the producer knows the
-site's geodetic origin). The writer emits
+site's geodetic origin); 4 the optional ``object_class`` (``car``, ``truck``, ``bus``,
+``motorcycle``, ``bicycle``, ``pedestrian``, ``unknown``; absent: ``car``, as every state of a
+version 1-3 document is a vehicle). The writer emits
 :data:`SCHEMA_VERSION`; the reader accepts every version in :data:`READABLE_VERSIONS` and fills a
 field that a document's version does not have (or that is optional and absent) with its
 default.
@@ -33,7 +35,14 @@ from functools import lru_cache
 from importlib import resources
 from typing import Any
 
-from .messages import Header, MessageError, TrackStatus, VehicleState, VehicleStateArray
+from .messages import (
+    Header,
+    MessageError,
+    ObjectClass,
+    TrackStatus,
+    VehicleState,
+    VehicleStateArray,
+)
 
 __all__ = [
     "SCHEMA_NAME",
@@ -48,8 +57,8 @@ __all__ = [
 ]
 
 SCHEMA_NAME = "roadside_msgs_py/VehicleStateArray"
-SCHEMA_VERSION = 3
-READABLE_VERSIONS = (1, 2, 3)
+SCHEMA_VERSION = 4
+READABLE_VERSIONS = (1, 2, 3, 4)
 SCHEMA_FILE = "vehicle_state_array.schema.json"
 
 _TOP_KEYS = ("schema", "version", "header", "site_id", "sensor_id", "vehicles")
@@ -61,7 +70,7 @@ def _state_dict(v: VehicleState) -> dict[str, Any]:
         value = getattr(v, f.name)
         if value is None:  # an optional field without a value is left out
             continue
-        out[f.name] = value.value if isinstance(value, TrackStatus) else value
+        out[f.name] = value.value if isinstance(value, (TrackStatus, ObjectClass)) else value
     return out
 
 
@@ -118,6 +127,11 @@ def _typed(value: Any, kind: str, path: str) -> Any:
         if value not in allowed or not isinstance(value, str):
             raise MessageError(path, f"expected one of {allowed}, got {value!r}")
         return TrackStatus(value)
+    elif kind == "ObjectClass":
+        allowed = [c.value for c in ObjectClass]
+        if not isinstance(value, str) or value not in allowed:
+            raise MessageError(path, f"expected one of {allowed}, got {value!r}")
+        return ObjectClass(value)
     else:  # pragma: no cover - a field type this codec does not know
         raise MessageError(path, f"unsupported field type {kind!r}")
     if not ok:
@@ -126,7 +140,7 @@ def _typed(value: Any, kind: str, path: str) -> Any:
 
 
 # VehicleState field -> first version with it
-_ADDED_IN: dict[str, int] = {"moving": 2, "lat_deg": 3, "lon_deg": 3}
+_ADDED_IN: dict[str, int] = {"moving": 2, "lat_deg": 3, "lon_deg": 3, "object_class": 4}
 
 
 def _build(cls: Any, obj: Any, path: str, version: int = SCHEMA_VERSION) -> Any:

@@ -29,6 +29,13 @@ Conventions (the project's frame F, see docs/DESIGN.md):
   (``x_m``, ``y_m``), present when the site calibration has a geodetic origin. The producer
   converts with ``rp.geometry.wgs84_from_enu`` (F is the local east-north tangent plane at that
   origin, heights 0), so they agree with the SDSM view's ``refPos`` + East/North offsets.
+- ``object_class`` (optional, default ``car``; schema version 4): the road user's class,
+  :class:`ObjectClass` — vehicles ``car``, ``truck``, ``bus``, ``motorcycle``; vulnerable road
+  users (VRUs) ``bicycle``, ``pedestrian``; ``unknown``. A document of versions 1-3 carries
+  only vehicles and reads as ``car`` (those producers did not tell car from truck). For a
+  ``pedestrian`` ``yaw_rad`` is the walking direction (the last one while standing), not a
+  footprint's axis, and ``width_m``/``length_m`` its nominal footprint.
+  :func:`is_vehicle` / :func:`is_vru` split the classes.
 - ``Header.stamp_ns``: integer nanoseconds (ROS time) at which every state in the array holds.
 
 Every constructor validates its fields in ``__post_init__`` and raises :class:`MessageError`
@@ -45,6 +52,11 @@ from dataclasses import dataclass
 __all__ = [
     "MessageError",
     "TrackStatus",
+    "ObjectClass",
+    "VEHICLE_CLASSES",
+    "VRU_CLASSES",
+    "is_vehicle",
+    "is_vru",
     "Header",
     "VehicleState",
     "VehicleStateArray",
@@ -76,6 +88,35 @@ class TrackStatus(enum.StrEnum):
     TENTATIVE = "tentative"
     CONFIRMED = "confirmed"
     COASTING = "coasting"
+
+
+class ObjectClass(enum.StrEnum):
+    """Class of a road user (value = its JSON spelling)."""
+
+    CAR = "car"
+    TRUCK = "truck"
+    BUS = "bus"
+    MOTORCYCLE = "motorcycle"
+    BICYCLE = "bicycle"
+    PEDESTRIAN = "pedestrian"
+    UNKNOWN = "unknown"
+
+
+#: motor vehicles (SDSM objType vehicle)
+VEHICLE_CLASSES = frozenset({ObjectClass.CAR, ObjectClass.TRUCK, ObjectClass.BUS,
+                             ObjectClass.MOTORCYCLE})
+#: vulnerable road users (SDSM objType vru)
+VRU_CLASSES = frozenset({ObjectClass.BICYCLE, ObjectClass.PEDESTRIAN})
+
+
+def is_vehicle(object_class: str) -> bool:
+    """True for a motor vehicle class (``car``, ``truck``, ``bus``, ``motorcycle``)."""
+    return object_class in VEHICLE_CLASSES
+
+
+def is_vru(object_class: str) -> bool:
+    """True for a vulnerable road user class (``bicycle``, ``pedestrian``)."""
+    return object_class in VRU_CLASSES
 
 
 def _float_field(obj: object, name: str, *, minimum: float | None = None,
@@ -125,7 +166,9 @@ class Header:
 
 @dataclass(frozen=True)
 class VehicleState:
-    """One tracked vehicle on the ground plane (conventions: module docstring)."""
+    """One tracked road user on the ground plane (conventions: module docstring).
+
+    The name stays ``VehicleState`` for compatibility; ``object_class`` says what it is."""
 
     track_id: int
     x_m: float
@@ -145,9 +188,17 @@ class VehicleState:
     moving: bool = True
     lat_deg: float | None = None
     lon_deg: float | None = None
+    object_class: ObjectClass = ObjectClass.CAR
 
     def __post_init__(self) -> None:
         _int_field(self, "track_id")
+        if not isinstance(self.object_class, ObjectClass):
+            if isinstance(self.object_class, str) and self.object_class in set(ObjectClass):
+                object.__setattr__(self, "object_class", ObjectClass(self.object_class))
+            else:
+                allowed = [c.value for c in ObjectClass]
+                raise MessageError("object_class", f"expected one of {allowed}, got "
+                                                   f"{self.object_class!r}")
         if not isinstance(self.moving, bool):
             raise MessageError("moving", f"expected a bool, got {self.moving!r}")
         if (self.lat_deg is None) != (self.lon_deg is None):

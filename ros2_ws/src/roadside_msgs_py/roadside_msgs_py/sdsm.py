@@ -13,7 +13,8 @@ Per-object mapping (our field -> SDSM ``DetectedObjectCommonData`` / ``DetectedV
 ===================  ==========================  ============================================
 ours                 SDSM field                  conversion
 ===================  ==========================  ============================================
-(vehicle)            objType                     1 = vehicle (0 unknown, 2 vru, 3 animal)
+object_class         objType                     car/truck/bus/motorcycle 1 = vehicle,
+                                                 bicycle/pedestrian 2 = vru, unknown 0
 score [0, 1]         objTypeCfd (0..101)         round(100 * score), clipped to 0..100
 track_id             objectID (0..65535)         track_id mod 65536
 header.stamp_ns      measurementTime (ms)        (stamp_ns - SDSM time stamp) / 1e6, |.| <= 1500
@@ -39,7 +40,22 @@ vel_std / speed      headingConf                 sigma_psi ~ vel_std_mps / speed
                                                  6 = 0.01, 7 = 0.0125; 0 below min speed
                                                  and for a stopped vehicle (moving = false)
 width_m, length_m    detVeh.size.width/length    centimetres, clipped to 1023 / 4095
+                                                 (vehicles only)
+object_class         detVeh.vehicleClass         J2735 BasicVehicleClass, the "TypeUnknown"
+                                                 value of each family: car 10 (passenger),
+                                                 truck 25, motorcycle 40, bus 50 (transit)
+score                detVeh.classConf (0..101)   round(100 * score), clipped to 0..100
+object_class         detVRU.basicType            J2735 PersonalDeviceUserType: pedestrian 1
+                                                 (aPEDESTRIAN), bicycle 2 (aPEDALCYCLIST)
+object_class         detVRU.propulsion           pedestrian: {"human": 2} (HumanPropelledType
+                                                 onFoot); left out for a cyclist (human or
+                                                 motor is not observed)
+(none)               detVRU.attachment, radius   left out (not observed)
 ===================  ==========================  ============================================
+
+``unknown`` objects carry no ``detObjOptData`` (the CHOICE has no member for them). Every
+integer is checked against its ASN.1 range (:data:`SDSM_RANGES`, :func:`validate_sdsm`) before
+the dict is returned, so a value out of range raises :class:`MessageError` naming the field.
 
 Message-level fields: ``msgCnt`` (0..127, caller's counter), ``sourceID`` (4 octets; default the
 CRC-32 of ``site_id/sensor_id``), ``equipmentType`` 1 = rsu, ``sDSMTimeStamp`` (DDateTime, UTC,
@@ -55,10 +71,16 @@ import zlib
 from datetime import UTC, datetime
 from typing import Any
 
-from .messages import MessageError, VehicleState, VehicleStateArray
+from .messages import MessageError, ObjectClass, VehicleState, VehicleStateArray, is_vru
 
 __all__ = [
+    "OBJ_TYPE_UNKNOWN",
     "OBJ_TYPE_VEHICLE",
+    "OBJ_TYPE_VRU",
+    "BASIC_VEHICLE_CLASS",
+    "PERSONAL_DEVICE_USER_TYPE",
+    "SDSM_RANGES",
+    "validate_sdsm",
     "EQUIPMENT_TYPE_RSU",
     "yaw_to_heading_deg",
     "heading_deg_to_yaw",
@@ -68,7 +90,56 @@ __all__ = [
     "to_sdsm_dict",
 ]
 
+OBJ_TYPE_UNKNOWN = 0  # J3224 ObjectType: unknown (0), vehicle (1), vru (2), animal (3)
 OBJ_TYPE_VEHICLE = 1
+OBJ_TYPE_VRU = 2
+#: J2735 BasicVehicleClass: the default ("TypeUnknown") member of each family
+BASIC_VEHICLE_CLASS = {ObjectClass.CAR: 10, ObjectClass.TRUCK: 25,
+                       ObjectClass.MOTORCYCLE: 40, ObjectClass.BUS: 50}
+#: J2735 PersonalDeviceUserType: unavailable (0), aPEDESTRIAN (1), aPEDALCYCLIST (2), ...
+PERSONAL_DEVICE_USER_TYPE = {ObjectClass.PEDESTRIAN: 1, ObjectClass.BICYCLE: 2}
+_HUMAN_PROPELLED_ON_FOOT = 2  # J2735 HumanPropelledType: unavailable 0, otherTypes 1, onFoot 2
+
+#: (dotted path with [] for list items, minimum, maximum) of every integer the view writes,
+#: from the public J3224 / J2735 ASN.1
+SDSM_RANGES: tuple[tuple[str, int, int], ...] = (
+    ("msgCnt", 0, 127),
+    ("equipmentType", 0, 3),
+    ("sDSMTimeStamp.year", 0, 4095),
+    ("sDSMTimeStamp.month", 0, 12),
+    ("sDSMTimeStamp.day", 0, 31),
+    ("sDSMTimeStamp.hour", 0, 31),
+    ("sDSMTimeStamp.minute", 0, 60),
+    ("sDSMTimeStamp.second", 0, 65535),
+    ("sDSMTimeStamp.offset", -840, 840),
+    ("refPos.lat", -900000000, 900000001),
+    ("refPos.long", -1799999999, 1800000001),
+    ("refPos.elevation", -4096, 61439),
+    ("refPosXYConf.semiMajor", 0, 255),
+    ("refPosXYConf.semiMinor", 0, 255),
+    ("refPosXYConf.orientation", 0, 65535),
+    ("objects[].detObjCommon.objType", 0, 3),
+    ("objects[].detObjCommon.objTypeCfd", 0, 101),
+    ("objects[].detObjCommon.objectID", 0, 65535),
+    ("objects[].detObjCommon.measurementTime", -1500, 1500),
+    ("objects[].detObjCommon.timeConfidence", 0, 39),
+    ("objects[].detObjCommon.pos.offsetX", -32767, 32767),
+    ("objects[].detObjCommon.pos.offsetY", -32767, 32767),
+    ("objects[].detObjCommon.posConfidence.pos", 0, 15),
+    ("objects[].detObjCommon.posConfidence.elevation", 0, 15),
+    ("objects[].detObjCommon.speed", 0, 8191),
+    ("objects[].detObjCommon.speedConfidence", 0, 7),
+    ("objects[].detObjCommon.heading", 0, 28800),
+    ("objects[].detObjCommon.headingConf", 0, 7),
+    ("objects[].detObjOptData.detVeh.size.width", 0, 1023),
+    ("objects[].detObjOptData.detVeh.size.length", 0, 4095),
+    ("objects[].detObjOptData.detVeh.vehicleClass", 0, 255),
+    ("objects[].detObjOptData.detVeh.classConf", 0, 101),
+    ("objects[].detObjOptData.detVRU.basicType", 0, 4),
+    ("objects[].detObjOptData.detVRU.propulsion.human", 0, 5),
+    ("objects[].detObjOptData.detVRU.attachment", 0, 6),
+    ("objects[].detObjOptData.detVRU.radius", 0, 200),
+)
 EQUIPMENT_TYPE_RSU = 1
 K95_1D = 1.96  # 95 % two-sided bound of a 1-D Gaussian, in sigmas
 K95_2D = math.sqrt(-2.0 * math.log(0.05))  # 2.4477: 95 % radius of an isotropic 2-D Gaussian
@@ -150,12 +221,33 @@ def _heading_conf(v: VehicleState, heading_std_deg: float | None, min_speed_mps:
     return heading_confidence(math.degrees(v.vel_std_mps / v.speed_mps))
 
 
+def _obj_type(v: VehicleState) -> int:
+    if v.object_class == ObjectClass.UNKNOWN:
+        return OBJ_TYPE_UNKNOWN
+    return OBJ_TYPE_VRU if is_vru(v.object_class) else OBJ_TYPE_VEHICLE
+
+
+def _optional_data(v: VehicleState, confidence: int) -> dict[str, Any] | None:
+    if v.object_class in BASIC_VEHICLE_CLASS:
+        size = {"width": min(1023, round(v.width_m * 100.0)),
+                "length": min(4095, round(v.length_m * 100.0))}
+        return {"detVeh": {"size": size, "vehicleClass": BASIC_VEHICLE_CLASS[v.object_class],
+                           "classConf": confidence}}
+    if v.object_class in PERSONAL_DEVICE_USER_TYPE:
+        vru: dict[str, Any] = {"basicType": PERSONAL_DEVICE_USER_TYPE[v.object_class]}
+        if v.object_class == ObjectClass.PEDESTRIAN:
+            vru["propulsion"] = {"human": _HUMAN_PROPELLED_ON_FOOT}
+        return {"detVRU": vru}
+    return None
+
+
 def _object(v: VehicleState, i: int, meas_ms: int, heading_std_deg: float | None,
             min_speed_mps: float) -> dict[str, Any]:
     heading = round(yaw_to_heading_deg(v.yaw_rad) / 0.0125) % _HEADING_UNITS
+    confidence = min(100, max(0, round(100.0 * v.score)))
     common = {
-        "objType": OBJ_TYPE_VEHICLE,
-        "objTypeCfd": min(100, max(0, round(100.0 * v.score))),
+        "objType": _obj_type(v),
+        "objTypeCfd": confidence,
         "objectID": v.track_id % 65536,
         "measurementTime": meas_ms,
         "timeConfidence": 0,
@@ -167,9 +259,41 @@ def _object(v: VehicleState, i: int, meas_ms: int, heading_std_deg: float | None
         "heading": heading,
         "headingConf": _heading_conf(v, heading_std_deg, min_speed_mps),
     }
-    size = {"width": min(1023, round(v.width_m * 100.0)),
-            "length": min(4095, round(v.length_m * 100.0))}
-    return {"detObjCommon": common, "detObjOptData": {"detVeh": {"size": size}}}
+    out: dict[str, Any] = {"detObjCommon": common}
+    optional = _optional_data(v, confidence)
+    if optional is not None:
+        out["detObjOptData"] = optional
+    return out
+
+
+def _values_at(doc: Any, parts: list[str], path: str) -> list[tuple[str, Any]]:
+    """Every (concrete path, value) that the dotted ``parts`` (``[]``: each item) reach."""
+    if not parts:
+        return [(path, doc)]
+    head, rest = parts[0], parts[1:]
+    list_item = head.endswith("[]")
+    key = head[:-2] if list_item else head
+    if not isinstance(doc, dict) or key not in doc:
+        return []
+    where = f"{path}.{key}" if path else key
+    if not list_item:
+        return _values_at(doc[key], rest, where)
+    out: list[tuple[str, Any]] = []
+    for k, item in enumerate(doc[key]):
+        out += _values_at(item, rest, f"{where}[{k}]")
+    return out
+
+
+def validate_sdsm(sdsm: dict[str, Any]) -> None:
+    """Check every integer of an SDSM-shaped dict against :data:`SDSM_RANGES` (ASN.1 ranges).
+
+    Raises :class:`MessageError` naming the first field that is not an integer in its range
+    (e.g. ``objects[3].detObjOptData.detVRU.basicType``)."""
+    for dotted, lo, hi in SDSM_RANGES:
+        for where, value in _values_at(sdsm, dotted.split("."), ""):
+            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+                raise MessageError(where, f"expected an integer in {lo}..{hi} (ASN.1 range), "
+                                          f"got {value!r}")
 
 
 def _check_ref(ref_lat_deg: float, ref_lon_deg: float) -> None:
@@ -211,7 +335,7 @@ def to_sdsm_dict(array: VehicleStateArray, ref_lat_deg: float, ref_lon_deg: floa
         ref_pos["elevation"] = round(ref_elevation_m * 10.0)
     objects = [_object(v, i, meas_ms, heading_std_deg, min_speed_for_heading_mps)
                for i, v in enumerate(array.vehicles)]
-    return {
+    sdsm = {
         "msgCnt": msg_count,
         "sourceID": source_id.hex(),
         "equipmentType": EQUIPMENT_TYPE_RSU,
@@ -220,3 +344,5 @@ def to_sdsm_dict(array: VehicleStateArray, ref_lat_deg: float, ref_lon_deg: floa
         "refPosXYConf": {"semiMajor": 255, "semiMinor": 255, "orientation": 65535},
         "objects": objects,
     }
+    validate_sdsm(sdsm)
+    return sdsm

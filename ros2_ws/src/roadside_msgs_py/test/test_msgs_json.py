@@ -15,11 +15,14 @@ from roadside_msgs_py import (
     SCHEMA_NAME,
     Header,
     MessageError,
+    ObjectClass,
     TrackStatus,
     VehicleState,
     VehicleStateArray,
     from_dict,
     from_json,
+    is_vehicle,
+    is_vru,
     load_schema,
     to_dict,
     to_json,
@@ -98,6 +101,7 @@ states = st.builds(
     vx_mps=finite, vy_mps=finite, yaw_rate_rps=finite, score=st.floats(0.0, 1.0),
     pos_std_m=nonneg, vel_std_mps=nonneg, age=st.integers(1, 10**9),
     status=st.sampled_from(TrackStatus), moving=st.booleans(),
+    object_class=st.sampled_from(ObjectClass),
 ).flatmap(lambda v: st.one_of(
     st.just(v),
     st.builds(lambda lat, lon: replace(v, lat_deg=lat, lon_deg=lon),
@@ -139,7 +143,7 @@ def test_output_is_compact_and_versioned() -> None:
     text = to_json(sample_array())
     assert " " not in text and "\n" not in text
     doc = json.loads(text)
-    assert doc["schema"] == SCHEMA_NAME and doc["version"] == 3
+    assert doc["schema"] == SCHEMA_NAME and doc["version"] == 4
     assert "lat_deg" not in doc["vehicles"][0]   # optional fields without a value: left out
     assert list(doc) == ["schema", "version", "header", "site_id", "sensor_id", "vehicles"]
     assert doc["header"]["stamp_ns"] == 1_700_000_000_123_456_789
@@ -201,14 +205,20 @@ def _mutated(mutate: Any) -> str:
         (lambda d: d["vehicles"][1].update(status="lost"), "vehicles[1].status",
          "expected one of"),
         (lambda d: d["vehicles"][1].update(track_id=0), "vehicles[1].track_id", "duplicate"),
-        (lambda d: d.update(version=4), "version", r"expected one of \[1, 2, 3\]"),
+        (lambda d: d.update(version=5), "version", r"expected one of \[1, 2, 3, 4\]"),
+        (lambda d: d["vehicles"][0].update(object_class="dog"), "vehicles[0].object_class",
+         "expected one of"),
+        (lambda d: d["vehicles"][0].update(object_class=1), "vehicles[0].object_class",
+         "expected one of"),
+        (lambda d: d.update(version=3), "vehicles[0].object_class", "unknown field"),
         (lambda d: d["vehicles"][0].update(lat_deg=42.3), "vehicles[0].lon_deg",
          "give both lat_deg and lon_deg"),
         (lambda d: d["vehicles"][0].update(lat_deg=91.0, lon_deg=0.0), "vehicles[0].lat_deg",
          "expected <= 90.0"),
         (lambda d: d["vehicles"][0].update(lat_deg="N", lon_deg=0.0), "vehicles[0].lat_deg",
          "expected a JSON number"),
-        (lambda d: d.update(version=2) or d["vehicles"][0].update(lat_deg=1.0, lon_deg=2.0),
+        (lambda d: d.update(version=2) or d["vehicles"][0].pop("object_class") and
+         d["vehicles"][0].update(lat_deg=1.0, lon_deg=2.0),
          "vehicles[0].lat_deg", "unknown field"),
         (lambda d: d.update(version=True), "version", "expected one of"),
         (lambda d: d.pop("version"), "version", "expected one of"),
@@ -272,7 +282,7 @@ def test_version_1_payloads_stay_readable() -> None:
     doc = to_dict(sample_array())
     doc["version"] = 1
     for v in doc["vehicles"]:
-        del v["moving"]
+        del v["moving"], v["object_class"]
     back = from_json(json.dumps(doc))
     assert all(v.moving for v in back.vehicles)
     assert back == sample_array()
@@ -298,9 +308,45 @@ def test_wgs84_fields_round_trip_and_version_2_stays_readable() -> None:
                                       for i, v in enumerate(a.vehicles)))
     doc = json.loads(to_json(geo_a))
     assert doc["vehicles"][1]["lat_deg"] == 42.30001 and doc["vehicles"][1]["lon_deg"] == -83.7
-    assert list(doc["vehicles"][0])[-2:] == ["lat_deg", "lon_deg"]
+    assert list(doc["vehicles"][0])[-3:] == ["lat_deg", "lon_deg", "object_class"]
     assert from_json(to_json(geo_a)) == geo_a
     old = to_dict(a)
     old["version"] = 2
+    for v in old["vehicles"]:
+        del v["object_class"]
     back = from_json(json.dumps(old))
     assert back == a and all(v.lat_deg is None and v.lon_deg is None for v in back.vehicles)
+
+
+def test_object_class_round_trips_and_version_3_reads_as_car() -> None:
+    """Version 4: ``object_class`` always written; a version-3 document (vehicles only, no
+    class) parses with every state a ``car``."""
+    a = sample_array()
+    kinds = (ObjectClass.PEDESTRIAN, ObjectClass.BICYCLE, ObjectClass.TRUCK)
+    mixed = replace(a, vehicles=tuple(replace(v, object_class=k)
+                                      for v, k in zip(a.vehicles, kinds, strict=True)))
+    doc = json.loads(to_json(mixed))
+    assert [v["object_class"] for v in doc["vehicles"]] == ["pedestrian", "bicycle", "truck"]
+    assert from_json(to_json(mixed)) == mixed
+    old = to_dict(a)
+    old["version"] = 3
+    for v in old["vehicles"]:
+        del v["object_class"]
+    back = from_json(json.dumps(old))
+    assert back == a and all(v.object_class is ObjectClass.CAR for v in back.vehicles)
+    schema = load_schema()
+    assert validate(old, schema, schema) == []
+    bad = json.loads(to_json(mixed))
+    bad["vehicles"][0]["object_class"] = "horse"
+    assert validate(bad, schema, schema) != []
+
+
+def test_object_class_accepts_its_spelling_and_refuses_others() -> None:
+    v = replace(sample_array().vehicles[0], object_class="pedestrian")
+    assert v.object_class is ObjectClass.PEDESTRIAN
+    with pytest.raises(MessageError, match="object_class: expected one of") as info:
+        replace(v, object_class="vehicle")
+    assert info.value.path == "object_class"
+    assert is_vru(ObjectClass.BICYCLE) and is_vru("pedestrian") and not is_vru("car")
+    assert is_vehicle("bus") and is_vehicle(ObjectClass.MOTORCYCLE)
+    assert not is_vehicle("unknown") and not is_vru("unknown")

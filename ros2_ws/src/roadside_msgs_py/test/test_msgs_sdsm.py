@@ -9,13 +9,22 @@ from typing import Any
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from roadside_msgs_py import Header, MessageError, TrackStatus, VehicleState, VehicleStateArray
+from roadside_msgs_py import (
+    Header,
+    MessageError,
+    ObjectClass,
+    TrackStatus,
+    VehicleState,
+    VehicleStateArray,
+)
 from roadside_msgs_py.sdsm import (
+    SDSM_RANGES,
     heading_confidence,
     heading_deg_to_yaw,
     position_confidence,
     speed_confidence,
     to_sdsm_dict,
+    validate_sdsm,
     yaw_to_heading_deg,
 )
 
@@ -63,7 +72,8 @@ def test_common_data_units() -> None:
     assert common["pos"] == {"offsetX": 123, "offsetY": -50}
     assert common["speed"] == 500
     assert common["heading"] == 0  # due North
-    assert obj["detObjOptData"]["detVeh"]["size"] == {"width": 183, "length": 451}
+    assert obj["detObjOptData"]["detVeh"] == {"size": {"width": 183, "length": 451},
+                                              "vehicleClass": 10, "classConf": 88}
     assert sdsm["refPos"] == {"lat": 423000000, "long": -837000000, "elevation": 2502}
     assert sdsm["msgCnt"] == 5 and sdsm["equipmentType"] == 1 and len(sdsm["sourceID"]) == 8
     assert sdsm["sDSMTimeStamp"] == {"year": 2023, "month": 11, "day": 14, "hour": 22,
@@ -136,3 +146,64 @@ def test_offset_out_of_range_names_vehicle() -> None:
     far = array(vehicle(track_id=1), vehicle(track_id=2, x_m=4000.0))
     with pytest.raises(MessageError, match=r"vehicles\[1\]\.x_m: 4000.0 m is beyond"):
         to_sdsm_dict(far, 0, 0)
+
+
+@pytest.mark.parametrize(
+    ("object_class", "obj_type", "opt"),
+    [
+        ("car", 1, {"detVeh": {"size": {"width": 183, "length": 451}, "vehicleClass": 10,
+                               "classConf": 88}}),
+        ("truck", 1, {"detVeh": {"size": {"width": 183, "length": 451}, "vehicleClass": 25,
+                                 "classConf": 88}}),
+        ("motorcycle", 1, {"detVeh": {"size": {"width": 183, "length": 451},
+                                      "vehicleClass": 40, "classConf": 88}}),
+        ("bus", 1, {"detVeh": {"size": {"width": 183, "length": 451}, "vehicleClass": 50,
+                               "classConf": 88}}),
+        ("pedestrian", 2, {"detVRU": {"basicType": 1, "propulsion": {"human": 2}}}),
+        ("bicycle", 2, {"detVRU": {"basicType": 2}}),
+        ("unknown", 0, None),
+    ],
+)
+def test_object_class_fills_obj_type_and_optional_data(object_class: str, obj_type: int,
+                                                        opt: dict[str, Any] | None) -> None:
+    obj = to_sdsm_dict(array(vehicle(object_class=object_class)), 42.3, -83.7)["objects"][0]
+    assert obj["detObjCommon"]["objType"] == obj_type
+    assert obj.get("detObjOptData") == opt
+
+
+def test_every_class_validates_against_the_asn1_ranges() -> None:
+    states = [vehicle(track_id=i, object_class=c, x_m=-3276.0 + i, speed_mps=170.0,
+                      width_m=20.0, length_m=50.0, score=1.0)
+              for i, c in enumerate(ObjectClass)]
+    sdsm = to_sdsm_dict(array(*states), -89.9, 179.9, ref_elevation_m=-409.0, msg_count=127)
+    validate_sdsm(sdsm)  # the extremes the mapping can write are in range
+    covered = {path.split(".")[-1] for path, _, _ in SDSM_RANGES}
+    assert {"basicType", "vehicleClass", "classConf", "objType", "offsetX"} <= covered
+
+
+@pytest.mark.parametrize(
+    ("mutate", "path"),
+    [
+        (lambda d: d["objects"][1]["detObjOptData"]["detVRU"].update(basicType=5),
+         "objects[1].detObjOptData.detVRU.basicType"),
+        (lambda d: d["objects"][0]["detObjOptData"]["detVeh"].update(vehicleClass=256),
+         "objects[0].detObjOptData.detVeh.vehicleClass"),
+        (lambda d: d["objects"][0]["detObjCommon"].update(objType=4),
+         "objects[0].detObjCommon.objType"),
+        (lambda d: d["objects"][1]["detObjCommon"].update(heading=28801),
+         "objects[1].detObjCommon.heading"),
+        (lambda d: d["objects"][1]["detObjOptData"]["detVRU"].update(radius=201),
+         "objects[1].detObjOptData.detVRU.radius"),
+        (lambda d: d["objects"][0]["detObjCommon"]["pos"].update(offsetY=1.5),
+         "objects[0].detObjCommon.pos.offsetY"),
+        (lambda d: d.update(msgCnt=128), "msgCnt"),
+        (lambda d: d["refPos"].update(lat=900000002), "refPos.lat"),
+    ],
+)
+def test_validate_sdsm_names_an_out_of_range_field(mutate: Any, path: str) -> None:
+    sdsm = to_sdsm_dict(array(vehicle(track_id=1), vehicle(track_id=2, object_class="pedestrian")),
+                        42.3, -83.7)
+    mutate(sdsm)
+    with pytest.raises(MessageError, match="ASN.1 range") as info:
+        validate_sdsm(sdsm)
+    assert info.value.path == path

@@ -44,6 +44,7 @@ from roadside_perception.geometry import GridBounds, unit_to_yaw
 from roadside_perception.model.export import INPUT_NAME, cached_onnx, export_onnx, ort_session
 from roadside_perception.model.preprocess import preprocess_array
 from roadside_perception.model.weights import Checkpoint, load_checkpoint
+from roadside_perception.road_users import vehicle_class_from_length
 
 LOG = logging.getLogger(__name__)
 BACKENDS = ("auto", "torch", "onnxruntime")
@@ -200,7 +201,9 @@ class GroundPlaneDetector:
         for p in pred:
             boxes = to_ground(p, self._grid, self.size_norm_m, self.conf_threshold)
             keep = ground_nms(boxes, self.nms_radius_m, self.nms_footprint_scale, self.max_det)
-            out.append([Detection(*map(float, boxes[k])) for k in keep])
+            out.append([Detection(*map(float, boxes[k, :6]),
+                                  object_class=vehicle_class_from_length(boxes[k, 3]))
+                        for k in keep])
         return out
 
     def detect(self, images: Sequence[np.ndarray], color: str = "bgr") -> list[list[Detection]]:

@@ -55,7 +55,8 @@ def track_to_state(track: Track, latlon_deg: Sequence[float] | None = None) -> V
 
     ``vel_std_mps`` = ``speed_std_mps`` (1 σ of the speed), ``pos_std_m`` as is
     (``sqrt(trace(P_xy)/2)``), ``age`` in frames, ``moving`` = not stopped (the tracker's
-    stopped state: speed and velocity are then 0); the score is clipped to [0, 1];
+    stopped state: speed and velocity are then 0), ``object_class`` the track's class vote;
+    the score is clipped to [0, 1];
     ``latlon_deg``: the WGS84 position of (x_m, y_m), if the site has a geodetic origin.
     """
     ll = {} if latlon_deg is None else {"lat_deg": float(latlon_deg[0]),
@@ -66,7 +67,8 @@ def track_to_state(track: Track, latlon_deg: Sequence[float] | None = None) -> V
         speed_mps=track.speed_mps, vx_mps=track.vx_mps, vy_mps=track.vy_mps,
         yaw_rate_rps=track.yaw_rate_rps, score=min(max(track.score, 0.0), 1.0),
         pos_std_m=track.pos_std_m, vel_std_mps=track.speed_std_mps, age=track.age,
-        status=track.status, moving=track.moving, **ll)
+        status=track.status, moving=track.moving,
+        object_class=getattr(track, "object_class", "car"), **ll)
 
 
 class Perception:

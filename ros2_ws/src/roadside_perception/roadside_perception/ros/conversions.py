@@ -14,6 +14,7 @@ from collections.abc import Iterable
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose, PoseArray, Quaternion
+from roadside_msgs_py import is_vehicle
 from sensor_msgs.msg import Image
 from std_msgs.msg import Header
 
@@ -71,8 +72,13 @@ def bgr_to_image_msg(image_bgr: np.ndarray, header: Header) -> Image:
 # --------------------------------------------------------------------------- vehicle states
 
 def states_to_pose_array(states: object, frame_id: str, stamp_ns: int) -> PoseArray:
-    """``VehicleStateArray`` -> ``geometry_msgs/PoseArray``: (x_m, y_m, 0), yaw about +z."""
-    poses = [_pose(v.x_m, v.y_m, 0.0, v.yaw_rad) for v in _vehicles(states)]
+    """``VehicleStateArray`` -> ``geometry_msgs/PoseArray``: (x_m, y_m, 0), yaw about +z.
+
+    Vehicles only (``car``, ``truck``, ``bus``, ``motorcycle``): consumers of this topic read
+    every pose as a vehicle; pedestrians and cyclists are in ``vehicle_states`` with their
+    class."""
+    poses = [_pose(v.x_m, v.y_m, 0.0, v.yaw_rad) for v in _vehicles(states)
+             if is_vehicle(getattr(v, "object_class", "car"))]
     return PoseArray(header=make_header(stamp_ns, frame_id), poses=poses)
 
 

@@ -1,9 +1,11 @@
 """``VehicleStateArray`` -> ``visualization_msgs/MarkerArray`` for RViz.
 
-Per vehicle (marker ``id`` = ``track_id`` in every namespace):
+Per road user (marker ``id`` = ``track_id`` in every namespace), coloured by its
+``object_class`` (:data:`CLASS_COLORS`: vehicles in blues/purples, a cyclist orange, a
+pedestrian red-orange, unknown grey; pedestrians' footprints are drawn at least 0.6 m):
 - ns ``footprint``: closed LINE_STRIP of the footprint on z = 0.05 m (style ``line_strip``), or
   ns ``box``: a CUBE of length x width x ``height_m`` (style ``cube``);
-- ns ``id``: TEXT_VIEW_FACING "<track_id> <speed> m/s" above the vehicle;
+- ns ``id``: TEXT_VIEW_FACING "<track_id> <class> <speed> m/s" above it;
 - ns ``velocity``: ARROW from the centre along (vx, vy) * 1 s (omitted below 0.05 m/s).
 
 Vanished tracks: when a track id published last time is missing now, the array starts with one
@@ -32,9 +34,12 @@ MARKER_STYLES = ("line_strip", "cube")
 _MIN_ARROW_SPEED_MPS = 0.05
 _FOOTPRINT_Z_M = 0.05
 _TEXT_HEIGHT_M = 1.2
-# a small palette (Okabe-Ito) indexed by track id
-_PALETTE = ((0.90, 0.62, 0.0), (0.34, 0.71, 0.91), (0.0, 0.62, 0.45), (0.94, 0.89, 0.26),
-            (0.0, 0.45, 0.70), (0.84, 0.37, 0.0), (0.80, 0.47, 0.65))
+# one colour per class (Okabe-Ito palette, colour-blind safe); VRUs in the warm colours
+CLASS_COLORS: dict[str, tuple[float, float, float]] = {
+    "car": (0.34, 0.71, 0.91), "truck": (0.0, 0.45, 0.70), "bus": (0.0, 0.62, 0.45),
+    "motorcycle": (0.80, 0.47, 0.65), "bicycle": (0.90, 0.62, 0.0),
+    "pedestrian": (0.84, 0.37, 0.0), "unknown": (0.6, 0.6, 0.6)}
+_MIN_VRU_DRAW_M = 0.6
 
 
 @dataclass(frozen=True)
@@ -74,7 +79,7 @@ class MarkerBuilder:
         return MarkerArray(markers=markers)
 
     def _vehicle_markers(self, v: object, header: Header) -> Iterable[Marker]:
-        color = _color(int(v.track_id))
+        color = class_color(str(getattr(v, "object_class", "car")))
         if self._style.style == "cube":
             yield self._cube(v, header, color)
         else:
@@ -93,7 +98,10 @@ class MarkerBuilder:
 
     def _footprint(self, v: object, header: Header, color: ColorRGBA) -> Marker:
         m = self._base("footprint", v, header, Marker.LINE_STRIP)
-        corners = np.asarray(footprint_corners(v.x_m, v.y_m, v.yaw_rad, v.width_m, v.length_m))
+        w, ln = float(v.width_m), float(v.length_m)
+        if getattr(v, "object_class", "car") == "pedestrian":
+            w, ln = max(w, _MIN_VRU_DRAW_M), max(ln, _MIN_VRU_DRAW_M)
+        corners = np.asarray(footprint_corners(v.x_m, v.y_m, v.yaw_rad, w, ln))
         closed = np.vstack([corners, corners[:1]])
         m.points = [Point(x=float(x), y=float(y), z=_FOOTPRINT_Z_M) for x, y in closed]
         m.scale.x = 0.15                                   # line width
@@ -116,7 +124,8 @@ class MarkerBuilder:
         m.pose.position.z = self._style.height_m + 1.0
         m.scale.z = _TEXT_HEIGHT_M
         m.color = ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0)
-        m.text = f"{int(v.track_id)} {float(v.speed_mps):.1f} m/s"
+        m.text = (f"{int(v.track_id)} {getattr(v, 'object_class', 'car')} "
+                  f"{float(v.speed_mps):.1f} m/s")
         return m
 
     def _arrow(self, v: object, header: Header, color: ColorRGBA) -> Marker:
@@ -129,6 +138,7 @@ class MarkerBuilder:
         return m
 
 
-def _color(track_id: int) -> ColorRGBA:
-    r, g, b = _PALETTE[track_id % len(_PALETTE)]
+def class_color(object_class: str) -> ColorRGBA:
+    """The marker colour of a class (:data:`CLASS_COLORS`; unknown names: grey)."""
+    r, g, b = CLASS_COLORS.get(object_class, CLASS_COLORS["unknown"])
     return ColorRGBA(r=r, g=g, b=b, a=1.0)

@@ -44,9 +44,15 @@ def pairwise_mahalanobis_sq(pred_xy: Array, P: Array, det_xy: Array, R: Array) -
     return np.asarray(np.einsum("tdi,tdij,tdj->td", resid, S_inv, resid), dtype=np.float64)
 
 
-def _assign(cost: Array, gate_chi2: float) -> Assignment:
+def _assign(cost: Array, gate_chi2: float | Array, allowed: Array | None = None
+            ) -> Assignment:
     n_t, n_d = cost.shape
-    gated = np.where(cost <= gate_chi2, cost, _FORBIDDEN)
+    gate = np.asarray(gate_chi2, dtype=np.float64).reshape(-1, 1) if np.ndim(gate_chi2) \
+        else gate_chi2
+    ok = cost <= gate
+    if allowed is not None:
+        ok &= np.asarray(allowed, dtype=bool)
+    gated = np.where(ok, cost, _FORBIDDEN)
     rows, cols = linear_sum_assignment(gated)
     matches = [(int(r), int(c)) for r, c in zip(rows, cols, strict=True)
                if gated[r, c] < _FORBIDDEN]
@@ -57,12 +63,15 @@ def _assign(cost: Array, gate_chi2: float) -> Assignment:
 
 
 def associate_pairwise(pred_xy: Array, P: Array, det_xy: Array, R: Array,
-                       gate_chi2: float) -> Assignment:
-    """:func:`associate` with per-detection measurement covariances (``S_ij = P_i + R_j``)."""
+                       gate_chi2: float | Array, allowed: Array | None = None) -> Assignment:
+    """:func:`associate` with per-detection measurement covariances (``S_ij = P_i + R_j``).
+
+    ``gate_chi2``: one gate, or one per track (T,); ``allowed`` (T, D) bool: pairs that may
+    match at all (the tracker forbids a vehicle track a pedestrian's detection)."""
     n_t, n_d = len(pred_xy), len(det_xy)
     if n_t == 0 or n_d == 0:
         return Assignment([], list(range(n_t)), list(range(n_d)))
-    return _assign(pairwise_mahalanobis_sq(pred_xy, P, det_xy, R), gate_chi2)
+    return _assign(pairwise_mahalanobis_sq(pred_xy, P, det_xy, R), gate_chi2, allowed)
 
 
 def associate(pred_xy: Array, S: Array, det_xy: Array, gate_chi2: float) -> Assignment:

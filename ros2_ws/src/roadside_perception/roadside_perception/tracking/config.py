@@ -17,12 +17,23 @@ the tracker. The defaults come from ``benchmarks/bench_tracking.py`` (results in
 - ``gate_chi2=13.82`` (99.9 %): with 9.21 (99 %) a true detection falls outside the gate in
   1 % of frames, and together with the lag in turns/braking the track was lost and re-born
   (1–3 id switches in 8 runs of a 90° turn, 7 with a mid-turn dropout); 13.82: none and 1.
+
+Vulnerable road users (``bicycle``, ``pedestrian``; ``rp.road_users``) are tracked with
+:meth:`TrackerConfig.for_vru`: the same settings with the ``vru_*`` fields in place of their
+vehicle twins. A pedestrian walks at 1–2 m/s, stops and turns within a step, is 0.5 m wide and
+has no heading in its footprint, so its model is constant velocity (an IMM's stationary mode
+is entered only near ``stationary_entry_speed_mps`` = 1 m/s, a car's creeping speed, which is
+a pedestrian's walking pace), with a lower acceleration intensity than a car's braking but a
+birth separation of a person's width (groups walk side by side) and stop speeds of a slow
+walk. The defaults are choices from these magnitudes, not tuned on data (none with pedestrian
+truth exists in this repository yet).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
+from functools import lru_cache
 
 from ..errors import ConfigError
 
@@ -35,11 +46,14 @@ _POSITIVE = ("stationary_entry_speed_mps", "jerk_std_mps3", "stationary_pos_std_
              "stationary_sojourn_s", "cv_sojourn_s", "ca_sojourn_s", "init_accel_std_mps2",
              "accel_std_mps2", "yaw_accel_std_rps2", "meas_std_m", "init_speed_std_mps",
              "yaw_std_rad", "sideslip_std_rad", "yaw_gate_rad", "init_yaw_std_rad",
-             "init_yaw_rate_std_rps", "gate_chi2", "max_coast_s")
+             "init_yaw_rate_std_rps", "gate_chi2", "max_coast_s", "vru_accel_std_mps2",
+             "vru_init_speed_std_mps", "vru_gate_chi2")
 _NON_NEGATIVE = ("meas_adapt_gain", "birth_gate_chi2", "meas_floor_std_m", "meas_pixel_std_px",
                  "meas_score_gain", "stop_enter_speed_mps", "stop_exit_speed_mps", "min_score",
                  "birth_min_score", "birth_min_separation_m", "heading_min_speed_mps",
-                 "heading_min_speed_sigmas")
+                 "heading_min_speed_sigmas", "vru_birth_min_separation_m", "vru_birth_gate_chi2",
+                 "vru_stop_enter_speed_mps", "vru_stop_exit_speed_mps",
+                 "vru_heading_min_speed_mps")
 _UNIT_INTERVAL = ("stop_enter_prob", "stop_exit_prob", "yaw_alpha", "yaw_rate_alpha",
                   "score_alpha")
 _POSITIVE_INT = ("n_confirm", "tentative_max_misses", "size_window")
@@ -99,6 +113,20 @@ class TrackerConfig:
     # online scale of R (all detections): EMA gain of the moment estimate
     # (|r|² − tr P⁻) / tr R per confirmed match, clipped to [0.25, 16]; 0: off
     meas_adapt_gain: float = 0.01
+    # vulnerable road users (bicycle, pedestrian): for_vru() puts these in place of their
+    # vehicle twins (module docstring); motion model always "cv"
+    vru_accel_std_mps2: float = 0.5
+    vru_init_speed_std_mps: float = 2.0
+    vru_gate_chi2: float = 13.82
+    vru_birth_min_separation_m: float = 0.4
+    vru_birth_gate_chi2: float = 2.0  # a car's 25 would merge a group walking side by side
+    vru_stop_enter_speed_mps: float = 0.15
+    vru_stop_exit_speed_mps: float = 0.4
+    vru_heading_min_speed_mps: float = 0.3
+
+    def for_vru(self) -> TrackerConfig:
+        """The settings a VRU track runs with (module docstring)."""
+        return _vru_config(self)
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -136,9 +164,24 @@ class TrackerConfig:
         if self.stop_exit_speed_mps <= self.stop_enter_speed_mps:
             raise ConfigError(f"TrackerConfig.stop_exit_speed_mps {self.stop_exit_speed_mps!r}:"
                               f" expected > stop_enter_speed_mps {self.stop_enter_speed_mps!r}")
+        if self.vru_stop_exit_speed_mps <= self.vru_stop_enter_speed_mps:
+            raise ConfigError(f"TrackerConfig.vru_stop_exit_speed_mps "
+                              f"{self.vru_stop_exit_speed_mps!r}: expected > "
+                              f"vru_stop_enter_speed_mps {self.vru_stop_enter_speed_mps!r}")
         if self.motion_model not in MOTION_MODELS:
             raise ConfigError(f"TrackerConfig.motion_model: expected one of {MOTION_MODELS}, "
                               f"got {self.motion_model!r}")
         if self.on_time_backwards not in TIME_BACKWARDS_POLICIES:
             raise ConfigError(f"TrackerConfig.on_time_backwards: expected one of "
                               f"{TIME_BACKWARDS_POLICIES}, got {self.on_time_backwards!r}")
+
+
+@lru_cache(maxsize=16)
+def _vru_config(cfg: TrackerConfig) -> TrackerConfig:
+    return replace(cfg, motion_model="cv", accel_std_mps2=cfg.vru_accel_std_mps2,
+                   init_speed_std_mps=cfg.vru_init_speed_std_mps, gate_chi2=cfg.vru_gate_chi2,
+                   birth_min_separation_m=cfg.vru_birth_min_separation_m,
+                   birth_gate_chi2=cfg.vru_birth_gate_chi2,
+                   stop_enter_speed_mps=cfg.vru_stop_enter_speed_mps,
+                   stop_exit_speed_mps=cfg.vru_stop_exit_speed_mps,
+                   heading_min_speed_mps=cfg.vru_heading_min_speed_mps)

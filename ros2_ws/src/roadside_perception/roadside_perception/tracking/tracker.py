@@ -20,10 +20,22 @@
    track, unless it lies within ``birth_min_separation_m`` of a confirmed/coasting track (two
    vehicles' centres cannot be that close; such a detection is an outlier of that track).
 
+Road-user classes (``rp.road_users``): a detection's ``object_class`` (default ``car``) fixes
+its track's *category* at birth, ``vehicle`` or ``vru`` (``unknown`` is its own category);
+tracks and detections of different categories never associate, and a VRU track runs with
+``TrackerConfig.for_vru()`` (constant velocity, its own noise, gate, birth separation and stop
+speeds). Births: a detection is not born within ``birth_min_separation_m`` / the birth gate of
+a held track of its own category, nor (any category) inside the footprint of a held vehicle
+track (a pedestrian cannot stand inside a car: that detection is the car's). A pedestrian
+track's yaw is its walking direction while it moves (held while standing): a pedestrian's
+footprint has no heading. The reported class is the score-weighted vote of the track's
+detections within its category.
+
 Yaw rate: the ctrv filter's ω; with cv, an exponential average (``yaw_rate_alpha``) of the
 smoothed yaw's change per second. ``age`` counts frames since birth (birth frame = 1).
 Detections are anything with float attributes ``x_m, y_m, width_m, length_m, yaw_rad, score``
-(``rp.detector.Detection``); those with ``score < min_score`` are ignored.
+and optionally ``object_class`` (``rp.detector.Detection``); those with ``score < min_score``
+are ignored.
 """
 
 from __future__ import annotations
@@ -41,6 +53,7 @@ from roadside_msgs_py import TrackStatus
 
 from ..errors import TrackingError
 from ..geometry import angle_diff, wrap_angle
+from ..road_users import ObjectClass, category, parse_class
 from .association import associate_pairwise, pairwise_mahalanobis_sq
 from .config import TrackerConfig
 from .heading import align_to, fuse_motion_heading, is_moving, resolve_yaw
@@ -54,6 +67,8 @@ log = logging.getLogger(__name__)
 Array = NDArray[np.float64]
 _NOISE_SCALE_MIN, _NOISE_SCALE_MAX = 0.25, 16.0
 _DET_FIELDS = ("x_m", "y_m", "width_m", "length_m", "yaw_rad", "score")
+_CLASSES = tuple(ObjectClass)  # detection array column 6: index into this tuple
+_CLS = 6
 
 
 class DetectionLike(Protocol):
@@ -89,6 +104,7 @@ class Track:
     time_since_update_s: float  # since the last matched detection
     moving: bool = True  # False: stopped (speed, velocity and yaw rate reported as 0)
     stationary_prob: float | None = None  # imm: probability of the stationary mode
+    object_class: ObjectClass = ObjectClass.CAR  # score-weighted vote (module docstring)
 
 
 class _TrackState:
@@ -97,6 +113,11 @@ class _TrackState:
     def __init__(self, track_id: int, cfg: TrackerConfig, det: Array, stamp_ns: int,
                  R: Array | None = None) -> None:
         self.track_id = track_id
+        first_class = _CLASSES[int(det[_CLS])]
+        self.category = category(first_class)
+        self.cfg = cfg.for_vru() if self.category == "vru" else cfg
+        cfg = self.cfg
+        self.class_votes: dict[ObjectClass, float] = {first_class: float(det[5])}
         self.filter: MotionFilter = make_motion_filter(cfg, det[:2], float(det[4]), R)
         self.status = TrackStatus.CONFIRMED if cfg.n_confirm <= 1 else TrackStatus.TENTATIVE
         self.yaw = float(wrap_angle(det[4]))
@@ -110,10 +131,16 @@ class _TrackState:
         self.last_hit_ns = stamp_ns
         self.stopped = False
 
+    @property
+    def object_class(self) -> ObjectClass:
+        """The class with the largest score-weighted vote (ties: the first seen)."""
+        return max(self.class_votes, key=self.class_votes.__getitem__)
+
 
 def _detections_array(detections: Sequence[DetectionLike]) -> Array:
-    """(N, 6) array ``[x, y, w, l, yaw, score]``; TrackingError naming a bad entry."""
-    out = np.empty((len(detections), 6))
+    """(N, 7) array ``[x, y, w, l, yaw, score, class]`` (class: index into ``_CLASSES``);
+    TrackingError naming a bad entry."""
+    out = np.empty((len(detections), 7))
     for i, det in enumerate(detections):
         for k, name in enumerate(_DET_FIELDS):
             value = getattr(det, name, None)
@@ -128,6 +155,10 @@ def _detections_array(detections: Sequence[DetectionLike]) -> Array:
         if not 0.0 <= out[i, 5] <= 1.0:
             raise TrackingError(f"detections[{i}].score: expected a value in [0, 1], got "
                                 f"{out[i, 5]!r}")
+        try:
+            out[i, _CLS] = _CLASSES.index(parse_class(getattr(det, "object_class", "car")))
+        except ValueError as err:
+            raise TrackingError(f"detections[{i}].{err}") from None
     return out
 
 
@@ -204,9 +235,9 @@ class Tracker:
         return None if last is None else (stamp_ns - last) * 1e-9
 
     def _predict(self, stamp_ns: int, dt_s: float) -> None:
-        max_coast_ns = round(self.config.max_coast_s * 1e9)
         alive = []
         for t in self._tracks:
+            max_coast_ns = round(t.cfg.max_coast_s * 1e9)
             if t.status != TrackStatus.TENTATIVE and stamp_ns - t.last_hit_ns > max_coast_ns:
                 log.debug("track %d deleted after coasting", t.track_id)
                 continue
@@ -253,14 +284,16 @@ class Tracker:
                 continue
             pred = np.array([t.filter.xy_m for t in group])
             P = np.array([t.filter.pos_cov_m2 for t in group])
+            det_cat = [category(_CLASSES[int(c)]) for c in dets[free, _CLS]]
+            allowed = np.array([[t.category == c for c in det_cat] for t in group])
             result = associate_pairwise(pred, P, dets[free, :2], R[free],
-                                        self.config.gate_chi2)
+                                        np.array([t.cfg.gate_chi2 for t in group]), allowed)
             matched += [(group[i], free[j]) for i, j in result.matches]
             free = [free[j] for j in result.unmatched_detections]
         return matched, free
 
     def _fuse_heading(self, t: _TrackState) -> None:
-        cfg = self.config
+        cfg = t.cfg
         speed, speed_std = t.filter.speed_mps, t.filter.speed_std_mps
         if not cfg.motion_yaw_fusion or not is_moving(
                 speed, speed_std, cfg.heading_min_speed_mps, cfg.heading_min_speed_sigmas):
@@ -271,7 +304,7 @@ class Tracker:
 
     def _correct(self, t: _TrackState, det: Array, R: Array, stamp_ns: int,
                  dt_s: float | None) -> None:
-        cfg = self.config
+        cfg = t.cfg
         self._adapt_noise(t, det, R)
         t.filter.update(det[:2], R)
         heading = None
@@ -281,7 +314,13 @@ class Tracker:
             heading = float(np.arctan2(v[1], v[0]))
         old_yaw = t.yaw
         det_yaw = float(det[4])
-        if not (cfg.motion_yaw_fusion and heading is not None
+        det_class = _CLASSES[int(det[_CLS])]
+        t.class_votes[det_class] = t.class_votes.get(det_class, 0.0) + float(det[5])
+        if t.object_class == ObjectClass.PEDESTRIAN:
+            # no heading in a pedestrian's footprint: the walking direction, held while standing
+            if heading is not None:
+                t.yaw = float(heading)
+        elif not (cfg.motion_yaw_fusion and heading is not None
                 and abs(angle_diff(align_to(det_yaw, heading), heading)) > cfg.yaw_gate_rad):
             t.yaw = resolve_yaw(t.yaw, det_yaw, heading, cfg.yaw_alpha)
         # else: a detector yaw far from the driven direction is an outlier (a half-hidden
@@ -308,7 +347,7 @@ class Tracker:
             if t.track_id not in hit_ids:
                 t.misses += 1
                 if t.status == TrackStatus.TENTATIVE:
-                    if t.misses >= self.config.tentative_max_misses:
+                    if t.misses >= t.cfg.tentative_max_misses:
                         continue
                 else:
                     t.status = TrackStatus.COASTING
@@ -317,7 +356,7 @@ class Tracker:
 
     def _update_stopped(self, t: _TrackState) -> None:
         """Stopped/moving hysteresis (config ``stop_*``; module docstring)."""
-        cfg = self.config
+        cfg = t.cfg
         p = t.filter.stationary_prob
         if p is not None:
             if t.stopped and p < cfg.stop_exit_prob:
@@ -342,11 +381,27 @@ class Tracker:
         for k, det in enumerate(dets):
             if det[5] < cfg.birth_min_score:
                 continue
-            if len(held) and (np.min(np.hypot(*(xy - det[:2]).T)) < cfg.birth_min_separation_m
-                              or np.min(d2[:, k]) < cfg.birth_gate_chi2):
-                continue  # an outlier of a held track, not a new vehicle
+            if len(held) and self._held_outlier(det, held, xy, d2[:, k]):
+                continue  # an outlier of a held track, not a new road user
             self._tracks.append(_TrackState(self._next_id, cfg, det, stamp_ns, R[k]))
             self._next_id += 1
+
+    def _held_outlier(self, det: Array, held: list[_TrackState], xy: Array, d2: Array) -> bool:
+        """Birth suppression of one detection against the held tracks (module docstring)."""
+        cat = category(_CLASSES[int(det[_CLS])])
+        own = np.array([t.category == cat for t in held])
+        cfg = self.config.for_vru() if cat == "vru" else self.config
+        dist = np.hypot(*(xy - det[:2]).T)
+        if np.any(own & ((dist < cfg.birth_min_separation_m) | (d2 < cfg.birth_gate_chi2))):
+            return True
+        for i, t in enumerate(held):
+            if t.category == "vehicle" and not own[i]:
+                d = det[:2] - xy[i]
+                c, s_ = math.cos(t.yaw), math.sin(t.yaw)
+                if abs(d[0] * c + d[1] * s_) < 0.5 * float(np.median(t.lengths)) and \
+                        abs(-d[0] * s_ + d[1] * c) < 0.5 * float(np.median(t.widths)):
+                    return True
+        return False
 
     def _snapshot(self, t: _TrackState, stamp_ns: int) -> Track:
         f = t.filter
@@ -364,4 +419,4 @@ class Tracker:
             width_m=float(np.median(t.widths)), length_m=float(np.median(t.lengths)),
             score=t.score, age=t.age, hits=t.hits,
             time_since_update_s=(stamp_ns - t.last_hit_ns) * 1e-9, moving=not t.stopped,
-            stationary_prob=f.stationary_prob)
+            stationary_prob=f.stationary_prob, object_class=t.object_class)

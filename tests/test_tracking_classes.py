@@ -1,0 +1,133 @@
+"""Tracking per road-user class: categories never associate, VRU motion model and gates,
+pedestrian heading from motion, class vote, bad classes named."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from roadside_msgs_py import ObjectClass
+from roadside_perception.detection import Detection
+from roadside_perception.errors import TrackingError
+from roadside_perception.tracking import Tracker, TrackerConfig
+from roadside_perception.tracking.association import associate_pairwise
+
+STEP_NS = 100_000_000  # 10 Hz
+
+
+def car(x: float, y: float = 0.0, score: float = 0.9, cls: str = "car") -> Detection:
+    return Detection(x, y, 1.8, 4.5, 0.0, score, object_class=cls)
+
+
+def ped(x: float, y: float, yaw: float = 0.0, score: float = 0.8,
+        cls: str = "pedestrian") -> Detection:
+    return Detection(x, y, 0.5, 0.5, yaw, score, object_class=cls)
+
+
+def test_association_mask_forbids_pairs() -> None:
+    pred = np.array([[0.0, 0.0], [5.0, 0.0]])
+    P = np.repeat(np.eye(2)[None] * 0.1, 2, axis=0)
+    det = np.array([[0.1, 0.0], [5.1, 0.0]])
+    R = np.repeat(np.eye(2)[None] * 0.1, 2, axis=0)
+    assert associate_pairwise(pred, P, det, R, 9.21).matches == [(0, 0), (1, 1)]
+    allowed = np.array([[False, True], [True, True]])
+    out = associate_pairwise(pred, P, det, R, 9.21, allowed)
+    assert out.matches == [(1, 1)] and out.unmatched_tracks == [0]
+    # one gate per track: track 1's gate is too tight for its detection
+    out = associate_pairwise(pred, P, det, R, np.array([9.21, 0.01]))
+    assert out.matches == [(0, 0)]
+
+
+def test_vehicle_track_never_takes_a_pedestrian_detection() -> None:
+    """A car is missed for a frame while a pedestrian stands 1.2 m beside it (inside the
+    car's gate, outside its footprint): the car coasts, the pedestrian gets its own track."""
+    tracker = Tracker(TrackerConfig(motion_model="cv"))
+    for k in range(6):
+        tracker.update(k * STEP_NS, [car(0.5 * k)])
+    car_id = tracker.tracks()[0].track_id
+    out = tracker.update(6 * STEP_NS, [ped(3.0, 1.2)])
+    by_id = {t.track_id: t for t in out}
+    assert by_id[car_id].status == "coasting" and by_id[car_id].object_class == "car"
+    assert abs(by_id[car_id].y_m) < 0.05   # not pulled toward the pedestrian
+    born = [t for t in out if t.track_id != car_id]
+    assert len(born) == 1 and born[0].object_class == ObjectClass.PEDESTRIAN
+    # the same with the class ignored (everyone a car): the car track takes the detection
+    tracker = Tracker(TrackerConfig(motion_model="cv"))
+    for k in range(6):
+        tracker.update(k * STEP_NS, [car(0.5 * k)])
+    out = tracker.update(6 * STEP_NS, [ped(3.0, 1.2, cls="car")])
+    assert len(out) == 1 and out[0].status == "confirmed" and out[0].y_m > 0.1
+
+
+def test_no_pedestrian_born_inside_a_cars_footprint() -> None:
+    tracker = Tracker(TrackerConfig(motion_model="cv"))
+    for k in range(5):
+        tracker.update(k * STEP_NS, [car(0.0)])
+    out = tracker.update(5 * STEP_NS, [car(0.0), ped(1.5, 0.3)])
+    assert [t.object_class for t in out] == ["car"]
+
+
+def test_pedestrians_side_by_side_are_two_tracks() -> None:
+    tracker = Tracker(TrackerConfig())
+    for k in range(8):
+        y = -5.0 + 0.14 * k
+        out = tracker.update(k * STEP_NS, [ped(0.0, y), ped(0.6, y)])
+    assert len(out) == 2 and {t.status for t in out} == {"confirmed"}
+    # a third person joins 0.7 m beside them: born (a car there would be an outlier of a car)
+    out = tracker.update(8 * STEP_NS, [ped(0.0, -3.88), ped(0.6, -3.88), ped(1.3, -3.88)])
+    assert len(out) == 3
+    tracker = Tracker(TrackerConfig())
+    for k in range(8):
+        out = tracker.update(k * STEP_NS, [car(0.0, -5.0 + 0.14 * k)])
+    out = tracker.update(8 * STEP_NS, [car(0.0, -3.88), car(1.0, -3.88)])
+    assert len(out) == 1
+
+
+def test_pedestrian_speed_and_walking_direction() -> None:
+    """1.4 m/s walk North-East with 0.1 m noise and a random footprint yaw: after 2 s the
+    speed is within 0.3 m/s and the yaw is the walking direction."""
+    rng = np.random.default_rng(3)
+    tracker = Tracker(TrackerConfig())
+    heading = math.radians(40.0)
+    speeds, yaws = [], []
+    for k in range(60):
+        t = 0.1 * k
+        x, y = 1.4 * t * math.cos(heading), 1.4 * t * math.sin(heading)
+        det = ped(x + rng.normal(0, 0.1), y + rng.normal(0, 0.1), rng.uniform(-math.pi, math.pi))
+        out = tracker.update(k * STEP_NS, [det])
+        if k >= 20:
+            speeds.append(out[0].speed_mps)
+            yaws.append(out[0].yaw_rad)
+    assert len(tracker.tracks()) == 1
+    assert np.median(np.abs(np.array(speeds) - 1.4)) < 0.3
+    assert np.max(np.abs(np.array(yaws) - heading)) < math.radians(25)
+    assert tracker.tracks()[0].moving
+
+
+def test_standing_pedestrian_is_stopped() -> None:
+    rng = np.random.default_rng(4)
+    tracker = Tracker(TrackerConfig())
+    for k in range(40):
+        out = tracker.update(k * STEP_NS, [ped(rng.normal(0, 0.05), 3.0 + rng.normal(0, 0.05))])
+    assert out[0].moving is False and out[0].speed_mps == 0.0
+
+
+def test_vru_config_and_class_vote() -> None:
+    cfg = TrackerConfig()
+    vru = cfg.for_vru()
+    assert vru.motion_model == "cv" and vru.accel_std_mps2 == cfg.vru_accel_std_mps2
+    assert vru.birth_min_separation_m == cfg.vru_birth_min_separation_m < 1.0
+    tracker = Tracker(cfg)
+    for k in range(10):
+        tracker.update(k * STEP_NS, [car(0.8 * k, cls="truck" if k % 3 else "car")])
+    assert tracker.tracks()[0].object_class == ObjectClass.TRUCK
+    tracker = Tracker(cfg)
+    for k in range(6):   # a cyclist seen once as a pedestrian stays a cyclist (same category)
+        tracker.update(k * STEP_NS, [ped(0.5 * k, 0.0, cls="pedestrian" if k == 2 else "bicycle")])
+    assert [t.object_class for t in tracker.tracks()] == ["bicycle"]
+
+
+def test_bad_class_is_named() -> None:
+    with pytest.raises(TrackingError, match=r"detections\[1\]\.object_class: expected one of"):
+        Tracker().update(0, [car(0.0), ped(5.0, 5.0, cls="horse")])
