@@ -99,6 +99,7 @@ def test_ray_correction_beats_bottom_centre_on_exact_boxes(cal) -> None:
         # sizes from the class priors, yaw from the track motion
         assert [(d.width_m, d.length_m) for d in dets] == \
             [(1.8, 4.5) if b.label == "car" else (2.5, 8.0) for b in boxes]
+        assert [d.object_class for d in dets] == [b.label for b in boxes]  # the box's class
         if method == "ray_corrected":  # (a)'s points are metres off the centred tracks
             yaw_err = [abs(math.remainder(d.yaw_rad - y, 2 * math.pi)) for d, y in
                        zip(dets, st.yaw_rad, strict=True)]

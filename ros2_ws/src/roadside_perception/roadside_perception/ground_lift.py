@@ -47,6 +47,9 @@ from scipy.optimize import linear_sum_assignment
 from .detection import Detection
 from .errors import CalibrationError, ConfigError, GeometryError
 from .geometry import wrap_angle
+from .road_users import ObjectClass
+
+_CLASS_NAMES = frozenset(c.value for c in ObjectClass)
 
 __all__ = ["CLASS_PRIOR_SIZES_M", "GROUND_METHODS", "Box2D", "GroundLifter", "half_depth_m"]
 
@@ -60,6 +63,11 @@ CLASS_PRIOR_SIZES_M: dict[str, tuple[float, float]] = {
     "truck": (2.5, 8.0),
     "motorcycle": (0.8, 2.2),
 }
+
+
+def _object_class(label: str) -> str:
+    """The road-user class of a box label (``rp.road_users``; other labels: ``unknown``)."""
+    return label if label in _CLASS_NAMES else "unknown"
 
 
 class Box2D(NamedTuple):
@@ -149,7 +157,8 @@ class GroundLifter:
             centre = g
         out_yaw = np.where(np.isfinite(yaw), yaw, phi)
         return [Detection(float(c[0]), float(c[1]), float(s[0]), float(s[1]),
-                          float(wrap_angle(y)), float(min(max(b.score, 0.0), 1.0)))
+                          float(wrap_angle(y)), float(min(max(b.score, 0.0), 1.0)),
+                          object_class=_object_class(b.label))
                 for c, s, y, b in zip(centre, wl, out_yaw, known, strict=True)]
 
     # ---- yaw from the tracks -----------------------------------------------------------------
