@@ -6,6 +6,11 @@ Two parts (each resumable: finished videos and extractions in --work are reused)
                    drone format: stabilisation residual against the true hover homographies
                    (all frames), the residual uav_extract reports, vehicle errors, speed after
                    Savitzky-Golay smoothing, frames/s of rendering and of each extraction pass.
+  --part e2e       the label chain: for standard runs (roadside bag + exact UAV tracks, from
+                   `synth --out RUNS`), render the run's own UAV hover video (1920x1080 at
+                   --e2e-fps, on the run's UAV clock), extract tracks, build the dataset with
+                   make_dataset from the extracted and from the exact tracks, and compare the
+                   labels image by image (Hungarian on the ground, within 2 m).
   --part standard  the 20 standard runs (scenarios 1-4 x runs 1-5, 20 s) at --std-size and
                    --std-fps (smaller and slower than the drone's, to fit a 2-core CPU): id
                    switches and found fractions over all runs.
@@ -112,15 +117,93 @@ HEAD = ("run         frames stab|tru|rms max[px] rep.rms flag  found  centre  ya
         "RMSE")
 
 
+E2E_HEAD = ("run      exact   extract matched  pos RMS yaw RMS  w RMSE l RMSE\n"
+            "         labels  labels  (<2 m)   m       deg      m      m")
+
+
+def _labels(ds: Path) -> dict[str, np.ndarray]:
+    man = json.loads((ds / "manifest.json").read_text())
+    g = man["grid"]
+    sx, sy = g["x_max_m"] - g["x_min_m"], g["y_max_m"] - g["y_min_m"]
+    out = {}
+    for f in sorted((ds / "labels").glob("*.txt")):
+        rows = [list(map(float, ln.split())) for ln in f.read_text().splitlines() if ln.strip()]
+        a = np.array(rows).reshape(-1, 6)
+        x = g["x_min_m"] + a[:, 1] * sx
+        y = g["y_max_m"] - a[:, 2] * sy
+        yaw = a[:, 5] * 2 * np.pi - np.pi if man["yaw_encoding"] == "paper" else a[:, 5]
+        out[f.stem] = np.c_[x, y, a[:, 3] * man["size_norm_m"], a[:, 4] * man["size_norm_m"],
+                            yaw]
+    return out
+
+
+def e2e(work: Path, run_dir: Path, fps: float) -> dict:
+    """Labels from extracted tracks vs labels from the exact tracks, same roadside frames."""
+    import subprocess
+
+    from roadside_perception.geometry import angle_diff
+    from scipy.optimize import linear_sum_assignment
+    name = run_dir.name
+    d = work / f"e2e_{name}"
+    res_path = d / "result.json"
+    if res_path.exists():
+        return json.loads(res_path.read_text())
+    meta = json.loads((run_dir / "run.json").read_text())
+    lead = (meta["first_stamp_ns"] - meta["uav_t0_stamp_ns"]) * 1e-9
+    hc = HoverConfig(fps=fps, start_s=meta["start_s"] - lead,
+                     duration_s=meta["duration_s"] + lead + 0.5)
+    video = d / "video"
+    if not (video / "uav_video.json").exists():      # video clock = the run's UAV clock
+        render_uav_video(meta["scenario"], meta["run"], meta["seed"], hc, video)
+    ext = d / "ext"
+    if not (ext / "uav_tracks.csv").exists():
+        extract_uav_tracks(video / "video.avi", load_top_view(video / "top_view.yaml"), ext,
+                           clean_plate=video / "clean_plate.png")
+    fake = d / "run_extracted" / name
+    fake.mkdir(parents=True, exist_ok=True)
+    for f in ("run.json", "calibration.yaml", "bag"):
+        if not (fake / f).exists():
+            (fake / f).symlink_to((run_dir / f).resolve())
+    shutil.copy(ext / "uav_tracks.csv", fake / "uav_tracks.csv")
+    for src, ds in ((run_dir, d / "ds_exact"), (fake, d / "ds_extracted")):
+        subprocess.run(["ros2", "run", "roadside_perception", "make_dataset", "--runs",
+                        str(src), "--out", str(ds)], check=True)
+    la, lb = _labels(d / "ds_exact"), _labels(d / "ds_extracted")
+    pos, yaw, dw, dl, matched = [], [], [], [], 0
+    for k, a in la.items():
+        b = lb.get(k, np.zeros((0, 5)))
+        if not len(a) or not len(b):
+            continue
+        dd = np.linalg.norm(a[:, None, :2] - b[None, :, :2], axis=2)
+        r, c = linear_sum_assignment(np.where(dd < 2.0, dd, 1e6))
+        for i, j in zip(r, c, strict=True):
+            if dd[i, j] < 2.0:
+                matched += 1
+                pos.append(dd[i, j])
+                yaw.append(float(angle_diff(b[j, 4], a[i, 4])))
+                dw.append(b[j, 2] - a[i, 2])
+                dl.append(b[j, 3] - a[i, 3])
+    rms = (lambda v: float(np.sqrt(np.mean(np.square(v)))) if v else float("nan"))
+    out = {"run": name, "exact_labels": int(sum(len(v) for v in la.values())),
+           "extracted_labels": int(sum(len(v) for v in lb.values())), "matched": matched,
+           "pos_rms_m": rms(pos), "yaw_rms_deg": float(np.degrees(rms(yaw))),
+           "width_rmse_m": rms(dw), "length_rmse_m": rms(dl)}
+    res_path.write_text(json.dumps(out, indent=1))
+    return out
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--part", choices=("hd", "standard"), required=True)
+    p.add_argument("--part", choices=("hd", "standard", "e2e"), required=True)
     p.add_argument("--work", type=Path, default=Path("/tmp/bench_uav"))
     p.add_argument("--out", type=Path, default=Path("benchmarks/results"))
     p.add_argument("--hd-duration-s", type=float, default=60.0)
     p.add_argument("--std-size", default="960x540")
     p.add_argument("--std-fps", type=float, default=15.0)
+    p.add_argument("--runs-dir", type=Path, help="synth runs for --part e2e")
+    p.add_argument("--e2e-runs", default="s2_r1,s4_r1")
+    p.add_argument("--e2e-fps", type=float, default=30.0)
     a = p.parse_args()
     a.work.mkdir(parents=True, exist_ok=True)
     a.out.mkdir(parents=True, exist_ok=True)
@@ -139,6 +222,14 @@ def main() -> int:
         qa = a.work / "hd_traffic" / "ext" / "qa.png"
         if qa.exists():
             shutil.copy(qa, a.out / "uav_extract_qa.png")
+    elif a.part == "e2e":
+        lines[1] = E2E_HEAD
+        for name in a.e2e_runs.split(","):
+            r = e2e(a.work, a.runs_dir / name, a.e2e_fps)
+            results.append(r)
+            lines.append(f"{name:<8} {r['exact_labels']:>7} {r['extracted_labels']:>7} "
+                         f"{r['matched']:>7} {r['pos_rms_m']:7.3f} {r['yaw_rms_deg']:7.2f} "
+                         f"{r['width_rmse_m']:6.3f} {r['length_rmse_m']:6.3f}")
     else:
         w, h = (int(v) for v in a.std_size.split("x"))
         hc = HoverConfig(width=w, height=h, fps=a.std_fps, duration_s=20.0)
