@@ -17,7 +17,12 @@ import numpy as np
 import pytest
 import yaml
 from roadside_perception import geometry as geo
-from roadside_perception.calibration import Calibration, load_calibration, save_calibration
+from roadside_perception.calibration import (
+    Calibration,
+    load_calibration,
+    parse,
+    save_calibration,
+)
 from roadside_perception.cli import calibrate as cli
 from roadside_perception.errors import CalibrationError
 
@@ -175,6 +180,27 @@ def test_mis_clicked_point_is_named_not_dropped() -> None:
     assert Calibration.from_dict(cal.to_dict()).fit_options.method == "ransac"   # round trip
 
 
+def test_fisheye_declared_pinhole_is_refused_though_the_fit_looks_usable() -> None:
+    """The 640x480 fisheye points fitted as a zero-distortion pinhole reach a leave-one-out
+    median under the 1 m gate, but their pixel residuals are far above the noise: the other
+    lens kind halves the error, so the calibration is refused, naming it."""
+    d = site_dict("fisheye", 1)
+    d["camera"]["model"], d["camera"]["dist"] = "pinhole", []
+    cal = parse(copy.deepcopy(d), check=False)
+    assert cal.fit is not None and cal.fit.loo_err_m is not None
+    assert np.median(cal.fit.loo_err_m) < 1.0 and not cal.fit.suspects
+    with pytest.raises(CalibrationError, match=r"the lens model does not fit .* with camera\."
+                                               r"model: fisheye with dist \[0\.0, 0\.0, 0\.0, "
+                                               r"0\.0\]( and f ~ \d+ px instead of 420 px)? it "
+                                               r"would be 0\.[01]"):
+        Calibration.from_dict(d)
+    d["fit"]["ground_sigma_m"] = 0.05          # the weighted fit round-trips its option
+    d["camera"] = CAMERAS["fisheye"].to_dict()
+    good = Calibration.from_dict(d)
+    assert good.fit_options.ground_sigma_m == 0.05
+    assert Calibration.from_dict(good.to_dict()).fit_options == good.fit_options
+
+
 # ------------------------------------------------------------------- ground-side forms
 def test_top_view_and_latlon_points_match_metres() -> None:
     d = site_dict("pinhole", 2)
@@ -325,6 +351,11 @@ BAD_CASES = [
     (lambda d: d.update(homography={"H_ground_to_cam": UP_H}, control_points=[]),
      r"site\.yaml: empty field of view: .*above the horizon"),
     (_set("fov.max_range_m", 1.0), r"site\.yaml: degenerate field of view"),
+    (_set("fit.ground_sigma_m", -0.1), r"key 'fit\.ground_sigma_m': expected a number of "
+                                       r"metres >= 0, got -0\.1"),
+    (_set("fit.method", "magic"), r"key 'fit\.method': expected one of 'auto', 'lsq'"),
+    (_set("camera.dist", [0.1, float("nan"), 0.0, 0.0, 0.0]),
+     r"key 'camera\.dist\[1\]': expected a finite number"),
 ]
 
 

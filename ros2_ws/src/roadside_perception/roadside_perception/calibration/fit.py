@@ -43,6 +43,7 @@ METHODS = ("auto", "lsq", "ransac", "lmeds")
 ROBUST_AUTO_MIN_POINTS = 50   # "auto" fits robustly from this many points on
 COLLINEAR_RATIO = 1e-3        # smallest / largest singular value of the centred ground points
 SUSPECT_FACTOR = 5.0          # leave-one-out error this many times the median: looks wrong
+LENS_DOUBT_FACTOR = 2.0       # LOO median above this many pixel sigmas: try other lenses
 _RANSAC_SAMPLES = 2000
 _DIAG_SAMPLES = 600      # LMedS samples of the suspect diagnosis
 
@@ -55,6 +56,8 @@ class FitOptions:
     threshold_px: float = 3.0         # robust inlier threshold; floor of "looks wrong" in px
     max_loo_median_m: float = 1.0     # usable: leave-one-out ground error median over all points
     max_loo_median_px: float | None = None   # optional gate in raw pixels
+    pixel_sigma_px: float = 1.0       # expected pixel noise of a clicked point (1 sigma)
+    ground_sigma_m: float = 0.0       # expected ground noise (map tool: ~0.3 m); weights
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -111,27 +114,49 @@ def _reproject(cam: geo.CameraModel, B: Array, gnd: Array) -> Array:
     return cam.project(np.c_[gnd, np.ones(len(gnd))] @ B.T)
 
 
-def _refine(cam: geo.CameraModel, B0: Array, px: Array, gnd: Array) -> Array:
-    """LM on the raw-pixel reprojection error over the 8 dof orthogonal to B0."""
+def _px_per_m(cam: geo.CameraModel, B: Array, gnd: Array) -> Array:
+    """RMS singular value of d(raw pixel)/d(ground) at each ground point, px per metre."""
+    h = 0.01
+    p0 = _reproject(cam, B, gnd)
+    jx = (_reproject(cam, B, gnd + [h, 0.0]) - p0) / h
+    jy = (_reproject(cam, B, gnd + [0.0, h]) - p0) / h
+    s = np.sqrt(0.5 * (np.sum(jx ** 2, axis=1) + np.sum(jy ** 2, axis=1)))
+    return np.where(np.isfinite(s), s, 0.0)
+
+
+def _refine(cam: geo.CameraModel, B0: Array, px: Array, gnd: Array,
+            opts: FitOptions) -> Array:
+    """LM on the raw-pixel reprojection error over the 8 dof orthogonal to B0.
+
+    Each point's residual is divided by its expected size, sqrt(sigma_px^2 + (s_i sigma_m)^2)
+    with s_i its px-per-metre scale (the ground side is noisy too: a point near the camera
+    maps 0.3 m of map error to many pixels); weights from the start, then once from the fit.
+    """
     if len(px) < 5:  # 2N residuals >= 9 unknowns for LM; 4 points are fitted exactly anyway
         return B0
-    b0 = B0.ravel()
-    U = np.linalg.svd(b0[None, :])[2][1:].T          # (9, 8) orthonormal, orthogonal to b0
     big = 1e3 * float(cam.K[0, 0])
+    B = B0
+    for _ in range(2 if opts.ground_sigma_m > 0 else 1):
+        w = 1.0 / np.sqrt(opts.pixel_sigma_px ** 2
+                          + (_px_per_m(cam, B, gnd) * opts.ground_sigma_m) ** 2)
+        b0 = B.ravel()
+        U = np.linalg.svd(b0[None, :])[2][1:].T          # (9, 8) orthonormal, orthogonal to b0
 
-    def resid(delta: Array) -> Array:
-        r = _reproject(cam, (b0 + U @ delta).reshape(3, 3), gnd) - px
-        return np.where(np.isfinite(r), r, big).ravel()
+        def resid(delta: Array, b0: Array = b0, U: Array = U, w: Array = w) -> Array:
+            r = (_reproject(cam, (b0 + U @ delta).reshape(3, 3), gnd) - px) * w[:, None]
+            return np.where(np.isfinite(r), r, big).ravel()
 
-    sol = least_squares(resid, np.zeros(8), method="lm", x_scale="jac", xtol=1e-12, ftol=1e-12,
-                        gtol=1e-12, max_nfev=2000)
-    B = (b0 + U @ sol.x).reshape(3, 3)
-    return np.asarray(B / np.linalg.norm(B))
+        sol = least_squares(resid, np.zeros(8), method="lm", x_scale="jac", xtol=1e-12,
+                            ftol=1e-12, gtol=1e-12, max_nfev=2000)
+        B = (b0 + U @ sol.x).reshape(3, 3)
+        B = B / np.linalg.norm(B)
+    return np.asarray(B)
 
 
-def _fit_lsq(cam: geo.CameraModel, px: Array, gnd: Array, rays: Array) -> Array | None:
+def _fit_lsq(cam: geo.CameraModel, px: Array, gnd: Array, rays: Array,
+             opts: FitOptions) -> Array | None:
     B = _dlt(rays, gnd)
-    return None if B is None else _refine(cam, B, px, gnd)
+    return None if B is None else _refine(cam, B, px, gnd, opts)
 
 
 def _pixel_errors(cam: geo.CameraModel, B: Array, px: Array, gnd: Array) -> Array:
@@ -195,7 +220,7 @@ def fit_homography(cam: geo.CameraModel, px: Array, gnd: Array, opts: FitOptions
             raise CalibrationError(f"{where}: robust fit ({opts.method}) found only "
                                    f"{int(inl.sum())} of {len(px)} points within "
                                    f"{opts.threshold_px:g} raw px of any homography; need >= 4")
-    B = _fit_lsq(cam, px[inl], gnd[inl], rays[inl])
+    B = _fit_lsq(cam, px[inl], gnd[inl], rays[inl], opts)
     if B is None:
         raise CalibrationError(f"{where}: the linear fit of {int(inl.sum())} points failed")
     H = _to_H(cam, B)
@@ -303,12 +328,12 @@ def _errors(cam: geo.CameraModel, H: Array, px: Array,
         np.where(np.isfinite(e_m), e_m, np.inf)
 
 
-def _loo(cam: geo.CameraModel, px: Array, gnd: Array, inl: NDArray[np.bool_]
-         ) -> tuple[Array, Array]:
+def _loo(cam: geo.CameraModel, px: Array, gnd: Array, inl: NDArray[np.bool_],
+         opts: FitOptions) -> tuple[Array, Array]:
     """Error of each point under the least-squares fit of the other inliers."""
     n = len(px)
     e_px, e_m = np.full(n, np.inf), np.full(n, np.inf)
-    lsq = FitOptions("lsq")
+    lsq = replace(opts, method="lsq")
     for i in range(n):
         keep = inl & (np.arange(n) != i)
         try:
@@ -343,10 +368,10 @@ def _suspects(cam: geo.CameraModel, px: Array, gnd: Array, lo_px: Array, lo_m: A
     clean = np.ones(n, bool)
     clean[order] = False
     try:
-        H, _ = fit_homography(cam, px[clean], gnd[clean], FitOptions("lsq"))
+        H, _ = fit_homography(cam, px[clean], gnd[clean], replace(opts, method="lsq"))
     except CalibrationError:
         return (), ()
-    c_px, c_m = _loo(cam, px[clean], gnd[clean], np.ones(int(clean.sum()), bool))
+    c_px, c_m = _loo(cam, px[clean], gnd[clean], np.ones(int(clean.sum()), bool), opts)
     _, _, e_px, e_m = _errors(cam, H, px, gnd)
     bad = [i for i in order
            if e_px[i] > max(SUSPECT_FACTOR * np.median(c_px), 3.0 * opts.threshold_px)
@@ -393,7 +418,7 @@ def evaluate(cam: geo.CameraModel, H: Array, px: Array, gnd: Array,
     sus_err: tuple[tuple[float, ...], ...] = ()
     lo_px = lo_m = None
     if fitted:
-        lo_px, lo_m = _loo(cam, px, gnd, inl)
+        lo_px, lo_m = _loo(cam, px, gnd, inl, opts)
         if opts.robust(len(px)):
             sus = tuple(int(i) for i in np.flatnonzero(~inl))
             med = (float(np.median(lo_px[inl])), float(np.median(lo_m[inl])))
@@ -450,12 +475,12 @@ def replace_focal(cam: geo.CameraModel, scale: float) -> geo.CameraModel:
     return replace(cam, K=K)
 
 
-def best_alternative(cam: geo.CameraModel, px: Array,
-                     gnd: Array) -> tuple[str, geo.CameraModel, float] | None:
+def best_alternative(cam: geo.CameraModel, px: Array, gnd: Array,
+                     opts: FitOptions) -> tuple[str, geo.CameraModel, float] | None:
     """The lens that fits best among the other kind (zero coefficients) and both kinds with
     a rescaled focal length (0.4x .. 2.5x), by raw-pixel RMS: (what to change, that camera,
     its leave-one-out median in metres); None if nothing else fits better."""
-    lsq = FitOptions("lsq")
+    lsq = replace(opts, method="lsq")
 
     def rms(c: geo.CameraModel) -> float:
         try:
@@ -481,14 +506,19 @@ def best_alternative(cam: geo.CameraModel, px: Array,
         what.append(f"camera.model: {c.kind} with dist {c.dist.tolist()!r}")
     if abs(np.log(k)) > 1e-9:
         what.append(f"f ~ {c.K[0, 0]:.0f} px instead of {cam.K[0, 0]:.0f} px")
-    lo_m = _loo(c, px, gnd, np.ones(len(px), bool))[1]
+    lo_m = _loo(c, px, gnd, np.ones(len(px), bool), lsq)[1]
     return " and ".join(what), c, float(np.median(lo_m))
 
 
 def check_usable(cam: geo.CameraModel, H: Array, rep: FitReport, where: str) -> None:
     """Raise one sentence naming the likely cause when the fitted calibration is unusable:
     a lens model that does not fit (another kind or focal length would), points that disagree
-    with the others, points behind the camera, or a leave-one-out median above the limit."""
+    with the others, points behind the camera, or a leave-one-out median above the limit.
+
+    Other lenses are tried (:func:`best_alternative`) only when something is wrong or the
+    leave-one-out median in raw pixels exceeds ``LENS_DOUBT_FACTOR`` x ``pixel_sigma_px``; a
+    lens that halves the leave-one-out median in metres is then named as the cause.
+    """
     if rep.loo_err_m is None or rep.loo_err_px is None:
         check_mapped(cam, H, rep, where)
         return
@@ -500,10 +530,12 @@ def check_usable(cam: geo.CameraModel, H: Array, rep: FitReport, where: str) -> 
     suspects = list(rep.suspects) if not opts.robust(n) else []
     too_px = opts.max_loo_median_px is not None and med_px > opts.max_loo_median_px
     too_far = med_m > opts.max_loo_median_m or too_px
-    if not (suspects or unmapped or too_far):
+    # residuals well above the pixel noise: the lens may be wrong even if the fit looks usable
+    lens_doubt = med_px > LENS_DOUBT_FACTOR * opts.pixel_sigma_px
+    if not (suspects or unmapped or too_far or lens_doubt):
         check_mapped(cam, H, rep, where)
         return
-    alt = best_alternative(cam, rep.pixel_px[rep.inliers], rep.ground_m[rep.inliers])
+    alt = best_alternative(cam, rep.pixel_px[rep.inliers], rep.ground_m[rep.inliers], opts)
     if alt is not None and alt[2] < min(0.5 * med_m, opts.max_loo_median_m):
         what, _, m = alt
         off = f"; points [{_fmt_idx(unmapped)}] land behind the camera" if unmapped else ""
@@ -522,6 +554,9 @@ def check_usable(cam: geo.CameraModel, H: Array, rep: FitReport, where: str) -> 
             f"mis-clicked points), or remove them")
     if unmapped:
         raise CalibrationError(_behind_message(cam, unmapped, True, where))
+    if not too_far:
+        check_mapped(cam, H, rep, where)
+        return
     limit = f"{opts.max_loo_median_m:g} m" + (
         f" / {opts.max_loo_median_px:g} px" if opts.max_loo_median_px is not None else "")
     raise CalibrationError(

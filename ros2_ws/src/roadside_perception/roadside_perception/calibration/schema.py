@@ -150,6 +150,8 @@ SCHEMA: dict[str, Any] = {
             "max_loo_median_m": _num("a number of metres > 0", exclusiveMinimum=0),
             "max_loo_median_px": {"type": ["number", "null"], "exclusiveMinimum": 0,
                                   "x-expected": "a number of raw pixels > 0"},
+            "pixel_sigma_px": _num("a number of raw pixels > 0", exclusiveMinimum=0),
+            "ground_sigma_m": _num("a number of metres >= 0", minimum=0),
         }, []),
         "fov": _section({"max_range_m": _num("a number of metres > 0", exclusiveMinimum=0)}, []),
         "grid": _section({k: _num() for k in ("x_min_m", "x_max_m", "y_min_m", "y_max_m")},
@@ -297,10 +299,14 @@ def _optional(d: dict[str, Any], source: str) -> tuple[
 
 def _fit_options(d: dict[str, Any]) -> FitOptions:
     f = d.get("fit") or {}
-    return FitOptions(f.get("method", "auto"), float(f.get("ransac_reproj_threshold_px", 3.0)),
-                      float(f.get("max_loo_median_m", 1.0)),
+    base = FitOptions()
+    return FitOptions(f.get("method", base.method),
+                      float(f.get("ransac_reproj_threshold_px", base.threshold_px)),
+                      float(f.get("max_loo_median_m", base.max_loo_median_m)),
                       None if f.get("max_loo_median_px") is None else
-                      float(f["max_loo_median_px"]))
+                      float(f["max_loo_median_px"]),
+                      float(f.get("pixel_sigma_px", base.pixel_sigma_px)),
+                      float(f.get("ground_sigma_m", base.ground_sigma_m)))
 
 
 def _sign_from_camera(H: np.ndarray, camera: geo.CameraModel) -> np.ndarray:

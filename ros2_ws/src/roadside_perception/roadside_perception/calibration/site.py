@@ -51,6 +51,10 @@ def fit_options_dict(o: FitOptions) -> dict[str, Any]:
         d["max_loo_median_m"] = o.max_loo_median_m
     if o.max_loo_median_px is not None:
         d["max_loo_median_px"] = o.max_loo_median_px
+    if o.pixel_sigma_px != base.pixel_sigma_px:
+        d["pixel_sigma_px"] = o.pixel_sigma_px
+    if o.ground_sigma_m != base.ground_sigma_m:
+        d["ground_sigma_m"] = o.ground_sigma_m
     return d
 
 
