@@ -120,9 +120,17 @@ def test_progress_line() -> None:
     bar = Progress(buf, total=10, label="eval", every_s=0.0)
     bar.update(5)
     bar.done()
-    lines = buf.getvalue().splitlines()
-    assert lines[0].startswith("eval: 5/10 frames ( 50.0 %)") and "ETA" in lines[0]
-    assert lines[-1].endswith("- done")
+    states = [t.strip() for t in buf.getvalue().replace("\n", "\r").split("\r") if t.strip()]
+    assert "eval: 5/10 frames ( 50.0 %)" in states[-2] and "frames/s, ETA" in states[-2]
+    assert states[-1].startswith("eval: 5/10 frames") and buf.getvalue().endswith("\n")
+    quiet = Progress(None, total=3, label="eval")  # no stream: nothing is written anywhere
+    quiet.update(3)
+    quiet.done()
+    unknown = io.StringIO()
+    bar = Progress(unknown, total=None, label="read", every_s=0.0, unit="messages")
+    bar.update(7)
+    bar.done()
+    assert "read: 7 messages," in unknown.getvalue() and "messages/s" in unknown.getvalue()
 
 
 def _imports(nodes: list[ast.AST]) -> list[str]:

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from matplotlib.path import Path as MplPath
 from roadside_perception import geometry as geo
 from roadside_perception.errors import GeometryError
 
@@ -104,16 +103,17 @@ def test_footprint_batch_and_box3d() -> None:
 
 
 # -------------------------------------------------------------------------- polygons
-def test_point_in_polygon_agrees_with_matplotlib() -> None:
+def test_point_in_polygon_concave_and_degenerate() -> None:
     rng = np.random.default_rng(0)
     poly = np.array([[0, 0], [10, 0], [10, 10], [5, 4], [0, 10]], dtype=float)  # concave
-    pts = rng.uniform(-2, 12, (2000, 2))
-    ours = geo.point_in_polygon(pts, poly)
-    ref = MplPath(poly).contains_points(pts)
-    assert 0 < ours.sum() < len(pts)
-    assert np.array_equal(ours, ref)
+    pts = rng.uniform(0, 10, (20000, 2))
+    inside = geo.point_in_polygon(pts, poly)
+    assert inside.mean() == pytest.approx(geo.polygon_area(poly) / 100.0, abs=0.01)
+    assert geo.point_in_polygon([[5.0, 2.0], [1.0, 8.0], [9.0, 8.0]], poly).all()
     assert not geo.point_in_polygon([5.0, 6.0], poly)[0]  # in the notch
-    assert not geo.point_in_polygon([[np.nan, 1.0]], poly)[0]
+    assert not geo.point_in_polygon([[np.nan, 1.0], [11.0, 5.0]], poly).any()
+    assert geo.point_in_polygon(np.zeros((0, 2)), poly).shape == (0,)
+    assert not geo.point_in_polygon([[0.5, 0.5]], poly[:2]).any()  # fewer than 3 vertices
 
 
 def test_polygon_area_and_simplicity() -> None:

@@ -11,6 +11,7 @@ from typing import Any
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from jsonschema import Draft202012Validator
 from roadside_msgs_py import (
     SCHEMA_NAME,
     Header,
@@ -28,64 +29,18 @@ from roadside_msgs_py import (
     to_json,
 )
 
-# ---- a tiny JSON Schema validator for the subset the shipped schema uses -------------------
+# ---- the shipped schema, checked by jsonschema (Draft 2020-12, as the schema declares) ------
 
-_ANNOTATIONS = {"$schema", "$id", "title", "description", "$defs"}
-_TYPES = {
-    "object": lambda v: isinstance(v, dict),
-    "array": lambda v: isinstance(v, list),
-    "string": lambda v: isinstance(v, str),
-    "integer": lambda v: isinstance(v, int) and not isinstance(v, bool),
-    "number": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
-    "boolean": lambda v: isinstance(v, bool),
-}
+def validate(inst: Any, schema: dict[str, Any]) -> list[str]:
+    """``"<json path>: <failed keyword>"`` for every error of ``inst`` against ``schema``."""
+    validator = Draft202012Validator(schema)
+    return sorted(f"{e.json_path}: {e.validator}" for e in validator.iter_errors(inst))
 
 
-def _resolve(ref: str, root: dict[str, Any]) -> dict[str, Any]:
-    assert ref.startswith("#/"), f"only local refs supported, got {ref!r}"
-    node: Any = root
-    for part in ref[2:].split("/"):
-        node = node[part]
-    return node  # type: ignore[no-any-return]
-
-
-def validate(inst: Any, schema: dict[str, Any], root: dict[str, Any],
-             path: str = "$") -> list[str]:
-    """Errors of ``inst`` against ``schema`` (raises on keywords this validator lacks)."""
-    unknown = set(schema) - _ANNOTATIONS - {
-        "$ref", "type", "const", "enum", "properties", "required", "additionalProperties",
-        "items", "minimum", "maximum", "minLength", "dependentRequired"}
-    assert not unknown, f"schema uses keywords the test validator lacks: {unknown}"
-    if "$ref" in schema:
-        return validate(inst, _resolve(schema["$ref"], root), root, path)
-    errors: list[str] = []
-    if "type" in schema and not _TYPES[schema["type"]](inst):
-        return [f"{path}: not of type {schema['type']}"]
-    if "const" in schema and (inst != schema["const"] or type(inst) is not type(schema["const"])):
-        errors.append(f"{path}: != const {schema['const']!r}")
-    if "enum" in schema and inst not in schema["enum"]:
-        errors.append(f"{path}: not in enum")
-    if "minimum" in schema and inst < schema["minimum"]:
-        errors.append(f"{path}: < minimum")
-    if "maximum" in schema and inst > schema["maximum"]:
-        errors.append(f"{path}: > maximum")
-    if "minLength" in schema and len(inst) < schema["minLength"]:
-        errors.append(f"{path}: shorter than minLength")
-    if isinstance(inst, dict):
-        props = schema.get("properties", {})
-        errors += [f"{path}.{k}: required" for k in schema.get("required", []) if k not in inst]
-        if schema.get("additionalProperties") is False:
-            errors += [f"{path}.{k}: additional property" for k in inst if k not in props]
-        for key, sub in props.items():
-            if key in inst:
-                errors += validate(inst[key], sub, root, f"{path}.{key}")
-        for key, needs in schema.get("dependentRequired", {}).items():
-            if key in inst:
-                errors += [f"{path}.{k}: required by {key}" for k in needs if k not in inst]
-    if isinstance(inst, list) and "items" in schema:
-        for i, item in enumerate(inst):
-            errors += validate(item, schema["items"], root, f"{path}[{i}]")
-    return errors
+def test_shipped_schema_is_a_valid_draft_2020_12_schema() -> None:
+    schema = load_schema()
+    assert schema["$schema"] == "https://json-schema.org/draft/2020-12/schema"
+    Draft202012Validator.check_schema(schema)
 
 
 # ---- strategies ---------------------------------------------------------------------------
@@ -136,7 +91,7 @@ def test_round_trip_property(array: VehicleStateArray) -> None:
 @given(arrays)
 def test_output_validates_against_shipped_schema(array: VehicleStateArray) -> None:
     schema = load_schema()
-    assert validate(json.loads(to_json(array)), schema, schema) == []
+    assert validate(json.loads(to_json(array)), schema) == []
 
 
 def test_output_is_compact_and_versioned() -> None:
@@ -162,8 +117,8 @@ def test_schema_matches_dataclasses() -> None:
     assert hdr["required"] == [f.name for f in fields(Header)]
 
 
-def test_validator_rejects_bad_documents() -> None:
-    """The test validator itself can fail (so the schema test means something)."""
+def test_schema_rejects_bad_documents() -> None:
+    """The schema check can fail (so the schema test means something)."""
     schema = load_schema()
     doc = to_dict(sample_array())
     bad = copy.deepcopy(doc)
@@ -172,15 +127,12 @@ def test_validator_rejects_bad_documents() -> None:
     bad["vehicles"][2]["moving"] = 1
     bad["header"]["stamp_ns"] = 1.5
     del bad["site_id"]
-    errors = validate(bad, schema, schema)
-    assert "$.vehicles[1].width_m: < minimum" in errors
-    assert "$.vehicles[0].extra: additional property" in errors
-    assert "$.header.stamp_ns: not of type integer" in errors
-    assert "$.site_id: required" in errors
-    assert "$.vehicles[2].moving: not of type boolean" in errors
+    assert validate(bad, schema) == sorted([
+        "$.vehicles[1].width_m: minimum", "$.vehicles[0]: additionalProperties",
+        "$.header.stamp_ns: type", "$: required", "$.vehicles[2].moving: type"])
     one = copy.deepcopy(doc)
     one["vehicles"][0]["lat_deg"] = 42.3
-    assert validate(one, schema, schema) == ["$.vehicles[0].lon_deg: required by lat_deg"]
+    assert validate(one, schema) == ["$.vehicles[0]: dependentRequired"]
 
 
 # ---- strict parsing --------------------------------------------------------------------------

@@ -184,22 +184,17 @@ def box_corners_3d(x_m: ArrayLike, y_m: ArrayLike, yaw_rad: ArrayLike, width_m: 
 
 # -------------------------------------------------------------------------------- polygons
 def point_in_polygon(xy: ArrayLike, poly: ArrayLike) -> NDArray[np.bool_]:
-    """Even-odd rule: bool (N,) whether each point lies inside the polygon (M, 2).
+    """bool (N,): whether each point lies inside the polygon (M, 2) (``matplotlib.path.Path``).
 
     Points exactly on an edge may go either way. NaN points are outside.
     """
+    from matplotlib.path import Path  # imported on first use: matplotlib is heavy to import
+
     p = _points(xy, 2, "xy")
     v = _points(poly, 2, "poly")
-    if len(v) < 3:
+    if len(v) < 3 or len(p) == 0:
         return np.zeros(len(p), dtype=bool)
-    x0, y0 = v[:, 0], v[:, 1]
-    x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
-    px, py = p[:, 0:1], p[:, 1:2]
-    straddle = (y0 > py) != (y1 > py)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x_cross = x0 + (py - y0) * (x1 - x0) / (y1 - y0)
-    hits = straddle & (px < x_cross)
-    return np.asarray(np.count_nonzero(hits, axis=1) % 2 == 1)
+    return np.asarray(Path(v).contains_points(p), dtype=bool)
 
 
 def polygon_area(poly: ArrayLike, *, signed: bool = False) -> float:
