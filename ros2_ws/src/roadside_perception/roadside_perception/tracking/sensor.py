@@ -28,25 +28,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import ConfigError
+from ..geometry import point_in_polygon
 from .config import TrackerConfig
 
-__all__ = ["SensorModel", "polygon_contains"]
+__all__ = ["SensorModel"]
 
 Array = NDArray[np.float64]
 _HALF_PX = 0.5
-
-
-def polygon_contains(poly_m: Array, xy_m: ArrayLike) -> NDArray[np.bool_]:
-    """(N,) even-odd point-in-polygon test of ``xy_m`` (N, 2) against ``poly_m`` (K, 2)."""
-    p = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
-    a = np.asarray(poly_m, dtype=np.float64)
-    b = np.roll(a, -1, axis=0)
-    x, y = p[:, 0:1], p[:, 1:2]
-    crosses = (a[None, :, 1] > y) != (b[None, :, 1] > y)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x_at = a[None, :, 0] + (y - a[None, :, 1]) * (b[None, :, 0] - a[None, :, 0]) / (
-            b[None, :, 1] - a[None, :, 1])
-    return np.asarray(np.sum(crosses & (x < x_at), axis=1) % 2 == 1)
 
 
 class SensorModel:
@@ -70,7 +58,7 @@ class SensorModel:
                 or not np.all(np.isfinite(poly)):
             raise ConfigError(f"SensorModel polygon: expected (K >= 3, 2) finite metres, got "
                               f"shape {poly.shape}")
-        return cls(config, region=lambda xy: polygon_contains(poly, xy))
+        return cls(config, region=lambda xy: point_in_polygon(xy, poly))
 
     @classmethod
     def from_calibration(cls, config: TrackerConfig, calibration: Any,
