@@ -312,3 +312,19 @@ def test_ungated_errors_count_misses_at_the_gate(dataset: Any) -> None:
     assert none.yaw_error_deg_ungated["median"] == pytest.approx(180.0)
     md = format_markdown(evaluate_detections(FakeDetector(truth), root, ("test_in",)))
     assert "pos med m, misses at gate" in md
+
+
+def test_reading_a_dataset_needs_no_torch() -> None:
+    """The manifest's one home (rp.ground_truth.manifest) is plain Python: detector evaluation
+    reads a dataset without importing the training stack."""
+    import subprocess
+    import sys
+
+    code = ("import sys, roadside_perception.evaluation.detection as d, "
+            "roadside_perception.ground_truth.manifest as m, roadside_perception.model.data as t\n"
+            "assert d.load_manifest is m.load_manifest is t.load_manifest\n")
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True).returncode == 0
+    code = ("import sys, roadside_perception.evaluation.detection\n"
+            "assert 'torch' not in sys.modules, 'torch imported'\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr

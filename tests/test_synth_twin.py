@@ -212,6 +212,7 @@ def test_run_config_validates_the_twin_fields() -> None:
     assert RunConfig(10, 1, traffic="random", look="random").to_dict()["look"] == "random"
 
 
+@pytest.mark.slow  # ~17 s: renders a run and builds its dataset
 def test_twin_run_and_dataset(tmp_path: Path) -> None:
     argv = (f"--out {tmp_path / 'twin'} --traffic random --look random --distractors "
             "--runs 1-2 --duration-s 4 --fps 2 --width 160 --height 120")

@@ -124,6 +124,7 @@ def test_noise_scale_adapts_to_the_detector() -> None:
     assert fixed.noise_scale == 1.0
 
 
+@pytest.mark.slow  # ~25 s: two trackers over whole traffic scenarios
 def test_intersection_traffic_imm_vs_cv() -> None:
     """Queues, stops, pull-aways and turns at 10 Hz, σ 0.3 m, 5 % flips and misses."""
     cfg = TrackerConfig()

@@ -46,7 +46,7 @@ from numpy.typing import NDArray
 from ..errors import DatasetError, EvaluationError
 from ..geometry import GridBounds, angle_diff
 from ..ground_truth.labels import decode_labels, in_grid, read_label_file
-from ..model.data import DatasetItem, DatasetManifest, load_manifest
+from ..ground_truth.manifest import DatasetItem, DatasetManifest, load_manifest
 from .matching import Objects, match_frame
 from .metrics import MISSED_YAW_DEG, stats, ungated
 from .progress import Progress

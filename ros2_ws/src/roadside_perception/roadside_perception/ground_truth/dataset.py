@@ -49,6 +49,7 @@ import numpy as np
 
 from ..errors import ConfigError, DatasetError
 from .labels import format_labels
+from .manifest import FORMAT, SPLITS, VERSION, manifest_document
 from .runs import (
     IMAGE_TOPIC,
     FrameLabels,
@@ -65,9 +66,6 @@ __all__ = ["FORMAT", "VERSION", "SPLITS", "SplitProtocol", "DatasetConfig", "Pro
 
 log = logging.getLogger(__name__)
 
-FORMAT = "roadside-gp-dataset"
-VERSION = 1
-SPLITS = ("train", "val", "test_in", "test_out")
 
 
 @dataclass(frozen=True)
@@ -294,12 +292,11 @@ def _manifest(out: Path, runs: Sequence[RunSummary], cfg: DatasetConfig) -> dict
         if r.record["calibration"] != base_cal:
             item["calibration"] = r.record["calibration"]
         run_list.append(item)
-    return {"format": FORMAT, "version": VERSION, "calibration": base_cal,
-            "grid": base_cal["grid"], "size_norm_m": cfg.labels.size_norm_m,
-            "yaw_encoding": "paper", "images": images,
-            "splits": {s: int(splits.get(s, 0)) for s in SPLITS},
-            "drops": {k: int(drops.get(k, 0)) for k in REASONS},
-            "n_labels": sum(r.labels for r in runs), "runs": run_list, "config": cfg.to_dict()}
+    return manifest_document(
+        calibration=base_cal, size_norm_m=cfg.labels.size_norm_m, images=images,
+        splits={s: int(splits.get(s, 0)) for s in SPLITS},
+        drops={k: int(drops.get(k, 0)) for k in REASONS},
+        n_labels=sum(r.labels for r in runs), runs=run_list, config=cfg.to_dict())
 
 
 def build_dataset(run_dirs: Sequence[str | Path], out_dir: str | Path,
