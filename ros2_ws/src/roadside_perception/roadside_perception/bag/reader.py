@@ -187,14 +187,16 @@ class BagReader:
         return self._topics
 
     def _check_counts(self, counts: Counter[str]) -> None:
+        told: set[str] = set()
         if self.metadata is not None:
             for topic, n in sorted(self.metadata.topic_counts.items()):
                 if counts.get(topic, 0) != n:
+                    told.add(topic)
                     self._warn(f"{str(self.metadata.path)!r}: topic {topic!r} has "
                                f"{counts.get(topic, 0)} message(s) in the data but metadata.yaml"
                                f" says {n}")
-        for topic, n in sorted(self._expected.items()):
-            if counts.get(topic, 0) < n:
+        for topic, n in sorted(self._expected.items()):   # bare .mcap: its own statistics
+            if topic not in told and counts.get(topic, 0) < n:
                 self._warn(f"{str(self.path)!r}: topic {topic!r}: {counts.get(topic, 0)} of "
                            f"{n} message(s) (MCAP statistics) could be read")
 
