@@ -64,7 +64,8 @@ def test_raw_image_to_all_outputs_with_image_stamp(ros: RosHarness, fake_percept
     assert kinds == sorted([("footprint", Marker.LINE_STRIP), ("id", Marker.TEXT_VIEW_FACING),
                             ("velocity", Marker.ARROW)] * 2)
     assert fake_perception.calls == [(stamp_ns, (24, 32, 3))]
-    assert node.stats.snapshot().frames_processed == 1
+    # the worker counts a frame right after publishing it: wait rather than race it
+    assert ros.spin_until(lambda: node.stats.snapshot(report=False).frames_processed == 1)
 
 
 def test_compressed_jpeg_input_and_cube_markers(ros: RosHarness, fake_perception) -> None:
