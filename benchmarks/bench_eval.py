@@ -9,14 +9,17 @@ Measures, on the same frames and device:
    alignment and visibility, matching, metrics, outputs; figures off unless ``--figures``),
    including model loading.
 
-Prints frames/s of both and their ratio (eval / bare). Without ``--run`` a synthetic run
+Prints frames/s of both and their ratios (eval / bare): the model pass of the evaluation
+(bag reading, decoding in the bounded prefetch thread, batched detection, tracking) and the
+evaluation end to end. Bare and eval runs alternate (``--repeats`` pairs); the load average is
+printed. Without ``--run`` a synthetic run
 directory (calibration, two UAV tracks, a bag of textured 640x480 JPEG frames) is generated in
 a temporary directory; without ``--model`` an *untrained* YOLOv5n ground-plane checkpoint is
 used (throughput only: its detections are meaningless). Run from the repository root after
 ``source env.sh`` (with the workspace built, or
 ``PYTHONPATH=ros2_ws/src/roadside_perception:ros2_ws/src/roadside_msgs_py``)::
 
-    OMP_NUM_THREADS=1 python benchmarks/bench_eval.py --frames 48 --batch-size 8
+    python benchmarks/bench_eval.py --run bags/sample --model models/default.pt --frames 60
     python benchmarks/bench_eval.py --run runs/s1_r5 --model models/best.pt --device cuda
 """
 
@@ -25,6 +28,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import shutil
 import sys
 import tempfile
 import time
@@ -84,10 +89,13 @@ def untrained_checkpoint(path: Path, imgsz: int, grid: dict[str, float]) -> Path
     return save_checkpoint(path, build_model("n", HeadConfig()), imgsz=imgsz, grid=grid)
 
 
-def bare_inference(model: Path, bag: Path, frames: int, batch: int, device: str) -> float:
+def bare_inference(model: Path, bag: Path, frames: int, batch: int, device: str, backend: str,
+                   threads: int | None) -> float:
+    """frames/s of GroundPlaneDetector.detect on pre-decoded frames, batched, after a warm-up
+    batch (same backend and threads as the evaluation)."""
     from roadside_perception.detector import GroundPlaneDetector
 
-    det = GroundPlaneDetector(model, device=device)
+    det = GroundPlaneDetector(model, device=device, backend=backend, num_threads=threads)
     reader = open_bag(bag)
     src = FrameSource(reader, find_topic(reader, None, IMAGE_TYPES, "image"), frames)
     images = [im for _, ims in src.images(batch) for im in ims]
@@ -111,39 +119,57 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--batch-size", type=int, default=8)
     p.add_argument("--imgsz", type=int, default=640, help="for the untrained checkpoint")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--threads", type=int, default=0, help="torch threads (0: leave as is)")
+    p.add_argument("--backend", default="auto", choices=["auto", "torch", "onnxruntime"])
+    p.add_argument("--threads", type=int, default=0, help="inference threads (0: default)")
+    p.add_argument("--repeats", type=int, default=2, help="interleaved bare/eval pairs")
     p.add_argument("--figures", action="store_true", help="include figure rendering")
-    p.add_argument("--out", type=Path, help="append the result line to this file")
+    p.add_argument("--out", type=Path, help="append the result lines to this file")
     a = p.parse_args(argv)
-    if a.threads:
-        torch.set_num_threads(a.threads)
+    threads = a.threads or None
+    lines = [f"# load average (1 min) before: {os.getloadavg()[0]:.2f}"]
+    print(lines[-1], flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         run = a.run or synth_run(Path(tmp) / "run", a.frames)
         inp = resolve_inputs(run, None, None, None)
         grid = yaml.safe_load(inp.calibration.read_text())["grid"]
-        model = a.model or untrained_checkpoint(Path(tmp) / "untrained.pt", a.imgsz, grid)
-        bare = bare_inference(model, inp.bag, a.frames, a.batch_size, a.device)
-        try:
-            import roadside_perception.pipeline  # noqa: F401
-        except ImportError as err:
-            print(f"bare inference {bare:.2f} frames/s; eval not measured: {err}")
-            return 0
+        if a.model:  # a copy: the ONNX cache of the first start lands in tmp, not beside it
+            model = Path(tmp) / a.model.name
+            shutil.copyfile(a.model, model)
+        else:
+            model = untrained_checkpoint(Path(tmp) / "untrained.pt", a.imgsz, grid)
+        from roadside_perception.detector import GroundPlaneDetector
+
+        GroundPlaneDetector(model, device=a.device, backend=a.backend)  # fill the ONNX cache
         cfg = EvalConfig(batch_size=a.batch_size, max_frames=a.frames, device=a.device,
-                         figures=a.figures)
-        t = time.perf_counter()
-        m = run_eval(run, Path(tmp) / "eval", model=model, cfg=cfg, progress=sys.stderr)
-        wall = time.perf_counter() - t
-    fps = m["frames"] / wall
+                         backend=a.backend, num_threads=threads, figures=a.figures)
+        bare, passes, totals = [], [], []
+        for k in range(a.repeats):  # interleaved: bare, eval, bare, eval, ...
+            bare.append(bare_inference(model, inp.bag, a.frames, a.batch_size, a.device,
+                                       a.backend, threads))
+            t = time.perf_counter()
+            m = run_eval(run, Path(tmp) / f"eval{k}", model=model, cfg=cfg, progress=None)
+            wall = time.perf_counter() - t
+            passes.append(m["timing"]["model_pass_frames_per_s"])
+            totals.append(m["frames"] / wall)
+            lines.append(f"  pair {k}: bare {bare[-1]:.2f} frames/s, eval model pass "
+                         f"{passes[-1]:.2f} frames/s, eval end to end {totals[-1]:.2f} frames/s "
+                         f"(wall {wall:.2f} s incl. model load {m['timing']['model_load_s']:.2f}"
+                         f" s and outputs; load {os.getloadavg()[0]:.2f})")
+            print(lines[-1], flush=True)
+    b, mp, tot = float(np.median(bare)), float(np.median(passes)), float(np.median(totals))
     dev = torch.cuda.get_device_name() if a.device.startswith("cuda") else "cpu"
-    line = (f"device {dev} ({torch.get_num_threads()} threads), {m['frames']} frames, batch "
-            f"{a.batch_size}, model {'given' if a.model else 'untrained yolov5n'} imgsz "
-            f"{a.imgsz}, figures {'on' if a.figures else 'off'}: bare inference {bare:.2f} "
-            f"frames/s, offline eval {fps:.2f} frames/s "
-            f"(wall {wall:.2f} s incl. model load), ratio eval/bare {fps / bare:.2f}")
-    print(line)
+    lines.append(
+        f"device {dev}, backend {a.backend}, threads {a.threads or 'default'}, {m['frames']} "
+        f"frames, batch {a.batch_size}, model {a.model or 'untrained yolov5n'}, figures "
+        f"{'on' if a.figures else 'off'}: bare batched inference {b:.2f} frames/s, eval model "
+        f"pass (read + decode + detect + track) {mp:.2f} frames/s = {mp / b:.2f}x bare, eval "
+        f"end to end {tot:.2f} frames/s = {tot / b:.2f}x bare (medians of {a.repeats} "
+        f"interleaved pairs)")
+    lines.append(f"# load average (1 min) after: {os.getloadavg()[0]:.2f}")
+    print("\n".join(lines[-2:]))
     if a.out:
         with open(a.out, "a") as f:
-            f.write(line + "\n")
+            f.write("\n".join(lines) + "\n")
     return 0
 
 

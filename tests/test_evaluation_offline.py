@@ -363,3 +363,49 @@ def test_detector_output_is_scored_beside_the_tracked_states(run_dir: Path,
     assert "30.00" in report.split("| detector, before tracking |")[1].splitlines()[0]
     plain = _eval(run_dir, tmp_path / "p", FakePerception(run_dir))  # no detect(): no section
     assert "detector" not in plain
+
+
+class StagedPerception(FakePerception):
+    """The real Perception's split: ``detect`` (any thread) + ``process_detections`` (in
+    order); records which thread detected and in which order frames were tracked."""
+
+    def __init__(self, run_dir: Path, fail_at_batch: int | None = None) -> None:
+        super().__init__(run_dir)
+        self.fail_at_batch = fail_at_batch
+        self.detect_threads: set[str] = set()
+        self.tracked: list[int] = []
+        self.batches = 0
+        self.last_detections: list[Any] = []  # no ground detections: an empty detector section
+
+    def detect(self, images: list[np.ndarray]) -> list[list[Any]]:
+        import threading
+
+        self.detect_threads.add(threading.current_thread().name)
+        self.batches += 1
+        if self.batches == self.fail_at_batch:
+            raise EvaluationError("detector broke on this batch")
+        return [[im.shape] for im in images]
+
+    def process_detections(self, stamp_ns: int, dets: list[Any]) -> VehicleStateArray:
+        assert dets == [(480, 640, 3)]
+        self.tracked.append(stamp_ns)
+        return self.state(stamp_ns)
+
+
+def test_model_pass_is_a_pipeline_equal_to_the_serial_one(run_dir: Path, tmp_path: Path) -> None:
+    import threading
+
+    staged = StagedPerception(run_dir)
+    a = _eval(run_dir, tmp_path / "a", staged, cfg={"batch_size": 3})
+    b = _eval(run_dir, tmp_path / "b", FakePerception(run_dir), cfg={"batch_size": 3})
+    assert staged.detect_threads == {"detect-prefetch"}  # detection ran beside tracking
+    assert staged.tracked == sorted(staged.tracked) and len(staged.tracked) == a["frames"]
+    for key in ("frames", "counts", "position_error_m", "yaw_error_deg", "id_switches"):
+        assert a[key] == b[key], key
+    assert a["timing"]["model_pass_frames_per_s"] > 0
+    # an error in the detect stage reaches the caller and no stage thread is left running
+    with pytest.raises(EvaluationError, match="detector broke"):
+        _eval(run_dir, tmp_path / "c", StagedPerception(run_dir, fail_at_batch=2),
+              cfg={"batch_size": 3})
+    names = {t.name for t in threading.enumerate()}
+    assert not names & {"detect-prefetch", "frame-prefetch"}, names

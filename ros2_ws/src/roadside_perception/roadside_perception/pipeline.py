@@ -140,7 +140,9 @@ class Perception:
         return out
 
     def detect(self, images: Sequence[np.ndarray]) -> list[list[DetectionLike]]:
-        """The detector alone (no tracking): one detection list per image, checked."""
+        """The detector alone (no tracking): one detection list per image, checked. Touches no
+        tracker state, so it may run in another thread than :meth:`process_detections` (the
+        offline evaluation pipelines the two, ``rp.evaluation.offline``)."""
         result = self.detector.detect(images)
         if len(result) != len(images):
             raise ModelError(f"detector returned {len(result)} detection lists for "

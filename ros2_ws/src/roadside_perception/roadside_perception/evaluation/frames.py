@@ -140,7 +140,7 @@ class _Failed:
         self.err = err
 
 
-def prefetch(items: Iterable[T], depth: int = 2) -> Iterator[T]:
+def prefetch(items: Iterable[T], depth: int = 2, name: str = "frame-prefetch") -> Iterator[T]:
     """Iterate ``items`` produced by a worker thread up to ``depth`` items ahead.
 
     Exceptions of the producer are re-raised in the consumer; if the consumer stops early the
@@ -167,7 +167,7 @@ def prefetch(items: Iterable[T], depth: int = 2) -> Iterator[T]:
             put(_Failed(err))
         put(_END)
 
-    th = threading.Thread(target=work, name="frame-prefetch", daemon=True)
+    th = threading.Thread(target=work, name=name, daemon=True)
     th.start()
     try:
         while True:

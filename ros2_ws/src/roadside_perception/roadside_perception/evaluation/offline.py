@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import logging
+import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -200,24 +201,43 @@ def _predict(src: FrameSource, perception: Any, cfg: EvalConfig, progress: TextI
              ) -> tuple[list[VehicleStateArray], list[list[Any]] | None]:
     """Tracked states per frame and, when ``perception`` exposes ``detect``,
     ``process_detections`` and ``last_detections`` (:class:`rp.pipeline.Perception`), the ground
-    detections the tracker got in each frame."""
+    detections the tracker got in each frame.
+
+    With that split the model pass is a three-stage pipeline with bounded queues: bag reading +
+    decoding (one thread) -> batched detection (a second thread; onnxruntime/torch release the
+    GIL) -> tracking in stamp order (this thread), each stage at most two batches ahead of the
+    next. Other perceptions (tests' stand-ins) get ``process_batch`` or ``process`` on the
+    decoded batches."""
     bar = Progress(progress, cfg.max_frames or src.info.count, "eval (model)")
     out: list[VehicleStateArray] = []
     split = callable(getattr(perception, "detect", None)) and \
         callable(getattr(perception, "process_detections", None)) and \
         hasattr(perception, "last_detections")
     dets_out: list[list[Any]] | None = [] if split else None
-    batch_fn = getattr(perception, "process_batch", None)
-    for stamps, images in prefetch(src.images(cfg.batch_size)):
+    decoded = prefetch(src.images(cfg.batch_size))
+    detected = None
+    try:
         if dets_out is not None:
-            for s, d in zip(stamps, perception.detect(images), strict=True):
-                out.append(perception.process_detections(s, d))
-                dets_out.append(list(perception.last_detections))
-        elif batch_fn is not None:
-            out.extend(batch_fn(stamps, images))
+            detected = prefetch(((stamps, perception.detect(images))
+                                 for stamps, images in decoded), name="detect-prefetch")
+            for stamps, dets in detected:
+                for s, d in zip(stamps, dets, strict=True):
+                    out.append(perception.process_detections(s, d))
+                    dets_out.append(list(perception.last_detections))
+                bar.update(len(stamps))
         else:
-            out.extend(perception.process(s, im) for s, im in zip(stamps, images, strict=True))
-        bar.update(len(stamps))
+            batch_fn = getattr(perception, "process_batch", None)
+            for stamps, images in decoded:
+                if batch_fn is not None:
+                    out.extend(batch_fn(stamps, images))
+                else:
+                    out.extend(perception.process(s, im)
+                               for s, im in zip(stamps, images, strict=True))
+                bar.update(len(stamps))
+    finally:  # on an error: stop (and join) the detect stage first, then the decoder
+        if detected is not None:
+            detected.close()
+        decoded.close()
     bar.done()
     return out, dets_out
 
@@ -262,6 +282,8 @@ def run_eval(bag: Path, out: Path, *, gt: Path | None = None, calibration: Path 
     from .report import write_outputs
 
     cfg = cfg or EvalConfig()
+    t_start = time.perf_counter()
+    timing: dict[str, float] = {}
     inp = resolve_inputs(bag, gt, calibration, offset_ns)
     cal = load_calibration(inp.calibration)
     reader = open_bag(inp.bag)
@@ -283,8 +305,13 @@ def run_eval(bag: Path, out: Path, *, gt: Path | None = None, calibration: Path 
             if model is None:
                 raise EvaluationError("eval needs --model (or --detections to evaluate the "
                                       "recorded vehicle_states of a live run)")
+            t0 = time.perf_counter()
             perception = _build_perception(Path(model), cal, cfg)
+            timing["model_load_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
         preds, dets = _predict(src, perception, cfg, progress)
+        timing["model_pass_s"] = time.perf_counter() - t0
+        timing["model_pass_frames_per_s"] = len(preds) / max(timing["model_pass_s"], 1e-9)
     if not preds:
         skipped = dict(reader.skipped.get(src.info.topic, {}))
         why = "; ".join([f"{n} x {r}" for r, n in {**src.failed, **skipped}.items()]
@@ -317,6 +344,8 @@ def run_eval(bag: Path, out: Path, *, gt: Path | None = None, calibration: Path 
         ex_frames = [f._replace(gt=g) for f, g in zip(frames, exact, strict=True)]
         metrics["exact_truth"] = summarize(evaluate_frames(ex_frames, cfg.gate_m), len(frames),
                                            cfg.gate_m)
+    timing["total_before_outputs_s"] = time.perf_counter() - t_start
+    metrics["timing"] = timing  # wall s; model pass frames/s = read + decode + detect + track
     write_outputs(Path(out), metrics, rows, frames, truth, vehicles, cal, src, preds, cfg)
     return metrics
 
