@@ -6,6 +6,9 @@ input size, and the median per-frame latency of batch-1 inference (model + decod
 preprocessing/NMS) with torch (float32, ``inference_mode``) and onnxruntime (CPU EP), both limited
 to ``--threads`` intra-op threads, runs of the two interleaved. The 1-minute load average
 before and after is printed: latency on a shared machine is only comparable under similar load.
+Also the median process CPU ms per frame (all threads): on a loaded machine with ``--threads 1``
+it estimates the idle-machine latency (the wall time minus the waits for a core); "ORT 30 Hz"
+says whether onnxruntime's CPU time per frame, spread over the threads, fits 33.3 ms.
 
 Example::
 
@@ -31,19 +34,23 @@ from torch.utils.flop_counter import FlopCounterMode
 
 
 def paired_median_ms(fns: Sequence[Callable[[], object]], repeats: int,
-                     warmup: int = 3) -> list[float]:
-    """Median wall time (ms) of each function; runs are interleaved so that load changes on a
-    shared machine hit all of them alike."""
+                     warmup: int = 3) -> tuple[list[float], list[float]]:
+    """Median wall time and median process CPU time (ms) of each function; runs are
+    interleaved so that load changes on a shared machine hit all of them alike. With one
+    thread the CPU time is what the wall time would be on an idle machine (it excludes time
+    the process waited for a core), so on a loaded machine it is the better estimate."""
     for _ in range(warmup):
         for fn in fns:
             fn()
     times: list[list[float]] = [[] for _ in fns]
+    cpu: list[list[float]] = [[] for _ in fns]
     for _ in range(repeats):
-        for fn, ts in zip(fns, times, strict=True):
-            t0 = time.perf_counter()
+        for fn, ts, cs in zip(fns, times, cpu, strict=True):
+            c0, t0 = time.process_time(), time.perf_counter()
             fn()
             ts.append((time.perf_counter() - t0) * 1e3)
-    return [statistics.median(ts) for ts in times]
+            cs.append((time.process_time() - c0) * 1e3)
+    return [statistics.median(ts) for ts in times], [statistics.median(cs) for cs in cpu]
 
 
 def flops(model: YoloModel, imgsz: int) -> int:
@@ -64,9 +71,11 @@ def bench_one(width: str, imgsz: int, threads: int, repeats: int) -> dict[str, f
 
     session = ort_session(export_onnx(model, imgsz), num_threads=threads)
     feed = {"images": x.numpy()}
-    torch_ms, ort_ms = paired_median_ms([run_torch, lambda: session.run(None, feed)], repeats)
+    (torch_ms, ort_ms), (torch_cpu, ort_cpu) = paired_median_ms(
+        [run_torch, lambda: session.run(None, feed)], repeats)
     return {"params": float(sum(p.numel() for p in model.parameters())),
-            "gflops": flops(model, imgsz) / 1e9, "torch_ms": torch_ms, "ort_ms": ort_ms}
+            "gflops": flops(model, imgsz) / 1e9, "torch_ms": torch_ms, "ort_ms": ort_ms,
+            "torch_cpu_ms": torch_cpu, "ort_cpu_ms": ort_cpu}
 
 
 def run(threads: int = 2, sizes: Sequence[int] = (320, 640), widths: Sequence[str] = ("n", "s"),
@@ -78,13 +87,16 @@ def run(threads: int = 2, sizes: Sequence[int] = (320, 640), widths: Sequence[st
           f"{cpu}, {os.cpu_count()} CPUs, threads={threads}, batch 1, median of {repeats}")
     print(f"# load average (1 min) before: {load0:.2f}")
     print(f"{'model':<10}{'imgsz':>6}{'params':>12}{'GFLOPs':>9}{'torch ms':>10}{'ORT ms':>9}"
-          f"{'ORT/torch':>10}")
+          f"{'ORT/torch':>10}{'torch CPU ms':>13}{'ORT CPU ms':>11}{'ORT 30 Hz':>10}")
     for width in widths:
         for imgsz in sizes:
             r = bench_one(width, imgsz, threads, repeats)
+            # 30 Hz verdict from CPU time: < 33.3 ms of CPU per frame on `threads` threads
+            fits = r["ort_cpu_ms"] / max(threads, 1) < 1000.0 / 30.0
             print(f"{'yolov5' + width + '-gp':<10}{imgsz:>6}{int(r['params']):>12,}"
                   f"{r['gflops']:>9.2f}{r['torch_ms']:>10.1f}{r['ort_ms']:>9.1f}"
-                  f"{r['ort_ms'] / r['torch_ms']:>10.2f}", flush=True)
+                  f"{r['ort_ms'] / r['torch_ms']:>10.2f}{r['torch_cpu_ms']:>13.1f}"
+                  f"{r['ort_cpu_ms']:>11.1f}{'yes' if fits else 'no':>10}", flush=True)
     print(f"# load average (1 min) after: {os.getloadavg()[0]:.2f}")
     return 0
 

@@ -7,7 +7,10 @@ header stamp = publish time) and measures per camera:
 - end-to-end latency: image header stamp -> ``PoseArray`` received by the probe (median, p95),
   and its ratio to the bare ``decode + Perception.process`` time on the same JPEG (**decode is
   included on both sides**; the bare time is measured in this process, with the same backend and
-  threads, before *and* after each run, and the mean of the two medians is used);
+  threads, paced at the input rate, 30 frames before *and* 30 after each run, and the median of
+  the pooled 60 is used); the node's own processing time (decode -> published) and stamp age at
+  publish (image stamp -> PoseArray published) split the latency into inbound transport + wait
+  for the worker, processing, and the return transport;
 - throughput: outputs/s, frames dropped as stale by the node (newest-frame policy), bad frames;
 - memory: RSS sampled every second (this process in ``inprocess`` mode, the sum of the node
   processes in ``processes`` mode): start, end, max, slope over the second half (MB/min).
@@ -109,22 +112,23 @@ def input_jpeg(bag: Path | None) -> bytes:
     return buf.tobytes()
 
 
-def bare_process_ms(perception: Any, jpeg: bytes, rate_hz: float, n: int = 30) -> float:
-    """Median ms of decode + Perception.process on ``jpeg``, paced at ``rate_hz`` like the
+def bare_process_ms(perception: Any, jpeg: bytes, rate_hz: float, n: int = 30,
+                    warmup: int = 10) -> list[float]:
+    """ms of decode + Perception.process on ``jpeg`` per frame, paced at ``rate_hz`` like the
     camera (inference pools idle between frames as they do live); the node's overhead is what
     its latency adds to this."""
     msg = CompressedImage(format="jpeg", data=jpeg)
     times = []
     base = time.time_ns()
     tick = time.perf_counter()
-    for i in range(n + 3):
+    for i in range(n + warmup):
         t0 = time.perf_counter()
         perception.process(base + i * 10**8, compressed_msg_to_bgr(msg))
-        if i >= 3:                                  # warm-up
+        if i >= warmup:
             times.append((time.perf_counter() - t0) * 1e3)
         tick += 1.0 / rate_hz
         time.sleep(max(0.0, tick - time.perf_counter()))
-    return float(np.median(times))
+    return times
 
 
 class Probe:
@@ -179,7 +183,8 @@ def counters(stats: dict[str, Any]) -> dict[str, int]:
     return {"received": int(stats["frames_received"]),
             "dropped_stale": int(stats["frames_dropped_stale"]),
             "bad": int(stats["bad_frames"]),
-            "processing_ms": float(stats["processing_latency_ms_median"])}
+            "processing_ms": float(stats["processing_latency_ms_median"]),
+            "stamp_age_ms": float(stats["stamp_age_ms_median"])}
 
 
 def run_rate(probe: Probe, jpeg: bytes, rate_hz: float, duration_s: float, read_counters: Any,
@@ -230,6 +235,7 @@ def summarise(ns: str, rate_hz: float, duration_s: float, sent: int, lat: list[f
         "dropped_stale": after["dropped_stale"] - before["dropped_stale"],
         "bad_frames": after["bad"] - before["bad"],
         "node_processing_ms_median": after["processing_ms"],  # decode -> published, in the node
+        "node_stamp_age_ms_median": after["stamp_age_ms"],  # image stamp -> published
         "latency_ms_median": float(np.median(arr)),
         "latency_ms_p95": float(np.percentile(arr, 95)),
         "rss_mb_start": float(mb[0]), "rss_mb_end": float(mb[-1]), "rss_mb_max": float(mb.max()),
@@ -273,7 +279,8 @@ class InProcess:
             out[n.get_namespace()] = {"received": s.frames_received,
                                       "dropped_stale": s.frames_dropped_stale,
                                       "bad": s.bad_frames_total,
-                                      "processing_ms": s.processing_ms_median}
+                                      "processing_ms": s.processing_ms_median,
+                                      "stamp_age_ms": s.stamp_age_ms_median}
         return out
 
     def rss(self) -> float:
@@ -363,10 +370,11 @@ def run(model: Path | None, calibration: Path | None, fake_ms: float | None, rat
                     bare_after = bare_process_ms(bare, jpeg, rate)
                 finally:
                     group.close()
-                bare_ms = 0.5 * (bare_before + bare_after)
+                bare_ms = float(np.median(bare_before + bare_after))  # pooled samples
                 for r in runs:
                     r.update(backend=backend, bare_process_ms=bare_ms,
-                             bare_ms_before_after=[bare_before, bare_after],
+                             bare_ms_before_after=[float(np.median(bare_before)),
+                                                   float(np.median(bare_after))],
                              latency_over_bare=r["latency_ms_median"] / bare_ms,
                              load1_before_after=[load_before, load_after], start_s=load_s)
                     results["runs"].append(r)
@@ -385,9 +393,9 @@ def run(model: Path | None, calibration: Path | None, fake_ms: float | None, rat
 
 def print_table(results: dict[str, Any]) -> None:
     print("\n| backend | mode | cameras | rate Hz | out Hz (min cam) | dropped stale (sum) | "
-          "latency median ms (max cam) | bare ms | ratio (max cam) | RSS slope MB/min | "
-          "load 1 min |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "latency median ms (max cam) | node processing ms | bare ms | ratio (max cam) | "
+          "RSS slope MB/min | load 1 min |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     keys = sorted({(r["backend"], r["input_rate_hz"]) for r in results["runs"]},
                   key=lambda k: (k[1], k[0]))
     for backend, rate in keys:
@@ -396,7 +404,8 @@ def print_table(results: dict[str, Any]) -> None:
         print(f"| {backend} | {results['mode']} | {results['cameras']} | {rate:g} | "
               f"{min(r['output_rate_hz'] for r in rs):.1f} | "
               f"{sum(r['dropped_stale'] for r in rs)} / {sum(r['sent'] for r in rs)} | "
-              f"{worst['latency_ms_median']:.1f} | {worst['bare_process_ms']:.1f} | "
+              f"{worst['latency_ms_median']:.1f} | {worst['node_processing_ms_median']:.1f} | "
+              f"{worst['bare_process_ms']:.1f} | "
               f"{worst['latency_over_bare']:.2f} | {rs[0]['rss_slope_mb_per_min']:+.2f} | "
               f"{rs[0]['load1_before_after'][0]:.2f}-{rs[0]['load1_before_after'][1]:.2f} |")
 
