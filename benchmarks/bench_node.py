@@ -12,6 +12,11 @@ header stamp = publish time) and measures per camera:
   publish (image stamp -> PoseArray published) split the latency into inbound transport + wait
   for the worker, processing, and the return transport;
 - throughput: outputs/s, frames dropped as stale by the node (newest-frame policy), bad frames;
+- CPU: CPU ms per frame processed (all CPU time, the dropped frames' receive cost included;
+  this process in ``inprocess`` mode, the probe included, so conservative; the node processes in
+  ``processes`` mode) and from it the number of 10 / 30 Hz cameras whose frames fit in 80 % of
+  the machine's CPU time: on a shared machine this estimate
+  does not depend on what else runs (the wall-clock figures do);
 - memory: RSS sampled every second (this process in ``inprocess`` mode, the sum of the node
   processes in ``processes`` mode): start, end, max, slope over the second half (MB/min).
 
@@ -68,6 +73,7 @@ from roadside_perception.ros.diagnostics import values_of  # noqa: E402
 from sensor_msgs.msg import CompressedImage  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+HEADROOM = 0.8  # capacity estimate: use at most 80 % of the machine's CPU time
 
 
 class FakePerception:
@@ -91,6 +97,14 @@ def rss_mb(pid: int | str = "self") -> float:
     except OSError:
         pass
     return float("nan")
+
+
+def proc_cpu_s(pid: int) -> float:
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return float("nan")
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
 
 
 def load1() -> float:
@@ -286,6 +300,10 @@ class InProcess:
     def rss(self) -> float:
         return rss_mb()
 
+    def cpu_s(self) -> float:
+        """CPU seconds of this process (nodes + the probe: a conservative per-frame cost)."""
+        return time.process_time()
+
     def close(self) -> None:
         self.executor.shutdown()
         for n in self.nodes:
@@ -313,6 +331,10 @@ class Processes:
 
     def rss(self) -> float:
         return float(sum(rss_mb(p.pid) for p in self.procs))
+
+    def cpu_s(self) -> float:
+        """CPU seconds (user + system) of the node processes."""
+        return float(sum(proc_cpu_s(p.pid) for p in self.procs))
 
     def close(self) -> None:
         for p in self.procs:
@@ -364,19 +386,27 @@ def run(model: Path | None, calibration: Path | None, fake_ms: float | None, rat
                     probe.wait_ready()
                     load_s = time.perf_counter() - t0
                     bare_before = bare_process_ms(bare, jpeg, rate)
-                    load_before = load1()
+                    load_before, cpu0 = load1(), group.cpu_s()
                     runs = run_rate(probe, jpeg, rate, duration_s, group.counters, group.rss)
-                    load_after = load1()
+                    load_after, cpu1 = load1(), group.cpu_s()
                     bare_after = bare_process_ms(bare, jpeg, rate)
                 finally:
                     group.close()
                 bare_ms = float(np.median(bare_before + bare_after))  # pooled samples
+                # all CPU (dropped frames' receive cost too) over the frames processed
+                handled = sum(r["received_by_node"] - r["dropped_stale"] - r["bad_frames"]
+                              for r in runs)
+                cpu_ms = (cpu1 - cpu0) * 1e3 / max(handled, 1)
+                budget = (os.cpu_count() or 1) * 1000.0 * HEADROOM
                 for r in runs:
                     r.update(backend=backend, bare_process_ms=bare_ms,
                              bare_ms_before_after=[float(np.median(bare_before)),
                                                    float(np.median(bare_after))],
                              latency_over_bare=r["latency_ms_median"] / bare_ms,
-                             load1_before_after=[load_before, load_after], start_s=load_s)
+                             load1_before_after=[load_before, load_after], start_s=load_s,
+                             cpu_ms_per_frame=cpu_ms,
+                             cameras_by_cpu_budget={f"{hz:g} Hz": int(budget // (cpu_ms * hz))
+                                                    for hz in (10.0, 30.0)})
                     results["runs"].append(r)
                     print(json.dumps(r), file=sys.stderr, flush=True)
     finally:
@@ -394,8 +424,8 @@ def run(model: Path | None, calibration: Path | None, fake_ms: float | None, rat
 def print_table(results: dict[str, Any]) -> None:
     print("\n| backend | mode | cameras | rate Hz | out Hz (min cam) | dropped stale (sum) | "
           "latency median ms (max cam) | node processing ms | bare ms | ratio (max cam) | "
-          "RSS slope MB/min | load 1 min |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "RSS slope MB/min | CPU ms/frame | cameras by CPU budget (10/30 Hz) | load 1 min |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     keys = sorted({(r["backend"], r["input_rate_hz"]) for r in results["runs"]},
                   key=lambda k: (k[1], k[0]))
     for backend, rate in keys:
@@ -407,6 +437,8 @@ def print_table(results: dict[str, Any]) -> None:
               f"{worst['latency_ms_median']:.1f} | {worst['node_processing_ms_median']:.1f} | "
               f"{worst['bare_process_ms']:.1f} | "
               f"{worst['latency_over_bare']:.2f} | {rs[0]['rss_slope_mb_per_min']:+.2f} | "
+              f"{rs[0]['cpu_ms_per_frame']:.1f} | {rs[0]['cameras_by_cpu_budget']['10 Hz']} / "
+              f"{rs[0]['cameras_by_cpu_budget']['30 Hz']} | "
               f"{rs[0]['load1_before_after'][0]:.2f}-{rs[0]['load1_before_after'][1]:.2f} |")
 
 
