@@ -148,3 +148,13 @@ def test_corrupt_cache_is_exported_again(ckpt_file: Path, tmp_path: Path,
     _, src = cached_onnx(ckpt_file, calibrated(HeadConfig()), 64, num_threads=1)
     assert src == f"exported:{path}" and calls == [64]
     assert onnx.load(str(path)).graph.input[0].name == "images"
+
+
+def test_default_threads_are_the_available_cpus_capped(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1})
+    assert export_mod.default_threads() == 2
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(64)))
+    assert export_mod.default_threads() == export_mod.MAX_DEFAULT_THREADS == 4
+    session = ort_session(export_onnx(calibrated(HeadConfig()), 64))
+    assert session.get_session_options().intra_op_num_threads == 4
+    assert session.get_session_options().inter_op_num_threads == 1

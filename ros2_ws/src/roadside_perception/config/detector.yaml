@@ -10,7 +10,7 @@
     imgsz: 0                    # two_stage: 2-D input size; 0 -> the checkpoint's (640)
     device: "cpu"               # torch device, e.g. "cuda:0"
     backend: "auto"             # auto (onnxruntime on CPU, torch on CUDA) | torch | onnxruntime
-    num_threads: 0              # CPU inference threads; 0 -> library default
+    num_threads: 0              # CPU inference threads; 0 -> CPUs available (max 4); cameras sharing a box: 1
     conf_threshold: 0.25        # detection score threshold [0, 1]
     nms_radius_m: 0.0           # centre-distance NMS radius (m); 0 -> detector default
     frame_id: "intersection"    # frame of every output (ground frame F)

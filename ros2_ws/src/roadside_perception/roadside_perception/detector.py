@@ -24,8 +24,9 @@ post-processing above; ``tests/test_detector.py`` pins their detections equal on
 model. onnxruntime is the CPU default because it is 2-3x faster than torch for these graphs and
 its idle threads sleep instead of contending with the node (``benchmarks/results/``).
 
-Threads (``num_threads``): onnxruntime intra-op threads (None: one per physical core, which
-measured best for one camera) or ``torch.set_num_threads`` (process-wide) for torch.
+Threads (``num_threads``): onnxruntime intra-op threads (None:
+:func:`rp.model.export.default_threads`, the CPUs available to the process, at most 4) or
+``torch.set_num_threads`` (process-wide) for torch.
 """
 
 from __future__ import annotations

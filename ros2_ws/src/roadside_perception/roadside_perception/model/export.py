@@ -38,6 +38,7 @@ LOG = logging.getLogger(__name__)
 OPSET = 17
 INPUT_NAME = "images"
 OUTPUT_NAME = "pred"
+MAX_DEFAULT_THREADS = 4  # a 1-16 GFLOP graph gains little beyond; more oversubscribes cameras
 EXPORT_VERSION = 1  # bump when DecodedModel / the export call changes what a graph computes
 CACHE_SUBDIR = Path("roadside_perception") / "onnx"
 
@@ -155,15 +156,27 @@ def cached_onnx(checkpoint: str | Path, model: YoloModel | Callable[[], YoloMode
     return session, "exported:memory"
 
 
+def default_threads() -> int:
+    """The CPUs this process may run on (affinity / cpuset), at most :data:`MAX_DEFAULT_THREADS`.
+
+    Used instead of onnxruntime's own default, which on the 2-vCPU development VM ran like one
+    pinned thread: 122 ms a frame against 30 ms with 2 explicit threads, interleaved
+    (benchmarks/results/bench_threads.txt)."""
+    try:
+        n = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        n = os.cpu_count() or 1
+    return max(1, min(n, MAX_DEFAULT_THREADS))
+
+
 def ort_session(onnx_model: bytes | str | Path, num_threads: int | None = None, *,
                 spinning: bool = False) -> Any:
     """An onnxruntime CPU ``InferenceSession``.
 
-    ``num_threads`` sets the intra-op threads (None: onnxruntime's default, one per physical
-    core); inter-op is 1 (the graph is a chain). ``spinning=False`` (default) makes idle pool
-    threads sleep instead of busy-waiting after each run, so that between frames they leave
-    the cores to the node's other threads, other camera nodes and other processes
-    (benchmarks/results/bench_threads.txt).
+    ``num_threads`` sets the intra-op threads (None: :func:`default_threads`); inter-op is 1
+    (the graph is a chain). ``spinning=False`` (default) makes idle pool threads sleep instead
+    of busy-waiting after each run, so that between frames they leave the cores to the node's
+    other threads, other camera nodes and other processes (benchmarks/results/bench_threads.txt).
     """
     try:
         import onnxruntime as ort
@@ -171,8 +184,7 @@ def ort_session(onnx_model: bytes | str | Path, num_threads: int | None = None, 
         raise ModelError("backend 'onnxruntime' needs the onnxruntime package") from err
     opts = ort.SessionOptions()
     opts.inter_op_num_threads = 1
-    if num_threads is not None:
-        opts.intra_op_num_threads = int(num_threads)
+    opts.intra_op_num_threads = int(num_threads) if num_threads is not None else default_threads()
     flag = "1" if spinning else "0"
     opts.add_session_config_entry("session.intra_op.allow_spinning", flag)
     opts.add_session_config_entry("session.inter_op.allow_spinning", flag)

@@ -53,8 +53,8 @@ class DetectorConfig:
     device: str = _f("cpu", "torch device for inference, e.g. 'cpu' or 'cuda:0'")
     backend: str = _f("auto", "inference backend: auto (onnxruntime on CPU, torch on CUDA) | "
                               "torch | onnxruntime (CPU only)")
-    num_threads: int = _f(0, "CPU inference threads; 0: the library default (onnxruntime: one "
-                             "per physical core)")
+    num_threads: int = _f(0, "CPU inference threads; 0: default (onnxruntime: the CPUs "
+                             "available, at most 4; torch: its own)")
     conf_threshold: float = _f(0.25, "detection score threshold in [0, 1]")
     nms_radius_m: float = _f(0.0, "centre-distance NMS radius in metres; 0: detector default")
     frame_id: str = _f("intersection", "frame_id of every output (ground frame F)")
