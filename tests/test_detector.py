@@ -98,6 +98,15 @@ def images() -> list[np.ndarray]:
             rng.integers(0, 256, (40, 40), dtype=np.uint8)]
 
 
+def numeric(dets: list[Detection]) -> np.ndarray:
+    """(N, 6) x, y, width, length, yaw, score of detections (the class fields apart)."""
+    return np.array([d[:6] for d in dets], dtype=float).reshape(-1, 6)
+
+
+def classes(dets: list[Detection]) -> list[tuple[str, float]]:
+    return [(d.object_class, round(d.class_score, 4)) for d in dets]
+
+
 def det_input(det: GroundPlaneDetector, images: list[np.ndarray]) -> torch.Tensor:
     from roadside_perception.model.preprocess import preprocess
 
@@ -122,7 +131,8 @@ def test_detect_end_to_end(tiny_ckpt: Path, images: list[np.ndarray]) -> None:
                                                      >= 0.5)  # NMS merged candidates
     alone = det.detect([images[1]])[0]
     assert len(alone) == len(out[1])  # batching does not change a frame's result
-    np.testing.assert_allclose(np.array(alone), np.array(out[1]), atol=1e-2)
+    np.testing.assert_allclose(numeric(alone), numeric(out[1]), atol=1e-2)
+    assert classes(alone) == classes(out[1])
 
 
 def test_onnxruntime_backend_matches_torch(tiny_ckpt: Path, images: list[np.ndarray]) -> None:
@@ -130,7 +140,8 @@ def test_onnxruntime_backend_matches_torch(tiny_ckpt: Path, images: list[np.ndar
     ort = GroundPlaneDetector(tiny_ckpt, conf_threshold=0.5, backend="onnxruntime").detect(images)
     for a, b in zip(ref, ort, strict=True):
         assert len(a) == len(b) > 0
-        np.testing.assert_allclose(np.array(a), np.array(b), atol=1e-2)  # m, rad, score
+        np.testing.assert_allclose(numeric(a), numeric(b), atol=1e-2)  # m, rad, score
+        assert classes(a) == classes(b)
 
 
 def test_detector_refuses_wrong_checkpoints_and_args(tmp_path: Path, tiny_ckpt: Path) -> None:
@@ -179,4 +190,5 @@ def test_default_backend_is_onnxruntime_and_matches_torch_on_the_bundled_model(
         for a, b in zip(ref, out, strict=True):
             assert len(a) == len(b)
             if a:
-                np.testing.assert_allclose(np.array(b), np.array(a), rtol=0, atol=1e-4)
+                np.testing.assert_allclose(numeric(b), numeric(a), rtol=0, atol=1e-4)
+                assert classes(b) == classes(a)
