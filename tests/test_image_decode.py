@@ -147,3 +147,15 @@ def test_damaged_jpeg_data_is_refused_not_smeared() -> None:
     assert compressed_msg_to_bgr(_comp(bad, "jpeg"), strict_jpeg=False).shape == (240, 320, 3)
     np.testing.assert_array_equal(compressed_msg_to_bgr(_comp(good, "jpeg")),
                                   cv2.imdecode(np.frombuffer(good, np.uint8), cv2.IMREAD_COLOR))
+
+
+@pytest.mark.parametrize("kind", ["gray", "progressive", "444", "420"])
+def test_strict_jpeg_decoder_matches_opencv(kind: str) -> None:
+    rng = np.random.default_rng(5)
+    img = rng.integers(0, 256, (48, 64) if kind == "gray" else (48, 64, 3), dtype=np.uint8)
+    params = {"progressive": [cv2.IMWRITE_JPEG_PROGRESSIVE, 1],
+              "444": [cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444]
+              }.get(kind, [])
+    data = cv2.imencode(".jpg", img, params)[1].tobytes()
+    np.testing.assert_array_equal(compressed_msg_to_bgr(_comp(data, "jpeg")),
+                                  cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR))
