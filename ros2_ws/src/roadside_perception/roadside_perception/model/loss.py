@@ -13,15 +13,20 @@ For the positives of layer l (notation of :mod:`rp.model.heads`)::
            = mean_P [ (wrap_angle(2π (σ(tψ) − ψ̂)) / 2π)² ]   yaw_loss="wrapped" (same outputs)
     L_obj  = BCE(tp, tobj) over all cells and anchors, weighted by balance[l] = 4.0, 1.0, 0.4
 
-Position is measured "within the grid cell" (in cell units) as in the paper; sizes and yaw in the
-paper's [0, 1] normalisation. ``tobj`` is 1 at positives (``obj_target="one"``) or, with
-``obj_target="quality"``, ``exp(−2 |Δo|²)`` of the detached centre error in cells (in the spirit of
-YOLOv5's IoU-valued objectness target); 0 elsewhere.
+Position is the offset within the grid cell, **in cell units** (YOLOv5's box-offset convention and
+the paper's wording "offset error within the grid cell"). This deviates from the paper's equation,
+which writes the normalised position x̂ ∈ [0, 1] of the whole grid: that error is ours divided by
+the layer's cells per side (nx), so relative to L_size and L_yaw our L_pos weighs nx² more
+(40² / 20² / 10² at 320 px). Sizes and yaw use the paper's [0, 1] normalisation. ``tobj`` is 1
+at positives (``obj_target="one"``) or, with ``obj_target="quality"``, ``exp(−2 |Δo|²)`` of the
+detached centre error in cells (in the spirit of YOLOv5's IoU-valued objectness target); 0
+elsewhere.
 
 Reduction. ``reduction="mean"`` (default, YOLOv5-like): per-layer means over positives, summed
 over layers; ``total = B · (obj_gain L_obj + α L_pos + β L_size + γ L_yaw)`` with B the batch
-size. ``reduction="sum"`` (the paper's equations): box terms are sums over all positives instead
-of means; ``total = B · obj_gain L_obj + α L_pos + β L_size + γ L_yaw``. The returned components
+size (a deviation from the paper, whose equations sum). ``reduction="sum"`` (the paper's
+equations): box terms are sums over all positives instead of means; ``total = B · obj_gain L_obj
++ α L_pos + β L_size + γ L_yaw``. The returned components
 (``box = α L_pos + β L_size + γ L_yaw``, ``obj``, ``pos``, ``size``, ``yaw``) are detached and not
 multiplied by B.
 
