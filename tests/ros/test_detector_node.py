@@ -94,7 +94,7 @@ def test_deleteall_only_when_a_track_vanishes(ros: RosHarness, fake_perception) 
     deleteall = [any(m.action == Marker.DELETEALL for m in a.markers) for a in out.markers]
     assert deleteall == [False, True, False, False]
     assert out.markers[1].markers[0].action == Marker.DELETEALL      # first, then re-adds
-    assert node.stats.snapshot().frames_processed == 4
+    assert ros.spin_until(lambda: node.stats.snapshot(report=False).frames_processed == 4)
 
 
 def test_bad_frames_counted_per_reason_and_node_keeps_publishing(ros: RosHarness,
@@ -150,6 +150,9 @@ def test_stale_frames_are_dropped_newest_wins(ros: RosHarness) -> None:
     last_stamp = 1011
     assert ros.spin_until(lambda: out.poses and
                           stamp_to_ns(out.poses[-1].header.stamp) == last_stamp, timeout_s=5.0)
+    # the worker counts a frame right after publishing it: wait for the counts to settle
+    ros.spin_until(lambda: (lambda t: t.frames_processed + t.frames_dropped_stale == 12)(
+        node.stats.snapshot(report=False)))
     s = node.stats.snapshot()
     assert s.frames_received == 12
     assert s.frames_dropped_stale >= 5, s
