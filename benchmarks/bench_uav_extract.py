@@ -2,7 +2,7 @@
 
 Two parts (each resumable: finished videos and extractions in --work are reused):
 
-  --part hd        60 s of 1920x1080 at 60 Hz (random traffic, rp.synth.traffic), the paper's
+  --part hd        60 s of 1920x1080 at 60 Hz (--hd-duration-s, --hd-fps) (random traffic, rp.synth.traffic), the paper's
                    drone format: stabilisation residual against the true hover homographies
                    (all frames), the residual uav_extract reports, vehicle errors, speed after
                    Savitzky-Golay smoothing, frames/s of rendering and of each extraction pass.
@@ -199,6 +199,7 @@ def main() -> int:
     p.add_argument("--work", type=Path, default=Path("/tmp/bench_uav"))
     p.add_argument("--out", type=Path, default=Path("benchmarks/results"))
     p.add_argument("--hd-duration-s", type=float, default=60.0)
+    p.add_argument("--hd-fps", type=float, default=60.0)
     p.add_argument("--std-size", default="960x540")
     p.add_argument("--std-fps", type=float, default=15.0)
     p.add_argument("--runs-dir", type=Path, help="synth runs for --part e2e")
@@ -212,7 +213,7 @@ def main() -> int:
              f"{load[1]:.1f} {load[2]:.1f} on {os.cpu_count()} cores)", HEAD]
     results = []
     if a.part == "hd":
-        hc = HoverConfig(duration_s=a.hd_duration_s, fps=60.0, start_s=4.0)
+        hc = HoverConfig(duration_s=a.hd_duration_s, fps=a.hd_fps, start_s=4.0)
         r = one(a.work, "hd_traffic", TRAFFIC_SCENARIO, 1, hc, density="medium")
         results.append(r)
         lines.append(fmt(r))
