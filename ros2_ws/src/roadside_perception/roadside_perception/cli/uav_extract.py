@@ -34,6 +34,7 @@ class _Stages:
 
     def __init__(self) -> None:
         self.bars: dict[str, Progress] = {}
+        self.count = 0
 
     def __call__(self, stage: str, done: int, total: int | None) -> None:
         bar = self.bars.get(stage)
@@ -42,7 +43,9 @@ class _Stages:
                 other.done()
             self.bars = {stage: Progress(sys.stderr, total, f"uav_extract {stage}")}
             bar = self.bars[stage]
-        bar.update(done - bar.count)
+            self.count = 0
+        bar.update(done - self.count)
+        self.count = done
 
     def close(self) -> None:
         for bar in self.bars.values():
@@ -78,8 +81,7 @@ def _synth(a: argparse.Namespace) -> int:
     hc = HoverConfig(width=a.width, height=a.height, fps=a.fps, duration_s=a.duration_s,
                      start_s=a.start_s, codec=a.codec)
     bar = Progress(sys.stderr, hc.n_frames, "uav_extract synth")
-    render_uav_video(a.scenario, a.run, a.seed, hc, a.out,
-                     progress=lambda i, n: bar.update(i - bar.count))
+    render_uav_video(a.scenario, a.run, a.seed, hc, a.out, progress=lambda i, n: bar.update(1))
     bar.done()
     print(f"uav_extract: synthetic hover video of s{a.scenario}_r{a.run} -> {a.out}")
     return 0

@@ -70,6 +70,9 @@ class ExtractConfig:
     yaw_step_deg: float = 0.6
     yaw_steps: int = 3
     min_score: float = 0.35
+    min_support: float = 0.3
+    min_aspect: float = 1.5
+    min_length_m: float = 2.8
     match_blur_sigma: float = 1.0
     max_misses: int = 15
     resolve_motion_px: float = 40.0
@@ -300,6 +303,9 @@ class TemplateTracker:
                 log.debug("track %d left the view at frame %d", tr.track_id, frame)
                 self._finish(tr)
                 continue
+            support = self._support(tr, pose)
+            if support < cfg.min_support:      # nothing unlike the background there any more
+                pose.score = min(pose.score, 0.0)
             if pose.score < cfg.min_score + 0.1:
                 log.debug("track %d frame %d score %.2f phi %.1f", tr.track_id, frame,
                           pose.score, np.degrees(pose.phi))
@@ -325,6 +331,8 @@ class TemplateTracker:
             if W * cfg.m_per_px > cfg.max_width_m or L * cfg.m_per_px > cfg.max_length_m \
                     or b.area_px < cfg.min_fill * L * W:
                 continue                               # merged blob: wait until it splits
+            if L < cfg.min_aspect * W or L * cfg.m_per_px < cfg.min_length_m:
+                continue                               # not a whole vehicle (yet)
             fp = _footprint(b.centre[0], b.centre[1], b.phi, L, W)
             if not self._inside(fp, valid, margin=cfg.border_margin_px):
                 continue                               # entering: start when fully inside
@@ -435,6 +443,11 @@ class TemplateTracker:
         tr.poses.append(pose)
         self._accumulate(tr, img, pose)
         self.active.append(tr)
+
+    def _support(self, tr: _Track, pose: TrackPose) -> float:
+        """Fraction of the track's box that this frame's vehicle mask covers."""
+        size = (max(int(round(tr.length_px * 0.8)), 3), max(int(round(tr.width_px * 0.8)), 3))
+        return float(crop(self._mask, (pose.u, pose.v), pose.phi, size).mean()) / 255.0
 
     def _smooth(self, img: U8) -> U8:
         """Sensor noise off flat vehicle bodies before correlation (edges carry the match)."""
