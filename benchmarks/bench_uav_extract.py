@@ -2,8 +2,8 @@
 
 Two parts (each resumable: finished videos and extractions in --work are reused):
 
-  --part hd        60 s of 1920x1080 at 60 Hz (--hd-duration-s, --hd-fps) (random traffic, rp.synth.traffic), the paper's
-                   drone format: stabilisation residual against the true hover homographies
+  --part hd        60 s of 1920x1080 at 60 Hz (--hd-duration-s, --hd-fps; random traffic,
+                   rp.synth.traffic), the paper's drone format: stabilisation residual against the true hover homographies
                    (all frames), the residual uav_extract reports, vehicle errors, speed after
                    Savitzky-Golay smoothing, frames/s of rendering and of each extraction pass.
   --part e2e       the label chain: for standard runs (roadside bag + exact UAV tracks, from
