@@ -3,9 +3,10 @@
 Two parts (each resumable: finished videos and extractions in --work are reused):
 
   --part hd        60 s of 1920x1080 at 60 Hz (--hd-duration-s, --hd-fps; random traffic,
-                   rp.synth.traffic), the paper's drone format: stabilisation residual against the true hover homographies
-                   (all frames), the residual uav_extract reports, vehicle errors, speed after
-                   Savitzky-Golay smoothing, frames/s of rendering and of each extraction pass.
+                   rp.synth.traffic), the paper's drone format: stabilisation residual
+                   against the true hover homographies (all frames), the residual uav_extract
+                   reports, vehicle errors, speed after Savitzky-Golay smoothing, frames/s of
+                   rendering and of each extraction pass.
   --part e2e       the label chain: for standard runs (roadside bag + exact UAV tracks, from
                    `synth --out RUNS`), render the run's own UAV hover video (1920x1080 at
                    --e2e-fps, on the run's UAV clock), extract tracks, build the dataset with
