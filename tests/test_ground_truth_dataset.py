@@ -130,3 +130,34 @@ def test_broken_inputs_name_file_and_key(runs: dict[str, Path], tmp_path: Path,
     (bad / "run.json").write_text('{"scenario": 1, "run": "two"}')
     with pytest.raises(DatasetError, match=r"run.json: key 'run': 'two'; expected an integer"):
         build_dataset([bad], tmp_path / "B")
+
+
+def test_labels2d_are_the_projected_boxes_of_the_labelled_vehicles(runs: dict[str, Path],
+                                                                   tmp_path: Path) -> None:
+    """labels2d/: one YOLO row per ground-plane label, the projected 3-D box of that vehicle."""
+    from roadside_perception.calibration import load_calibration
+    from roadside_perception.geometry import GridBounds, box_corners_3d
+    from roadside_perception.ground_truth.labels import decode_labels
+
+    out = tmp_path / "DATASET"
+    build_dataset([runs["s1_r1"]], out)
+    m = json.loads((out / "manifest.json").read_text())
+    cal = load_calibration(runs["s1_r1"] / "calibration.yaml")
+    h = cal.camera.height
+    n_rows = 0
+    for e in m["images"]:
+        assert e["label2d"] == e["label"].replace("labels/", "labels2d/")
+        rows = np.loadtxt(out / e["label2d"], ndmin=2).reshape(-1, 5)
+        _, lab = read_label_file(out / e["label"])
+        assert len(rows) == e["n_labels"]
+        assert set(rows[:, 0].astype(int)) <= {2, 7}
+        assert np.all((rows[:, 1:] >= 0) & (rows[:, 1:] <= 1))
+        # each ground label's 3-D box projects into its 2-D row (bottom edge = lowest corner)
+        gp = decode_labels(lab, GridBounds(**m["grid"]), m["size_norm_m"])
+        for g, r in zip(gp, rows, strict=True):
+            x, y, wid, ln, yaw = (float(v) for v in g[:5])
+            uv = cal.project_points(box_corners_3d(x, y, yaw, wid, ln, 1.6 if ln < 7 else 3.2))
+            v_bottom = min(float(uv[:, 1].max()), h - 1.0)
+            assert (r[2] + r[4] / 2) * h == pytest.approx(v_bottom, abs=0.5)
+        n_rows += len(rows)
+    assert n_rows > 0

@@ -11,6 +11,8 @@ examples:
   ros2 run roadside_perception train --data out/dataset --weights scratch --arch n \\
       --epochs 5 --batch 8 --imgsz 320 --max-train-images 200 --out runs/quick
   ros2 run roadside_perception train --data out/dataset --resume --out runs/quick
+  ros2 run roadside_perception train --data out/dataset --head 2d \
+      --weights models/coco_yolov5n.pt --freeze 10 --epochs 3 --out runs/coco_ft
   torchrun --nproc-per-node 2 -m roadside_perception.cli.train --data out/dataset --device cuda
 
 A bare weights name (yolov5n.pt) is searched in $RP_WEIGHTS_DIR, ../shared/weights next to the
@@ -57,6 +59,10 @@ def add_config_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--log-every", type=int, help=f"progress line every N batches ({d.log_every})")
     p.add_argument("--no-augment", action="store_true", help="no photometric augmentation")
     p.add_argument("--no-ema", action="store_true", help="no weights EMA")
+    p.add_argument("--head", choices=("ground_plane", "2d"),
+                   help="ground_plane: the paper's model (default); 2d: fine-tune a 2-D COCO "
+                        "YOLOv5 on labels2d/ for mode two_stage (e.g. --weights "
+                        "models/coco_yolov5n.pt)")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -7,6 +7,12 @@ standing on the ground the rectangle's bottom edge is the image of the footprint
 the camera, so these boxes are what a perfect 2-D detector would output (amodal, truncated by the
 image border).
 
+2-D training labels (``make_dataset``: ``labels2d/<image>.txt``, YOLO format ``class cx cy w
+h`` normalised by the image size, COCO class ids :data:`COCO_CLASS_IDS`) are these boxes for
+exactly the vehicles that get a ground-plane label (same FoV, grid and occlusion rules, the
+outlines the occlusion filter computed), so a 2-D model is trained on the data the one-stage model
+sees.
+
 Class label by length (the rule of :class:`.visibility.VisibilityConfig`): ``truck`` from
 ``truck_min_length_m`` (7 m) on, else ``car`` — the COCO classes the two-stage detector knows.
 
@@ -30,7 +36,8 @@ from ..errors import GroundTruthError
 from ..ground_lift import Box2D
 from .visibility import VisibilityConfig, box_outlines_px
 
-__all__ = ["OracleBoxes", "class_label", "outline_boxes"]
+__all__ = ["COCO_CLASS_IDS", "OracleBoxes", "class_label", "format_labels2d", "hull_box",
+           "outline_boxes"]
 
 
 def class_label(length_m: float, cfg: VisibilityConfig | None = None) -> str:
@@ -39,22 +46,44 @@ def class_label(length_m: float, cfg: VisibilityConfig | None = None) -> str:
     return "truck" if float(length_m) >= cfg.truck_min_length_m else "car"
 
 
+COCO_CLASS_IDS = {"car": 2, "motorcycle": 3, "bus": 5, "truck": 7}  # as rp.box_detector
+
+
+def hull_box(hull: np.ndarray | None, width: int, height: int) -> np.ndarray | None:
+    """``[u_min, v_min, u_max, v_max]`` of an outline clipped to a ``width x height`` image;
+    None when there is no outline or none of it is inside the image."""
+    if hull is None:
+        return None
+    lo, hi = hull.min(axis=0), hull.max(axis=0)
+    if hi[0] < 0 or hi[1] < 0 or lo[0] > width - 1 or lo[1] > height - 1:
+        return None
+    u0, u1 = np.clip([lo[0], hi[0]], 0.0, width - 1.0)
+    v0, v1 = np.clip([lo[1], hi[1]], 0.0, height - 1.0)
+    return np.array([u0, v0, u1, v1]) if u1 > u0 and v1 > v0 else None
+
+
+def format_labels2d(boxes: np.ndarray, lengths_m: np.ndarray, width: int, height: int) -> str:
+    """YOLO label text: one ``class cx cy w h`` line per finite box (COCO class ids, centre and
+    size normalised by the image size)."""
+    lines = []
+    for b, ln in zip(np.asarray(boxes, float).reshape(-1, 4), lengths_m, strict=True):
+        if not np.all(np.isfinite(b)):
+            continue
+        cx, cy = (b[0] + b[2]) / 2 / width, (b[1] + b[3]) / 2 / height
+        bw, bh = (b[2] - b[0]) / width, (b[3] - b[1]) / height
+        lines.append(f"{COCO_CLASS_IDS[class_label(ln)]} {cx:.6f} {cy:.6f} {bw:.6f} {bh:.6f}")
+    return "".join(f"{line}\n" for line in lines)
+
+
 def outline_boxes(cal: Any, states: Any, heights_m: np.ndarray) -> np.ndarray:
     """(N, 4) ``[u_min, v_min, u_max, v_max]`` raw pixels of each vehicle's projected 3-D box,
     clipped to the image; NaN rows for boxes not projectable or entirely outside the image.
     ``states``: anything with ``x_m, y_m, yaw_rad, width_m, length_m`` arrays (FrameStates)."""
     out = np.full((len(states.x_m), 4), np.nan)
-    w, h = cal.camera.width, cal.camera.height
     for i, hull in enumerate(box_outlines_px(cal, states, np.asarray(heights_m, float))):
-        if hull is None:
-            continue
-        lo, hi = hull.min(axis=0), hull.max(axis=0)
-        if hi[0] < 0 or hi[1] < 0 or lo[0] > w - 1 or lo[1] > h - 1:
-            continue
-        u0, u1 = np.clip([lo[0], hi[0]], 0.0, w - 1.0)
-        v0, v1 = np.clip([lo[1], hi[1]], 0.0, h - 1.0)
-        if u1 > u0 and v1 > v0:
-            out[i] = (u0, v0, u1, v1)
+        box = hull_box(hull, cal.camera.width, cal.camera.height)
+        if box is not None:
+            out[i] = box
     return out
 
 

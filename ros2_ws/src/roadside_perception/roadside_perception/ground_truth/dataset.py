@@ -7,6 +7,7 @@ Layout written to ``DATASET/``::
                          config{}
     images/sS_rR_FFFFFF.jpg   roadside frame F of scenario S run R: JPEG bytes as recorded
     labels/sS_rR_FFFFFF.txt   one line per kept vehicle (format: :mod:`.labels`); may be empty
+    labels2d/sS_rR_FFFFFF.txt the same vehicles' 2-D image boxes, YOLO format (:mod:`.boxes2d`)
     runs/sS_rR.json           per-run completion record (entries, drops, input fingerprint)
     figures/                  with ``figures=True`` (:mod:`.figures`)
 
@@ -48,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError, DatasetError
+from .boxes2d import format_labels2d, hull_box
 from .labels import format_labels
 from .manifest import FORMAT, SPLITS, VERSION, manifest_document
 from .runs import (
@@ -206,7 +208,7 @@ def _write_atomic(path: Path, text: str | bytes) -> None:
 
 
 def _clear_run(out: Path, name: str) -> None:
-    for sub, ext in (("images", "jpg"), ("labels", "txt")):
+    for sub, ext in (("images", "jpg"), ("labels", "txt"), ("labels2d", "txt")):
         for p in (out / sub).glob(f"{name}_*.{ext}"):
             p.unlink()
     (out / "runs" / f"{name}.json").unlink(missing_ok=True)
@@ -215,8 +217,18 @@ def _clear_run(out: Path, name: str) -> None:
 def _frame_record(fl: FrameLabels, name: str, inputs: RunInputs) -> dict[str, Any]:
     stem = f"{name}_{fl.frame:06d}"
     return {"file": f"images/{stem}.jpg", "label": f"labels/{stem}.txt",
+            "label2d": f"labels2d/{stem}.txt",
             "scenario": inputs.scenario, "run": inputs.run, "frame": fl.frame,
             "stamp_ns": fl.stamp_ns, "n_labels": int(np.count_nonzero(fl.visibility.keep))}
+
+
+def _labels2d(fl: FrameLabels, cal: Any) -> str:
+    """2-D boxes of the kept vehicles (their outlines from the occlusion filter)."""
+    w, h = cal.camera.width, cal.camera.height
+    keep = np.flatnonzero(fl.visibility.keep)
+    boxes = [hull_box(fl.visibility.outlines_px[i], w, h) for i in keep]
+    arr = np.array([b if b is not None else [np.nan] * 4 for b in boxes]).reshape(-1, 4)
+    return format_labels2d(arr, fl.states.length_m[keep], w, h)
 
 
 def build_run(inputs: RunInputs, out: Path, cfg: DatasetConfig,
@@ -237,6 +249,7 @@ def build_run(inputs: RunInputs, out: Path, cfg: DatasetConfig,
         (out / rec["file"]).write_bytes(img.data)
         (out / rec["label"]).write_text(format_labels(fl.kept_ids, fl.kept_labels),
                                         encoding="utf-8")
+        (out / rec["label2d"]).write_text(_labels2d(fl, labeller.cal), encoding="utf-8")
         entries.append(rec)
         drops.update(fl.drop_counts())
         if on_frame is not None:
@@ -275,6 +288,7 @@ def _complete_record(out: Path, inputs: RunInputs, cfg: DatasetConfig) -> dict[s
     if rec.get("fingerprint") != _fingerprint(inputs, cfg):
         return None
     files_ok = all((out / e["file"]).is_file() and (out / e["label"]).is_file()
+                   and "label2d" in e and (out / e["label2d"]).is_file()
                    for e in rec.get("entries", []))
     return rec if files_ok else None
 
@@ -315,7 +329,7 @@ def build_dataset(run_dirs: Sequence[str | Path], out_dir: str | Path,
     for r in inputs:
         cfg.split.check(r.scenario, r.run)
     out = Path(out_dir)
-    for sub in ("images", "labels", "runs"):
+    for sub in ("images", "labels", "labels2d", "runs"):
         (out / sub).mkdir(parents=True, exist_ok=True)
     _warn_stale(out, {r.name for r in inputs})
     todo = {r.name: _complete_record(out, r, cfg) is None for r in inputs}

@@ -35,6 +35,7 @@ class DatasetItem:
     run: int | None = None
     frame: int | None = None
     stamp_ns: int | None = None
+    label2d: str | None = None  # labels2d/<image>.txt (YOLO format), when the dataset has them
 
 
 @dataclass(frozen=True)
@@ -114,6 +115,7 @@ def load_manifest(root: Path | str) -> DatasetManifest:
                 run=entry.get("run"),
                 frame=entry.get("frame"),
                 stamp_ns=entry.get("stamp_ns"),
+                label2d=entry.get("label2d"),
             )
         )
     return DatasetManifest(

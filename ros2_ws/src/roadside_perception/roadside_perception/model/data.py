@@ -218,6 +218,47 @@ class GroundPlaneDataset(torch.utils.data.Dataset):  # type: ignore[type-arg]
         return torch.from_numpy(chw), torch.from_numpy(self._labels[index]), index
 
 
+class Box2DDataset(GroundPlaneDataset):
+    """Images + 2-D box labels (``labels2d/``: YOLO rows ``class cx cy w h`` normalised by the
+    source image) for the standard Detect head. Items are ``(image, (N, 5) [class, cx, cy, w,
+    h] normalised by the letterboxed canvas, index)``: the letterbox is the detector's fixed
+    input transform, so the boxes are moved with it; augmentation is photometric only, as for
+    the ground-plane model."""
+
+    def _load_labels(self, item: DatasetItem) -> np.ndarray:
+        if item.label2d is None:
+            raise DatasetError(f"{self.root}: image {item.file!r} has no 2-D labels "
+                               "('label2d'); rebuild the dataset with this version's "
+                               "make_dataset to train --head 2d")
+        path = self.root / item.label2d
+        try:
+            rows = np.loadtxt(path, dtype=np.float32, ndmin=2)
+        except (OSError, ValueError) as err:
+            raise DatasetError(f"{path}: unreadable 2-D label file ({err})") from err
+        rows = rows.reshape(-1, 5) if rows.size else np.zeros((0, 5), np.float32)
+        if rows.size and (not np.all(np.isfinite(rows)) or rows[:, 1:].min() < 0
+                          or rows[:, 1:].max() > 1 or rows[:, 0].min() < 0):
+            raise DatasetError(f"{path}: expected rows 'class cx cy w h' with a class id >= 0 "
+                               "and values in [0, 1]")
+        return rows
+
+    def __getitem__(self, key: int | tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor, int]:
+        epoch, index = (0, int(key)) if not isinstance(key, tuple) else (int(key[0]), int(key[1]))
+        img = self.load_image(index)
+        h, w = img.shape[:2]
+        if self.augment is not None:
+            rng = np.random.default_rng([self.seed, epoch, index])
+            img = augment_image(img, self.augment, rng)
+        canvas, lb = letterbox(to_rgb(img, "bgr"), self.imgsz)
+        rows = self._labels[index].copy()
+        if len(rows):
+            centre = lb.to_canvas(rows[:, 1:3] * [w, h])
+            rows[:, 1:3] = centre / self.imgsz
+            rows[:, 3:5] = rows[:, 3:5] * [w, h] * lb.scale / self.imgsz
+        chw = np.ascontiguousarray(canvas.transpose(2, 0, 1))
+        return torch.from_numpy(chw), torch.from_numpy(rows.astype(np.float32)), index
+
+
 def collate(
     batch: Sequence[tuple[torch.Tensor, torch.Tensor, int]],
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:

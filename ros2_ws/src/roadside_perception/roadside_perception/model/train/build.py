@@ -53,6 +53,8 @@ def build_model(cfg: TrainConfig, size_norm_m: float) -> tuple[nn.Module, str]:
     from roadside_perception.model.weights import BACKBONE_NECK_LAYERS, load_checkpoint, load_into
     from roadside_perception.model.yolo import YoloModel, yolov5_arch
 
+    if cfg.head == "2d":
+        return _build_model_2d(cfg)
     head = HeadConfig(kind="ground_plane", size_norm_m=size_norm_m)
     path = resolve_weights(cfg.weights)
     if path is None:
@@ -70,7 +72,47 @@ def build_model(cfg: TrainConfig, size_norm_m: float) -> tuple[nn.Module, str]:
     return model, f"{path} ({ckpt.kind}: {len(keys)} tensors, {what})"
 
 
+def _build_model_2d(cfg: TrainConfig) -> tuple[nn.Module, str]:
+    """``--head 2d``: the standard Detect head. From a 2-D checkpoint (official COCO YOLOv5,
+    ``models/coco_yolov5n.pt``, an earlier 2-D run) every layer, head included, is loaded:
+    fine-tuning the COCO detector, its 80 classes kept (the labels use the COCO ids)."""
+    from roadside_perception.model.heads import HeadConfig
+    from roadside_perception.model.weights import load_checkpoint, load_into
+    from roadside_perception.model.yolo import YoloModel, yolov5_arch
+
+    path = resolve_weights(cfg.weights)
+    if path is None:
+        model = YoloModel(yolov5_arch(cfg.arch), HeadConfig(kind="detect2d", nc=80))
+        return model, f"scratch (yolov5{cfg.arch} layout, Detect head, 80 classes)"
+    ckpt = load_checkpoint(path)
+    if ckpt.arch is None or ckpt.head is None or ckpt.head.kind != "detect2d":
+        kind = None if ckpt.head is None else ckpt.head.kind
+        raise WeightsError(f"{path}: --head 2d fine-tunes a 2-D (Detect) checkpoint such as "
+                           f"yolov5n.pt or models/coco_yolov5n.pt, got head {kind!r}")
+    model = YoloModel(ckpt.arch, ckpt.head)
+    keys = load_into(model, ckpt.state_dict, source=str(path))
+    return model, f"{path} ({ckpt.kind}: {len(keys)} tensors, all layers, Detect head)"
+
+
+class _Detect2DTrainLoss:
+    """:class:`Detect2DLoss` with the ``total`` item (per image, gains applied) the loop logs."""
+
+    def __init__(self, model: nn.Module) -> None:
+        from roadside_perception.model.loss import Detect2DLoss
+
+        self.loss = Detect2DLoss(model)
+
+    def __call__(self, preds: Any, targets: Any) -> tuple[Any, dict[str, Any]]:
+        total, items = self.loss(preds, targets)
+        c = self.loss.cfg
+        per_image = c.box_gain * items["box"] + c.obj_gain * items["obj"] + \
+            c.cls_gain * items["cls"]
+        return total, {**items, "total": per_image}
+
+
 def build_loss(model: nn.Module, cfg: TrainConfig) -> Callable[..., Any]:
+    if cfg.head == "2d":
+        return _Detect2DTrainLoss(model)
     from roadside_perception.model.loss import GroundPlaneLoss
 
     return GroundPlaneLoss(model, loss_config(cfg))

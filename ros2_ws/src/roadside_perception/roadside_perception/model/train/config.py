@@ -12,6 +12,7 @@ from roadside_perception.errors import ConfigError
 from roadside_perception.model.data import AugmentConfig
 
 ARCH_SIZES = ("n", "s", "m", "l", "x")
+HEADS = ("ground_plane", "2d")
 
 
 @dataclass(frozen=True)
@@ -23,6 +24,9 @@ class TrainConfig:
     architecture comes from the checkpoint. ``freeze``: paper "freeze 1-K" (0 = none).
     ``patience``: stop after this many validations without improvement (0 = never).
     ``max_train_images`` / ``max_val_images``: seeded subsets for quick runs (None = all).
+    ``head``: ``ground_plane`` (the paper's model) or ``2d`` (the standard YOLOv5 Detect head,
+    80 COCO classes, trained on the dataset's ``labels2d/`` with :class:`Detect2DLoss`: the
+    two-stage baseline fine-tuned on exactly the frames the one-stage model sees).
     """
 
     data: Path
@@ -62,6 +66,7 @@ class TrainConfig:
     val_every: int = 1
     patience: int = 0
     log_every: int = 10
+    head: str = "ground_plane"  # or "2d": the standard Detect head on labels2d/ (two_stage)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "data", Path(self.data))
@@ -81,6 +86,8 @@ class TrainConfig:
         if not (0.0 < self.lrf <= 1.0 and 0.0 <= self.momentum < 1.0):
             raise ConfigError(f"TrainConfig lrf={self.lrf!r} (expected in (0, 1]), "
                               f"momentum={self.momentum!r} (expected in [0, 1))")
+        if self.head not in HEADS:
+            raise ConfigError(f"TrainConfig.head = {self.head!r}, expected one of {HEADS}")
         if self.arch not in ARCH_SIZES:
             raise ConfigError(f"TrainConfig.arch = {self.arch!r}, expected one of {ARCH_SIZES}")
         if self.yaw_encoding not in ("paper", "wrapped"):

@@ -16,6 +16,7 @@ from torch import nn
 
 from roadside_perception.errors import ConfigError, WeightsError
 from roadside_perception.model.data import (
+    Box2DDataset,
     EpochSampler,
     GroundPlaneDataset,
     load_manifest,
@@ -117,9 +118,10 @@ def _setup(cfg: TrainConfig, dist: DistInfo, device: torch.device, resume: Path 
     accumulate = max(round(cfg.nominal_batch / cfg.batch), 1)
     opt = make_optimizer(model, cfg, cfg.weight_decay * cfg.batch * accumulate / cfg.nominal_batch)
     ema = ModelEMA(model, cfg.ema_decay, cfg.ema_tau) if cfg.ema else None
-    train_ds = GroundPlaneDataset(manifest, ["train"], cfg.imgsz, cfg.augment, cfg.seed,
-                                  cfg.max_train_images)
-    val_ds = GroundPlaneDataset(manifest, ["val"], cfg.imgsz, None, cfg.seed, cfg.max_val_images)
+    ds_cls = Box2DDataset if cfg.head == "2d" else GroundPlaneDataset
+    train_ds = ds_cls(manifest, ["train"], cfg.imgsz, cfg.augment, cfg.seed,
+                      cfg.max_train_images)
+    val_ds = ds_cls(manifest, ["val"], cfg.imgsz, None, cfg.seed, cfg.max_val_images)
     if len(train_ds) == 0:
         raise ConfigError(f"{cfg.data}: the dataset has no 'train' images")
     sampler = EpochSampler(len(train_ds), cfg.seed, True, dist.rank, dist.world_size)
@@ -156,7 +158,7 @@ def _restore(run: _Run, ckpt: dict[str, Any]) -> None:
 
 
 def _loss_items(items: dict[str, Any], total: torch.Tensor) -> dict[str, float]:
-    out = {k: float(items[k]) for k in LOSS_KEYS if k != "total"}
+    out = {k: float(items.get(k, 0.0)) for k in LOSS_KEYS if k != "total"}  # 2d: no pos/size/yaw
     out["total"] = float(items["total"]) if "total" in items else out["box"] + out["obj"]
     return out
 
