@@ -1,6 +1,6 @@
 """train --head 2d end to end: a tiny synthetic run -> make_dataset (labels2d/ from the
-ground-truth pipeline) -> Box2DDataset (labels moved with the letterbox) -> fine-tune the bundled COCO weights
-with Detect2DLoss -> a checkpoint the two-stage BoxDetector loads and runs."""
+ground-truth pipeline) -> Box2DDataset (labels moved with the letterbox) -> fine-tune the
+bundled COCO weights with Detect2DLoss -> a checkpoint the two-stage BoxDetector loads."""
 
 from __future__ import annotations
 
