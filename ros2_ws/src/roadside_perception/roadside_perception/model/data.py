@@ -232,7 +232,9 @@ class Box2DDataset(GroundPlaneDataset):
                                "make_dataset to train --head 2d")
         path = self.root / item.label2d
         try:
-            rows = np.loadtxt(path, dtype=np.float32, ndmin=2)
+            empty = path.stat().st_size == 0  # a frame without labelled vehicles
+            rows = np.zeros((0, 5), np.float32) if empty else \
+                np.loadtxt(path, dtype=np.float32, ndmin=2)
         except (OSError, ValueError) as err:
             raise DatasetError(f"{path}: unreadable 2-D label file ({err})") from err
         rows = rows.reshape(-1, 5) if rows.size else np.zeros((0, 5), np.float32)
