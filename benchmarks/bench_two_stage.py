@@ -54,6 +54,7 @@ IN_CONTEXT = ("s1_r5", "s2_r5", "s4_r5")
 OUT_OF_CONTEXT = ("s3_r1",)
 DIST_BINS = ((0.0, 20.0), (20.0, 40.0), (40.0, float("inf")))
 GATE_M = 2.0
+CHECK_GATE_M = 5.0  # geometry check: a gate wide enough to match (a)'s near-edge points
 
 
 class CachedBoxes:
@@ -82,6 +83,9 @@ def methods(ft: Path | None) -> list[dict[str, Any]]:
     for m, letter in (("bottom_center", "a"), ("ray_corrected", "b")):
         out.append({"name": f"oracle ({letter})", "mode": "two_stage", "model": None,
                     "ground_method": m, "oracle": True})
+    for m, letter in (("bottom_center", "a"), ("ray_corrected", "b")):  # geometry check
+        out.append({"name": f"oracle5 ({letter})", "mode": "two_stage", "model": None,
+                    "ground_method": m, "oracle": True, "gate_m": CHECK_GATE_M})
     return out
 
 
@@ -96,7 +100,8 @@ def evaluate(meth: dict[str, Any], run_dir: Path, out: Path,
              caches: dict[tuple[str, str], dict[int, list[Any]]],
              max_frames: int | None = None) -> dict[str, Any]:
     cal = load_calibration(run_dir / "calibration.yaml")
-    cfg = EvalConfig(gate_m=GATE_M, figures=False, mode=meth["mode"], max_frames=max_frames,
+    cfg = EvalConfig(gate_m=meth.get("gate_m", GATE_M), figures=False, mode=meth["mode"],
+                     max_frames=max_frames,
                      ground_method=meth.get("ground_method", "ray_corrected"),
                      oracle_boxes=bool(meth.get("oracle")))
     perception = None
@@ -133,7 +138,7 @@ def summarize(rows: list[dict[str, str]], id_switches: int, cam_xy: np.ndarray,
     out: dict[str, Any] = {
         "truth": n_truth, "tp": len(tp), "fp": n_fp, "fn": n_fn,
         "recall_1m": sum(p <= 1.0 for p in pos) / n_truth if n_truth else np.nan,
-        "recall_2m": len(tp) / n_truth if n_truth else np.nan,
+        "recall_2m": len(tp) / n_truth if n_truth else np.nan,  # within the gate
         "precision": len(tp) / (len(tp) + n_fp) if tp or n_fp else np.nan,
         "pos": _stat(pos), "yaw": _stat(yaw), "speed": _stat(dv),
         "width_median": _stat(dw)[0], "length_median": _stat(dl)[0],
@@ -319,8 +324,9 @@ def main() -> int:
             res[split] = summarize(rows, sum(metrics[name][r]["id_switches"] for r in names),
                                    cam, _ungated([metrics[name][r] for r in names]))
         results[name] = res
-    lat = {} if args.skip_latency else latency(meths, args.runs / IN_CONTEXT[0],
-                                               args.latency_frames)
+    checks = {n: results.pop(n) for n in list(results) if n.startswith("oracle5")}
+    lat = {} if args.skip_latency else latency([m for m in meths if "gate_m" not in m],
+                                               args.runs / IN_CONTEXT[0], args.latency_frames)
     load = os.getloadavg()
     lines = ["# Two-stage vs one-stage (bench_two_stage.py)", "",
              f"Runs: in-context {', '.join(IN_CONTEXT)} (pooled), out-of-context "
@@ -332,6 +338,16 @@ def main() -> int:
         lines += [f"## {title}", "", *table(results, lat, split), "",
                   "By distance from the camera (truth vehicles in the bin):", "",
                   *distance_table(results, split), ""]
+    lines += ["## Geometry check: oracle boxes, 5 m gate", "",
+              "The bottom-centre (a) lands about 2 m from the centre, outside the 2 m gate, so "
+              "with the oracle's exact boxes both methods are scored again with a 5 m gate:", "",
+              "| oracle, 5 m gate | split | recall | pos. median / p95 [m] |", "|---|---|---|---|"]
+    for name, res in checks.items():
+        for split in ("in_context", "out_of_context"):
+            c = res[split]
+            lines.append(f"| {name.replace('oracle5', 'oracle')} | {split} | "
+                         f"{_f(c['recall_2m'], 3)} | {_f(c['pos'][0])} / {_f(c['pos'][1])} |")
+    lines += [""]
     lines += ["## Latency per frame (interleaved, same frames)", "",
               "| method | CPU ms (median) | wall ms (median) |", "|---|---|---|"]
     lines += [f"| {n} | {v['cpu_ms_median']:.1f} | {v['wall_ms_median']:.1f} |"
@@ -339,7 +355,8 @@ def main() -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "bench_two_stage.md").write_text("\n".join(lines) + "\n")
     (args.out / "bench_two_stage.json").write_text(json.dumps(
-        {"results": results, "latency": lat, "loadavg": load}, indent=1, default=float) + "\n")
+        {"results": results, "geometry_check": checks, "latency": lat, "loadavg": load},
+        indent=1, default=float) + "\n")
     figure(results, args.out / "bench_two_stage.png")
     print("\n".join(lines))
     return 0

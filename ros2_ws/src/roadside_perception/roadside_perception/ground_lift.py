@@ -24,7 +24,8 @@ of two methods (``GROUND_METHODS``):
 Sizes come from class priors (:data:`CLASS_PRIOR_SIZES_M`; the box's class label). Yaw comes
 from the track's motion: each box is matched (Hungarian, ``match_gate_m``) to the tracker's
 tracks of the previous frame predicted to this stamp (constant velocity); a track that moves
-faster than ``min_speed_mps`` gives ``ψ = atan2(vy, vx)``; one that has moved before and is
+(the tracker's test: speed above ``min_speed_mps`` and ``min_speed_sigmas`` of its 1 σ, the
+tracker's defaults 1 m/s and 3) gives ``ψ = atan2(vy, vx)``; one that has moved before and is
 standing now keeps its track yaw (the tracker's, velocity-fused); otherwise the yaw is unknown.
 The detection handed to the tracker then carries the viewing direction ``φ`` as a placeholder
 yaw: the tracker aligns it to the driven direction as soon as the track moves
@@ -48,6 +49,7 @@ from .detection import Detection
 from .errors import CalibrationError, ConfigError, GeometryError
 from .geometry import wrap_angle
 from .road_users import ObjectClass
+from .tracking.heading import is_moving
 
 _CLASS_NAMES = frozenset(c.value for c in ObjectClass)
 
@@ -101,7 +103,8 @@ class GroundLifter:
 
     def __init__(self, calibration: Any, method: str = "ray_corrected", *,
                  sizes_m: Mapping[str, tuple[float, float]] | None = None,
-                 match_gate_m: float = 3.0, min_speed_mps: float = 1.0) -> None:
+                 match_gate_m: float = 3.0, min_speed_mps: float = 1.0,
+                 min_speed_sigmas: float = 3.0) -> None:
         if method not in GROUND_METHODS:
             raise ConfigError(f"ground method {method!r}: expected one of {GROUND_METHODS}")
         if not match_gate_m > 0 or not min_speed_mps >= 0:
@@ -116,6 +119,7 @@ class GroundLifter:
                                   " > 0")
         self.match_gate_m = float(match_gate_m)
         self.min_speed_mps = float(min_speed_mps)
+        self.min_speed_sigmas = float(min_speed_sigmas)
         try:
             self.camera_ground_m = np.asarray(calibration.camera_pose.position_m[:2], float)
         except (CalibrationError, GeometryError) as err:
@@ -162,6 +166,11 @@ class GroundLifter:
                 for c, s, y, b in zip(centre, wl, out_yaw, known, strict=True)]
 
     # ---- yaw from the tracks -----------------------------------------------------------------
+    def _moving(self, t: Any) -> bool:
+        """The tracker's own test (rp.tracking.heading.is_moving): fast and significant."""
+        return is_moving(t.speed_mps, float(getattr(t, "speed_std_mps", 0.0)),
+                         self.min_speed_mps, self.min_speed_sigmas)
+
     def _yaw_hints(self, stamp_ns: int, g: np.ndarray, phi: np.ndarray, wl: np.ndarray,
                    tracks: Sequence[Any]) -> np.ndarray:
         """Per box the yaw of its track (NaN: unknown); see the module docstring."""
@@ -169,9 +178,8 @@ class GroundLifter:
         live = [t for t in tracks if t.stamp_ns < stamp_ns]
         alive_ids = {t.track_id for t in tracks}
         self._moved &= alive_ids
-        for t in live:
-            if t.speed_mps > self.min_speed_mps:
-                self._moved.add(t.track_id)
+        moving = {t.track_id for t in live if self._moving(t)}
+        self._moved |= moving
         if not live:
             return yaw
         hints = []
@@ -179,7 +187,7 @@ class GroundLifter:
         for k, t in enumerate(live):
             dt = (stamp_ns - t.stamp_ns) * 1e-9
             pred[k] = (t.x_m + t.vx_mps * dt, t.y_m + t.vy_mps * dt)
-            if t.speed_mps > self.min_speed_mps:
+            if t.track_id in moving:
                 hints.append(_Hint(t.track_id, math.atan2(t.vy_mps, t.vx_mps)))
             elif t.track_id in self._moved:
                 hints.append(_Hint(t.track_id, float(t.yaw_rad)))
