@@ -120,11 +120,12 @@ def test_progress_line() -> None:
     bar = Progress(buf, total=10, label="eval", every_s=0.0)
     bar.update(5)
     bar.done()
-    states = [t.strip() for t in buf.getvalue().replace("\n", "\r").split("\r") if t.strip()]
-    assert "eval: 5/10 frames ( 50.0 %)" in states[-2] and "frames/s, ETA" in states[-2]
-    assert states[-1].startswith("eval: 5/10 frames") and buf.getvalue().endswith("\n")
+    lines = buf.getvalue().splitlines()  # not a terminal: one line per refresh, no \r
+    assert "\r" not in buf.getvalue() and all(line.startswith("eval: ") for line in lines)
+    assert "eval: 5/10 frames ( 50.0 %)" in lines[-1] and "frames/s, ETA" in lines[-1]
     quiet = Progress(None, total=3, label="eval")  # no stream: nothing is written anywhere
     quiet.update(3)
+    assert quiet.count == 3 and bar.count == 5
     quiet.done()
     unknown = io.StringIO()
     bar = Progress(unknown, total=None, label="read", every_s=0.0, unit="messages")

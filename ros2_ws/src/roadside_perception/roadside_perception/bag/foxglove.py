@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import BagError
+from ..stamps import NS_PER_S
 from .messages import COMPRESSED_IMAGE, IMAGE, _t, header
 
 #: Foxglove schema name (JSON) or ROS 2 type -> the sensor_msgs type it is read as
@@ -48,10 +49,10 @@ def _get(doc: Any, key: str) -> Any:
 def _stamp_ns(ts: Any) -> int:
     sec, nsec = int(_get(ts, "sec")), int(_get(ts, "nsec" if isinstance(ts, dict)
                                                else "nanosec"))
-    if sec < 0 or not 0 <= nsec < 1_000_000_000:
+    if sec < 0 or not 0 <= nsec < NS_PER_S:
         raise BagError(f"timestamp sec={sec!r}, nsec={nsec!r}; expected sec >= 0 and "
                        "0 <= nsec < 1e9")
-    return sec * 1_000_000_000 + nsec
+    return sec * NS_PER_S + nsec
 
 
 def _bytes(value: Any) -> np.ndarray:

@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from ...errors import ImageError
+from ...stamps import stamp_to_ns
 
 __all__ = ["FrameSource", "open_frames", "IMAGE_SUFFIXES"]
 
@@ -74,7 +75,7 @@ class FrameSource:
         t0 = None
         with open_bag(self.path) as bag:
             for i, m in enumerate(bag.messages([str(self.topic)])):
-                stamp = m.msg.header.stamp.sec * 1_000_000_000 + m.msg.header.stamp.nanosec
+                stamp = stamp_to_ns(m.msg.header.stamp)
                 t0 = stamp if t0 is None else t0
                 if i < start or (i - start) % step:
                     continue
