@@ -175,7 +175,7 @@ class Probe:
             ns = "/" + st.name.split(":")[0].strip("/").rsplit("/", 1)[0]
             self.diag[ns] = values_of(st)
 
-    def wait_ready(self, timeout_s: float = 60.0) -> None:
+    def wait_ready(self, timeout_s: float = 180.0) -> None:
         end = time.monotonic() + timeout_s
         while any(p.get_subscription_count() == 0 for p in self.pubs.values()) or \
                 any(ns not in self.diag for ns in self.pubs):
@@ -364,8 +364,7 @@ def run(model: Path | None, calibration: Path | None, fake_ms: float | None, rat
     jpeg = input_jpeg(bag)
     ctx = Context()
     ctx.init()
-    namespaces = [f"/bench/cam{k}" for k in range(cameras)]
-    probe = Probe(ctx, namespaces)
+    probe: Probe | None = None
     results: dict[str, Any] = {"mode": mode, "cameras": cameras, "fake_ms": fake_ms,
                                "num_threads": num_threads, "jpeg_bytes": len(jpeg),
                                "cpus": os.cpu_count(), "runs": []}
@@ -374,43 +373,48 @@ def run(model: Path | None, calibration: Path | None, fake_ms: float | None, rat
           f"{load1():.2f}", file=sys.stderr, flush=True)
     log_dir = Path(tempfile.mkdtemp(prefix="bench_node_"))
     try:
-        for rate in rates:
-            for backend in backends:                  # interleaved: backends alternate
-                params = node_params(backend, num_threads, model, calibration)
-                bare = bare_perception(backend, num_threads, model, fake_ms)
-                t0 = time.perf_counter()
-                group = (InProcess(ctx, namespaces, params, fake_ms) if mode == "inprocess"
-                         else Processes(probe, namespaces, params, log_dir))
-                try:
-                    probe.diag.clear()
-                    probe.wait_ready()
-                    load_s = time.perf_counter() - t0
-                    bare_before = bare_process_ms(bare, jpeg, rate)
-                    load_before, cpu0 = load1(), group.cpu_s()
-                    runs = run_rate(probe, jpeg, rate, duration_s, group.counters, group.rss)
-                    load_after, cpu1 = load1(), group.cpu_s()
-                    bare_after = bare_process_ms(bare, jpeg, rate)
-                finally:
-                    group.close()
-                bare_ms = float(np.median(bare_before + bare_after))  # pooled samples
-                # all CPU (dropped frames' receive cost too) over the frames processed
-                handled = sum(r["received_by_node"] - r["dropped_stale"] - r["bad_frames"]
-                              for r in runs)
-                cpu_ms = (cpu1 - cpu0) * 1e3 / max(handled, 1)
-                budget = (os.cpu_count() or 1) * 1000.0 * HEADROOM
-                for r in runs:
-                    r.update(backend=backend, bare_process_ms=bare_ms,
-                             bare_ms_before_after=[float(np.median(bare_before)),
-                                                   float(np.median(bare_after))],
-                             latency_over_bare=r["latency_ms_median"] / bare_ms,
-                             load1_before_after=[load_before, load_after], start_s=load_s,
-                             cpu_ms_per_frame=cpu_ms,
-                             cameras_by_cpu_budget={f"{hz:g} Hz": int(budget // (cpu_ms * hz))
-                                                    for hz in (10.0, 30.0)})
-                    results["runs"].append(r)
-                    print(json.dumps(r), file=sys.stderr, flush=True)
+        for j, (rate, backend) in enumerate((r, b) for r in rates for b in backends):  # alternate
+            # fresh names per run: late /diagnostics of a previous run's process never count
+            namespaces = [f"/bench/run{j}/cam{k}" for k in range(cameras)]
+            if probe is not None:
+                probe.close()
+            probe = Probe(ctx, namespaces)
+            params = node_params(backend, num_threads, model, calibration)
+            bare = bare_perception(backend, num_threads, model, fake_ms)
+            t0 = time.perf_counter()
+            group = (InProcess(ctx, namespaces, params, fake_ms) if mode == "inprocess"
+                     else Processes(probe, namespaces, params, log_dir))
+            try:
+                probe.diag.clear()
+                probe.wait_ready()
+                load_s = time.perf_counter() - t0
+                bare_before = bare_process_ms(bare, jpeg, rate)
+                load_before, cpu0 = load1(), group.cpu_s()
+                runs = run_rate(probe, jpeg, rate, duration_s, group.counters, group.rss)
+                load_after, cpu1 = load1(), group.cpu_s()
+                bare_after = bare_process_ms(bare, jpeg, rate)
+            finally:
+                group.close()
+            bare_ms = float(np.median(bare_before + bare_after))  # pooled samples
+            # all CPU (dropped frames' receive cost too) over the frames processed
+            handled = sum(r["received_by_node"] - r["dropped_stale"] - r["bad_frames"]
+                          for r in runs)
+            cpu_ms = (cpu1 - cpu0) * 1e3 / max(handled, 1)
+            budget = (os.cpu_count() or 1) * 1000.0 * HEADROOM
+            for r in runs:
+                r.update(backend=backend, bare_process_ms=bare_ms,
+                         bare_ms_before_after=[float(np.median(bare_before)),
+                                               float(np.median(bare_after))],
+                         latency_over_bare=r["latency_ms_median"] / bare_ms,
+                         load1_before_after=[load_before, load_after], start_s=load_s,
+                         cpu_ms_per_frame=cpu_ms,
+                         cameras_by_cpu_budget={f"{hz:g} Hz": int(budget // (cpu_ms * hz))
+                                                for hz in (10.0, 30.0)})
+                results["runs"].append(r)
+                print(json.dumps(r), file=sys.stderr, flush=True)
     finally:
-        probe.close()
+        if probe is not None:
+            probe.close()
         ctx.try_shutdown()
         shutil.rmtree(log_dir, ignore_errors=True)
     print_table(results)

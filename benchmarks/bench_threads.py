@@ -56,7 +56,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--model", type=Path, default=ROOT / "models" / "default.pt")
     p.add_argument("--bag", type=Path, default=ROOT / "bags" / "sample" / "bag")
     p.add_argument("--repeats", type=int, default=40)
-    p.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    p.add_argument("--threads", type=int, nargs="+", default=[0, 1, 2],
+                   help="intra-op threads; 0 = onnxruntime's own default")
+    p.add_argument("--cv2-threads", type=int, nargs="+", default=[os.cpu_count() or 1],
+                   help="OpenCV pool sizes to compare (e.g. 1 2)")
     a = p.parse_args(argv)
     img = frame(a.bag)
     with tempfile.TemporaryDirectory() as tmp:
@@ -71,8 +74,13 @@ def main(argv: list[str] | None = None) -> int:
 
                     path = det.onnx_source.split(":", 1)[1]
                     det._session = ort_session(path, n, spinning=True)
-                for cvn in (1, os.cpu_count() or 1):
-                    variants.append((f"ort threads={n} spin={'on ' if spin else 'off'} "
+                elif n == 0:  # onnxruntime's own default (the project default is explicit)
+                    from roadside_perception.model.export import ort_session
+
+                    det._session = ort_session(det.onnx_source.split(":", 1)[1], 0)
+                for cvn in a.cv2_threads:
+                    label = "ort-default" if n == 0 else str(n)
+                    variants.append((f"ort threads={label} spin={'on ' if spin else 'off'} "
                                      f"cv2={cvn}", det, cvn))
         print(f"# bench_threads: onnxruntime {onnxruntime.__version__}, opencv {cv2.__version__}"
               f", {os.cpu_count()} CPUs, model {a.model.name}, frame {img.shape[1]}x"
@@ -101,9 +109,9 @@ def main(argv: list[str] | None = None) -> int:
             if busy:
                 th.join()
             print(f"\n## {label_n}")
-            print(f"{'variant':<34}{'wall ms':>9}{'CPU ms/frame':>14}")
+            print(f"{'variant':<40}{'wall ms':>9}{'CPU ms/frame':>14}")
             for (label, _, _), w, c in zip(variants, wall, cpu, strict=True):
-                print(f"{label:<34}{statistics.median(w):>9.1f}{statistics.median(c):>14.1f}")
+                print(f"{label:<40}{statistics.median(w):>9.1f}{statistics.median(c):>14.1f}")
         print(f"\n# load average (1 min) after: {os.getloadavg()[0]:.2f}")
     return 0
 
