@@ -13,14 +13,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pytest
 from geometry_msgs.msg import PoseArray
 from rclpy.parameter import Parameter
 from roadside_msgs_py import VehicleStateArray
 from ros_helpers import RosHarness
 from std_msgs.msg import String
-from test_integration_sample import GATE_M, N_FRAMES, SAMPLE, _sample_paths, _truth
+from test_integration_sample import GATE_M, N_FRAMES, SAMPLE
 
 REPO = Path(__file__).resolve().parents[2]
 COCO = REPO / "models" / "coco_yolov5n.pt"
@@ -29,7 +28,9 @@ MAX_MEDIAN_ERR_M = 0.8
 
 
 def test_two_stage_on_the_sample_bag(ros: RosHarness) -> None:
-    bag_path, truth_path = _sample_paths()
+    bag_path, truth_path = SAMPLE / "bag", SAMPLE / "truth.csv"
+    assert bag_path.is_dir() and truth_path.is_file(), (
+        f"the committed sample run is missing under {SAMPLE}")
     if not COCO.is_file():
         pytest.fail(f"{COCO} is missing: the day-one 2-D weights ship with the repository")
     from roadside_perception.bag.reader import open_bag
@@ -52,26 +53,27 @@ def test_two_stage_on_the_sample_bag(ros: RosHarness) -> None:
         if i == N_FRAMES:
             break
         pub.publish(bytes(m.msg))
-        assert ros.spin_until(lambda n=i + 1: len(poses) >= n, timeout_s=60), f"frame {i}"
-    truth = _truth(truth_path, node.calibration.grid)
-    errors, required = [], 0
-    for k, pa in enumerate(poses):
-        stamp = pa.header.stamp.sec * 10**9 + pa.header.stamp.nanosec
-        assert pa.header.frame_id == "intersection"
-        gt = truth.get(stamp, np.zeros((0, 2)))
-        if k < 3 or len(gt) == 0:                 # tracks need a few frames to confirm
-            continue
-        xy = np.asarray([(p.position.x, p.position.y) for p in pa.poses]).reshape(-1, 2)
-        required += len(gt)
-        if len(xy):
-            d = np.linalg.norm(gt[:, None] - xy[None], axis=-1).min(axis=1)
-            errors += list(d[d <= GATE_M])
-    assert required > 0, "no visible truth vehicles in the first frames"
-    recall = len(errors) / required
-    print(f"two_stage sample: recall {recall:.3f} ({required} truth rows), median error "
-          f"{np.median(errors):.3f} m")
-    assert recall >= MIN_RECALL, f"recall {recall:.2f} < {MIN_RECALL} ({required} truth rows)"
-    assert float(np.median(errors)) <= MAX_MEDIAN_ERR_M, f"median error {np.median(errors):.2f} m"
+        assert ros.spin_until(lambda n=i + 1: len(states) >= n, timeout_s=60), f"frame {i}"
+    assert all(pa.header.frame_id == "intersection" for pa in poses)
+    # scored with the project's evaluation (visible-truth rule, Hungarian, one truth per
+    # detection), as the one-stage sample test
+    from roadside_perception.evaluation.matching import Objects
+    from roadside_perception.evaluation.metrics import Frame, evaluate_frames, summarize
+    from roadside_perception.evaluation.offline import states_to_objects
+    from roadside_perception.evaluation.truth import exact_truth_frames
+    arrays = [VehicleStateArray.from_json(s.data) for s in states]
+    stamps = [a.header.stamp_ns for a in arrays]
+    truth = exact_truth_frames(truth_path, stamps, node.calibration.grid)
+    frames = [Frame(k, s, states_to_objects(a, node.calibration) if k >= 3 else Objects.empty(),
+                    g if k >= 3 else Objects.empty())  # tracks need a few frames to confirm
+              for k, (s, a, g) in enumerate(zip(stamps, arrays, truth, strict=True))]
+    m = summarize(evaluate_frames(frames, GATE_M), len(frames), GATE_M)
+    n_truth = m["counts"]["tp"] + m["counts"]["fn"]
+    assert n_truth > 0, "no visible truth vehicles in the first frames"
+    print(f"two_stage sample: recall {m['recall']:.3f} ({n_truth} truth), median error "
+          f"{m['position_error_m']['median']:.3f} m")
+    assert m["recall"] >= MIN_RECALL, f"recall {m['recall']:.2f} < {MIN_RECALL} ({m['counts']})"
+    assert m["position_error_m"]["median"] <= MAX_MEDIAN_ERR_M, m["position_error_m"]
     last = VehicleStateArray.from_json(states[-1].data)
     assert last.header.frame_id == "intersection" and last.vehicles
     assert all(v.width_m > 0 and v.length_m > 0 for v in last.vehicles)
