@@ -59,6 +59,7 @@ GOLDEN = {
 def _cli(argv: str) -> dict[str, object]:
     kw = vars(build_parser().parse_args(argv.split()))
     kw.pop("verbose")
+    kw.pop("print_site")
     return kw
 
 

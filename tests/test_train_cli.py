@@ -36,6 +36,13 @@ def test_help_has_examples_and_kebab_flags() -> None:
     assert "examples:" in freeze_study.build_parser().format_help()
 
 
+def test_warmup_epochs_flag_reaches_the_config() -> None:
+    args = vars(train_cli.build_parser().parse_args(["--data", "d", "--warmup-epochs", "0.5"]))
+    cfg = train_cli.config_from_options(args.pop("data"), Path("o"), **args)
+    assert cfg.warmup_epochs == 0.5
+    assert train_cli.config_from_options(Path("d"), Path("o")).warmup_epochs == 3.0
+
+
 def test_train_then_resume(toy: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
                            ) -> None:
     out = tmp_path / "run"

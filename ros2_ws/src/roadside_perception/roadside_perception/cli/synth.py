@@ -11,8 +11,16 @@ Site twin (diverse traffic, randomised catalogue and look; never the five flown 
   exposure, haze, noise, blur, JPEG quality and the ground; --distractors adds walking and
   crossing pedestrians and cyclists (never labelled).
 
+Sites as data: --site FILE (or a shipped site: synthetic-4way, t-junction, skewed-4way) takes
+the layout, camera, frame rate, look and grid from a site file (rp.synth.site documents the
+format); --calibration CAL replaces the camera and grid by a real calibration (intrinsics,
+distortion, pose given or recovered from the homography): the twin of that camera.
+
 Examples:
   synth --out runs/synth                                  # all 4 x 5 runs, 20 s each
+  synth --out runs/t --site t-junction --traffic random --look random --runs 1-20
+  synth --out runs/mine --site my_site.yaml --calibration my_calibration.yaml \
+      --traffic random --look random --distractors --runs 1-80 --duration-s 30 --fps 2
   synth --out runs/twin --traffic random --look random --distractors --runs 1-80 \
       --duration-s 30 --fps 2                             # 80 twin runs, 60 frames each
   synth --run-dir bags/sample --scenarios 1 --runs 5 --start-s 4 --duration-s 6   # flat
@@ -31,10 +39,12 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
+from ..calibration import load_calibration
 from ..errors import ConfigError, RoadsideError
 from ..synth.camera import CameraConfig
 from ..synth.recorder import RunConfig, record_run, run_complete, run_dir_name
 from ..synth.scenarios import RUNS, SCENARIOS
+from ..synth.site import bundled_sites, load_site, resolve_site, with_calibration
 from ..synth.traffic import DENSITIES, TRAFFIC_SCENARIO
 
 log = logging.getLogger("synth")
@@ -85,7 +95,8 @@ def run(out: Path | None = None, seed: int = 0, scenarios: Sequence[int] = SCENA
         topview: bool = False, distractors: bool = False, no_props: bool = False,
         force: bool = False, run_dir: Path | None = None,
         camera_height_m: float = 8.0, traffic: str = "paper", look: str = "standard",
-        density: str | None = None, fisheye_dist: Sequence[float] | None = None) -> int:
+        density: str | None = None, fisheye_dist: Sequence[float] | None = None,
+        site: str | None = None, calibration: Path | None = None) -> int:
     """Generate the requested runs into ``out/s{S}_r{R}`` (or the single run into
     ``run_dir``); returns the process exit status."""
     try:
@@ -95,12 +106,33 @@ def run(out: Path | None = None, seed: int = 0, scenarios: Sequence[int] = SCENA
             raise ConfigError(f"run_dir={str(run_dir)!r} takes exactly one run; got scenarios "
                               f"{list(scenarios)!r} x runs {list(runs)!r}")
         camera = camera_config(width, height, fisheye, camera_height_m, fisheye_dist)
+        extra: dict[str, object] = {}
+        if calibration is not None and site is None:
+            raise ConfigError("--calibration needs --site (the layout of the calibrated site)")
+        if site is not None:
+            given = {k: v for k, v in (("--width", width != 640), ("--height", height != 480),
+                                       ("--fisheye", fisheye),
+                                       ("--fisheye-dist", fisheye_dist is not None),
+                                       ("--camera-height-m", camera_height_m != 8.0),
+                                       ("--no-props", no_props)) if v}
+            if given:
+                raise ConfigError(f"{sorted(given)!r} with --site: set the camera and look in "
+                                  "the site file instead")
+            st = load_site(site)
+            if calibration is not None:
+                st = with_calibration(st, load_calibration(calibration))
+            camera = st.camera
+            no_props = not st.props
+            extra = {"scene": st.scene, "grid_m": st.grid_m, "site_id": st.site_id}
+            if fps == 10.0:
+                fps = st.fps
         if traffic == "random" and tuple(scenarios) == SCENARIOS:
             scenarios = (TRAFFIC_SCENARIO,)
         cfgs = [RunConfig(s, r, seed=seed, duration_s=duration_s, fps=fps, start_s=start_s,
                           camera=camera,
                           jpeg_quality=jpeg_quality, topview=topview, distractors=distractors,
-                          props=not no_props, traffic=traffic, look=look, density=density)
+                          props=not no_props, traffic=traffic, look=look, density=density,
+                          **extra)  # type: ignore[arg-type]
                 for s in scenarios for r in runs]
         def where(c: RunConfig) -> Path:
             return run_dir if run_dir is not None else \
@@ -149,6 +181,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="synth", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--print-site", metavar="SITE",
+                       help="print a site file (a shipped name or a path) to start your own "
+                            "from, and exit")
     where.add_argument("--out", type=Path, help="output directory: runs go to OUT/s{S}_r{R}/")
     where.add_argument("--run-dir", type=Path,
                        help="write the single selected run directly into this directory")
@@ -183,6 +218,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="add walking pedestrians (random traffic: also crossing ones and "
                         "cyclists); never labelled")
     p.add_argument("--no-props", action="store_true", help="no signal poles or trees")
+    p.add_argument("--site", default=None,
+                   help=f"site file (layout, camera, look, grid) or a shipped site "
+                        f"({', '.join(bundled_sites())})")
+    p.add_argument("--calibration", type=Path, default=None,
+                   help="with --site: render through this calibrated camera (site twin)")
     p.add_argument("--force", action="store_true", help="regenerate complete runs too")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return p
@@ -190,10 +230,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
+    if args.print_site is not None:
+        try:
+            sys.stdout.write(resolve_site(args.print_site).read_text(encoding="utf-8"))
+        except RoadsideError as err:
+            print(f"synth: error: {err}", file=sys.stderr)
+            sys.exit(1)
+        sys.exit(0)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     kw = vars(args)
     kw.pop("verbose")
+    kw.pop("print_site")
     sys.exit(run(**kw))
 
 

@@ -43,6 +43,8 @@ def add_config_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch", type=int, help=f"total batch over all ranks ({d.batch})")
     p.add_argument("--imgsz", type=int, help=f"square letterbox size, px ({d.imgsz})")
     p.add_argument("--lr0", type=float, help=f"initial learning rate ({d.lr0})")
+    p.add_argument("--warmup-epochs", type=float,
+                   help=f"warm-up length in epochs, e.g. 0.5 when fine-tuning ({d.warmup_epochs})")
     p.add_argument("--yaw-encoding", choices=("paper", "wrapped"),
                    help="yaw loss: paper MSE on psi_hat, or wrap-aware (paper)")
     p.add_argument("--loss-weights", type=float, nargs=3, metavar=("ALPHA", "BETA", "GAMMA"),

@@ -40,6 +40,9 @@ class CameraConfig:
     fisheye_look_at_m: tuple[float, float, float] = (-2.0, -2.0, 0.0)
     dist_pinhole: tuple[float, ...] = (-0.05, 0.01, 0.0, 0.0, 0.0)
     dist_fisheye: tuple[float, float, float, float] = (0.02, -0.006, 0.001, 0.0)
+    # a calibrated camera (site twin): these replace the hfov / look-at model when given
+    K: tuple[tuple[float, float, float], ...] | None = None
+    R_world_cam: tuple[tuple[float, float, float], ...] | None = None
 
     def __post_init__(self) -> None:
         if not (16 <= self.width <= 8192 and 16 <= self.height <= 8192):
@@ -53,7 +56,13 @@ class CameraConfig:
                               f"fisheye_hfov_deg={self.fisheye_hfov_deg!r} (60..170)")
 
     def model(self) -> CameraModel:
-        """Intrinsics; the principal point is the image centre (pixel centres at integers)."""
+        """Intrinsics; the principal point is the image centre (pixel centres at integers),
+        or the given ``K``."""
+        if self.K is not None:
+            dist = self.dist_fisheye if self.fisheye else self.dist_pinhole
+            return CameraModel("fisheye" if self.fisheye else "pinhole", self.width,
+                               self.height, np.array(self.K, dtype=np.float64),
+                               np.array(dist, dtype=np.float64))
         cx, cy = (self.width - 1) / 2.0, (self.height - 1) / 2.0
         if self.fisheye:
             f = (self.width / 2.0) / np.radians(self.fisheye_hfov_deg / 2.0)
@@ -66,6 +75,9 @@ class CameraConfig:
                            K, np.array(dist, dtype=np.float64))
 
     def pose(self) -> CameraPose:
+        if self.R_world_cam is not None:
+            return CameraPose(np.array(self.R_world_cam, dtype=np.float64),
+                              np.array(self.position_m, dtype=np.float64))
         target = self.fisheye_look_at_m if self.fisheye else self.look_at_m
         return CameraPose.from_look_at(self.position_m, target)
 

@@ -27,7 +27,8 @@ from ..errors import ConfigError
 from ..geometry import wrap_angle
 from .scene import SceneConfig, lane_offset_m
 
-__all__ = ["Movement", "Path", "build_path", "HEADING_IN", "turn_kind", "DS_M", "ENTRY_M",
+__all__ = ["Movement", "Path", "build_path", "HEADING_IN", "turn_kind", "turn_angle",
+           "heading_in", "heading_out", "DS_M", "ENTRY_M",
            "EXIT_M"]
 
 Array = NDArray[np.float64]
@@ -64,13 +65,34 @@ class Movement:
         return f"{self.frm}->{self.to}"
 
 
-def turn_kind(m: Movement) -> str:
+def heading_in(cfg: SceneConfig | None, leg: str) -> float:
+    """Heading of a vehicle entering from ``leg`` (the north-south legs turn with the skew)."""
+    if cfg is None or cfg.skew_deg == 0.0 or leg in "EW":
+        return HEADING_IN[leg]
+    return HEADING_IN[leg] + float(np.radians(cfg.skew_deg))
+
+
+def heading_out(cfg: SceneConfig | None, leg: str) -> float:
+    """Heading of a vehicle leaving by ``leg``."""
+    if cfg is None or cfg.skew_deg == 0.0 or leg in "EW":
+        return HEADING_OUT[leg]
+    return HEADING_OUT[leg] + float(np.radians(cfg.skew_deg))
+
+
+def turn_angle(m: Movement, cfg: SceneConfig | None = None) -> float:
+    """Signed heading change of ``m`` in (-pi, pi] (> 0: left); pi for a U-turn."""
+    if m.frm == m.to:
+        return float(np.pi)
+    return float(wrap_angle(heading_out(cfg, m.to) - heading_in(cfg, m.frm)))
+
+
+def turn_kind(m: Movement, cfg: SceneConfig | None = None) -> str:
     """'straight', 'left', 'right' or 'u' (``frm == to``: a U-turn, leaving by the leg it
-    entered from)."""
+    entered from); ``cfg`` gives the site's leg directions (None: the perpendicular four-way)."""
     if m.frm == m.to:
         return "u"
-    d = float(wrap_angle(HEADING_OUT[m.to] - HEADING_IN[m.frm]))
-    return "straight" if abs(d) < 1e-9 else ("left" if d > 0 else "right")
+    d = turn_angle(m, cfg)
+    return "straight" if abs(d) < 1e-6 else ("left" if d > 0 else "right")
 
 
 def _unit(a: float) -> Array:
@@ -88,10 +110,14 @@ def _line(p0: Array, p1: Array) -> Array:
 
 
 def _raw_polyline(cfg: SceneConfig, m: Movement, exit_m: float) -> Array:
-    h_in, h_out = HEADING_IN[m.frm], HEADING_OUT[m.to]
-    e_in = _right(h_in) * lane_offset_m(cfg, m.lane_in)
-    e_out = _right(h_out) * lane_offset_m(cfg, m.lane_out)
-    kind = turn_kind(m)
+    for leg in (m.frm, m.to):
+        if leg not in cfg.legs:
+            raise ConfigError(f"Movement {m.name}: leg {leg!r} does not exist at this site "
+                              f"(legs {list(cfg.legs)!r})")
+    h_in, h_out = heading_in(cfg, m.frm), heading_out(cfg, m.to)
+    e_in = _right(h_in) * lane_offset_m(cfg, m.lane_in, m.frm)
+    e_out = _right(h_out) * lane_offset_m(cfg, m.lane_out, m.to)
+    kind = turn_kind(m, cfg)
     if kind == "straight":
         return _line(e_in - ENTRY_M * _unit(h_in), e_in + exit_m * _unit(h_in))
     if kind == "u":
@@ -101,12 +127,22 @@ def _raw_polyline(cfg: SceneConfig, m: Movement, exit_m: float) -> Array:
     a, _ = np.linalg.solve(A, e_out - e_in)
     corner = e_in + a * _unit(h_in)
     r = LEFT_RADIUS_M if kind == "left" else RIGHT_RADIUS_M
-    p_in, p_out = corner - r * _unit(h_in), corner + r * _unit(h_out)
+    turn = turn_angle(m, cfg)
+    if abs(abs(turn) - np.pi / 2) < 1e-9:          # perpendicular legs (the paper's site)
+        t, sweep = r, (np.pi / 2 if kind == "left" else -np.pi / 2)
+        n_arc = max(8, int(np.ceil(r * np.pi / 2 / DS_M)))
+    else:                                          # skewed legs: shorter tangents, tighter arc
+        tan_half = float(np.tan(abs(turn) / 2))
+        # sharper than 90 degrees (an acute corner): a tighter arc keeps clear of the curb
+        r = max(3.0, min(r, (a + cfg.stop_line_m + 1.0) / tan_half,
+                         r * (np.pi / 2 / abs(turn)) ** 2))
+        t, sweep = r * tan_half, turn
+        n_arc = max(8, int(np.ceil(r * abs(turn) / DS_M)))
+    p_in, p_out = corner - t * _unit(h_in), corner + t * _unit(h_out)
     normal = _unit(h_in + (np.pi / 2 if kind == "left" else -np.pi / 2))
     centre = p_in + r * normal
     a0 = np.arctan2(*(p_in - centre)[::-1])
-    a1 = a0 + (np.pi / 2 if kind == "left" else -np.pi / 2)
-    n_arc = max(8, int(np.ceil(r * np.pi / 2 / DS_M)))
+    a1 = a0 + sweep
     ang = np.linspace(a0, a1, n_arc)
     arc = centre + r * np.column_stack([np.cos(ang), np.sin(ang)])
     start = e_in - ENTRY_M * _unit(h_in)
@@ -199,7 +235,8 @@ def build_path(cfg: SceneConfig, m: Movement, offset_m: float = 0.0, sway_m: flo
     d = np.gradient(xy, DS_M, axis=0)
     psi = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
     kappa = gaussian_filter1d(np.gradient(psi, DS_M), 3.0, mode="nearest")
-    stop_pt = (_right(HEADING_IN[m.frm]) * lane_offset_m(cfg, m.lane_in)
-               - (cfg.stop_line_m + 0.5) * _unit(HEADING_IN[m.frm]))
+    h_in = heading_in(cfg, m.frm)
+    stop_pt = (_right(h_in) * lane_offset_m(cfg, m.lane_in, m.frm)
+               - (cfg.stop_line_m + 0.5) * _unit(h_in))
     i = int(np.argmin(np.hypot(xy[:, 0] - stop_pt[0], xy[:, 1] - stop_pt[1])))
     return Path(m, s, xy, psi, kappa, float(s[i]))

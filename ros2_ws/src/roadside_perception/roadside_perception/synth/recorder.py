@@ -126,13 +126,19 @@ class RunConfig:
         """Plain data; the twin's fields are left out at their defaults, so a standard run's
         run.json is the same as before they existed."""
         d = json.loads(json.dumps(asdict(self)))
-        for key, default in _TWIN_DEFAULTS.items():
-            if d.get(key) == default:
-                d.pop(key)
+        for sub, defaults in ((d, _TWIN_DEFAULTS), (d["scene"], _SCENE_DEFAULTS),
+                              (d["camera"], _CAMERA_DEFAULTS)):
+            for key, default in defaults.items():
+                if sub.get(key) == default:
+                    sub.pop(key)
         return d
 
 
 _TWIN_DEFAULTS: dict[str, Any] = {"traffic": "paper", "look": "standard", "density": None}
+_SCENE_DEFAULTS: dict[str, Any] = {"median_m": 0.0, "ns_lanes_per_direction": None,
+                                   "ns_lane_width_m": None, "ns_median_m": None,
+                                   "skew_deg": 0.0, "missing_leg": None, "crosswalks": True}
+_CAMERA_DEFAULTS: dict[str, Any] = {"K": None, "R_world_cam": None}
 
 
 def run_dir_name(scenario: int, run: int) -> str:
@@ -329,7 +335,7 @@ def _prepare(cfg: RunConfig, run_dir: Path) -> _Run:
                 for tr in sim.trajectories}
     if not cfg.distractors:
         people: list[Any] = []
-    elif cfg.traffic == "paper":
+    elif cfg.traffic == "paper" and cfg.scene.is_standard_layout:
         people = _pedestrians(cfg.scene, rng)
     else:
         people = walkers(cfg.scene, np.random.default_rng([cfg.seed, cfg.scenario, cfg.run, 6]),

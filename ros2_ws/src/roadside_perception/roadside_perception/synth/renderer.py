@@ -34,7 +34,7 @@ from ..errors import ConfigError
 from ..geometry import CameraModel, CameraPose, image_border_px
 from .background import compose, ground_map
 from .camera import Lighting, Look
-from .scene import SceneConfig
+from .scene import SceneConfig, curb_distance_m, road_of
 from .vehicles import FIXED_COLOURS, Appearance, Mesh, pole_mesh, tree_mesh
 
 __all__ = ["SceneObject", "RenderResult", "RoadsideRenderer", "NEAR_M", "default_props"]
@@ -340,21 +340,40 @@ class RoadsideRenderer:
 
 def default_props(cfg: SceneConfig, camera_xy_m: Sequence[float] = (-16.0, -14.0)
                   ) -> tuple[SceneObject, ...]:
-    """Signal poles at the corners (not at the camera's corner) and a few trees (ids 100+)."""
+    """Signal poles at the corners (not at the camera's corner) and a few trees (ids 100+);
+    on other layouts the poles stand at the corners between the legs that exist and trees
+    closer than 4 m to the road are left out."""
     app = Appearance(dict(FIXED_COLOURS))
     r = cfg.curb_radius_m
-    corner = cfg.half_width_m + r - (r - 0.6) / np.sqrt(2.0)
     out: list[SceneObject] = []
-    cx, cy = np.sign(camera_xy_m[0]), np.sign(camera_xy_m[1])
-    for sx in (-1.0, 1.0):
-        for sy in (-1.0, 1.0):
-            if (sx, sy) == (cx, cy):
-                continue
-            yaw = float(np.arctan2(-sy, -sx))          # signal head faces the centre
-            out.append(SceneObject(100 + len(out), pole_mesh(), app, sx * corner, sy * corner,
-                                   yaw))
+    if cfg.is_standard_layout:
+        corner = cfg.half_width_m + r - (r - 0.6) / np.sqrt(2.0)
+        cx, cy = np.sign(camera_xy_m[0]), np.sign(camera_xy_m[1])
+        for sx in (-1.0, 1.0):
+            for sy in (-1.0, 1.0):
+                if (sx, sy) == (cx, cy):
+                    continue
+                yaw = float(np.arctan2(-sy, -sx))          # signal head faces the centre
+                out.append(SceneObject(100 + len(out), pole_mesh(), app, sx * corner,
+                                       sy * corner, yaw))
+    else:
+        off = r - (r - 0.6) / np.sqrt(2.0)
+        ns = road_of(cfg, "N")
+        n_ew, n_ns = np.array([0.0, 1.0]), np.array([np.sin(ns.axis_rad), -np.cos(ns.axis_rad)])
+        cam = np.asarray(camera_xy_m[:2], dtype=np.float64)
+        for sx in (-1.0, 1.0):
+            for sy in (-1.0, 1.0):
+                p = np.linalg.solve(np.stack([n_ns, n_ew]),
+                                    [sx * (ns.half_width_m + off), sy * (cfg.half_width_m + off)])
+                if np.hypot(*(p - cam)) < 6.0 or curb_distance_m(cfg, p[0], p[1]) < 0.3:
+                    continue
+                yaw = float(np.arctan2(-p[1], -p[0]))
+                out.append(SceneObject(100 + len(out), pole_mesh(), app, float(p[0]),
+                                       float(p[1]), yaw))
     for k, (x, y, hgt) in enumerate(((20.0, 18.0, 7.5), (29.0, 25.0, 9.0), (-22.0, 19.0, 8.0),
                                      (-31.0, 27.0, 6.5), (23.0, -20.0, 8.5),
                                      (31.0, -27.0, 7.0))):
+        if not cfg.is_standard_layout and curb_distance_m(cfg, x, y) < 4.0:
+            continue
         out.append(SceneObject(110 + k, tree_mesh(hgt, 0.45 * hgt), app, x, y, 0.3 * k))
     return tuple(out)

@@ -14,6 +14,12 @@ Conventions
 
 The texture is a pure function of (:class:`SceneConfig`, ``m_per_px``, ``half_extent_m``);
 :func:`ground_texture` caches it per process.
+
+Other layouts (site files, :mod:`rp.synth.site`): each road may have its own lane count, lane
+width and painted median (:class:`Road`, :func:`road_of`); the north-south road may be rotated
+by ``skew_deg`` (a skewed four-way: its legs N and S point at 90 + skew and -90 + skew degrees);
+``missing_leg`` removes one leg (a T-junction). At the defaults every function here computes
+exactly what it computed before these options existed (same floats, same bytes).
 """
 
 from __future__ import annotations
@@ -29,7 +35,8 @@ from ..errors import ConfigError
 from ..geometry import TopViewTransform
 
 __all__ = ["SceneConfig", "GroundTexture", "ground_texture", "curb_distance_m",
-           "control_point_candidates", "lane_offset_m"]
+           "control_point_candidates", "lane_offset_m", "Road", "road_of", "road_frame",
+           "from_road_frame"]
 
 F32 = NDArray[np.float32]
 
@@ -54,32 +61,133 @@ class SceneConfig:
     crosswalk_m: tuple[float, float] = (8.0, 11.0)   # distance range of the zebra bars
     stop_line_m: float = 12.0                       # near edge of the 0.5 m stop line
     texture_seed: int = 7
+    # site layout (east-west road = the fields above; None: the same as the east-west road)
+    median_m: float = 0.0                 # painted median of the east-west road
+    ns_lanes_per_direction: int | None = None
+    ns_lane_width_m: float | None = None
+    ns_median_m: float | None = None
+    skew_deg: float = 0.0                 # north-south road rotated counter-clockwise
+    missing_leg: str | None = None        # "N", "E", "S" or "W": a T-junction
+    crosswalks: bool = True
 
     def __post_init__(self) -> None:
-        if self.lane_width_m <= 0 or self.lanes_per_direction < 1:
-            raise ConfigError(f"SceneConfig: lane_width_m={self.lane_width_m!r} and "
-                              f"lanes_per_direction={self.lanes_per_direction!r}; expected > 0")
-        if not self.half_width_m < self.crosswalk_m[0] < self.crosswalk_m[1] < self.stop_line_m:
-            raise ConfigError(f"SceneConfig: need road half width {self.half_width_m!r} < "
+        for rd in (road_of(self, "E"), road_of(self, "N")):
+            if rd.lane_width_m <= 0 or rd.lanes < 1 or rd.median_m < 0:
+                raise ConfigError(f"SceneConfig: {rd.name} road lane_width_m="
+                                  f"{rd.lane_width_m!r}, lanes_per_direction={rd.lanes!r}, "
+                                  f"median_m={rd.median_m!r}; expected > 0, >= 1, >= 0")
+        if not -40.0 <= self.skew_deg <= 40.0:
+            raise ConfigError(f"SceneConfig.skew_deg {self.skew_deg!r}; expected -40..40 degrees")
+        if self.missing_leg not in (None, "N", "E", "S", "W"):
+            raise ConfigError(f"SceneConfig.missing_leg {self.missing_leg!r}; expected None or "
+                              "one of 'N', 'E', 'S', 'W'")
+        clear = max(self.clearance_m(leg) for leg in "EN")
+        if not clear < self.crosswalk_m[0] < self.crosswalk_m[1] < self.stop_line_m:
+            raise ConfigError(f"SceneConfig: need road half width {clear!r} < "
                               f"crosswalk {self.crosswalk_m!r} < stop_line_m "
-                              f"{self.stop_line_m!r}")
+                              f"{self.stop_line_m!r} (the crossing road's curb, measured along "
+                              "each leg, must be clear of the crosswalks and stop lines)")
 
     @property
     def half_width_m(self) -> float:
-        """Distance from the centre line to the curb."""
-        return self.lane_width_m * self.lanes_per_direction
+        """Distance from the centre line to the curb (of the east-west road)."""
+        if self.median_m == 0.0:
+            return self.lane_width_m * self.lanes_per_direction
+        return self.median_m / 2 + self.lane_width_m * self.lanes_per_direction
+
+    @property
+    def legs(self) -> tuple[str, ...]:
+        """The legs that exist, in N, E, S, W order."""
+        return tuple(leg for leg in "NESW" if leg != self.missing_leg)
+
+    @property
+    def is_standard_layout(self) -> bool:
+        """True for the symmetric, perpendicular four-way of the paper's scenarios."""
+        return (self.skew_deg == 0.0 and self.missing_leg is None
+                and road_of(self, "N") == _replace_name(road_of(self, "E"), "north-south"))
 
     @property
     def box_half_m(self) -> float:
         """Half size of the square 'intersection box' (up to the stop lines)."""
         return self.stop_line_m
 
+    def clearance_m(self, leg: str) -> float:
+        """Distance along ``leg``'s road from the centre to the crossing road's curb."""
+        own, other = road_of(self, leg), road_of(self, "N" if leg in "EW" else "E")
+        s = np.radians(self.skew_deg)
+        if s == 0.0:
+            return other.half_width_m
+        return float(other.half_width_m / np.cos(s) + own.half_width_m * abs(np.tan(s)))
 
-def lane_offset_m(cfg: SceneConfig, lane: int) -> float:
-    """Distance of lane ``lane``'s centre line from the road centre line (to the right)."""
-    if not 0 <= lane < cfg.lanes_per_direction:
-        raise ConfigError(f"lane index {lane!r}; expected 0..{cfg.lanes_per_direction - 1}")
-    return (lane + 0.5) * cfg.lane_width_m
+
+@dataclass(frozen=True)
+class Road:
+    """One road of the site: ``lanes`` per direction of ``lane_width_m``, a painted median;
+    ``axis_rad`` is the direction of its positive leg (E: 0, N: 90 deg + skew)."""
+
+    name: str
+    lanes: int
+    lane_width_m: float
+    median_m: float
+    axis_rad: float
+
+    @property
+    def half_width_m(self) -> float:
+        if self.median_m == 0.0:
+            return self.lane_width_m * self.lanes
+        return self.median_m / 2 + self.lane_width_m * self.lanes
+
+
+def _replace_name(rd: Road, name: str) -> Road:
+    return Road(name, rd.lanes, rd.lane_width_m, rd.median_m, np.pi / 2)
+
+
+def road_of(cfg: SceneConfig, leg: str | None) -> Road:
+    """The road that ``leg`` belongs to (None: the east-west road)."""
+    if leg is None or leg in "EW":
+        return Road("east-west", cfg.lanes_per_direction, cfg.lane_width_m, cfg.median_m, 0.0)
+    return Road("north-south",
+                cfg.lanes_per_direction if cfg.ns_lanes_per_direction is None
+                else cfg.ns_lanes_per_direction,
+                cfg.lane_width_m if cfg.ns_lane_width_m is None else cfg.ns_lane_width_m,
+                cfg.median_m if cfg.ns_median_m is None else cfg.ns_median_m,
+                np.pi / 2 + np.radians(cfg.skew_deg))
+
+
+def road_frame(cfg: SceneConfig, leg: str, x: NDArray[np.floating], y: NDArray[np.floating]
+               ) -> tuple[NDArray[np.floating], NDArray[np.floating]]:
+    """(along, across) coordinates of F points in the frame of ``leg``'s road: east-west road
+    (x, y); north-south road (y, x) when not skewed, else rotated by the skew."""
+    if leg in "EW":
+        return x, y
+    s = np.radians(cfg.skew_deg)
+    if s == 0.0:
+        return y, x
+    c, sn = np.float32(np.cos(s)), np.float32(np.sin(s))
+    return -x * sn + y * c, x * c + y * sn
+
+
+def from_road_frame(cfg: SceneConfig, leg: str, along: float, across: float
+                    ) -> tuple[float, float]:
+    """Inverse of :func:`road_frame` for one point."""
+    if leg in "EW":
+        return along, across
+    s = np.radians(cfg.skew_deg)
+    if s == 0.0:
+        return across, along
+    return (float(across * np.cos(s) - along * np.sin(s)),
+            float(across * np.sin(s) + along * np.cos(s)))
+
+
+def lane_offset_m(cfg: SceneConfig, lane: int, leg: str | None = None) -> float:
+    """Distance of lane ``lane``'s centre line from the road centre line (to the right), on
+    ``leg``'s road (None: the east-west road)."""
+    rd = road_of(cfg, leg)
+    if not 0 <= lane < rd.lanes:
+        raise ConfigError(f"lane index {lane!r}; expected 0..{rd.lanes - 1} ({rd.name} road)")
+    if rd.median_m == 0.0:
+        return (lane + 0.5) * rd.lane_width_m
+    return rd.median_m / 2 + (lane + 0.5) * rd.lane_width_m
 
 
 def curb_distance_m(cfg: SceneConfig, x: NDArray[np.floating], y: NDArray[np.floating]) -> F32:
@@ -87,10 +195,19 @@ def curb_distance_m(cfg: SceneConfig, x: NDArray[np.floating], y: NDArray[np.flo
 
     The corners are rounded with ``curb_radius_m`` fillets. Works on broadcastable arrays.
     """
-    a = (np.abs(x) - cfg.half_width_m).astype(np.float32)
+    ns_along, ns_across = road_frame(cfg, "N", x, y)
+    a = (np.abs(ns_across) - road_of(cfg, "N").half_width_m).astype(np.float32)
     b = (np.abs(y) - cfg.half_width_m).astype(np.float32)
     r = np.float32(cfg.curb_radius_m)
     a, b = np.broadcast_arrays(a, b)
+    if cfg.missing_leg is not None:       # T-junction: the missing leg's half has no road
+        far = np.float32(1e6)
+        if cfg.missing_leg in "NS":
+            gone = (ns_along > 0) if cfg.missing_leg == "N" else (ns_along < 0)
+            a = np.where(np.broadcast_to(gone, a.shape), far, a)
+        else:
+            gone = (x > 0) if cfg.missing_leg == "E" else (x < 0)
+            b = np.where(np.broadcast_to(gone, b.shape), far, b)
     corner = r - np.hypot(r - a, r - b)
     d = np.where((a >= r) & (b >= r), np.minimum(a, b),
                  np.where(a >= r, b, np.where(b >= r, a, corner)))
@@ -146,39 +263,44 @@ def _value_noise(rng: np.random.Generator, n: int, m_per_px: float, extent_m: fl
 
 # ---------------------------------------------------------------------------- markings
 def _markings(cfg: SceneConfig, along: F32, across: F32, sgn: float, px: float,
-              road: F32) -> tuple[F32, F32]:
+              road: F32, rd: Road | None = None) -> tuple[F32, F32]:
     """(white, yellow) coverage of one road's markings; ``along``/``across`` its axes.
 
     ``sgn`` = +1 for the east-west road (traffic heading +along drives at across < 0),
-    -1 for the north-south road.
+    -1 for the north-south road; ``rd`` the road (None: the east-west road's fields).
     """
-    hw, sl = cfg.half_width_m, cfg.stop_line_m
+    rd = rd or road_of(cfg, "E")
+    hw, sl = rd.half_width_m, cfg.stop_line_m
+    med = rd.median_m / 2
     aa, ab = np.abs(along), np.abs(across)
     beyond = _step(aa - (sl + 0.5), px)
-    yellow = _band(ab - 0.18, 0.06, px) * beyond * _step(hw - ab, px)
+    yellow = _band(ab - (med + 0.18), 0.06, px) * beyond * _step(hw - ab, px)
     white = np.zeros_like(along)
-    for k in range(1, cfg.lanes_per_direction):        # dashed lane dividers
+    for k in range(1, rd.lanes):                        # dashed lane dividers
         dash = _periodic(aa - (sl + 1.5), 12.0, 3.0, px)
-        white = np.maximum(white, _band(ab - k * cfg.lane_width_m, 0.06, px) * dash * beyond)
+        white = np.maximum(white, _band(ab - (med + k * rd.lane_width_m), 0.06, px) * dash
+                           * beyond)
     white = np.maximum(white, _band(ab - (hw - 0.3), 0.075, px) * beyond)   # edge lines
     side = sgn * across * np.sign(along)                # > 0: lanes heading towards the centre?
-    stop = _band(aa - (sl + 0.25), 0.25, px) * _step(side - 0.3, px) * _step(hw - 0.25 - ab, px)
+    stop = _band(aa - (sl + 0.25), 0.25, px) * _step(side - (med + 0.3), px) \
+        * _step(hw - 0.25 - ab, px)
     white = np.maximum(white, stop)
-    c0, c1 = cfg.crosswalk_m
-    bars = _periodic(across + hw - 0.15, 1.2, 0.6, px)
-    cross = _band(aa - (c0 + c1) / 2, (c1 - c0) / 2, px) * bars * road
-    white = np.maximum(white, cross)
+    if cfg.crosswalks:
+        c0, c1 = cfg.crosswalk_m
+        bars = _periodic(across + hw - 0.15, 1.2, 0.6, px)
+        cross = _band(aa - (c0 + c1) / 2, (c1 - c0) / 2, px) * bars * road
+        white = np.maximum(white, cross)
     return white, yellow
 
 
-def _wear(cfg: SceneConfig, along: F32, across: F32, px: float) -> F32:
+def _wear(cfg: SceneConfig, along: F32, across: F32, px: float, leg: str = "E") -> F32:
     """Darkening (0..1) of wheel tracks and oil stains along the lane centres."""
     out = np.zeros_like(along)
     aa = np.abs(along)
-    beyond = _step(aa - cfg.half_width_m, px)
-    for lane in range(cfg.lanes_per_direction):
+    beyond = _step(aa - cfg.clearance_m(leg), px)
+    for lane in range(road_of(cfg, leg).lanes):
         for s in (-1.0, 1.0):
-            c = s * lane_offset_m(cfg, lane)
+            c = s * lane_offset_m(cfg, lane, leg)
             tracks = _band(np.abs(across - c) - 0.85, 0.3, max(px, 0.4)) * 0.05
             oil = _band(across - c, 0.45, max(px, 0.5)) * _band(aa - (cfg.stop_line_m + 4.0),
                                                                 3.0, max(px, 1.0)) * 0.12
@@ -260,13 +382,21 @@ def _render(cfg: SceneConfig, m_per_px: float, half_extent_m: float) -> GroundTe
             fine += amp * nz
     fine += rng.standard_normal((n, n), dtype=np.float32) * np.float32(0.035 * min(1.0, 0.05 / px))
     asphalt *= fine[..., None]
-    wear = np.maximum(_wear(cfg, x, y, px), _wear(cfg, y, x, px))
+    ns_along, ns_across = road_frame(cfg, "N", x, y)
+    wear = np.maximum(_wear(cfg, x, y, px), _wear(cfg, ns_along, ns_across, px, "N"))
     asphalt *= (1.0 - wear)[..., None]
     img *= (1.0 - road)[..., None]
     img += road[..., None] * asphalt
     _patches(cfg, img, x, y, road, px)
     w1, y1 = _markings(cfg, x, y, 1.0, px, road)
-    w2, y2 = _markings(cfg, y, x, -1.0, px, road)
+    w2, y2 = _markings(cfg, ns_along, ns_across, -1.0, px, road, road_of(cfg, "N"))
+    if cfg.missing_leg is not None:       # T-junction: no markings on the missing leg
+        if cfg.missing_leg in "NS":
+            keep = _step(-ns_along if cfg.missing_leg == "N" else ns_along, px)
+            w2, y2 = w2 * keep, y2 * keep
+        else:
+            keep = _step(-x if cfg.missing_leg == "E" else x, px)
+            w1, y1 = w1 * keep, y1 * keep
     _blend(img, np.maximum(y1, y2) * 0.95, YELLOW_BGR)
     _blend(img, np.maximum(w1, w2) * 0.95, WHITE_BGR)
     out = np.clip(img, 0, 255).astype(np.uint8)
@@ -285,26 +415,35 @@ def ground_texture(cfg: SceneConfig, m_per_px: float, half_extent_m: float) -> G
 
 
 def control_point_candidates(cfg: SceneConfig) -> NDArray[np.float64]:
-    """(N, 2) F points a surveyor would pick: stop-line ends, crosswalk and dash corners."""
-    hw, sl = cfg.half_width_m, cfg.stop_line_m
+    """(N, 2) F points a surveyor would pick: stop-line ends, crosswalk and dash corners (of the
+    legs that exist)."""
+    sl = cfg.stop_line_m
     pts: list[tuple[float, float]] = []
-    for sgn in (-1.0, 1.0):
-        # stop lines: the outer end at the curb side and the end near the centre line
-        for across in (0.3, hw - 0.25):
-            for edge in (sl, sl + 0.5):
-                a = sgn * edge
-                pts.append((a, np.sign(a) * across))               # east-west road
-                pts.append((-np.sign(a) * across, a))              # north-south road
-        # crosswalk: outer corners of the first and the last bar
-        starts = -hw + 0.15 + 1.2 * np.arange(int(2 * hw / 1.2) + 1)
-        last = float(starts[starts + 0.6 <= hw][-1]) + 0.6
-        for c in cfg.crosswalk_m:
-            for b in (-hw + 0.15, last):
-                pts.append((sgn * c, b))
-                pts.append((b, sgn * c))
-        # first lane-divider dash ends
-        for e in (sl + 1.5, sl + 4.5):
-            for lane_sgn in (-1.0, 1.0):
-                pts.append((sgn * e, lane_sgn * cfg.lane_width_m))
-                pts.append((lane_sgn * cfg.lane_width_m, sgn * e))
+    for leg in ("E", "N"):
+        rd = road_of(cfg, leg)
+        hw, med = rd.half_width_m, rd.median_m / 2
+        local: list[tuple[float, float]] = []           # (along, across) on this road
+        for sgn in (-1.0, 1.0):
+            # stop lines: the outer end at the curb side and the end near the centre line
+            for across in (med + 0.3, hw - 0.25):
+                for edge in (sl, sl + 0.5):
+                    a = sgn * edge
+                    local.append((a, (1.0 if leg in "EW" else -1.0) * np.sign(a) * across))
+            # crosswalk: outer corners of the first and the last bar
+            if cfg.crosswalks:
+                starts = -hw + 0.15 + 1.2 * np.arange(int(2 * hw / 1.2) + 1)
+                last = float(starts[starts + 0.6 <= hw][-1]) + 0.6
+                for c in cfg.crosswalk_m:
+                    for b in (-hw + 0.15, last):
+                        local.append((sgn * c, b))
+            # first lane-divider dash ends
+            for e in (sl + 1.5, sl + 4.5):
+                for k in range(1, rd.lanes):
+                    for lane_sgn in (-1.0, 1.0):
+                        local.append((sgn * e, lane_sgn * (med + k * rd.lane_width_m)))
+        pos, neg = ("E", "W") if leg == "E" else ("N", "S")
+        for along, across in local:
+            if cfg.missing_leg == (pos if along > 0 else neg):
+                continue
+            pts.append(from_road_frame(cfg, leg, along, across))
     return np.unique(np.round(np.array(pts, dtype=np.float64), 6), axis=0)

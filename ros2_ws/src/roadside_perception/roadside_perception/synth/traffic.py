@@ -36,7 +36,7 @@ from .catalogue import A_MAX_CLASS, CYCLIST_SIZE_M, random_vehicle
 from .motion import V_MAX, Plan, Trajectory, simulate
 from .paths import ENTRY_M, U_MIN_RADIUS_M, Movement, build_path, turn_kind
 from .scenarios import ScenarioRun, _sat, _spread_queue
-from .scene import SceneConfig, lane_offset_m
+from .scene import SceneConfig, from_road_frame, lane_offset_m, road_of
 from .vehicles import Appearance
 
 __all__ = ["TRAFFIC_SCENARIO", "DENSITIES", "DENSITY_VEHICLES", "CONTROLS", "CYCLIST_ID0",
@@ -51,21 +51,29 @@ CYCLIST_ID0 = 150
 SIM_DT_S = 0.04
 
 
+def lanes_of(cfg: SceneConfig, leg: str) -> int:
+    """Lanes per direction on ``leg``'s road."""
+    return road_of(cfg, leg).lanes
+
+
 def legal_movements(cfg: SceneConfig) -> tuple[Movement, ...]:
-    """Every legal movement of the four-way site (see the module docstring)."""
-    n = cfg.lanes_per_direction
+    """Every legal movement of the site (see the module docstring); a T-junction has no
+    movement from or to its missing leg."""
     out: list[Movement] = []
-    for frm in "NESW":
-        for to in "NESW":
-            kind = turn_kind(Movement(frm, to))
+    for frm in cfg.legs:
+        n_in = lanes_of(cfg, frm)
+        for to in cfg.legs:
+            n_out = lanes_of(cfg, to)
+            kind = turn_kind(Movement(frm, to), cfg)
             if kind == "straight":
-                out += [Movement(frm, to, k, k) for k in range(n)]
+                out += [Movement(frm, to, k, k) for k in range(min(n_in, n_out))]
             elif kind == "left":
-                out += [Movement(frm, to, 0, j) for j in sorted({0, n - 1})]
+                out += [Movement(frm, to, 0, j) for j in sorted({0, n_out - 1})]
             elif kind == "right":
-                out.append(Movement(frm, to, n - 1, n - 1))
-            elif (lane_offset_m(cfg, 0) + lane_offset_m(cfg, n - 1)) / 2 >= U_MIN_RADIUS_M:
-                out.append(Movement(frm, to, 0, n - 1))
+                out.append(Movement(frm, to, n_in - 1, n_out - 1))
+            elif (lane_offset_m(cfg, 0, frm) + lane_offset_m(cfg, n_in - 1, frm)) / 2 \
+                    >= U_MIN_RADIUS_M:
+                out.append(Movement(frm, to, 0, n_in - 1))
     return tuple(out)
 
 
@@ -108,12 +116,12 @@ def _plan(cfg: SceneConfig, rng: np.random.Generator, vid: int, m: Movement, cls
 
 
 def _pick_movement(moves: tuple[Movement, ...], rng: np.random.Generator,
-                   big: bool) -> Movement:
-    kinds = [k for k in KIND_WEIGHTS if any(turn_kind(m) == k for m in moves)
+                   big: bool, cfg: SceneConfig) -> Movement:
+    kinds = [k for k in KIND_WEIGHTS if any(turn_kind(m, cfg) == k for m in moves)
              and not (big and k == "u")]
     p = np.array([KIND_WEIGHTS[k] for k in kinds])
     kind = kinds[int(rng.choice(len(kinds), p=p / p.sum()))]
-    pool = [m for m in moves if turn_kind(m) == kind]
+    pool = [m for m in moves if turn_kind(m, cfg) == kind]
     return pool[int(rng.integers(len(pool)))]
 
 
@@ -150,7 +158,7 @@ def build_traffic(run: int, seed: int, duration_s: float, cfg: SceneConfig | Non
         cat = random_vehicle(rng)
         vc = cat.vclass
         big = vc.name in ("bus", "truck")
-        m = _pick_movement(moves, rng, big)
+        m = _pick_movement(moves, rng, big, cfg)
         arrive = t0 + 2.0 + float(rng.uniform(0.0, span))
         v = float(rng.uniform(6.0, 14.0)) * (0.8 if big else 1.0)
         hold: float | None = None
@@ -160,30 +168,29 @@ def build_traffic(run: int, seed: int, duration_s: float, cfg: SceneConfig | Non
         elif control == "stop":
             hold = arrive + float(rng.uniform(0.3, 2.0))
         lane_key = (m.frm, m.lane_in)
-        if rng.random() < 0.06 and lane_key not in standing_lanes and turn_kind(m) != "u":
+        if rng.random() < 0.06 and lane_key not in standing_lanes and turn_kind(m, cfg) != "u":
             hold = float("inf")
             standing_lanes.add(lane_key)
         lateral = float(rng.uniform(-0.35, 0.35)) * (0.3 if big else 1.0)
         lane_change = None
-        n_lanes = cfg.lanes_per_direction
+        n_lanes = lanes_of(cfg, m.frm)
         if n_lanes > 1 and hold != float("inf") and rng.random() < 0.2:
             others = [j for j in range(n_lanes) if j != m.lane_in]
             start = others[int(rng.integers(len(others)))]
             end_s = ENTRY_M - cfg.stop_line_m - float(rng.uniform(15.0, 40.0))
-            lane_change = (lane_offset_m(cfg, m.lane_in) - lane_offset_m(cfg, start), end_s,
+            lane_change = (lane_offset_m(cfg, m.lane_in, m.frm)
+                           - lane_offset_m(cfg, start, m.frm), end_s,
                            float(rng.uniform(20.0, 35.0)))
         plans.append(_plan(cfg, rng, vid, m, vc.name, vc.length_m, vc.width_m,
                            A_MAX_CLASS[vc.name], v, arrive, hold, t0, t1, lateral, lane_change))
         vehicles[vid], apps[vid], arrivals[vid] = vc, cat.appearance, arrive
     if cyclists:
         w, ln = CYCLIST_SIZE_M
+        rides = [m for m in moves if turn_kind(m, cfg) in ("straight", "right")
+                 and m.lane_in == lanes_of(cfg, m.frm) - 1]
         for k in range(int(rng.integers(0, 4))):
-            frm = "NESW"[int(rng.integers(4))]
-            to = {"N": "S", "S": "N", "E": "W", "W": "E"}[frm] if rng.random() < 0.7 else \
-                {"N": "W", "W": "S", "S": "E", "E": "N"}[frm]
-            lane = cfg.lanes_per_direction - 1
-            m = Movement(frm, to, lane, lane)
-            edge = -(cfg.lane_width_m / 2 - 0.75)
+            m = rides[int(rng.integers(len(rides)))]
+            edge = -(road_of(cfg, m.frm).lane_width_m / 2 - 0.75)
             arrive = t0 + 2.0 + float(rng.uniform(0.0, span))
             vid = CYCLIST_ID0 + k
             plans.append(_plan(cfg, rng, vid, m, "cyclist", ln, w, 1.0,
@@ -261,32 +268,39 @@ class Walker:
 
 
 def walkers(cfg: SceneConfig, rng: np.random.Generator, t0: float, t1: float) -> list[Walker]:
-    """Sidewalk walkers (2-6) and crosswalk crossers (1-4) for one run."""
-    side = cfg.half_width_m + cfg.curb_width_m + cfg.verge_m + cfg.sidewalk_width_m / 2
+    """Sidewalk walkers (2-6) and crosswalk crossers (1-4) for one run, on the legs that exist
+    (in each road's own frame, so they follow a skewed road too)."""
+    def side(leg: str) -> float:
+        return road_of(cfg, leg).half_width_m + cfg.curb_width_m + cfg.verge_m \
+            + cfg.sidewalk_width_m / 2
+
+    def world(leg: str, along: float, across: float, v_along: float, v_across: float
+              ) -> tuple[tuple[float, float], tuple[float, float]]:
+        p = from_road_frame(cfg, leg, along, across)
+        q = from_road_frame(cfg, leg, along + v_along, across + v_across)
+        return p, (q[0] - p[0], q[1] - p[1])
+
     out = []
+    legs = cfg.legs
     for _ in range(int(rng.integers(2, 7))):
-        s = float(rng.choice([-1.0, 1.0]))
+        leg = legs[int(rng.integers(len(legs)))]
+        sgn = 1.0 if leg in "NE" else -1.0
         speed = float(rng.uniform(0.9, 1.7) * rng.choice([-1.0, 1.0]))
-        along = float(rng.uniform(-35, 35))
-        if rng.random() < 0.5:
-            p0, vel = (along, s * side), (speed, 0.0)
-        else:
-            p0, vel = (s * side, along), (0.0, speed)
+        along = sgn * float(rng.uniform(cfg.clearance_m(leg) + 3.0, 35.0))
+        across = float(rng.choice([-1.0, 1.0])) * side(leg)
+        p0, vel = world(leg, along, across, speed, 0.0)
         out.append(Walker(p0, vel, t0, t1, _clothes(rng)))
-    cross = sum(cfg.crosswalk_m) / 2
-    for _ in range(int(rng.integers(1, 5))):
-        leg = "NESW"[int(rng.integers(4))]
-        d = 1.0 if leg in "NE" else -1.0
-        speed = float(rng.uniform(1.0, 1.6))
-        start = float(rng.uniform(t0, t1 - 5.0))
-        across = float(rng.choice([-1.0, 1.0])) * side
-        pos = cross * d + float(rng.uniform(-0.8, 0.8))
-        sgn = -np.sign(across)
-        if leg in "NS":                    # crossing the north-south road (along x)
-            p0, vel = (across, pos), (sgn * speed, 0.0)
-        else:
-            p0, vel = (pos, across), (0.0, sgn * speed)
-        out.append(Walker(p0, vel, start, start + 2 * side / speed, _clothes(rng)))
+    if cfg.crosswalks:
+        cross = sum(cfg.crosswalk_m) / 2
+        for _ in range(int(rng.integers(1, 5))):
+            leg = legs[int(rng.integers(len(legs)))]
+            sgn = 1.0 if leg in "NE" else -1.0
+            speed = float(rng.uniform(1.0, 1.6))
+            start = float(rng.uniform(t0, t1 - 5.0))
+            across = float(rng.choice([-1.0, 1.0])) * side(leg)
+            along = sgn * cross + float(rng.uniform(-0.8, 0.8))
+            p0, vel = world(leg, along, across, 0.0, -np.sign(across) * speed)
+            out.append(Walker(p0, vel, start, start + 2 * side(leg) / speed, _clothes(rng)))
     return out
 
 
