@@ -37,11 +37,23 @@ if [[ $STEP == train_b || $STEP == all ]]; then
   fi
 fi
 
+if [[ $STEP == train_b2 || $STEP == all ]]; then
+  # recipe B, stage 2: from stage 1's best weights, the paper's freeze point (layers 1-2) again,
+  # every mixed training image, a fresh warm-up and linear decay
+  if [[ -f runs/recipe_b2/last.pt ]]; then
+    rp train --resume --out runs/recipe_b2 ${EPOCHS2:+--epochs $EPOCHS2}
+  else
+    rp train --data data/mixed --weights runs/recipe_b/best.pt --freeze 2 --imgsz 320 \
+        --epochs "${EPOCHS2:-5}" --batch 32 --lr0 0.004 --warmup-epochs 0.5 \
+        --max-val-images 300 --workers 1 --yaw-encoding wrapped --out runs/recipe_b2
+  fi
+fi
+
 if [[ $STEP == eval || $STEP == all ]]; then
   # A = the bundled model before this experiment (copied to runs/recipe_a.pt), B = recipe B
   [[ -f runs/recipe_a.pt ]] || cp models/default.pt runs/recipe_a.pt
   for r in A B; do
-    m=runs/recipe_a.pt; [[ $r == B ]] && m=runs/recipe_b/best.pt
+    m=runs/recipe_a.pt; [[ $r == B ]] && m=runs/recipe_b2/best.pt
     rp evaluate_model --data data/dataset --model "$m" --splits test_in test_out \
         --out "runs/eval_$r"
     for run in s1_r5 s2_r5 s4_r5 s3_r1; do
