@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 from geometry_msgs.msg import PoseArray
 from rclpy.parameter import Parameter
 from roadside_msgs_py import VehicleStateArray
@@ -21,7 +22,7 @@ from roadside_perception.bag.reader import open_bag
 from roadside_perception.evaluation.matching import Objects
 from roadside_perception.evaluation.metrics import Frame, evaluate_frames, summarize
 from roadside_perception.evaluation.offline import states_to_objects
-from roadside_perception.evaluation.truth import exact_truth_frames
+from roadside_perception.evaluation.truth import exact_truth_frames, read_truth_csv, truth_visible
 from roadside_perception.ros.detector_node import DetectorNode
 from roadside_perception.ros.typesupport import message_class
 from ros_helpers import RosHarness
@@ -36,14 +37,30 @@ MAX_MEDIAN_ERR_M = 0.5  # median centre error of the matches
 MIN_PRECISION = 0.6
 
 
-def test_sample_bag_positions_match_truth(ros: RosHarness) -> None:
+def _sample_paths() -> tuple[Path, Path]:
+    """The committed sample's bag and truth.csv (missing = a broken checkout: a failure)."""
     assert (SAMPLE / "bag").is_dir() and (SAMPLE / "truth.csv").is_file(), (
         f"the committed sample run is missing under {SAMPLE}")
+    return SAMPLE / "bag", SAMPLE / "truth.csv"
+
+
+def _truth(path: Path, grid: object) -> dict[int, np.ndarray]:
+    """Visible truth centres (N, 2) per stamp, by the one rule (``truth_visible``)."""
+    out = {}
+    for stamp, rows in read_truth_csv(path).items():
+        keep = truth_visible(rows, grid)
+        out[stamp] = np.array([[float(r["x_m"]), float(r["y_m"])] for r, k in
+                               zip(rows, keep, strict=True) if k]).reshape(-1, 2)
+    return out
+
+
+def test_sample_bag_positions_match_truth(ros: RosHarness) -> None:
+    bag_path, truth_path = _sample_paths()
     node = ros.add_node(DetectorNode(context=ros.ctx, namespace="camera", parameter_overrides=[
         Parameter("qos_reliability", value="reliable"), Parameter("qos_depth", value=5)]))
     poses = ros.collect(PoseArray, "/camera/vehicles")
     states = ros.collect(String, "/camera/vehicle_states")
-    bag = open_bag(SAMPLE / "bag")
+    bag = open_bag(bag_path)
     topic = next(t for t, i in bag.topics().items() if i.msgtype.endswith("CompressedImage"))
     pub = ros.publisher(message_class(bag.topics()[topic].msgtype), "/camera/image_raw/compressed")
     ros.wait_matched(pub)
@@ -56,7 +73,7 @@ def test_sample_bag_positions_match_truth(ros: RosHarness) -> None:
     arrays = [VehicleStateArray.from_json(s.data) for s in states]
     stamps = [a.header.stamp_ns for a in arrays]
     assert [p.header.stamp.sec * 10**9 + p.header.stamp.nanosec for p in poses] == stamps
-    truth = exact_truth_frames(SAMPLE / "truth.csv", stamps, node.calibration.grid)
+    truth = exact_truth_frames(truth_path, stamps, node.calibration.grid)
     frames = [Frame(k, s, states_to_objects(a, node.calibration) if k >= 3 else Objects.empty(),
                     g if k >= 3 else Objects.empty())  # tracks need a few frames to confirm
               for k, (s, a, g) in enumerate(zip(stamps, arrays, truth, strict=True))]
