@@ -14,7 +14,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 from geometry_msgs.msg import PoseArray
 from rclpy.parameter import Parameter
 from roadside_msgs_py import VehicleStateArray
@@ -22,7 +21,7 @@ from roadside_perception.bag.reader import open_bag
 from roadside_perception.evaluation.matching import Objects
 from roadside_perception.evaluation.metrics import Frame, evaluate_frames, summarize
 from roadside_perception.evaluation.offline import states_to_objects
-from roadside_perception.evaluation.truth import exact_truth_frames, read_truth_csv, truth_visible
+from roadside_perception.evaluation.truth import exact_truth_frames
 from roadside_perception.ros.detector_node import DetectorNode
 from roadside_perception.ros.typesupport import message_class
 from ros_helpers import RosHarness
@@ -42,16 +41,6 @@ def _sample_paths() -> tuple[Path, Path]:
     assert (SAMPLE / "bag").is_dir() and (SAMPLE / "truth.csv").is_file(), (
         f"the committed sample run is missing under {SAMPLE}")
     return SAMPLE / "bag", SAMPLE / "truth.csv"
-
-
-def _truth(path: Path, grid: object) -> dict[int, np.ndarray]:
-    """Visible truth centres (N, 2) per stamp, by the one rule (``truth_visible``)."""
-    out = {}
-    for stamp, rows in read_truth_csv(path).items():
-        keep = truth_visible(rows, grid)
-        out[stamp] = np.array([[float(r["x_m"]), float(r["y_m"])] for r, k in
-                               zip(rows, keep, strict=True) if k]).reshape(-1, 2)
-    return out
 
 
 def test_sample_bag_positions_match_truth(ros: RosHarness) -> None:
