@@ -113,6 +113,16 @@ def test_fitted_lens_maps_the_whole_site() -> None:
     near = np.hypot(*(xy[ok] - POLE[:2]).T) < 35.0
     assert np.median(e_px) < 1.0 and np.percentile(e_px, 95) < 3.0
     assert np.median(e_m[near]) < 0.2
+    # the FoV polygon (image border pulled back through the rays) holds what the image sees,
+    # behind the image plane included
+    r = np.hypot(*(xy[ok] - POLE[:2]).T)
+    inner = ok.copy()
+    inner[ok] = (uv[ok, 0] > 15) & (uv[ok, 0] < 1264) & (uv[ok, 1] > 15) & (uv[ok, 1] < 944) \
+        & (r < cal.fov_max_range_m - 2)
+    assert cal.in_fov(xy[inner]).mean() > 0.99
+    behind = inner.copy()
+    behind[inner] = np.degrees(np.arccos(CAM.rays(uv[inner])[:, 2])) > 90.0
+    assert behind.sum() > 20 and cal.in_fov(xy[behind]).all()
 
 
 def load_calibration_dict(seed: int) -> Any:
