@@ -44,6 +44,8 @@ ROBUST_AUTO_MIN_POINTS = 50   # "auto" fits robustly from this many points on
 COLLINEAR_RATIO = 1e-3        # smallest / largest singular value of the centred ground points
 SUSPECT_FACTOR = 5.0          # leave-one-out error this many times the median: looks wrong
 LENS_DOUBT_FACTOR = 2.0       # LOO median above this many pixel sigmas: try other lenses
+ALT_RMS_RATIO = 0.75          # another lens is a candidate below this raw-pixel RMS ratio ...
+ALT_LOO_RATIO = 0.8           # ... and named as the cause below this leave-one-out ratio
 _RANSAC_SAMPLES = 2000
 _DIAG_SAMPLES = 600      # LMedS samples of the suspect diagnosis
 
@@ -498,7 +500,7 @@ def best_alternative(cam: geo.CameraModel, px: Array, gnd: Array,
                             for k in scales] + [(alt, 1.0)]
     errs = [rms(c) for c, _ in cands]
     j = int(np.argmin(errs))
-    if j == 0 or not errs[j] < 0.7 * errs[0]:
+    if j == 0 or not errs[j] < ALT_RMS_RATIO * errs[0]:
         return None
     c, k = cands[j]
     what = []
@@ -517,7 +519,9 @@ def check_usable(cam: geo.CameraModel, H: Array, rep: FitReport, where: str) -> 
 
     Other lenses are tried (:func:`best_alternative`) only when something is wrong or the
     leave-one-out median in raw pixels exceeds ``LENS_DOUBT_FACTOR`` x ``pixel_sigma_px``; a
-    lens that halves the leave-one-out median in metres is then named as the cause.
+    lens whose raw-pixel RMS is below ``ALT_RMS_RATIO`` and whose leave-one-out median in
+    metres is below ``ALT_LOO_RATIO`` times ours is then named as the cause (with the right
+    lens no candidate passed the first test on 20 map-noise seeds).
     """
     if rep.loo_err_m is None or rep.loo_err_px is None:
         check_mapped(cam, H, rep, where)
@@ -536,7 +540,7 @@ def check_usable(cam: geo.CameraModel, H: Array, rep: FitReport, where: str) -> 
         check_mapped(cam, H, rep, where)
         return
     alt = best_alternative(cam, rep.pixel_px[rep.inliers], rep.ground_m[rep.inliers], opts)
-    if alt is not None and alt[2] < min(0.5 * med_m, opts.max_loo_median_m):
+    if alt is not None and alt[2] < min(ALT_LOO_RATIO * med_m, opts.max_loo_median_m):
         what, _, m = alt
         off = f"; points [{_fmt_idx(unmapped)}] land behind the camera" if unmapped else ""
         raise CalibrationError(
