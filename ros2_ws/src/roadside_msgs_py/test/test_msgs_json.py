@@ -287,10 +287,10 @@ def test_object_class_round_trips_and_version_3_reads_as_car() -> None:
     back = from_json(json.dumps(old))
     assert back == a and all(v.object_class is ObjectClass.CAR for v in back.vehicles)
     schema = load_schema()
-    assert validate(old, schema, schema) == []
+    assert validate(old, schema) == []
     bad = json.loads(to_json(mixed))
     bad["vehicles"][0]["object_class"] = "horse"
-    assert validate(bad, schema, schema) != []
+    assert validate(bad, schema) != []
 
 
 def test_object_class_accepts_its_spelling_and_refuses_others() -> None:
