@@ -1,6 +1,6 @@
 """Several cameras in one process: one detector node per namespace, one executor (composition).
 
-    ros2 run roadside_perception detectors --namespaces cam_north cam_south -- \\
+    ros2 run roadside_perception detectors --namespaces cam_north cam_south \\
         --ros-args --params-file cameras.yaml
 
 ``cameras.yaml`` gives each node its parameters by fully qualified name, e.g.::
