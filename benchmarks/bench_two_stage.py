@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 from roadside_perception.calibration import load_calibration
+from roadside_perception.evaluation.metrics import ungated
 from roadside_perception.evaluation.offline import EvalConfig, run_eval
 from roadside_perception.pipeline import build_perception
 
@@ -125,7 +126,7 @@ def _stat(v: list[float]) -> tuple[float, float]:
 
 
 def summarize(rows: list[dict[str, str]], id_switches: int, cam_xy: np.ndarray,
-              ungated_p95: float | None) -> dict[str, Any]:
+              gate_m: float) -> dict[str, Any]:
     tp = [r for r in rows if r["kind"] == "tp"]
     n_fp = sum(r["kind"] == "fp" for r in rows)
     n_fn = sum(r["kind"] == "fn" for r in rows)
@@ -142,7 +143,9 @@ def summarize(rows: list[dict[str, str]], id_switches: int, cam_xy: np.ndarray,
         "precision": len(tp) / (len(tp) + n_fp) if tp or n_fp else np.nan,
         "pos": _stat(pos), "yaw": _stat(yaw), "speed": _stat(dv),
         "width_median": _stat(dw)[0], "length_median": _stat(dl)[0],
-        "id_switches": id_switches, "pos_p95_all_truth": ungated_p95, "by_distance": [],
+        "id_switches": id_switches, "by_distance": [],
+        # issue 14's ungated form: every truth counts, a miss at the gate distance
+        "pos_p95_all_truth": ungated(pos, n_fn, gate_m)["p95"],
     }
     truth_rows = [r for r in rows if r["kind"] in ("tp", "fn")]
     for lo, hi in DIST_BINS:
@@ -153,15 +156,6 @@ def summarize(rows: list[dict[str, str]], id_switches: int, cam_xy: np.ndarray,
                                    "recall_2m": len(sel_tp) / len(sel) if sel else np.nan,
                                    "pos_median": _stat(sel_tp)[0]})
     return out
-
-
-def _ungated(metrics: list[dict[str, Any]]) -> float | None:
-    """Issue 14's p95 over all truth with misses at the gate distance, when the evaluation has
-    it (a key of metrics.json); pooled runs: None (not recomputed here)."""
-    for key in ("position_error_all_truth_m", "position_error_ungated_m"):
-        if len(metrics) == 1 and key in metrics[0]:
-            return float(metrics[0][key]["p95"])
-    return None
 
 
 def latency(meths: list[dict[str, Any]], run_dir: Path, n_frames: int) -> dict[str, Any]:
@@ -287,6 +281,12 @@ def main() -> int:
     ap.add_argument("--reuse", action="store_true",
                     help="keep a method's run whose metrics.json is already in --work")
     ap.add_argument("--skip-latency", action="store_true")
+    ap.add_argument("--latency-only", action="store_true",
+                    help="only the latency comparison, into --work/latency.json")
+    ap.add_argument("--aggregate-only", action="store_true",
+                    help="tables from the runs already in --work (with --reuse)")
+    ap.add_argument("--only", nargs="+", help="evaluate only these runs (then stop; combine "
+                    "later with --reuse)")
     args = ap.parse_args()
     meths = methods(args.ft)
     runs = [*IN_CONTEXT, *OUT_OF_CONTEXT]
@@ -295,14 +295,24 @@ def main() -> int:
         print(f"missing runs {missing} under {args.runs}: synth --out {args.runs} --seed 0 "
               "--scenarios 1 2 4 --runs 5, and --scenarios 3 --runs 1", file=sys.stderr)
         return 1
+    lat_path = args.work / "latency.json"
+    if args.latency_only:
+        lat = latency([m for m in meths if "gate_m" not in m], args.runs / IN_CONTEXT[0],
+                      args.latency_frames)
+        lat_path.parent.mkdir(parents=True, exist_ok=True)
+        lat_path.write_text(json.dumps({"latency": lat, "loadavg": os.getloadavg()}, indent=1))
+        print(json.dumps(lat, indent=1))
+        return 0
     caches: dict[tuple[str, str], dict[int, list[Any]]] = {}
     metrics: dict[str, dict[str, dict[str, Any]]] = {m["name"]: {} for m in meths}
     t0 = time.time()
-    for run in runs:
+    for run in args.only or runs:
         for meth in meths:
             out = args.work / meth["name"].replace(" (", "_").rstrip(")") / run
             if args.reuse and (out / "metrics.json").is_file():
                 metrics[meth["name"]][run] = json.loads((out / "metrics.json").read_text())
+                continue
+            if args.aggregate_only:
                 continue
             metrics[meth["name"]][run] = evaluate(meth, args.runs / run, out, caches,
                                                   args.max_frames)
@@ -310,27 +320,39 @@ def main() -> int:
             print(f"[{time.time() - t0:6.0f} s] {run} {meth['name']:<12} recall "
                   f"{_f(m['recall'], 3)} precision {_f(m['precision'], 3)} pos median "
                   f"{_f(m['position_error_m']['median'], 3)} m", flush=True)
+    if args.only:
+        return 0
     cal = load_calibration(args.runs / runs[0] / "calibration.yaml")
     cam = np.asarray(cal.camera_pose.position_m[:2], float)
     results: dict[str, dict[str, Any]] = {}
+    used: dict[str, list[str]] = {}
     for meth in meths:
         name = meth["name"]
         res = {}
-        for split, names in (("in_context", IN_CONTEXT), ("out_of_context", OUT_OF_CONTEXT)):
+        for split, all_names in (("in_context", IN_CONTEXT), ("out_of_context", OUT_OF_CONTEXT)):
+            # runs every method has (a partial benchmark stays comparable across methods)
+            names = [r for r in all_names if all(r in metrics[m["name"]] for m in meths)]
+            used[split] = names
             rows = []
             for run in names:
                 d = args.work / name.replace(" (", "_").rstrip(")") / run
                 rows += _read_matches(d / "matches.csv")
             res[split] = summarize(rows, sum(metrics[name][r]["id_switches"] for r in names),
-                                   cam, _ungated([metrics[name][r] for r in names]))
+                                   cam, meth.get("gate_m", GATE_M))
         results[name] = res
     checks = {n: results.pop(n) for n in list(results) if n.startswith("oracle5")}
-    lat = {} if args.skip_latency else latency([m for m in meths if "gate_m" not in m],
-                                               args.runs / IN_CONTEXT[0], args.latency_frames)
-    load = os.getloadavg()
+    if args.reuse and lat_path.is_file():
+        doc = json.loads(lat_path.read_text())
+        lat, load = doc["latency"], tuple(doc["loadavg"])
+    else:
+        lat = {} if args.skip_latency else latency([m for m in meths if "gate_m" not in m],
+                                                   args.runs / IN_CONTEXT[0],
+                                                   args.latency_frames)
+        load = os.getloadavg()
     lines = ["# Two-stage vs one-stage (bench_two_stage.py)", "",
-             f"Runs: in-context {', '.join(IN_CONTEXT)} (pooled), out-of-context "
-             f"{', '.join(OUT_OF_CONTEXT)}; gate {GATE_M} m; latency on {IN_CONTEXT[0]}, "
+             f"Runs: in-context {', '.join(used['in_context']) or '-'} (pooled), "
+             f"out-of-context {', '.join(used['out_of_context']) or '-'}; gate {GATE_M} m; "
+             f"latency on {IN_CONTEXT[0]}, "
              f"{args.latency_frames} frames, 1 thread, load average "
              f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} ({os.cpu_count()} CPUs).", ""]
     for split, title in (("in_context", "In-context test (runs 5 of s1, s2, s4)"),
@@ -341,12 +363,14 @@ def main() -> int:
     lines += ["## Geometry check: oracle boxes, 5 m gate", "",
               "The bottom-centre (a) lands about 2 m from the centre, outside the 2 m gate, so "
               "with the oracle's exact boxes both methods are scored again with a 5 m gate:", "",
-              "| oracle, 5 m gate | split | recall | pos. median / p95 [m] |", "|---|---|---|---|"]
+              "| oracle, 5 m gate | split | recall | pos. median / p95 [m] | pos. p95 all truth |",
+              "|---|---|---|---|---|"]
     for name, res in checks.items():
         for split in ("in_context", "out_of_context"):
             c = res[split]
             lines.append(f"| {name.replace('oracle5', 'oracle')} | {split} | "
-                         f"{_f(c['recall_2m'], 3)} | {_f(c['pos'][0])} / {_f(c['pos'][1])} |")
+                         f"{_f(c['recall_2m'], 3)} | {_f(c['pos'][0])} / {_f(c['pos'][1])} | "
+                         f"{_f(c['pos_p95_all_truth'])} |")
     lines += [""]
     lines += ["## Latency per frame (interleaved, same frames)", "",
               "| method | CPU ms (median) | wall ms (median) |", "|---|---|---|"]
