@@ -16,6 +16,14 @@ outside the other footprint. This is cheaper than rotated-rectangle IoU (no poly
 has no IoU threshold to tune, and treats long trucks (whose duplicates scatter along the length)
 and cars consistently. ``nms_radius_m`` is a floor for predictions with implausibly small sizes.
 
+Road-user classes. A checkpoint whose head has a class output (``HeadConfig.num_classes``)
+names each detection by its most probable class (``object_class``, probability
+``class_score``, :data:`rp.road_users.HEAD_CLASSES`); NMS then runs per category (vehicles as
+above; VRUs with radius :data:`VRU_NMS_RADIUS_M`, since people walk side by side) and a VRU
+whose centre lies inside a kept vehicle's footprint is dropped (it is that vehicle). The
+paper's vehicle-only head names its detections ``car`` / ``truck`` by footprint length
+(:func:`rp.road_users.vehicle_class_from_length`).
+
 Backends: ``"auto"`` (default: ``"onnxruntime"`` on CPU, ``"torch"`` on CUDA), ``"torch"`` (CPU
 or CUDA, half precision on CUDA, ``torch.inference_mode``) or ``"onnxruntime"`` (CPU; the model
 with its decode step exported by :mod:`rp.model.export` once per checkpoint and cached beside it,
@@ -45,7 +53,7 @@ from roadside_perception.geometry import GridBounds, unit_to_yaw
 from roadside_perception.model.export import INPUT_NAME, cached_onnx, export_onnx, ort_session
 from roadside_perception.model.preprocess import preprocess_array
 from roadside_perception.model.weights import Checkpoint, load_checkpoint
-from roadside_perception.road_users import vehicle_class_from_length
+from roadside_perception.road_users import HEAD_CLASSES, category, vehicle_class_from_length
 
 LOG = logging.getLogger(__name__)
 BACKENDS = ("auto", "torch", "onnxruntime")
@@ -61,17 +69,41 @@ def resolve_backend(backend: str, device: str) -> str:
 def to_ground(pred: np.ndarray, grid: GridBounds, size_norm_m: float,
               conf_threshold: float) -> np.ndarray:
     """(N, 6) decoded ``[p, x̂, ŷ, ŵ, l̂, ψ̂]`` -> (M, 6) ``[x_m, y_m, width_m, length_m,
-    yaw_rad, score]`` float64 with score >= conf_threshold, sorted by descending score."""
+    yaw_rad, score]`` float64 with score >= conf_threshold, sorted by descending score.
+    With class probabilities (N, 6 + K): (M, 8), ``[..., class_index, class_prob]`` appended
+    (the most probable class, index into :data:`rp.road_users.HEAD_CLASSES`)."""
     pred = np.asarray(pred, dtype=np.float64)
     pred = pred[pred[:, 0] >= conf_threshold]
     pred = pred[np.argsort(-pred[:, 0], kind="stable")]
-    out = np.empty((len(pred), 6))
+    k = pred.shape[1] - 6
+    out = np.empty((len(pred), 8 if k else 6))
     if len(pred):
         out[:, 0:2] = grid.denormalize(pred[:, 1:3])
         out[:, 2:4] = pred[:, 3:5] * size_norm_m
         out[:, 4] = unit_to_yaw(pred[:, 5])
+        if k:
+            out[:, 6] = np.argmax(pred[:, 6:], axis=1)
+            out[:, 7] = np.max(pred[:, 6:], axis=1)
     out[:, 5] = pred[:, 0]
     return out
+
+
+VRU_NMS_RADIUS_M = 0.3
+
+
+def class_nms(boxes: np.ndarray, radius_m: float = 1.0, footprint_scale: float = 1.0,
+              max_det: int = 100) -> np.ndarray:
+    """NMS of (M, 8) class boxes (:func:`to_ground`): per category, then VRUs inside a kept
+    vehicle's footprint dropped (module docstring). Indices sorted by descending score."""
+    vru = np.array([category(HEAD_CLASSES[int(c)]) == "vru" for c in boxes[:, 6]], dtype=bool)
+    veh_idx, vru_idx = np.flatnonzero(~vru), np.flatnonzero(vru)
+    kept_veh = veh_idx[ground_nms(boxes[veh_idx], radius_m, footprint_scale, max_det)]
+    kept_vru = vru_idx[ground_nms(boxes[vru_idx], VRU_NMS_RADIUS_M, footprint_scale, max_det)]
+    if len(kept_veh) and len(kept_vru):
+        both = np.concatenate([kept_veh, kept_vru])
+        inside = _inside_footprint(boxes[both], footprint_scale)[:len(kept_veh), len(kept_veh):]
+        kept_vru = kept_vru[~inside.any(axis=0)]
+    return np.sort(np.concatenate([kept_veh, kept_vru]))[:max_det]
 
 
 def _inside_footprint(boxes: np.ndarray, scale: float) -> np.ndarray:
@@ -201,6 +233,13 @@ class GroundPlaneDetector:
         out = []
         for p in pred:
             boxes = to_ground(p, self._grid, self.size_norm_m, self.conf_threshold)
+            if boxes.shape[1] > 6:
+                keep = class_nms(boxes, self.nms_radius_m, self.nms_footprint_scale,
+                                 self.max_det)
+                out.append([Detection(*map(float, boxes[k, :6]),
+                                      object_class=HEAD_CLASSES[int(boxes[k, 6])].value,
+                                      class_score=float(boxes[k, 7])) for k in keep])
+                continue
             keep = ground_nms(boxes, self.nms_radius_m, self.nms_footprint_scale, self.max_det)
             out.append([Detection(*map(float, boxes[k, :6]),
                                   object_class=vehicle_class_from_length(boxes[k, 3]))

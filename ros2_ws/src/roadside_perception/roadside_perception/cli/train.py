@@ -49,6 +49,10 @@ def add_config_options(p: argparse.ArgumentParser) -> None:
                    help="yaw loss: paper MSE on psi_hat, or wrap-aware (paper)")
     p.add_argument("--loss-weights", type=float, nargs=3, metavar=("ALPHA", "BETA", "GAMMA"),
                    help="position, size, yaw loss weights (5 1 10)")
+    p.add_argument("--road-user-classes", action="store_true",
+                   help="ground-plane head with road-user class logits per anchor (car, truck, "
+                        "bus, motorcycle, bicycle, pedestrian; labels' 7th token); default: "
+                        "the paper's vehicle-only head")
     p.add_argument("--workers", type=int, help=f"data loader processes ({d.workers})")
     p.add_argument("--device", help="cpu | cuda | cuda:N | auto (auto)")
     p.add_argument("--seed", type=int, help=f"({d.seed})")

@@ -15,8 +15,11 @@ A label is ``(x_hat, y_hat, w_hat, l_hat, psi_hat)`` (DESIGN.md "Conventions"):
   offers a wrap-aware loss. Decoding: :func:`~roadside_perception.geometry.unit_to_yaw`.
 
 Label file (``labels/*.txt``): one line per kept vehicle, space separated,
-``vehicle_id x_hat y_hat w_hat l_hat psi_hat`` (id an integer, values with 6 decimals); an image
-with no visible vehicle has an empty file.
+``vehicle_id x_hat y_hat w_hat l_hat psi_hat [object_class]`` (id an integer, values with 6
+decimals); an image with no visible vehicle has an empty file. The optional seventh token is the
+road-user class (``rp.road_users``: ``car``, ``truck``, ``bus``, ``motorcycle``, ``bicycle``,
+``pedestrian``); a file without it is the paper's vehicle-only format, and a class head reads
+its rows as unlabelled (class index −1: no class loss, objectness and box losses as usual).
 """
 
 from __future__ import annotations
@@ -27,9 +30,10 @@ import numpy as np
 
 from ..errors import DatasetError
 from ..geometry import GridBounds, unit_to_yaw, yaw_to_unit
+from ..road_users import HEAD_CLASSES, class_index, parse_class
 
 __all__ = ["DEFAULT_SIZE_NORM_M", "encode_labels", "decode_labels", "in_grid", "format_labels",
-           "write_label_file", "read_label_file"]
+           "write_label_file", "read_label_file", "read_label_classes"]
 
 DEFAULT_SIZE_NORM_M = 20.0
 
@@ -68,15 +72,22 @@ def in_grid(labels: np.ndarray) -> np.ndarray:
     return np.all((lab[:, :2] >= 0.0) & (lab[:, :2] <= 1.0), axis=1)
 
 
-def format_labels(vehicle_ids: np.ndarray, labels: np.ndarray) -> str:
-    """Text of a label file (possibly empty)."""
-    return "".join(f"{int(v)} " + " ".join(f"{c:.6f}" for c in row) + "\n"
-                   for v, row in zip(np.asarray(vehicle_ids).ravel(), np.reshape(labels, (-1, 5)),
-                                      strict=True))
+def format_labels(vehicle_ids: np.ndarray, labels: np.ndarray,
+                  classes: list[str] | None = None) -> str:
+    """Text of a label file (possibly empty); ``classes``: one class name per row, or None
+    (the vehicle-only format)."""
+    rows = np.reshape(labels, (-1, 5))
+    names = [""] * len(rows) if classes is None else [f" {parse_class(c).value}" for c in classes]
+    if len(names) != len(rows):
+        raise DatasetError(f"format_labels: {len(names)} classes for {len(rows)} label rows")
+    return "".join(f"{int(v)} " + " ".join(f"{c:.6f}" for c in row) + name + "\n"
+                   for v, row, name in zip(np.asarray(vehicle_ids).ravel(), rows, names,
+                                           strict=True))
 
 
-def write_label_file(path: Path, vehicle_ids: np.ndarray, labels: np.ndarray) -> None:
-    Path(path).write_text(format_labels(vehicle_ids, labels), encoding="utf-8")
+def write_label_file(path: Path, vehicle_ids: np.ndarray, labels: np.ndarray,
+                     classes: list[str] | None = None) -> None:
+    Path(path).write_text(format_labels(vehicle_ids, labels, classes), encoding="utf-8")
 
 
 def read_label_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
@@ -93,11 +104,30 @@ def read_label_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
             continue
         parts = line.split()
         try:
-            if len(parts) != 6:
+            if len(parts) not in (6, 7):
                 raise ValueError
             ids.append(int(parts[0]))
-            rows.append([float(p) for p in parts[1:]])
+            rows.append([float(p) for p in parts[1:6]])
+            if len(parts) == 7:
+                parse_class(parts[6])
         except ValueError:
             raise DatasetError(f"{path}:{n}: {line!r}; expected 'vehicle_id x_hat y_hat w_hat "
-                               "l_hat psi_hat' (integer id, 5 numbers)") from None
+                               "l_hat psi_hat [object_class]' (integer id, 5 numbers, a class "
+                               f"of {[c.value for c in HEAD_CLASSES]})") from None
     return np.array(ids, dtype=np.int64), np.array(rows, dtype=np.float64).reshape(-1, 5)
+
+
+def read_label_classes(path: str | Path) -> np.ndarray:
+    """(N,) int64 class index per row (:data:`rp.road_users.HEAD_CLASSES`; −1 where a row has
+    no class token); rows in the order of :func:`read_label_file`, which validates the file."""
+    read_label_file(path)
+    out = []
+    for n, line in enumerate(Path(path).read_text(encoding="utf-8").splitlines(), start=1):
+        parts = line.split()
+        if not parts:
+            continue
+        try:
+            out.append(class_index(parts[6]) if len(parts) == 7 else -1)
+        except ValueError as err:
+            raise DatasetError(f"{path}:{n}: {err}") from None
+    return np.array(out, dtype=np.int64)

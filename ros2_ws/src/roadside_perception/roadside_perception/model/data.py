@@ -53,7 +53,7 @@ import numpy as np
 import torch
 
 from roadside_perception.errors import ConfigError, DatasetError
-from roadside_perception.ground_truth.labels import in_grid, read_label_file
+from roadside_perception.ground_truth.labels import in_grid, read_label_classes, read_label_file
 from roadside_perception.ground_truth.manifest import (  # noqa: F401  (re-exported)
     DatasetItem,
     DatasetManifest,
@@ -160,6 +160,9 @@ class GroundPlaneDataset(torch.utils.data.Dataset):  # type: ignore[type-arg]
     ``max_images`` keeps a seeded random subset (for quick runs). Keys are ``index`` (epoch 0)
     or ``(epoch, index)``; the epoch enters the augmentation seed.
     Label rows whose (x_hat, y_hat) fall outside [0, 1] (outside the detector's grid) are dropped.
+    ``with_classes``: each sample's label rows get a seventh column, the road-user class index
+    (``rp.ground_truth.labels.read_label_classes``; −1 where a row has none), so batches carry
+    (T, 8) targets for a class head.
     """
 
     def __init__(
@@ -170,6 +173,7 @@ class GroundPlaneDataset(torch.utils.data.Dataset):  # type: ignore[type-arg]
         augment: AugmentConfig | None = None,
         seed: int = 0,
         max_images: int | None = None,
+        with_classes: bool = False,
     ) -> None:
         items = manifest.split(splits)
         if max_images is not None and max_images < len(items):
@@ -181,6 +185,7 @@ class GroundPlaneDataset(torch.utils.data.Dataset):  # type: ignore[type-arg]
         self.imgsz = int(imgsz)
         self.augment = augment
         self.seed = int(seed)
+        self.with_classes = bool(with_classes)
         self._labels = [self._load_labels(it) for it in items]
 
     def _load_labels(self, item: DatasetItem) -> np.ndarray:
@@ -189,13 +194,16 @@ class GroundPlaneDataset(torch.utils.data.Dataset):  # type: ignore[type-arg]
         if not inside.all():
             logger.warning("%s: dropped %d label rows outside the grid", item.label,
                            int((~inside).sum()))
+        if self.with_classes:
+            classes = read_label_classes(self.root / item.label).astype(np.float32)
+            labels = np.column_stack([labels, classes]).astype(np.float32)
         return labels[inside]
 
     def __len__(self) -> int:
         return len(self.items)
 
     def labels(self, index: int) -> np.ndarray:
-        """(N, 6) float32 label rows of sample ``index``."""
+        """(N, 6) float32 label rows of sample ``index`` ((N, 7) ``with_classes``)."""
         return self._labels[index]
 
     def load_image(self, index: int) -> np.ndarray:

@@ -22,6 +22,19 @@ logistic function and ``t*`` the raw outputs of one anchor in cell ``(cx, cy)``:
 The head predicts the *full* heading (front of the vehicle, −π..π], not an axis modulo π: a
 vehicle's front is visible in the roadside image, and the tracker needs the direction of travel.
 
+Road-user class output (``HeadConfig.num_classes`` K > 0; default 0 = the paper's head)
+------------------------------------------------------------------------------------------
+The same 1x1 convolutions get K more channels per anchor: class logits beside
+``[p, x̂, ŷ, ŵ, l̂, ψ̂]`` (``no = 6 + K``), in the order of :data:`rp.road_users.HEAD_CLASSES`
+(car, truck, bus, motorcycle, bicycle, pedestrian). ``decode`` appends their softmax
+(K probabilities summing to 1, given an object): ``(B, N, 6 + K)``. One head, not a second
+one, because the class is a property of the very anchor that found the object: no second
+assignment or NMS, one ONNX output, and the box channels keep their meaning so a vehicle-only
+checkpoint's box weights are the starting point of a fine-tune. Pedestrians (0.5 m) and
+cyclists are far below the vehicle anchors' ratio test (anchor_t = 4 against 1.8 x 4.2 m), so
+a class head uses :data:`ROAD_USER_ANCHORS_M` by default: P3's smallest anchor becomes a
+0.7 x 0.7 m person / 0.7 x 1.8 m two-wheeler pair and the rest shift up one place.
+
 2-D head (:class:`Detect2D`, ``no = 5 + nc``)
 ---------------------------------------------
 Standard YOLOv5 v6 decoding in input pixels: ``xy = (2σ(t) − 0.5 + c) s``, ``wh = (2σ(t))² a``,
@@ -49,6 +62,12 @@ GROUND_PLANE_ANCHORS_M: tuple[tuple[tuple[float, float], ...], ...] = (
     ((1.8, 4.2), (1.9, 4.7), (2.0, 5.2)),
     ((2.0, 5.6), (2.1, 6.2), (2.3, 7.0)),
     ((2.5, 8.0), (2.55, 10.0), (2.6, 12.5)),
+)
+# With the road-user class output: P3 gets a person and a two-wheeler anchor (module docstring).
+ROAD_USER_ANCHORS_M: tuple[tuple[tuple[float, float], ...], ...] = (
+    ((0.7, 0.7), (0.7, 1.8), (1.8, 4.4)),
+    ((1.9, 4.9), (2.0, 5.6), (2.2, 6.6)),
+    ((2.4, 8.0), (2.55, 10.0), (2.6, 12.5)),
 )
 # Official YOLOv5 COCO anchors (width_px, height_px) per output layer (P3/8, P4/16, P5/32).
 YOLOV5_ANCHORS_PX: tuple[tuple[tuple[float, float], ...], ...] = (
@@ -86,12 +105,16 @@ class HeadConfig:
         YOLOv5's flat rows ``[w, h, w, h, ...]`` are accepted. Stored normalised as tuples.
     nc: number of classes of the 2-D head (ignored by the ground-plane head).
     size_norm_m: ŵ = width_m / size_norm_m (ground-plane head; DESIGN.md "Sizes").
+    num_classes: ground-plane head only: 0 (default) = the paper's vehicle-only head; K > 0 =
+        K road-user class logits per anchor (module docstring; K = len(HEAD_CLASSES) = 6), and
+        :data:`ROAD_USER_ANCHORS_M` as the default anchors.
     """
 
     kind: str = "ground_plane"
     anchors: tuple[tuple[tuple[float, float], ...], ...] | None = None
     nc: int = 80
     size_norm_m: float = 20.0
+    num_classes: int = 0
 
     def __post_init__(self) -> None:
         if self.kind not in HEAD_KINDS:
@@ -100,7 +123,14 @@ class HeadConfig:
             raise ModelError(f"HeadConfig.nc: {self.nc!r}, expected >= 1")
         if not self.size_norm_m > 0:
             raise ModelError(f"HeadConfig.size_norm_m: {self.size_norm_m!r}, expected > 0")
-        default = GROUND_PLANE_ANCHORS_M if self.kind == "ground_plane" else YOLOV5_ANCHORS_PX
+        if isinstance(self.num_classes, bool) or not isinstance(self.num_classes, int) \
+                or self.num_classes < 0 or (self.num_classes and self.kind != "ground_plane"):
+            raise ModelError(f"HeadConfig.num_classes: {self.num_classes!r}, expected an "
+                             f"integer >= 0 (> 0 only for the ground-plane head)")
+        if self.kind != "ground_plane":
+            default = YOLOV5_ANCHORS_PX
+        else:
+            default = ROAD_USER_ANCHORS_M if self.num_classes else GROUND_PLANE_ANCHORS_M
         resolved = _anchor_tuple(default if self.anchors is None else self.anchors)
         object.__setattr__(self, "anchors", resolved)  # normalised: (nl, na, 2) tuples
 
@@ -113,19 +143,22 @@ class HeadConfig:
     @property
     def no(self) -> int:
         """Outputs per anchor."""
-        return 6 if self.kind == "ground_plane" else 5 + self.nc
+        return 6 + self.num_classes if self.kind == "ground_plane" else 5 + self.nc
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        d: dict[str, Any] = {
             "kind": self.kind,
             "anchors": [[list(p) for p in row] for row in self.resolved_anchors],
             "nc": self.nc,
             "size_norm_m": self.size_norm_m,
         }
+        if self.num_classes:  # left out at 0: vehicle-only checkpoints stay byte-identical
+            d["num_classes"] = self.num_classes
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> HeadConfig:
-        unknown = set(d) - {"kind", "anchors", "nc", "size_norm_m"}
+        unknown = set(d) - {"kind", "anchors", "nc", "size_norm_m", "num_classes"}
         if unknown:
             raise ModelError(f"head config: unknown keys {sorted(unknown)!r}")
         anchors = d.get("anchors")
@@ -134,6 +167,7 @@ class HeadConfig:
             anchors=None if anchors is None else _anchor_tuple(anchors),
             nc=int(d.get("nc", 80)),
             size_norm_m=float(d.get("size_norm_m", 20.0)),
+            num_classes=int(d.get("num_classes", 0)),
         )
 
 
@@ -180,6 +214,7 @@ class GroundPlaneHead(_HeadBase):
             raise ModelError(f"GroundPlaneHead needs kind 'ground_plane', got {cfg.kind!r}")
         super().__init__(ch, strides, cfg)
         self.size_norm_m = cfg.size_norm_m
+        self.num_classes = cfg.num_classes
         anchors = torch.tensor(cfg.resolved_anchors, dtype=torch.float32)  # (nl, na, 2) metres
         self.register_buffer("anchors_m", anchors, persistent=False)
         self.reset_bias()
@@ -198,7 +233,8 @@ class GroundPlaneHead(_HeadBase):
         return self.anchors_m / self.size_norm_m
 
     def decode(self, preds: list[torch.Tensor]) -> torch.Tensor:
-        """Raw outputs -> (B, N, 6) ``[p, x̂, ŷ, ŵ, l̂, ψ̂]``, N = Σ na·ny·nx, layers in order."""
+        """Raw outputs -> (B, N, 6) ``[p, x̂, ŷ, ŵ, l̂, ψ̂]``, N = Σ na·ny·nx, layers in order;
+        with K classes (B, N, 6 + K), the class probabilities (softmax) appended."""
         rows = []
         anchors = self.anchors_hat()
         for i, p in enumerate(preds):
@@ -209,10 +245,11 @@ class GroundPlaneHead(_HeadBase):
             x = (gx + 2.0 * s[..., 1] - 0.5) / nx
             y = (gy + 2.0 * s[..., 2] - 0.5) / ny
             wl = a * (2.0 * s[..., 3:5]) ** 2
-            dec = torch.cat(
-                (s[..., 0:1], x.unsqueeze(-1), y.unsqueeze(-1), wl, s[..., 5:6]), dim=-1
-            )
-            rows.append(dec.reshape(b, -1, 6))
+            parts = [s[..., 0:1], x.unsqueeze(-1), y.unsqueeze(-1), wl, s[..., 5:6]]
+            if self.num_classes:
+                parts.append(p[..., 6:].softmax(dim=-1))
+            dec = torch.cat(parts, dim=-1)
+            rows.append(dec.reshape(b, -1, self.no))
         return torch.cat(rows, dim=1)
 
 

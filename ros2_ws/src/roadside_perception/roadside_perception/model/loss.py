@@ -13,6 +13,14 @@ For the positives of layer l (notation of :mod:`rp.model.heads`)::
            = mean_P [ (wrap_angle(2π (σ(tψ) − ψ̂)) / 2π)² ]   yaw_loss="wrapped" (same outputs)
     L_obj  = BCE(tp, tobj) over all cells and anchors, weighted by balance[l] = 4.0, 1.0, 0.4
 
+Road-user class output (``HeadConfig.num_classes`` K > 0): ``targets`` may have an eighth
+column, the class index (:data:`rp.road_users.HEAD_CLASSES`; −1: no class label). For the
+positives with a class, ``L_cls = mean_P CE(class logits, class)`` (cross-entropy of the
+softmax the decoder reports), added as ``δ L_cls`` (``LossConfig.delta``, default 1) beside the
+box terms; returned as ``cls`` (0 without a class head). Objects without a label stay
+negatives for objectness, as in the paper, so pedestrians and cyclists *without* labels teach
+a vehicle-only head not to fire on them, and with labels teach a class head their class.
+
 Position is the offset within the grid cell, **in cell units** (YOLOv5's box-offset convention and
 the paper's wording "offset error within the grid cell"). This deviates from the paper's equation,
 which writes the normalised position x̂ ∈ [0, 1] of the whole grid: that error is ours divided by
@@ -66,6 +74,7 @@ class LossConfig:
     alpha: float = 5.0  # position weight
     beta: float = 1.0  # size weight
     gamma: float = 10.0  # yaw weight
+    delta: float = 1.0  # class weight (class head only)
     obj_gain: float = 1.0
     balance: tuple[float, float, float] = (4.0, 1.0, 0.4)  # objectness weight per layer P3..P5
     anchor_t: float = 4.0
@@ -74,7 +83,7 @@ class LossConfig:
     reduction: str = "mean"  # "mean" (YOLOv5-like) | "sum" (paper)
 
     def __post_init__(self) -> None:
-        for name in ("alpha", "beta", "gamma", "obj_gain"):
+        for name in ("alpha", "beta", "gamma", "delta", "obj_gain"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"LossConfig.{name}: {getattr(self, name)!r}, expected >= 0")
         if len(self.balance) != 3 or any(b < 0 for b in self.balance):
@@ -101,16 +110,18 @@ class LossConfig:
             raise ConfigError(f"LossConfig: {err}") from err
 
 
-def _check_targets(targets: torch.Tensor, cols: int, batch: int) -> None:
-    if targets.ndim != 2 or targets.shape[1] != cols:
-        raise ModelError(f"loss targets: shape {tuple(targets.shape)!r}, expected (T, {cols})")
+def _check_targets(targets: torch.Tensor, cols: int | tuple[int, ...], batch: int) -> None:
+    allowed = (cols,) if isinstance(cols, int) else cols
+    if targets.ndim != 2 or targets.shape[1] not in allowed:
+        raise ModelError(f"loss targets: shape {tuple(targets.shape)!r}, expected (T, "
+                         f"{' or '.join(map(str, allowed))})")
     if targets.numel() and (targets[:, 0].min() < 0 or targets[:, 0].max() >= batch):
         raise ModelError(f"loss targets: image index range [{targets[:, 0].min().item()!r}, "
                          f"{targets[:, 0].max().item()!r}] outside batch of {batch}")
 
 
 class GroundPlaneLoss:
-    """``loss(preds, targets) -> (total, {"box", "obj", "pos", "size", "yaw"})``."""
+    """``loss(preds, targets) -> (total, {"box", "obj", "pos", "size", "yaw", "cls"})``."""
 
     def __init__(self, model: nn.Module, cfg: LossConfig | None = None) -> None:
         head = getattr(model, "head", model)
@@ -124,10 +135,14 @@ class GroundPlaneLoss:
         cfg = self.cfg
         batch = preds[0].shape[0]
         targets = targets.to(preds[0].device, torch.float32)
-        _check_targets(targets, 7, batch)
+        _check_targets(targets, (7, 8), batch)
+        if targets.shape[1] == 8 and targets.numel() and \
+                targets[:, 7].max() >= max(self.head.num_classes, 1):
+            raise ModelError(f"loss targets: class index {int(targets[:, 7].max())} for a head "
+                             f"with {self.head.num_classes} classes")
         anchors = self.head.anchors_hat().to(preds[0].device)
         zero = preds[0].sum() * 0.0
-        pos, size, yaw, obj = zero, zero, zero, zero
+        pos, size, yaw, obj, cls = zero, zero, zero, zero, zero
         for i, p in enumerate(preds):
             _, _, ny, nx, _ = p.shape
             lt = assign_layer(targets[:, 0], targets[:, 2:4], targets[:, 4:6], anchors[i],
@@ -136,20 +151,34 @@ class GroundPlaneLoss:
             if lt.b.numel():
                 lp, ls, ly, quality = self._positives(p, lt, targets, anchors[i])
                 pos, size, yaw = pos + lp, size + ls, yaw + ly
+                cls = cls + self._class_loss(p, lt, targets)
                 tobj[lt.b, lt.a, lt.gj, lt.gi] = quality.to(tobj.dtype)
             obj = obj + cfg.balance[i] * F.binary_cross_entropy_with_logits(p[..., 0], tobj)
         box = cfg.alpha * pos + cfg.beta * size + cfg.gamma * yaw
         if cfg.reduction == "mean":
-            total = batch * (cfg.obj_gain * obj + box)
+            total = batch * (cfg.obj_gain * obj + box + cfg.delta * cls)
         else:
-            total = batch * cfg.obj_gain * obj + box
-        parts = {"box": box, "obj": obj, "pos": pos, "size": size, "yaw": yaw}
+            total = batch * cfg.obj_gain * obj + box + cfg.delta * cls
+        parts = {"box": box, "obj": obj, "pos": pos, "size": size, "yaw": yaw, "cls": cls}
         return total, {k: v.detach() for k, v in parts.items()}
+
+    def _class_loss(self, p: torch.Tensor, lt: LayerTargets, targets: torch.Tensor
+                    ) -> torch.Tensor:
+        """Cross-entropy of the class logits at one layer's positives with a class label."""
+        if not self.head.num_classes or targets.shape[1] < 8:
+            return p.sum() * 0.0
+        tcls = targets[lt.t, 7].long()
+        labelled = tcls >= 0
+        if not bool(labelled.any()):
+            return p.sum() * 0.0
+        logits = p[lt.b, lt.a, lt.gj, lt.gi][labelled][:, 6:].float()
+        return F.cross_entropy(logits, tcls[labelled],
+                               reduction="mean" if self.cfg.reduction == "mean" else "sum")
 
     def _positives(self, p: torch.Tensor, lt: LayerTargets, targets: torch.Tensor,
                    anchors: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """Position, size, yaw losses of one layer's positives and their objectness targets."""
-        s = p[lt.b, lt.a, lt.gj, lt.gi].float().sigmoid()  # (P, 6)
+        s = p[lt.b, lt.a, lt.gj, lt.gi][:, :6].float().sigmoid()  # (P, 6)
         tgt = targets[lt.t]
         pxy = 2.0 * s[:, 1:3] - 0.5
         pwl = anchors[lt.a] * (2.0 * s[:, 3:5]) ** 2

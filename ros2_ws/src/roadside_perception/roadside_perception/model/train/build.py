@@ -52,10 +52,12 @@ def build_model(cfg: TrainConfig, size_norm_m: float) -> tuple[nn.Module, str]:
     from roadside_perception.model.heads import HeadConfig
     from roadside_perception.model.weights import BACKBONE_NECK_LAYERS, load_checkpoint, load_into
     from roadside_perception.model.yolo import YoloModel, yolov5_arch
+    from roadside_perception.road_users import HEAD_CLASSES
 
     if cfg.head == "2d":
         return _build_model_2d(cfg)
-    head = HeadConfig(kind="ground_plane", size_norm_m=size_norm_m)
+    head = HeadConfig(kind="ground_plane", size_norm_m=size_norm_m,
+                      num_classes=len(HEAD_CLASSES) if cfg.road_user_classes else 0)
     path = resolve_weights(cfg.weights)
     if path is None:
         return YoloModel(yolov5_arch(cfg.arch), head), f"scratch (yolov5{cfg.arch} layout)"
@@ -64,7 +66,8 @@ def build_model(cfg: TrainConfig, size_norm_m: float) -> tuple[nn.Module, str]:
         raise WeightsError(f"{path}: a plain state dict without architecture; expected an "
                            "official YOLOv5 checkpoint or one of ours")
     whole = (ckpt.kind == "roadside" and ckpt.head is not None
-             and ckpt.head.kind == "ground_plane" and ckpt.head.size_norm_m == size_norm_m)
+             and ckpt.head.kind == "ground_plane" and ckpt.head.size_norm_m == size_norm_m
+             and ckpt.head.num_classes == head.num_classes)
     model = YoloModel(ckpt.arch, ckpt.head if whole else head)  # type: ignore[arg-type]
     layers = None if whole else BACKBONE_NECK_LAYERS
     keys = load_into(model, ckpt.state_dict, source=str(path), layers=layers)

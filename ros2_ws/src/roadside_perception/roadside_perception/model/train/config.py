@@ -52,6 +52,7 @@ class TrainConfig:
     yaw_encoding: str = "paper"
     loss_weights: tuple[float, float, float] = (5.0, 1.0, 10.0)
     loss_reduction: str = "mean"
+    road_user_classes: bool = False  # class logits per anchor (HeadConfig.num_classes = 6)
     ema: bool = True
     ema_decay: float = 0.9999
     ema_tau: float = 2000.0

@@ -118,10 +118,15 @@ def _setup(cfg: TrainConfig, dist: DistInfo, device: torch.device, resume: Path 
     accumulate = max(round(cfg.nominal_batch / cfg.batch), 1)
     opt = make_optimizer(model, cfg, cfg.weight_decay * cfg.batch * accumulate / cfg.nominal_batch)
     ema = ModelEMA(model, cfg.ema_decay, cfg.ema_tau) if cfg.ema else None
-    ds_cls = Box2DDataset if cfg.head == "2d" else GroundPlaneDataset
-    train_ds = ds_cls(manifest, ["train"], cfg.imgsz, cfg.augment, cfg.seed,
-                      cfg.max_train_images)
-    val_ds = ds_cls(manifest, ["val"], cfg.imgsz, None, cfg.seed, cfg.max_val_images)
+    if cfg.head == "2d":
+        train_ds = Box2DDataset(manifest, ["train"], cfg.imgsz, cfg.augment, cfg.seed,
+                                cfg.max_train_images)
+        val_ds = Box2DDataset(manifest, ["val"], cfg.imgsz, None, cfg.seed, cfg.max_val_images)
+    else:
+        train_ds = GroundPlaneDataset(manifest, ["train"], cfg.imgsz, cfg.augment, cfg.seed,
+                                      cfg.max_train_images, with_classes=cfg.road_user_classes)
+        val_ds = GroundPlaneDataset(manifest, ["val"], cfg.imgsz, None, cfg.seed,
+                                    cfg.max_val_images, with_classes=cfg.road_user_classes)
     if len(train_ds) == 0:
         raise ConfigError(f"{cfg.data}: the dataset has no 'train' images")
     sampler = EpochSampler(len(train_ds), cfg.seed, True, dist.rank, dist.world_size)

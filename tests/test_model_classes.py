@@ -1,0 +1,206 @@
+"""Road-user class output of the ground-plane head: config, decode, loss, labels, dataset,
+detector post-processing, and an overfit check that the class logits learn."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from roadside_perception.detector import class_nms, to_ground
+from roadside_perception.errors import DatasetError, ModelError
+from roadside_perception.geometry import GridBounds
+from roadside_perception.ground_truth.labels import (
+    format_labels,
+    read_label_classes,
+    read_label_file,
+)
+from roadside_perception.model.data import GroundPlaneDataset, collate, load_manifest
+from roadside_perception.model.heads import (
+    GROUND_PLANE_ANCHORS_M,
+    ROAD_USER_ANCHORS_M,
+    HeadConfig,
+)
+from roadside_perception.model.loss import GroundPlaneLoss
+from roadside_perception.model.train import seed_everything
+from roadside_perception.model.yolo import YoloModel, yolov5_arch
+from roadside_perception.road_users import HEAD_CLASSES, class_index
+from test_train_data import write_fake_dataset
+
+K = len(HEAD_CLASSES)
+
+
+def class_model(num_classes: int = K) -> YoloModel:
+    seed_everything(0)
+    return YoloModel(yolov5_arch("n"), HeadConfig(num_classes=num_classes))
+
+
+def test_head_config_classes() -> None:
+    assert HeadConfig().num_classes == 0 and HeadConfig().no == 6
+    assert "num_classes" not in HeadConfig().to_dict()  # vehicle-only checkpoints unchanged
+    assert HeadConfig().resolved_anchors == GROUND_PLANE_ANCHORS_M
+    cfg = HeadConfig(num_classes=K)
+    assert cfg.no == 6 + K and cfg.resolved_anchors == ROAD_USER_ANCHORS_M
+    assert HeadConfig.from_dict(cfg.to_dict()) == cfg
+    for bad in (-1, True, 2.0):
+        with pytest.raises(ModelError, match="num_classes"):
+            HeadConfig(num_classes=bad)  # type: ignore[arg-type]
+    with pytest.raises(ModelError, match="only for the ground-plane head"):
+        HeadConfig(kind="detect2d", num_classes=3)
+
+
+def test_decode_appends_class_probabilities() -> None:
+    model = class_model().eval()
+    with torch.no_grad():
+        dec = model.decode(model(torch.rand(2, 3, 64, 64)))
+    assert dec.shape[-1] == 6 + K
+    torch.testing.assert_close(dec[..., 6:].sum(-1), torch.ones(dec.shape[:2]))
+    plain = class_model(0).eval()
+    with torch.no_grad():
+        assert plain.decode(plain(torch.rand(1, 3, 64, 64))).shape[-1] == 6
+
+
+def _targets(rows: list[tuple[int, float, float, float, float, float, int]]) -> torch.Tensor:
+    return torch.tensor([[b, i, x, y, w, ln, psi, c] for i, (b, x, y, w, ln, psi, c)
+                         in enumerate(rows)], dtype=torch.float32)
+
+
+def test_loss_class_term() -> None:
+    model = class_model()
+    preds = model(torch.rand(1, 3, 64, 64))
+    loss = GroundPlaneLoss(model)
+    ped = (0, 0.3, 0.4, 0.03, 0.03, 0.5, class_index("pedestrian"))
+    car = (0, 0.7, 0.6, 0.09, 0.22, 0.25, class_index("car"))
+    total, parts = loss(preds, _targets([ped, car]))
+    assert parts["cls"] > 0.5  # about ln(6) for fresh logits
+    # unlabelled rows (class -1): no class loss, same box losses
+    _, unl = loss(preds, _targets([(*ped[:6], -1), (*car[:6], -1)]))
+    assert unl["cls"] == 0 and unl["box"] == pytest.approx(float(parts["box"]))
+    # 7-column targets (the paper's) still work
+    _, seven = loss(preds, _targets([ped, car])[:, :7])
+    assert seven["cls"] == 0 and seven["box"] == pytest.approx(float(parts["box"]))
+    with pytest.raises(ModelError, match="class index 6"):
+        loss(preds, _targets([(*car[:6], 6)]))
+    # a pedestrian is assigned at all only with the road-user anchors
+    plain = class_model(0)
+    _, p_parts = GroundPlaneLoss(plain)(plain(torch.rand(1, 3, 64, 64)), _targets([ped])[:, :7])
+    assert p_parts["pos"] == 0
+    assert parts["pos"] > 0
+
+
+@pytest.mark.slow  # ~10-20 s of CPU
+def test_overfit_class_logits_learn() -> None:
+    """Two images with a car, a pedestrian and a cyclist each; after a short fit the most
+    confident prediction near each object has the object's class, with probability > 0.6."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # a tiny model: more threads only contend on a shared machine
+    try:
+        _overfit()
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _overfit() -> None:
+    seed_everything(1)
+    model = YoloModel(yolov5_arch("n"), HeadConfig(num_classes=K))
+    gen = torch.Generator().manual_seed(0)
+    images = torch.rand(2, 3, 64, 64, generator=gen) * 0.2
+    objects = [(0, 0.25, 0.3, 0.09, 0.22, 0.3, "car"), (0, 0.7, 0.7, 0.03, 0.03, 0.6,
+                                                               "pedestrian"),
+               (1, 0.3, 0.75, 0.035, 0.09, 0.8, "bicycle"), (1, 0.75, 0.3, 0.09, 0.22, 0.1,
+                                                               "car")]
+    for b, x, y, _, _, _, _ in objects:  # a bright blob where each object is
+        u, v = int(x * 64), int(y * 64)
+        images[b, :, v - 3:v + 3, u - 3:u + 3] = 1.0
+    targets = _targets([(b, x, y, w, ln, psi, class_index(c))
+                        for b, x, y, w, ln, psi, c in objects])
+    loss = GroundPlaneLoss(model)
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    model.train()
+    first = None
+    for _ in range(150):
+        opt.zero_grad()
+        total, parts = loss(model(images), targets)
+        first = float(parts["cls"]) if first is None else first
+        total.backward()
+        opt.step()
+    assert float(parts["cls"]) < first / 10
+    with torch.no_grad():  # train-mode BN: 150 steps do not settle the running statistics
+        dec = model.decode(model(images)).numpy()
+    for b, x, y, _, _, _, name in objects:
+        near = np.hypot(dec[b, :, 1] - x, dec[b, :, 2] - y) < 0.05
+        best = np.flatnonzero(near)[np.argmax(dec[b, near, 0])]
+        probs = dec[b, best, 6:]
+        assert HEAD_CLASSES[int(np.argmax(probs))] == name and probs.max() > 0.6, (name, probs)
+
+
+def test_label_files_with_classes(tmp_path: Path) -> None:
+    rows = np.array([[0.5, 0.5, 0.1, 0.2, 0.3], [0.2, 0.2, 0.03, 0.03, 0.7]])
+    path = tmp_path / "a.txt"
+    path.write_text(format_labels(np.array([1, 100]), rows, ["car", "pedestrian"]))
+    ids, labels = read_label_file(path)
+    assert ids.tolist() == [1, 100] and labels.shape == (2, 5)
+    assert read_label_classes(path).tolist() == [0, 5]
+    path.write_text(format_labels(np.array([1]), rows[:1]))  # vehicle-only format
+    assert read_label_classes(path).tolist() == [-1]
+    path.write_text("1 0.5 0.5 0.1 0.2 0.3 horse\n")
+    with pytest.raises(DatasetError, match=r"a.txt:1: .*object_class"):
+        read_label_file(path)
+    path.write_text("1 0.5 0.5 0.1 0.2 0.3 unknown\n")
+    with pytest.raises(DatasetError, match="not a class of the road-user head"):
+        read_label_classes(path)
+
+
+def test_dataset_with_classes_gives_eight_column_targets(tmp_path: Path) -> None:
+    root = write_fake_dataset(tmp_path / "ds", n_train=2, n_val=0)
+    label = root / "labels" / "s1_r1_000000.txt"
+    first = label.read_text().splitlines()
+    label.write_text("".join(line + (" pedestrian\n" if i == 0 else "\n")
+                             for i, line in enumerate(first)))
+    manifest = load_manifest(root)
+    plain = GroundPlaneDataset(manifest, ["train"], 64)
+    assert plain.labels(0).shape[1] == 6
+    ds = GroundPlaneDataset(manifest, ["train"], 64, with_classes=True)
+    _, targets, _ = collate([ds[0], ds[1]])
+    assert targets.shape[1] == 8
+    assert targets[0, 7] == class_index("pedestrian")
+    assert (targets[1:, 7] == -1).all()
+    json.loads((root / "manifest.json").read_text())  # untouched
+
+
+def test_detector_postprocess_names_classes_and_keeps_a_group() -> None:
+    grid = GridBounds(-10.0, 10.0, -10.0, 10.0)
+    probs = np.eye(K)
+    def row(x: float, y: float, w: float, ln: float, p: float, cls: str) -> np.ndarray:
+        xy = grid.normalize(np.array([[x, y]]))[0]
+        return np.concatenate([[p, xy[0], xy[1], w / 20, ln / 20, 0.5],
+                               probs[class_index(cls)]])
+    pred = np.array([row(0.0, 0.0, 1.8, 4.5, 0.9, "car"),
+                     row(0.5, 0.2, 0.5, 0.5, 0.8, "pedestrian"),   # inside the car: dropped
+                     row(5.0, 5.0, 0.5, 0.5, 0.7, "pedestrian"),
+                     row(5.5, 5.0, 0.5, 0.5, 0.6, "pedestrian"),   # 0.5 m beside: kept
+                     row(5.6, 5.1, 0.5, 0.5, 0.3, "pedestrian")])  # 0.14 m: a duplicate
+    boxes = to_ground(pred, grid, 20.0, 0.25)
+    assert boxes.shape == (5, 8)
+    keep = class_nms(boxes, 1.0)
+    assert [HEAD_CLASSES[int(boxes[k, 6])].value for k in keep] == ["car", "pedestrian",
+                                                                     "pedestrian"]
+    assert boxes[keep, 0].tolist() == pytest.approx([0.0, 5.0, 5.5])
+
+
+def test_train_option_builds_the_class_head(tmp_path: Path) -> None:
+    from roadside_perception.cli.train import build_parser, config_from_options
+    from roadside_perception.model.train import build_model
+
+    argv = ["--data", str(tmp_path), "--weights", "scratch", "--road-user-classes", "--out",
+            str(tmp_path / "run")]
+    args = vars(build_parser().parse_args(argv))
+    cfg = config_from_options(**args)
+    assert cfg.road_user_classes is True
+    model, _ = build_model(cfg, 20.0)
+    assert model.head.num_classes == K
+    assert model.head.cfg.resolved_anchors == ROAD_USER_ANCHORS_M
+    default = config_from_options(**vars(build_parser().parse_args(["--data", str(tmp_path), "--out", str(tmp_path)])))
+    assert default.road_user_classes is False  # the paper's head stays the default
