@@ -202,5 +202,6 @@ def test_train_option_builds_the_class_head(tmp_path: Path) -> None:
     model, _ = build_model(cfg, 20.0)
     assert model.head.num_classes == K
     assert model.head.cfg.resolved_anchors == ROAD_USER_ANCHORS_M
-    default = config_from_options(**vars(build_parser().parse_args(["--data", str(tmp_path), "--out", str(tmp_path)])))
+    plain = ["--data", str(tmp_path), "--out", str(tmp_path)]
+    default = config_from_options(**vars(build_parser().parse_args(plain)))
     assert default.road_user_classes is False  # the paper's head stays the default
