@@ -131,3 +131,20 @@ def test_vru_config_and_class_vote() -> None:
 def test_bad_class_is_named() -> None:
     with pytest.raises(TrackingError, match=r"detections\[1\]\.object_class: expected one of"):
         Tracker().update(0, [car(0.0), ped(5.0, 5.0, cls="horse")])
+
+
+def test_vehicle_evaluation_leaves_vrus_out() -> None:
+    """bag_tool eval's vehicle matching sees the vehicles only (truth is vehicles)."""
+    from roadside_msgs_py import Header, TrackStatus, VehicleState, VehicleStateArray
+    from roadside_perception.evaluation.offline import detections_to_objects, states_to_objects
+
+    def state(i: int, cls: str) -> VehicleState:
+        return VehicleState(i, float(i), 0.0, 0.0, 1.8, 4.5, 0.0, 0.0, 0.0, 0.0, 0.9, 0.3, 0.2,
+                            3, TrackStatus.CONFIRMED, object_class=cls)
+
+    arr = VehicleStateArray(Header(1, "intersection"), "s", "c",
+                            (state(1, "car"), state(2, "pedestrian"), state(3, "truck"),
+                             state(4, "bicycle")))
+    assert states_to_objects(arr).ids.tolist() == [1, 3]
+    dets = [car(0.0), ped(5.0, 5.0), car(9.0, cls="bus")]
+    assert len(detections_to_objects(dets).xy_m) == 2

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
-from roadside_msgs_py import VehicleStateArray
+from roadside_msgs_py import VehicleStateArray, is_vru
 
 from ..bag.messages import STRING
 from ..bag.reader import open_bag
@@ -141,8 +141,11 @@ def states_to_objects(arr: VehicleStateArray, cal: Any = None,
 
     With the calibration ``cal``: ``evaluated`` = centre inside the FoV and the detector grid,
     ``near_edge`` = within ``edge_distance_m`` of the FoV border or outside the FoV.
+    States of vulnerable road users (``object_class`` bicycle / pedestrian) are left out: the
+    truth is vehicles, so the vehicle figures stay what they were (per-class scoring of VRUs
+    is not implemented yet).
     """
-    v = arr.vehicles
+    v = [s for s in arr.vehicles if not is_vru(getattr(s, "object_class", "car"))]
     obj = Objects.build([s.track_id for s in v], [[s.x_m, s.y_m] for s in v] or np.zeros((0, 2)),
                         [s.yaw_rad for s in v], [s.width_m for s in v], [s.length_m for s in v],
                         [s.speed_mps for s in v])
@@ -153,8 +156,8 @@ def detections_to_objects(detections: Sequence[Any], cal: Any = None,
                           edge_distance_m: float = 0.0) -> Objects:
     """Ground detections of one frame (objects with ``x_m, y_m, width_m, length_m, yaw_rad``):
     ids = indices in the list, no speed; ``evaluated`` / ``near_edge`` as
-    :func:`states_to_objects`."""
-    d = list(detections)
+    :func:`states_to_objects` (VRU detections left out likewise)."""
+    d = [x for x in detections if not is_vru(getattr(x, "object_class", "car"))]
     obj = Objects.build(np.arange(len(d)), [[x.x_m, x.y_m] for x in d] or np.zeros((0, 2)),
                         [x.yaw_rad for x in d], [x.width_m for x in d], [x.length_m for x in d])
     return _flag_region(obj, cal, edge_distance_m)
