@@ -409,3 +409,43 @@ def test_model_pass_is_a_pipeline_equal_to_the_serial_one(run_dir: Path, tmp_pat
               cfg={"batch_size": 3})
     names = {t.name for t in threading.enumerate()}
     assert not names & {"detect-prefetch", "frame-prefetch"}, names
+
+
+class NoisyTrackedPerception:
+    """The real tracker fed with noisy detections of the ground truth (σ 0.3 m)."""
+
+    def __init__(self, run_dir: Path, seed: int = 0) -> None:
+        from roadside_perception.detection import Detection
+        from roadside_perception.pipeline import Perception
+        from roadside_perception.tracking import Tracker, TrackerConfig
+
+        self.interp = GroundTruthInterpolator(load_truth(run_dir / "uav_tracks.csv"), UAV_T0)
+        self.rng = np.random.default_rng(seed)
+        self.Detection = Detection
+        self.perception = Perception(detector=None, tracker=Tracker(TrackerConfig()),  # type: ignore[arg-type]
+                                     site_id="test-site", sensor_id="cam")
+        self.tracker = self.perception.tracker
+
+    def process_batch(self, stamps: list[int], images: list[np.ndarray]) -> list[Any]:
+        out = []
+        for s in stamps:
+            st = self.interp.states_at(s)
+            dets = [self.Detection(float(st.x_m[k] + self.rng.normal(0, 0.3)),
+                                   float(st.y_m[k] + self.rng.normal(0, 0.3)),
+                                   float(st.width_m[k]), float(st.length_m[k]),
+                                   float(st.yaw_rad[k]), 0.9) for k in range(len(st))]
+            out.append(self.perception.process_detections(s, dets))
+        return out
+
+
+def test_eval_smooth_uses_rts_smoothed_tracks(run_dir: Path, tmp_path: Path) -> None:
+    live = _eval(run_dir, tmp_path / "live", NoisyTrackedPerception(run_dir))
+    smooth = _eval(run_dir, tmp_path / "smooth", NoisyTrackedPerception(run_dir),
+                   cfg={"smooth": True})
+    assert smooth["config"]["smooth"] is True and live["config"]["smooth"] is False
+    assert smooth["speed_error_mps"]["mean"] < 0.7 * live["speed_error_mps"]["mean"]
+    assert smooth["position_error_m"]["mean"] < live["position_error_m"]["mean"]
+    assert live["truth_smoothing"]["segments"] == 2  # the smoother's report is in metrics.json
+    assert live["truth_smoothing"]["windows"] == [41]
+    with pytest.raises(EvaluationError, match="--smooth needs the detections"):
+        run_eval(run_dir, tmp_path / "x", detections=True, cfg=EvalConfig(smooth=True))

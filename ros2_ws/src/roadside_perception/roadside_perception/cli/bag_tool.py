@@ -77,7 +77,7 @@ def run_eval_cmd(bag: Path, out: Path, gt: Path | None = None, calibration: Path
                  conf_threshold: float = 0.25, offset_search_s: float = 10.0,
                  no_figures: bool = False, mode: str = "one_stage",
                  ground_method: str = "ray_corrected", imgsz: int | None = None,
-                 oracle_boxes: bool = False) -> int:
+                 oracle_boxes: bool = False, smooth: bool = False) -> int:
     """``bag_tool eval``: see :func:`roadside_perception.evaluation.offline.run_eval`."""
     from ..evaluation.offline import EvalConfig, run_eval
     from ..evaluation.truth import EdgeConfig
@@ -87,7 +87,7 @@ def run_eval_cmd(bag: Path, out: Path, gt: Path | None = None, calibration: Path
                      device=device, backend=backend, num_threads=threads,
                      conf_threshold=conf_threshold, offset_search_s=offset_search_s,
                      figures=not no_figures, mode=mode, ground_method=ground_method,
-                     imgsz=imgsz, oracle_boxes=oracle_boxes)
+                     imgsz=imgsz, oracle_boxes=oracle_boxes, smooth=smooth)
     if model is None and not detections and not oracle_boxes:
         from ..model_paths import find_default_2d_model, find_default_model
 
@@ -122,6 +122,49 @@ def run_eval_cmd(bag: Path, out: Path, gt: Path | None = None, calibration: Path
     return 0
 
 
+def run_tracks_cmd(out: Path, bag: Path | None = None, detections_csv: Path | None = None,
+                   calibration: Path | None = None, model: Path | None = None,
+                   smooth: bool = False, include_tentative: bool = False,
+                   topic: str | None = None, max_frames: int | None = None,
+                   device: str = "cpu", backend: str = "auto", threads: int | None = None,
+                   conf_threshold: float = 0.25, batch_size: int = 8) -> int:
+    """``bag_tool tracks``: track states per vehicle as CSV (live or RTS-smoothed)."""
+    from ..tracking import TrackerConfig
+    from ..tracking.export import replay, write_tracks_csv
+
+    if (bag is None) == (detections_csv is None):
+        raise ConfigError("tracks needs exactly one input: a BAG (the model runs on its "
+                          "images) or --detections-csv FILE (replayed without torch)")
+    if detections_csv is not None:
+        from ..calibration import load_calibration
+        from ..detection import read_detections_csv
+
+        frames = read_detections_csv(detections_csv)
+        cal = load_calibration(calibration) if calibration is not None else None
+        tracks = replay(frames, TrackerConfig(on_time_backwards="reset"), cal, smooth=smooth,
+                        include_tentative=include_tentative)
+        n_frames = len(frames)
+    else:
+        from ..evaluation.offline import EvalConfig, track_bag
+        from ..model_paths import find_default_model
+
+        model = model or find_default_model()
+        if model is None:
+            raise ConfigError("tracks needs --model: no default model in models/ (see README)")
+        cfg = EvalConfig(batch_size=batch_size, topic=topic, max_frames=max_frames,
+                         device=device, backend=backend, num_threads=threads,
+                         conf_threshold=conf_threshold)
+        assert bag is not None
+        tracks = track_bag(bag, calibration, model, cfg, smooth=smooth,
+                           include_tentative=include_tentative, progress=sys.stderr)
+        n_frames = len({t.stamp_ns for t in tracks})
+    paths = write_tracks_csv(out, tracks)
+    n_ids = len({t.track_id for t in tracks})
+    print(f"{len(tracks)} track states of {n_ids} vehicles over {n_frames} frames"
+          f"{' (RTS-smoothed)' if smooth else ''}; wrote {len(paths)} file(s) to {out}")
+    return 0
+
+
 def _foreground_tty(stream: Any) -> int | None:
     """The stream's fd when it is a terminal and we are its foreground job, else None.
 
@@ -146,6 +189,8 @@ def run(command: str, **kwargs: Any) -> int:
             return run_info(kwargs["bag"], kwargs.get("json", False))
         if command == "eval":
             return run_eval_cmd(**kwargs)
+        if command == "tracks":
+            return run_tracks_cmd(**kwargs)
         if command == "play":
             from ..ros.bag_play import run_play
 
@@ -270,6 +315,33 @@ def build_parser() -> argparse.ArgumentParser:
                         "instead of a detector (the geometric floor of the method)")
     e.add_argument("--imgsz", type=int,
                    help="two_stage: 2-D input size (default: the checkpoint's, else 640)")
+    e.add_argument("--smooth", action="store_true",
+                   help="evaluate fixed-interval (RTS) smoothed tracks instead of the live "
+                        "ones (offline accuracy; needs a model run, not --detections)")
+    tk = sub.add_parser("tracks", help="track states per vehicle as CSV (live or --smooth)",
+                        description="Run the tracker (the node's, rp.tracking.build_tracker) "
+                        "over a bag's images (model) or over a detection CSV (no torch; "
+                        "columns stamp_ns,x_m,y_m,width_m,length_m,yaw_rad,score, a row with "
+                        "only stamp_ns = a frame without detections) and write every track "
+                        "state: --out FILE.csv (sorted by track_id, stamp_ns) or --out DIR "
+                        "(track_<id>.csv per vehicle).")
+    tk.add_argument("bag", type=Path, nargs="?", help="bag, .mcap or synthetic run directory")
+    tk.add_argument("--detections-csv", type=Path, help="replay this detection CSV instead")
+    tk.add_argument("--out", type=Path, required=True, help="FILE.csv or a directory")
+    tk.add_argument("--calibration", type=Path,
+                    help="site calibration (FoV-aware lifetime, per-detection noise); "
+                         "required with a bag that is not a run directory")
+    tk.add_argument("--model", type=Path, help="checkpoint (default: models/default.pt)")
+    tk.add_argument("--smooth", action="store_true",
+                    help="fixed-interval RTS smoothing of every track (offline)")
+    tk.add_argument("--include-tentative", action="store_true")
+    tk.add_argument("--topic", help="image topic; default: auto-detect")
+    tk.add_argument("--max-frames", type=int)
+    tk.add_argument("--device", default="cpu")
+    tk.add_argument("--backend", choices=("auto", "torch", "onnxruntime"), default="auto")
+    tk.add_argument("--threads", type=int)
+    tk.add_argument("--conf-threshold", type=float, default=0.25)
+    tk.add_argument("--batch-size", type=int, default=8)
     pl = sub.add_parser("play", help="publish a bag onto the ROS graph (rclpy), as ros2 bag play",
                         description=_PLAY_HELP,
                         formatter_class=argparse.RawDescriptionHelpFormatter)

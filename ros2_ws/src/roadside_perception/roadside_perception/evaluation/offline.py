@@ -24,7 +24,7 @@ import json
 import logging
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -78,6 +78,7 @@ class EvalConfig:
     ground_method: str = "ray_corrected"  # two_stage: or "bottom_center"
     imgsz: int | None = None  # two_stage: 2-D input size (None: the checkpoint's, else 640)
     oracle_boxes: bool = False  # two_stage: exact boxes from the run's truth.csv, no detector
+    smooth: bool = False  # evaluate RTS-smoothed tracks (rp.tracking.smoothing), model runs only
 
     def __post_init__(self) -> None:
         if not self.gate_m > 0:
@@ -200,6 +201,17 @@ class _OracleRun:
         return [self.perception.process_detections(s, self.oracle.boxes_at(s)) for s in stamps_ns]
 
 
+def smoothed_arrays(preds: list[VehicleStateArray], tracker: Any) -> list[VehicleStateArray]:
+    """``preds`` with every vehicle replaced by its RTS-smoothed state (same stamps)."""
+    from ..pipeline import track_to_state
+    from ..tracking.smoothing import smooth_history
+
+    smoothed = smooth_history(tracker.history, tracker.config)
+    return [replace(a, vehicles=tuple(track_to_state(t)  # type: ignore[arg-type]
+                                      for t in smoothed.get(a.header.stamp_ns, [])))
+            for a in preds]
+
+
 def _predict(src: FrameSource, perception: Any, cfg: EvalConfig, progress: TextIO | None
              ) -> tuple[list[VehicleStateArray], list[list[Any]] | None]:
     """Tracked states per frame and, when ``perception`` exposes ``detect``,
@@ -292,6 +304,10 @@ def run_eval(bag: Path, out: Path, *, gt: Path | None = None, calibration: Path 
     reader = open_bag(inp.bag)
     dets: list[list[Any]] | None = None
     if detections:
+        if cfg.smooth:
+            raise EvaluationError("--smooth needs the detections behind each track: evaluate a "
+                                  "model run (not --detections), or smooth offline with "
+                                  "bag_tool tracks")
         src = FrameSource(reader, find_topic(reader, cfg.topic, (STRING,), "vehicle_states"),
                           cfg.max_frames)
         preds = list(src.vehicle_states())
@@ -312,7 +328,14 @@ def run_eval(bag: Path, out: Path, *, gt: Path | None = None, calibration: Path 
             perception = _build_perception(Path(model), cal, cfg)
             timing["model_load_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
+        tracker = getattr(getattr(perception, "perception", perception), "tracker", None)
+        if cfg.smooth:
+            if tracker is None:
+                raise EvaluationError("--smooth: this perception has no tracker to smooth")
+            tracker.record_history = True
         preds, dets = _predict(src, perception, cfg, progress)
+        if cfg.smooth:
+            preds = smoothed_arrays(preds, tracker)
         timing["model_pass_s"] = time.perf_counter() - t0
         timing["model_pass_frames_per_s"] = len(preds) / max(timing["model_pass_s"], 1e-9)
     if not preds:
@@ -386,3 +409,39 @@ def _run_info(inp: EvalInputs, cfg: EvalConfig, reader: Any, src: FrameSource, o
                                    "boxes": "oracle" if cfg.oracle_boxes else "detector"})},
         "config": {**asdict(cfg)},
     }
+
+
+def track_bag(bag: Path, calibration: Path | None, model: Path, cfg: EvalConfig | None = None,
+              *, smooth: bool = False, include_tentative: bool = False,
+              progress: TextIO | None = None) -> list[Any]:
+    """Run ``model`` + tracker over the images of ``bag``; every track state of every frame.
+
+    ``bag`` may be a synthetic run directory (its ``bag`` and ``calibration.yaml``). Returns
+    ``rp.tracking.Track`` snapshots (confirmed and coasting, plus tentative with
+    ``include_tentative``), or the RTS-smoothed tracks with ``smooth``
+    (:mod:`rp.tracking.smoothing`).
+    """
+    from ..tracking.smoothing import smooth_history
+
+    cfg = cfg or EvalConfig()
+    bag = Path(bag)
+    if (bag / "bag").exists() and (bag / "calibration.yaml").exists():
+        calibration = calibration or bag / "calibration.yaml"
+        bag = bag / "bag"
+    if calibration is None or not Path(calibration).exists():
+        raise EvaluationError(f"tracks needs --calibration (the site calibration of "
+                              f"{str(bag)!r}; got {calibration!r})")
+    cal = load_calibration(Path(calibration))
+    reader = open_bag(bag)
+    src = FrameSource(reader, find_topic(reader, cfg.topic, IMAGE_TYPES, "image"),
+                      cfg.max_frames)
+    perception = _build_perception(Path(model), cal, cfg)
+    perception.tracker.record_history = True
+    _predict(src, perception, cfg, progress)
+    history = perception.tracker.history
+    if smooth:
+        by_stamp = smooth_history(history, perception.tracker.config)
+        return [t for s in sorted(by_stamp) for t in by_stamp[s]]
+    return sorted((e.track for entries in history.values() for e in entries
+                   if include_tentative or e.track.status != "tentative"),
+                  key=lambda t: (t.stamp_ns, t.track_id))

@@ -59,6 +59,7 @@ from .config import TrackerConfig
 from .heading import align_to, fuse_motion_heading, is_moving, resolve_yaw
 from .motion import MotionFilter, make_motion_filter
 from .sensor import SensorModel
+from .smoothing import HistoryEntry
 
 __all__ = ["DetectionLike", "Track", "Tracker", "TrackStatus"]
 
@@ -166,9 +167,15 @@ class Tracker:
     """Gated Hungarian multi-vehicle Kalman tracker (see module docstring)."""
 
     def __init__(self, config: TrackerConfig | None = None,
-                 sensor: SensorModel | None = None) -> None:
+                 sensor: SensorModel | None = None, *, record_history: bool = False,
+                 history_s: float | None = None) -> None:
         self.config = config if config is not None else TrackerConfig()
         self.sensor = sensor
+        # per track id, one HistoryEntry per live frame (rp.tracking.smoothing); entries older
+        # than history_s before the newest stamp are dropped (None: kept for the whole run)
+        self.record_history = record_history
+        self.history_s = history_s
+        self.history: dict[int, list[HistoryEntry]] = {}
         self.noise_scale = 1.0  # adaptive factor on every R (meas_adapt_gain; docstring)
         self._tracks: list[_TrackState] = []
         self._next_id = 1
@@ -200,6 +207,7 @@ class Tracker:
         matched, free = self._associate(dets, R)
         for track, j in matched:
             self._correct(track, dets[j], R[j], stamp_ns, dt_s)
+        measured = {t.track_id: (dets[j, :2].copy(), R[j].copy()) for t, j in matched}
         hit_ids = {t.track_id for t, _ in matched}
         for track in self._tracks:
             if track.track_id not in hit_ids:
@@ -207,8 +215,26 @@ class Tracker:
         self._handle_misses(hit_ids)
         for track in self._tracks:
             self._update_stopped(track)
-        self._births(dets[free], stamp_ns, R[free])
-        return self.tracks()
+        for t, k in self._births(dets[free], stamp_ns, R[free]):
+            measured[t.track_id] = (dets[free[k], :2].copy(), R[free[k]].copy())
+        out = self.tracks()
+        if self.record_history:
+            self._record(stamp_ns, out, measured)
+        return out
+
+    def _record(self, stamp_ns: int, tracks: list[Track],
+                measured: dict[int, tuple[Array, Array]]) -> None:
+        for tr in tracks:
+            z, R = measured.get(tr.track_id, (None, None))
+            self.history.setdefault(tr.track_id, []).append(HistoryEntry(tr, z, R))
+        if self.history_s is not None:
+            cut = stamp_ns - int(round(self.history_s * 1e9))
+            for tid in list(self.history):
+                kept = [e for e in self.history[tid] if e.track.stamp_ns >= cut]
+                if kept:
+                    self.history[tid] = kept
+                else:
+                    del self.history[tid]
 
     # ---- steps -------------------------------------------------------------------------------
     def _advance_time(self, stamp_ns: int) -> float | None:
@@ -370,7 +396,7 @@ class Tracker:
         elif not t.stopped and speed < cfg.stop_enter_speed_mps:
             t.stopped = True
 
-    def _births(self, dets: Array, stamp_ns: int, R: Array) -> None:
+    def _births(self, dets: Array, stamp_ns: int, R: Array) -> list[tuple[_TrackState, int]]:
         cfg = self.config
         held = [t for t in self._tracks if t.status != TrackStatus.TENTATIVE]
         d2 = (pairwise_mahalanobis_sq(np.array([t.filter.xy_m for t in held]),
@@ -378,13 +404,16 @@ class Tracker:
                                       dets[:, :2], R)
               if held and len(dets) else np.full((0, len(dets)), np.inf))
         xy = np.array([t.filter.xy_m for t in held]).reshape(-1, 2)
+        born: list[tuple[_TrackState, int]] = []
         for k, det in enumerate(dets):
             if det[5] < cfg.birth_min_score:
                 continue
             if len(held) and self._held_outlier(det, held, xy, d2[:, k]):
                 continue  # an outlier of a held track, not a new road user
             self._tracks.append(_TrackState(self._next_id, cfg, det, stamp_ns, R[k]))
+            born.append((self._tracks[-1], k))
             self._next_id += 1
+        return born
 
     def _held_outlier(self, det: Array, held: list[_TrackState], xy: Array, d2: Array) -> bool:
         """Birth suppression of one detection against the held tracks (module docstring)."""

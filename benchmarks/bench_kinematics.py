@@ -1,0 +1,142 @@
+"""Benchmark (issue 15): which motion model gives V2I speeds that can be trusted?
+
+Compared, interleaved on the same detections: ``cv`` (constant velocity KF, the old default),
+``ctrv`` (turn-rate UKF) and ``imm`` (stationary / CV / CA interacting multiple model, the new
+default), all with the default tracker settings (R from ``meas_std_m = 0.3`` m, scaled online by
+the tracker), and the offline RTS smoother over the IMM tracks (``rp.tracking.smoothing``).
+
+Data (``rp.tracking.scenarios``), all at 10 and 30 Hz:
+- single vehicles: constant speed, braking to a stop (−2.5 m/s²), pulling away after a 6 s stop
+  (2 m/s²), a 90° turn (R = 12 m at 6 m/s);
+- real-style traffic: ``intersection_traffic`` (74 vehicles in waves of up to 8: queues that
+  stop and pull away one after another, free flow, left/right turns, IDM car following with
+  jerk-limited acceleration) seen through the default calibration's FoV ∩ grid.
+Detections: σ = 0.3 / 0.5 m per axis, 3° yaw noise, 5 % π flips, 5 % misses, 0.15 m size noise.
+Scores (``score_tracking``): published (confirmed + coasting) tracks vs truth, 2 m gate.
+
+    python benchmarks/bench_kinematics.py --out benchmarks/results/bench_kinematics.txt
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from roadside_msgs_py import TrackStatus
+from roadside_perception.calibration import load_calibration
+from roadside_perception.tracking import SensorModel, Tracker, TrackerConfig
+from roadside_perception.tracking.scenarios import (
+    Segment,
+    VehicleTruth,
+    intersection_traffic,
+    score_tracking,
+    stamps_ns,
+    traffic_detections,
+    trajectory,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+MODELS = {"cv": TrackerConfig(motion_model="cv"), "ctrv": TrackerConfig(motion_model="ctrv"),
+          "imm": TrackerConfig()}
+KEYS = (("speed_rmse", "v RMSE", 2), ("speed_p95", "p95|dv|", 2), ("rmse_settled", "v settled", 2),
+        ("rmse_high_accel", "v |a|>1.5", 2), ("stopped_mean_speed", "stopped v", 3),
+        ("heading_p95_deg", "yaw p95", 1), ("ghost_frames_max", "ghost max", 0),
+        ("id_switches", "id sw", 0), ("fragmented", "frag", 0), ("coverage", "cover", 3))
+
+
+def single(rate_hz: float, region: SensorModel) -> dict[str, tuple[np.ndarray, list]]:
+    """Named single-vehicle scenarios as (stamps, [VehicleTruth])."""
+    def one(segs: list[Segment], dur: float, **kw: float) -> tuple[np.ndarray, list]:
+        st = stamps_ns(dur, rate_hz)
+        tr = trajectory(segs, st, **kw)
+        inside = np.ones(len(st), dtype=bool)
+        return st, [VehicleTruth(1, tr, inside)]
+    w = 6.0 / 12.0
+    return {
+        "constant 10 m/s": one([Segment(15.0)], 15.0, x0_m=-60.0, speed0_mps=10.0),
+        "brake to stop": one([Segment(3.0), Segment(4.0, -2.5), Segment(8.0)], 15.0,
+                             speed0_mps=10.0),
+        "pull away": one([Segment(6.0), Segment(5.0, 2.0), Segment(4.0)], 15.0,
+                         speed0_mps=0.0),
+        "turn R12": one([Segment(3.0), Segment(np.pi / 2 / w, 0.0, w), Segment(3.0)], 9.2,
+                        speed0_mps=6.0),
+    }
+
+
+def run_model(cfg: TrackerConfig, region: SensorModel | None, stamps: np.ndarray,
+              dets: list[list]) -> tuple[list[list], float, Tracker]:
+    tracker = Tracker(cfg, region, record_history=True)
+    t0 = time.process_time()
+    outs = [[t for t in tracker.update(int(s), d) if t.status != TrackStatus.TENTATIVE]
+            for s, d in zip(stamps, dets, strict=True)]
+    return outs, (time.process_time() - t0) / len(stamps) * 1e6, tracker
+
+
+def fmt_row(name: str, sc: dict[str, float], us: float) -> str:
+    cells = [f"{sc[k]:.{d}f}" if np.isfinite(sc[k]) else "-" for k, _, d in KEYS]
+    return f"| {name} | " + " | ".join(cells) + f" | {us:.0f} |"
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--vehicles", type=int, default=74)
+    p.add_argument("--rates", type=float, nargs="+", default=[10.0, 30.0])
+    p.add_argument("--sigmas", type=float, nargs="+", default=[0.3, 0.5])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-single", action="store_true")
+    p.add_argument("--out", type=Path)
+    args = p.parse_args()
+    from roadside_perception.tracking.smoothing import smooth_history
+
+    cal = load_calibration(ROOT / "models" / "default.calibration.yaml")
+    view = SensorModel.from_calibration(TrackerConfig(), cal)
+    lines = [f"bench_kinematics: seed {args.seed}, {args.vehicles} vehicles, load average "
+             f"{os.getloadavg()[0]:.2f} at start",
+             "columns: speed RMSE / p95 |dv| / RMSE after a track's first second / RMSE where "
+             "|a| > 1.5 m/s2 (m/s); stopped vehicles' mean reported speed (standstills >= 2 s); "
+             "heading p95 (deg); max ghost frames after a vehicle left the view; id switches; "
+             "vehicles with > 1 id; matched share of in-view vehicle frames; CPU us per frame",
+             ""]
+    header = ("| model | " + " | ".join(h for _, h, _ in KEYS) + " | us/frame |\n|---|"
+              + "---|" * (len(KEYS) + 1))
+    for rate in args.rates:
+        t0 = time.perf_counter()
+        stamps, vehicles = intersection_traffic(args.seed, args.vehicles, rate, region=view)
+        print(f"traffic at {rate:g} Hz: {len(stamps)} frames, {len(vehicles)} vehicles "
+              f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
+        sets = {"traffic": (stamps, vehicles)}
+        if not args.no_single:
+            sets.update(single(rate, view))
+        for sigma in args.sigmas:
+            for name, (st, vehs) in sets.items():
+                rng = np.random.default_rng([args.seed, int(rate), int(sigma * 10)])
+                dets = traffic_detections(st, vehs, rng, pos_std_m=sigma)
+                region = view if name == "traffic" else None
+                lines += [f"### {name}, {rate:g} Hz, sigma {sigma} m", "", header]
+                for model, cfg in MODELS.items():
+                    outs, us, tracker = run_model(replace(cfg, on_time_backwards="raise"),
+                                                  region, st, dets)
+                    sc = score_tracking(st, vehs, outs)
+                    lines.append(fmt_row(model, sc, us))
+                    if model == "imm":
+                        smoothed = smooth_history(tracker.history, cfg)
+                        sm_outs = [[s for s in smoothed.get(int(s), [])] for s in st]
+                        lines.append(fmt_row("imm + RTS (offline)",
+                                             score_tracking(st, vehs, sm_outs), us))
+                    print(lines[-1], file=sys.stderr, flush=True)
+                lines.append("")
+    lines.append(f"load average at end {os.getloadavg()[0]:.2f}")
+    text = "\n".join(lines)
+    print(text)
+    if args.out:
+        args.out.write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
