@@ -340,3 +340,41 @@ def test_expected_size_any_admits_other_sizes(ros: RosHarness, fake_perception,
     assert ros.spin_until(lambda: out.poses)
     comp.publish(compressed_msg(bgr_frame(1, 1, 1, height=25), 6))         # one row too many
     assert ros.spin_until(lambda: node.stats.snapshot().bad_frames == {"too_large": 1})
+
+
+class _PixelDetector:
+    """Ground-plane detections from pixel (0, 0): one vehicle at x = blue m, y = red m."""
+
+    def detect(self, images):
+        from roadside_perception.detection import Detection
+
+        out = []
+        for im in images:
+            b, _, r = (float(c) for c in im[0, 0])
+            out.append([Detection(b, r, 1.8, 4.5, 0.0, 0.9)])
+        return out
+
+
+def test_smoothing_lag_publishes_delayed_smoothed_states(ros: RosHarness) -> None:
+    """smoothing_lag_s: the real tracker + fixed-lag RTS on vehicle_states_smoothed."""
+    from roadside_perception.pipeline import Perception
+    from roadside_perception.tracking import Tracker
+
+    perception = Perception(_PixelDetector(), Tracker(), "test-site", "cam0")
+    node = make_node(ros, perception, *RELIABLE_INPUT,
+                     Parameter("smoothing_lag_s", value=0.3))
+    out = Outputs(ros)
+    smoothed = ros.collect(String, "/cam0/vehicle_states_smoothed")
+    pub = ros.publisher(Image, "/cam0/image_raw")
+    ros.wait_matched(pub)
+    t0, step = 1_700_000_000_000_000_000, 100_000_000
+    for i in range(20):  # 10 m/s east: 1 m (one blue level) per 0.1 s frame
+        pub.publish(image_msg(bgr_frame(10 + i, 1, 5), t0 + i * step))
+        assert ros.spin_until(lambda n=i + 1: _handled(node) == n)
+    assert ros.spin_until(lambda: len(out.json) == 20 and len(smoothed) >= 14, timeout_s=30.0)
+    arrays = [VehicleStateArray.from_json(m.data) for m in smoothed]
+    stamps = [a.header.stamp_ns for a in arrays]
+    assert stamps == sorted(stamps) and stamps[-1] <= t0 + 19 * step - 300_000_000
+    late = [v for a in arrays[-5:] for v in a.vehicles]
+    assert late and all(abs(v.speed_mps - 10.0) < 1.0 for v in late)
+    assert all(a.sensor_id == "cam0" for a in arrays)

@@ -28,4 +28,5 @@
     jpeg_strict: true           # refuse JPEGs libjpeg warns about (damaged data)
     log_throttle_s: 5.0         # min seconds between repeated bad-frame warnings
     latency_window: 300         # frames in the latency percentiles
+    smoothing_lag_s: 0.0        # > 0: fixed-lag smoothed states on vehicle_states_smoothed, this late
     clock_mismatch_s: 10.0      # latency not meaningful when image stamps and node clock differ more

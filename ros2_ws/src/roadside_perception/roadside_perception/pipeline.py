@@ -33,6 +33,7 @@ from roadside_msgs_py import Header, TrackStatus, VehicleState, VehicleStateArra
 from .errors import ConfigError, ModelError, TrackingError
 from .geometry import wgs84_from_enu
 from .tracking import DetectionLike, Track, Tracker, TrackerConfig, build_tracker
+from .tracking.smoothing import FixedLagSmoother
 
 __all__ = ["MODES", "Detector", "Perception", "build_perception", "track_to_state"]
 
@@ -95,11 +96,25 @@ class Perception:
         self.last_raw: list[Any] = []  # two_stage: the last frame's image boxes
         self.last_tracks: list[Track] = []  # every live track after the last frame
         self.last_detections: list[DetectionLike] = []  # the last frame's detector output
+        self.last_smoothed: VehicleStateArray | None = None  # fixed-lag output of the last frame
+        self._lag: FixedLagSmoother | None = None
+
+    def enable_fixed_lag(self, lag_s: float) -> None:
+        """Also smooth with a delay of ``lag_s`` (:class:`rp.tracking.smoothing.FixedLagSmoother`):
+        after each frame, :attr:`last_smoothed` holds the RTS-smoothed states of the newest frame
+        at least ``lag_s`` old (its own stamp in the header), or None while there is none."""
+        self._lag = FixedLagSmoother(self.tracker.config, lag_s)
+        self.tracker.record_history = True
+        self.tracker.history_s = self._lag.window_ns * 1e-9 + lag_s
 
     def reset(self) -> None:
         """Drop every track (the caller saw time jump back, e.g. a looped bag)."""
         self.tracker.reset()
         self.last_tracks = []
+        self.last_smoothed = None
+        if self._lag is not None:
+            self.tracker.history.clear()
+            self._lag = FixedLagSmoother(self.tracker.config, self._lag.lag_ns * 1e-9)
         reset = getattr(self.lifter, "reset", None)
         if callable(reset):
             reset()
@@ -118,6 +133,10 @@ class Perception:
             detections = self.lifter.lift(int(stamp_ns), self.last_raw, self.last_tracks)
         self.last_detections = list(detections)
         self.last_tracks = self.tracker.update(stamp_ns, self.last_detections)
+        if self._lag is not None:
+            lagged = self._lag.push(int(stamp_ns), self.tracker.history)
+            self.last_smoothed = None if lagged is None else self._message(
+                lagged[0], lagged[1])  # type: ignore[arg-type]
         return self._message(int(stamp_ns), self.last_tracks)
 
     def process_batch(self, stamps_ns: Sequence[int], images: Sequence[np.ndarray], *,

@@ -9,6 +9,8 @@ Topics (relative, remappable; one node per camera, cameras under namespaces):
   in   image_raw/compressed  sensor_msgs/CompressedImage (jpeg, png)
   out  vehicles              geometry_msgs/PoseArray          (frame_id param, image stamp)
   out  vehicle_states        std_msgs/String (VehicleStateArray JSON, roadside_msgs_py)
+  out  vehicle_states_smoothed  std_msgs/String, the same JSON fixed-lag smoothed, stamped
+                             smoothing_lag_s earlier (only with smoothing_lag_s > 0)
   out  vehicle_markers       visualization_msgs/MarkerArray
   out  debug_image           sensor_msgs/Image bgr8 (publish_debug_image:=true)
   out  /diagnostics          diagnostic_msgs/DiagnosticArray (1 Hz)
@@ -167,6 +169,11 @@ class DetectorNode(Node):
         self._debug_pub = (self.create_publisher(Image, "debug_image", 1)
                            if cfg.publish_debug_image else None)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._smoothed_pub = None
+        enable = getattr(self.perception, "enable_fixed_lag", None)
+        if cfg.smoothing_lag_s > 0 and callable(enable):
+            enable(cfg.smoothing_lag_s)
+            self._smoothed_pub = self.create_publisher(String, "vehicle_states_smoothed", 10)
         self._diag_timer = self.create_timer(cfg.diagnostics_period_s, self.publish_diagnostics)
 
     # ------------------------------------------------------------------ callbacks (executor)
@@ -275,6 +282,9 @@ class DetectorNode(Node):
         frame_id = self.config.frame_id
         self._pose_pub.publish(states_to_pose_array(states, frame_id, stamp_ns))
         self._json_pub.publish(String(data=states.to_json()))
+        smoothed = getattr(self.perception, "last_smoothed", None)
+        if self._smoothed_pub is not None and smoothed is not None:
+            self._smoothed_pub.publish(String(data=smoothed.to_json()))
         self._marker_pub.publish(self._markers.build(states, frame_id, stamp_ns))
         if self._debug_pub is not None and self._debug_pub.get_subscription_count() > 0:
             overlay = annotate(image, states, self.calibration)

@@ -77,6 +77,8 @@ class DetectorConfig:
                                  " always carry a benign warning)")
     log_throttle_s: float = _f(5.0, "minimum seconds between repeated bad-frame warnings")
     latency_window: int = _f(300, "frames in the latency percentile window")
+    smoothing_lag_s: float = _f(0.0, "> 0: also publish fixed-lag (RTS) smoothed states, this "
+                                "many seconds late, on vehicle_states_smoothed; 0: off")
     clock_mismatch_s: float = _f(10.0, "a |node clock - image stamp| beyond this many seconds "
                                        "marks the stamp age not meaningful (replayed bag without"
                                        " --clock/use_sim_time)")
@@ -106,6 +108,8 @@ class DetectorConfig:
             _bad("nms_radius_m", self.nms_radius_m, "a finite number >= 0 (0: detector default)")
         if self.marker_style not in MARKER_STYLES:
             _bad("marker_style", self.marker_style, f"one of {list(MARKER_STYLES)}")
+        if not (math.isfinite(self.smoothing_lag_s) and 0.0 <= self.smoothing_lag_s <= 10.0):
+            _bad("smoothing_lag_s", self.smoothing_lag_s, "seconds in [0, 10] (0: off)")
         for name in ("marker_lifetime_s", "log_throttle_s"):
             if not getattr(self, name) >= 0.0:
                 _bad(name, getattr(self, name), "a number >= 0")

@@ -73,7 +73,7 @@ class TrackerConfig:
     stationary_entry_speed_mps: float = 1.0  # imm: moving -> stationary only near this speed
     cv_sojourn_s: float = 4.0
     ca_sojourn_s: float = 2.0
-    imm_initial_probs: tuple[float, float, float] = (0.05, 0.75, 0.2)  # at birth: stop, cv, ca
+    imm_initial_probs: tuple[float, float, float] = (0.02, 0.9, 0.08)  # at birth: stop, cv, ca
     init_accel_std_mps2: float = 1.0  # imm: P0 of the acceleration (per axis)
     yaw_accel_std_rps2: float = 0.3  # ctrv only: white yaw-acceleration intensity
     meas_std_m: float = 0.3  # detection position noise, 1 σ per axis (R)
@@ -85,7 +85,7 @@ class TrackerConfig:
     birth_min_score: float = 0.0  # unmatched detections at or above start a tentative track
     birth_min_separation_m: float = 1.5  # no birth this close to a confirmed/coasting track
     birth_gate_chi2: float = 25.0  # ... nor within this Mahalanobis d² (S = P + R); 0: off
-    n_confirm: int = 3  # hits (matched frames, birth included) to become confirmed
+    n_confirm: int = 4  # hits (matched frames, birth included) to become confirmed
     tentative_max_misses: int = 2  # consecutive misses that delete a tentative track
     max_coast_s: float = 1.0  # a confirmed track unmatched for longer is deleted
     size_window: int = 10  # running median over the last matched widths/lengths
