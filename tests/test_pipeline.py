@@ -67,7 +67,7 @@ def test_process_returns_confirmed_and_coasting_only() -> None:
     p = make(frames)
     msgs = [p.process(int(s), img) for s, img in zip(st, images(len(st)), strict=True)]
     assert all(isinstance(m, VehicleStateArray) for m in msgs)
-    assert [len(m.vehicles) for m in msgs[:4]] == [0, 0, 0, 2]  # confirmed at the 4th hit
+    assert [len(m.vehicles) for m in msgs[:3]] == [0, 0, 2]  # confirmed at the third hit
     assert len(msgs[20].vehicles) == 2 and len(p.last_tracks) == 2  # the false alarm is gone
     m = msgs[-1]
     assert m.header.stamp_ns == int(st[-1]) and m.header.frame_id == "intersection"

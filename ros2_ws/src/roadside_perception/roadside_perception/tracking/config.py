@@ -85,7 +85,7 @@ class TrackerConfig:
     birth_min_score: float = 0.0  # unmatched detections at or above start a tentative track
     birth_min_separation_m: float = 1.5  # no birth this close to a confirmed/coasting track
     birth_gate_chi2: float = 25.0  # ... nor within this Mahalanobis d² (S = P + R); 0: off
-    n_confirm: int = 4  # hits (matched frames, birth included) to become confirmed
+    n_confirm: int = 3  # hits (matched frames, birth included) to become confirmed
     tentative_max_misses: int = 2  # consecutive misses that delete a tentative track
     max_coast_s: float = 1.0  # a confirmed track unmatched for longer is deleted
     size_window: int = 10  # running median over the last matched widths/lengths
