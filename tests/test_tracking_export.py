@@ -95,8 +95,11 @@ def test_bag_tool_tracks_from_detection_csv(tmp_path: Path) -> None:
     assert {r["track_id"] for r in rows} == {"1"}
     assert [int(r["stamp_ns"]) for r in rows] == sorted(int(r["stamp_ns"]) for r in rows)
     assert {r["moving"] for r in rows} == {"0", "1"}
-    # with the site calibration the track ends where it leaves the detector grid (x <= 40 m)
-    assert run("tracks", bag=None, detections_csv=dets, out=tmp_path / "c.csv",
+    # with the site calibration the track ends where it leaves the detector grid (x <= 40 m),
+    # which is where the detector stops seeing it
+    in_grid = tmp_path / "in_grid.csv"
+    write_detections_csv(in_grid, [(s, [d for d in ds if d.x_m < 40.0]) for s, ds in frames])
+    assert run("tracks", bag=None, detections_csv=in_grid, out=tmp_path / "c.csv",
                calibration=ROOT / "models" / "default.calibration.yaml") == 0
     xs = [float(r["x_m"]) for r in csv.DictReader(open(tmp_path / "c.csv", newline=""))]
     assert 35.0 < max(xs) < 41.0

@@ -9,13 +9,18 @@
    ``"reset"``, drops every track and starts over at that stamp (ids keep increasing).
 2. Predict every track to the stamp; a confirmed track unmatched for more than ``max_coast_s``
    is deleted *before* association (so a long gap cannot revive it through an inflated gate).
+   With a :class:`~.sensor.SensorModel` (``build_tracker(config, calibration)``), a track whose
+   prediction lies outside the camera's FoV ∩ grid and that gets no detection in this frame is
+   deleted at once (it left the view: publishing its extrapolation would be a ghost); each
+   detection's R comes from the sensor model, times the tracker's online ``noise_scale``.
 3. Associate (:mod:`.association`) in two stages: confirmed/coasting tracks first against all
    detections, then tentative tracks against the rest.
 4. Matched: Kalman update, yaw resolved and smoothed (:mod:`.heading`), width/length = running
    median of the last ``size_window`` detections, score = exponential average. A tentative track
    with ``n_confirm`` hits (birth included) becomes confirmed; a coasting one confirmed again.
-5. Unmatched: tentative tracks die after ``tentative_max_misses`` consecutive misses; confirmed
-   ones become ``coasting`` (state = prediction).
+5. Unmatched: tentative tracks die after ``tentative_max_misses`` consecutive misses (default 2:
+   one miss is survived); confirmed ones become ``coasting`` (state = prediction). Stopped /
+   moving hysteresis (``stop_*``): a stopped track reports speed, velocity and yaw rate 0.
 6. Births: every unmatched detection with ``score >= birth_min_score`` starts a tentative
    track, unless it lies within ``birth_min_separation_m`` of a confirmed/coasting track (two
    vehicles' centres cannot be that close; such a detection is an outlier of that track).
@@ -131,6 +136,7 @@ class _TrackState:
         self.misses = 0
         self.last_hit_ns = stamp_ns
         self.stopped = False
+        self.outside = False  # the last prediction left the sensor's view
 
     @property
     def object_class(self) -> ObjectClass:
@@ -268,10 +274,8 @@ class Tracker:
                 log.debug("track %d deleted after coasting", t.track_id)
                 continue
             t.filter.predict(dt_s)
-            if self.sensor is not None and not self.sensor.contains(t.filter.xy_m)[0]:
-                log.debug("track %d deleted: its prediction left the field of view",
-                          t.track_id)
-                continue
+            t.outside = self.sensor is not None and not bool(
+                self.sensor.contains(t.filter.xy_m)[0])
             rate = t.filter.yaw_rate_rps
             t.yaw = float(wrap_angle(t.yaw + (t.yaw_rate if rate is None else rate) * dt_s))
             t.age += 1
@@ -372,6 +376,10 @@ class Tracker:
         for t in self._tracks:
             if t.track_id not in hit_ids:
                 t.misses += 1
+                if t.outside:
+                    log.debug("track %d deleted: predicted outside the field of view and "
+                              "not detected", t.track_id)
+                    continue
                 if t.status == TrackStatus.TENTATIVE:
                     if t.misses >= t.cfg.tentative_max_misses:
                         continue
