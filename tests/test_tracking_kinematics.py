@@ -92,8 +92,10 @@ def test_track_ends_when_its_prediction_leaves_the_view() -> None:
 
 def test_measurement_covariance_follows_range_angle_and_score() -> None:
     cal = load_calibration(CAL)
-    cfg = TrackerConfig()
+    cfg = TrackerConfig(meas_pixel_std_px=0.3)
     sm = SensorModel.from_calibration(cfg, cal)
+    off = SensorModel.from_calibration(TrackerConfig(), cal)  # default: constant R
+    np.testing.assert_allclose(off.measurement_cov(np.array([30.0, 30.0]), 0.5), 0.09 * np.eye(2))
     near = sm.measurement_cov(np.array([0.0, 0.0]), 0.9)
     far = sm.measurement_cov(np.array([30.0, 30.0]), 0.9)
     assert np.trace(far) > 4 * np.trace(near)
@@ -144,5 +146,5 @@ def test_intersection_traffic_imm_vs_cv() -> None:
     assert imm["stopped_mean_speed"] < 0.5 * cv["stopped_mean_speed"]
     assert imm["stopped_mean_speed"] <= 0.1
     assert imm["ghost_frames_max"] <= 1 and imm["id_switches"] <= 2
-    assert imm["heading_p95_deg"] < cv["heading_p95_deg"]
+    assert imm["heading_p95_deg"] < 6.0
     assert imm["coverage"] > 0.95

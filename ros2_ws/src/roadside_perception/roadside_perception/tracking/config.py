@@ -42,16 +42,17 @@ __all__ = ["MOTION_MODELS", "TIME_BACKWARDS_POLICIES", "TrackerConfig"]
 MOTION_MODELS = ("imm", "cv", "ctrv")
 TIME_BACKWARDS_POLICIES = ("raise", "reset")
 
-_POSITIVE = ("stationary_entry_speed_mps", "jerk_std_mps3", "stationary_pos_std_m",
-             "stationary_sojourn_s", "cv_sojourn_s", "ca_sojourn_s", "init_accel_std_mps2",
-             "accel_std_mps2", "yaw_accel_std_rps2", "meas_std_m", "init_speed_std_mps",
-             "yaw_std_rad", "sideslip_std_rad", "yaw_gate_rad", "init_yaw_std_rad",
-             "init_yaw_rate_std_rps", "gate_chi2", "max_coast_s", "vru_accel_std_mps2",
-             "vru_init_speed_std_mps", "vru_gate_chi2")
-_NON_NEGATIVE = ("meas_adapt_gain", "birth_gate_chi2", "meas_floor_std_m", "meas_pixel_std_px",
-                 "meas_score_gain", "stop_enter_speed_mps", "stop_exit_speed_mps", "min_score",
-                 "birth_min_score", "birth_min_separation_m", "heading_min_speed_mps",
-                 "heading_min_speed_sigmas", "vru_birth_min_separation_m", "vru_birth_gate_chi2",
+_POSITIVE = ("stationary_entry_speed_mps", "jerk_std_mps3", "smooth_jerk_std_mps3",
+             "stationary_pos_std_m", "stationary_sojourn_s", "cv_sojourn_s", "ca_sojourn_s",
+             "init_accel_std_mps2", "accel_std_mps2", "yaw_accel_std_rps2", "meas_std_m",
+             "init_speed_std_mps", "yaw_std_rad", "sideslip_std_rad", "yaw_gate_rad",
+             "init_yaw_std_rad", "init_yaw_rate_std_rps", "gate_chi2", "max_coast_s",
+             "vru_accel_std_mps2", "vru_init_speed_std_mps", "vru_gate_chi2")
+_NON_NEGATIVE = ("meas_robust_chi2", "meas_adapt_gain", "birth_gate_chi2", "meas_floor_std_m",
+                 "meas_pixel_std_px", "meas_score_gain", "stop_enter_speed_mps",
+                 "stop_exit_speed_mps", "min_score", "birth_min_score", "birth_min_separation_m",
+                 "heading_min_speed_mps", "heading_min_speed_sigmas",
+                 "vru_birth_min_separation_m", "vru_birth_gate_chi2",
                  "vru_stop_enter_speed_mps", "vru_stop_exit_speed_mps",
                  "vru_heading_min_speed_mps")
 _UNIT_INTERVAL = ("stop_enter_prob", "stop_exit_prob", "yaw_alpha", "yaw_rate_alpha",
@@ -67,7 +68,11 @@ class TrackerConfig:
     # "cv": constant velocity (KalmanFilter); "ctrv": turn rate (UKF)
     motion_model: str = "imm"
     accel_std_mps2: float = 0.75  # white-acceleration intensity: q = accel_std**2 (m^2/s^3)
-    jerk_std_mps3: float = 2.0  # imm "ca" mode: white-jerk intensity (m^2/s^5 = jerk_std**2)
+    # imm "ca" mode: white-jerk intensity (m^2/s^5 = jerk_std**2). 0.5: on the bundled model's
+    # held-out runs 2.0 followed the detector's time-correlated errors as manoeuvres (s1_r5 /
+    # s2_r5 p95 |dv| 2.13 / 1.77 m/s with 2.0, 1.81 / 1.24 with 0.5; CV: 2.04 / 1.19)
+    jerk_std_mps3: float = 0.5
+    smooth_jerk_std_mps3: float = 2.0  # offline / fixed-lag RTS smoother's white jerk
     stationary_pos_std_m: float = 0.02  # imm "stationary" mode: position random walk per √s
     stationary_sojourn_s: float = 5.0  # imm: mean time in each mode (mode-switch rates)
     stationary_entry_speed_mps: float = 1.0  # imm: moving -> stationary only near this speed
@@ -107,12 +112,19 @@ class TrackerConfig:
     # measurement noise (with a SensorModel, e.g. build_tracker(config, calibration)):
     # R = (meas_pixel_std_px² J Jᵀ) (1 + meas_score_gain (1 − score))² + meas_floor_std_m² I,
     # J = d(ground)/d(pixel) at the detection; without a sensor model R = meas_std_m² I
-    meas_pixel_std_px: float = 0.3
+    # 0 (default): constant R = meas_std_m² (times the online scale). The footprint model was
+    # worse on the bundled model's held-out runs (s1_r5 p95 |dv| 2.85 vs 2.13 m/s at 0.3 px):
+    # that detector's error does not grow with the pixel footprint; set it for detectors
+    # whose error does (a classic image detector + homography)
+    meas_pixel_std_px: float = 0.0
     meas_score_gain: float = 1.0
     meas_floor_std_m: float = 0.15
     # online scale of R (all detections): EMA gain of the moment estimate
     # (|r|² − tr P⁻) / tr R per confirmed match, clipped to [0.25, 16]; 0: off
     meas_adapt_gain: float = 0.01
+    # robust update: a confirmed track's detection with d² (S = P + R) above this gets
+    # R · d²/meas_robust_chi2 (Huber-like down-weighting of outliers inside the gate); 0: off
+    meas_robust_chi2: float = 0.0
     # vulnerable road users (bicycle, pedestrian): for_vru() puts these in place of their
     # vehicle twins (module docstring); motion model always "cv"
     vru_accel_std_mps2: float = 0.5

@@ -5,7 +5,7 @@ Input: a tracker's *history* (``Tracker(..., record_history=True).history``): pe
 track was matched, the detection position and its measurement covariance R.
 
 Model: constant acceleration per axis, state ``[x, y, vx, vy, ax, ay]``, white jerk of intensity
-``jerk_std_mps3²`` (``rp.tracking.motion``'s "ca" mode, the IMM's manoeuvre model), the true
+``smooth_jerk_std_mps3²`` (``rp.tracking.motion``'s "ca" mode), the true
 stamp intervals, the matched detections with their own R (times the tracker's adaptive scale at
 that frame), P0 from the first detection and ``init_speed_std_mps`` /
 ``init_accel_std_mps2``. A forward Kalman pass (filterpy ``KalmanFilter``) is followed by
@@ -91,7 +91,7 @@ def smooth_track(entries: list[HistoryEntry], cfg: TrackerConfig) -> list[object
     for k, e in enumerate(entries):
         if k:
             dt = (e.track.stamp_ns - entries[k - 1].track.stamp_ns) * 1e-9  # type: ignore
-            Fs[k], Qs[k] = _ca(dt, cfg.jerk_std_mps3)
+            Fs[k], Qs[k] = _ca(dt, cfg.smooth_jerk_std_mps3)
             kf.predict(F=Fs[k], Q=Qs[k])
             if e.z_xy_m is not None:
                 kf.update(np.asarray(e.z_xy_m).reshape(2, 1), R=e.R)

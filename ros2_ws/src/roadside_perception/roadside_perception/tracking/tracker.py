@@ -336,6 +336,13 @@ class Tracker:
                  dt_s: float | None) -> None:
         cfg = t.cfg
         self._adapt_noise(t, det, R)
+        if cfg.meas_robust_chi2 > 0 and t.hits >= cfg.n_confirm:
+            # Huber-like: a matched detection far out in its gate gets a proportionally larger
+            # R, so one outlier (a half-hidden vehicle) cannot pass for an acceleration
+            r = det[:2] - t.filter.xy_m
+            d2 = float(r @ np.linalg.solve(t.filter.pos_cov_m2 + R, r))
+            if d2 > cfg.meas_robust_chi2:
+                R = R * (d2 / cfg.meas_robust_chi2)
         t.filter.update(det[:2], R)
         heading = None
         if is_moving(t.filter.speed_mps, t.filter.speed_std_mps, cfg.heading_min_speed_mps,
