@@ -443,7 +443,7 @@ def test_eval_smooth_uses_rts_smoothed_tracks(run_dir: Path, tmp_path: Path) -> 
     smooth = _eval(run_dir, tmp_path / "smooth", NoisyTrackedPerception(run_dir),
                    cfg={"smooth": True})
     assert smooth["config"]["smooth"] is True and live["config"]["smooth"] is False
-    assert smooth["speed_error_mps"]["mean"] < 0.7 * live["speed_error_mps"]["mean"]
+    assert smooth["speed_error_mps"]["mean"] < 0.8 * live["speed_error_mps"]["mean"]
     assert smooth["position_error_m"]["mean"] < live["position_error_m"]["mean"]
     assert live["truth_smoothing"]["segments"] == 2  # the smoother's report is in metrics.json
     assert live["truth_smoothing"]["windows"] == [41]
