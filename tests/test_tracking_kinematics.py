@@ -94,7 +94,7 @@ def test_measurement_covariance_follows_range_angle_and_score() -> None:
     cal = load_calibration(CAL)
     cfg = TrackerConfig(meas_pixel_std_px=0.3)
     sm = SensorModel.from_calibration(cfg, cal)
-    off = SensorModel.from_calibration(TrackerConfig(), cal)  # default: constant R
+    off = SensorModel.from_calibration(TrackerConfig(meas_pixel_std_px=0.0), cal)
     np.testing.assert_allclose(off.measurement_cov(np.array([30.0, 30.0]), 0.5), 0.09 * np.eye(2))
     near = sm.measurement_cov(np.array([0.0, 0.0]), 0.9)
     far = sm.measurement_cov(np.array([30.0, 30.0]), 0.9)

@@ -68,10 +68,10 @@ class TrackerConfig:
     # "cv": constant velocity (KalmanFilter); "ctrv": turn rate (UKF)
     motion_model: str = "imm"
     accel_std_mps2: float = 0.75  # white-acceleration intensity: q = accel_std**2 (m^2/s^3)
-    # imm "ca" mode: white-jerk intensity (m^2/s^5 = jerk_std**2). 0.5: on the bundled model's
-    # held-out runs 2.0 followed the detector's time-correlated errors as manoeuvres (s1_r5 /
-    # s2_r5 p95 |dv| 2.13 / 1.77 m/s with 2.0, 1.81 / 1.24 with 0.5; CV: 2.04 / 1.19)
-    jerk_std_mps3: float = 0.5
+    # imm "ca" mode: white-jerk intensity (m^2/s^5 = jerk_std**2). On the bundled model's
+    # held-out runs 0.5 gave a lower p95 |dv| (s1_r5 / s2_r5 1.81 / 1.24 m/s, with constant R)
+    # but failed the accuracy gate's position/yaw medians (tests/test_accuracy_gate.py): 2.0
+    jerk_std_mps3: float = 2.0
     smooth_jerk_std_mps3: float = 2.0  # offline / fixed-lag RTS smoother's white jerk
     stationary_pos_std_m: float = 0.02  # imm "stationary" mode: position random walk per √s
     stationary_sojourn_s: float = 5.0  # imm: mean time in each mode (mode-switch rates)
@@ -112,11 +112,10 @@ class TrackerConfig:
     # measurement noise (with a SensorModel, e.g. build_tracker(config, calibration)):
     # R = (meas_pixel_std_px² J Jᵀ) (1 + meas_score_gain (1 − score))² + meas_floor_std_m² I,
     # J = d(ground)/d(pixel) at the detection; without a sensor model R = meas_std_m² I
-    # 0 (default): constant R = meas_std_m² (times the online scale). The footprint model was
-    # worse on the bundled model's held-out runs (s1_r5 p95 |dv| 2.85 vs 2.13 m/s at 0.3 px):
-    # that detector's error does not grow with the pixel footprint; set it for detectors
-    # whose error does (a classic image detector + homography)
-    meas_pixel_std_px: float = 0.0
+    # footprint model on with a calibration (0: constant R = meas_std_m², times the online
+    # scale). Constant R gave a lower p95 |dv| on s1_r5 (2.13 vs 2.85 m/s) but failed the
+    # accuracy gate's position medians (smoother, laggier positions), so the footprint stays on
+    meas_pixel_std_px: float = 0.3
     meas_score_gain: float = 1.0
     meas_floor_std_m: float = 0.15
     # online scale of R (all detections): EMA gain of the moment estimate
