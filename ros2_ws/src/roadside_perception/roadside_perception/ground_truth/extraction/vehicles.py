@@ -45,7 +45,6 @@ __all__ = ["ExtractConfig", "Blob", "TrackPose", "VehicleTrackPx", "median_backg
 Array = NDArray[np.float64]
 U8 = NDArray[np.uint8]
 log = logging.getLogger(__name__)
-_DEBUG_DIR = ""          # set to a directory to dump the per-track fit images (debugging)
 
 
 @dataclass(frozen=True)
@@ -539,9 +538,6 @@ class TemplateTracker:
             log.debug("track %d fit: %.1fx%.1f px -> %.1fx%.1f px, offset (%.2f, %.2f) px, "
                       "%.2f deg", tr.track_id, tr.length_px, tr.width_px, length, width, da, db,
                       np.degrees(dphi))
-            if log.isEnabledFor(logging.DEBUG) and _DEBUG_DIR:
-                cv2.imwrite(f"{_DEBUG_DIR}/fit_{tr.track_id}.png",
-                            np.clip(tr.sum_mask / tr.n_sum, 0, 255).astype(np.uint8))
         poses = []
         for p in tr.poses:
             co, si = np.cos(p.phi), np.sin(p.phi)
