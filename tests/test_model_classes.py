@@ -97,12 +97,17 @@ def test_overfit_class_logits_learn() -> None:
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # a tiny model: more threads only contend on a shared machine
     try:
-        _overfit()
+        first_cls, last_cls, found = _overfit()
     finally:
         torch.set_num_threads(threads)
+    assert last_cls < first_cls / 10, (first_cls, last_cls)
+    for name, predicted, p_max in found:
+        assert predicted == name and p_max > 0.6, (name, predicted, p_max)
 
 
-def _overfit() -> None:
+def _overfit() -> tuple[float, float, list[tuple[str, str, float]]]:
+    """Fit; returns (first class loss, last class loss, per object (true class, predicted
+    class of the most confident prediction near it, its probability))."""
     seed_everything(1)
     model = YoloModel(yolov5_arch("n"), HeadConfig(num_classes=K))
     gen = torch.Generator().manual_seed(0)
@@ -126,14 +131,15 @@ def _overfit() -> None:
         first = float(parts["cls"]) if first is None else first
         total.backward()
         opt.step()
-    assert float(parts["cls"]) < first / 10
     with torch.no_grad():  # train-mode BN: 150 steps do not settle the running statistics
         dec = model.decode(model(images)).numpy()
+    found = []
     for b, x, y, _, _, _, name in objects:
         near = np.hypot(dec[b, :, 1] - x, dec[b, :, 2] - y) < 0.05
         best = np.flatnonzero(near)[np.argmax(dec[b, near, 0])]
         probs = dec[b, best, 6:]
-        assert HEAD_CLASSES[int(np.argmax(probs))] == name and probs.max() > 0.6, (name, probs)
+        found.append((name, HEAD_CLASSES[int(np.argmax(probs))], float(probs.max())))
+    return float(first), float(parts["cls"]), found
 
 
 def test_label_files_with_classes(tmp_path: Path) -> None:
