@@ -22,7 +22,6 @@ Two parts (each resumable: finished videos and extractions in --work are reused)
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import shutil
@@ -31,30 +30,15 @@ from pathlib import Path
 
 import numpy as np
 from roadside_perception.ground_truth.extraction import (
-    STAB_COLUMNS,
     extract_uav_tracks,
     load_top_view,
 )
-from roadside_perception.ground_truth.extraction.evaluate import evaluate_extraction
+from roadside_perception.ground_truth.extraction.evaluate import (
+    evaluate_extraction,
+    stabilisation_error_px,
+)
 from roadside_perception.synth.traffic import TRAFFIC_SCENARIO
 from roadside_perception.synth.uav_video import HoverConfig, render_uav_video
-
-
-def truth_residual(video: Path, ext: Path, hc: HoverConfig) -> np.ndarray:
-    """Per-frame RMS of |H_est(p) - H_true(p)| over a 12 x 8 grid of frame points (px)."""
-    Ht = np.loadtxt(video / "hover.csv", delimiter=",", skiprows=1)[:, 2:].reshape(-1, 3, 3)
-    with (ext / "stabilisation.csv").open() as f:
-        rows = list(csv.DictReader(f))
-    He = np.array([[float(r[c]) for c in STAB_COLUMNS[7:]] for r in rows]).reshape(-1, 3, 3)
-    gx, gy = np.meshgrid(np.linspace(0.05, 0.95, 12) * hc.width,
-                         np.linspace(0.05, 0.95, 8) * hc.height)
-    G = np.c_[gx.ravel(), gy.ravel(), np.ones(gx.size)]
-    out = []
-    for a, b in zip(He, Ht, strict=True):
-        pa, pb = G @ a.T, G @ b.T
-        out.append(np.sqrt(np.mean(np.sum((pa[:, :2] / pa[:, 2:] - pb[:, :2] / pb[:, 2:]) ** 2,
-                                          axis=1))))
-    return np.array(out)
 
 
 class Timer:
@@ -87,7 +71,7 @@ def one(work: Path, name: str, scenario: int, run: int, hc: HoverConfig,
     res = extract_uav_tracks(video / "video.avi", load_top_view(video / "top_view.yaml"),
                              d / "ext", clean_plate=video / "clean_plate.png", progress=timer)
     t_extract = time.monotonic() - t0
-    resid = truth_residual(video, d / "ext", hc)
+    resid = stabilisation_error_px(video, d / "ext")
     m = evaluate_extraction(d / "ext" / "uav_tracks.csv", video / "truth.csv")
     out = {"name": name, "scenario": scenario, "run": run, "frames": hc.n_frames,
            "size": [hc.width, hc.height], "fps": hc.fps,

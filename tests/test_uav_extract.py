@@ -3,7 +3,6 @@ reads; measured on synthetic shaky hover videos with exact truth (small frames, 
 
 from __future__ import annotations
 
-import csv
 import json
 import shutil
 from pathlib import Path
@@ -13,13 +12,15 @@ import numpy as np
 import pytest
 from roadside_perception.errors import ConfigError, ImageError
 from roadside_perception.ground_truth.extraction import (
-    STAB_COLUMNS,
     TRACK_COLUMNS,
     extract_uav_tracks,
     load_top_view,
     open_frames,
 )
-from roadside_perception.ground_truth.extraction.evaluate import evaluate_extraction
+from roadside_perception.ground_truth.extraction.evaluate import (
+    evaluate_extraction,
+    stabilisation_error_px,
+)
 from roadside_perception.ground_truth.extraction.stabilise import Stabiliser
 from roadside_perception.ground_truth.tracks import load_uav_tracks
 from roadside_perception.synth.uav_video import HoverConfig, hover_homographies, render_uav_video
@@ -48,22 +49,6 @@ def standing(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
     return d, _extract(d / "video", d / "ext")
 
 
-def _truth_residual(video: Path, ext: Path) -> np.ndarray:
-    """Per frame RMS over a grid of |H_est(p) - H_true(p)| in frame pixels."""
-    Ht = np.loadtxt(video / "hover.csv", delimiter=",", skiprows=1)[:, 2:].reshape(-1, 3, 3)
-    with (ext / "stabilisation.csv").open() as f:
-        rows = list(csv.DictReader(f))
-    He = np.array([[float(r[c]) for c in STAB_COLUMNS[7:]] for r in rows]).reshape(-1, 3, 3)
-    gx, gy = np.meshgrid(np.linspace(40, HC.width - 40, 10), np.linspace(40, HC.height - 40, 6))
-    G = np.c_[gx.ravel(), gy.ravel(), np.ones(gx.size)]
-    out = []
-    for a, b in zip(He, Ht, strict=True):
-        pa, pb = G @ a.T, G @ b.T
-        out.append(np.sqrt(np.mean(np.sum((pa[:, :2] / pa[:, 2:] - pb[:, :2] / pb[:, 2:]) ** 2,
-                                          axis=1))))
-    return np.array(out)
-
-
 def test_hover_motion_starts_nominal_and_moves(tmp_path: Path) -> None:
     Hs = hover_homographies(HoverConfig(duration_s=20.0, fps=60), seed=3)
     assert np.allclose(Hs[0], np.eye(3))
@@ -76,7 +61,7 @@ def test_hover_motion_starts_nominal_and_moves(tmp_path: Path) -> None:
 
 def test_stabilisation_is_sub_pixel_against_the_truth(turns: tuple[Path, object]) -> None:
     d, res = turns
-    resid = _truth_residual(d / "video", d / "ext")
+    resid = stabilisation_error_px(d / "video", d / "ext")
     assert res.n_flagged == 0
     assert np.sqrt(np.mean(resid ** 2)) < 0.3, resid
     assert res.residual_px_rms < 0.5           # the reported per-frame residual agrees

@@ -32,7 +32,7 @@ import cv2
 import numpy as np
 
 from ...errors import ConfigError, GroundTruthError
-from ...geometry import TopViewTransform, wrap_angle
+from ...geometry import TopViewTransform, footprint_corners, wrap_angle
 from .sources import FrameSource, open_frames
 from .stabilise import Registration, StabiliseConfig, Stabiliser
 from .vehicles import (
@@ -295,11 +295,9 @@ def _qa_figure(path: Path, src: FrameSource, rows: list[dict[str, Any]], stab: S
         for p in tr.poses:
             if p.frame != frame:
                 continue
-            co, si = np.cos(p.phi), np.sin(p.phi)
-            f = np.array([co, si]) * tr.length_px / 2
-            s = np.array([-si, co]) * tr.width_px / 2
             c = np.array([p.u, p.v])
-            box = np.array([c + f + s, c + f - s, c - f - s, c - f + s]).astype(np.int32)
+            f = np.array([np.cos(p.phi), np.sin(p.phi)]) * tr.length_px / 2
+            box = footprint_corners(p.u, p.v, p.phi, tr.width_px, tr.length_px).astype(np.int32)
             cv2.polylines(img, [box], True, (0, 255, 255) if p.inside else (0, 0, 255), 2,
                           cv2.LINE_AA)
             tip = (c + f * 1.3).astype(int)

@@ -20,17 +20,36 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from ...errors import EvaluationError
-from ...geometry import angle_diff
+from ...geometry import angle_diff, apply_homography
 from ..smoothing import smooth_tracks
 from ..tracks import load_uav_tracks
 
-__all__ = ["evaluate_extraction", "load_truth_csv"]
+__all__ = ["evaluate_extraction", "load_truth_csv", "stabilisation_error_px"]
 
 
 def load_truth_csv(path: str | Path) -> dict[str, np.ndarray]:
     with Path(path).open(newline="", encoding="utf-8") as f:
         rows = list(csv.DictReader(f))
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]} if rows else {}
+
+
+def stabilisation_error_px(video_dir: str | Path, ext_dir: str | Path) -> np.ndarray:
+    """Per frame, the RMS over a 12 x 8 grid of frame points of |H_est(p) - H_true(p)| (px):
+    the registration written by `uav_extract` against the true hover of `synth.uav_video`."""
+    import json
+
+    from . import STAB_COLUMNS
+    meta = json.loads((Path(video_dir) / "uav_video.json").read_text(encoding="utf-8"))
+    w, h = meta["hover"]["width"], meta["hover"]["height"]
+    Ht = np.loadtxt(Path(video_dir) / "hover.csv", delimiter=",", skiprows=1)[:, 2:]
+    with (Path(ext_dir) / "stabilisation.csv").open(newline="", encoding="utf-8") as f:
+        He = np.array([[float(r[c]) for c in STAB_COLUMNS[7:]] for r in csv.DictReader(f)])
+    gx, gy = np.meshgrid(np.linspace(0.05, 0.95, 12) * w, np.linspace(0.05, 0.95, 8) * h)
+    grid = np.c_[gx.ravel(), gy.ravel()]
+    return np.array([np.sqrt(np.mean(np.sum((apply_homography(a.reshape(3, 3), grid)
+                                             - apply_homography(b.reshape(3, 3), grid)) ** 2,
+                                            axis=1)))
+                     for a, b in zip(He, Ht.reshape(-1, 9), strict=True)])
 
 
 def _rows_by_time(d: dict[str, np.ndarray]) -> dict[float, list[int]]:

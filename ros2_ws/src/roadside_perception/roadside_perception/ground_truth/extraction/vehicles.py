@@ -39,6 +39,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from ...geometry import footprint_corners
+
 __all__ = ["ExtractConfig", "Blob", "TrackPose", "VehicleTrackPx", "median_background",
            "match_plate", "foreground", "segment", "blobs", "TemplateTracker"]
 
@@ -256,10 +258,8 @@ def _parabola(m1: float, m0: float, p1: float) -> float:
 
 
 def _footprint(u: float, v: float, phi: float, length: float, width: float) -> Array:
-    co, si = np.cos(phi), np.sin(phi)
-    f, s = np.array([co, si]) * length / 2, np.array([-si, co]) * width / 2
-    c = np.array([u, v])
-    return np.array([c + f + s, c + f - s, c - f - s, c - f + s])
+    """Box corners in reference pixels (the same rectangle maths as in F)."""
+    return footprint_corners(u, v, phi, width, length)
 
 
 @dataclass
@@ -273,6 +273,17 @@ class _Track:
     sum_mask: NDArray[np.float32] | None = None
     n_sum: int = 0
     birth_phi_ambiguous: bool = True
+
+
+def _overlaps(tr: _Track, b: Blob, tol_px: float) -> bool:
+    """The blob's centre lies within the track's last box grown by the blob's half size."""
+    if not tr.poses:
+        return False
+    p = tr.poses[-1]
+    d = np.array(b.centre) - [p.u, p.v]
+    co, si = np.cos(p.phi), np.sin(p.phi)
+    return bool(abs(d @ [co, si]) < tr.length_px / 2 + b.size[0] / 2 + tol_px
+                and abs(d @ [-si, co]) < tr.width_px / 2 + b.size[1] / 2 + tol_px)
 
 
 class TemplateTracker:
@@ -362,18 +373,7 @@ class TemplateTracker:
 
     def _explained(self, b: Blob) -> list[_Track]:
         """The active tracks whose last box overlaps the blob (with a 10 px tolerance)."""
-        out = []
-        for tr in self.active:
-            if not tr.poses:
-                continue
-            p = tr.poses[-1]
-            d = np.array(b.centre) - [p.u, p.v]
-            co, si = np.cos(p.phi), np.sin(p.phi)
-            along, across = d @ [co, si], d @ [-si, co]
-            if abs(along) < tr.length_px / 2 + b.size[0] / 2 + 10 and \
-                    abs(across) < tr.width_px / 2 + b.size[1] / 2 + 10:
-                out.append(tr)
-        return out
+        return [tr for tr in self.active if _overlaps(tr, b, 10.0)]
 
     def _maybe_regrow(self, tr: _Track, b: Blob, img: U8, valid: U8, frame: int,
                       t_s: float) -> None:
@@ -385,7 +385,7 @@ class TemplateTracker:
             return
         if W * cfg.m_per_px > cfg.max_width_m or L * cfg.m_per_px > cfg.max_length_m:
             return
-        if sum(len(self._explained_by(t2, b)) for t2 in self.active if t2 is not tr):
+        if any(_overlaps(t2, b, 0.0) for t2 in self.active if t2 is not tr):
             return
         fp = _footprint(b.centre[0], b.centre[1], b.phi, L, W)
         if not self._inside(fp, valid, margin=cfg.border_margin_px):
@@ -420,16 +420,6 @@ class TemplateTracker:
                 tr.poses.append(pose)
         self._accumulate(tr, img, pose)
         log.debug("track %d regrown to %.0fx%.0f px at frame %d", tr.track_id, L, W, frame)
-
-    @staticmethod
-    def _explained_by(tr: _Track, b: Blob) -> list[int]:
-        if not tr.poses:
-            return []
-        p = tr.poses[-1]
-        d = np.array(b.centre) - [p.u, p.v]
-        co, si = np.cos(p.phi), np.sin(p.phi)
-        return [1] if abs(d @ [co, si]) < tr.length_px / 2 + b.size[0] / 2 and \
-            abs(d @ [-si, co]) < tr.width_px / 2 + b.size[1] / 2 else []
 
     def _birth(self, frame: int, t_s: float, img: U8, b: Blob) -> None:
         L, W = b.size
