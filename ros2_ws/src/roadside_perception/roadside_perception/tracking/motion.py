@@ -97,7 +97,40 @@ class MotionFilter(Protocol):
     def stationary_prob(self) -> float | None: ...  # imm: P(stationary mode); else None
 
 
-class ConstantVelocityFilter:
+class _PositionVelocityViews:
+    """Uncertainty views shared by the filters whose state starts ``[x, y, vx, vy, ...]``
+    (``_P``: the state covariance); they have no turn rate."""
+
+    velocity_mps: Array
+
+    @property
+    def _P(self) -> Array:
+        raise NotImplementedError
+
+    @property
+    def speed_std_mps(self) -> float:
+        v = self.velocity_mps
+        Pv = self._P[2:4, 2:4]
+        s = float(np.hypot(*v))
+        if s < _EPS_SPEED:
+            return float(np.sqrt(max(np.trace(Pv) / 2.0, 0.0)))
+        J = v / s
+        return float(np.sqrt(max(float(J @ Pv @ J), 0.0)))
+
+    @property
+    def pos_cov_m2(self) -> Array:
+        return self._P[:2, :2].copy()
+
+    @property
+    def pos_std_m(self) -> float:
+        return float(np.sqrt(np.trace(self.pos_cov_m2) / 2.0))
+
+    @property
+    def yaw_rate_rps(self) -> float | None:
+        return None
+
+
+class ConstantVelocityFilter(_PositionVelocityViews):
     """State ``[x, y, vx, vy]`` in a filterpy KalmanFilter (built by the factory)."""
 
     def __init__(self, kf: KalmanFilter, accel_std_mps2: float) -> None:
@@ -128,26 +161,8 @@ class ConstantVelocityFilter:
         return float(np.hypot(*self.velocity_mps))
 
     @property
-    def speed_std_mps(self) -> float:
-        v = self.velocity_mps
-        Pv = self.kf.P[2:, 2:]
-        s = float(np.hypot(*v))
-        if s < _EPS_SPEED:
-            return float(np.sqrt(np.trace(Pv) / 2.0))
-        J = v / s
-        return float(np.sqrt(max(float(J @ Pv @ J), 0.0)))
-
-    @property
-    def pos_cov_m2(self) -> Array:
-        return np.asarray(self.kf.P[:2, :2], dtype=np.float64)
-
-    @property
-    def pos_std_m(self) -> float:
-        return float(np.sqrt(np.trace(self.pos_cov_m2) / 2.0))
-
-    @property
-    def yaw_rate_rps(self) -> float | None:
-        return None
+    def _P(self) -> Array:
+        return np.asarray(self.kf.P, dtype=np.float64)
 
     @property
     def stationary_prob(self) -> float | None:
@@ -326,7 +341,7 @@ def imm_transition_matrix(dt_s: float, sojourn_s: tuple[float, float, float],
     return np.asarray(M / M.sum(axis=1, keepdims=True))
 
 
-class InteractingMultipleModelFilter:
+class InteractingMultipleModelFilter(_PositionVelocityViews):
     """Stationary / constant velocity / constant acceleration IMM (filterpy ``IMMEstimator``).
 
     All three modes share the state ``[x, y, vx, vy, ax, ay]`` (one filterpy KalmanFilter
@@ -399,26 +414,8 @@ class InteractingMultipleModelFilter:
         return float(np.hypot(*self.velocity_mps))
 
     @property
-    def speed_std_mps(self) -> float:
-        v = self.velocity_mps
-        Pv = self.imm.P[2:4, 2:4]
-        s = float(np.hypot(*v))
-        if s < _EPS_SPEED:
-            return float(np.sqrt(max(np.trace(Pv) / 2.0, 0.0)))
-        J = v / s
-        return float(np.sqrt(max(float(J @ Pv @ J), 0.0)))
-
-    @property
-    def pos_cov_m2(self) -> Array:
-        return np.asarray(self.imm.P[:2, :2], dtype=np.float64)
-
-    @property
-    def pos_std_m(self) -> float:
-        return float(np.sqrt(np.trace(self.pos_cov_m2) / 2.0))
-
-    @property
-    def yaw_rate_rps(self) -> float | None:
-        return None
+    def _P(self) -> Array:
+        return np.asarray(self.imm.P, dtype=np.float64)
 
 
 def make_motion_filter(cfg: TrackerConfig, xy_m: Array, yaw_rad: float,
