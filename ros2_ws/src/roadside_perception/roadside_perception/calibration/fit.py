@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -173,21 +174,9 @@ def _robust_inliers(cam: geo.CameraModel, px: Array, gnd: Array, rays: Array, me
     if method == "lmeds":
         e = _lmeds_errors(cam, px, gnd, rays)
         return np.asarray(e <= max(2.5 * _lmeds_sigma(e, n), 1e-9))
-    rng = np.random.default_rng(0)
-    combos: Any = itertools.combinations(range(n), 4)
-    if math.comb(n, 4) > _RANSAC_SAMPLES:
-        combos = (rng.choice(n, 4, replace=False) for _ in range(_RANSAC_SAMPLES))
     best: tuple[float, float] = (-np.inf, -np.inf)
     best_e = np.full(n, np.inf)
-    for idx in combos:
-        sub = list(idx)
-        s = np.linalg.svd(gnd[sub] - gnd[sub].mean(axis=0), compute_uv=False)
-        if s[1] < COLLINEAR_RATIO * s[0]:
-            continue
-        B = _dlt(rays[sub], gnd[sub])
-        if B is None:
-            continue
-        e = _pixel_errors(cam, B, px, gnd)
+    for e in _sample_errors(cam, px, gnd, rays, _RANSAC_SAMPLES):
         score = (float(np.sum(e <= thr)), -float(np.sum(np.minimum(e, thr))))
         if score > best:
             best, best_e = score, e
@@ -383,23 +372,29 @@ def _suspects(cam: geo.CameraModel, px: Array, gnd: Array, lo_px: Array, lo_m: A
                                      for i in sorted(bad))
 
 
-def _lmeds_errors(cam: geo.CameraModel, px: Array, gnd: Array, rays: Array) -> Array:
-    """Raw-pixel errors of all points under the 4-point homography with the least median."""
+def _sample_errors(cam: geo.CameraModel, px: Array, gnd: Array, rays: Array,
+                   max_samples: int) -> Iterator[Array]:
+    """Raw-pixel errors of all points under each non-degenerate 4-point homography: every
+    4-subset, or ``max_samples`` seeded random ones when there are more."""
     n = len(px)
-    rng = np.random.default_rng(0)
     combos: Any = itertools.combinations(range(n), 4)
-    if math.comb(n, 4) > _DIAG_SAMPLES:
-        combos = (rng.choice(n, 4, replace=False) for _ in range(_DIAG_SAMPLES))
-    best, best_e = np.inf, np.full(n, np.inf)
+    if math.comb(n, 4) > max_samples:
+        rng = np.random.default_rng(0)
+        combos = (rng.choice(n, 4, replace=False) for _ in range(max_samples))
     for idx in combos:
         sub = list(idx)
         s = np.linalg.svd(gnd[sub] - gnd[sub].mean(axis=0), compute_uv=False)
         if s[1] < COLLINEAR_RATIO * s[0]:
             continue
         B = _dlt(rays[sub], gnd[sub])
-        if B is None:
-            continue
-        e = _pixel_errors(cam, B, px, gnd)
+        if B is not None:
+            yield _pixel_errors(cam, B, px, gnd)
+
+
+def _lmeds_errors(cam: geo.CameraModel, px: Array, gnd: Array, rays: Array) -> Array:
+    """Raw-pixel errors of all points under the 4-point homography with the least median."""
+    best, best_e = np.inf, np.full(len(px), np.inf)
+    for e in _sample_errors(cam, px, gnd, rays, _DIAG_SAMPLES):
         m = float(np.median(e))
         if m < best:
             best, best_e = m, e
