@@ -13,6 +13,7 @@ wait for the output) so no frame is dropped and the check is deterministic; only
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from geometry_msgs.msg import PoseArray
 from rclpy.parameter import Parameter
@@ -43,6 +44,18 @@ def _sample_paths() -> tuple[Path, Path]:
     return SAMPLE / "bag", SAMPLE / "truth.csv"
 
 
+def score_states(arrays: list[VehicleStateArray], calibration: Any, truth_csv: Path
+                 ) -> dict[str, Any]:
+    """The node's states scored with the project's evaluation against the exact truth (the
+    first 3 frames are don't-care: tracks need a few frames to confirm)."""
+    stamps = [a.header.stamp_ns for a in arrays]
+    truth = exact_truth_frames(truth_csv, stamps, calibration.grid)
+    frames = [Frame(k, s, states_to_objects(a, calibration) if k >= 3 else Objects.empty(),
+                    g if k >= 3 else Objects.empty())
+              for k, (s, a, g) in enumerate(zip(stamps, arrays, truth, strict=True))]
+    return summarize(evaluate_frames(frames, GATE_M), len(frames), GATE_M)
+
+
 def test_sample_bag_positions_match_truth(ros: RosHarness) -> None:
     bag_path, truth_path = _sample_paths()
     node = ros.add_node(DetectorNode(context=ros.ctx, namespace="camera", parameter_overrides=[
@@ -62,11 +75,7 @@ def test_sample_bag_positions_match_truth(ros: RosHarness) -> None:
     arrays = [VehicleStateArray.from_json(s.data) for s in states]
     stamps = [a.header.stamp_ns for a in arrays]
     assert [p.header.stamp.sec * 10**9 + p.header.stamp.nanosec for p in poses] == stamps
-    truth = exact_truth_frames(truth_path, stamps, node.calibration.grid)
-    frames = [Frame(k, s, states_to_objects(a, node.calibration) if k >= 3 else Objects.empty(),
-                    g if k >= 3 else Objects.empty())  # tracks need a few frames to confirm
-              for k, (s, a, g) in enumerate(zip(stamps, arrays, truth, strict=True))]
-    m = summarize(evaluate_frames(frames, GATE_M), len(frames), GATE_M)
+    m = score_states(arrays, node.calibration, truth_path)
     n_truth = m["counts"]["tp"] + m["counts"]["fn"]
     assert n_truth > 50, f"only {n_truth} visible truth vehicles in the first frames"
     assert m["recall"] >= MIN_RECALL, f"recall {m['recall']:.2f} < {MIN_RECALL} ({m['counts']})"

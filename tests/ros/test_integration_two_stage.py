@@ -19,7 +19,7 @@ from rclpy.parameter import Parameter
 from roadside_msgs_py import VehicleStateArray
 from ros_helpers import RosHarness
 from std_msgs.msg import String
-from test_integration_sample import GATE_M, N_FRAMES, SAMPLE
+from test_integration_sample import N_FRAMES, SAMPLE, _sample_paths, score_states
 
 REPO = Path(__file__).resolve().parents[2]
 COCO = REPO / "models" / "coco_yolov5n.pt"
@@ -28,9 +28,7 @@ MAX_MEDIAN_ERR_M = 0.8
 
 
 def test_two_stage_on_the_sample_bag(ros: RosHarness) -> None:
-    bag_path, truth_path = SAMPLE / "bag", SAMPLE / "truth.csv"
-    assert bag_path.is_dir() and truth_path.is_file(), (
-        f"the committed sample run is missing under {SAMPLE}")
+    bag_path, truth_path = _sample_paths()
     if not COCO.is_file():
         pytest.fail(f"{COCO} is missing: the day-one 2-D weights ship with the repository")
     from roadside_perception.bag.reader import open_bag
@@ -55,19 +53,8 @@ def test_two_stage_on_the_sample_bag(ros: RosHarness) -> None:
         pub.publish(bytes(m.msg))
         assert ros.spin_until(lambda n=i + 1: len(states) >= n, timeout_s=60), f"frame {i}"
     assert all(pa.header.frame_id == "intersection" for pa in poses)
-    # scored with the project's evaluation (visible-truth rule, Hungarian, one truth per
-    # detection), as the one-stage sample test
-    from roadside_perception.evaluation.matching import Objects
-    from roadside_perception.evaluation.metrics import Frame, evaluate_frames, summarize
-    from roadside_perception.evaluation.offline import states_to_objects
-    from roadside_perception.evaluation.truth import exact_truth_frames
     arrays = [VehicleStateArray.from_json(s.data) for s in states]
-    stamps = [a.header.stamp_ns for a in arrays]
-    truth = exact_truth_frames(truth_path, stamps, node.calibration.grid)
-    frames = [Frame(k, s, states_to_objects(a, node.calibration) if k >= 3 else Objects.empty(),
-                    g if k >= 3 else Objects.empty())  # tracks need a few frames to confirm
-              for k, (s, a, g) in enumerate(zip(stamps, arrays, truth, strict=True))]
-    m = summarize(evaluate_frames(frames, GATE_M), len(frames), GATE_M)
+    m = score_states(arrays, node.calibration, truth_path)   # as the one-stage sample test
     n_truth = m["counts"]["tp"] + m["counts"]["fn"]
     assert n_truth > 0, "no visible truth vehicles in the first frames"
     print(f"two_stage sample: recall {m['recall']:.3f} ({n_truth} truth), median error "
