@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...errors import ConfigError
+from ...geometry import apply_homography
 
 __all__ = ["StabiliseConfig", "Registration", "Stabiliser", "to_gray"]
 
@@ -194,10 +195,14 @@ class Stabiliser:
                                    cv2.WARP_INVERSE_MAP, borderMode=border)
 
     def coverage(self, H: Array, shape: tuple[int, int], margin: int = 2) -> NDArray[np.uint8]:
-        """255 where the reference pixel is seen by the frame (``shape`` = frame h, w)."""
-        ones = np.full(shape, 255, np.uint8)
-        cov = cv2.warpPerspective(ones, H, self.size, flags=cv2.INTER_NEAREST |
-                                  cv2.WARP_INVERSE_MAP, borderValue=0)
-        if margin:
-            cov = cv2.erode(cov, np.ones((2 * margin + 1, 2 * margin + 1), np.uint8))
+        """255 where the reference pixel is seen by the frame (``shape`` = frame h, w), at
+        least ``margin`` px inside its border: the frame's outline mapped into the reference
+        (a homography keeps it a convex quadrilateral), drawn instead of warping a full image."""
+        h, w = shape
+        m = float(margin)
+        quad = np.array([[m, m], [w - 1 - m, m], [w - 1 - m, h - 1 - m], [m, h - 1 - m]])
+        ref = apply_homography(np.linalg.inv(H), quad, strict=False)
+        cov = np.zeros((self.size[1], self.size[0]), np.uint8)
+        if np.all(np.isfinite(ref)):
+            cv2.fillConvexPoly(cov, np.round(ref * 16).astype(np.int32), 255, cv2.LINE_8, 4)
         return cov
