@@ -16,6 +16,7 @@ from roadside_perception.cli.synth import run as synth
 from roadside_perception.errors import ConfigError
 from roadside_perception.geometry import angle_diff
 from roadside_perception.ground_truth.dataset import DatasetConfig, SplitProtocol, build_dataset
+from roadside_perception.ground_truth.runs import LabelConfig
 from roadside_perception.synth.catalogue import (
     CLASS_RANGES,
     FLEET_TOLERANCE_M,
@@ -49,11 +50,20 @@ GOLDEN = {
         "bag/bag.mcap": "3b078ed248bc051a285e77674120fb7f8998c2bd965bb95ba34cda11a5da8995",
         "bag/metadata.yaml": "1f2c0baa9719eb0288f261df4cdd17ba060f5f2e8889b0d9c0ec796c06daed1b",
         "calibration.yaml": "17704e7c527a5ad4ca4bb38bbe790ad9e86f9296ef565a52fbc252570f16220c",
-        "run.json": "0226a83280b558703f12949f1a344755febf11be1fbee167ad27c7b96a9a18dc",
-        "truth.csv": "149491442e488353c3098eeafc1892f35e3d00861c3906984e2dcc1a4872f459",
-        "uav_tracks.csv": "63a252ec035a67094bed2d7a0906c0a49dae3743df519c2cf1ddb985c1e489a7",
+        # with the pedestrians' truth rows (issue 17); their vehicle part: VEHICLE_PART
+        "run.json": "2b8ead9c484ff87d6e75c0ed0d424365c3913f80a6e924cde2029a2213ed0cee",
+        "truth.csv": "f9832793d56b6c2b03dca0868811e9cc9fa8b5fa21026d5416e393fe83d1c27f",
+        "uav_tracks.csv": "6f04575f66dd76768597bc4749ae299f112aef9b59a045066a705e851bf793b7",
     },
 }
+# the distractor run's files before pedestrians / cyclists had truth (commit 2d046a8): the same
+# bytes once their rows, the class column and run.json's road_users are taken out again
+VEHICLE_PART = {
+    "run.json": "0226a83280b558703f12949f1a344755febf11be1fbee167ad27c7b96a9a18dc",
+    "truth.csv": "149491442e488353c3098eeafc1892f35e3d00861c3906984e2dcc1a4872f459",
+    "uav_tracks.csv": "63a252ec035a67094bed2d7a0906c0a49dae3743df519c2cf1ddb985c1e489a7",
+}
+VRU_NAMES = ("pedestrian", "bicycle")
 
 
 def _cli(argv: str) -> dict[str, object]:
@@ -71,6 +81,18 @@ def test_standard_runs_stay_byte_identical(key: tuple[str, str], tmp_path: Path)
            hashlib.sha256(p.read_bytes()).hexdigest()
            for p in sorted((tmp_path / name).rglob("*")) if p.is_file()}
     assert got == GOLDEN[key]
+    if "--distractors" not in argv:
+        return
+    d = tmp_path / name
+    truth = d.joinpath("truth.csv").read_text().splitlines(keepends=True)
+    uav = d.joinpath("uav_tracks.csv").read_text().splitlines(keepends=True)
+    meta = json.loads(d.joinpath("run.json").read_text())
+    assert {r["class"] for r in meta.pop("road_users")} == {"pedestrian"}
+    part = {"truth.csv": "".join(r for r in truth if r.split(",")[3] not in VRU_NAMES),
+            "uav_tracks.csv": "".join(r.rsplit(",", 1)[0] + "\n" for r in uav
+                                      if r.rstrip().rsplit(",", 1)[1] not in VRU_NAMES),
+            "run.json": json.dumps(meta, indent=1, sort_keys=True) + "\n"}
+    assert {k: hashlib.sha256(v.encode()).hexdigest() for k, v in part.items()} == VEHICLE_PART
 
 
 def test_runs_option_takes_ranges() -> None:
@@ -219,6 +241,7 @@ def test_twin_run_and_dataset(tmp_path: Path) -> None:
             "--runs 1-2 --duration-s 4 --fps 2 --width 160 --height 120")
     assert synth(**_cli(argv)) == 0  # type: ignore[arg-type]
     looks = []
+    classes: set[str] = set()
     for r in (1, 2):
         d = tmp_path / "twin" / f"s10_r{r}"
         meta = json.loads((d / "run.json").read_text())
@@ -227,16 +250,59 @@ def test_twin_run_and_dataset(tmp_path: Path) -> None:
         looks.append(meta["look"])
         with (d / "truth.csv").open() as f:
             rows = list(csv.DictReader(f))
-        ids = {int(row["vehicle_id"]) for row in rows}
-        assert ids and max(ids) < 100                         # distractors never labelled
-        assert {row["class"] for row in rows} <= set(CLASS_RANGES)
-        for row in rows:
+        cars = [row for row in rows if row["class"] not in VRU_NAMES]
+        vrus = [row for row in rows if row["class"] in VRU_NAMES]
+        ids = {int(row["vehicle_id"]) for row in cars}
+        assert ids and max(ids) < 100
+        assert {row["class"] for row in cars} <= set(CLASS_RANGES)
+        for row in cars:
             assert not is_fleet_like(float(row["width_m"]), float(row["length_m"]))
+        # pedestrians (ids 200+) and cyclists (ids CYCLIST_ID0+) have truth rows of their own
+        assert all((int(r["vehicle_id"]) >= 200) == (r["class"] == "pedestrian") and
+                   int(r["vehicle_id"]) >= CYCLIST_ID0 for r in vrus)
+        assert any(r["class"] == "pedestrian" and float(r["visible_fraction"]) > 0.5
+                   and r["in_fov"] == "1" for r in vrus)
+        classes.update(r["class"] for r in vrus)
+        users = {u["vehicle_id"]: u["class"] for u in meta["road_users"]}
+        assert users == {int(r["vehicle_id"]): r["class"] for r in vrus}
+        with (d / "uav_tracks.csv").open() as f:
+            uav = list(csv.DictReader(f))
+        assert {int(r["vehicle_id"]): r["class"] for r in uav if r["class"] in VRU_NAMES} \
+            == users
+        assert {r["class"] for r in uav} - set(VRU_NAMES) <= {"car", "truck", "bus"}
+        # a walker's truth speed is its displacement between frames (2 fps)
+        by_id: dict[int, list[dict[str, str]]] = {}
+        for r in vrus:
+            by_id.setdefault(int(r["vehicle_id"]), []).append(r)
+        for track in by_id.values():
+            for a, b in zip(track, track[1:], strict=False):
+                dt = (int(b["stamp_ns"]) - int(a["stamp_ns"])) * 1e-9
+                step = np.hypot(float(b["x_m"]) - float(a["x_m"]),
+                                float(b["y_m"]) - float(a["y_m"])) / dt
+                if a["class"] == "pedestrian" and float(a["speed_mps"]) == \
+                        float(b["speed_mps"]) > 0:
+                    assert step == pytest.approx(float(a["speed_mps"]), abs=0.01)
     assert looks[0]["texture_seed"] != looks[1]["texture_seed"] and 7 not in \
         {lk["texture_seed"] for lk in looks}
+    assert "pedestrian" in classes
+    split = SplitProtocol(trainval_all_scenarios=(10,))
     ds = build_dataset(sorted((tmp_path / "twin").glob("s10_r*")), tmp_path / "ds",
-                       DatasetConfig(split=SplitProtocol(trainval_all_scenarios=(10,))))
+                       DatasetConfig(split=split))
     assert ds.splits["train"] + ds.splits["val"] == 16 and ds.n_labels > 0
+    labels = [ln.split() for p in (tmp_path / "ds" / "labels").glob("*.txt")
+              for ln in p.read_text().splitlines()]
+    assert labels and all(len(t) == 6 and int(t[0]) < 100 for t in labels)  # never a VRU
+    cls = build_dataset(sorted((tmp_path / "twin").glob("s10_r*")), tmp_path / "ds_cls",
+                        DatasetConfig(labels=LabelConfig(road_user_classes=True), split=split))
+    assert cls.n_labels > ds.n_labels
+    labels = [ln.split() for p in (tmp_path / "ds_cls" / "labels").glob("*.txt")
+              for ln in p.read_text().splitlines()]
+    assert all(len(t) == 7 for t in labels)
+    assert {t[6] for t in labels if int(t[0]) >= 200} == {"pedestrian"}
+    assert {t[6] for t in labels if int(t[0]) < 100} <= {"car", "truck", "bus"}
+    boxes = [ln.split()[0] for p in (tmp_path / "ds_cls" / "labels2d").glob("*.txt")
+             for ln in p.read_text().splitlines()]
+    assert "0" in boxes                                          # COCO person
     with pytest.raises(Exception, match="not covered by the split protocol"):
         build_dataset(sorted((tmp_path / "twin").glob("s10_r*")), tmp_path / "ds2",
                       DatasetConfig())

@@ -9,10 +9,17 @@ model fine-tuned with ``train --head 2d``.
 Steps: letterbox (:mod:`rp.model.preprocess`, the same input path as the ground-plane detector)
 -> model -> ``Detect2D.decode`` (``[cx, cy, w, h]`` canvas pixels, objectness, class scores) ->
 score = objectness x class score of the best *vehicle* class (:data:`COCO_VEHICLE_CLASSES`: car,
-motorcycle, bus, truck; other classes are ignored) -> ``score >= conf_threshold`` -> class-agnostic
-NMS (``cv2.dnn.NMSBoxes``, IoU ``iou_threshold``: one vehicle often scores as both car and truck)
+motorcycle, bus, truck; other classes are ignored) -> ``score >= conf_threshold`` -> NMS
+(``cv2.dnn.NMSBoxesBatched``, IoU ``iou_threshold``) across all vehicle classes (one vehicle often
+scores as both car and truck), separately for person and for bicycle (a rider's box overlaps
+its bicycle's)
 -> boxes mapped back to source-image pixels and clipped to the image. Output:
 :class:`rp.ground_lift.Box2D` (raw pixels, score, label).
+
+Road users: ``classes=COCO_ROAD_USER_CLASSES`` (pipeline ``two_stage_classes="road_users"``)
+also keeps COCO person (label ``pedestrian``) and bicycle; a rider's person box on a bicycle or
+motorcycle box is merged into it (:func:`rp.ground_lift.merge_riders`), so a cyclist is one
+``bicycle``. The default stays the vehicle classes.
 
 Backends as :class:`rp.detector.GroundPlaneDetector`: ``auto`` (onnxruntime on CPU, torch on
 CUDA), ``torch`` (half precision on CUDA) or ``onnxruntime`` (CPU; the export is cached beside
@@ -32,16 +39,21 @@ import torch
 
 from .detector import BACKENDS, resolve_backend
 from .errors import ConfigError, WeightsError
-from .ground_lift import Box2D
+from .ground_lift import Box2D, merge_riders
 from .model.export import INPUT_NAME, cached_onnx, export_onnx, ort_session
 from .model.preprocess import Letterbox, check_imgsz, preprocess
 from .model.weights import Checkpoint, load_checkpoint
 
-__all__ = ["COCO_VEHICLE_CLASSES", "BoxDetector"]
+__all__ = ["COCO_VEHICLE_CLASSES", "COCO_ROAD_USER_CLASSES", "TWO_STAGE_CLASSES", "BoxDetector"]
 
 LOG = logging.getLogger(__name__)
 # COCO class index -> label (the vehicle classes of the 80 COCO classes)
 COCO_VEHICLE_CLASSES: dict[int, str] = {2: "car", 3: "motorcycle", 5: "bus", 7: "truck"}
+# ... and the road users: person (a pedestrian, or a rider merged into its bike) and bicycle
+COCO_ROAD_USER_CLASSES: dict[int, str] = {0: "pedestrian", 1: "bicycle", **COCO_VEHICLE_CLASSES}
+#: the class sets of ``build_perception(two_stage_classes=...)``
+TWO_STAGE_CLASSES: dict[str, dict[int, str]] = {"vehicles": COCO_VEHICLE_CLASSES,
+                                                "road_users": COCO_ROAD_USER_CLASSES}
 
 
 class BoxDetector:
@@ -76,6 +88,9 @@ class BoxDetector:
             raise ConfigError(f"{ckpt.path}: classes {names!r} do not fit the head's {nc} classes")
         self.classes = names
         self._cls_idx = np.array(sorted(names), dtype=np.int64)
+        # NMS group per kept class: every vehicle class one group, each VRU class its own
+        self._nms_group = np.array([{"pedestrian": 1, "bicycle": 2}.get(names[int(c)], 0)
+                                    for c in self._cls_idx], dtype=np.int64)
         self.conf_threshold = float(conf_threshold)
         self.iou_threshold = float(iou_threshold)
         self.max_det = int(max_det)
@@ -120,9 +135,9 @@ class BoxDetector:
             order = []
             if len(p):
                 xywh = np.concatenate([xyxy[:, :2], p[:, 2:4]], axis=1)
-                order = np.asarray(cv2.dnn.NMSBoxes(xywh.tolist(), score.tolist(),
-                                                    self.conf_threshold, self.iou_threshold,
-                                                    top_k=self.max_det)).reshape(-1)
+                order = np.asarray(cv2.dnn.NMSBoxesBatched(
+                    xywh.tolist(), score.tolist(), self._nms_group[best].tolist(),
+                    self.conf_threshold, self.iou_threshold, top_k=self.max_det)).reshape(-1)
             w, h = lb.src_width_px, lb.src_height_px
             dets = []
             for k in order:
@@ -133,7 +148,7 @@ class BoxDetector:
                     label = self.classes[int(self._cls_idx[best[k]])]
                     dets.append(Box2D(float(u0), float(v0), float(u1), float(v1),
                                       float(score[k]), label))
-            out.append(dets)
+            out.append(merge_riders(dets))
         return out
 
     def detect(self, images: Sequence[np.ndarray], color: str = "bgr") -> list[list[Box2D]]:

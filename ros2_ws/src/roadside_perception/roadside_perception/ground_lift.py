@@ -33,6 +33,15 @@ yaw: the tracker aligns it to the driven direction as soon as the track moves
 
 Boxes whose bottom-centre is above the horizon (no ground intersection), behind the camera or
 with a label without a size prior are dropped and counted in :attr:`GroundLifter.dropped`.
+
+Road users: the priors include ``pedestrian`` and ``bicycle`` (COCO person / bicycle when the
+2-D detector keeps them, ``BoxDetector(classes=COCO_ROAD_USER_CLASSES)``). A cyclist gives a
+COCO detector two boxes, the rider (person) and the bicycle; :func:`merge_riders` keeps one
+road user per rider: a person box whose horizontal centre lies over a bicycle / motorcycle box
+and whose bottom edge is inside that box, clearly above its ground contact (by more than
+``RIDER_LIFT`` of the bike box's height), is the rider; it is dropped and the bike box, whose
+bottom is on the ground, stays (with the higher of the two scores). A pedestrian walking past a
+parked bicycle has its feet on the ground, not on the bicycle, and stays a pedestrian.
 """
 
 from __future__ import annotations
@@ -53,18 +62,23 @@ from .tracking.heading import is_moving
 
 _CLASS_NAMES = frozenset(c.value for c in ObjectClass)
 
-__all__ = ["CLASS_PRIOR_SIZES_M", "GROUND_METHODS", "Box2D", "GroundLifter", "half_depth_m"]
+__all__ = ["CLASS_PRIOR_SIZES_M", "GROUND_METHODS", "RIDER_LIFT", "Box2D", "GroundLifter",
+           "half_depth_m", "merge_riders"]
 
 GROUND_METHODS = ("bottom_center", "ray_corrected")
 
 # (width_m, length_m) priors per class, typical of the vehicles on European/US roads (not fitted
-# to any test data): a mid-size car, a 12 m city bus, a rigid box truck, a motorcycle with rider.
+# to any test data): a mid-size car, a 12 m city bus, a rigid box truck, a motorcycle with rider,
+# a walking adult (shoulder width and stride), an adult bicycle with rider.
 CLASS_PRIOR_SIZES_M: dict[str, tuple[float, float]] = {
     "car": (1.8, 4.5),
     "bus": (2.55, 12.0),
     "truck": (2.5, 8.0),
     "motorcycle": (0.8, 2.2),
+    "pedestrian": (0.5, 0.5),
+    "bicycle": (0.6, 1.8),
 }
+RIDER_LIFT = 0.15  # a rider's feet are above the bike's bottom by this share of its height
 
 
 def _object_class(label: str) -> str:
@@ -81,6 +95,29 @@ class Box2D(NamedTuple):
     v_max_px: float
     score: float
     label: str
+
+
+def merge_riders(boxes: Sequence[Box2D]) -> list[Box2D]:
+    """One box per cyclist / motorcyclist: riders (person boxes on a bike box) dropped, the
+    bike box kept with the higher score (module docstring); order otherwise kept."""
+    bikes = [i for i, b in enumerate(boxes) if b.label in ("bicycle", "motorcycle")]
+    if not bikes:
+        return list(boxes)
+    score = {i: boxes[i].score for i in bikes}
+    riders: set[int] = set()
+    for i, p in enumerate(boxes):
+        if p.label != "pedestrian":
+            continue
+        uc = 0.5 * (p.u_min_px + p.u_max_px)
+        on = [j for j in bikes if boxes[j].u_min_px <= uc <= boxes[j].u_max_px
+              and boxes[j].v_min_px < p.v_max_px < boxes[j].v_max_px
+              - RIDER_LIFT * (boxes[j].v_max_px - boxes[j].v_min_px)]
+        if on:   # the bike whose centre is nearest the rider's
+            j = min(on, key=lambda k: abs(0.5 * (boxes[k].u_min_px + boxes[k].u_max_px) - uc))
+            riders.add(i)
+            score[j] = max(score[j], p.score)
+    return [b._replace(score=score[i]) if i in score else b
+            for i, b in enumerate(boxes) if i not in riders]
 
 
 def half_depth_m(width_m: Any, length_m: Any, yaw_rad: Any, ray_angle_rad: Any) -> Any:

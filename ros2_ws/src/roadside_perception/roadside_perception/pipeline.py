@@ -188,13 +188,15 @@ def build_perception(checkpoint: Path, *, site_id: str, sensor_id: str,
                      nms_radius_m: float | None = None, num_threads: int | None = None,
                      tracker_config: TrackerConfig | None = None, mode: str = "one_stage",
                      calibration: Any = None, ground_method: str = "ray_corrected",
-                     imgsz: int | None = None) -> Perception:
+                     imgsz: int | None = None, two_stage_classes: str = "vehicles") -> Perception:
     """The one assembly of detector + tracker shared by the detector node and the bag tool.
 
     ``mode="one_stage"``: the ground-plane checkpoint (``GroundPlaneDetector``). ``"two_stage"``:
     a 2-D checkpoint (``BoxDetector``, ``imgsz`` default: the checkpoint's, else 640) and a
     ``GroundLifter(calibration, ground_method)``; ``calibration`` (a loaded
-    ``rp.calibration.Calibration``) is required there, ``nms_radius_m`` does not apply.
+    ``rp.calibration.Calibration``) is required there, ``nms_radius_m`` does not apply;
+    ``two_stage_classes``: the COCO classes kept (``rp.box_detector.TWO_STAGE_CLASSES``:
+    ``vehicles``, or ``road_users`` = also person -> pedestrian and bicycle).
     ``tracker_config`` defaults to ``TrackerConfig(on_time_backwards="reset")``: a looped bag or
     a camera clock jump restarts tracking instead of stopping the stream. With ``calibration``
     the tracker knows the camera's field of view and per-detection noise
@@ -217,14 +219,19 @@ def build_perception(checkpoint: Path, *, site_id: str, sensor_id: str,
             kwargs["nms_radius_m"] = nms_radius_m
         detector: Any = GroundPlaneDetector(load_checkpoint(checkpoint), **kwargs)
     else:
-        from .box_detector import BoxDetector
+        from .box_detector import TWO_STAGE_CLASSES, BoxDetector
         from .ground_lift import GroundLifter
+
+        if two_stage_classes not in TWO_STAGE_CLASSES:
+            raise ConfigError(f"two_stage_classes {two_stage_classes!r}: expected one of "
+                              f"{sorted(TWO_STAGE_CLASSES)}")
 
         if calibration is None:
             raise ConfigError("mode 'two_stage' needs the site calibration (camera pose and "
                               "homography) to put image boxes on the ground")
         lifter = GroundLifter(calibration, ground_method)
-        detector = BoxDetector(load_checkpoint(checkpoint), imgsz=imgsz, **kwargs)
+        detector = BoxDetector(load_checkpoint(checkpoint), imgsz=imgsz,
+                               classes=TWO_STAGE_CLASSES[two_stage_classes], **kwargs)
     tracker = build_tracker(tracker_config or TrackerConfig(on_time_backwards="reset"),
                             calibration, grid=getattr(detector, "grid", None))
     return Perception(detector, tracker, site_id=site_id, sensor_id=sensor_id, frame_id=frame_id,

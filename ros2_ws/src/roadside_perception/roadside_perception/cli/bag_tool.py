@@ -77,7 +77,8 @@ def run_eval_cmd(bag: Path, out: Path, gt: Path | None = None, calibration: Path
                  conf_threshold: float = 0.25, offset_search_s: float = 10.0,
                  no_figures: bool = False, mode: str = "one_stage",
                  ground_method: str = "ray_corrected", imgsz: int | None = None,
-                 oracle_boxes: bool = False, smooth: bool = False) -> int:
+                 oracle_boxes: bool = False, smooth: bool = False,
+                 two_stage_classes: str = "vehicles", vru_gate_m: float = 1.0) -> int:
     """``bag_tool eval``: see :func:`roadside_perception.evaluation.offline.run_eval`."""
     from ..evaluation.offline import EvalConfig, run_eval
     from ..evaluation.truth import EdgeConfig
@@ -87,7 +88,8 @@ def run_eval_cmd(bag: Path, out: Path, gt: Path | None = None, calibration: Path
                      device=device, backend=backend, num_threads=threads,
                      conf_threshold=conf_threshold, offset_search_s=offset_search_s,
                      figures=not no_figures, mode=mode, ground_method=ground_method,
-                     imgsz=imgsz, oracle_boxes=oracle_boxes, smooth=smooth)
+                     imgsz=imgsz, oracle_boxes=oracle_boxes, smooth=smooth,
+                     two_stage_classes=two_stage_classes, vru_gate_m=vru_gate_m)
     if model is None and not detections and not oracle_boxes:
         from ..model_paths import find_default_2d_model, find_default_model
 
@@ -110,6 +112,14 @@ def run_eval_cmd(bag: Path, out: Path, gt: Path | None = None, calibration: Path
               f"{f(d['recall'])}  pos median {f(d['position_error_m']['median'])} m (misses at "
               f"the gate: {f(d['position_error_m_ungated']['median'])} m)  |dyaw| median / p95 "
               f"{f(d['yaw_error_deg']['median'], 2)} / {f(d['yaw_error_deg']['p95'], 2)} deg")
+    ru = m.get("road_users")
+    for name, c in (ru or {}).get("classes", {}).items():
+        print(f"{name} (gate {ru['gate_m']:g} m): precision {f(c['precision'])}  recall "
+              f"{f(c['recall'])}  pos median {f(c['position_error_m']['median'])} m  |dv| "
+              f"median {f(c['speed_error_mps']['median'])} m/s")
+    if ru:
+        print(f"vehicle false positives on pedestrians / cyclists: "
+              f"{ru['vehicle_false_positives_on_vrus']} of {ru['vehicle_false_positives']}")
     failed = sum(m.get("decode_failures", {}).values())
     if failed:
         reasons = "; ".join(f"{n} x {r}" for r, n in m["decode_failures"].items())
@@ -315,6 +325,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "instead of a detector (the geometric floor of the method)")
     e.add_argument("--imgsz", type=int,
                    help="two_stage: 2-D input size (default: the checkpoint's, else 640)")
+    e.add_argument("--two-stage-classes", choices=("vehicles", "road_users"), default="vehicles",
+                   help="two_stage: COCO classes kept (default vehicles; road_users adds "
+                        "person -> pedestrian and bicycle, riders merged into their bike)")
+    e.add_argument("--vru-gate-m", type=float, default=1.0,
+                   help="match gate of the per-class pedestrian / cyclist figures (1.0)")
     e.add_argument("--smooth", action="store_true",
                    help="evaluate fixed-interval (RTS) smoothed tracks instead of the live "
                         "ones (offline accuracy; needs a model run, not --detections)")

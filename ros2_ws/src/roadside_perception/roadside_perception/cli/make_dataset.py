@@ -6,9 +6,15 @@ every roadside frame stamp, filtered by field of view and occlusion, and written
 (manifest.json, images/*.jpg copied byte for byte, labels/*.txt). Rerunning into the same
 DATASET skips runs already complete with the same inputs and options.
 
+Road users: a tracks file with a ``class`` column (synthetic runs rendered with --distractors)
+has pedestrians and cyclists. By default only its vehicles are labelled (VRUs stay in the
+images as background, never a vehicle label); --road-user-classes labels vehicles and VRUs
+with their class (7th label token), for ``train --road-user-classes``.
+
 Examples:
   make_dataset --runs synth_out/s1_r1 synth_out/s3_r2 --out DATASET --stride 2
   make_dataset --runs flown/s[124]_r[1-4] twin/s10_r* --out MIXED --train-all-scenarios 10
+  make_dataset --runs twin/s10_r* --out ROAD_USERS --train-all-scenarios 10 --road-user-classes
   make_dataset --runs real/s*_r* --out DATASET --columns t=time,id=track,x=X,y=Y \\
       --position-unit top_px --yaw-unit deg --time-unit frame --fps 59.94 --figures
 """
@@ -73,6 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--test-out-scenarios", type=_ints, default=(3,))
     p.add_argument("--train-all-scenarios", type=_ints, default=(),
                    help="scenarios whose every run goes to train/val (site-twin runs, e.g. 10)")
+    p.add_argument("--road-user-classes", action="store_true",
+                   help="label pedestrians and cyclists too, every label with its class")
     p.add_argument("-v", "--verbose", action="store_true")
     return p
 
@@ -105,7 +113,8 @@ def run(runs: list[Path], out: Path, stride: int = 1, offset_ns: int | None = No
         vehicles: tuple[int, ...] | None = None,
         train_scenarios: tuple[int, ...] = (1, 2, 4), train_runs: tuple[int, ...] = (1, 2, 3, 4),
         test_in_runs: tuple[int, ...] = (5,), test_out_scenarios: tuple[int, ...] = (3,),
-        train_all_scenarios: tuple[int, ...] = (), verbose: bool = False) -> int:
+        train_all_scenarios: tuple[int, ...] = (), road_user_classes: bool = False,
+        verbose: bool = False) -> int:
     logging.basicConfig(level=logging.INFO if verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     try:
@@ -115,7 +124,8 @@ def run(runs: list[Path], out: Path, stride: int = 1, offset_ns: int | None = No
         smoothing = SmoothingConfig(window, polyorder, window_s=window_s)
         labels = LabelConfig(track_format=fmt, smoothing=smoothing,
                              visibility=VisibilityConfig(occlusion_threshold),
-                             size_norm_m=size_norm_m, vehicle_ids=vehicles)
+                             size_norm_m=size_norm_m, vehicle_ids=vehicles,
+                             road_user_classes=road_user_classes)
         split = SplitProtocol(train_scenarios, train_runs, test_in_runs, test_out_scenarios,
                               val_fraction, train_all_scenarios)
         cfg = DatasetConfig(labels=labels, split=split, stride=stride, seed=seed,

@@ -16,6 +16,20 @@ same rules and reported under ``metrics["detector"]``: the tracker fuses yaw wit
 of motion, so the tracked |Δψ| mostly measures the velocity heading (a detector with a constant
 yaw still gets a small tracked |Δψ| on straight driving); the detector's |Δψ| is the model's own
 heading accuracy. Its ids are per-frame indices, so it has no id switches or per-vehicle figures.
+
+Road users (a tracks file with a ``class`` column: pedestrians and cyclists). The top-level
+figures are the *vehicles'*: vehicle-category predictions (``object_class`` not bicycle /
+pedestrian) against the vehicle tracks only, with the same visibility rules, so they are
+computed exactly as on a vehicle-only run (and a vehicle prediction on a pedestrian is a false
+positive). ``metrics["road_users"]`` adds, with gate ``EvalConfig.vru_gate_m`` (1 m):
+
+- ``classes[c]`` for every VRU class ``c`` of the truth and for ``vru`` (any VRU class): the
+  predictions of class ``c`` against the truth of class ``c`` (visibility decided with the
+  vehicles, which occlude them), :func:`.metrics.summarize`'s figures (precision, recall,
+  position / speed errors, id switches) and, for a model run, the detector's;
+- ``vehicle_false_positives_on_vrus``: vehicle false positives within ``gate_m`` of a VRU
+  (the phantom vehicles a vehicle-only model reports on pedestrians), of
+  ``vehicle_false_positives``.
 """
 
 from __future__ import annotations
@@ -29,7 +43,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
-from roadside_msgs_py import VehicleStateArray, is_vru
+from roadside_msgs_py import VRU_CLASSES, VehicleStateArray, is_vru
 
 from ..bag.messages import STRING
 from ..bag.reader import open_bag
@@ -43,20 +57,21 @@ from ..ground_truth.align import (
 )
 from .frames import IMAGE_TYPES, FrameSource, find_topic, prefetch
 from .matching import Objects
-from .metrics import Frame, evaluate_frames, summarize
+from .metrics import Frame, MatchRow, evaluate_frames, summarize
 from .progress import Progress
 from .truth import (
     EdgeConfig,
+    RoadUserTruth,
     distance_to_border_m,
     exact_truth_frames,
-    load_truth_report,
+    load_road_user_truth,
     truth_frames,
 )
 
 log = logging.getLogger(__name__)
 
 __all__ = ["EvalConfig", "EvalInputs", "resolve_inputs", "run_eval", "states_to_objects",
-           "detections_to_objects"]
+           "detections_to_objects", "road_user_summary"]
 
 
 @dataclass(frozen=True)
@@ -79,10 +94,14 @@ class EvalConfig:
     imgsz: int | None = None  # two_stage: 2-D input size (None: the checkpoint's, else 640)
     oracle_boxes: bool = False  # two_stage: exact boxes from the run's truth.csv, no detector
     smooth: bool = False  # evaluate RTS-smoothed tracks (rp.tracking.smoothing), model runs only
+    vru_gate_m: float = 1.0  # match gate of the per-class VRU figures (module docstring)
+    two_stage_classes: str = "vehicles"  # two_stage: COCO classes kept, or "road_users"
 
     def __post_init__(self) -> None:
         if not self.gate_m > 0:
             raise ConfigError(f"eval gate_m {self.gate_m!r}: expected > 0")
+        if not self.vru_gate_m > 0:
+            raise ConfigError(f"eval vru_gate_m {self.vru_gate_m!r}: expected > 0")
         if self.batch_size < 1:
             raise ConfigError(f"eval batch_size {self.batch_size!r}: expected >= 1")
         if self.max_frames is not None and self.max_frames < 1:
@@ -136,17 +155,24 @@ def _run_json_offset(path: Path) -> int:
                               "expected an integer stamp in ns") from err
 
 
+def _selected(obj: Any, classes: Sequence[str] | None) -> bool:
+    """``classes`` None: a vehicle-category object (not bicycle / pedestrian); else its
+    ``object_class`` is one of ``classes``."""
+    c = str(getattr(obj, "object_class", "car"))
+    return not is_vru(c) if classes is None else c in classes
+
+
 def states_to_objects(arr: VehicleStateArray, cal: Any = None,
-                      edge_distance_m: float = 0.0) -> Objects:
+                      edge_distance_m: float = 0.0,
+                      classes: Sequence[str] | None = None) -> Objects:
     """Predicted vehicles of one frame.
 
     With the calibration ``cal``: ``evaluated`` = centre inside the FoV and the detector grid,
     ``near_edge`` = within ``edge_distance_m`` of the FoV border or outside the FoV.
-    States of vulnerable road users (``object_class`` bicycle / pedestrian) are left out: the
-    truth is vehicles, so the vehicle figures stay what they were (per-class scoring of VRUs
-    is not implemented yet).
+    By default states of vulnerable road users (``object_class`` bicycle / pedestrian) are left
+    out (the vehicle figures); ``classes``: only the states of those classes.
     """
-    v = [s for s in arr.vehicles if not is_vru(getattr(s, "object_class", "car"))]
+    v = [s for s in arr.vehicles if _selected(s, classes)]
     obj = Objects.build([s.track_id for s in v], [[s.x_m, s.y_m] for s in v] or np.zeros((0, 2)),
                         [s.yaw_rad for s in v], [s.width_m for s in v], [s.length_m for s in v],
                         [s.speed_mps for s in v])
@@ -154,11 +180,12 @@ def states_to_objects(arr: VehicleStateArray, cal: Any = None,
 
 
 def detections_to_objects(detections: Sequence[Any], cal: Any = None,
-                          edge_distance_m: float = 0.0) -> Objects:
+                          edge_distance_m: float = 0.0,
+                          classes: Sequence[str] | None = None) -> Objects:
     """Ground detections of one frame (objects with ``x_m, y_m, width_m, length_m, yaw_rad``):
-    ids = indices in the list, no speed; ``evaluated`` / ``near_edge`` as
-    :func:`states_to_objects` (VRU detections left out likewise)."""
-    d = [x for x in detections if not is_vru(getattr(x, "object_class", "car"))]
+    ids = indices in the list, no speed; ``evaluated`` / ``near_edge`` and ``classes`` as
+    :func:`states_to_objects` (VRU detections left out by default likewise)."""
+    d = [x for x in detections if _selected(x, classes)]
     obj = Objects.build(np.arange(len(d)), [[x.x_m, x.y_m] for x in d] or np.zeros((0, 2)),
                         [x.yaw_rad for x in d], [x.width_m for x in d], [x.length_m for x in d])
     return _flag_region(obj, cal, edge_distance_m)
@@ -180,7 +207,8 @@ def _build_perception(model: Path, cal: Any, cfg: EvalConfig) -> Any:
                             frame_id=cal.frame_id, device=cfg.device,
                             conf_threshold=cfg.conf_threshold, backend=cfg.backend,
                             num_threads=cfg.num_threads, mode=cfg.mode, calibration=cal,
-                            ground_method=cfg.ground_method, imgsz=cfg.imgsz)
+                            ground_method=cfg.ground_method, imgsz=cfg.imgsz,
+                            two_stage_classes=cfg.two_stage_classes)
 
 
 class _OracleRun:
@@ -349,7 +377,8 @@ def run_eval(bag: Path, out: Path, *, gt: Path | None = None, calibration: Path 
     preds = [preds[i] for i in order]
     dets = None if dets is None else [dets[i] for i in order]
     stamps = np.array([a.header.stamp_ns for a in preds], dtype=np.int64)
-    vehicles, smoothing = load_truth_report(inp.gt)
+    road_truth = load_road_user_truth(inp.gt)
+    vehicles, smoothing = road_truth.vehicles, road_truth.report
     offset, offset_info = inp.offset_ns, {}
     if offset is None:
         offset, offset_info = _estimate_offset(preds, vehicles, stamps, cfg)
@@ -363,6 +392,9 @@ def run_eval(bag: Path, out: Path, *, gt: Path | None = None, calibration: Path 
         det_frames = [f._replace(pred=detections_to_objects(d, cal, cfg.edge.edge_distance_m))
                       for f, d in zip(frames, dets, strict=True)]
         metrics["detector"] = _detector_summary(det_frames, cfg.gate_m)
+    if road_truth.vrus:
+        metrics["road_users"] = road_user_summary(road_truth, cal, offset, stamps.tolist(),
+                                                  preds, dets, rows, cfg)
     metrics.update(_run_info(inp, cfg, reader, src, offset, offset_info, detections))
     metrics["truth_smoothing"] = smoothing.to_dict()
     if inp.truth_csv is not None:
@@ -374,6 +406,46 @@ def run_eval(bag: Path, out: Path, *, gt: Path | None = None, calibration: Path 
     metrics["timing"] = timing  # wall s; model pass frames/s = read + decode + detect + track
     write_outputs(Path(out), metrics, rows, frames, truth, vehicles, cal, src, preds, cfg)
     return metrics
+
+
+def _only(obj: Objects, ids: set[int]) -> Objects:
+    """``obj`` restricted to the objects whose id is in ``ids``."""
+    keep = np.isin(obj.ids, sorted(ids))
+    return Objects(**{k: v[keep] for k, v in obj.__dict__.items()})
+
+
+def road_user_summary(truth: RoadUserTruth, cal: Any, offset_ns: int, stamps_ns: list[int],
+                      preds: Sequence[VehicleStateArray], dets: Sequence[Sequence[Any]] | None,
+                      vehicle_rows: Sequence[MatchRow], cfg: EvalConfig) -> dict[str, Any]:
+    """``metrics["road_users"]`` (module docstring)."""
+    joint = truth_frames({**truth.vehicles, **truth.vrus}, cal, offset_ns, stamps_ns, cfg.edge)
+    present = sorted({str(truth.classes[v]) for v in truth.vrus})
+    groups = {c: (c,) for c in present} | {"vru": tuple(sorted(VRU_CLASSES))}
+    edge, gate = cfg.edge.edge_distance_m, cfg.vru_gate_m
+    out: dict[str, Any] = {"gate_m": gate, "classes": {}}
+    for name, cls in groups.items():
+        ids = {v for v in truth.vrus if truth.classes[v] in cls}
+        gts = [_only(g, ids) for g in joint.objects]
+        frames = [Frame(i, int(s), states_to_objects(a, cal, edge, cls), g)
+                  for i, (s, a, g) in enumerate(zip(stamps_ns, preds, gts, strict=True))]
+        m = summarize(evaluate_frames(frames, gate), len(frames), gate)
+        m.pop("coverage_per_vehicle")
+        m["truth_tracks"] = len(ids)
+        if dets is not None:
+            m["detector"] = _detector_summary(
+                [f._replace(pred=detections_to_objects(d, cal, edge, cls))
+                 for f, d in zip(frames, dets, strict=True)], gate)
+        out["classes"][name] = m
+    vru_ids = set(truth.vrus)
+    vru_xy = {int(s): g.xy_m[np.isin(g.ids, sorted(vru_ids))]
+              for s, g in zip(stamps_ns, joint.objects, strict=True)}
+    fps = [r for r in vehicle_rows if r.kind == "fp"]
+    on_vru = sum(1 for r in fps if len(vru_xy[r.stamp_ns]) and float(np.min(np.hypot(
+        vru_xy[r.stamp_ns][:, 0] - r.x_m, vru_xy[r.stamp_ns][:, 1] - r.y_m))) <= cfg.gate_m)
+    out["vehicle_false_positives"] = len(fps)
+    out["vehicle_false_positives_on_vrus"] = on_vru
+    out["truth_smoothing"] = truth.vru_report.to_dict()
+    return out
 
 
 def _detector_summary(frames: Sequence[Frame], gate_m: float) -> dict[str, Any]:

@@ -151,6 +151,18 @@ def render_markdown(metrics: dict[str, Any], figures: dict[str, str]) -> str:
         lines.append(_table_row("detector, before tracking", metrics["detector"]))
     if "exact_truth" in metrics:
         lines.append(_table_row("all, exact truth.csv", metrics["exact_truth"]))
+    if "road_users" in metrics:
+        ru = metrics["road_users"]
+        lines += ["", "## Pedestrians and cyclists", "",
+                  f"The rows above are the vehicles (vehicle predictions against vehicle truth). "
+                  f"Here each VRU class's predictions against its truth, gate {ru['gate_m']:g} m "
+                  f"(*vru*: any VRU class). Vehicle false positives within {gate:g} m of a "
+                  f"pedestrian or cyclist: {ru['vehicle_false_positives_on_vrus']} of "
+                  f"{ru['vehicle_false_positives']}.", "", head]
+        for name, c in ru["classes"].items():
+            lines.append(_table_row(f"{name} ({c['truth_tracks']} tracks)", c))
+            if "detector" in c:
+                lines.append(_table_row(f"{name}, detector", c["detector"]))
     lines += ["", "## Per vehicle", "",
               "| vehicle | frames | coverage | pos. err. mean [m] | \\|Δψ\\| mean [deg] | "
               "\\|Δv\\| mean [m/s] | id switches | tracks |", "|---|---|---|---|---|---|---|---|"]

@@ -6,6 +6,13 @@ The UAV tracks are loaded, Savitzky–Golay smoothed and resampled at each frame
 ``visibility.classify_frame`` (FoV, detector grid, outline, occlusion). Vehicles that would not
 get a training label are *don't care* (``Objects.evaluated = False``, see :mod:`.matching`).
 
+Road users: a tracks file with a ``class`` column (:mod:`rp.ground_truth.tracks`) holds
+vehicles and vulnerable road users (pedestrians, cyclists). :func:`load_truth_report` gives the
+vehicles only (so the vehicle figures are computed exactly as on a vehicle-only file), and
+:func:`load_road_user_truth` both, smoothed apart; for the per-class figures the VRUs are
+classified together with the vehicles (a car hides the pedestrian behind it).
+``truth.csv`` rows of pedestrians / cyclists are left out of :func:`exact_truth_frames`.
+
 Near the FoV edge (``near_edge``): a ground-truth vehicle is flagged when its frame lies within
 ``edge_time_s`` of the start or end of a run of consecutive frames in which its centre is inside
 the FoV (its FoV entry / exit), or when its centre is within ``edge_distance_m`` of the FoV
@@ -30,9 +37,11 @@ from ..ground_truth.labels import encode_labels, in_grid
 from ..ground_truth.smoothing import SmoothedVehicle, SmoothingReport, smooth_tracks
 from ..ground_truth.tracks import load_uav_tracks
 from ..ground_truth.visibility import VisibilityConfig, classify_frame
+from ..road_users import category
 from .matching import Objects
 
-__all__ = ["EdgeConfig", "TruthFrames", "load_truth", "load_truth_report", "truth_frames",
+__all__ = ["EdgeConfig", "TruthFrames", "RoadUserTruth", "load_truth", "load_truth_report",
+           "load_road_user_truth", "truth_frames",
            "distance_to_border_m",
            "flag_entry_exit", "exact_truth_frames", "read_truth_csv", "truth_visible",
            "MIN_VISIBLE_FRACTION"]
@@ -67,12 +76,33 @@ def load_truth(uav_csv: Path) -> dict[int, SmoothedVehicle]:
 
 
 def load_truth_report(uav_csv: Path) -> tuple[dict[int, SmoothedVehicle], SmoothingReport]:
-    """:func:`load_truth` and the smoother's report (``metrics.json`` ``truth_smoothing``)."""
-    vehicles, report = smooth_tracks(load_uav_tracks(uav_csv))
+    """:func:`load_truth` and the smoother's report (``metrics.json`` ``truth_smoothing``);
+    vehicles only (module docstring)."""
+    t = load_road_user_truth(uav_csv)
+    return t.vehicles, t.report
+
+
+@dataclass(frozen=True)
+class RoadUserTruth:
+    """Smoothed ground truth of one tracks file, split by category."""
+
+    vehicles: dict[int, SmoothedVehicle]
+    vrus: dict[int, SmoothedVehicle]     # pedestrians and cyclists (empty without classes)
+    classes: dict[int, str | None]       # road-user class per track id (None: no class column)
+    report: SmoothingReport              # the vehicles'
+    vru_report: SmoothingReport
+
+
+def load_road_user_truth(uav_csv: Path) -> RoadUserTruth:
+    """Vehicles and VRUs of ``uav_csv``, each smoothed by the training pipeline's functions;
+    EvaluationError when no vehicle track survives."""
+    tracks = load_uav_tracks(uav_csv)
+    vehicles, report = smooth_tracks(tracks.of_category("vehicle"))
     if not vehicles:
         raise EvaluationError(f"{str(uav_csv)!r}: no vehicle track survived smoothing; expected "
                               "at least one track with >= 12 samples")
-    return vehicles, report
+    vrus, vru_report = smooth_tracks(tracks.of_category("vru"))
+    return RoadUserTruth(vehicles, vrus, tracks.classes, report, vru_report)
 
 
 def distance_to_border_m(xy_m: np.ndarray, poly: np.ndarray) -> NDArray[np.float64]:
@@ -192,12 +222,13 @@ def exact_truth_frames(truth_csv: Path, stamps_ns: Sequence[int], grid: Any = No
                        min_visible_fraction: float = MIN_VISIBLE_FRACTION) -> list[Objects]:
     """Objects per stamp from a synthetic run's ``truth.csv`` (renderer's exact states).
 
-    Evaluated = :func:`truth_visible`; frames of the bag without rows get no ground truth.
+    Evaluated = :func:`truth_visible`; frames of the bag without rows get no ground truth;
+    pedestrians and cyclists (class ``pedestrian`` / ``bicycle``) are left out.
     """
     by_stamp = read_truth_csv(truth_csv)
     out = []
     for s in stamps_ns:
-        rows = by_stamp.get(int(s), [])
+        rows = [r for r in by_stamp.get(int(s), []) if category(r.get("class") or "") != "vru"]
 
         def col(k: str, rows: list[dict[str, str]] = rows) -> list[float]:
             return [float(r[k]) for r in rows]

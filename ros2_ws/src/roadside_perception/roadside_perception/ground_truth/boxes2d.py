@@ -13,8 +13,10 @@ exactly the vehicles that get a ground-plane label (same FoV, grid and occlusion
 outlines the occlusion filter computed), so a 2-D model is trained on the data the one-stage model
 sees.
 
-Class label by length (the rule of :class:`.visibility.VisibilityConfig`): ``truck`` from
-``truck_min_length_m`` (7 m) on, else ``car`` — the COCO classes the two-stage detector knows.
+Class label (:func:`box_label`): a pedestrian or cyclist keeps its road-user class
+(``pedestrian`` = COCO ``person``, ``bicycle``); a vehicle is named by length (the rule of
+:class:`.visibility.VisibilityConfig`): ``truck`` from ``truck_min_length_m`` (7 m) on, else
+``car`` — the COCO classes the two-stage detector knows.
 
 :class:`OracleBoxes` reads a synthetic run's ``truth.csv`` (the renderer's exact states) and gives
 per frame stamp the boxes of the vehicles a perfect detector would report: ``in_fov`` and
@@ -34,10 +36,11 @@ import numpy as np
 
 from ..errors import GroundTruthError
 from ..ground_lift import Box2D
+from ..road_users import category
 from .visibility import VisibilityConfig, box_outlines_px
 
-__all__ = ["COCO_CLASS_IDS", "OracleBoxes", "class_label", "format_labels2d", "hull_box",
-           "outline_boxes"]
+__all__ = ["COCO_CLASS_IDS", "OracleBoxes", "box_label", "class_label", "format_labels2d",
+           "hull_box", "outline_boxes"]
 
 
 def class_label(length_m: float, cfg: VisibilityConfig | None = None) -> str:
@@ -46,7 +49,17 @@ def class_label(length_m: float, cfg: VisibilityConfig | None = None) -> str:
     return "truck" if float(length_m) >= cfg.truck_min_length_m else "car"
 
 
-COCO_CLASS_IDS = {"car": 2, "motorcycle": 3, "bus": 5, "truck": 7}  # as rp.box_detector
+def box_label(object_class: str | None, length_m: float) -> str:
+    """A box's label: a VRU class (``pedestrian``, ``bicycle``) as it is, anything else (a
+    vehicle, or None: a vehicle of a file without classes) by :func:`class_label`."""
+    if object_class is not None and category(object_class) == "vru":
+        return object_class
+    return class_label(length_m)
+
+
+#: label -> COCO class id (as rp.box_detector.COCO_ROAD_USER_CLASSES)
+COCO_CLASS_IDS = {"pedestrian": 0, "bicycle": 1, "car": 2, "motorcycle": 3, "bus": 5,
+                  "truck": 7}
 
 
 def hull_box(hull: np.ndarray | None, width: int, height: int) -> np.ndarray | None:
@@ -62,16 +75,21 @@ def hull_box(hull: np.ndarray | None, width: int, height: int) -> np.ndarray | N
     return np.array([u0, v0, u1, v1]) if u1 > u0 and v1 > v0 else None
 
 
-def format_labels2d(boxes: np.ndarray, lengths_m: np.ndarray, width: int, height: int) -> str:
-    """YOLO label text: one ``class cx cy w h`` line per finite box (COCO class ids, centre and
-    size normalised by the image size)."""
+def format_labels2d(boxes: np.ndarray, lengths_m: np.ndarray, width: int, height: int,
+                    classes: Sequence[str | None] | None = None) -> str:
+    """YOLO label text: one ``class cx cy w h`` line per finite box (COCO class ids of
+    :func:`box_label`, centre and size normalised by the image size); ``classes``: the
+    road-user class of each box (None: vehicles, named by length)."""
     lines = []
-    for b, ln in zip(np.asarray(boxes, float).reshape(-1, 4), lengths_m, strict=True):
+    lengths = np.asarray(lengths_m, float).reshape(-1)
+    names = [None] * len(lengths) if classes is None else list(classes)
+    for b, ln, cls in zip(np.asarray(boxes, float).reshape(-1, 4), lengths, names, strict=True):
         if not np.all(np.isfinite(b)):
             continue
         cx, cy = (b[0] + b[2]) / 2 / width, (b[1] + b[3]) / 2 / height
         bw, bh = (b[2] - b[0]) / width, (b[3] - b[1]) / height
-        lines.append(f"{COCO_CLASS_IDS[class_label(ln)]} {cx:.6f} {cy:.6f} {bw:.6f} {bh:.6f}")
+        lines.append(f"{COCO_CLASS_IDS[box_label(cls, ln)]} {cx:.6f} {cy:.6f} {bw:.6f} "
+                     f"{bh:.6f}")
     return "".join(f"{line}\n" for line in lines)
 
 
@@ -91,6 +109,7 @@ class _States:
     def __init__(self, rows: list[dict[str, str]]) -> None:
         for k in ("x_m", "y_m", "yaw_rad", "width_m", "length_m", "height_m"):
             setattr(self, k, np.array([float(r[k]) for r in rows]))
+        self.object_class = [r.get("class") for r in rows]
 
     def __len__(self) -> int:
         return len(self.x_m)
@@ -128,8 +147,9 @@ class OracleBoxes:
             return []
         states = _States(rows)
         boxes = outline_boxes(self.calibration, states, states.height_m)
-        return [Box2D(*map(float, b), 1.0, class_label(ln))
-                for b, ln in zip(boxes, states.length_m, strict=True) if np.all(np.isfinite(b))]
+        return [Box2D(*map(float, b), 1.0, box_label(c, ln))
+                for b, ln, c in zip(boxes, states.length_m, states.object_class, strict=True)
+                if np.all(np.isfinite(b))]
 
     def detect(self, images: Sequence[np.ndarray]) -> list[list[Box2D]]:
         raise GroundTruthError("OracleBoxes gives boxes per stamp (boxes_at), not per image: "

@@ -148,6 +148,10 @@ class DatasetConfig:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d.pop("figures")
+        if not d["labels"]["road_user_classes"]:           # as before the option existed
+            d["labels"].pop("road_user_classes")
+        if d["labels"]["track_format"]["columns"]["object_class"] == "class":
+            d["labels"]["track_format"]["columns"].pop("object_class")
         if not d["split"]["trainval_all_scenarios"]:      # as before the option existed
             d["split"].pop("trainval_all_scenarios")
         return json.loads(json.dumps(d, default=str))
@@ -228,7 +232,7 @@ def _labels2d(fl: FrameLabels, cal: Any) -> str:
     keep = np.flatnonzero(fl.visibility.keep)
     boxes = [hull_box(fl.visibility.outlines_px[i], w, h) for i in keep]
     arr = np.array([b if b is not None else [np.nan] * 4 for b in boxes]).reshape(-1, 4)
-    return format_labels2d(arr, fl.states.length_m[keep], w, h)
+    return format_labels2d(arr, fl.states.length_m[keep], w, h, fl.kept_classes or None)
 
 
 def build_run(inputs: RunInputs, out: Path, cfg: DatasetConfig,
@@ -247,7 +251,8 @@ def build_run(inputs: RunInputs, out: Path, cfg: DatasetConfig,
         fl = labeller.label(img.frame, img.stamp_ns)
         rec = _frame_record(fl, name, inputs)
         (out / rec["file"]).write_bytes(img.data)
-        (out / rec["label"]).write_text(format_labels(fl.kept_ids, fl.kept_labels),
+        classes = fl.kept_classes if cfg.labels.road_user_classes else None
+        (out / rec["label"]).write_text(format_labels(fl.kept_ids, fl.kept_labels, classes),
                                         encoding="utf-8")
         (out / rec["label2d"]).write_text(_labels2d(fl, labeller.cal), encoding="utf-8")
         entries.append(rec)

@@ -73,11 +73,12 @@ def in_grid(labels: np.ndarray) -> np.ndarray:
 
 
 def format_labels(vehicle_ids: np.ndarray, labels: np.ndarray,
-                  classes: list[str] | None = None) -> str:
-    """Text of a label file (possibly empty); ``classes``: one class name per row, or None
-    (the vehicle-only format)."""
+                  classes: list[str | None] | None = None) -> str:
+    """Text of a label file (possibly empty); ``classes``: one class name per row (None for a
+    row without a class token), or None (the vehicle-only format)."""
     rows = np.reshape(labels, (-1, 5))
-    names = [""] * len(rows) if classes is None else [f" {parse_class(c).value}" for c in classes]
+    names = [""] * len(rows) if classes is None else \
+        ["" if c is None else f" {parse_class(c).value}" for c in classes]
     if len(names) != len(rows):
         raise DatasetError(f"format_labels: {len(names)} classes for {len(rows)} label rows")
     return "".join(f"{int(v)} " + " ".join(f"{c:.6f}" for c in row) + name + "\n"
@@ -86,7 +87,7 @@ def format_labels(vehicle_ids: np.ndarray, labels: np.ndarray,
 
 
 def write_label_file(path: Path, vehicle_ids: np.ndarray, labels: np.ndarray,
-                     classes: list[str] | None = None) -> None:
+                     classes: list[str | None] | None = None) -> None:
     Path(path).write_text(format_labels(vehicle_ids, labels, classes), encoding="utf-8")
 
 

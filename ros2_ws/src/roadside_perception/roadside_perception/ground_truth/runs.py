@@ -15,6 +15,14 @@ Per frame (:class:`RunLabeller`): UAV states at the frame's header stamp
 visibility decision (:func:`~.visibility.classify_frame`). Each vehicle of the UAV file is, at
 every processed frame, either kept or counted under exactly one drop reason
 (:data:`~.visibility.REASONS`).
+
+Road users (the tracks file's optional ``class`` column, :mod:`.tracks`): by default only
+vehicle tracks are labelled; pedestrians and cyclists get no label at all (they are in the
+images, so the vehicle detector learns them as background: never a vehicle label).
+``LabelConfig.road_user_classes`` labels vehicles *and* VRUs, all through the same visibility
+filter (so a VRU hides a vehicle behind it and the other way round), and writes each row's
+class (:attr:`FrameLabels.kept_classes`; None for a track of a file without classes). Tracks of
+class ``unknown`` are never labelled.
 """
 
 from __future__ import annotations
@@ -130,6 +138,12 @@ class LabelConfig:
     visibility: VisibilityConfig = field(default_factory=VisibilityConfig)
     size_norm_m: float = DEFAULT_SIZE_NORM_M
     vehicle_ids: tuple[int, ...] | None = None  # None: all vehicles of the CSV
+    road_user_classes: bool = False  # label VRUs too, with a class token (module docstring)
+
+    @property
+    def categories(self) -> tuple[str, ...]:
+        """Track categories that get labels."""
+        return ("vehicle", "vru") if self.road_user_classes else ("vehicle",)
 
 
 @dataclass(frozen=True)
@@ -141,6 +155,7 @@ class FrameLabels:
     states: FrameStates
     labels: np.ndarray  # (N, 5) for every vehicle of ``states``
     visibility: VisibilityResult
+    classes: tuple[str | None, ...] = ()  # road-user class per vehicle of ``states``
 
     @property
     def kept_ids(self) -> np.ndarray:
@@ -149,6 +164,10 @@ class FrameLabels:
     @property
     def kept_labels(self) -> np.ndarray:
         return self.labels[self.visibility.keep]
+
+    @property
+    def kept_classes(self) -> list[str | None]:
+        return [c for c, k in zip(self.classes, self.visibility.keep, strict=True) if k]
 
     def drop_counts(self) -> Counter[str]:
         c = Counter(r for r in self.visibility.reason.tolist() if r)
@@ -167,7 +186,12 @@ class RunLabeller:
         check_fov(self.cal, str(inputs.calibration))
         ids = None if self.cfg.vehicle_ids is None else list(self.cfg.vehicle_ids)
         self.tracks = load_uav_tracks(inputs.tracks_csv, self.cfg.track_format,
-                                      top_view=self.cal.top_view, vehicle_ids=ids)
+                                      top_view=self.cal.top_view,
+                                      vehicle_ids=ids).of_category(*self.cfg.categories)
+        if not self.tracks.vehicles:
+            raise GroundTruthError(f"{inputs.tracks_csv}: no track of category "
+                                   f"{' / '.join(self.cfg.categories)} to label")
+        self.classes = self.tracks.classes
         self.vehicles, self.smoothing_report = smooth_tracks(self.tracks, self.cfg.smoothing)
         self.interp = GroundTruthInterpolator(self.vehicles, inputs.uav_t0_stamp_ns)
 
@@ -177,7 +201,8 @@ class RunLabeller:
                                states.yaw_rad, self.cal.grid, self.cfg.size_norm_m)
         vis = classify_frame(self.cal, states, in_grid(labels), self.cfg.visibility)
         return FrameLabels(frame=frame, stamp_ns=int(stamp_ns), states=states, labels=labels,
-                           visibility=vis)
+                           visibility=vis,
+                           classes=tuple(self.classes[int(v)] for v in states.vehicle_id))
 
     def check_overlap(self, first_stamp_ns: int, last_stamp_ns: int) -> None:
         """GroundTruthError if no roadside stamp can fall inside the UAV time range."""

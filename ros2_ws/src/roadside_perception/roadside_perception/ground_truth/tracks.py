@@ -7,8 +7,13 @@ Input format (CSV, one header row, comma separated, one row per vehicle per UAV 
     0.016667,1,-20.14,1.75,0.0119,1.85,4.60
 
 - Column names are mapped with :class:`ColumnMap` (CLI: ``--columns t=time,id=track,x=X``);
-  the keys are ``t, id, x, y, yaw, width, length, height``; ``height`` is optional (missing ->
-  the visibility filter's default height by length). Extra columns are ignored.
+  the keys are ``t, id, x, y, yaw, width, length, height, class``; ``height`` is optional
+  (missing -> the visibility filter's default height by length). Extra columns are ignored.
+- Road-user class (optional column ``class``): one of ``rp.road_users`` (``car``, ``truck``,
+  ``bus``, ``motorcycle``, ``bicycle``, ``pedestrian``, ``unknown``), constant per track. A
+  file without the column holds vehicles only (the paper's format): every track's
+  :attr:`VehicleTrack.object_class` is ``None``, category ``vehicle``. Synthetic runs with
+  pedestrians and cyclists write the column (``rp.synth.recorder``).
 - Time (:attr:`TrackFormat.time_unit`): ``s`` (UAV clock seconds), ``ms``, or ``frame`` (UAV
   video frame number; ``t_s = frame / fps``, ``fps`` required). Time must strictly increase per
   vehicle in file order; rows of different vehicles may interleave.
@@ -42,11 +47,12 @@ import numpy as np
 
 from ..errors import GroundTruthError
 from ..geometry import wrap_angle
+from ..road_users import category, parse_class
 
 __all__ = ["ColumnMap", "TrackFormat", "VehicleTrack", "UavTracks", "load_uav_tracks",
            "parse_column_map"]
 
-_KEYS = ("t", "id", "x", "y", "yaw", "width", "length", "height")
+_KEYS = ("t", "id", "x", "y", "yaw", "width", "length", "height", "class")
 
 
 @dataclass(frozen=True)
@@ -62,6 +68,7 @@ class ColumnMap:
     length: str = "length_m"
     height: str | None = "height_m"
     height_required: bool = False  # False: a missing height column is fine
+    object_class: str | None = "class"  # optional road-user class column (None: never read)
 
     def required(self) -> dict[str, str]:
         out = {k: getattr(self, k) for k in _KEYS[:7]}
@@ -87,9 +94,9 @@ def parse_column_map(text: str, base: ColumnMap | None = None) -> ColumnMap:
         if key in values:
             raise GroundTruthError(f"column mapping {text!r}: key {key!r} given twice")
         name = name.strip()
-        if not name and key != "height":
+        if not name and key not in ("height", "class"):
             raise GroundTruthError(f"column mapping item {item!r}: empty column name")
-        values[key] = name or None
+        values["object_class" if key == "class" else key] = name or None
     if "height" in values:
         values["height_required"] = values["height"] is not None
     return ColumnMap(**{**base.__dict__, **values})
@@ -132,9 +139,16 @@ class VehicleTrack:
     length_m: np.ndarray
     height_m: np.ndarray | None  # None: no height column
     line: np.ndarray  # (n,) int: CSV line number of each sample
+    object_class: str | None = None  # road-user class; None: a file without a class column
 
     def __len__(self) -> int:
         return int(self.t_s.shape[0])
+
+    @property
+    def category(self) -> str:
+        """``vehicle``, ``vru`` or ``unknown`` (:func:`rp.road_users.category`); a track of a
+        file without a class column is a vehicle."""
+        return "vehicle" if self.object_class is None else category(self.object_class)
 
 
 @dataclass(frozen=True)
@@ -147,6 +161,16 @@ class UavTracks:
     @property
     def ids(self) -> list[int]:
         return sorted(self.vehicles)
+
+    @property
+    def classes(self) -> dict[int, str | None]:
+        """Road-user class per vehicle id (None: the file has no class column)."""
+        return {vid: v.object_class for vid, v in self.vehicles.items()}
+
+    def of_category(self, *categories: str) -> UavTracks:
+        """The tracks whose :attr:`VehicleTrack.category` is one of ``categories``."""
+        return UavTracks(self.path, {vid: v for vid, v in self.vehicles.items()
+                                     if v.category in categories})
 
     def time_range_s(self) -> tuple[float, float]:
         return (min(float(v.t_s[0]) for v in self.vehicles.values()),
@@ -165,8 +189,8 @@ def load_uav_tracks(path: str | Path, fmt: TrackFormat | None = None, top_view: 
     if fmt.position_unit == "top_px" and top_view is None:
         raise GroundTruthError(f"{path}: positions in top-view pixels need a calibration with a "
                                "'top_view' section (TopViewTransform); none was given")
-    rows, src_ids, lines, has_height = _read_rows(path, fmt.columns)
-    tracks = _split_vehicles(path, rows, src_ids, lines, has_height)
+    rows, src_ids, lines, has_height, classes = _read_rows(path, fmt.columns)
+    tracks = _split_vehicles(path, rows, src_ids, lines, has_height, classes)
     tracks = {vid: _convert(tr, fmt, top_view) for vid, tr in tracks.items()}
     if vehicle_ids is not None:
         unknown = sorted(set(vehicle_ids) - set(tracks))
@@ -178,8 +202,9 @@ def load_uav_tracks(path: str | Path, fmt: TrackFormat | None = None, top_view: 
 
 
 def _read_rows(path: Path, cols: ColumnMap
-               ) -> tuple[np.ndarray, list[str], np.ndarray, bool]:
-    """Rows as float array (n, 7|8) [t, x, y, yaw, w, l, (h)], raw id strings, line numbers."""
+               ) -> tuple[np.ndarray, list[str], np.ndarray, bool, list[str] | None]:
+    """Rows as float array (n, 7|8) [t, x, y, yaw, w, l, (h)], raw id strings, line numbers,
+    whether there is a height column, the class per row (None: no class column)."""
     try:
         fh = path.open(newline="", encoding="utf-8")
     except OSError as err:
@@ -197,6 +222,7 @@ def _read_rows(path: Path, cols: ColumnMap
         values: list[list[float]] = []
         ids: list[str] = []
         lines: list[int] = []
+        classes: list[str] | None = [] if "class" in index else None
         for row in reader:
             if not row or all(not c.strip() for c in row):
                 continue
@@ -205,13 +231,23 @@ def _read_rows(path: Path, cols: ColumnMap
                     f"{path}:{reader.line_num}: {len(row)} fields, expected {len(header)} "
                     f"(header {header!r}); row {','.join(row)!r}")
             ids.append(row[index["id"]].strip())
+            if classes is not None:
+                classes.append(_road_user_class(path, reader.line_num, header[index["class"]],
+                                                row[index["class"]]))
             values.append([_number(path, reader.line_num, header[index[k]], row[index[k]])
                            for k in num_keys])
             lines.append(reader.line_num)
     if not values:
         raise GroundTruthError(f"{path}: no data rows after the header; expected one row per "
                                "vehicle per UAV frame")
-    return np.asarray(values, dtype=np.float64), ids, np.asarray(lines), has_height
+    return np.asarray(values, dtype=np.float64), ids, np.asarray(lines), has_height, classes
+
+
+def _road_user_class(path: Path, line: int, column: str, text: str) -> str:
+    try:
+        return parse_class(text.strip(), f"{path}:{line}: column {column!r}").value
+    except ValueError as err:
+        raise GroundTruthError(str(err)) from None
 
 
 def _column_index(path: Path, header: list[str], cols: ColumnMap) -> dict[str, int]:
@@ -223,6 +259,8 @@ def _column_index(path: Path, header: list[str], cols: ColumnMap) -> dict[str, i
     index = {k: header.index(name) for k, name in required.items()}
     if cols.height is not None and cols.height in header:
         index["height"] = header.index(cols.height)
+    if cols.object_class is not None and cols.object_class in header:
+        index["class"] = header.index(cols.object_class)
     return index
 
 
@@ -251,7 +289,8 @@ def _vehicle_ids(src_ids: list[str]) -> tuple[np.ndarray, dict[int, str]]:
 
 
 def _split_vehicles(path: Path, rows: np.ndarray, src_ids: list[str], lines: np.ndarray,
-                    has_height: bool) -> dict[int, VehicleTrack]:
+                    has_height: bool, classes: list[str] | None = None
+                    ) -> dict[int, VehicleTrack]:
     ids, names = _vehicle_ids(src_ids)
     for j, name in ((4, "width"), (5, "length")) + (((6, "height"),) if has_height else ()):
         bad = np.flatnonzero(rows[:, j] <= 0)
@@ -273,11 +312,21 @@ def _split_vehicles(path: Path, rows: np.ndarray, src_ids: list[str], lines: np.
             raise GroundTruthError(
                 f"{path}:{b}: vehicle {names[vid]!r} time {tl[k + 1]!r} {what} line {a} "
                 f"(time {tl[k]!r}); expected strictly increasing time per vehicle")
+        cls = None
+        if classes is not None:
+            names_here = [classes[i] for i in sel]
+            cls = names_here[0]
+            other = next((i for i, c in zip(sel, names_here, strict=True) if c != cls), None)
+            if other is not None:
+                raise GroundTruthError(
+                    f"{path}:{lines[other]}: vehicle {names[vid]!r} class {classes[other]!r} "
+                    f"differs from its class {cls!r} at line {lines[sel[0]]}; expected one "
+                    "road-user class per track")
         out[vid] = VehicleTrack(
             vehicle_id=int(vid), source_id=names[vid], t_s=t, x_m=rows[sel, 1],
             y_m=rows[sel, 2], yaw_rad=rows[sel, 3], width_m=rows[sel, 4],
             length_m=rows[sel, 5], height_m=rows[sel, 6] if has_height else None,
-            line=lines[sel])
+            line=lines[sel], object_class=cls)
     return out
 
 
@@ -300,4 +349,4 @@ def _convert(tr: VehicleTrack, fmt: TrackFormat, top_view: Any) -> VehicleTrack:
         # height is a physical size, never measured in the top view: kept as metres
     return VehicleTrack(vehicle_id=tr.vehicle_id, source_id=tr.source_id, t_s=t, x_m=x, y_m=y,
                         yaw_rad=np.asarray(wrap_angle(yaw), dtype=np.float64), width_m=w,
-                        length_m=ln, height_m=h, line=tr.line)
+                        length_m=ln, height_m=h, line=tr.line, object_class=tr.object_class)

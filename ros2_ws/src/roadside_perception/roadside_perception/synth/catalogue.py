@@ -43,10 +43,12 @@ from .vehicles import (
 
 __all__ = ["CLASS_RANGES", "CLASS_WEIGHTS", "CatalogueVehicle", "random_vehicle",
            "random_paint", "FLEET_TOLERANCE_M", "A_MAX_CLASS", "is_fleet_like",
-           "cyclist_mesh", "CYCLIST_SIZE_M"]
+           "cyclist_mesh", "CYCLIST_SIZE_M", "CYCLIST_HEIGHT_M"]
 
 #: (width, length) of a cyclist's footprint, metres
 CYCLIST_SIZE_M = (0.6, 1.8)
+#: height of the cyclist mesh (rider's head), metres
+CYCLIST_HEIGHT_M = 1.78
 
 #: class -> ((w_min, w_max), (l_min, l_max), (h_min, h_max)) metres
 CLASS_RANGES: dict[str, tuple[tuple[float, float], ...]] = {

@@ -5,8 +5,13 @@ Layout::
     bag/              rosbag2 (MCAP) via rp.bag.writer: /camera/image_raw/compressed (JPEG)
                       and /camera/camera_info, header.frame_id roadside_camera,
                       header stamp = bag time = capture time
-    truth.csv         exact states of all five vehicles at every roadside frame
-    uav_tracks.csv    60 Hz noisy UAV tracks in the UAV clock (t_s), + height_m column
+    truth.csv         exact states of every truth vehicle at every roadside frame; with
+                      distractors also of every pedestrian (class ``pedestrian``, ids 200+)
+                      and cyclist (class ``bicycle``, ids 150+), after the vehicles
+    uav_tracks.csv    60 Hz noisy UAV tracks in the UAV clock (t_s), + height_m column; a run
+                      with pedestrians / cyclists adds a last column ``class`` (the road-user
+                      class of every track, :func:`rp.synth.vehicles.road_user_class`), so a
+                      standard run's file is exactly what it was before road users had truth
     calibration.yaml  rp.calibration file: control points (roadside pixels with noise <->
                       top-view pixels), pose, top_view, grid (identical for every run)
     topview/NNNNNN.jpg  optional UAV frames at the roadside frame times (``topview=True``)
@@ -30,7 +35,7 @@ import shutil
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
@@ -41,15 +46,23 @@ from ..errors import ConfigError, ImageError
 from ..geometry import CameraModel, CameraPose, TopViewTransform, wgs84_from_enu, wrap_angle
 from .background import M0_PER_PX, TEX_PX
 from .camera import CameraConfig, Lighting, Look
-from .catalogue import cyclist_mesh
+from .catalogue import CYCLIST_HEIGHT_M, CYCLIST_SIZE_M, cyclist_mesh
+from .motion import States
 from .renderer import RoadsideRenderer, SceneObject, default_props
 from .scenarios import SCENARIOS, ScenarioRun, build_scenario
 from .scene import SceneConfig, control_point_candidates
 from .topview import TopViewRenderer
 from .traffic import DENSITIES, TRAFFIC_SCENARIO, Walker, build_traffic, walkers
-from .vehicles import Appearance, fleet_appearance, pedestrian_mesh
+from .vehicles import (
+    PEDESTRIAN_SIZE_M,
+    Appearance,
+    fleet_appearance,
+    pedestrian_mesh,
+    road_user_class,
+)
 
-__all__ = ["RunConfig", "record_run", "site_calibration", "uav_top_view", "run_dir_name",
+__all__ = ["RunConfig", "RoadUser", "record_run", "road_users", "site_calibration",
+           "uav_top_view", "run_dir_name",
            "run_complete", "EPOCH_NS", "IMAGE_TOPIC", "INFO_TOPIC", "FRAME_ID", "TRUTH_COLUMNS",
            "UAV_COLUMNS"]
 
@@ -256,28 +269,75 @@ def _write_csv(path: Path, header: tuple[str, ...], rows: list[str]) -> None:
     path.write_text(",".join(header) + "\n" + "".join(rows), encoding="utf-8")
 
 
+class RoadUser(NamedTuple):
+    """A pedestrian or cyclist of a run: not a truth vehicle, but a road user with truth rows."""
+
+    object_id: int          # renderer id: walkers 200 + k, cyclists traffic.CYCLIST_ID0 + k
+    name: str               # truth.csv class and road-user class: "pedestrian" | "bicycle"
+    size_m: tuple[float, float, float]   # width, length, height
+    walker: Any = None      # a traffic.Walker or the paper layout's (p0, v, appearance)
+    trajectory: Any = None  # a cyclist's motion.Trajectory
+
+    def states(self, t_s: np.ndarray) -> States:
+        """Exact states at scenario times ``t_s`` (the poses the renderer draws)."""
+        if self.trajectory is not None:
+            return self.trajectory.states(t_s)
+        t = np.asarray(t_s, dtype=np.float64)
+        if isinstance(self.walker, Walker):
+            w = self.walker
+            p0, vel = np.asarray(w.p0_m, float), np.asarray(w.vel_mps, float)
+            dt = np.clip(t, w.t_start_s, w.t_stop_s) - w.t_start_s
+            walking = (t >= w.t_start_s) & (t <= w.t_stop_s)
+        else:
+            p0, vel = np.asarray(self.walker[0], float), np.asarray(self.walker[1], float)
+            dt, walking = t, np.ones(t.shape, bool)
+        vx, vy = vel[0] * walking, vel[1] * walking
+        return States(t_s=t, x_m=p0[0] + vel[0] * dt, y_m=p0[1] + vel[1] * dt,
+                      yaw_rad=np.full(t.shape, float(np.arctan2(vel[1], vel[0]))),
+                      speed_mps=np.hypot(vx, vy), vx_mps=vx, vy_mps=vy,
+                      yaw_rate_rps=np.zeros(t.shape))
+
+
+def road_users(sim: ScenarioRun, walkers: list[Any]) -> list[RoadUser]:
+    """The run's pedestrians and cyclists, by renderer id (as :func:`_frame_objects` draws
+    them): cyclists (``sim.others``) first, then the walkers."""
+    w, ln = CYCLIST_SIZE_M
+    out = [RoadUser(tr.plan.vehicle_id, "bicycle", (w, ln, CYCLIST_HEIGHT_M), trajectory=tr)
+           for tr in sim.others]
+    out += [RoadUser(200 + k, "pedestrian", PEDESTRIAN_SIZE_M, walker=p)
+            for k, p in enumerate(walkers)]
+    return sorted(out, key=lambda u: u.object_id)
+
+
 def _uav_rows(cfg: RunConfig, sim: ScenarioRun, first: int, uav_t0: int,
-              rng: np.random.Generator) -> list[str]:
+              rng: np.random.Generator, users: list[RoadUser] = ()  # type: ignore[assignment]
+              ) -> list[str]:
+    """UAV rows of the vehicles, then of ``users`` (their noise is drawn after the vehicles',
+    so a vehicle's row is the same with or without road users); with ``users`` every row ends
+    in its road-user class (the ``class`` column)."""
     t_end = (first - uav_t0) * 1e-9 + cfg.duration_s + 0.5
     t_uav = np.arange(0.0, t_end, 1.0 / cfg.uav_rate_hz)
     t_sim = t_uav + (uav_t0 - first) * 1e-9 + cfg.start_s
+    n = len(t_uav)
+    half = cfg.uav_half_extent_m
+    boxes = [(tr.plan.vehicle_id, sim.vehicle(tr.plan.vehicle_id, tr.plan.class_name),
+              tr.states(t_sim)) for tr in sim.trajectories]
+    objs = [(vid, (vc.width_m, vc.length_m, vc.height_m), road_user_class(vc.name), st)
+            for vid, vc, st in boxes]
+    objs += [(u.object_id, u.size_m, u.name, u.states(t_sim)) for u in users]
     cols = []
-    for tr in sim.trajectories:
-        st = tr.states(t_sim)
-        vc = sim.vehicle(tr.plan.vehicle_id, tr.plan.class_name)
-        n = len(t_uav)
+    for vid, size, cls, st in objs:
         x = st.x_m + rng.normal(0.0, cfg.uav_pos_sigma_m, n)
         y = st.y_m + rng.normal(0.0, cfg.uav_pos_sigma_m, n)
         yaw = np.asarray(wrap_angle(st.yaw_rad + rng.normal(0.0, cfg.uav_yaw_sigma_rad, n)))
-        half = cfg.uav_half_extent_m
         seen = (np.abs(st.x_m) <= half) & (np.abs(st.y_m) <= half)
-        cols.append((tr.plan.vehicle_id, vc, x, y, yaw, seen))
+        tail = f",{cls}\n" if users else "\n"
+        cols.append((vid, "{:.3f},{:.3f},{:.3f}".format(*size) + tail, x, y, yaw, seen))
     rows = []
     for k, t in enumerate(t_uav):
-        for vid, vc, x, y, yaw, seen in cols:
+        for vid, size_tail, x, y, yaw, seen in cols:
             if seen[k]:
-                rows.append(f"{t:.6f},{vid},{x[k]:.4f},{y[k]:.4f},{yaw[k]:.6f},"
-                            f"{vc.width_m:.3f},{vc.length_m:.3f},{vc.height_m:.3f}\n")
+                rows.append(f"{t:.6f},{vid},{x[k]:.4f},{y[k]:.4f},{yaw[k]:.6f},{size_tail}")
     return rows
 
 
@@ -294,12 +354,14 @@ class _Run:
     look: Look | None
     apps: dict[int, Appearance]
     walkers: list[Any]
+    road_users: list[RoadUser]
     stamps: np.ndarray
     first_ns: int
     uav_t0_ns: int
     t_frames: np.ndarray
     states: list[Any]
     other_states: list[Any]
+    road_user_states: list[Any]
     jpeg_quality: int
 
 
@@ -342,9 +404,11 @@ def _prepare(cfg: RunConfig, run_dir: Path) -> _Run:
                          sim.t0_s, sim.t1_s)
     top = TopViewRenderer(cfg.scene, light, cfg.seed) if cfg.topview else None
     t_frames = cfg.start_s + (stamps - first) * 1e-9
-    return _Run(sim, model, renderer, top, light, look, apps, people, stamps, first, uav_t0,
-                t_frames, [tr.states(t_frames) for tr in sim.trajectories],
+    users = road_users(sim, people)
+    return _Run(sim, model, renderer, top, light, look, apps, people, users, stamps, first,
+                uav_t0, t_frames, [tr.states(t_frames) for tr in sim.trajectories],
                 [tr.states(t_frames) for tr in sim.others],
+                [u.states(t_frames) for u in users],
                 cfg.jpeg_quality if look is None else look.jpeg_quality)
 
 
@@ -371,7 +435,8 @@ def _write_frames(cfg: RunConfig, run_dir: Path, r: _Run,
             bag.write(INFO_TOPIC, stamp,
                       camera_info(stamp, FRAME_ID, m.width, m.height, m.K, m.dist, dm))
             bag.write(IMAGE_TOPIC, stamp, compressed_image(stamp, FRAME_ID, buf.tobytes()))
-            truth.extend(_truth_rows(i, stamp, r.sim, r.states, r.renderer, res))
+            truth.extend(_truth_rows(i, stamp, r.sim, r.states, r.renderer, res,
+                                     r.road_users, r.road_user_states))
             if r.top is not None:
                 cv2.imwrite(str(run_dir / "topview" / f"{i:06d}.jpg"), r.top.render(objs),
                             [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
@@ -392,9 +457,13 @@ def record_run(cfg: RunConfig, run_dir: Path | str,
     r = _prepare(cfg, run_dir)
     _write_csv(run_dir / "truth.csv", TRUTH_COLUMNS, _write_frames(cfg, run_dir, r, progress))
     uav_rng = np.random.default_rng([cfg.seed, cfg.scenario, cfg.run, 4])
-    _write_csv(run_dir / "uav_tracks.csv", UAV_COLUMNS,
-               _uav_rows(cfg, r.sim, r.first_ns, r.uav_t0_ns, uav_rng))
+    _write_csv(run_dir / "uav_tracks.csv", UAV_COLUMNS + (("class",) if r.road_users else ()),
+               _uav_rows(cfg, r.sim, r.first_ns, r.uav_t0_ns, uav_rng, r.road_users))
     meta = _run_meta(cfg, r.sim, r.first_ns, r.uav_t0_ns, r.light, r.apps, r.top is not None)
+    if r.road_users:
+        meta["road_users"] = [{"vehicle_id": u.object_id, "class": u.name,
+                               "width_m": u.size_m[0], "length_m": u.size_m[1],
+                               "height_m": u.size_m[2]} for u in r.road_users]
     if r.look is not None:
         meta["look"] = {k: (list(v) if isinstance(v, tuple) else v)
                         for k, v in asdict(r.look).items()}
@@ -435,15 +504,20 @@ def _rider(sim: ScenarioRun, object_id: int) -> Appearance:
 
 
 def _truth_rows(i: int, stamp: int, sim: ScenarioRun, states: list[Any],
-                renderer: RoadsideRenderer, res: Any) -> list[str]:
-    xy = np.array([[st.x_m[i], st.y_m[i]] for st in states])
+                renderer: RoadsideRenderer, res: Any, users: list[RoadUser] = (),  # type: ignore[assignment]
+                user_states: list[Any] = ()) -> list[str]:  # type: ignore[assignment]
+    """Frame ``i``'s rows: the truth vehicles, then the pedestrians and cyclists ``users``."""
+    objs = [(tr.plan.vehicle_id, sim.vehicle(tr.plan.vehicle_id, tr.plan.class_name), st)
+            for tr, st in zip(sim.trajectories, states, strict=True)]
+    boxes = [(vid, vc.name, (vc.width_m, vc.length_m, vc.height_m), st) for vid, vc, st in objs]
+    boxes += [(u.object_id, u.name, u.size_m, st)
+              for u, st in zip(users, user_states, strict=True)]
+    xy = np.array([[st.x_m[i], st.y_m[i]] for *_, st in boxes])
     inside = renderer.in_image(xy)
     rows = []
-    for k, (tr, st) in enumerate(zip(sim.trajectories, states, strict=True)):
-        vc = sim.vehicle(tr.plan.vehicle_id, tr.plan.class_name)
-        vid = tr.plan.vehicle_id
-        rows.append(f"{i},{stamp},{vid},{vc.name},{st.x_m[i]:.4f},{st.y_m[i]:.4f},"
-                    f"{st.yaw_rad[i]:.6f},{vc.width_m:.3f},{vc.length_m:.3f},{vc.height_m:.3f},"
+    for k, (vid, name, (w, ln, h), st) in enumerate(boxes):
+        rows.append(f"{i},{stamp},{vid},{name},{st.x_m[i]:.4f},{st.y_m[i]:.4f},"
+                    f"{st.yaw_rad[i]:.6f},{w:.3f},{ln:.3f},{h:.3f},"
                     f"{st.speed_mps[i]:.4f},{st.vx_mps[i]:.4f},{st.vy_mps[i]:.4f},"
                     f"{st.yaw_rate_rps[i]:.5f},{int(inside[k])},"
                     f"{res.visible_fraction(vid):.4f}\n")

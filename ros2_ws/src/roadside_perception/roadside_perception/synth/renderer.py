@@ -307,10 +307,8 @@ class RoadsideRenderer:
         h, w = self._id.shape
         sil: dict[int, int] = {}
         vis: dict[int, int] = {}
-        for p in placed:
+        for p in placed:           # every moving object: vehicles, pedestrians, cyclists
             oid = p.obj.object_id
-            if oid >= 100:
-                continue
             pts = [p.part_points(k) for k in range(len(p.face_uv))]
             hulls = [_fixed(q) for q in pts if q is not None]
             sil[oid], vis[oid] = 0, 0

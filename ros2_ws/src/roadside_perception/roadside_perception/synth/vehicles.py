@@ -30,7 +30,8 @@ from ..errors import ConfigError
 
 __all__ = ["Part", "Decal", "Mesh", "VehicleClass", "Appearance", "FRONT", "BACK", "LEFT",
            "RIGHT", "TOP", "hexahedron", "vehicle_class", "FLEET", "BASE_COLOURS",
-           "fleet_appearance", "pedestrian_mesh", "pole_mesh", "tree_mesh", "FIXED_COLOURS"]
+           "fleet_appearance", "pedestrian_mesh", "pole_mesh", "tree_mesh", "FIXED_COLOURS",
+           "PEDESTRIAN_SIZE_M", "ROAD_USER_CLASS", "road_user_class"]
 
 Array = NDArray[np.float64]
 FRONT, BACK, LEFT, RIGHT, TOP = range(5)
@@ -293,7 +294,27 @@ def fleet_appearance(vehicle_id: int, rng: np.random.Generator) -> Appearance:
     return Appearance(out)
 
 
+#: synthetic class name (fleet, catalogue, distractors) -> road-user class (rp.road_users):
+#: the value written to the ``class`` column of ``uav_tracks.csv``
+ROAD_USER_CLASS: dict[str, str] = {
+    "compact": "car", "sedan": "car", "suv": "car", "pickup": "car", "van": "car",
+    "bus": "bus", "truck": "truck", "pedestrian": "pedestrian", "bicycle": "bicycle"}
+
+
+def road_user_class(name: str) -> str:
+    """The road-user class of a synthetic class name (:data:`ROAD_USER_CLASS`)."""
+    if name not in ROAD_USER_CLASS:
+        raise ConfigError(f"synthetic class {name!r} has no road-user class; expected one of "
+                          f"{sorted(ROAD_USER_CLASS)!r}")
+    return ROAD_USER_CLASS[name]
+
+
 # ------------------------------------------------------------------------ other objects
+#: (width, length, height) of the pedestrian mesh's footprint box, metres (torso 0.5 wide,
+#: 0.3 deep along the walking direction)
+PEDESTRIAN_SIZE_M = (0.5, 0.3, 1.75)
+
+
 @functools.cache
 def pedestrian_mesh() -> Mesh:
     """0.5 x 0.3 x 1.75 m: legs, torso (role 'clothes'), head."""
