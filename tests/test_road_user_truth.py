@@ -202,3 +202,81 @@ def test_lifter_puts_vru_boxes_on_the_ground(runs: dict[str, Path]) -> None:
     assert [(d.object_class, d.width_m, d.length_m) for d in dets] == \
         [("pedestrian", 0.5, 0.5), ("bicycle", 0.6, 1.8)]
     assert lifter.dropped["unknown_label"] == 1
+
+
+# ------------------------------------------------------------------- evaluate_model per class
+def _class_dataset(root: Path) -> list[list[tuple[float, float, float, float, float, str]]]:
+    """Three test images, each with a car, a pedestrian and a cyclist (class tokens); the gray
+    level of an image is its index. Returns the truth per image."""
+    import json
+
+    import cv2
+    import numpy as np
+    from roadside_perception.geometry import GridBounds
+    from roadside_perception.ground_truth.labels import encode_labels, format_labels
+
+    grid = GridBounds(-24.0, 40.0, -24.0, 40.0)
+    (root / "images").mkdir(parents=True)
+    (root / "labels").mkdir()
+    truth, entries = [], []
+    for k in range(3):
+        objs = [(-10.0 + k, 5.0, 1.8, 4.5, 0.0, "car"),
+                (4.0, 10.0 + k, 0.5, 0.3, 1.5, "pedestrian"),
+                (12.0, -3.0 - k, 0.6, 1.8, 3.0, "bicycle")]
+        a = np.array([o[:5] for o in objs])
+        lab = encode_labels(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4], grid)
+        name = f"s1_r5_{k:06d}"
+        cv2.imwrite(str(root / "images" / f"{name}.jpg"), np.full((24, 32, 3), 40 * k + 20,
+                                                                   np.uint8))
+        (root / "labels" / f"{name}.txt").write_text(
+            format_labels(np.array([1, 200, 150]), lab, [o[5] for o in objs]))
+        entries.append({"file": f"images/{name}.jpg", "label": f"labels/{name}.txt",
+                        "scenario": 1, "run": 5, "frame": k, "stamp_ns": k, "n_labels": 3,
+                        "split": "test_in"})
+        truth.append(objs)
+    (root / "manifest.json").write_text(json.dumps(
+        {"format": "roadside-gp-dataset", "version": 1, "calibration": {},
+         "grid": grid.to_dict(), "size_norm_m": 20.0, "yaw_encoding": "paper",
+         "images": entries, "splits": {}, "drops": {}}))
+    return truth
+
+
+class ClassDetector:
+    """Each image's truth, every class renamed by ``rename`` (missing: not reported)."""
+
+    def __init__(self, truth: list[list[Any]], rename: dict[str, str]) -> None:
+        self.truth, self.rename = truth, rename
+
+    def detect(self, images: list[Any], color: str = "bgr") -> list[list[Any]]:
+        from roadside_perception.detection import Detection
+
+        out = []
+        for img in images:
+            objs = self.truth[int(round((float(img.mean()) - 20) / 40))]
+            out.append([Detection(x, y, w, ln, yaw, 0.9, object_class=self.rename[c])
+                        for x, y, w, ln, yaw, c in objs if c in self.rename])
+        return out
+
+
+def test_evaluate_model_per_class(tmp_path: Path) -> None:
+    from roadside_perception.evaluation.detection import evaluate_detections, format_markdown
+
+    truth = _class_dataset(tmp_path / "ds")
+    r = evaluate_detections(ClassDetector(truth, EXACT), tmp_path / "ds")
+    assert r.overall.n_labels == 3 and r.overall.recall == 1.0 == r.overall.precision
+    assert set(r.per_class) == {"pedestrian", "bicycle", "vru"}
+    assert r.per_class["pedestrian"].recall == 1.0 and r.per_class["vru"].n_labels == 6
+    assert r.per_class["bicycle"].position_error_m["max"] == pytest.approx(0.0, abs=1e-4)
+    assert r.vehicle_detections_on_vrus == 0
+    # a vehicle-only detector: the same vehicle recall, phantom cars on every VRU
+    r = evaluate_detections(ClassDetector(truth, {c: "car" for c in EXACT}), tmp_path / "ds")
+    assert r.overall.recall == 1.0 and r.overall.precision == pytest.approx(1 / 3)
+    assert r.vehicle_detections_on_vrus == 6
+    assert r.per_class["pedestrian"].recall == 0.0 and r.per_class["pedestrian"].precision \
+        is None
+    # vehicles only detected: the vehicle figures do not see the VRU labels
+    r = evaluate_detections(ClassDetector(truth, {"car": "car"}), tmp_path / "ds")
+    assert r.overall.recall == 1.0 == r.overall.precision
+    text = format_markdown(r)
+    assert "## Pedestrians and cyclists" in text and "| pedestrian | 3 | 3 |" in text
+    assert r.to_dict()["per_class"]["vru"]["n_labels"] == 6

@@ -4,9 +4,11 @@ Every image of the splits is run through GroundPlaneDetector; its detections are
 image's labels (visible, unoccluded vehicles in FoV and grid) by Hungarian assignment on centre
 distance with --gate-m. Reports recall within the gate (and at 2 m), precision, position error,
 |delta yaw| (wrapped, with heading flips > 90 deg), width/length errors, overall, per split,
-scenario and run, and checks the floors: recall >= 0.90, median position error <= 0.5 m, median
-|delta yaw| <= 5 deg. Writes OUT/detection_metrics.json, OUT/detection_metrics.md and
-OUT/detection_images.csv; a summary goes to stdout, a progress line to stderr.
+scenario and run (vehicles; a dataset made with --road-user-classes adds pedestrian, bicycle and
+any-VRU figures, and counts vehicle detections on them), and checks the floors: recall >= 0.90,
+median position error <= 0.5 m, median |delta yaw| <= 5 deg. Writes OUT/detection_metrics.json,
+OUT/detection_metrics.md and OUT/detection_images.csv; a summary goes to stdout, a progress line
+to stderr.
 
 examples:
   ros2 run roadside_perception evaluate_model --data data/dataset
@@ -83,6 +85,14 @@ def _summary(report: Any) -> list[str]:
             f"{num(m.position_error_m_ungated['median'], '.3f')} m), |dyaw| median "
             f"{num(m.yaw_error_deg['median'], '.2f')} deg, flips "
             f"{num(m.yaw_error_deg['flipped_fraction'], '.3f')}")
+    for name, m in report.per_class.items():
+        rec = ", ".join(f"@{k} m {num(v, '.3f')}" for k, v in m.recall_at_m.items())
+        lines.append(f"{name:>9}: {m.n_labels} labels, recall {rec}, precision "
+                     f"{num(m.precision, '.3f')}, position median "
+                     f"{num(m.position_error_m['median'], '.3f')} m")
+    if report.per_class:
+        lines.append(f"   vehicle detections on pedestrians / cyclists: "
+                     f"{report.vehicle_detections_on_vrus}")
     checks = report.floors()["overall"]
     verdict = "; ".join(f"{c['metric']} {num(c['value'], '.3f')} {c['op']} {c['floor']:g} "
                         f"{'ok' if c['passed'] else 'FAIL'}" for c in checks)

@@ -25,6 +25,16 @@ the detector's output is compared with the image's labels:
   finds only the easy vehicles cannot look accurate (with recall below 0.5 the ungated median
   is the gate itself).
 
+Road users: a dataset built with ``make_dataset --road-user-classes`` has a class token per
+label (:mod:`rp.ground_truth.labels`). The figures above (overall, per split / scenario / run)
+are the *vehicles'*: vehicle-category detections (``object_class`` not bicycle / pedestrian; a
+detection without a class is a vehicle) against the vehicle labels, so on a vehicle-only
+dataset they are exactly what they were, and a vehicle detection on a pedestrian is a false
+positive. ``per_class`` adds, for every VRU class with labels in the evaluated images and for
+``vru`` (any VRU class), the detections of that class against its labels, same gates;
+``vehicle_detections_on_vrus`` counts the vehicle false positives within ``gate_m`` of a VRU
+label (the phantom vehicles of a vehicle-only model).
+
 Results are given overall, per split, per scenario (``s3``) and per run (``s3_r2``).
 ``max_images`` keeps, per split, that many images evenly spaced in manifest order (all runs
 represented, deterministic). The issue's floors (:data:`FLOORS`) are checked by
@@ -35,7 +45,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, TextIO
 
@@ -45,8 +55,9 @@ from numpy.typing import NDArray
 
 from ..errors import DatasetError, EvaluationError
 from ..geometry import GridBounds, angle_diff
-from ..ground_truth.labels import decode_labels, in_grid, read_label_file
+from ..ground_truth.labels import decode_labels, in_grid, read_label_classes, read_label_file
 from ..ground_truth.manifest import DatasetItem, DatasetManifest, load_manifest
+from ..road_users import HEAD_CLASSES, category
 from .matching import Objects, match_frame
 from .metrics import MISSED_YAW_DEG, stats, ungated
 from .progress import Progress
@@ -169,6 +180,8 @@ class DetectionEvalReport:
     per_scenario: dict[str, GroupMetrics]
     per_run: dict[str, GroupMetrics]
     images: tuple[ImageResult, ...]
+    per_class: dict[str, GroupMetrics] = field(default_factory=dict)  # VRU classes, "vru"
+    vehicle_detections_on_vrus: int = 0
 
     def floors(self) -> dict[str, list[dict[str, Any]]]:
         """:func:`check_floors` of ``overall`` and of each split."""
@@ -182,7 +195,9 @@ class DetectionEvalReport:
         return {"dataset": self.dataset, "splits": list(self.splits), "gate_m": self.gate_m,
                 "gates_m": list(self.gates_m), "overall": self.overall.to_dict(),
                 "floors": self.floors(), "per_split": group(self.per_split),
-                "per_scenario": group(self.per_scenario), "per_run": group(self.per_run)}
+                "per_scenario": group(self.per_scenario), "per_run": group(self.per_run),
+                "per_class": group(self.per_class),
+                "vehicle_detections_on_vrus": self.vehicle_detections_on_vrus}
 
 
 def check_floors(metrics: GroupMetrics, floors: Sequence[Floor] = FLOORS
@@ -317,14 +332,35 @@ def _load_image(root: Path, item: DatasetItem) -> np.ndarray:
 
 
 def _load_labels(root: Path, item: DatasetItem, grid: GridBounds, size_norm_m: float
-                 ) -> tuple[NDArray[np.float64], int]:
-    """Decoded labels (N, 5) ``[x_m, y_m, width_m, length_m, yaw_rad]`` inside the grid, and
-    the number of rows outside it."""
+                 ) -> tuple[NDArray[np.float64], int, list[str | None]]:
+    """Decoded labels (N, 5) ``[x_m, y_m, width_m, length_m, yaw_rad]`` inside the grid, the
+    number of rows outside it, and the class of each row inside (None: no class token)."""
     _, labels = read_label_file(root / item.label)
     if not np.all(np.isfinite(labels)):
         raise DatasetError(f"{root / item.label}: non-finite label values {labels!r}")
     inside = in_grid(labels)
-    return decode_labels(labels[inside], grid, size_norm_m), int((~inside).sum())
+    classes = [None if c < 0 else HEAD_CLASSES[c].value
+               for c in read_label_classes(root / item.label)[inside].tolist()]
+    return decode_labels(labels[inside], grid, size_norm_m), int((~inside).sum()), classes
+
+
+VRU_GROUPS: dict[str, tuple[str, ...]] = {"bicycle": ("bicycle",),
+                                          "pedestrian": ("pedestrian",),
+                                          "vru": ("bicycle", "pedestrian")}
+
+
+def _is_vru(object_class: object) -> bool:
+    return object_class is not None and category(str(object_class)) == "vru"
+
+
+def _on_vrus(dets: Sequence[Any], vru_labels_m: NDArray[np.float64], gate_m: float) -> int:
+    """Vehicle false positives within ``gate_m`` of a VRU label (matched at ``gate_m`` to the
+    vehicle labels first: only the unmatched ones count)."""
+    if not len(dets) or not len(vru_labels_m):
+        return 0
+    xy = _det_array(dets)[:, 0:2]
+    d = np.linalg.norm(xy[:, None, :] - vru_labels_m[None, :, 0:2], axis=2)
+    return int(np.count_nonzero(d.min(axis=1) <= gate_m))
 
 
 def _check_args(splits: Sequence[str], gates_m: Sequence[float], batch_size: int,
@@ -371,6 +407,9 @@ def evaluate_detections(
     work = [(s, it) for s in dict.fromkeys(splits) for it in _select(manifest, s, max_images)]
     prog = Progress(progress, len(work), "evaluate_model", unit="images")
     results: list[ImageResult] = []
+    class_results: dict[str, list[ImageResult]] = {name: [] for name in VRU_GROUPS}
+    seen_classes: set[str | None] = set()
+    on_vrus = 0
     for start in range(0, len(work), batch_size):
         chunk = work[start:start + batch_size]
         images = [_load_image(manifest.root, it) for _, it in chunk]
@@ -379,10 +418,23 @@ def evaluate_detections(
             raise EvaluationError(f"detector returned {len(dets)} results for {len(images)} "
                                   "images; expected one list per image")
         for (split, it), d in zip(chunk, dets, strict=True):
-            labels_m, outside = _load_labels(manifest.root, it, grid, manifest.size_norm_m)
-            results.append(evaluate_image(d, labels_m, gates, file=it.file, split=split,
-                                          scenario=it.scenario, run=it.run,
-                                          labels_outside_grid=outside))
+            labels_m, outside, classes = _load_labels(manifest.root, it, grid,
+                                                      manifest.size_norm_m)
+            vru = np.array([_is_vru(c) for c in classes], dtype=bool)
+            vehicle_dets = [x for x in d if not _is_vru(getattr(x, "object_class", None))]
+            meta = {"file": it.file, "split": split, "scenario": it.scenario, "run": it.run}
+            results.append(evaluate_image(vehicle_dets, labels_m[~vru], gates,
+                                          labels_outside_grid=outside, **meta))
+            seen_classes.update(c for c, v in zip(classes, vru, strict=True) if v)
+            for name, cls in VRU_GROUPS.items():
+                keep = np.array([c in cls for c in classes], dtype=bool)
+                class_results[name].append(evaluate_image(
+                    [x for x in d if getattr(x, "object_class", None) in cls],
+                    labels_m[keep], gates, **meta))
+            matched = match_frame(_objects(_det_array(vehicle_dets)),
+                                  _objects(labels_m[~vru]), gate_m=gates[0])
+            on_vrus += _on_vrus([vehicle_dets[i] for i in matched.false_pos], labels_m[vru],
+                                gates[0])
         prog.update(len(chunk))
     prog.done()
     order = {s: i for i, s in enumerate(dict.fromkeys(splits))}
@@ -391,7 +443,10 @@ def evaluate_detections(
         overall=aggregate(results, gates),
         per_split=_group(results, lambda r: (order[r.split], r.split), gates),
         per_scenario=_group(results, _scenario_key, gates),
-        per_run=_group(results, _run_key, gates), images=tuple(results))
+        per_run=_group(results, _run_key, gates), images=tuple(results),
+        per_class={name: aggregate(rs, gates) for name, rs in class_results.items()
+                   if seen_classes & set(VRU_GROUPS[name])},
+        vehicle_detections_on_vrus=on_vrus)
 
 
 # ------------------------------------------------------------------------------- markdown
@@ -430,4 +485,11 @@ def format_markdown(report: DetectionEvalReport, title: str = "Detector evaluati
     lines += ["", "## Metrics", "", head, sep, _row("**overall**", report.overall, gates)]
     lines += [_row(k, m, gates) for k, m in report.per_split.items()]
     lines += [_row(k, m, gates) for k, m in report.per_run.items()]
+    if report.per_class:
+        lines += ["", "## Pedestrians and cyclists", "",
+                  "The rows above are the vehicles. Here each VRU class's detections against its "
+                  f"labels (*vru*: any VRU class). Vehicle false positives within "
+                  f"{report.gate_m:g} m of a VRU label: {report.vehicle_detections_on_vrus}.",
+                  "", head, sep]
+        lines += [_row(k, m, gates) for k, m in report.per_class.items()]
     return "\n".join(lines) + "\n"
