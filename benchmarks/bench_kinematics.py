@@ -15,6 +15,13 @@ Detections: σ = 0.3 / 0.5 m per axis, 3° yaw noise, 5 % π flips, 5 % misses, 
 Scores (``score_tracking``): published (confirmed + coasting) tracks vs truth, 2 m gate.
 
     python benchmarks/bench_kinematics.py --out benchmarks/results/bench_kinematics.txt
+
+``--breakdown``: after each traffic table, the error budget of every model (share of the
+matched frames, share of the summed squared speed error, RMSE, bias, p95 per phase: a track's
+first second, reported stopped while the vehicle moves, standing, pull-away / braking by the
+truth acceleration, within 1.5 s after braking harder than 3 m/s², turning) and of the heading
+(share of the frames beyond the heading p95, per phase), so that what dominates the error can
+be read off rather than guessed.
 """
 
 from __future__ import annotations
@@ -77,6 +84,62 @@ def run_model(cfg: TrackerConfig, region: SensorModel | None, stamps: np.ndarray
     return outs, (time.process_time() - t0) / len(stamps) * 1e6, tracker
 
 
+PHASES = (
+    ("first second of a track", lambda c: c["young"]),
+    ("settled", lambda c: ~c["young"]),
+    ("coasting (no detection)", lambda c: c["coasting"]),
+    ("reported stopped, truth v > 0.3", lambda c: ~c["moving"] & (c["v"] > 0.3)),
+    ("reported moving, truth standing", lambda c: c["moving"] & c["standing"]),
+    ("truth v < 0.05 m/s", lambda c: c["v"] < 0.05),
+    ("truth 0.05 <= v < 2 m/s", lambda c: (c["v"] >= 0.05) & (c["v"] < 2)),
+    ("truth v >= 2 m/s", lambda c: c["v"] >= 2),
+    ("|a| < 0.5", lambda c: np.abs(c["a"]) < 0.5),
+    ("a >= 1.5 (pull-away)", lambda c: c["a"] >= 1.5),
+    ("a <= -1.5 (braking)", lambda c: c["a"] <= -1.5),
+    ("<= 1.5 s after a < -3 (hard stop)", lambda c: c["a_min_1p5s"] < -3),
+    ("turning |yaw rate| > 0.1 rad/s", lambda c: c["omega"] > 0.1),
+    ("settled, straight, |a| < 0.5, v >= 2", lambda c: ~c["young"] & (c["omega"] <= 0.1)
+     & (np.abs(c["a"]) < 0.5) & (c["v"] >= 2)),
+)
+
+
+def error_budget(name: str, records: list[dict], vehicles: list[VehicleTruth],
+                 rate_hz: float) -> list[str]:
+    """Markdown rows: where the squared speed error and the heading tail come from."""
+    if not records:
+        return []
+    col = {k: np.array([r[k] for r in records]) for k in records[0]}
+    acc_of = {}
+    for v_i, veh in enumerate(vehicles):
+        tr = veh.truth
+        acc_of[v_i] = np.gradient(tr.speed_mps, tr.stamp_ns * 1e-9) if len(tr.stamp_ns) > 1 \
+            else np.zeros(len(tr.stamp_ns))
+    back = int(round(1.5 * rate_hz))
+    col["v"] = np.array([vehicles[r["vehicle"]].truth.speed_mps[r["row"]] for r in records])
+    col["omega"] = np.abs([vehicles[r["vehicle"]].truth.yaw_rate_rps[r["row"]]
+                           for r in records])
+    col["a_min_1p5s"] = np.array([acc_of[r["vehicle"]][max(0, r["row"] - back):r["row"] + 1]
+                                  .min() for r in records])
+    dv = col["dv"]
+    se = dv * dv
+    dy = np.degrees(np.abs(col["dyaw"]))
+    tail = dy > np.percentile(dy, 95)
+    out = [f"error budget of {name}: {len(dv)} matched frames, speed RMSE "
+           f"{np.sqrt(se.mean()):.3f} m/s, heading p95 {np.percentile(dy, 95):.2f} deg", "",
+           "| phase | frames | speed SE share | v RMSE | v bias | p95 |dv| | "
+           "share of heading tail | yaw p95 |", "|---|---|---|---|---|---|---|---|"]
+    for label, sel in PHASES:
+        m = np.asarray(sel(col), dtype=bool)
+        if not m.any():
+            out.append(f"| {label} | 0 | - | - | - | - | - | - |")
+            continue
+        out.append(f"| {label} | {m.mean():.1%} | {se[m].sum() / se.sum():.1%} | "
+                   f"{np.sqrt(se[m].mean()):.2f} | {dv[m].mean():+.2f} | "
+                   f"{np.percentile(np.abs(dv[m]), 95):.2f} | "
+                   f"{tail[m].sum() / max(tail.sum(), 1):.1%} | {np.percentile(dy[m], 95):.1f} |")
+    return out + [""]
+
+
 def fmt_row(name: str, sc: dict[str, float], us: float) -> str:
     cells = [f"{sc[k]:.{d}f}" if np.isfinite(sc[k]) else "-" for k, _, d in KEYS]
     return f"| {name} | " + " | ".join(cells) + f" | {us:.0f} |"
@@ -90,6 +153,8 @@ def main() -> None:
     p.add_argument("--sigmas", type=float, nargs="+", default=[0.3, 0.5])
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-single", action="store_true")
+    p.add_argument("--breakdown", action="store_true",
+                   help="error budgets per phase after each traffic table (module docstring)")
     p.add_argument("--out", type=Path)
     args = p.parse_args()
     from roadside_perception.tracking.smoothing import smooth_history
@@ -119,11 +184,16 @@ def main() -> None:
                 dets = traffic_detections(st, vehs, rng, pos_std_m=sigma)
                 region = view if name == "traffic" else None
                 lines += [f"### {name}, {rate:g} Hz, sigma {sigma} m", "", header]
+                budgets: list[str] = []
                 for model, cfg in MODELS.items():
                     outs, us, tracker = run_model(replace(cfg, on_time_backwards="raise"),
                                                   region, st, dets)
-                    sc = score_tracking(st, vehs, outs)
+                    recs: list[dict] = []
+                    sc = score_tracking(st, vehs, outs, records=recs)
                     lines.append(fmt_row(model, sc, us))
+                    if args.breakdown and name == "traffic":
+                        budgets += error_budget(f"{model}, {rate:g} Hz, sigma {sigma} m", recs,
+                                                vehs, rate)
                     if model == "imm":
                         smoothed = smooth_history(tracker.history, cfg)
                         sm_outs = [[s for s in smoothed.get(int(s), [])] for s in st]
@@ -131,6 +201,7 @@ def main() -> None:
                                              score_tracking(st, vehs, sm_outs), us))
                     print(lines[-1], file=sys.stderr, flush=True)
                 lines.append("")
+                lines += budgets
     lines.append(f"load average at end {os.getloadavg()[0]:.2f}")
     text = "\n".join(lines)
     print(text)

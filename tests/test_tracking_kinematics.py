@@ -148,3 +148,29 @@ def test_intersection_traffic_imm_vs_cv() -> None:
     assert imm["ghost_frames_max"] <= 1 and imm["id_switches"] <= 2
     assert imm["heading_p95_deg"] < 6.0
     assert imm["coverage"] > 0.95
+
+
+def test_score_tracking_records_one_row_per_matched_frame() -> None:
+    """The per-frame records (error budgets) agree with the summary scores they came from."""
+    from types import SimpleNamespace
+
+    from roadside_perception.tracking.scenarios import VehicleTruth
+
+    st = stamps_ns(3.0, 10.0)
+    truth = trajectory([Segment(1.0), Segment(2.0, -2.0)], st, speed0_mps=5.0)
+    inside = np.ones(len(st), dtype=bool)
+    inside[-5:] = False  # left the view
+    veh = VehicleTruth(1, truth, inside)
+    outs = [[SimpleNamespace(track_id=7, x_m=truth.x_m[k] + 0.1, y_m=truth.y_m[k],
+                             speed_mps=truth.speed_mps[k] + (0.5 if k == 3 else 0.0),
+                             yaw_rad=truth.yaw_rad[k], moving=k > 0)]
+            if 2 <= k < len(st) - 5 else [] for k in range(len(st))]
+    recs: list[dict] = []
+    sc = score_tracking(st, [veh], outs, records=recs)
+    assert [r["frame"] for r in recs] == list(range(2, len(st) - 5))
+    dv = np.array([r["dv"] for r in recs])
+    assert np.isclose(np.sqrt(np.mean(dv**2)), sc["speed_rmse"])
+    assert recs[1]["dv"] == pytest.approx(0.5) and recs[0]["young"]
+    assert all(r["track_id"] == 7 and r["vehicle"] == 0 and r["row"] == r["frame"]
+               for r in recs)
+    assert recs[-1]["accel"] == pytest.approx(-2.0, abs=0.05)

@@ -236,8 +236,8 @@ def traffic_detections(stamps: NDArray[np.int64], vehicles: list[VehicleTruth],
 
 def score_tracking(stamps: NDArray[np.int64], vehicles: list[VehicleTruth],
                    outputs: list[list[Any]], gate_m: float = 2.0,
-                   stopped_below_mps: float = 0.05, min_stand_s: float = 2.0
-                   ) -> dict[str, float]:
+                   stopped_below_mps: float = 0.05, min_stand_s: float = 2.0,
+                   records: list[dict[str, float]] | None = None) -> dict[str, float]:
     """Scores of published tracks (``outputs[k]``: the tracks published at ``stamps[k]``,
     anything with ``track_id, x_m, y_m, speed_mps, yaw_rad``) against the truth.
 
@@ -252,6 +252,11 @@ def score_tracking(stamps: NDArray[np.int64], vehicles: list[VehicleTruth],
     ``fragmented`` (vehicles matched to more than one id), ``false_tracks`` (published
     unmatched track-frames while no vehicle left the view in the last 2 s), ``coverage``
     (matched / in-view vehicle frames), ``vehicles``.
+
+    ``records``: if given, one dict per matched (vehicle, track) pair is appended, for error
+    budgets (``benchmarks/bench_kinematics.py --breakdown``): ``vehicle``, ``row`` (index into
+    the vehicle's truth), ``frame``, ``track_id``, ``dv``, ``dyaw`` (rad), ``accel``,
+    ``young`` (first second), ``standing``, ``moving`` / ``coasting`` (the track's flags).
     """
     from scipy.optimize import linear_sum_assignment
 
@@ -314,6 +319,13 @@ def score_tracking(stamps: NDArray[np.int64], vehicles: list[VehicleTruth],
                 accel.append((tr.speed_mps[hi] - tr.speed_mps[lo]) / dt if dt > 0 else 0.0)
                 if standing[v_i][r]:
                     stopped.append(float(t.speed_mps))
+                if records is not None:
+                    records.append({
+                        "vehicle": v_i, "row": r, "frame": k, "track_id": int(t.track_id),
+                        "dv": dv[-1], "dyaw": dyaw[-1], "accel": float(accel[-1]),
+                        "young": young[-1], "standing": bool(standing[v_i][r]),
+                        "moving": bool(getattr(t, "moving", True)),
+                        "coasting": getattr(t, "status", None) == "coasting"})
                 ids[v_i].append(int(t.track_id))
                 last_id[v_i] = int(t.track_id)
         recent_exit = any(0 <= int(stamps[k]) - s <= 2_000_000_000 for s in last_in_view)
