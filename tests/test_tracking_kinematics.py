@@ -174,3 +174,28 @@ def test_score_tracking_records_one_row_per_matched_frame() -> None:
     assert all(r["track_id"] == 7 and r["vehicle"] == 0 and r["row"] == r["frame"]
                for r in recs)
     assert recs[-1]["accel"] == pytest.approx(-2.0, abs=0.05)
+
+def test_batched_measurement_covariances_equal_the_per_detection_formula() -> None:
+    """One projection for all detections of a frame gives each detection's own R (central
+    differences of the calibration, ±0.5 px), and a point off the lens model gets the floor."""
+    cal = load_calibration(CAL)
+    cfg = TrackerConfig(meas_pixel_std_px=0.3, meas_score_gain=1.5)
+    sm = SensorModel.from_calibration(cfg, cal)
+    cam = cal.camera_pose.position_m[:2]
+    behind = cam + 20.0 * cam / np.linalg.norm(cam)  # behind the camera, looking at F's origin
+    xy = np.array([[0.0, 0.0], [30.0, 30.0], [-10.0, 12.0], behind])
+    scores = np.array([0.9, 0.5, 0.3, 0.8])
+    R = sm.measurement_covs(xy, scores)
+    assert R.shape == (4, 2, 2)
+    for k in range(3):
+        uv = cal.ground_to_pixel(xy[k:k + 1], strict=False)[0]
+        g = cal.pixel_to_ground(uv + 0.5 * np.array([[1, 0], [-1, 0], [0, 1], [0, -1]]),
+                                strict=False)
+        J = np.column_stack([g[0] - g[1], g[2] - g[3]])
+        s = 0.3 * (1.0 + 1.5 * (1.0 - scores[k]))
+        np.testing.assert_allclose(R[k], s * s * J @ J.T + cfg.meas_floor_std_m**2 * np.eye(2),
+                                   rtol=1e-12)
+        np.testing.assert_array_equal(sm.measurement_cov(xy[k], scores[k]), R[k])
+    assert not np.any(np.isfinite(cal.ground_to_pixel(xy[3:], strict=False)))  # unseen
+    np.testing.assert_array_equal(R[3], cfg.meas_std_m**2 * np.eye(2))
+    assert sm.measurement_covs(np.zeros((0, 2)), np.zeros(0)).shape == (0, 2, 2)

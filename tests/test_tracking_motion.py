@@ -176,3 +176,39 @@ def test_resolve_yaw_flips_track_and_detection_to_motion() -> None:
 def test_config_validation(kwargs: dict[str, Any], match: str) -> None:
     with pytest.raises(ConfigError, match=match):
         TrackerConfig(**kwargs)
+
+
+def test_imm_update_matches_filterpy_with_the_closed_form_likelihood() -> None:
+    """The IMM update (closed-form 2-D Gaussian likelihood) gives filterpy's own
+    ``IMMEstimator.update`` (scipy logpdf) to rounding, step after step."""
+    import copy
+
+    cfg = TrackerConfig(motion_model="imm")
+    f: Any = make_motion_filter(cfg, np.array([2.0, -1.0]), 0.0)
+    rng = np.random.default_rng(3)
+    for k in range(25):
+        f.predict(0.1)
+        ref = copy.deepcopy(f.imm)
+        z = np.array([2.0 + 0.8 * k, -1.0 + 0.1 * k]) + rng.normal(0.0, 0.3, 2)
+        R = np.diag(rng.uniform(0.02, 0.5, 2))
+        f.update(z, R)
+        for kf in ref.filters:
+            kf.R = R
+        ref.update(z.reshape(2, 1))
+        ref.mu = np.maximum(ref.mu, 1e-6) / np.maximum(ref.mu, 1e-6).sum()
+        ref._compute_state_estimate()
+        np.testing.assert_allclose(f.imm.likelihood, ref.likelihood, rtol=1e-9)
+        np.testing.assert_allclose(f.imm.mu, ref.mu, rtol=1e-9, atol=1e-15)
+        np.testing.assert_allclose(f.imm.x, ref.x, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(f.imm.P, ref.P, rtol=1e-9, atol=1e-12)
+    assert f.speed_mps > 4.0  # it followed the 8 m/s target
+
+
+def test_wrap_angle_scalar_path_equals_the_array_path() -> None:
+    from roadside_perception.geometry import wrap_angle
+
+    vals = [0.0, math.pi, -math.pi, 3 * math.pi, -3 * math.pi, 7, -7, 1e9, -1e-300,
+            *np.random.default_rng(0).normal(0.0, 30.0, 500).tolist()]
+    for v in vals:
+        assert wrap_angle(v) == float(wrap_angle(np.array(v)))  # 0-d array: the numpy path
+    assert wrap_angle(-math.pi) == math.pi and math.isnan(wrap_angle(math.nan))

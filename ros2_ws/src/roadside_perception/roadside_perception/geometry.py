@@ -65,6 +65,12 @@ WGS84_E2 = 6.69437999014e-3
 # ----------------------------------------------------------------------------------- angles
 def wrap_angle(a: ArrayLike) -> Any:
     """Wrap angle(s) in radians to (-pi, pi]; values already in range are returned unchanged."""
+    if type(a) is float or type(a) is int:  # the trackers' scalar calls: no array round trip
+        x = float(a)
+        if -math.pi < x <= math.pi or x != x:
+            return x
+        x = (x + math.pi) % TWO_PI - math.pi   # Python's float % is numpy's np.mod
+        return math.pi if x <= -math.pi else x
     arr = np.asarray(a, dtype=np.float64)
     out = np.where((arr > -np.pi) & (arr <= np.pi), arr, np.mod(arr + np.pi, TWO_PI) - np.pi)
     out = np.where(out <= -np.pi, np.pi, out)

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import logging
 import math
+import sys
 from typing import Protocol
 
 import numpy as np
@@ -373,9 +374,20 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
         imm._compute_state_estimate()
 
     def update(self, xy_m: Array, R: Array | None = None) -> None:
-        for f in self.imm.filters:
+        """``IMMEstimator.update`` step for step, with each mode's likelihood N(y; 0, S) in
+        closed form (:func:`_likelihood_2d`) instead of filterpy's scipy ``logpdf`` (an
+        eigendecomposition per call: a fifth of the tracker's time)."""
+        imm = self.imm
+        z = np.asarray(xy_m, dtype=np.float64).reshape(2, 1)
+        for i, f in enumerate(imm.filters):
             f.R = self.R if R is None else np.asarray(R, dtype=np.float64)
-        self.imm.update(np.asarray(xy_m, dtype=np.float64).reshape(2, 1))
+            f.update(z)
+            imm.likelihood[i] = _likelihood_2d(f)
+        imm.mu = imm.cbar * imm.likelihood
+        imm.mu /= np.sum(imm.mu)
+        imm._compute_mixing_probabilities()
+        imm._compute_state_estimate()
+        imm.x_post, imm.P_post = imm.x.copy(), imm.P.copy()
         mu = np.maximum(self.imm.mu, _IMM_MIN_PROB)
         self.imm.mu = mu / mu.sum()
         self.imm._compute_state_estimate()
@@ -416,6 +428,22 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
     @property
     def _P(self) -> Array:
         return np.asarray(self.imm.P, dtype=np.float64)
+
+
+_LOG_2PI = math.log(2.0 * math.pi)
+
+
+def _likelihood_2d(kf: KalmanFilter) -> float:
+    """``kf.likelihood`` of its last 2-D update, N(y; 0, S) = exp(-(yᵀS⁻¹y + ln|S| + 2 ln 2π)/2)
+    from the filter's own innovation ``y``, ``S`` and ``SI = S⁻¹``, floored at the smallest
+    positive float like filterpy's; filterpy's own (scipy) path where S is not positive
+    definite."""
+    S, y = kf.S, kf.y.reshape(2)
+    det = S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]
+    if not (det > 0.0 and S[0, 0] > 0.0 and math.isfinite(det)):
+        return float(kf.likelihood)
+    maha = float(y @ kf.SI @ y)
+    return max(math.exp(-0.5 * (maha + math.log(det) + 2.0 * _LOG_2PI)), sys.float_info.min)
 
 
 def make_motion_filter(cfg: TrackerConfig, xy_m: Array, yaw_rad: float,

@@ -35,18 +35,21 @@ __all__ = ["SensorModel"]
 
 Array = NDArray[np.float64]
 _HALF_PX = 0.5
+_PROBE = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])  # ±u, ±v
 
 
 class SensorModel:
     """Field of view and per-detection measurement covariance (see the module docstring).
 
     ``region``: callable (N, 2) -> (N,) bool, the observable area (None: everywhere).
-    ``pixel_jacobian``: callable (2,) -> (2, 2) ``∂(ground)/∂(pixel)`` (None: constant R).
+    ``pixel_jacobian``: callable (N, 2) -> (N, 2, 2) ``∂(ground)/∂(pixel)`` at N ground points,
+    NaN where the calibration cannot give one (None: constant R). Batched: the tracker asks for
+    all detections of a frame in one call (one projection of N points instead of N calls).
     """
 
     def __init__(self, config: TrackerConfig, *,
                  region: Callable[[Array], NDArray[np.bool_]] | None = None,
-                 pixel_jacobian: Callable[[Array], Array | None] | None = None) -> None:
+                 pixel_jacobian: Callable[[Array], Array] | None = None) -> None:
         self.config = config
         self._region = region
         self._jacobian = pixel_jacobian
@@ -73,16 +76,19 @@ class SensorModel:
                 inside &= np.asarray(grid.contains(xy), dtype=bool)
             return inside
 
-        def jacobian(xy: Array) -> Array | None:
-            uv = np.asarray(cal.ground_to_pixel(np.asarray(xy).reshape(1, 2), strict=False))[0]
-            if not np.all(np.isfinite(uv)):
-                return None
-            probe = uv + _HALF_PX * np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
-            g = np.asarray(cal.pixel_to_ground(probe, strict=False))
-            if not np.all(np.isfinite(g)):
-                return None
-            return np.column_stack([(g[0] - g[1]) / (2 * _HALF_PX),
-                                    (g[2] - g[3]) / (2 * _HALF_PX)])
+        def jacobian(xy: Array) -> Array:
+            xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+            J = np.full((len(xy), 2, 2), np.nan)
+            uv = np.asarray(cal.ground_to_pixel(xy, strict=False), dtype=np.float64)
+            seen = np.flatnonzero(np.isfinite(uv).all(axis=1))
+            if len(seen) == 0:
+                return J
+            probe = (uv[seen, None, :] + _HALF_PX * _PROBE[None]).reshape(-1, 2)  # (4n, 2)
+            g = np.asarray(cal.pixel_to_ground(probe, strict=False),
+                           dtype=np.float64).reshape(-1, 4, 2)
+            J[seen] = np.stack([(g[:, 0] - g[:, 1]) / (2 * _HALF_PX),
+                                (g[:, 2] - g[:, 3]) / (2 * _HALF_PX)], axis=-1)  # du, dv
+            return J
 
         return cls(config, region=region, pixel_jacobian=jacobian)
 
@@ -93,12 +99,23 @@ class SensorModel:
         return np.asarray(self._region(xy), dtype=bool).reshape(len(xy))
 
     def measurement_cov(self, xy_m: ArrayLike, score: float) -> Array:
+        """(2, 2) R of one detection at ``xy_m`` with ``score`` (module docstring)."""
+        return self.measurement_covs(np.asarray(xy_m, dtype=np.float64).reshape(1, 2),
+                                     np.array([score], dtype=np.float64))[0]
+
+    def measurement_covs(self, xy_m: ArrayLike, scores: ArrayLike) -> Array:
+        """(N, 2, 2) R of N detections at ``xy_m`` (N, 2) with ``scores`` (N,), in one
+        projection; a detection without a Jacobian (off the lens model) gets
+        ``meas_std_m² I``."""
         cfg = self.config
-        if self._jacobian is None or cfg.meas_pixel_std_px == 0:
-            return cfg.meas_std_m**2 * np.eye(2)
-        J = self._jacobian(np.asarray(xy_m, dtype=np.float64).reshape(2))
-        if J is None:
-            return cfg.meas_std_m**2 * np.eye(2)
-        floor = cfg.meas_floor_std_m**2 * np.eye(2)
-        s = cfg.meas_pixel_std_px * (1.0 + cfg.meas_score_gain * (1.0 - float(score)))
-        return np.asarray(s * s * (J @ J.T) + floor)
+        xy = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
+        R = np.repeat((cfg.meas_std_m**2 * np.eye(2))[None], len(xy), axis=0)
+        if self._jacobian is None or cfg.meas_pixel_std_px == 0 or len(xy) == 0:
+            return R
+        J = np.asarray(self._jacobian(xy), dtype=np.float64).reshape(len(xy), 2, 2)
+        ok = np.isfinite(J).all(axis=(1, 2))
+        s = cfg.meas_pixel_std_px * (1.0 + cfg.meas_score_gain
+                                     * (1.0 - np.asarray(scores, dtype=np.float64).reshape(-1)))
+        JJt = np.einsum("nij,nkj->nik", J[ok], J[ok])
+        R[ok] = (s[ok] ** 2)[:, None, None] * JJt + cfg.meas_floor_std_m**2 * np.eye(2)
+        return R

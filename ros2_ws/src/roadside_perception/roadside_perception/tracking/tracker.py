@@ -287,8 +287,7 @@ class Tracker:
         if self.sensor is None:
             R = np.repeat((self.config.meas_std_m**2 * np.eye(2))[None], len(dets), axis=0)
         else:
-            R = np.array([self.sensor.measurement_cov(d[:2], float(d[5])) for d in dets]
-                         ).reshape(-1, 2, 2)
+            R = self.sensor.measurement_covs(dets[:, :2], dets[:, 5])
         return self.noise_scale * R
 
     def _adapt_noise(self, t: _TrackState, det: Array, R: Array) -> None:
