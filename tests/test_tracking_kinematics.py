@@ -175,6 +175,7 @@ def test_score_tracking_records_one_row_per_matched_frame() -> None:
                for r in recs)
     assert recs[-1]["accel"] == pytest.approx(-2.0, abs=0.05)
 
+
 def test_batched_measurement_covariances_equal_the_per_detection_formula() -> None:
     """One projection for all detections of a frame gives each detection's own R (central
     differences of the calibration, ±0.5 px), and a point off the lens model gets the floor."""
