@@ -111,6 +111,33 @@ def test_bag_tool_tracks_from_detection_csv(tmp_path: Path) -> None:
         run_tracks_cmd(tmp_path / "x.csv")
 
 
+def _median_truth_distance(tracks_csv: Path, truth_csv: Path) -> float:
+    """Median distance of each track state to the nearest in-view truth vehicle of its frame."""
+    truth: dict[str, list[tuple[float, float]]] = {}
+    for r in csv.DictReader(open(truth_csv, newline="")):
+        if r["in_fov"] == "1":
+            truth.setdefault(r["stamp_ns"], []).append((float(r["x_m"]), float(r["y_m"])))
+    d = [min(np.hypot(float(r["x_m"]) - x, float(r["y_m"]) - y) for x, y in truth[r["stamp_ns"]])
+         for r in csv.DictReader(open(tracks_csv, newline=""))]
+    assert len(d) > 20, tracks_csv
+    return float(np.median(d))
+
+
+def test_bag_tool_tracks_in_two_stage_mode(tmp_path: Path) -> None:
+    """tracks --mode two_stage on the sample: the bundled COCO weights, the run's calibration;
+    the ground method reaches the lifting (the bottom-centre is the near footprint edge, about
+    half a vehicle length short of the centre: ~2 m, the ray correction ~0.5 m)."""
+    sample = ROOT / "bags" / "sample"
+    err = {}
+    for method in ("ray_corrected", "bottom_center"):
+        out = tmp_path / f"{method}.csv"
+        assert run("tracks", bag=sample, out=out, mode="two_stage", ground_method=method,
+                   max_frames=40) == 0
+        err[method] = _median_truth_distance(out, sample / "truth.csv")
+    assert err["ray_corrected"] < 1.0, err
+    assert err["bottom_center"] > err["ray_corrected"] + 0.5, err
+
+
 def test_fixed_lag_is_between_live_and_offline() -> None:
     frames, truth = _frames(seed=1, miss_every=1000)
     cfg = TrackerConfig()

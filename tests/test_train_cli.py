@@ -43,6 +43,14 @@ def test_warmup_epochs_flag_reaches_the_config() -> None:
     assert train_cli.config_from_options(Path("d"), Path("o")).warmup_epochs == 3.0
 
 
+def test_nominal_batch_flag_sets_the_images_per_step() -> None:
+    args = vars(train_cli.build_parser().parse_args(["--data", "d", "--batch", "8",
+                                                     "--nominal-batch", "8"]))
+    cfg = train_cli.config_from_options(args.pop("data"), Path("o"), **args)
+    assert (cfg.batch, cfg.nominal_batch) == (8, 8)
+    assert train_cli.config_from_options(Path("d"), Path("o")).nominal_batch == 64
+
+
 def test_train_then_resume(toy: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
                            ) -> None:
     out = tmp_path / "run"

@@ -137,7 +137,9 @@ def run_tracks_cmd(out: Path, bag: Path | None = None, detections_csv: Path | No
                    smooth: bool = False, include_tentative: bool = False,
                    topic: str | None = None, max_frames: int | None = None,
                    device: str = "cpu", backend: str = "auto", threads: int | None = None,
-                   conf_threshold: float = 0.25, batch_size: int = 8) -> int:
+                   conf_threshold: float = 0.25, batch_size: int = 8,
+                   mode: str = "one_stage", ground_method: str = "ray_corrected",
+                   imgsz: int | None = None) -> int:
     """``bag_tool tracks``: track states per vehicle as CSV (live or RTS-smoothed)."""
     from ..tracking import TrackerConfig
     from ..tracking.export import replay, write_tracks_csv
@@ -156,14 +158,17 @@ def run_tracks_cmd(out: Path, bag: Path | None = None, detections_csv: Path | No
         n_frames = len(frames)
     else:
         from ..evaluation.offline import EvalConfig, track_bag
-        from ..model_paths import find_default_model
+        from ..model_paths import find_default_2d_model, find_default_model
 
-        model = model or find_default_model()
+        model = model or (find_default_model() if mode == "one_stage"
+                          else find_default_2d_model())
         if model is None:
-            raise ConfigError("tracks needs --model: no default model in models/ (see README)")
+            raise ConfigError(f"tracks needs --model: no default {mode} model in models/ "
+                              "(see README)")
         cfg = EvalConfig(batch_size=batch_size, topic=topic, max_frames=max_frames,
                          device=device, backend=backend, num_threads=threads,
-                         conf_threshold=conf_threshold)
+                         conf_threshold=conf_threshold, mode=mode,
+                         ground_method=ground_method, imgsz=imgsz)
         assert bag is not None
         tracks = track_bag(bag, calibration, model, cfg, smooth=smooth,
                            include_tentative=include_tentative, progress=sys.stderr)
@@ -206,6 +211,22 @@ def run(command: str, **kwargs: Any) -> int:
 
             keyboard = (None if kwargs.get("disable_keyboard_controls")
                         else _foreground_tty(sys.stdin))
+            companion = None
+            if kwargs.get("mode") is not None:
+                from ..ros.play_detector import PlayDetector
+
+                companion = PlayDetector(kwargs["mode"], bag=kwargs["bag"],
+                                         model=kwargs.get("model"),
+                                         calibration=kwargs.get("calibration"),
+                                         ground_method=kwargs.get("ground_method"),
+                                         image_topic=kwargs.get("image_topic"),
+                                         params_file=kwargs.get("params_file"),
+                                         use_sim_time=kwargs.get("clock") is not None)
+            elif any(kwargs.get(k) is not None for k in DETECTOR_OPTIONS):
+                given = [k for k in DETECTOR_OPTIONS if kwargs.get(k) is not None]
+                raise ConfigError(f"play: {', '.join('--' + k.replace('_', '-') for k in given)}"
+                                  " configure the detector of --mode; add --mode one_stage or "
+                                  "two_stage")
             return run_play(kwargs["bag"], rate=kwargs.get("rate", 1.0),
                             loop=kwargs.get("loop", False), topics=kwargs.get("topics"),
                             start_paused=kwargs.get("start_paused", False),
@@ -214,7 +235,8 @@ def run(command: str, **kwargs: Any) -> int:
                             duration_s=kwargs.get("duration"), remap=kwargs.get("remap") or (),
                             qos_profile_overrides_path=kwargs.get("qos_profile_overrides_path"),
                             restamp=kwargs.get("restamp", False), keyboard_fd=keyboard,
-                            wait_for_subscribers_s=kwargs.get("wait_for_subscribers", 1.0))
+                            wait_for_subscribers_s=kwargs.get("wait_for_subscribers", 1.0),
+                            companion=companion)
         if command == "record":
             from ..ros.bag_record import run_record
 
@@ -281,6 +303,22 @@ def _non_negative(text: str) -> float:
     return value
 
 
+MODES = ("one_stage", "two_stage")
+DETECTOR_OPTIONS = ("model", "calibration", "ground_method", "image_topic", "params_file")
+
+
+def _mode_options(p: argparse.ArgumentParser) -> None:
+    """--mode / --ground-method / --imgsz of a command that runs the pipeline on a bag."""
+    p.add_argument("--mode", choices=MODES, default="one_stage",
+                   help="one_stage: ground-plane model (default); two_stage: 2-D boxes + "
+                        "homography (default model models/coco_yolov5n.pt)")
+    p.add_argument("--ground-method", choices=("ray_corrected", "bottom_center"),
+                   default="ray_corrected",
+                   help="two_stage: box -> ground position (default ray_corrected)")
+    p.add_argument("--imgsz", type=int,
+                   help="two_stage: 2-D input size (default: the checkpoint's, else 640)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="bag_tool", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -314,17 +352,10 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--offset-search-s", type=float, default=10.0,
                    help="half range of the offset search when no offset is known")
     e.add_argument("--no-figures", action="store_true")
-    e.add_argument("--mode", choices=("one_stage", "two_stage"), default="one_stage",
-                   help="one_stage: ground-plane model (default); two_stage: 2-D boxes + "
-                        "homography (default model models/coco_yolov5n.pt)")
-    e.add_argument("--ground-method", choices=("ray_corrected", "bottom_center"),
-                   default="ray_corrected",
-                   help="two_stage: box -> ground position (default ray_corrected)")
+    _mode_options(e)
     e.add_argument("--oracle-boxes", action="store_true",
                    help="two_stage on a synthetic run: the renderer's exact boxes (truth.csv) "
                         "instead of a detector (the geometric floor of the method)")
-    e.add_argument("--imgsz", type=int,
-                   help="two_stage: 2-D input size (default: the checkpoint's, else 640)")
     e.add_argument("--two-stage-classes", choices=("vehicles", "road_users"), default="vehicles",
                    help="two_stage: COCO classes kept (default vehicles; road_users adds "
                         "person -> pedestrian and bicycle, riders merged into their bike)")
@@ -346,7 +377,10 @@ def build_parser() -> argparse.ArgumentParser:
     tk.add_argument("--calibration", type=Path,
                     help="site calibration (FoV-aware lifetime, per-detection noise); "
                          "required with a bag that is not a run directory")
-    tk.add_argument("--model", type=Path, help="checkpoint (default: models/default.pt)")
+    tk.add_argument("--model", type=Path,
+                    help="checkpoint (default: the mode's bundled model, models/default.pt or "
+                         "models/coco_yolov5n.pt)")
+    _mode_options(tk)
     tk.add_argument("--smooth", action="store_true",
                     help="fixed-interval RTS smoothing of every track (offline)")
     tk.add_argument("--include-tentative", action="store_true")
@@ -393,6 +427,24 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--wait-for-subscribers", type=_non_negative, default=1.0, metavar="S",
                     help="wait up to S seconds for a subscriber before the first message "
                          "(default 1)")
+    det = pl.add_argument_group(
+        "detector", "with --mode, a detector node in that mode runs in this process on the "
+                    "played images (rp.ros.play_detector) and publishes its outputs in the "
+                    "image topic's namespace, e.g. /camera/vehicle_states")
+    det.add_argument("--mode", choices=MODES, default=None,
+                     help="run the detector: one_stage (ground-plane model) | two_stage (2-D "
+                          "boxes lifted to the ground; day-one: bundled COCO weights)")
+    det.add_argument("--model", type=Path,
+                     help="detector checkpoint (default: the mode's bundled model)")
+    det.add_argument("--calibration", type=Path,
+                     help="site calibration (default: calibration.yaml beside the bag, else "
+                          "the one beside the model)")
+    det.add_argument("--ground-method", choices=("ray_corrected", "bottom_center"),
+                     help="two_stage: box -> ground position (default ray_corrected)")
+    det.add_argument("--image-topic", metavar="TOPIC",
+                     help="the image topic the detector reads (default: the bag's only one)")
+    det.add_argument("--params-file", type=Path, metavar="YAML",
+                     help="more detector parameters (ROS 2 params file, e.g. keyed /**)")
     r = sub.add_parser("record", help="record live topics into a bag (rclpy), as ros2 bag record",
                        description=_RECORD_HELP,
                        formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -41,6 +41,10 @@ def add_config_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--arch", choices=ARCH_SIZES, help=f"size for --weights scratch ({d.arch})")
     p.add_argument("--epochs", type=int, help=f"({d.epochs})")
     p.add_argument("--batch", type=int, help=f"total batch over all ranks ({d.batch})")
+    p.add_argument("--nominal-batch", type=int,
+                   help="images per optimizer step: gradients of --batch images are "
+                        f"accumulated up to it ({d.nominal_batch}); small fine-tunes on few "
+                        "images want more steps, e.g. --nominal-batch 8 with --batch 8")
     p.add_argument("--imgsz", type=int, help=f"square letterbox size, px ({d.imgsz})")
     p.add_argument("--lr0", type=float, help=f"initial learning rate ({d.lr0})")
     p.add_argument("--warmup-epochs", type=float,

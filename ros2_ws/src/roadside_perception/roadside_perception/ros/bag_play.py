@@ -166,8 +166,16 @@ def run_play(bag: Path | str, rate: float = 1.0, loop: bool = False,
              duration_s: float | None = None, remap: Iterable[str] = (),
              qos_profile_overrides_path: Path | str | None = None, restamp: bool = False,
              keyboard_fd: int | None = None, progress: IO[str] | None = None,
-             wait_for_subscribers_s: float = 1.0, context: Context | None = None) -> int:
-    """Publish ``bag``'s messages (``topics``: all when None). 0 when done, 1 on an error."""
+             wait_for_subscribers_s: float = 1.0, context: Context | None = None,
+             companion: Any | None = None) -> int:
+    """Publish ``bag``'s messages (``topics``: all when None). 0 when done, 1 on an error.
+
+    ``companion``: nodes that run in the player's process and executor, e.g. the detector of
+    ``bag_tool play --mode`` (:class:`rp.ros.play_detector.PlayDetector`):
+    ``companion.start(context, played)`` returns them once the publishers exist (``played``:
+    bag topic -> (published name, message type)); ``companion.finish()`` runs after the last
+    message of a complete playback (not on Ctrl-C); the nodes are destroyed with the player's.
+    """
     try:
         if not rate > 0:
             raise ConfigError(f"play rate {rate!r} must be > 0")
@@ -178,6 +186,7 @@ def run_play(bag: Path | str, rate: float = 1.0, loop: bool = False,
         player = _Player(Path(bag), float(rate), loop, topics, start_paused, clock_hz,
                          start_offset_s, duration_s, parse_remaps(remap), overrides, restamp,
                          keyboard_fd, progress or sys.stderr)
+        player.companion = companion
         return player.play(wait_for_subscribers_s, context)
     except RoadsideError as err:
         print(f"play: {err}", file=sys.stderr)
@@ -214,6 +223,7 @@ class _Player:
         self._next_progress = 0.0
         self.keyboard: _Keyboard | None = None
         self._has_header: dict[str, bool] = {}
+        self.companion: Any | None = None
         self._classes = {t: message_class(i.msgtype) for t, i in self.infos.items()}
         for t in sorted(set(overrides) - set(self.infos)):
             print(f"play: QoS override for {t!r} ignored: no such topic among those played",
@@ -233,6 +243,7 @@ class _Player:
         spinner = threading.Thread(target=_spin, args=(executor, stop, ctx),
                                    name="bag-play-spin", daemon=True)
         keyboard: _Keyboard | None = None
+        extra: list[Node] = []
         try:
             if self.keyboard_fd is not None:
                 keyboard = _Keyboard(self.keyboard_fd)
@@ -248,6 +259,11 @@ class _Player:
             node.create_subscription(Bool, "~/pause",
                                      lambda m: self.clock.set_paused(bool(m.data)), 10)
             executor.add_node(node)
+            if self.companion is not None:
+                played = {t: (p.topic_name, self.infos[t].msgtype) for t, p in self.pubs.items()}
+                extra = list(self.companion.start(ctx, played))
+                for n in extra:
+                    executor.add_node(n)
             spinner.start()
             self.keyboard = keyboard
             _wait_for_subscribers(self.pubs.values(), wait_s, ctx, self.clock_pub)
@@ -270,6 +286,8 @@ class _Player:
                     break
             self._end_progress()
             print(f"play: published {self.published} messages from {self.bag}", file=sys.stderr)
+            if self.companion is not None and ctx.ok():
+                self.companion.finish()
             return 0
         except KeyboardInterrupt:
             self._end_progress()
@@ -281,6 +299,8 @@ class _Player:
             if spinner.is_alive():
                 spinner.join(timeout=2.0)       # never exit with a thread inside rclpy's wait
             executor.shutdown(timeout_sec=1.0)
+            for n in extra:
+                n.destroy_node()
             node.destroy_node()
             if own:
                 ctx.try_shutdown()
