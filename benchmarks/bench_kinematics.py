@@ -93,12 +93,12 @@ PHASES = (
     ("truth v < 0.05 m/s", lambda c: c["v"] < 0.05),
     ("truth 0.05 <= v < 2 m/s", lambda c: (c["v"] >= 0.05) & (c["v"] < 2)),
     ("truth v >= 2 m/s", lambda c: c["v"] >= 2),
-    ("|a| < 0.5", lambda c: np.abs(c["a"]) < 0.5),
+    ("abs(a) < 0.5", lambda c: np.abs(c["a"]) < 0.5),
     ("a >= 1.5 (pull-away)", lambda c: c["a"] >= 1.5),
     ("a <= -1.5 (braking)", lambda c: c["a"] <= -1.5),
     ("<= 1.5 s after a < -3 (hard stop)", lambda c: c["a_min_1p5s"] < -3),
-    ("turning |yaw rate| > 0.1 rad/s", lambda c: c["omega"] > 0.1),
-    ("settled, straight, |a| < 0.5, v >= 2", lambda c: ~c["young"] & (c["omega"] <= 0.1)
+    ("turning, abs(yaw rate) > 0.1 rad/s", lambda c: c["omega"] > 0.1),
+    ("settled, straight, abs(a) < 0.5, v >= 2", lambda c: ~c["young"] & (c["omega"] <= 0.1)
      & (np.abs(c["a"]) < 0.5) & (c["v"] >= 2)),
 )
 
@@ -115,6 +115,7 @@ def error_budget(name: str, records: list[dict], vehicles: list[VehicleTruth],
         acc_of[v_i] = np.gradient(tr.speed_mps, tr.stamp_ns * 1e-9) if len(tr.stamp_ns) > 1 \
             else np.zeros(len(tr.stamp_ns))
     back = int(round(1.5 * rate_hz))
+    col["a"] = col["accel"]
     col["v"] = np.array([vehicles[r["vehicle"]].truth.speed_mps[r["row"]] for r in records])
     col["omega"] = np.abs([vehicles[r["vehicle"]].truth.yaw_rate_rps[r["row"]]
                            for r in records])
@@ -126,7 +127,7 @@ def error_budget(name: str, records: list[dict], vehicles: list[VehicleTruth],
     tail = dy > np.percentile(dy, 95)
     out = [f"error budget of {name}: {len(dv)} matched frames, speed RMSE "
            f"{np.sqrt(se.mean()):.3f} m/s, heading p95 {np.percentile(dy, 95):.2f} deg", "",
-           "| phase | frames | speed SE share | v RMSE | v bias | p95 |dv| | "
+           "| phase | frames | speed SE share | v RMSE | v bias | p95 abs(dv) | "
            "share of heading tail | yaw p95 |", "|---|---|---|---|---|---|---|---|"]
     for label, sel in PHASES:
         m = np.asarray(sel(col), dtype=bool)
