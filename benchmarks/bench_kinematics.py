@@ -138,7 +138,34 @@ def error_budget(name: str, records: list[dict], vehicles: list[VehicleTruth],
                    f"{np.sqrt(se[m].mean()):.2f} | {dv[m].mean():+.2f} | "
                    f"{np.percentile(np.abs(dv[m]), 95):.2f} | "
                    f"{tail[m].sum() / max(tail.sum(), 1):.1%} | {np.percentile(dy[m], 95):.1f} |")
-    return out + [""]
+    return out + [""] + id_switch_causes(records, vehicles)
+
+
+def id_switch_causes(records: list[dict], vehicles: list[VehicleTruth]) -> list[str]:
+    """One line per id switch: the frame, the vehicle's speed and the distance from its true
+    centre to the nearest other in-view vehicle's (< ~2 m: two vehicles in one place)."""
+    at: dict[int, list[tuple[int, float, float]]] = {}
+    for v_i, veh in enumerate(vehicles):
+        tr = veh.truth
+        for r in np.flatnonzero(veh.in_view):
+            at.setdefault(int(tr.stamp_ns[r]), []).append((v_i, tr.x_m[r], tr.y_m[r]))
+    by_vehicle: dict[int, list[dict]] = {}
+    for r in records:
+        by_vehicle.setdefault(r["vehicle"], []).append(r)
+    lines = []
+    for v_i, rs in sorted(by_vehicle.items()):
+        tr = vehicles[v_i].truth
+        for a, b in zip(rs, rs[1:], strict=False):
+            if a["track_id"] == b["track_id"]:
+                continue
+            row = b["row"]
+            near = min((float(np.hypot(x - tr.x_m[row], y - tr.y_m[row]))
+                        for o, x, y in at.get(int(tr.stamp_ns[row]), []) if o != v_i),
+                       default=float("inf"))
+            lines.append(f"- vehicle {vehicles[v_i].vehicle_id}, frame {b['frame']}: id "
+                         f"{a['track_id']} -> {b['track_id']}, speed {tr.speed_mps[row]:.1f} "
+                         f"m/s, nearest other vehicle's centre {near:.2f} m")
+    return ([f"id switches ({len(lines)}):", ""] + lines + [""]) if lines else []
 
 
 def fmt_row(name: str, sc: dict[str, float], us: float) -> str:

@@ -200,3 +200,20 @@ def test_batched_measurement_covariances_equal_the_per_detection_formula() -> No
     assert not np.any(np.isfinite(cal.ground_to_pixel(xy[3:], strict=False)))  # unseen
     np.testing.assert_array_equal(R[3], cfg.meas_std_m**2 * np.eye(2))
     assert sm.measurement_covs(np.zeros((0, 2)), np.zeros(0)).shape == (0, 2, 2)
+
+
+def test_intersection_traffic_has_no_two_vehicles_in_one_place() -> None:
+    """Waves are simulated apart; a vehicle that would drive through another is dropped."""
+    stamps, vehicles = intersection_traffic(0, 16, 10.0)
+    assert [v.vehicle_id for v in vehicles] == list(range(1, 17))
+    index = {int(s): k for k, s in enumerate(stamps)}
+    at: dict[int, list[tuple[float, float, float]]] = {}
+    for v in vehicles:
+        assert all(int(s) in index for s in v.truth.stamp_ns)
+        for r in np.flatnonzero(v.in_view):
+            at.setdefault(int(v.truth.stamp_ns[r]), []).append(
+                (v.truth.x_m[r], v.truth.y_m[r], v.truth.width_m))
+    closest = min((np.hypot(a[0] - b[0], a[1] - b[1]) - 0.5 * (a[2] + b[2])
+                   for frame in at.values() for i, a in enumerate(frame) for b in frame[i + 1:]),
+                  default=np.inf)
+    assert closest >= 0.0

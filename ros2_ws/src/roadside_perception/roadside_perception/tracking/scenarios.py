@@ -122,7 +122,11 @@ def intersection_traffic(seed: int, n_vehicles: int = 74, rate_hz: float = 10.0,
     staggered by 2–4 s, so the followers stop behind the leader, creep up and stop again), and
     free-flowing vehicles from the other legs; movements are drawn from all twelve (straight,
     left and right turns), desired speeds 7–13 m/s. Waves follow each other on one clock.
-    ``region`` (``contains((N, 2)) -> (N,) bool``, e.g. a :class:`SensorModel`) sets
+    Each wave is simulated on its own and lasts ``wave_s + 15`` s, so it can meet a queue the
+    previous wave left: a vehicle whose disc of half its width meets another, earlier kept
+    vehicle's (true centres closer than the mean of their widths: the footprints overlap)
+    while both are in view is dropped and further waves are drawn (two vehicles in one
+    place are physically impossible and no tracker can tell them apart). ``region`` (``contains((N, 2)) -> (N,) bool``, e.g. a :class:`SensorModel`) sets
     ``in_view``; None: everywhere. Returns the common stamps and one :class:`VehicleTruth` per
     vehicle (ids 1..n_vehicles).
     """
@@ -137,8 +141,12 @@ def intersection_traffic(seed: int, n_vehicles: int = 74, rate_hz: float = 10.0,
     classes = ("sedan", "compact", "suv", "van", "sedan", "truck", "compact", "suv")
     a_max = {"truck": 1.0, "van": 1.4, "suv": 1.8, "sedan": 2.0, "compact": 2.0}
     waves: list[tuple[float, list]] = []  # type: ignore[type-arg]
+    kept: list[tuple[NDArray[np.int64], Array, NDArray[np.bool_], float]] = []
     vid = 0
     while vid < n_vehicles:
+        if len(waves) > 4 * n_vehicles:  # cannot happen with waves 30 s apart; no endless loop
+            raise RuntimeError(f"intersection_traffic: only {vid} of {n_vehicles} vehicles "
+                               f"fit without overlaps")
         plans: list[Plan] = []
         queue_legs = rng.choice(legs, size=2, replace=False)
         free_legs = [g for g in legs if g not in queue_legs]
@@ -165,25 +173,50 @@ def intersection_traffic(seed: int, n_vehicles: int = 74, rate_hz: float = 10.0,
             plans.append(Plan(vid + len(plans) + 1, vc.name, vc.length_m, vc.width_m, path, v,
                               s0, v, a_max[vc.name], hold))
         plans = _spread(plans)
-        waves.append((len(waves) * wave_s, simulate(plans, 0.0, wave_s + 15.0,
-                                                    box_half_m=cfg.box_half_m + 0.5)))
-        vid += len(plans)
-    stamps = stamps_ns(len(waves) * wave_s + 15.0, rate_hz)
-    t_all = (stamps - stamps[0]) * 1e-9
-    out: list[VehicleTruth] = []
-    for t_w, trajs in waves:
-        for tr in trajs:
-            sel = (t_all >= t_w) & (t_all <= t_w + wave_s + 15.0)
-            st = tr.states(t_all[sel] - t_w)
-            truth = Truth(stamp_ns=stamps[sel], x_m=st.x_m, y_m=st.y_m, yaw_rad=st.yaw_rad,
-                          speed_mps=st.speed_mps, vx_mps=st.vx_mps, vy_mps=st.vy_mps,
-                          yaw_rate_rps=st.yaw_rate_rps, width_m=tr.plan.width_m,
-                          length_m=tr.plan.length_m)
+        t_w = len(waves) * wave_s
+        accepted = []
+        for tr in simulate(plans, 0.0, wave_s + 15.0, box_half_m=cfg.box_half_m + 0.5):
+            if vid >= n_vehicles:
+                break
+            # frame k of the common clock is at round(k * 1e9 / rate) ns (stamps_ns)
+            k = np.arange(int(np.floor(t_w * rate_hz)), int(np.ceil((t_w + wave_s + 15.0)
+                                                                    * rate_hz)) + 1)
+            t = np.round(k * 1e9 / rate_hz).astype(np.int64) * 1e-9
+            sel = (t >= t_w) & (t <= t_w + wave_s + 15.0)
+            k = k[sel]
+            st = tr.states(t[sel] - t_w)
             xy = np.column_stack([st.x_m, st.y_m])
             inside = (np.asarray(region.contains(xy), dtype=bool)  # type: ignore[attr-defined]
                       if region is not None else np.ones(len(xy), dtype=bool))
-            out.append(VehicleTruth(tr.plan.vehicle_id, truth, inside))
+            if any(_footprints_meet(k, xy, inside, tr.plan.width_m, other) for other in kept):
+                continue
+            kept.append((k, xy, inside, tr.plan.width_m))
+            accepted.append((tr, k, st, inside))
+            vid += 1
+        waves.append((t_w, accepted))
+    stamps = stamps_ns(len(waves) * wave_s + 15.0, rate_hz)
+    out: list[VehicleTruth] = []
+    for _, accepted in waves:
+        for tr, k, st, inside in accepted:
+            truth = Truth(stamp_ns=stamps[k], x_m=st.x_m, y_m=st.y_m, yaw_rad=st.yaw_rad,
+                          speed_mps=st.speed_mps, vx_mps=st.vx_mps, vy_mps=st.vy_mps,
+                          yaw_rate_rps=st.yaw_rate_rps, width_m=tr.plan.width_m,
+                          length_m=tr.plan.length_m)
+            out.append(VehicleTruth(len(out) + 1, truth, inside))
     return stamps, out
+
+
+def _footprints_meet(k: NDArray[np.int64], xy: Array, inside: NDArray[np.bool_], width_m: float,
+                     other: tuple[NDArray[np.int64], Array, NDArray[np.bool_], float]) -> bool:
+    """True if two vehicles, both in view at a common frame, have centres closer than the
+    mean of their widths there (each footprint contains the disc of half its width)."""
+    k2, xy2, inside2, width2 = other
+    _, a, b = np.intersect1d(k, k2, assume_unique=True, return_indices=True)
+    both = inside[a] & inside2[b]
+    if not both.any():
+        return False
+    d = np.hypot(*(xy[a[both]] - xy2[b[both]]).T)
+    return bool(np.min(d) < 0.5 * (width_m + width2))
 
 
 def _spread(plans: list) -> list:  # type: ignore[type-arg]
