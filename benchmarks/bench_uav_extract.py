@@ -185,8 +185,14 @@ def main() -> int:
     p.add_argument("--out", type=Path, default=Path("benchmarks/results"))
     p.add_argument("--hd-duration-s", type=float, default=60.0)
     p.add_argument("--hd-fps", type=float, default=60.0)
+    p.add_argument("--hd-size", default="1920x1080",
+                   help="frame size of the long run (smaller on a shared 2-core CPU)")
     p.add_argument("--std-size", default="960x540")
     p.add_argument("--std-fps", type=float, default=15.0)
+    p.add_argument("--std-runs", default="",
+                   help="only these standard runs (s1_r1,...; to split the work over processes "
+                        "sharing --work: a last call without it reuses their results)")
+    p.add_argument("--suffix", default="", help="appended to the result file names")
     p.add_argument("--runs-dir", type=Path, help="synth runs for --part e2e")
     p.add_argument("--e2e-runs", default="s2_r1,s4_r1")
     p.add_argument("--e2e-fps", type=float, default=30.0)
@@ -198,14 +204,18 @@ def main() -> int:
              f"{load[1]:.1f} {load[2]:.1f} on {os.cpu_count()} cores)", HEAD]
     results = []
     if a.part == "hd":
-        hc = HoverConfig(duration_s=a.hd_duration_s, fps=a.hd_fps, start_s=4.0)
-        r = one(a.work, "hd_traffic", TRAFFIC_SCENARIO, 1, hc, density="medium")
+        w, h = (int(v) for v in a.hd_size.split("x"))
+        hc = HoverConfig(width=w, height=h, duration_s=a.hd_duration_s, fps=a.hd_fps,
+                         start_s=4.0)
+        name = "hd_traffic" if (w, h) == (1920, 1080) else f"traffic_{w}x{h}"
+        r = one(a.work, f"{name}_{a.hd_duration_s:g}s_{a.hd_fps:g}hz", TRAFFIC_SCENARIO, 1, hc,
+                density="medium")
         results.append(r)
         lines.append(fmt(r))
-        lines.append(f"render {r['frames'] / r['render_s']:.2f} frames/s (1920x1080); extraction "
+        lines.append(f"render {r['frames'] / r['render_s']:.2f} frames/s ({w}x{h}); extraction "
                      f"{r['frames'] / r['extract_s']:.2f} frames/s overall; per pass "
                      + ", ".join(f"{k} {v:.1f}/s" for k, v in r["pass_frames_per_s"].items()))
-        qa = a.work / "hd_traffic" / "ext" / "qa.png"
+        qa = a.work / r["name"] / "ext" / "qa.png"
         if qa.exists():
             shutil.copy(qa, a.out / "uav_extract_qa.png")
     elif a.part == "e2e":
@@ -219,8 +229,11 @@ def main() -> int:
     else:
         w, h = (int(v) for v in a.std_size.split("x"))
         hc = HoverConfig(width=w, height=h, fps=a.std_fps, duration_s=20.0)
+        only = set(filter(None, a.std_runs.split(",")))
         for s in (1, 2, 3, 4):
             for run in (1, 2, 3, 4, 5):
+                if only and f"s{s}_r{run}" not in only:
+                    continue
                 r = one(a.work, f"s{s}_r{run}", s, run, hc)
                 results.append(r)
                 lines.append(fmt(r))
@@ -235,8 +248,9 @@ def main() -> int:
                      f"{max(m['yaw_rms_deg'] for m in ms):.2f} deg")
     text = "\n".join(lines) + "\n"
     print(text)
-    (a.out / f"bench_uav_extract_{a.part}.txt").write_text(text)
-    (a.out / f"bench_uav_extract_{a.part}.json").write_text(json.dumps(results, indent=1))
+    (a.out / f"bench_uav_extract_{a.part}{a.suffix}.txt").write_text(text)
+    (a.out / f"bench_uav_extract_{a.part}{a.suffix}.json").write_text(json.dumps(results,
+                                                                                indent=1))
     return 0
 
 

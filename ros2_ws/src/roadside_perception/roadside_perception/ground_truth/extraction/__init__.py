@@ -32,7 +32,7 @@ import cv2
 import numpy as np
 
 from ...errors import ConfigError, GroundTruthError
-from ...geometry import TopViewTransform, footprint_corners, wrap_angle
+from ...geometry import TopViewTransform, apply_homography, footprint_corners, wrap_angle
 from .sources import FrameSource, open_frames
 from .stabilise import Registration, StabiliseConfig, Stabiliser
 from .vehicles import (
@@ -212,7 +212,10 @@ def _vehicles(src: FrameSource, rows: list[dict[str, Any]], stab: Stabiliser, bg
         if k is not None:        # one sun: a running estimate of the shadow darkening
             tracker.shadow_k = k if tracker.shadow_k is None else \
                 0.9 * tracker.shadow_k + 0.1 * k
-        tracker.step(i, t, ref_img, valid, blobs(fg, vc), fg)
+        h, w = img.shape[:2]     # the frame's border in the reference: what "in view" means
+        outline = apply_homography(np.linalg.inv(r["H"]), np.array(
+            [[0.0, 0.0], [w - 1.0, 0.0], [w - 1.0, h - 1.0], [0.0, h - 1.0]]), strict=False)
+        tracker.step(i, t, ref_img, valid, blobs(fg, vc), fg, outline)
         if progress:
             progress("vehicles", i + 1, src.n_frames)
     tracks = [tr for tr in tracker.close()

@@ -33,6 +33,7 @@ converts to F with the calibration's ``top_view``.
 from __future__ import annotations
 
 import logging
+from collections import deque
 from dataclasses import dataclass, field
 
 import cv2
@@ -78,6 +79,11 @@ class ExtractConfig:
     max_misses: int = 15
     resolve_motion_px: float = 40.0
     fit_margin_m: float = 1.2
+    backtrack_s: float = 0.5
+    backtrack_max_frames: int = 30
+    body_min_bg_std: float = 3.0
+    body_min_frames: int = 8
+    body_ratio_tol: float = 0.08
 
 
 @dataclass(frozen=True)
@@ -272,7 +278,32 @@ class _Track:
     misses: int = 0
     sum_mask: NDArray[np.float32] | None = None
     n_sum: int = 0
+    # per pixel of the fit crop: n, n of frame pairs, dI dB, dB dB, dI dI, I_bgr, B_bgr sums
+    body_stats: NDArray[np.float64] | None = None
+    prev: tuple[int, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None = \
+        None                                         # the last frame's (frame, I, B, weight)
     birth_phi_ambiguous: bool = True
+
+
+@dataclass
+class _Frame:
+    """What the tracker keeps of a recent frame (for tracking a newborn track backwards)."""
+
+    frame: int
+    t_s: float
+    img: U8
+    grey: U8
+    valid: U8
+    mask: U8
+    outline: Array | None
+
+
+def _boxes_overlap(a: tuple[float, float, float, float, float],
+                   b: tuple[float, float, float, float, float]) -> bool:
+    """Two oriented boxes (u, v, phi, length, width) in px intersect."""
+    ra = ((a[0], a[1]), (a[3], a[4]), float(np.degrees(a[2])))
+    rb = ((b[0], b[1]), (b[3], b[4]), float(np.degrees(b[2])))
+    return cv2.rotatedRectangleIntersection(ra, rb)[0] != cv2.INTERSECT_NONE
 
 
 def _overlaps(tr: _Track, b: Blob, tol_px: float) -> bool:
@@ -292,28 +323,35 @@ class TemplateTracker:
     def __init__(self, cfg: ExtractConfig, background: U8) -> None:
         self.cfg = cfg
         self.bg = background
+        self._bg_grey = cv2.cvtColor(background, cv2.COLOR_BGR2GRAY)
         self.active: list[_Track] = []
         self.finished: list[VehicleTrackPx] = []
         self._next_id = 1
         fm = int(round(cfg.fit_margin_m / cfg.m_per_px))
         self._fit_margin = fm
         self.shadow_k: float | None = None
+        self._buf: deque[_Frame] = deque(maxlen=max(cfg.backtrack_max_frames, 0))
 
     # -------------------------------------------------------------------------- per frame
     def step(self, frame: int, t_s: float, img: U8, valid: U8, found: list[Blob],
-             mask: U8 | None = None) -> None:
-        """One stabilised frame: its image, valid region, blobs and vehicle mask."""
+             mask: U8 | None = None, outline: Array | None = None) -> None:
+        """One stabilised frame: its image, valid region, blobs and vehicle mask.
+        ``outline``: the frame's border in reference px (4 x 2, a convex quadrilateral);
+        a pose counts as inside the view when its whole footprint lies within it (within
+        ``valid`` when not given)."""
         cfg = self.cfg
-        self._mask = mask if mask is not None else np.zeros(img.shape[:2], np.uint8)
+        mask = mask if mask is not None else np.zeros(img.shape[:2], np.uint8)
+        cur = _Frame(frame, t_s, img, cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), valid, mask,
+                     None if outline is None else np.asarray(outline, np.float32))
+        matched: list[tuple[_Track, TrackPose]] = []
         for tr in list(self.active):
             pose = self._match(tr, img, frame, t_s)
             fp = _footprint(pose.u, pose.v, pose.phi, tr.length_px, tr.width_px)
-            inside = self._inside(fp, valid)
             if not self._centre_in_view(pose.u, pose.v, valid):
                 log.debug("track %d left the view at frame %d", tr.track_id, frame)
                 self._finish(tr)
                 continue
-            support = self._support(tr, pose)
+            support = self._support(tr, pose, mask)
             if support < cfg.min_support:      # nothing unlike the background there any more
                 pose.score = min(pose.score, 0.0)
             if pose.score < cfg.min_score + 0.1:
@@ -327,14 +365,23 @@ class TemplateTracker:
                     self._finish(tr)
                 continue
             tr.misses = 0
-            pose.inside = inside
+            pose.inside = self._in_view(fp, cur)
             tr.poses.append(pose)
-            self._accumulate(tr, img, pose)
+            matched.append((tr, pose))
+        m = 2 * self._fit_margin
+        for tr, pose in matched:
+            if not pose.inside:       # partly out of view: the match may slide, keep it out
+                continue
+            box = (pose.u, pose.v, pose.phi, tr.length_px + m, tr.width_px + m)
+            near = [(p2.u, p2.v, p2.phi, t2.length_px, t2.width_px) for t2, p2 in matched
+                    if t2 is not tr and _boxes_overlap(box, (p2.u, p2.v, p2.phi, t2.length_px,
+                                                             t2.width_px))]
+            self._accumulate(tr, pose, cur, near)
 
         for b in found:
             owners = self._explained(b)
             if len(owners) == 1:
-                self._maybe_regrow(owners[0], b, img, valid, frame, t_s)
+                self._maybe_regrow(owners[0], b, cur)
             if owners:
                 continue
             L, W = b.size
@@ -346,7 +393,9 @@ class TemplateTracker:
             fp = _footprint(b.centre[0], b.centre[1], b.phi, L, W)
             if not self._inside(fp, valid, margin=cfg.border_margin_px):
                 continue                               # entering: start when fully inside
-            self._birth(frame, t_s, img, b)
+            self._birth(b, cur)
+        if self._buf.maxlen:
+            self._buf.append(cur)
 
     def close(self) -> list[VehicleTrackPx]:
         for tr in list(self.active):
@@ -365,6 +414,13 @@ class TemplateTracker:
         iv = np.clip(np.round(fp[:, 1]).astype(int), 0, h - 1)
         return bool(np.all(valid[iv, iu] > 0))
 
+    def _in_view(self, fp: Array, fr: _Frame) -> bool:
+        """The whole footprint is seen by the frame (its outline), else within ``valid``."""
+        if fr.outline is None:
+            return self._inside(fp, fr.valid)
+        return all(cv2.pointPolygonTest(fr.outline, (float(x), float(y)), False) >= 0
+                   for x, y in fp)
+
     @staticmethod
     def _centre_in_view(u: float, v: float, valid: U8) -> bool:
         h, w = valid.shape
@@ -375,33 +431,39 @@ class TemplateTracker:
         """The active tracks whose last box overlaps the blob (with a 10 px tolerance)."""
         return [tr for tr in self.active if _overlaps(tr, b, 10.0)]
 
-    def _maybe_regrow(self, tr: _Track, b: Blob, img: U8, valid: U8, frame: int,
-                      t_s: float) -> None:
+    def _maybe_regrow(self, tr: _Track, b: Blob, fr: _Frame) -> None:
         """Restart the template of a track born on part of a vehicle (entering, or a dark
         vehicle before the shadow ratio was known) when its one blob is clearly larger."""
         cfg = self.cfg
         L, W = b.size
         if not (L > cfg.regrow * tr.length_px or W > cfg.regrow * tr.width_px):
             return
+        if L < 0.95 * tr.length_px or W < 0.95 * tr.width_px:
+            return         # not the same vehicle seen larger (a shadow strip, a neighbour)
         if W * cfg.m_per_px > cfg.max_width_m or L * cfg.m_per_px > cfg.max_length_m:
             return
         if any(_overlaps(t2, b, 0.0) for t2 in self.active if t2 is not tr):
             return
         fp = _footprint(b.centre[0], b.centre[1], b.phi, L, W)
-        if not self._inside(fp, valid, margin=cfg.border_margin_px):
+        if not self._inside(fp, fr.valid, margin=cfg.border_margin_px):
             return
         phi = b.phi
         last = tr.poses[-1].phi if tr.poses else phi
         if np.cos(phi - last) < 0:
             phi += np.pi
         p = cfg.pad_px
-        tr.template = self._smooth(crop(img, b.centre, phi,
+        tr.template = self._smooth(crop(fr.img, b.centre, phi,
                                         (int(round(L)) + 2 * p, int(round(W)) + 2 * p)))
         tr.length_px, tr.width_px = L, W
         tr.sum_mask = None
+        tr.body_stats = None
+        tr.prev = None
         tr.n_sum = 0
-        pose = TrackPose(frame, t_s, b.centre[0], b.centre[1], phi, 1.0, True)
-        if len(tr.poses) <= cfg.regrow_young_frames:
+        frame, t_s = fr.frame, fr.t_s
+        pose = TrackPose(frame, t_s, b.centre[0], b.centre[1], phi, 1.0,
+                         self._in_view(fp, fr))
+        young = len(tr.poses) <= cfg.regrow_young_frames
+        if young:
             tr.poses = [pose]      # a young track followed part of the vehicle: start again
         else:
             # keep the older poses in the new template's convention: shift them by the new
@@ -418,25 +480,81 @@ class TemplateTracker:
                 tr.poses[-1] = pose
             else:
                 tr.poses.append(pose)
-        self._accumulate(tr, img, pose)
+        self._accumulate(tr, pose, fr)
+        if young:
+            self._backtrack(tr)
         log.debug("track %d regrown to %.0fx%.0f px at frame %d", tr.track_id, L, W, frame)
 
-    def _birth(self, frame: int, t_s: float, img: U8, b: Blob) -> None:
+    def _birth(self, b: Blob, fr: _Frame) -> None:
         L, W = b.size
         p = self.cfg.pad_px
         size = (int(round(L)) + 2 * p, int(round(W)) + 2 * p)
-        tpl = self._smooth(crop(img, b.centre, b.phi, size))
+        tpl = self._smooth(crop(fr.img, b.centre, b.phi, size))
         tr = _Track(self._next_id, tpl, L, W)
         self._next_id += 1
-        pose = TrackPose(frame, t_s, b.centre[0], b.centre[1], b.phi, 1.0, True)
+        fp = _footprint(b.centre[0], b.centre[1], b.phi, L, W)
+        pose = TrackPose(fr.frame, fr.t_s, b.centre[0], b.centre[1], b.phi, 1.0,
+                         self._in_view(fp, fr))
         tr.poses.append(pose)
-        self._accumulate(tr, img, pose)
+        self._accumulate(tr, pose, fr)
         self.active.append(tr)
+        self._backtrack(tr)
 
-    def _support(self, tr: _Track, pose: TrackPose) -> float:
+    def _backtrack(self, tr: _Track) -> None:
+        """Follow a newborn track backwards through the recent frames (the vehicle was in view
+        before its blob first qualified: entering the frame, merged, or partly masked), while
+        the template still matches, the vehicle mask supports it and no other track is there."""
+        cfg = self.cfg
+        keep = tr.prev                 # frame pairs backwards; the forward pass goes on after
+        for fr in reversed(self._buf):
+            p0 = tr.poses[0]
+            if fr.frame >= p0.frame:
+                continue
+            if p0.t_s - fr.t_s > cfg.backtrack_s or not self._centre_in_view(p0.u, p0.v,
+                                                                                fr.valid):
+                break
+            if len(tr.poses) >= 2:
+                p1 = tr.poses[1]
+                k = (p0.frame - fr.frame) / max(p1.frame - p0.frame, 1)
+                dphi = float(np.angle(np.exp(1j * (p0.phi - p1.phi))))
+                pred = (p0.u + (p0.u - p1.u) * k, p0.v + (p0.v - p1.v) * k, p0.phi + dphi * k)
+                r = cfg.search_px
+            else:
+                pred = (p0.u, p0.v, p0.phi)
+                r = max(cfg.search_px, min(int(np.ceil(cfg.max_speed_mps * (p0.t_s - fr.t_s)
+                                                       / cfg.m_per_px)), 80))
+            pose = self._match(tr, fr.img, fr.frame, fr.t_s, pred, r)
+            # only where the whole vehicle is seen: a template half outside the view slides
+            pose.inside = self._in_view(_footprint(pose.u, pose.v, pose.phi, tr.length_px,
+                                                   tr.width_px), fr)
+            if pose.score < cfg.min_score or not pose.inside \
+                    or self._support(tr, pose, fr.mask) < cfg.min_support \
+                    or self._taken(tr, pose):
+                break
+            tr.poses.insert(0, pose)
+            self._accumulate(tr, pose, fr)
+        tr.prev = keep
+        if tr.poses[0].frame != tr.poses[-1].frame:
+            log.debug("track %d followed back to frame %d", tr.track_id, tr.poses[0].frame)
+
+    def _taken(self, tr: _Track, pose: TrackPose) -> bool:
+        """Another track's box at this frame overlaps this pose's box."""
+        box = (pose.u, pose.v, pose.phi, tr.length_px, tr.width_px)
+        others: list[tuple[list[TrackPose], float, float]] = \
+            [(t.poses, t.length_px, t.width_px) for t in self.active if t is not tr]
+        others += [(t.poses, t.length_px, t.width_px) for t in self.finished[-30:]]
+        for poses, L, W in others:
+            for q in reversed(poses):
+                if q.frame < pose.frame:
+                    break
+                if q.frame == pose.frame and _boxes_overlap(box, (q.u, q.v, q.phi, L, W)):
+                    return True
+        return False
+
+    def _support(self, tr: _Track, pose: TrackPose, mask: U8) -> float:
         """Fraction of the track's box that this frame's vehicle mask covers."""
         size = (max(int(round(tr.length_px * 0.8)), 3), max(int(round(tr.width_px * 0.8)), 3))
-        return float(crop(self._mask, (pose.u, pose.v), pose.phi, size).mean()) / 255.0
+        return float(crop(mask, (pose.u, pose.v), pose.phi, size).mean()) / 255.0
 
     def _smooth(self, img: U8) -> U8:
         """Sensor noise off flat vehicle bodies before correlation (edges carry the match)."""
@@ -454,13 +572,16 @@ class TemplateTracker:
         dphi = float(np.angle(np.exp(1j * (p.phi - q.phi)))) / k * gap
         return p.u + du, p.v + dv, p.phi + dphi
 
-    def _match(self, tr: _Track, img: U8, frame: int, t_s: float) -> TrackPose:
+    def _match(self, tr: _Track, img: U8, frame: int, t_s: float,
+               pred: tuple[float, float, float] | None = None, r: int | None = None
+               ) -> TrackPose:
         cfg = self.cfg
-        u, v, phi = self._predict(tr)
-        r = cfg.search_px * (1 + min(tr.misses, 3))
-        if len(tr.poses) < 3:          # no velocity yet: search as far as a vehicle can go
-            dt = max(t_s - tr.poses[-1].t_s, 1e-3)
-            r = max(r, min(int(np.ceil(cfg.max_speed_mps * dt / cfg.m_per_px)), 80))
+        u, v, phi = pred if pred is not None else self._predict(tr)
+        if r is None:
+            r = cfg.search_px * (1 + min(tr.misses, 3))
+            if len(tr.poses) < 3:      # no velocity yet: search as far as a vehicle can go
+                dt = max(t_s - tr.poses[-1].t_s, 1e-3)
+                r = max(r, min(int(np.ceil(cfg.max_speed_mps * dt / cfg.m_per_px)), 80))
         th, tw = tr.template.shape[:2]
         size = (tw + 2 * r, th + 2 * r)
         step = np.radians(cfg.yaw_step_deg)
@@ -491,24 +612,89 @@ class TemplateTracker:
         m = self._fit_margin
         return (int(round(tr.length_px)) + 2 * m, int(round(tr.width_px)) + 2 * m)
 
-    def _accumulate(self, tr: _Track, img: U8, pose: TrackPose) -> None:
-        """Add this frame's vehicle mask around the track, aligned to its pose."""
+    def _accumulate(self, tr: _Track, pose: TrackPose, fr: _Frame,
+                    others: list[tuple[float, float, float, float, float]] | None = None
+                    ) -> None:
+        """Add this frame around the track, aligned to its pose: the vehicle mask, and the
+        statistics of the image against the background under it, per pixel of the vehicle's
+        frame (see :meth:`_body_map`), except where the view ends or where ``others`` (the
+        boxes u, v, phi, length, width of other vehicles in this frame) are."""
         size = self._fit_size(tr)
-        m = crop(self._mask, (pose.u, pose.v), pose.phi, size).astype(np.float32)
+        c = (pose.u, pose.v)
+        m = crop(fr.mask, c, pose.phi, size).astype(np.float32)
         if tr.sum_mask is None:
             tr.sum_mask = m
         else:
             tr.sum_mask += m
         tr.n_sum += 1
+        w = (crop(fr.valid, c, pose.phi, size) > 127).astype(np.float64)
+        if others:
+            A = _affine(c, pose.phi, size)         # crop -> reference: invert for the boxes
+            Rt, t0 = A[:, :2].T, A[:, 2]
+            for u2, v2, ph2, L2, W2 in others:
+                q = (_footprint(u2, v2, ph2, L2 + 6, W2 + 6) - t0) @ Rt.T
+                cv2.fillConvexPoly(w, np.round(q * 16).astype(np.int32), 0.0, cv2.LINE_8, 4)
+        i = crop(fr.grey, c, pose.phi, size).astype(np.float64)
+        b = crop(self._bg_grey, c, pose.phi, size).astype(np.float64)
+        ic = crop(fr.img, c, pose.phi, size).astype(np.float64)
+        bc = crop(self.bg, c, pose.phi, size).astype(np.float64)
+        # frame-to-frame changes, not raw values: a slow drift of the body's own brightness
+        # (it turns in the sun) would correlate by chance with a slow drift of the ground
+        if tr.prev is not None and abs(tr.prev[0] - fr.frame) <= 3:
+            pw = w * tr.prev[3]
+            di, db = i - tr.prev[1], b - tr.prev[2]
+            pair = np.stack([pw, pw * di * db, pw * db * db, pw * di * di])
+        else:
+            pair = np.zeros((4,) + w.shape)
+        tr.prev = (fr.frame, i, b, w)
+        st = np.concatenate([w[None], pair, np.moveaxis(ic * w[..., None], 2, 0),
+                             np.moveaxis(bc * w[..., None], 2, 0)])
+        if tr.body_stats is None:
+            tr.body_stats = st
+        else:
+            tr.body_stats += st
+
+    def _body_map(self, tr: _Track, mean_mask: NDArray[np.float32]) -> U8:
+        """255 on the vehicle's body in its own (track-aligned) frame.
+
+        Where the background under a pixel of the vehicle's frame varied over the track (the
+        vehicle moved over textured ground), the regression slope of the image's frame-to-
+        frame changes on the background's decides, pixel by pixel and without any window
+        straddling an edge: ~1 on the ground, ~k under a cast shadow (the ground's texture
+        darkened by one ratio), ~0 on the body (it moves with the frame: the ground under it
+        does not show through).
+        Where the ground under it did not vary (plain asphalt, paint), the mean colour ratios
+        to it do: all ~1 ground, all ~k shadow, else body; where the pixel was seen in too few
+        frames, the mean per-frame mask.
+        """
+        cfg = self.cfg
+        level = 255 * cfg.fit_mask_level
+        by_mask = mean_mask > level
+        st = tr.body_stats
+        if st is None:
+            return by_mask.astype(np.uint8) * 255
+        n = np.maximum(st[0], 1.0)
+        npair = np.maximum(st[1], 1.0)
+        var_db = st[3] / npair               # mean square change of the ground per frame
+        seen = st[0] >= cfg.body_min_frames
+        det = seen & (st[1] >= cfg.body_min_frames) & (var_db > cfg.body_min_bg_std ** 2)
+        slope = st[2] / np.where(det, st[3], 1.0)
+        k = min(self.shadow_k if self.shadow_k is not None else 0.5, 1.0)
+        # ground that did not vary under the pixel: the mean colour ratios to it, all ~1 on
+        # the ground, all ~k under a shadow (one darkening on every channel), else the body
+        ratio = (st[5:8] / n + 1.0) / (st[8:11] / n + 1.0)
+        tol = cfg.body_ratio_tol
+        flat = (np.abs(ratio - 1.0).max(axis=0) > tol) & (np.abs(ratio - k).max(axis=0) > tol)
+        body = np.where(det, slope < 0.5 * k, np.where(seen, flat, by_mask))
+        return body.astype(np.uint8) * 255
 
     def _finish(self, tr: _Track) -> None:
         self.active.remove(tr)
         if len(tr.poses) < 3 or tr.sum_mask is None:
             return
-        # the vehicle's mean mask in its own frame: each frame's mask has its shadow removed
-        # (ratio + texture), and the average is sharp because the crops follow the track
-        # (a shadow the per-frame test missed is foreground in only some frames: threshold high)
-        fg = ((tr.sum_mask / tr.n_sum) > 255 * self.cfg.fit_mask_level).astype(np.uint8) * 255
+        mean_mask = tr.sum_mask / tr.n_sum
+        fg = self._body_map(tr, mean_mask)
+        fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
         da = db = dphi = 0.0
         length, width = tr.length_px, tr.width_px
         n, lab, stats, cents = cv2.connectedComponentsWithStats(fg, connectivity=8)
@@ -516,15 +702,22 @@ class TemplateTracker:
             h, w = fg.shape
             k = 1 + int(np.argmin([np.hypot(*(cents[j] - [(w - 1) / 2, (h - 1) / 2]))
                                    for j in range(1, n)]))
-            ys, xs = np.nonzero(lab == k)
+            comp = (lab == k).astype(np.uint8) * 255
+            ys, xs = np.nonzero(comp)
             pts = np.c_[xs, ys].astype(np.float32)
             (cx, cy), (ra, rb), ang = cv2.minAreaRect(pts)
             if ra < rb:
                 ra, rb, ang = rb, ra, ang + 90.0
             ang = (ang + 90.0) % 180.0 - 90.0             # long axis near the crop's +u
             if abs(ang) < 15 and ra > 0.5 * tr.length_px:
-                length, width = float(ra) + 1.0, float(rb) + 1.0
-                da, db, dphi = cx - (w - 1) / 2, cy - (h - 1) / 2, float(np.radians(ang))
+                phi_fit = float(np.radians(ang))
+                fit = _rect_edges(comp, (cx, cy), phi_fit, ra, rb)
+                if fit is not None:
+                    (cx, cy), ra, rb, phi_fit = fit
+                else:
+                    ra, rb = ra + 1.0, rb + 1.0
+                length, width = float(ra), float(rb)
+                da, db, dphi = cx - (w - 1) / 2, cy - (h - 1) / 2, phi_fit
             log.debug("track %d fit: %.1fx%.1f px -> %.1fx%.1f px, offset (%.2f, %.2f) px, "
                       "%.2f deg", tr.track_id, tr.length_px, tr.width_px, length, width, da, db,
                       np.degrees(dphi))
@@ -546,3 +739,79 @@ class TemplateTracker:
         for p in poses:
             p.phi = float(np.angle(np.exp(1j * p.phi)))
         self.finished.append(VehicleTrackPx(tr.track_id, poses, length, width, resolved))
+
+
+def _edges(profile: NDArray[np.float64]) -> tuple[float, float] | None:
+    """The 0.5 crossings of a coverage profile either side of its middle (linear
+    interpolation between pixel centres: a binary run of pixels i0..i1 gives i0 - 0.5 and
+    i1 + 0.5), or None when the middle is not covered."""
+    c = (len(profile) - 1) // 2
+    if profile[c] < 0.5:
+        return None
+    hi = c
+    while hi + 1 < len(profile) and profile[hi + 1] >= 0.5:
+        hi += 1
+    lo = c
+    while lo > 0 and profile[lo - 1] >= 0.5:
+        lo -= 1
+    if hi + 1 >= len(profile) or lo == 0:
+        return None
+    fh = hi + (profile[hi] - 0.5) / max(profile[hi] - profile[hi + 1], 1e-9)
+    fl = lo - (profile[lo] - 0.5) / max(profile[lo] - profile[lo - 1], 1e-9)
+    return float(fl), float(fh)
+
+
+def _rect_edges(comp: U8, c: tuple[float, float], phi: float, ra: float, rb: float
+                ) -> tuple[tuple[float, float], float, float, float] | None:
+    """Sub-pixel rectangle of a body mask around its minimum-area rectangle (centre ``c``,
+    long axis at ``phi``): the mask resampled into the rectangle's axes, and each pair of
+    sides from where the mean coverage across the middle half of the other axis drops below
+    0.5 (robust to a ragged pixel or a notch: the minimum-area rectangle is not)."""
+    pad = 8
+    sw, sh = int(np.ceil(ra)) + 2 * pad + 1, int(np.ceil(rb)) + 2 * pad + 1
+    rect = crop((comp > 0).astype(np.float32), c, phi, (sw, sh))
+    dphi = _long_side_angle(rect, ra)
+    if dphi is not None and abs(dphi) < np.radians(5.0):
+        phi += dphi
+        rect = crop((comp > 0).astype(np.float32), c, phi, (sw, sh))
+    ya, yb = int(round((sh - 1) / 2 - rb / 4)), int(round((sh - 1) / 2 + rb / 4)) + 1
+    xa, xb = int(round((sw - 1) / 2 - ra / 4)), int(round((sw - 1) / 2 + ra / 4)) + 1
+    ea = _edges(rect[ya:yb].mean(axis=0).astype(np.float64))
+    eb = _edges(rect[:, xa:xb].mean(axis=1).astype(np.float64))
+    if ea is None or eb is None:
+        return None
+    oa = 0.5 * (ea[0] + ea[1]) - (sw - 1) / 2
+    ob = 0.5 * (eb[0] + eb[1]) - (sh - 1) / 2
+    co, si = np.cos(phi), np.sin(phi)
+    return (c[0] + co * oa - si * ob, c[1] + si * oa + co * ob), ea[1] - ea[0], eb[1] - eb[0], \
+        phi
+
+
+def _long_side_angle(rect: NDArray[np.float32], ra: float) -> float | None:
+    """The residual angle of a rectified body mask from its two long sides: per column of
+    the middle 70 % of the length, the sub-pixel edge rows, a straight line through each
+    side (refit without outliers), the two slopes weighted by how straight each side is (a
+    side ragged by a shadow counts less). None when a side cannot be found."""
+    sh, sw = rect.shape
+    xs = np.arange(int(round((sw - 1) / 2 - 0.35 * ra)), int(round((sw - 1) / 2 + 0.35 * ra)) + 1)
+    tops, bots, cols = [], [], []
+    for x in xs:
+        e = _edges(rect[:, x].astype(np.float64))
+        if e is not None:
+            tops.append(e[0])
+            bots.append(e[1])
+            cols.append(float(x))
+    if len(cols) < 10:
+        return None
+    x = np.array(cols)
+    fits = []
+    for y in (np.array(tops), np.array(bots)):
+        a, b = np.polyfit(x, y, 1)
+        ok = np.abs(y - (a * x + b)) < 1.5
+        if ok.sum() < 10:
+            return None
+        a, b = np.polyfit(x[ok], y[ok], 1)
+        r = y[ok] - (a * x[ok] + b)
+        fits.append((a, 1.0 / (float(np.mean(r ** 2)) + 0.05) * ok.mean()))
+    slope = sum(a * w for a, w in fits) / sum(w for _, w in fits)
+    return float(np.arctan(slope))
