@@ -172,3 +172,50 @@ def test_video_file_input_and_cli(turns: tuple[Path, object], tmp_path: Path,
                str(d / "video" / "top_view.yaml"), "--out", str(out)])
     err = capsys.readouterr().err
     assert rc == 1 and err.count("\n") == 1 and "missing.avi" in err
+
+
+def _dark_car_frames(n: int = 40) -> tuple[np.ndarray, list[np.ndarray], list[tuple[float, float]]]:
+    """Textured ground; a near-black 4.5 x 1.8 m car driving +u at 6 px/frame with its cast
+    shadow (the ground darkened by 0.55, about as dark as the car) along one side and behind."""
+    rng = np.random.default_rng(5)
+    g = cv2.GaussianBlur(rng.normal(0.0, 40.0, (220, 520)), (0, 0), 1.5)
+    bg = np.clip(95.0 + g, 0, 255)[..., None] * np.array([1.0, 1.02, 0.98])
+    frames, centres = [], []
+    for i in range(n):
+        img = bg.copy()
+        cu, cv_ = 120.0 + 6.0 * i, 100.0
+        img[int(cv_) - 18 + 10:int(cv_) + 18 + 12, int(cu) - 45 - 14:int(cu) + 45] *= 0.55
+        img[int(cv_) - 18:int(cv_) + 18, int(cu) - 45:int(cu) + 45] = (38.0, 40.0, 42.0)
+        img += rng.normal(0.0, 2.0, img.shape)
+        frames.append(np.clip(img, 0, 255).astype(np.uint8))
+        centres.append((cu - 0.5, cv_ - 0.5))       # pixel centres of the 90 x 36 px body
+    return np.clip(bg, 0, 255).astype(np.uint8), frames, centres
+
+
+def test_attached_shadow_of_a_dark_car_does_not_bias_its_size_or_centre() -> None:
+    """The shadow darkens the ground by about as much as the car is dark (one blob per frame):
+    the final fit, from how each pixel of the car's frame follows the ground beneath it over
+    the track, must keep the car and drop the shadow."""
+    from roadside_perception.ground_truth.extraction.vehicles import (
+        ExtractConfig,
+        TemplateTracker,
+        blobs,
+        segment,
+    )
+    bg, frames, centres = _dark_car_frames()
+    cfg = ExtractConfig()
+    tr = TemplateTracker(cfg, bg)
+    valid = np.full(bg.shape[:2], 255, np.uint8)
+    for i, img in enumerate(frames):
+        fg, k = segment(img, bg, valid, cfg, tr.shadow_k)
+        if k is not None:
+            tr.shadow_k = k if tr.shadow_k is None else 0.9 * tr.shadow_k + 0.1 * k
+        tr.step(i, i / 10.0, img, valid, blobs(fg, cfg), fg)
+    tracks = [t for t in tr.close() if len(t.poses) >= 10]
+    assert len(tracks) == 1, [(t.track_id, len(t.poses)) for t in tracks]
+    t = tracks[0]
+    assert abs(t.length_px * cfg.m_per_px - 4.5) <= 0.1, t.length_px
+    assert abs(t.width_px * cfg.m_per_px - 1.8) <= 0.1, t.width_px
+    err = [np.hypot(p.u - centres[p.frame][0], p.v - centres[p.frame][1]) for p in t.poses]
+    assert np.mean(err) * cfg.m_per_px <= 0.05, err
+    assert len(t.poses) >= len(frames) - 2              # found from (nearly) the first frame
