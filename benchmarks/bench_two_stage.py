@@ -202,6 +202,20 @@ def latency(meths: list[dict[str, Any]], run_dir: Path, n_frames: int) -> dict[s
             for m, c, w in zip(meths, cpu, wall, strict=True)}
 
 
+def ft_recipe(path: Path) -> str:
+    """One line on how the ``--ft`` checkpoint was trained (from its stored train_config)."""
+    from roadside_perception.model.weights import load_checkpoint
+
+    ck = load_checkpoint(path)
+    c = ck.train_config
+    n = c.get("max_train_images") or "all"
+    return (f"ft = `train --head 2d` from {Path(str(c.get('weights'))).name}: {n} train "
+            f"images, {c.get('epochs')} epochs (best epoch {ck.epoch}), freeze "
+            f"{c.get('freeze')}, {c.get('imgsz')} px, lr0 {c.get('lr0')}, batch "
+            f"{c.get('batch')} (nominal {c.get('nominal_batch')}), seed {c.get('seed')}; "
+            f"dataset `{c.get('data')}`.")
+
+
 def _f(v: Any, d: int = 2) -> str:
     return "-" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.{d}f}"
 
@@ -355,6 +369,8 @@ def main() -> int:
              f"latency on {IN_CONTEXT[0]}, "
              f"{args.latency_frames} frames, 1 thread, load average "
              f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} ({os.cpu_count()} CPUs).", ""]
+    if args.ft is not None:
+        lines += [ft_recipe(args.ft), ""]
     for split, title in (("in_context", "In-context test (runs 5 of s1, s2, s4)"),
                          ("out_of_context", "Out-of-context test (s3_r1)")):
         lines += [f"## {title}", "", *table(results, lat, split), "",
