@@ -301,8 +301,14 @@ def main() -> int:
                     help="tables from the runs already in --work (with --reuse)")
     ap.add_argument("--only", nargs="+", help="evaluate only these runs (then stop; combine "
                     "later with --reuse)")
+    ap.add_argument("--methods", nargs="+", metavar="NAME",
+                    help="with --only: evaluate only these methods, e.g. 'ft (a)' 'ft (b)'")
     args = ap.parse_args()
     meths = methods(args.ft)
+    unknown = set(args.methods or ()) - {m["name"] for m in meths}
+    if unknown or (args.methods and not args.only):
+        ap.error(f"--methods {sorted(unknown) or args.methods}: expected names of "
+                 f"{[m['name'] for m in meths]}, with --only")
     runs = [*IN_CONTEXT, *OUT_OF_CONTEXT]
     missing = [r for r in runs if not (args.runs / r / "run.json").is_file()]
     if missing:
@@ -322,6 +328,8 @@ def main() -> int:
     t0 = time.time()
     for run in args.only or runs:
         for meth in meths:
+            if args.methods and meth["name"] not in args.methods:
+                continue
             out = args.work / meth["name"].replace(" (", "_").rstrip(")") / run
             if args.reuse and (out / "metrics.json").is_file():
                 metrics[meth["name"]][run] = json.loads((out / "metrics.json").read_text())
