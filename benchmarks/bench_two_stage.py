@@ -31,6 +31,17 @@ differ only after the boxes). Usage, from the repository root after ``source env
 
     python benchmarks/bench_two_stage.py --runs data/runs --ft runs/coco_ft/best.pt \\
         --out benchmarks/results/bench_two_stage
+
+The committed ``ft`` rows (CPU-only, shared machine): a head-only fine-tune of the bundled COCO
+model on the make_dataset set of runs 1-4 of s1, s2, s4 (labels2d/)::
+
+    ros2 run roadside_perception train --data data/dataset --head 2d \\
+        --weights models/coco_yolov5n.pt --freeze 24 --epochs 4 --batch 8 --nominal-batch 8 \\
+        --lr0 0.003 --warmup-epochs 0 --imgsz 640 --max-train-images 120 \\
+        --max-val-images 16 --out data/coco_ft        # stopped after epoch 2 (time), best.pt
+
+(240 image presentations, 30 SGD steps: a minimal fine-tune, not a converged one; resume it
+with ``train --resume --out data/coco_ft``.)
 """
 
 from __future__ import annotations
