@@ -374,9 +374,11 @@ def main() -> int:
                                    cam, meth.get("gate_m", GATE_M))
         results[name] = res
     checks = {n: results.pop(n) for n in list(results) if n.startswith("oracle5")}
+    lat_note = ""
     if args.reuse and lat_path.is_file():
         doc = json.loads(lat_path.read_text())
         lat, load = doc["latency"], tuple(doc["loadavg"])
+        lat_note = doc.get("note", "")   # where a reused measurement came from
     else:
         lat = {} if args.skip_latency else latency([m for m in meths if "gate_m" not in m],
                                                    args.runs / IN_CONTEXT[0],
@@ -386,8 +388,9 @@ def main() -> int:
              f"Runs: in-context {', '.join(used['in_context']) or '-'} (pooled), "
              f"out-of-context {', '.join(used['out_of_context']) or '-'}; gate {GATE_M} m; "
              f"latency on {IN_CONTEXT[0]}, "
-             f"{args.latency_frames} frames, 1 thread, load average "
-             f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} ({os.cpu_count()} CPUs).", ""]
+             f"{max((v['frames'] for v in lat.values()), default=0)} frames, 1 thread, load "
+             f"average {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} ({os.cpu_count()} CPUs)"
+             f"{'; ' + lat_note if lat_note else ''}.", ""]
     if args.ft is not None:
         lines += [ft_recipe(args.ft), ""]
     for split, title in (("in_context", "In-context test (runs 5 of s1, s2, s4)"),
