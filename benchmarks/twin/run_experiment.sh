@@ -63,3 +63,92 @@ if [[ $STEP == eval || $STEP == all ]]; then
   done
   python benchmarks/twin/summarize.py --recipes A B
 fi
+
+# ---------------------------------------------------------------------------------------------
+# Second session (a quiet CPU): more twin traffic, longer fine-tuning, and the held-out site.
+# ---------------------------------------------------------------------------------------------
+train() {  # train OUT ARGS... : resumes OUT/last.pt when present
+  local out=$1; shift
+  if [[ -f $out/summary.json ]]; then return 0; fi
+  if [[ -f $out/last.pt ]]; then rp train --resume --out "$out"; else rp train "$@" --out "$out"; fi
+}
+
+if [[ $STEP == data2 || $STEP == all2 ]]; then
+  # 150 more twin runs (s10_r51..200; the first 50 are the first session's)
+  rp synth --out data/twin --traffic random --look random --distractors --runs 51-200 \
+      --duration-s 30 --fps 2
+  rp make_dataset --runs data/runs/s[124]_r[1-4] data/twin/s10_r* --out data/mixed2 \
+      --train-all-scenarios 10
+fi
+
+if [[ $STEP == train_b4 || $STEP == all2 ]]; then
+  # recipe B, continued: from B (runs/recipe_b.pt), every image of the larger mixed split
+  train runs/recipe_b4 --data data/mixed2 --weights runs/recipe_b.pt --freeze 2 --imgsz 320 \
+      --epochs "${EPOCHS4:-2}" --batch 32 --lr0 0.003 --warmup-epochs 0.3 --max-val-images 400 \
+      --workers 1 --yaw-encoding wrapped
+  # then the flown data alone (the fine-tuning stage of "pretrain on the twin, fine-tune on flown")
+  train runs/recipe_b5 --data data/dataset --weights runs/recipe_b4/best.pt --freeze 10 \
+      --imgsz 320 --epochs 2 --batch 32 --lr0 0.002 --warmup-epochs 0.3 --max-val-images 240 \
+      --workers 1 --yaw-encoding wrapped
+fi
+
+if [[ $STEP == ho_data || $STEP == all2 ]]; then
+  # The held-out site: skewed-4way (20 deg skew, 2 lanes + median vs 1 lane, camera 6.5 m at the
+  # SE corner); no model was tuned on it. "Flown" runs: random traffic with the standard look
+  # (scenarios 20, 21: runs 1-4 train, run 5 in-context test; scenario 22: a third test scenario).
+  rp synth --out data/ho_flown --site skewed-4way --traffic random --look standard \
+      --scenarios 20 21 22 --runs 1-5
+  rp make_dataset --runs data/ho_flown/s2[012]_r* --out data/ho_dataset --train-scenarios 20,21 \
+      --test-out-scenarios 22
+  # its twin: rendered through the calibration fitted at the site (no UAV flight), randomised
+  # traffic, catalogue and look
+  rp synth --out data/ho_twin --site skewed-4way --calibration data/ho_flown/s20_r1/calibration.yaml \
+      --traffic random --look random --distractors --runs "1-${HO_TWIN_RUNS:-100}" --duration-s 30 --fps 2
+  ho_twin=$(eval echo "data/ho_twin/s10_r{1..${HO_TWIN_RUNS:-100}}")
+  rp make_dataset --runs $ho_twin --out data/ho_twin_ds --train-all-scenarios 10
+  rp make_dataset --runs data/ho_flown/s2[01]_r[1-4] $ho_twin --out data/ho_mixed \
+      --train-scenarios 20,21 --train-all-scenarios 10
+fi
+
+if [[ $STEP == train_ho || $STEP == all2 ]]; then
+  # recipe C on the held-out site: COCO yolov5n -> its twin only
+  train runs/ho_c --data data/ho_twin_ds --weights yolov5n.pt --freeze 2 --imgsz 320 \
+      --epochs "${EPOCHS_C:-5}" --batch 32 --lr0 0.01 --warmup-epochs 1 --max-val-images 400 \
+      --workers 1 --yaw-encoding wrapped
+  # recipe B on the held-out site: C, then mixed batches with the two flown scenarios, then the
+  # flown runs alone
+  train runs/ho_b1 --data data/ho_mixed --weights runs/ho_c/best.pt --freeze 2 --imgsz 320 \
+      --epochs 1 --batch 32 --lr0 0.003 --warmup-epochs 0.2 --max-val-images 300 --workers 1 \
+      --yaw-encoding wrapped
+  train runs/ho_b --data data/ho_dataset --weights runs/ho_b1/best.pt --freeze 10 --imgsz 320 \
+      --epochs 2 --batch 32 --lr0 0.002 --warmup-epochs 0.3 --max-val-images 200 --workers 1 \
+      --yaw-encoding wrapped
+fi
+
+if [[ $STEP == train_ho_a || $STEP == all2 ]]; then
+  # recipe A on the held-out site (today's recipe: COCO yolov5n -> the two flown scenarios only),
+  # sized down from 30 to ${EPOCHS_HO_A:-10} epochs
+  train runs/ho_a --data data/ho_dataset --weights yolov5n.pt --freeze 2 --imgsz 320 \
+      --epochs "${EPOCHS_HO_A:-10}" --batch 32 --lr0 0.01 --warmup-epochs 1 --max-val-images 200 \
+      --workers 1 --yaw-encoding wrapped
+fi
+
+if [[ $STEP == eval2 || $STEP == all2 ]]; then
+  # standard site: B4, B5 (detector + tracker); held-out site: C, B (detector + tracker)
+  ev() {  # ev NAME MODEL DATASET RUNSDIR RUN...
+    local name=$1 m=$2 ds=$3 rd=$4; shift 4
+    [[ -f runs/eval_$name/detection_metrics.json ]] || rp evaluate_model --data "$ds" \
+        --model "$m" --splits test_in test_out --out "runs/eval_$name"
+    for run in "$@"; do
+      [[ -f runs/eval_$name/bag_eval/$run/metrics.json ]] || rp bag_tool eval "$rd/$run" \
+          --model "$m" --no-figures --out "runs/eval_$name/bag_eval/$run"
+    done
+  }
+  ev B4 runs/recipe_b4/best.pt data/dataset data/runs s1_r5 s2_r5 s4_r5 s3_r1
+  ev B5 runs/recipe_b5/best.pt data/dataset data/runs s1_r5 s2_r5 s4_r5 s3_r1
+  ev HO_C runs/ho_c/best.pt data/ho_dataset data/ho_flown s20_r5 s21_r5 s22_r1
+  ev HO_B runs/ho_b/best.pt data/ho_dataset data/ho_flown s20_r5 s21_r5 s22_r1
+  if [[ -f runs/ho_a/best.pt ]]; then
+    ev HO_A runs/ho_a/best.pt data/ho_dataset data/ho_flown s20_r5 s21_r5 s22_r1
+  fi
+fi

@@ -4,7 +4,11 @@ detection_metrics.json) and tracker metrics (``bag_tool eval``: runs/eval_<R>/ba
 metrics.json) for each recipe R. Writes benchmarks/twin/results.md, results.json and
 fig_recall.png.
 
-    python benchmarks/twin/summarize.py --recipes A B [--runs-dir runs]
+    python benchmarks/twin/summarize.py --recipes A B B3 B4 B5 [--runs-dir runs]
+    python benchmarks/twin/summarize.py --site heldout --recipes HO_A HO_B HO_C
+
+``--site heldout`` writes results_heldout.{md,json} and fig_recall_heldout.png (the skewed-4way
+site: scenarios 20, 21 runs 5 in context, scenario 22 the third test scenario).
 """
 
 from __future__ import annotations
@@ -19,8 +23,16 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
-BAG_RUNS = ("s1_r5", "s2_r5", "s4_r5", "s3_r1")
 GROUPS = ("test_in", "test_out")
+SITES = {  # figure columns and title per site
+    "standard": (["test_in", "test_out", "s1_r5", "s2_r5", "s4_r5", "s3_r1", "s3_r2", "s3_r3",
+                  "s3_r4", "s3_r5"],
+                 "Site twin: in context (runs 5) and out of context (scenario 3)", ""),
+    "heldout": (["test_in", "test_out", "s20_r5", "s21_r5", "s22_r1", "s22_r2", "s22_r3",
+                 "s22_r4", "s22_r5"],
+                "Held-out site (skewed-4way): runs 5 of the flown scenarios 20, 21 (test_in) "
+                "and scenario 22 (test_out)", "_heldout"),
+}
 
 
 def _detector_row(m: dict) -> dict:
@@ -46,11 +58,8 @@ def collect(runs_dir: Path, recipes: list[str]) -> dict:
         d = json.loads((runs_dir / f"eval_{r}" / "detection_metrics.json").read_text())
         det = {g: _detector_row(d["per_split"][g]) for g in GROUPS}
         det.update({k: _detector_row(v) for k, v in d["per_run"].items()})
-        trk = {}
-        for run in BAG_RUNS:
-            p = runs_dir / f"eval_{r}" / "bag_eval" / run / "metrics.json"
-            if p.is_file():
-                trk[run] = _tracker_row(json.loads(p.read_text()))
+        trk = {p.parent.name: _tracker_row(json.loads(p.read_text()))
+               for p in sorted((runs_dir / f"eval_{r}" / "bag_eval").glob("*/metrics.json"))}
         out[r] = {"model": d["model"]["path"], "detector": det, "tracker": trk}
     return out
 
@@ -80,9 +89,7 @@ def markdown(res: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def figure(res: dict, path: Path) -> None:
-    keys = ["test_in", "test_out", "s1_r5", "s2_r5", "s4_r5", "s3_r1", "s3_r2", "s3_r3",
-            "s3_r4", "s3_r5"]
+def figure(res: dict, path: Path, keys: list[str], title: str) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(12, 4))
     w = 0.8 / len(res)
     for i, (r, v) in enumerate(res.items()):
@@ -95,7 +102,7 @@ def figure(res: dict, path: Path) -> None:
         ax.grid(axis="y", alpha=0.3)
         ax.legend()
     axes[0].axhline(0.85, color="k", lw=0.8, ls="--")
-    fig.suptitle("Site twin: in context (runs 5) and out of context (scenario 3)")
+    fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -106,13 +113,15 @@ def main() -> None:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--recipes", nargs="+", default=["A", "B"])
     p.add_argument("--runs-dir", type=Path, default=Path("runs"))
+    p.add_argument("--site", choices=sorted(SITES), default="standard")
     p.add_argument("--out", type=Path, default=HERE)
     a = p.parse_args()
     res = collect(a.runs_dir, a.recipes)
+    keys, title, suffix = SITES[a.site]
     a.out.mkdir(parents=True, exist_ok=True)
-    (a.out / "results.json").write_text(json.dumps(res, indent=1) + "\n")
-    (a.out / "results.md").write_text(markdown(res))
-    figure(res, a.out / "fig_recall.png")
+    (a.out / f"results{suffix}.json").write_text(json.dumps(res, indent=1) + "\n")
+    (a.out / f"results{suffix}.md").write_text(markdown(res))
+    figure(res, a.out / f"fig_recall{suffix}.png", keys, title)
     print(markdown(res))
 
 
