@@ -96,11 +96,12 @@ def figure(res: dict, path: Path, keys: list[str], title: str) -> None:
         xs = [k + i * w for k in range(len(keys))]
         axes[0].bar(xs, [v["detector"][k]["recall_1m"] for k in keys], w, label=f"recipe {r}")
         axes[1].bar(xs, [v["detector"][k]["pos_median_m"] for k in keys], w, label=f"recipe {r}")
-    for ax, title in zip(axes, ("recall within 1 m", "median position error (m)"), strict=True):
+    for ax, name, where in zip(axes, ("recall within 1 m", "median position error (m)"),
+                               ("lower left", "upper left"), strict=True):
         ax.set_xticks([k + 0.4 - w / 2 for k in range(len(keys))], keys, rotation=45)
-        ax.set_title(title)
+        ax.set_title(name)
         ax.grid(axis="y", alpha=0.3)
-        ax.legend()
+        ax.legend(loc=where, fontsize=8)
     axes[0].axhline(0.85, color="k", lw=0.8, ls="--")
     fig.suptitle(title)
     fig.tight_layout()
@@ -114,6 +115,8 @@ def main() -> None:
     p.add_argument("--recipes", nargs="+", default=["A", "B"])
     p.add_argument("--runs-dir", type=Path, default=Path("runs"))
     p.add_argument("--site", choices=sorted(SITES), default="standard")
+    p.add_argument("--figure-recipes", nargs="+", default=None,
+                   help="recipes drawn in the figure (default: all)")
     p.add_argument("--out", type=Path, default=HERE)
     a = p.parse_args()
     res = collect(a.runs_dir, a.recipes)
@@ -121,7 +124,8 @@ def main() -> None:
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / f"results{suffix}.json").write_text(json.dumps(res, indent=1) + "\n")
     (a.out / f"results{suffix}.md").write_text(markdown(res))
-    figure(res, a.out / f"fig_recall{suffix}.png", keys, title)
+    shown = {r: res[r] for r in (a.figure_recipes or res)}
+    figure(shown, a.out / f"fig_recall{suffix}.png", keys, title)
     print(markdown(res))
 
 
