@@ -41,7 +41,8 @@ def test_every_play_option_reaches_run_play(calls, tmp_path: Path) -> None:
     assert kw == {"rate": 2.5, "loop": True, "topics": ["/a", "/b"], "start_paused": True,
                   "clock_hz": 100.0, "start_offset_s": 1.5, "duration_s": 3.0,
                   "remap": ["/a:=/x", "/b:=/y"], "qos_profile_overrides_path": Path("q.yaml"),
-                  "restamp": True, "keyboard_fd": None, "wait_for_subscribers_s": 0.5}
+                  "restamp": True, "keyboard_fd": None, "wait_for_subscribers_s": 0.5,
+                  "companion": None}  # no --mode: play only, no detector in the process
     calls.clear()
     assert _run(["play", "bag"]) == 0
     assert calls[0][2] | {"clock_hz": None, "rate": 1.0, "loop": False, "topics": None,
