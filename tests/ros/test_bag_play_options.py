@@ -101,6 +101,8 @@ def test_remap_and_qos_overrides(ros: RosHarness, start, tmp_path) -> None:
     assert info.qos_profile.deadline.nanoseconds == 2_000_000_005
     assert not ros.probe.get_publishers_info_by_topic(IMAGES)       # published under TO only
     assert ros.spin_until(lambda: image_sub.get_publisher_count() > 0)
+    # each publisher is discovered on its own: /other/image seen does not mean /note is
+    assert ros.spin_until(lambda: ros.probe.get_publishers_info_by_topic("/note"))
     (note_pub,) = ros.probe.get_publishers_info_by_topic("/note")
     assert note_pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE   # default kept
     pause = ros.publisher(Bool, "/bag_play/pause")

@@ -36,6 +36,7 @@ from ..errors import ConfigError
 COMPRESSED = "sensor_msgs/msg/CompressedImage"
 RAW = "sensor_msgs/msg/Image"
 _INPUTS = {COMPRESSED: "image_raw/compressed", RAW: "image_raw"}
+SETTLE_S = 0.5  # finish(): no new frame for this long = the last frames have arrived
 
 
 def pick_image_topic(played: Mapping[str, tuple[str, str]],
@@ -134,12 +135,19 @@ class PlayDetector:
         """Wait (bounded) until every received frame is processed, dropped or rejected."""
         if self.node is None:
             return
-        deadline = time.monotonic() + self.drain_timeout_s
+        # the player has handed every frame to DDS, but the last ones may still be on their way
+        # to the node: done only once nothing is pending AND no frame arrived for SETTLE_S
+        now = time.monotonic()
+        deadline, last_change, last_received = now + self.drain_timeout_s, now, -1
         while True:
             s = self.node.stats.snapshot()
+            now = time.monotonic()
+            if s.frames_received != last_received:
+                last_received, last_change = s.frames_received, now
             pending = (s.frames_received - s.frames_processed - s.frames_dropped_stale
                        - s.bad_frames_total)
-            if pending <= 0 or time.monotonic() > deadline or not self.node._worker.is_alive():
+            settled = pending <= 0 and now - last_change >= SETTLE_S
+            if settled or now > deadline or not self.node._worker.is_alive():
                 break
             time.sleep(0.05)
         self.report["stats"] = s
