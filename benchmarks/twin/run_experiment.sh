@@ -169,3 +169,11 @@ if [[ $STEP == eval2 || $STEP == all2 ]]; then
     ev HO_A runs/ho_a/best.pt data/ho_dataset data/ho_flown s20_r5 s22_r1
   fi
 fi
+
+if [[ $STEP == freeze_ft || $STEP == all2 ]]; then
+  # the freeze study repeated for fine-tuning from a twin checkpoint: held-out site, from C,
+  # 2 epochs on the two flown scenarios with paper layers 1..K frozen
+  rp freeze_study --data data/ho_dataset --weights runs/ho_c2/best.pt --freeze 0 2 10 \
+      --epochs 2 --batch 32 --imgsz 320 --lr0 0.002 --warmup-epochs 0.3 --max-val-images 200 \
+      --workers 1 --yaw-encoding wrapped --out runs/ho_freeze
+fi
