@@ -24,14 +24,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 GROUPS = ("test_in", "test_out")
-SITES = {  # figure columns and title per site
+SITES = {  # figure columns, title, file suffix and recall floor per site
     "standard": (["test_in", "test_out", "s1_r5", "s2_r5", "s4_r5", "s3_r1", "s3_r2", "s3_r3",
                   "s3_r4", "s3_r5"],
-                 "Site twin: in context (runs 5) and out of context (scenario 3)", ""),
+                 "Site twin: in context (runs 5) and out of context (scenario 3)", "", 0.85),
     "heldout": (["test_in", "test_out", "s20_r5", "s21_r5", "s22_r1", "s22_r2", "s22_r3",
                  "s22_r4", "s22_r5"],
                 "Held-out site (skewed-4way): runs 5 of the flown scenarios 20, 21 (test_in) "
-                "and scenario 22 (test_out)", "_heldout"),
+                "and scenario 22 (test_out)", "_heldout", 0.80),
 }
 
 
@@ -89,7 +89,7 @@ def markdown(res: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def figure(res: dict, path: Path, keys: list[str], title: str) -> None:
+def figure(res: dict, path: Path, keys: list[str], title: str, floor: float) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(12, 4))
     w = 0.8 / len(res)
     for i, (r, v) in enumerate(res.items()):
@@ -102,7 +102,7 @@ def figure(res: dict, path: Path, keys: list[str], title: str) -> None:
         ax.set_title(name)
         ax.grid(axis="y", alpha=0.3)
         ax.legend(loc=where, fontsize=8)
-    axes[0].axhline(0.85, color="k", lw=0.8, ls="--")
+    axes[0].axhline(floor, color="k", lw=0.8, ls="--")  # issue 11's recall floor for the site
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -120,12 +120,12 @@ def main() -> None:
     p.add_argument("--out", type=Path, default=HERE)
     a = p.parse_args()
     res = collect(a.runs_dir, a.recipes)
-    keys, title, suffix = SITES[a.site]
+    keys, title, suffix, floor = SITES[a.site]
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / f"results{suffix}.json").write_text(json.dumps(res, indent=1) + "\n")
     (a.out / f"results{suffix}.md").write_text(markdown(res))
     shown = {r: res[r] for r in (a.figure_recipes or res)}
-    figure(shown, a.out / f"fig_recall{suffix}.png", keys, title)
+    figure(shown, a.out / f"fig_recall{suffix}.png", keys, title, floor)
     print(markdown(res))
 
 
