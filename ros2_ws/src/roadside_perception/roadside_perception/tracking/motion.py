@@ -383,14 +383,13 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
             f.R = self.R if R is None else np.asarray(R, dtype=np.float64)
             f.update(z)
             imm.likelihood[i] = _likelihood_2d(f)
-        imm.mu = imm.cbar * imm.likelihood
-        imm.mu /= np.sum(imm.mu)
-        imm._compute_mixing_probabilities()
+        mu = imm.cbar * imm.likelihood
+        imm.mu = mu / np.sum(mu)
+        imm._compute_mixing_probabilities()      # from the unfloored posterior, as filterpy
+        mu = np.maximum(imm.mu, _IMM_MIN_PROB)   # then the floor, and one state estimate
+        imm.mu = mu / mu.sum()
         imm._compute_state_estimate()
         imm.x_post, imm.P_post = imm.x.copy(), imm.P.copy()
-        mu = np.maximum(self.imm.mu, _IMM_MIN_PROB)
-        self.imm.mu = mu / mu.sum()
-        self.imm._compute_state_estimate()
 
     @property
     def R(self) -> Array:
