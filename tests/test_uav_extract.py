@@ -174,7 +174,8 @@ def test_video_file_input_and_cli(turns: tuple[Path, object], tmp_path: Path,
     assert rc == 1 and err.count("\n") == 1 and "missing.avi" in err
 
 
-def _dark_car_frames(n: int = 40) -> tuple[np.ndarray, list[np.ndarray], list[tuple[float, float]]]:
+def _dark_car_frames(n: int = 40
+                     ) -> tuple[np.ndarray, list[np.ndarray], list[tuple[float, float]]]:
     """Textured ground; a near-black 4.5 x 1.8 m car driving +u at 6 px/frame with its cast
     shadow (the ground darkened by 0.55, about as dark as the car) along one side and behind."""
     rng = np.random.default_rng(5)
@@ -219,3 +220,58 @@ def test_attached_shadow_of_a_dark_car_does_not_bias_its_size_or_centre() -> Non
     err = [np.hypot(p.u - centres[p.frame][0], p.v - centres[p.frame][1]) for p in t.poses]
     assert np.mean(err) * cfg.m_per_px <= 0.05, err
     assert len(t.poses) >= len(frames) - 2              # found from (nearly) the first frame
+
+
+def _flat_dark_car_by_dashes(speed_px: float, turn_dps: float, n: int = 40,
+                             fps: float = 10.0) -> tuple[np.ndarray, list, list, list]:
+    """Textured asphalt with a dashed white lane line; a flat near-black 4.5 x 1.8 m car
+    driving +u beside it (the line within its template's pad), turning at ``turn_dps`` from
+    its first frame. Also the car's exact mask per frame."""
+    rng = np.random.default_rng(7)
+    g = cv2.GaussianBlur(rng.normal(0.0, 25.0, (260, 640)), (0, 0), 1.5)
+    bg = np.clip(100.0 + g, 0, 255)[..., None] * np.array([1.0, 1.02, 0.98])
+    for u0 in range(0, 640, 50):
+        bg[119:123, u0:u0 + 25] = 225.0
+    bg = np.clip(bg, 0, 255)
+    frames, truth, masks = [], [], []
+    for i in range(n):
+        img = bg.copy()
+        cu, cv_, phi = 110.0 + speed_px * i, 100.0, np.radians(turn_dps * i / fps)
+        box = np.round(cv2.boxPoints(((cu, cv_), (90.0, 36.0), float(np.degrees(phi)))) * 16)
+        cv2.fillConvexPoly(img, box.astype(np.int32), (36.0, 38.0, 40.0), cv2.LINE_AA, 4)
+        m = np.zeros(bg.shape[:2], np.uint8)
+        cv2.fillConvexPoly(m, box.astype(np.int32), 255, cv2.LINE_8, 4)
+        frames.append(np.clip(img + rng.normal(0.0, 2.0, img.shape), 0, 255).astype(np.uint8))
+        truth.append((cu, cv_, phi))
+        masks.append(m)
+    return bg.astype(np.uint8), frames, truth, masks
+
+
+@pytest.mark.parametrize("speed_px,turn_dps", [(7.0, 0.0), (11.0, 0.0), (6.0, -35.0)])
+def test_flat_dark_car_beside_lane_markings_is_tracked_not_pinned_to_them(
+        speed_px: float, turn_dps: float) -> None:
+    """A flat dark body has less texture than a white dash beside it: matching on the raw
+    image, its template locked onto the static dashes and the track broke into pieces
+    (tens of px off). The background's fine structure is taken out of what the templates
+    see, and the yaw fan reaches as far as a car can turn in a frame: one track, every
+    frame, within a pixel and a degree."""
+    from roadside_perception.ground_truth.extraction.vehicles import (
+        ExtractConfig,
+        TemplateTracker,
+        blobs,
+    )
+    bg, frames, truth, masks = _flat_dark_car_by_dashes(speed_px, turn_dps)
+    cfg = ExtractConfig()
+    tr = TemplateTracker(cfg, bg)
+    valid = np.full(bg.shape[:2], 255, np.uint8)
+    for i, (img, m) in enumerate(zip(frames, masks, strict=True)):
+        tr.step(i, i / 10.0, img, valid, blobs(m, cfg), m)
+    tracks = tr.close()
+    assert len(tracks) == 1, [(t.track_id, len(t.poses)) for t in tracks]
+    t = tracks[0]
+    assert len(t.poses) == len(frames)
+    err = [np.hypot(p.u - truth[p.frame][0], p.v - truth[p.frame][1]) for p in t.poses]
+    dyaw = [np.degrees(abs(np.angle(np.exp(1j * (p.phi - truth[p.frame][2])))))
+            for p in t.poses]
+    assert max(err) <= 1.5, err
+    assert max(dyaw) <= 1.5, dyaw

@@ -19,9 +19,12 @@ converts to F with the calibration's ``top_view``.
   track with its box as a template (the canonical crop: front along +u). In every later frame
   the track is found by normalised cross-correlation (``cv2.matchTemplate``) over position and a
   fan of yaw offsets around its constant-velocity prediction, with sub-pixel / sub-step parabolic
-  peaks: the paper's correlation-based template matching. Blobs only start tracks, so vehicles
-  that merge into one blob or split again keep their tracks; a track ends when its footprint
-  leaves the view or it is not found for ``max_misses`` frames.
+  peaks: the paper's correlation-based template matching. Templates and frames are matched
+  with the background's fine static structure (markings, kerbs) taken out where the ground
+  shows, so that a flat (dark) body cannot be pinned to a marking next to it; the yaw fan grows
+  towards its better end up to ``max_yaw_rate_dps`` per frame time. Blobs only start tracks,
+  so vehicles that merge into one blob or split again keep their tracks; a track ends when its
+  footprint leaves the view or it is not found for ``max_misses`` frames.
 - **Final pose and size** (when a track ends): the crops of all its frames, aligned by the
   matched poses, are averaged (and those of the background at the same poses); the vehicle's
   rectangle in that sharp mean image gives the robust size and a constant correction of the
@@ -84,6 +87,10 @@ class ExtractConfig:
     body_min_bg_std: float = 3.0
     body_min_frames: int = 8
     body_ratio_tol: float = 0.08
+    match_bg_sigma_px: float = 8.0
+    mask_grow_px: int = 2
+    birth_clear_px: int = 4
+    max_yaw_rate_dps: float = 60.0
 
 
 @dataclass(frozen=True)
@@ -296,6 +303,7 @@ class _Frame:
     valid: U8
     mask: U8
     outline: Array | None
+    mimg: U8           # the image template matching sees (see TemplateTracker.match_image)
 
 
 def _boxes_overlap(a: tuple[float, float, float, float, float],
@@ -324,6 +332,12 @@ class TemplateTracker:
         self.cfg = cfg
         self.bg = background
         self._bg_grey = cv2.cvtColor(background, cv2.COLOR_BGR2GRAY)
+        sg = cfg.match_bg_sigma_px     # the background's fine static structure (markings)
+        self._bg_fine = (background.astype(np.float32)
+                         - cv2.GaussianBlur(background, (0, 0), sg).astype(np.float32)) \
+            if sg > 0 else None
+        g = 2 * cfg.mask_grow_px + 1
+        self._grow = np.ones((g, g), np.uint8)
         self.active: list[_Track] = []
         self.finished: list[VehicleTrackPx] = []
         self._next_id = 1
@@ -342,10 +356,11 @@ class TemplateTracker:
         cfg = self.cfg
         mask = mask if mask is not None else np.zeros(img.shape[:2], np.uint8)
         cur = _Frame(frame, t_s, img, cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), valid, mask,
-                     None if outline is None else np.asarray(outline, np.float32))
+                     None if outline is None else np.asarray(outline, np.float32),
+                     self.match_image(img, mask))
         matched: list[tuple[_Track, TrackPose]] = []
         for tr in list(self.active):
-            pose = self._match(tr, img, frame, t_s)
+            pose = self._match(tr, cur.mimg, frame, t_s)
             fp = _footprint(pose.u, pose.v, pose.phi, tr.length_px, tr.width_px)
             if not self._centre_in_view(pose.u, pose.v, valid):
                 log.debug("track %d left the view at frame %d", tr.track_id, frame)
@@ -390,8 +405,7 @@ class TemplateTracker:
                 continue                               # merged blob: wait until it splits
             if L < cfg.min_aspect * W or L * cfg.m_per_px < cfg.min_length_m:
                 continue                               # not a whole vehicle (yet)
-            fp = _footprint(b.centre[0], b.centre[1], b.phi, L, W)
-            if not self._inside(fp, valid, margin=cfg.border_margin_px):
+            if not self._whole(b, valid):
                 continue                               # entering: start when fully inside
             self._birth(b, cur)
         if self._buf.maxlen:
@@ -403,6 +417,28 @@ class TemplateTracker:
         return sorted(self.finished, key=lambda t: t.track_id)
 
     # ---------------------------------------------------------------------------- pieces
+    def match_image(self, img: U8, mask: U8) -> U8:
+        """The frame as template matching sees it: where the background shows (outside the
+        vehicle mask grown by ``mask_grow_px``), its fine static structure (lane lines,
+        crossings, kerbs: the background minus its Gaussian blur of ``match_bg_sigma_px``) is
+        taken out. A vehicle's template then carries only the vehicle (and its shadow) and a
+        smooth ground, and cannot lock onto a marking it was born next to: a flat dark body
+        has less texture of its own than a white line has."""
+        if self._bg_fine is None:
+            return img
+        ground = cv2.dilate(mask, self._grow) == 0
+        out = img.astype(np.float32)
+        out[ground] -= self._bg_fine[ground]
+        return np.clip(out, 0, 255).astype(np.uint8)
+
+    def _whole(self, b: Blob, valid: U8) -> bool:
+        """The blob's box, grown by ``birth_clear_px``, lies inside the image and the valid
+        region: a blob that reaches the edge of the view is a vehicle cut by it."""
+        cfg = self.cfg
+        g = 2 * cfg.birth_clear_px
+        fp = _footprint(b.centre[0], b.centre[1], b.phi, b.size[0] + g, b.size[1] + g)
+        return self._inside(fp, valid, margin=cfg.border_margin_px)
+
     @staticmethod
     def _inside(fp: Array, valid: U8, margin: float = 0.0) -> bool:
         """Every corner of the footprint at least ``margin`` px inside the image and valid."""
@@ -445,51 +481,69 @@ class TemplateTracker:
         if any(_overlaps(t2, b, 0.0) for t2 in self.active if t2 is not tr):
             return
         fp = _footprint(b.centre[0], b.centre[1], b.phi, L, W)
-        if not self._inside(fp, fr.valid, margin=cfg.border_margin_px):
+        if not self._whole(b, fr.valid):
             return
         phi = b.phi
         last = tr.poses[-1].phi if tr.poses else phi
         if np.cos(phi - last) < 0:
             phi += np.pi
         p = cfg.pad_px
-        tr.template = self._smooth(crop(fr.img, b.centre, phi,
+        tr.template = self._smooth(crop(fr.mimg, b.centre, phi,
                                         (int(round(L)) + 2 * p, int(round(W)) + 2 * p)))
+        old_size = self._fit_size(tr)
         tr.length_px, tr.width_px = L, W
-        tr.sum_mask = None
-        tr.body_stats = None
         tr.prev = None
-        tr.n_sum = 0
         frame, t_s = fr.frame, fr.t_s
         pose = TrackPose(frame, t_s, b.centre[0], b.centre[1], phi, 1.0,
                          self._in_view(fp, fr))
         young = len(tr.poses) <= cfg.regrow_young_frames
-        if young:
-            tr.poses = [pose]      # a young track followed part of the vehicle: start again
+        ref = None if young else next((q for q in reversed(tr.poses) if q.frame == frame),
+                                      None)
+        if ref is None:
+            tr.poses = tr.poses + [pose] if not young else [pose]
+            tr.sum_mask = None     # a young track followed part of the vehicle: start again
+            tr.body_stats = None
+            tr.n_sum = 0
+            self._accumulate(tr, pose, fr)
         else:
             # keep the older poses in the new template's convention: shift them by the new
-            # centre's offset from this frame's match, expressed in the vehicle's axes
-            ref = next((q for q in reversed(tr.poses) if q.frame == frame), None)
-            if ref is not None:
-                co, si = np.cos(ref.phi), np.sin(ref.phi)
-                d = np.array([b.centre[0] - ref.u, b.centre[1] - ref.v])
-                da, db = d @ [co, si], d @ [-si, co]
-                for q in tr.poses:
-                    c2, s2 = np.cos(q.phi), np.sin(q.phi)
-                    q.u, q.v = q.u + c2 * da - s2 * db, q.v + s2 * da + c2 * db
-                    q.phi += phi - ref.phi
-                tr.poses[-1] = pose
-            else:
-                tr.poses.append(pose)
-        self._accumulate(tr, pose, fr)
+            # centre's offset from this frame's match, expressed in the vehicle's axes, and
+            # carry what was accumulated over them into the new fit crop (this frame's
+            # included): a long track keeps its statistics
+            co, si = np.cos(ref.phi), np.sin(ref.phi)
+            d = np.array([b.centre[0] - ref.u, b.centre[1] - ref.v])
+            da, db = d @ [co, si], d @ [-si, co]
+            a_old = np.vstack([_affine((ref.u, ref.v), ref.phi, old_size), [0.0, 0.0, 1.0]])
+            a_new = np.vstack([_affine(b.centre, phi, self._fit_size(tr)), [0.0, 0.0, 1.0]])
+            self._remap_stats(tr, (np.linalg.inv(a_old) @ a_new)[:2])
+            for q in tr.poses:
+                c2, s2 = np.cos(q.phi), np.sin(q.phi)
+                q.u, q.v = q.u + c2 * da - s2 * db, q.v + s2 * da + c2 * db
+                q.phi += phi - ref.phi
+            tr.poses[-1] = pose
         if young:
             self._backtrack(tr)
         log.debug("track %d regrown to %.0fx%.0f px at frame %d", tr.track_id, L, W, frame)
+
+    def _remap_stats(self, tr: _Track, m: NDArray[np.float64]) -> None:
+        """Resample the track's accumulated mask and statistics into its new fit crop
+        (``m``: new crop px -> old crop px); pixels the old crop did not cover are unseen."""
+        size = self._fit_size(tr)
+        flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+
+        def warp(a: NDArray[np.floating]) -> NDArray[np.floating]:
+            return cv2.warpAffine(a, m, size, flags=flags, borderMode=cv2.BORDER_CONSTANT,
+                                  borderValue=0.0)
+        if tr.sum_mask is not None:
+            tr.sum_mask = warp(tr.sum_mask.astype(np.float32))
+        if tr.body_stats is not None:
+            tr.body_stats = np.stack([warp(c) for c in tr.body_stats])
 
     def _birth(self, b: Blob, fr: _Frame) -> None:
         L, W = b.size
         p = self.cfg.pad_px
         size = (int(round(L)) + 2 * p, int(round(W)) + 2 * p)
-        tpl = self._smooth(crop(fr.img, b.centre, b.phi, size))
+        tpl = self._smooth(crop(fr.mimg, b.centre, b.phi, size))
         tr = _Track(self._next_id, tpl, L, W)
         self._next_id += 1
         fp = _footprint(b.centre[0], b.centre[1], b.phi, L, W)
@@ -523,7 +577,7 @@ class TemplateTracker:
                 pred = (p0.u, p0.v, p0.phi)
                 r = max(cfg.search_px, min(int(np.ceil(cfg.max_speed_mps * (p0.t_s - fr.t_s)
                                                        / cfg.m_per_px)), 80))
-            pose = self._match(tr, fr.img, fr.frame, fr.t_s, pred, r)
+            pose = self._match(tr, fr.mimg, fr.frame, fr.t_s, pred, r)
             # only where the whole vehicle is seen: a template half outside the view slides
             pose.inside = self._in_view(_footprint(pose.u, pose.v, pose.phi, tr.length_px,
                                                    tr.width_px), fr)
@@ -585,13 +639,31 @@ class TemplateTracker:
         th, tw = tr.template.shape[:2]
         size = (tw + 2 * r, th + 2 * r)
         step = np.radians(cfg.yaw_step_deg)
-        offs = np.arange(-cfg.yaw_steps, cfg.yaw_steps + 1) * step
-        best = []
-        for d in offs:
-            s = self._smooth(crop(img, (u, v), phi + d, size))
-            res = cv2.matchTemplate(s, tr.template, cv2.TM_CCOEFF_NORMED)
-            _, mx, _, loc = cv2.minMaxLoc(res)
-            best.append((mx, loc, res))
+        # the fan of yaw offsets grows towards its best end while the peak sits there, up to
+        # what the vehicle can turn since its last pose (a track born in a turn has no yaw
+        # rate to predict with yet)
+        dt = abs(t_s - tr.poses[-1].t_s) if tr.poses else 0.0
+        reach = max(cfg.yaw_steps, int(np.ceil(np.radians(cfg.max_yaw_rate_dps) * dt / step)))
+        ks = list(range(-cfg.yaw_steps, cfg.yaw_steps + 1))
+        evals: dict[int, tuple[float, tuple[int, int], NDArray[np.float32]]] = {}
+        while True:
+            for j in ks:
+                if j not in evals:
+                    s = self._smooth(crop(img, (u, v), phi + j * step, size))
+                    res = cv2.matchTemplate(s, tr.template, cv2.TM_CCOEFF_NORMED)
+                    _, mx, _, loc = cv2.minMaxLoc(res)
+                    evals[j] = (mx, loc, res)
+            jb = max(evals, key=lambda j: evals[j][0])
+            lo, hi = min(evals), max(evals)
+            if jb == hi and hi < reach:
+                ks = list(range(hi + 1, min(hi + cfg.yaw_steps, reach) + 1))
+            elif jb == lo and lo > -reach:
+                ks = list(range(max(lo - cfg.yaw_steps, -reach), lo))
+            else:
+                break
+        order = sorted(evals)
+        offs = np.array(order, float) * step
+        best = [evals[j] for j in order]
         scores = np.array([b[0] for b in best])
         k = int(np.argmax(scores))
         mx, (x, y), res = best[k]
@@ -694,6 +766,9 @@ class TemplateTracker:
             return
         mean_mask = tr.sum_mask / tr.n_sum
         fg = self._body_map(tr, mean_mask)
+        # close first: a one-pixel crack of ground-like pixels across the body (a window's
+        # edge whose colour ratio happens to equal the shadows') must not split it in two
+        fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
         fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
         da = db = dphi = 0.0
         length, width = tr.length_px, tr.width_px
