@@ -38,6 +38,7 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import array
 import json
 import os
 import shutil
@@ -107,6 +108,29 @@ def proc_cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
 
 
+def thread_cpu_s(pids: list[int]) -> dict[str, float]:
+    """CPU seconds per thread of ``pids``, keyed ``"<pid>/<tid> <name>"`` (the main thread's tid
+    is the pid: the rclpy executor in a ``detector`` process)."""
+    out: dict[str, float] = {}
+    tick = os.sysconf("SC_CLK_TCK")
+    for pid in pids:
+        for task in Path(f"/proc/{pid}/task").glob("*"):
+            try:
+                name = (task / "comm").read_text().strip()
+                fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            out[f"{pid}/{task.name} {name}"] = (int(fields[11]) + int(fields[12])) / tick
+    return out
+
+
+def thread_cpu_ms_per_frame(before: dict[str, float], after: dict[str, float],
+                            frames: int) -> dict[str, float]:
+    """CPU ms per processed frame of each thread that used any, busiest first."""
+    per = {k: (after[k] - before.get(k, 0.0)) * 1e3 / max(frames, 1) for k in after}
+    return {k: round(v, 2) for k, v in sorted(per.items(), key=lambda kv: -kv[1]) if v > 0}
+
+
 def load1() -> float:
     return os.getloadavg()[0]
 
@@ -131,7 +155,7 @@ def bare_process_ms(perception: Any, jpeg: bytes, rate_hz: float, n: int = 30,
     """ms of decode + Perception.process on ``jpeg`` per frame, paced at ``rate_hz`` like the
     camera (inference pools idle between frames as they do live); the node's overhead is what
     its latency adds to this."""
-    msg = CompressedImage(format="jpeg", data=jpeg)
+    msg = CompressedImage(format="jpeg", data=array.array("B", jpeg))
     times = []
     base = time.time_ns()
     tick = time.perf_counter()
@@ -211,18 +235,25 @@ def run_rate(probe: Probe, jpeg: bytes, rate_hz: float, duration_s: float, read_
     period = 1.0 / rate_hz
     t_start = time.monotonic()
     next_pub = [t_start + k * period / len(names) for k in range(len(names))]  # staggered
+    # the camera driver's message, built once: constructing it from ``bytes`` costs rclpy a
+    # per-byte range check (~1.5 ms for 62 kB on a quiet core), which is the probe's work, not
+    # the node's, so the stamp is set just before publish, after the payload is in place
+    msgs = {ns: CompressedImage(format="jpeg", data=array.array("B", jpeg)) for ns in names}
     next_rss, sent = t_start, dict.fromkeys(names, 0)
+    drops: list[tuple[float, dict[str, int]]] = []
     probe.recording = True
     while (now := time.monotonic()) < t_start + duration_s:
         for k, ns in enumerate(names):
             if now >= next_pub[k]:
-                stamp = probe.node.get_clock().now().nanoseconds
-                probe.pubs[ns].publish(CompressedImage(header=make_header(stamp, "cam"),
-                                                       format="jpeg", data=jpeg))
+                msg = msgs[ns]
+                msg.header = make_header(probe.node.get_clock().now().nanoseconds, "cam")
+                probe.pubs[ns].publish(msg)
                 sent[ns] += 1
                 next_pub[k] += period
         if now >= next_rss:
             rss.append((now - t_start, read_rss()))
+            drops.append((now - t_start, {ns: c["dropped_stale"]
+                                          for ns, c in read_counters().items()}))
             next_rss += 1.0
         wake = min(min(next_pub), next_rss) - time.monotonic()
         probe.executor.spin_once(timeout_sec=max(0.0, wake))
@@ -230,13 +261,28 @@ def run_rate(probe: Probe, jpeg: bytes, rate_hz: float, duration_s: float, read_
     probe.recording = False
     probe.spin_for(1.5)                                # one more /diagnostics period
     after = read_counters()
+    drops.append((time.monotonic() - t_start,
+                  {ns: c["dropped_stale"] for ns, c in after.items()}))
     return [summarise(ns, rate_hz, duration_s, sent[ns], probe.lat[ns], before[ns], after[ns],
-                      rss) for ns in names]
+                      rss, drop_timeline(ns, drops, before[ns]["dropped_stale"]))
+            for ns in names]
+
+
+def drop_timeline(ns: str, samples: list[tuple[float, dict[str, int]]],
+                  start: int) -> list[list[float]]:
+    """[[seconds into the run, new stale drops], ...] from the 1 s samples of the counters (in
+    ``processes`` mode they come with the nodes' 1 Hz /diagnostics, so up to ~1 s late)."""
+    out, last = [], start
+    for t, counts in samples:
+        if ns in counts and counts[ns] > last:
+            out.append([round(t, 1), counts[ns] - last])
+            last = counts[ns]
+    return out
 
 
 def summarise(ns: str, rate_hz: float, duration_s: float, sent: int, lat: list[float],
               before: dict[str, int], after: dict[str, int],
-              rss: list[tuple[float, float]]) -> dict[str, Any]:
+              rss: list[tuple[float, float]], drops: list[list[float]]) -> dict[str, Any]:
     arr = np.asarray(lat) if lat else np.asarray([np.nan])
     t, mb = np.asarray(rss).T if rss else (np.zeros(1), np.full(1, np.nan))
     late = t >= 0.5 * duration_s                      # second half: after allocator warm-up
@@ -247,13 +293,17 @@ def summarise(ns: str, rate_hz: float, duration_s: float, sent: int, lat: list[f
         "received_by_node": after["received"] - before["received"],
         "outputs": len(lat), "output_rate_hz": len(lat) / duration_s,
         "dropped_stale": after["dropped_stale"] - before["dropped_stale"],
+        "dropped_stale_at_s": drops,
         "bad_frames": after["bad"] - before["bad"],
         "node_processing_ms_median": after["processing_ms"],  # decode -> published, in the node
         "node_stamp_age_ms_median": after["stamp_age_ms"],  # image stamp -> published
         "latency_ms_median": float(np.median(arr)),
         "latency_ms_p95": float(np.percentile(arr, 95)),
+        "latency_ms_first": [round(x, 1) for x in lat[:8]],
+        "latency_ms_max": float(arr.max()),
         "rss_mb_start": float(mb[0]), "rss_mb_end": float(mb[-1]), "rss_mb_max": float(mb.max()),
         "rss_slope_mb_per_min": slope,
+        "rss_mb_per_s": [round(float(m), 2) for m in mb],
     }
 
 
@@ -300,6 +350,9 @@ class InProcess:
     def rss(self) -> float:
         return rss_mb()
 
+    def pids(self) -> list[int]:
+        return [os.getpid()]
+
     def cpu_s(self) -> float:
         """CPU seconds of this process (nodes + the probe: a conservative per-frame cost)."""
         return time.process_time()
@@ -315,22 +368,31 @@ class Processes:
     """N ``detector`` node processes (as multi_camera.launch.py starts them)."""
 
     def __init__(self, probe: Probe, namespaces: list[str], params: dict[str, Any],
-                 log_dir: Path) -> None:
+                 log_dir: Path, source: Path | None = None) -> None:
         self.probe = probe
         self.procs = []
+        env = dict(os.environ)
+        if source is not None:  # another version of the code: its packages first on the path
+            env["PYTHONPATH"] = os.pathsep.join(
+                [str(source / "roadside_perception"), str(source / "roadside_msgs_py"),
+                 env.get("PYTHONPATH", "")])
         for ns in namespaces:
             cmd = [sys.executable, "-m", "roadside_perception.ros.detector_node", "--ros-args",
                    "-r", f"__ns:={ns}"]
             for k, v in params.items():
                 cmd += ["-p", f"{k}:={v}"]
             log = open(log_dir / f"{ns.strip('/').replace('/', '_')}.log", "w")  # noqa: SIM115
-            self.procs.append(subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT))
+            self.procs.append(subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
+                                               env=env))
 
     def counters(self) -> dict[str, dict[str, int]]:
         return {ns: counters(d) for ns, d in self.probe.diag.items() if ns in self.probe.pubs}
 
     def rss(self) -> float:
         return float(sum(rss_mb(p.pid) for p in self.procs))
+
+    def pids(self) -> list[int]:
+        return [p.pid for p in self.procs]
 
     def cpu_s(self) -> float:
         """CPU seconds (user + system) of the node processes."""
@@ -358,9 +420,26 @@ def bare_perception(backend: str, num_threads: int, model: Path | None,
                             num_threads=num_threads if num_threads > 0 else None)
 
 
+def code_sources(refs: list[str], tmp: Path) -> dict[str, Path | None]:
+    """``worktree`` -> None (this checkout, as built); any other git ref -> its
+    ``ros2_ws/src`` extracted under ``tmp`` (``git archive``), for the node processes."""
+    out: dict[str, Path | None] = {}
+    for ref in refs:
+        if ref == "worktree":
+            out[ref] = None
+            continue
+        dest = tmp / "code" / ref.replace("/", "_")
+        dest.mkdir(parents=True)
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", ref, "ros2_ws/src"],
+                                 check=True, capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
+        out[ref] = dest / "ros2_ws" / "src"
+    return out
+
+
 def run(model: Path | None, calibration: Path | None, fake_ms: float | None, rates: list[float],
         duration_s: float, bag: Path | None, backends: list[str], num_threads: int,
-        cameras: int, mode: str, out: Path | None) -> int:
+        cameras: int, mode: str, out: Path | None, code: list[str]) -> int:
     jpeg = input_jpeg(bag)
     ctx = Context()
     ctx.init()
@@ -372,8 +451,10 @@ def run(model: Path | None, calibration: Path | None, fake_ms: float | None, rat
           f"Hz, {duration_s:g} s each, num_threads {num_threads}; load average (1 min) "
           f"{load1():.2f}", file=sys.stderr, flush=True)
     log_dir = Path(tempfile.mkdtemp(prefix="bench_node_"))
+    sources = code_sources(code, log_dir)
     try:
-        for j, (rate, backend) in enumerate((r, b) for r in rates for b in backends):  # alternate
+        for j, (rate, backend, ref) in enumerate((r, b, c) for r in rates for b in backends
+                                                 for c in code):  # alternate
             # fresh names per run: late /diagnostics of a previous run's process never count
             namespaces = [f"/bench/run{j}/cam{k}" for k in range(cameras)]
             if probe is not None:
@@ -383,15 +464,17 @@ def run(model: Path | None, calibration: Path | None, fake_ms: float | None, rat
             bare = bare_perception(backend, num_threads, model, fake_ms)
             t0 = time.perf_counter()
             group = (InProcess(ctx, namespaces, params, fake_ms) if mode == "inprocess"
-                     else Processes(probe, namespaces, params, log_dir))
+                     else Processes(probe, namespaces, params, log_dir, sources[ref]))
             try:
                 probe.diag.clear()
                 probe.wait_ready()
                 load_s = time.perf_counter() - t0
                 bare_before = bare_process_ms(bare, jpeg, rate)
                 load_before, cpu0 = load1(), group.cpu_s()
+                threads0 = thread_cpu_s(group.pids())
                 runs = run_rate(probe, jpeg, rate, duration_s, group.counters, group.rss)
                 load_after, cpu1 = load1(), group.cpu_s()
+                threads1 = thread_cpu_s(group.pids())
                 bare_after = bare_process_ms(bare, jpeg, rate)
             finally:
                 group.close()
@@ -400,14 +483,16 @@ def run(model: Path | None, calibration: Path | None, fake_ms: float | None, rat
             handled = sum(r["received_by_node"] - r["dropped_stale"] - r["bad_frames"]
                           for r in runs)
             cpu_ms = (cpu1 - cpu0) * 1e3 / max(handled, 1)
+            per_thread = thread_cpu_ms_per_frame(threads0, threads1, handled)
             budget = (os.cpu_count() or 1) * 1000.0 * HEADROOM
             for r in runs:
-                r.update(backend=backend, bare_process_ms=bare_ms,
+                r.update(backend=backend, code=ref, bare_process_ms=bare_ms,
                          bare_ms_before_after=[float(np.median(bare_before)),
                                                float(np.median(bare_after))],
                          latency_over_bare=r["latency_ms_median"] / bare_ms,
                          load1_before_after=[load_before, load_after], start_s=load_s,
                          cpu_ms_per_frame=cpu_ms,
+                         thread_cpu_ms_per_frame=dict(list(per_thread.items())[:16]),
                          cameras_by_cpu_budget={f"{hz:g} Hz": int(budget // (cpu_ms * hz))
                                                 for hz in (10.0, 30.0)})
                 results["runs"].append(r)
@@ -426,16 +511,18 @@ def run(model: Path | None, calibration: Path | None, fake_ms: float | None, rat
 
 
 def print_table(results: dict[str, Any]) -> None:
-    print("\n| backend | mode | cameras | rate Hz | out Hz (min cam) | dropped stale (sum) | "
-          "latency median ms (max cam) | node processing ms | bare ms | ratio (max cam) | "
+    print("\n| backend | code | mode | cameras | rate Hz | out Hz (min cam) | "
+          "dropped stale (sum) | latency median ms (max cam) | node processing ms | bare ms | "
+          "ratio (max cam) | "
           "RSS slope MB/min | CPU ms/frame | cameras by CPU budget (10/30 Hz) | load 1 min |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    keys = sorted({(r["backend"], r["input_rate_hz"]) for r in results["runs"]},
-                  key=lambda k: (k[1], k[0]))
-    for backend, rate in keys:
-        rs = [r for r in results["runs"] if r["backend"] == backend and r["input_rate_hz"] == rate]
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    keys = sorted({(r["backend"], r["input_rate_hz"], r["code"]) for r in results["runs"]},
+                  key=lambda k: (k[1], k[0], k[2]))
+    for backend, rate, ref in keys:
+        rs = [r for r in results["runs"] if (r["backend"], r["input_rate_hz"], r["code"])
+              == (backend, rate, ref)]
         worst = max(rs, key=lambda r: r["latency_over_bare"])
-        print(f"| {backend} | {results['mode']} | {results['cameras']} | {rate:g} | "
+        print(f"| {backend} | {ref} | {results['mode']} | {results['cameras']} | {rate:g} | "
               f"{min(r['output_rate_hz'] for r in rs):.1f} | "
               f"{sum(r['dropped_stale'] for r in rs)} / {sum(r['sent'] for r in rs)} | "
               f"{worst['latency_ms_median']:.1f} | {worst['node_processing_ms_median']:.1f} | "
@@ -463,7 +550,12 @@ def main() -> None:
     p.add_argument("--cameras", type=int, default=1, help="detector nodes, one per camera")
     p.add_argument("--mode", choices=["inprocess", "processes"], default="inprocess")
     p.add_argument("--out", type=Path, help="write the JSON results here")
+    p.add_argument("--code", nargs="+", default=["worktree"],
+                   help="node code versions, interleaved (processes mode): 'worktree' (this "
+                        "checkout) and/or git refs, e.g. --code main worktree")
     a = p.parse_args()
+    if a.code != ["worktree"] and a.mode != "processes":
+        p.error("--code needs --mode processes")
     if a.fake_ms is not None and a.mode == "processes":
         p.error("--fake-ms needs --mode inprocess")
     sys.exit(run(**vars(a)))

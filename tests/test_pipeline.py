@@ -14,7 +14,7 @@ import pytest
 from roadside_msgs_py import TrackStatus, VehicleStateArray, from_json, to_sdsm_dict
 from roadside_perception.errors import ConfigError, ModelError, TrackingError
 from roadside_perception.pipeline import Perception, track_to_state
-from roadside_perception.tracking import Tracker
+from roadside_perception.tracking import Tracker, TrackerConfig
 from roadside_perception.tracking.scenarios import (
     Detection,
     Segment,
@@ -22,6 +22,7 @@ from roadside_perception.tracking.scenarios import (
     stamps_ns,
     trajectory,
 )
+from roadside_perception.tracking.sensor import SensorModel
 
 RP = Path(__file__).resolve().parents[1] / "ros2_ws/src/roadside_perception/roadside_perception"
 
@@ -104,6 +105,43 @@ def test_batch_equals_per_frame() -> None:
     det = batched.detector
     assert isinstance(det, FakeDetector)
     assert det.calls == [8] * (len(st) // 8) + ([len(st) % 8] if len(st) % 8 else [])
+
+
+def test_warm_up_runs_every_stage_and_leaves_no_state() -> None:
+    """warm_up detects in a blank image of the given shape and tracks a synthetic vehicle on a
+    copy of the tracker (the field-of-view test included: its first-use import is what it is
+    for); afterwards the pipeline gives exactly what a fresh one gives (ids from 1, same noise
+    scale, no leftover tracks)."""
+    st, frames = scene()
+    shapes: list[tuple[int, ...]] = []
+    region_calls: list[int] = []
+
+    class Recording(FakeDetector):
+        def detect(self, images: Sequence[np.ndarray]) -> list[list[Detection]]:
+            shapes.extend(img.shape for img in images)
+            return super().detect(images)
+
+    def region(xy: np.ndarray) -> np.ndarray:
+        region_calls.append(len(xy))
+        return np.ones(len(xy), dtype=bool)
+
+    def build() -> Perception:
+        cfg = TrackerConfig()
+        return Perception(Recording(frames), Tracker(cfg, SensorModel(cfg, region=region)),
+                          "site-a", "cam0")
+
+    warmed, fresh = build(), build()
+    out = warmed.warm_up((6, 8), frames=4)
+    assert shapes == [(6, 8, 3)] and region_calls  # detection ran, the FoV test ran
+    (v,) = out.vehicles                             # the synthetic vehicle, tentative included
+    assert (v.x_m, v.y_m) == pytest.approx((0.0, 0.0), abs=1e-6) and v.age == 4
+    assert warmed.last_tracks == [] and warmed.tracker.tracks() == []
+    assert warmed.last_detections == [] and warmed.last_smoothed is None
+    shapes.clear()
+    imgs = images(len(st))
+    got = [warmed.process(int(s), img) for s, img in zip(st, imgs, strict=True)]
+    assert got == [fresh.process(int(s), img) for s, img in zip(st, imgs, strict=True)]
+    assert [v.track_id for v in got[-1].vehicles] == [1, 2]
 
 
 def test_errors_propagate() -> None:

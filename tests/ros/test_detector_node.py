@@ -11,6 +11,7 @@ import math
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray
@@ -95,6 +96,36 @@ def test_deleteall_only_when_a_track_vanishes(ros: RosHarness, fake_perception) 
     assert deleteall == [False, True, False, False]
     assert out.markers[1].markers[0].action == Marker.DELETEALL      # first, then re-adds
     assert ros.spin_until(lambda: node.stats.snapshot(report=False).frames_processed == 4)
+
+
+def test_warm_up_before_subscribing_publishes_nothing(ros: RosHarness) -> None:
+    """The node warms perception up once at start (its own output messages built from the
+    result, never published); the first real frame then goes out as usual, without a DELETEALL
+    for the warm-up's vehicles (the markers are built with a spare builder)."""
+
+    class Warming(FakePerception):
+        def __init__(self) -> None:
+            super().__init__()
+            self.warm_ups: list[tuple[int, int]] = []
+
+        def warm_up(self, image_shape: tuple[int, int]) -> VehicleStateArray:
+            self.warm_ups.append(tuple(image_shape))
+            return self.process(7, np.full((*image_shape, 3), 192, np.uint8))  # ids 1-3
+
+    perception = Warming()
+    out = Outputs(ros)
+    node = make_node(ros, perception, *RELIABLE_INPUT)
+    assert perception.warm_ups == [(480, 640)]     # no calibration injected: the default size
+    assert perception.calls == [(7, (480, 640, 3))]
+    pub = ros.publisher(Image, "/cam0/image_raw")
+    ros.wait_matched(pub)
+    ros.spin_until(lambda: False, timeout_s=0.3)
+    assert not (out.poses or out.json or out.markers)
+    pub.publish(image_msg(bgr_frame(0, 1, 0), 100))     # one vehicle, id 1
+    assert ros.spin_until(lambda: out.poses and out.markers)
+    assert [stamp_to_ns(m.header.stamp) for m in out.poses] == [100]
+    assert not any(m.action == Marker.DELETEALL for m in out.markers[0].markers)
+    assert ros.spin_until(lambda: node.stats.snapshot(report=False).frames_processed == 1)
 
 
 def test_bad_frames_counted_per_reason_and_node_keeps_publishing(ros: RosHarness,

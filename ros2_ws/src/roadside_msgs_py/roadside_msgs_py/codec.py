@@ -64,13 +64,17 @@ SCHEMA_FILE = "vehicle_state_array.schema.json"
 _TOP_KEYS = ("schema", "version", "header", "site_id", "sensor_id", "vehicles")
 
 
+# once, not per vehicle per frame: ``dataclasses.fields`` builds a new tuple on every call
+_STATE_FIELDS = tuple(f.name for f in fields(VehicleState))
+
+
 def _state_dict(v: VehicleState) -> dict[str, Any]:
     out: dict[str, Any] = {}
-    for f in fields(VehicleState):
-        value = getattr(v, f.name)
+    for name in _STATE_FIELDS:
+        value = getattr(v, name)
         if value is None:  # an optional field without a value is left out
             continue
-        out[f.name] = value.value if isinstance(value, (TrackStatus, ObjectClass)) else value
+        out[name] = value.value if isinstance(value, (TrackStatus, ObjectClass)) else value
     return out
 
 

@@ -22,6 +22,7 @@ One object serves the ROS node (``process`` per image callback) and the offline 
 
 from __future__ import annotations
 
+import copy
 import logging
 from collections.abc import Sequence
 from pathlib import Path
@@ -30,6 +31,7 @@ from typing import Any, Protocol
 import numpy as np
 from roadside_msgs_py import Header, TrackStatus, VehicleState, VehicleStateArray
 
+from .detection import Detection
 from .errors import ConfigError, ModelError, TrackingError
 from .geometry import wgs84_from_enu
 from .tracking import DetectionLike, Track, Tracker, TrackerConfig, build_tracker
@@ -118,6 +120,33 @@ class Perception:
         reset = getattr(self.lifter, "reset", None)
         if callable(reset):
             reset()
+
+    def warm_up(self, image_shape: tuple[int, int] = (480, 640),
+                frames: int = 4) -> VehicleStateArray:
+        """Run the per-frame path once on throwaway inputs so that the first real frame does not
+        pay its first-use costs: onnxruntime's first run (buffer allocation) and modules imported
+        on first use (matplotlib for the field-of-view test, ~100 ms of CPU: the live node dropped
+        its second frame for it, ``benchmarks/results/quiet3``).
+
+        Detects in a blank (H, W) = ``image_shape`` image, then tracks one synthetic vehicle at
+        the origin of F for ``frames`` frames on a *copy* of the tracker, and returns the message
+        of the last frame (tentative tracks included), for callers that warm their own output
+        path. Leaves this object untouched: tracks, track ids, noise scale and ``last_*``.
+        """
+        h, w = (int(v) for v in image_shape)
+        self.detect([np.zeros((h, w, 3), dtype=np.uint8)])
+        tracker = copy.deepcopy(self.tracker)
+        tracker.reset()
+        tracker.record_history = False
+        vehicle = Detection(0.0, 0.0, 1.8, 4.5, 0.0, 0.9)
+        tracks: list[Track] = []
+        for k in range(max(1, int(frames))):
+            tracks = tracker.update(k * 100_000_000, [vehicle])
+        keep, self.include_tentative = self.include_tentative, True
+        try:
+            return self._message((max(1, int(frames)) - 1) * 100_000_000, tracks)
+        finally:
+            self.include_tentative = keep
 
     def process(self, stamp_ns: int, image_bgr: np.ndarray) -> VehicleStateArray:
         """Detect in one (H, W, 3) uint8 BGR image, track, and return the message."""

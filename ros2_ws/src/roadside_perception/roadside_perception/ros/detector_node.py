@@ -35,6 +35,7 @@ of feeding nonsense into the latency figures. Library warnings (``logging`` unde
 
 from __future__ import annotations
 
+import gc
 import json
 import re
 import sys
@@ -135,17 +136,37 @@ class DetectorNode(Node):
                     "model_loaded": "true", "calibration_loaded": str(calibration is not None)}
         self.perception, self.calibration, self._info = perception, calibration, info
         self.stats = NodeStats(window=cfg.latency_window)
-        self._markers = MarkerBuilder(MarkerStyle(cfg.marker_style, cfg.vehicle_height_m,
-                                                  cfg.marker_lifetime_s))
+        self._marker_style = MarkerStyle(cfg.marker_style, cfg.vehicle_height_m,
+                                         cfg.marker_lifetime_s)
+        self._markers = MarkerBuilder(self._marker_style)
         self._slot: LatestSlot[tuple[str, Any]] = LatestSlot()
         self._last_stamp_ns: int | None = None
         self._expected_size = self._admission_size(cfg)
+        self._warm_up()
         self._make_interfaces(cfg)
         self._stop = threading.Event()
         self._worker = threading.Thread(target=self._work, name="detector-worker", daemon=True)
         self._worker.start()
         shown = {**asdict(cfg), "sensor_id": self.sensor_id, **info}
         self.get_logger().info(f"configuration: {json.dumps(shown, sort_keys=True)}")
+
+    def _warm_up(self) -> None:
+        """Before subscribing: one throwaway pass through perception
+        (:meth:`rp.pipeline.Perception.warm_up`: first inference, first-use imports) and the
+        output messages built from it, never published; the first camera frame then costs what
+        every frame costs (it took ~100 ms more, and the live node dropped the next frames)."""
+        warm_up = getattr(self.perception, "warm_up", None)
+        if not callable(warm_up):
+            return
+        t0 = time.perf_counter()
+        camera = getattr(self.calibration, "camera", None)
+        shape = (480, 640) if camera is None else (int(camera.height), int(camera.width))
+        states = warm_up(shape)
+        frame_id, stamp_ns = self.config.frame_id, states.header.stamp_ns
+        states_to_pose_array(states, frame_id, stamp_ns)
+        String(data=states.to_json())
+        MarkerBuilder(self._marker_style).build(states, frame_id, stamp_ns)  # stateful: a spare
+        self.get_logger().info(f"warmed up in {(time.perf_counter() - t0) * 1e3:.0f} ms")
 
     def _admission_size(self, cfg: DetectorConfig) -> tuple[int, int] | None:
         """(width, height) every frame must have, or None (``expected_size: any``)."""
@@ -300,12 +321,23 @@ class DetectorNode(Node):
         super().destroy_node()
 
 
+def freeze_startup_heap() -> None:
+    """Collect, then move every object alive now (modules, model, calibration: ~250k objects
+    with torch loaded) to the collector's permanent generation (:func:`gc.freeze`). A full
+    collection then scans only what was made after start-up; over it, it stopped the node for
+    ~100-175 ms, several frames at 30 Hz (``benchmarks/results/quiet3``). Call it once the nodes
+    of the process are built, before spinning."""
+    gc.collect()
+    gc.freeze()
+
+
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``ros2 run roadside_perception detector``; exit 1 on bad configuration."""
     rclpy.init(args=args)
     node: DetectorNode | None = None
     try:
         node = DetectorNode()
+        freeze_startup_heap()
         rclpy.spin(node)
     except RoadsideError as err:
         print(f"detector: {err}", file=sys.stderr)
@@ -323,4 +355,4 @@ if __name__ == "__main__":
     sys.exit(main())
 
 
-__all__ = ["DetectorConfig", "DetectorNode", "load_perception", "main"]
+__all__ = ["DetectorConfig", "DetectorNode", "freeze_startup_heap", "load_perception", "main"]

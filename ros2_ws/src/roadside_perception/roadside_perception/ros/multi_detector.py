@@ -28,7 +28,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.utilities import remove_ros_args
 
 from ..errors import RoadsideError
-from .detector_node import DetectorNode
+from .detector_node import DetectorNode, freeze_startup_heap
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -54,6 +54,7 @@ def main(args: list[str] | None = None) -> int:
         for ns in opts.namespaces:
             nodes.append(DetectorNode(namespace=ns))
             executor.add_node(nodes[-1])
+        freeze_startup_heap()
         executor.spin()
     except RoadsideError as err:
         print(f"detectors: {err}", file=sys.stderr)
