@@ -49,7 +49,9 @@ from roadside_perception.tracking.scenarios import (
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = {"cv": TrackerConfig(motion_model="cv"), "ctrv": TrackerConfig(motion_model="ctrv"),
-          "imm": TrackerConfig()}
+          "imm": TrackerConfig(),
+          "imm + ct mode": TrackerConfig(imm_modes=("stationary", "cv", "ca", "ct")),
+          "imm + heading KF": TrackerConfig(heading_filter=True)}
 KEYS = (("speed_rmse", "v RMSE", 2), ("speed_p95", "p95|dv|", 2), ("rmse_settled", "v settled", 2),
         ("rmse_high_accel", "v |a|>1.5", 2), ("stopped_mean_speed", "stopped v", 3),
         ("heading_p95_deg", "yaw p95", 1), ("ghost_frames_max", "ghost max", 0),

@@ -18,6 +18,25 @@ the tracker. The defaults come from ``benchmarks/bench_tracking.py`` (results in
   1 % of frames, and together with the lag in turns/braking the track was lost and re-born
   (1–3 id switches in 8 runs of a 90° turn, 7 with a mid-turn dropout); 13.82: none and 1.
 
+Turns (issue 15; ``benchmarks/bench_kinematics.py`` on the 74-vehicle traffic at σ 0.3 m, 3°
+white detector yaw noise, and ``benchmarks/bench_tracker_replay.py`` on the bundled model's own
+detections of the accuracy-gate clips and the held-out runs):
+
+- ``imm_modes`` with ``"ct"`` (coordinated turn): no gain on the traffic (speed RMSE 0.583 →
+  0.586, heading unchanged: the mode mixing keeps pulling the ct mode's turn rate toward the
+  straight modes', so it builds up only ~1 s into a turn), and on the bundled model's
+  ``bags/sample`` a position median of 0.339 m, beyond the accuracy gate's 0.31. Opt-in.
+- ``heading_filter`` (Kalman filter on [yaw, yaw rate], :class:`.heading.HeadingFilter`):
+  heading p95 4.38° → 3.54° on the traffic (turns 6.1 → 4.3°) with ``det_yaw_std_rad`` =
+  0.05 (the benchmark's 3° detector) and the velocity lag modelled (0.4 s); with the bundled
+  model's yaw, heavy-tailed and correlated over frames, these settings fail the accuracy gate
+  (``bags/sample`` tracked yaw p95 15.5° vs a 7.6° floor). ``det_yaw_std_rad=0.12,
+  motion_heading_lag_s=0`` suits the bundled model: gate passes, tracked yaw p95 on the held-out
+  runs s1_r5 / s2_r5 / s4_r5 / s3_r1 9.98 / 30.2 / 2.17 / 134° → 8.21 / 15.6 / 1.56 / 85°
+  (medians 1.44 / 2.06 / 0.60 / 3.69 → 1.33 / 2.19 / 0.41 / 3.95°), but 6.4° on the 3°-noise
+  traffic. No single setting is better on both detectors, so the default stays the exponential
+  smoothing; the detector's yaw noise decides (see the README).
+
 Vulnerable road users (``bicycle``, ``pedestrian``; ``rp.road_users``) are tracked with
 :meth:`TrackerConfig.for_vru`: the same settings with the ``vru_*`` fields in place of their
 vehicle twins. A pedestrian walks at 1–2 m/s, stops and turns within a step, is 0.5 m wide and
@@ -40,15 +59,19 @@ from ..errors import ConfigError
 __all__ = ["MOTION_MODELS", "TIME_BACKWARDS_POLICIES", "TrackerConfig"]
 
 MOTION_MODELS = ("imm", "cv", "ctrv")
+IMM_MODES = ("stationary", "cv", "ca", "ct")  # every IMM mode (rp.tracking.motion)
 TIME_BACKWARDS_POLICIES = ("raise", "reset")
 
 _POSITIVE = ("stationary_entry_speed_mps", "jerk_std_mps3", "smooth_jerk_std_mps3",
              "stationary_pos_std_m", "stationary_sojourn_s", "cv_sojourn_s", "ca_sojourn_s",
+             "ct_sojourn_s",
              "init_accel_std_mps2", "accel_std_mps2", "yaw_accel_std_rps2", "meas_std_m",
              "init_speed_std_mps", "yaw_std_rad", "sideslip_std_rad", "yaw_gate_rad",
-             "init_yaw_std_rad", "init_yaw_rate_std_rps", "gate_chi2", "max_coast_s",
+             "init_yaw_std_rad", "init_yaw_rate_std_rps", "det_yaw_std_rad",
+             "heading_yaw_accel_std_rps2", "gate_chi2", "max_coast_s",
              "vru_accel_std_mps2", "vru_init_speed_std_mps", "vru_gate_chi2")
-_NON_NEGATIVE = ("meas_robust_chi2", "meas_adapt_gain", "birth_gate_chi2", "meas_floor_std_m",
+_NON_NEGATIVE = ("det_yaw_huber", "motion_heading_lag_s", "meas_robust_chi2", "meas_adapt_gain",
+                 "birth_gate_chi2", "meas_floor_std_m",
                  "meas_pixel_std_px", "meas_score_gain", "stop_enter_speed_mps",
                  "stop_exit_speed_mps", "min_score", "birth_min_score", "birth_min_separation_m",
                  "heading_min_speed_mps", "heading_min_speed_sigmas",
@@ -78,13 +101,18 @@ class TrackerConfig:
     stationary_entry_speed_mps: float = 1.0  # imm: moving -> stationary only near this speed
     cv_sojourn_s: float = 4.0
     ca_sojourn_s: float = 2.0
-    imm_initial_probs: tuple[float, float, float] = (0.02, 0.9, 0.08)  # at birth: stop, cv, ca
+    ct_sojourn_s: float = 3.0  # imm "ct" (coordinated turn): about one 90-degree turn
+    # imm modes, a subset of IMM_MODES in that order, "stationary" and "cv" included; "ct"
+    # (coordinated turn) is opt-in: no gain on the benchmarks (module docstring)
+    imm_modes: tuple[str, ...] = ("stationary", "cv", "ca")
+    # at birth: P(stationary, cv, ca, ct) (modes not in imm_modes ignored; a 3-tuple = no ct)
+    imm_initial_probs: tuple[float, ...] = (0.02, 0.85, 0.08, 0.05)
     init_accel_std_mps2: float = 1.0  # imm: P0 of the acceleration (per axis)
-    yaw_accel_std_rps2: float = 0.3  # ctrv only: white yaw-acceleration intensity
+    yaw_accel_std_rps2: float = 0.3  # ctrv and the imm "ct" mode: white turn acceleration
     meas_std_m: float = 0.3  # detection position noise, 1 σ per axis (R)
     init_speed_std_mps: float = 8.0  # P0 velocity (cv: per axis; ctrv: of signed speed)
     init_yaw_std_rad: float = 0.5  # ctrv only: P0 of the motion heading
-    init_yaw_rate_std_rps: float = 0.5  # ctrv only: P0 of the turn rate
+    init_yaw_rate_std_rps: float = 0.5  # ctrv and imm "ct": P0 of the turn rate
     gate_chi2: float = 13.82  # Mahalanobis gate, chi-square 2 dof, 99.9 % (9.21 = 99 %)
     min_score: float = 0.0  # detections below are ignored entirely
     birth_min_score: float = 0.0  # unmatched detections at or above start a tentative track
@@ -100,6 +128,18 @@ class TrackerConfig:
     heading_min_speed_mps: float = 1.0  # "moving": speed above this ...
     heading_min_speed_sigmas: float = 3.0  # ... and above this many speed σ
     motion_yaw_fusion: bool = True  # pull yaw toward the velocity direction while moving
+    # yaw model: False = exponential smoothing (yaw_alpha, yaw_rate_alpha) and the
+    # inverse-variance pull toward the velocity (yaw_std_rad); True = Kalman filter
+    # [yaw, yaw rate] (tracking.heading.HeadingFilter): detector yaw a Huber-robust measurement
+    # of 1 σ det_yaw_std_rad, velocity direction a measurement that trails the yaw by
+    # motion_heading_lag_s. Opt-in: better with a detector whose yaw error is small and white
+    # (3 deg: heading p95 4.4 -> 3.5 deg), worse with the bundled model's heavy-tailed,
+    # time-correlated yaw (accuracy gate fails); module docstring
+    heading_filter: bool = False
+    det_yaw_std_rad: float = 0.05  # heading_filter: 1 σ of one detector yaw (R)
+    det_yaw_huber: float = 2.0  # heading_filter: Huber threshold, innovation σ (0: off)
+    motion_heading_lag_s: float = 0.4  # heading_filter: velocity-direction lag (s)
+    heading_yaw_accel_std_rps2: float = 0.15  # heading_filter: white yaw acceleration
     yaw_std_rad: float = 0.05  # 1 σ of the smoothed detector yaw (fusion weight)
     sideslip_std_rad: float = 0.05  # 1 σ of yaw minus velocity direction (sideslip in turns)
     yaw_gate_rad: float = 0.35  # while moving, a detector yaw further from the velocity: ignored
@@ -160,15 +200,25 @@ class TrackerConfig:
             if f.name in _UNIT_INTERVAL and not 0 < value <= 1:
                 raise ConfigError(f"TrackerConfig.{f.name}: expected a gain in (0, 1], "
                                   f"got {value!r}")
-        if not isinstance(self.motion_yaw_fusion, bool):
-            raise ConfigError(f"TrackerConfig.motion_yaw_fusion: expected a bool, got "
-                              f"{self.motion_yaw_fusion!r}")
+        for name in ("motion_yaw_fusion", "heading_filter"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"TrackerConfig.{name}: expected a bool, got "
+                                  f"{getattr(self, name)!r}")
         probs = self.imm_initial_probs
-        if not isinstance(probs, tuple) or len(probs) != 3 or any(
+        if not isinstance(probs, tuple) or len(probs) not in (3, 4) or any(
                 isinstance(p, bool) or not isinstance(p, (int, float)) or not math.isfinite(p)
                 or p < 0 for p in probs) or sum(probs) <= 0:
-            raise ConfigError(f"TrackerConfig.imm_initial_probs: expected 3 numbers >= 0 "
-                              f"(stationary, cv, ca) with a positive sum, got {probs!r}")
+            raise ConfigError(f"TrackerConfig.imm_initial_probs: expected 4 numbers >= 0 "
+                              f"(stationary, cv, ca, ct; or 3 without ct) with a positive sum, "
+                              f"got {probs!r}")
+        if len(probs) == 3:
+            object.__setattr__(self, "imm_initial_probs", (*probs, 0.0))
+        modes = self.imm_modes
+        if not isinstance(modes, tuple) or not all(isinstance(m, str) for m in modes) or \
+                list(modes) != [m for m in IMM_MODES if m in modes] or \
+                not {"stationary", "cv"} <= set(modes):
+            raise ConfigError(f"TrackerConfig.imm_modes: expected a subset of {IMM_MODES} in "
+                              f"that order with 'stationary' and 'cv', got {modes!r}")
         if self.stop_exit_prob >= self.stop_enter_prob:
             raise ConfigError(f"TrackerConfig.stop_exit_prob {self.stop_exit_prob!r}: expected "
                               f"< stop_enter_prob {self.stop_enter_prob!r} (hysteresis)")

@@ -9,6 +9,9 @@ the stamps and may vary per call.
   ``q = accel_std_mps2**2`` per axis: ``Q = q [[dt^3/3, dt^2/2], [dt^2/2, dt]]`` (so splitting
   an interval into two predictions gives the same Q, which matters for dropped frames).
   ``P0 = diag(meas_std^2, meas_std^2, init_speed_std^2, init_speed_std^2)``, velocity 0.
+- ``"imm"`` (default) — :class:`InteractingMultipleModelFilter` over ``cfg.imm_modes``
+  (stationary / CV / CA, optionally a coordinated-turn mode "ct"), state
+  ``[x, y, vx, vy, ax, ay, ω]``.
 - ``"ctrv"`` — constant turn rate and velocity, ``filterpy.kalman.UnscentedKalmanFilter``
   (Merwe points α=1, β=2, κ=0: all weights ≥ 0), state ``[x, y, v, ψ, ω]`` with *signed* speed
   ``v`` along the motion heading ψ (so a π-ambiguous initial ψ is absorbed by the sign of v).
@@ -39,16 +42,16 @@ from filterpy.kalman import (
 from numpy.typing import NDArray
 
 from ..geometry import angle_diff, wrap_angle
-from .config import TrackerConfig
+from .config import IMM_MODES, TrackerConfig
 
-__all__ = ["IMM_MODES", "InteractingMultipleModelFilter", "MotionFilter", "cv_transition",
-           "imm_transition_matrix", "make_motion_filter"]
+__all__ = ["IMM_MODES", "InteractingMultipleModelFilter", "MotionFilter", "coordinated_turn",
+           "cv_transition", "imm_transition_matrix", "make_motion_filter"]
 
 log = logging.getLogger(__name__)
 
 Array = NDArray[np.float64]
 _H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
-_H6 = np.hstack([np.eye(2), np.zeros((2, 4))])
+_H7 = np.hstack([np.eye(2), np.zeros((2, 5))])
 _IMM_EPS_VAR = 1e-6  # per second: keeps the zeroed velocity / acceleration blocks regular
 _IMM_MIN_PROB = 1e-6  # floor of a mode probability (a mode can always come back)
 _EPS_SPEED = 1e-6
@@ -288,11 +291,12 @@ class ConstantTurnRateFilter:
         return None
 
 
-IMM_MODES = ("stationary", "cv", "ca")
+_IMM_DIM = 7  # [x, y, vx, vy, ax, ay, omega]
+_W = 6  # index of the turn rate omega in the IMM state
 
 
-def _axis_blocks(dt_s: float, cfg: TrackerConfig) -> list[tuple[Array, Array]]:
-    """Per-axis (F, Q) over the (position, velocity, acceleration) of each IMM mode."""
+def _axis_blocks(dt_s: float, cfg: TrackerConfig) -> dict[str, tuple[Array, Array]]:
+    """Per-axis (F, Q) over the (position, velocity, acceleration) of the linear IMM modes."""
     d = dt_s
     eps = _IMM_EPS_VAR * d
     f_stop = np.diag([1.0, 0.0, 0.0])
@@ -305,28 +309,101 @@ def _axis_blocks(dt_s: float, cfg: TrackerConfig) -> list[tuple[Array, Array]]:
     q_ca = cfg.jerk_std_mps3**2 * np.array([[d**5 / 20, d**4 / 8, d**3 / 6],
                                              [d**4 / 8, d**3 / 3, d**2 / 2],
                                              [d**3 / 6, d**2 / 2, d]])
-    return [(f_stop, q_stop), (f_cv, q_cv), (f_ca, q_ca)]
+    return {"stationary": (f_stop, q_stop), "cv": (f_cv, q_cv), "ca": (f_ca, q_ca)}
 
 
 def _expand(block: Array) -> Array:
-    """(3, 3) per-axis block -> (6, 6) over ``[x, y, vx, vy, ax, ay]`` (axes independent)."""
-    out = np.zeros((6, 6))
-    out[0::2, 0::2] = block
-    out[1::2, 1::2] = block
+    """(3, 3) per-axis block -> (7, 7) over ``[x, y, vx, vy, ax, ay, ω]`` (axes independent;
+    ω carried unchanged: F = 1, Q = ε)."""
+    out = np.zeros((_IMM_DIM, _IMM_DIM))
+    out[0:6:2, 0:6:2] = block
+    out[1:6:2, 1:6:2] = block
+    out[_W, _W] = 1.0
     return out
 
 
-def imm_transition_matrix(dt_s: float, sojourn_s: tuple[float, float, float],
+def coordinated_turn(x: Array, dt_s: float) -> tuple[Array, Array]:
+    """The nearly-coordinated-turn transition of the IMM state ``[x, y, vx, vy, ax, ay, ω]``:
+    ``(f(x), ∂f/∂x)``.
+
+    The velocity rotates at the turn rate ω (speed constant), the position follows the arc
+    exactly, ω is constant, and the acceleration is the centripetal one of the new velocity,
+    ``a = ω (−vy, vx)`` (so that a "ca" mode mixed from a turning "ct" continues the curve).
+    Near ω = 0 the Taylor limits are used (the straight line).
+    """
+    x = np.asarray(x, dtype=np.float64).reshape(_IMM_DIM)
+    vx, vy, w = x[2], x[3], x[_W]
+    T = dt_s
+    wT = w * T
+    s, c = math.sin(wT), math.cos(wT)
+    if abs(wT) > 1e-4:
+        a_ = s / w  # sin(ωT)/ω
+        b_ = (1.0 - c) / w  # (1 − cos(ωT))/ω
+        da = (T * c - a_) / w  # ∂a_/∂ω
+        db = (T * s - b_) / w  # ∂b_/∂ω
+    else:
+        a_ = T * (1.0 - wT * wT / 6.0)
+        b_ = 0.5 * T * wT
+        da = -w * T**3 / 3.0
+        db = 0.5 * T * T
+    vx1, vy1 = c * vx - s * vy, s * vx + c * vy
+    out = np.array([x[0] + a_ * vx - b_ * vy, x[1] + b_ * vx + a_ * vy, vx1, vy1,
+                    -w * vy1, w * vx1, w])
+    J = np.zeros((_IMM_DIM, _IMM_DIM))
+    J[0, 0] = J[1, 1] = 1.0
+    J[0, 2], J[0, 3], J[0, _W] = a_, -b_, da * vx - db * vy
+    J[1, 2], J[1, 3], J[1, _W] = b_, a_, db * vx + da * vy
+    J[2, 2], J[2, 3], J[2, _W] = c, -s, -T * vy1  # ∂v'/∂ω = T (−vy', vx')
+    J[3, 2], J[3, 3], J[3, _W] = s, c, T * vx1
+    # a' = ω (−vy', vx'): ∂a'/∂v = ω Jrot ∂v'/∂v, ∂a'/∂ω = (−vy', vx') − ω T v'
+    J[4, 2], J[4, 3], J[4, _W] = -w * s, -w * c, -vy1 - w * T * vx1
+    J[5, 2], J[5, 3], J[5, _W] = w * c, -w * s, vx1 - w * T * vy1
+    J[_W, _W] = 1.0
+    return out, J
+
+
+def coordinated_turn_noise(dt_s: float, cfg: TrackerConfig) -> Array:
+    """Q of the "ct" mode: white acceleration ``accel_std_mps2`` on each axis (speed changes
+    and any unmodelled lateral motion) and white turn acceleration ``yaw_accel_std_rps2`` on ω
+    (turns are entered and left)."""
+    Q = np.zeros((_IMM_DIM, _IMM_DIM))
+    block = _white_accel_block(dt_s, cfg.accel_std_mps2**2)
+    for axis in (0, 1):
+        idx = np.ix_([axis, axis + 2], [axis, axis + 2])
+        Q[idx] = block
+    Q[4, 4] = Q[5, 5] = _IMM_EPS_VAR * dt_s
+    Q[_W, _W] = cfg.yaw_accel_std_rps2**2 * dt_s
+    return Q
+
+
+class _CoordinatedTurnKF(KalmanFilter):
+    """filterpy KalmanFilter whose prediction is the (extended) coordinated-turn model; the
+    update (positions: linear) is filterpy's. ``dt`` is set before each prediction."""
+
+    dt = 0.1
+
+    def predict(self, u: Array | None = None, B: Array | None = None, F: Array | None = None,
+                Q: Array | None = None) -> None:
+        x, J = coordinated_turn(self.x, self.dt)
+        self.F = J
+        self.x = x.reshape(_IMM_DIM, 1)
+        self.P = J @ self.P @ J.T + (self.Q if Q is None else Q)
+        self.x_prior = self.x.copy()
+        self.P_prior = self.P.copy()
+
+
+def imm_transition_matrix(dt_s: float, sojourn_s: tuple[float, ...],
                           speed_mps: float = 0.0, entry_speed_mps: float = math.inf) -> Array:
-    """Markov mode-switch matrix over ``dt_s`` (modes :data:`IMM_MODES`).
+    """Markov mode-switch matrix over ``dt_s``; mode 0 is *stationary*, the others move
+    (e.g. :data:`IMM_MODES`).
 
     ``M[i, j]`` = P(mode j at k | mode i at k−1) (filterpy's convention). Mode i is kept with
     probability ``exp(−dt/τ_i)`` (τ = mean sojourn times, so the switching *rates* do not depend
-    on the frame rate) and otherwise left for the two other modes evenly, except that a vehicle
+    on the frame rate) and otherwise left for the other modes evenly, except that a vehicle
     comes to a standstill only through low speed: the share of a moving mode that goes to
     *stationary* is scaled by ``exp(−½ (speed/entry_speed)²)`` (``speed_mps``: the current
-    combined estimate) and the rest goes to the other moving mode. Without that, a 2σ detection
-    error of a car at 8 m/s makes "stationary" as likely as "moving".
+    combined estimate) and the rest goes to the other moving modes evenly. Without that, a 2σ
+    detection error of a car at 8 m/s makes "stationary" as likely as "moving".
     """
     stay = np.exp(-dt_s / np.asarray(sojourn_s, dtype=np.float64))
     n = len(stay)
@@ -334,23 +411,36 @@ def imm_transition_matrix(dt_s: float, sojourn_s: tuple[float, float, float],
     M[np.arange(n), np.arange(n)] = stay
     g = math.exp(-0.5 * (speed_mps / entry_speed_mps) ** 2) if math.isfinite(entry_speed_mps) \
         else 1.0
-    for i, other in ((1, 2), (2, 1)):
-        leave = M[i, 0] * (1.0 - g)
-        M[i, 0] -= leave
-        M[i, other] += leave
+    if n > 2:
+        for i in range(1, n):
+            leave = M[i, 0] * (1.0 - g)
+            M[i, 0] -= leave
+            others = [j for j in range(1, n) if j != i]
+            M[i, others] += leave / len(others)
     M = np.maximum(M, _IMM_MIN_PROB * 1e-3)  # no exact zero: c̄ = μ M stays > 0
     return np.asarray(M / M.sum(axis=1, keepdims=True))
 
 
 class InteractingMultipleModelFilter(_PositionVelocityViews):
-    """Stationary / constant velocity / constant acceleration IMM (filterpy ``IMMEstimator``).
+    """Interacting multiple model over the modes ``cfg.imm_modes`` (filterpy ``IMMEstimator``).
 
-    All three modes share the state ``[x, y, vx, vy, ax, ay]`` (one filterpy KalmanFilter
-    each): *stationary* zeroes velocity and acceleration (position random walk of
+    All modes share the state ``[x, y, vx, vy, ax, ay, ω]`` (one filterpy KalmanFilter each):
+    *stationary* zeroes velocity and acceleration (position random walk of
     ``stationary_pos_std_m`` per √s), *cv* keeps the velocity (white acceleration
     ``accel_std_mps2``) with zero acceleration, *ca* integrates the acceleration (white jerk
-    ``jerk_std_mps3``). Mode switches follow :func:`imm_transition_matrix` with the mean sojourn
-    times ``imm_sojourn_s``, re-evaluated for each ``dt`` (so 10 Hz and 30 Hz behave alike).
+    ``jerk_std_mps3``), *ct* turns the velocity at the turn rate ω (:func:`coordinated_turn`,
+    an extended-Kalman prediction; white turn acceleration ``yaw_accel_std_rps2``). The linear
+    modes carry ω unchanged. Mode switches follow :func:`imm_transition_matrix` with the mean
+    sojourn times ``*_sojourn_s``, re-evaluated for each ``dt`` (so 10 Hz and 30 Hz behave
+    alike).
+
+    Why a turn mode: a Cartesian CV (or CA) velocity trails the heading in a turn by ω τ
+    (τ: the filter's velocity lag, ~0.5 s at 10 Hz, i.e. 13° at 0.5 rad/s), and the tracker
+    pulls the yaw toward the velocity direction; the ct mode's velocity rotates with the turn
+    and has no such lag, and its ω comes from the positions alone (the detector's heavy-tailed
+    yaw never enters it). The turn rate reported (:attr:`yaw_rate_rps`) is the ct mode's ω
+    weighted by its probability (the other moving modes do not turn, a stationary vehicle
+    neither).
 
     Between a prediction and an update the mode probabilities are the predicted ones
     (``c̄ = μ M``), and the combined prior (used by gating and by a coasting track) is weighted
@@ -360,16 +450,29 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
     def __init__(self, imm: IMMEstimator, cfg: TrackerConfig) -> None:
         self.imm = imm
         self._cfg = cfg
-        self._sojourn = (cfg.stationary_sojourn_s, cfg.cv_sojourn_s, cfg.ca_sojourn_s)
+        self._modes = cfg.imm_modes
+        sojourn = {"stationary": cfg.stationary_sojourn_s, "cv": cfg.cv_sojourn_s,
+                   "ca": cfg.ca_sojourn_s, "ct": cfg.ct_sojourn_s}
+        self._sojourn = tuple(sojourn[m] for m in self._modes)
+        self._ct = self._modes.index("ct") if "ct" in self._modes else None
 
     def predict(self, dt_s: float) -> None:
         imm = self.imm
         imm.M = imm_transition_matrix(dt_s, self._sojourn, self.speed_mps,
                                       self._cfg.stationary_entry_speed_mps)
         imm._compute_mixing_probabilities()
-        for f, (F, Q) in zip(imm.filters, _axis_blocks(dt_s, self._cfg), strict=True):
-            f.F, f.Q = _expand(F), _expand(Q)
+        blocks = _axis_blocks(dt_s, self._cfg)
+        eps = _IMM_EPS_VAR * dt_s
+        for f, mode in zip(imm.filters, self._modes, strict=True):
+            if mode == "ct":
+                f.dt, f.Q = dt_s, coordinated_turn_noise(dt_s, self._cfg)
+            else:
+                F, Q = blocks[mode]
+                f.F, f.Q = _expand(F), _expand(Q)
+                f.Q[_W, _W] = eps
         imm.predict()
+        for f in imm.filters:
+            _cap_variance(f.P, _W, _MAX_YAW_RATE_VAR)
         imm.mu = imm.cbar.copy()
         imm._compute_state_estimate()
 
@@ -400,8 +503,12 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
         return np.asarray(xy_m, dtype=np.float64) - self.xy_m, S
 
     @property
+    def modes(self) -> tuple[str, ...]:
+        return self._modes
+
+    @property
     def mode_probabilities(self) -> Array:
-        """Current probabilities of :data:`IMM_MODES` (predicted ones after a prediction)."""
+        """Current probabilities of :attr:`modes` (predicted ones after a prediction)."""
         return np.asarray(self.imm.mu, dtype=np.float64).copy()
 
     @property
@@ -419,6 +526,14 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
     @property
     def acceleration_mps2(self) -> Array:
         return np.asarray(self.imm.x[4:6, 0], dtype=np.float64)
+
+    @property
+    def yaw_rate_rps(self) -> float | None:
+        """P(ct) · ω_ct (None without a ct mode: the tracker then derives a rate from the yaw)."""
+        if self._ct is None:
+            return None
+        f = self.imm.filters[self._ct]
+        return float(self.imm.mu[self._ct] * f.x[_W, 0])
 
     @property
     def speed_mps(self) -> float:
@@ -457,19 +572,21 @@ def make_motion_filter(cfg: TrackerConfig, xy_m: Array, yaw_rad: float,
     R0 = r * np.eye(2) if R is None else np.asarray(R, dtype=np.float64).reshape(2, 2)
     if cfg.motion_model == "imm":
         p0 = np.diag([r, r, cfg.init_speed_std_mps**2, cfg.init_speed_std_mps**2,
-                      cfg.init_accel_std_mps2**2, cfg.init_accel_std_mps2**2])
+                      cfg.init_accel_std_mps2**2, cfg.init_accel_std_mps2**2,
+                      cfg.init_yaw_rate_std_rps**2])
         p0[:2, :2] = R0
         filters = []
-        for _ in IMM_MODES:
-            kf = KalmanFilter(dim_x=6, dim_z=2)
-            kf.x = np.array([[xy_m[0]], [xy_m[1]], [0.0], [0.0], [0.0], [0.0]])
-            kf.H = _H6.copy()
+        for mode in cfg.imm_modes:
+            kf = (_CoordinatedTurnKF if mode == "ct" else KalmanFilter)(dim_x=_IMM_DIM, dim_z=2)
+            kf.x = np.array([[xy_m[0]], [xy_m[1]], [0.0], [0.0], [0.0], [0.0], [0.0]])
+            kf.H = _H7.copy()
             kf.R = R0.copy()
             kf.P = p0.copy()
             filters.append(kf)
-        mu0 = np.array(cfg.imm_initial_probs, dtype=np.float64)
-        imm = IMMEstimator(filters, mu0, imm_transition_matrix(
-            0.1, (cfg.stationary_sojourn_s, cfg.cv_sojourn_s, cfg.ca_sojourn_s)))
+        mu0 = np.array([cfg.imm_initial_probs[IMM_MODES.index(m)] for m in cfg.imm_modes])
+        mu0 = np.maximum(mu0, _IMM_MIN_PROB)
+        imm = IMMEstimator(filters, mu0 / mu0.sum(), np.full((len(filters),) * 2,
+                                                               1.0 / len(filters)))
         return InteractingMultipleModelFilter(imm, cfg)
     if cfg.motion_model == "cv":
         kf = KalmanFilter(dim_x=4, dim_z=2)

@@ -126,9 +126,10 @@ def intersection_traffic(seed: int, n_vehicles: int = 74, rate_hz: float = 10.0,
     previous wave left: a vehicle whose disc of half its width meets another, earlier kept
     vehicle's (true centres closer than the mean of their widths: the footprints overlap)
     while both are in view is dropped and further waves are drawn (two vehicles in one
-    place are physically impossible and no tracker can tell them apart). ``region`` (``contains((N, 2)) -> (N,) bool``, e.g. a :class:`SensorModel`) sets
-    ``in_view``; None: everywhere. Returns the common stamps and one :class:`VehicleTruth` per
-    vehicle (ids 1..n_vehicles).
+    place are physically impossible and no tracker can tell them apart). ``region``
+    (``contains((N, 2)) -> (N,) bool``, e.g. a :class:`SensorModel`) sets ``in_view``;
+    None: everywhere. Returns the common stamps and one :class:`VehicleTruth` per vehicle
+    (ids 1..n_vehicles).
     """
     from ..synth.motion import Plan, simulate
     from ..synth.paths import Movement, build_path

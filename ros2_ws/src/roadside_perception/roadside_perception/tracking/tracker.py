@@ -36,8 +36,9 @@ track's yaw is its walking direction while it moves (held while standing): a ped
 footprint has no heading. The reported class is the score-weighted vote of the track's
 detections within its category.
 
-Yaw rate: the ctrv filter's ω; with cv, an exponential average (``yaw_rate_alpha``) of the
-smoothed yaw's change per second. ``age`` counts frames since birth (birth frame = 1).
+Yaw rate: with ``heading_filter`` the heading Kalman filter's ω (:class:`.heading.HeadingFilter`,
+any motion model); otherwise the ctrv filter's ω, and with cv / imm an exponential average
+(``yaw_rate_alpha``) of the smoothed yaw's change per second. ``age`` counts frames since birth (birth frame = 1).
 Detections are anything with float attributes ``x_m, y_m, width_m, length_m, yaw_rad, score``
 and optionally ``object_class`` (``rp.detector.Detection``); those with ``score < min_score``
 are ignored.
@@ -61,7 +62,7 @@ from ..geometry import angle_diff, wrap_angle
 from ..road_users import ObjectClass, category, parse_class
 from .association import associate_pairwise, pairwise_mahalanobis_sq
 from .config import TrackerConfig
-from .heading import align_to, fuse_motion_heading, is_moving, resolve_yaw
+from .heading import HeadingFilter, align_to, fuse_motion_heading, is_moving, resolve_yaw
 from .motion import MotionFilter, make_motion_filter
 from .sensor import SensorModel
 from .smoothing import HistoryEntry
@@ -128,6 +129,8 @@ class _TrackState:
         self.status = TrackStatus.CONFIRMED if cfg.n_confirm <= 1 else TrackStatus.TENTATIVE
         self.yaw = float(wrap_angle(det[4]))
         self.yaw_rate = 0.0
+        self.heading = HeadingFilter(self.yaw, cfg.det_yaw_std_rad, cfg.init_yaw_rate_std_rps) \
+            if cfg.heading_filter else None
         self.widths: deque[float] = deque([float(det[2])], maxlen=cfg.size_window)
         self.lengths: deque[float] = deque([float(det[3])], maxlen=cfg.size_window)
         self.score = float(det[5])
@@ -276,8 +279,12 @@ class Tracker:
             t.filter.predict(dt_s)
             t.outside = self.sensor is not None and not bool(
                 self.sensor.contains(t.filter.xy_m)[0])
-            rate = t.filter.yaw_rate_rps
-            t.yaw = float(wrap_angle(t.yaw + (t.yaw_rate if rate is None else rate) * dt_s))
+            if t.heading is not None:
+                t.heading.predict(dt_s, t.cfg.heading_yaw_accel_std_rps2, standing=t.stopped)
+                t.yaw, t.yaw_rate = t.heading.yaw_rad, t.heading.yaw_rate_rps
+            else:
+                rate = t.filter.yaw_rate_rps
+                t.yaw = float(wrap_angle(t.yaw + (t.yaw_rate if rate is None else rate) * dt_s))
             t.age += 1
             alive.append(t)
         self._tracks = alive
@@ -328,7 +335,15 @@ class Tracker:
                 speed, speed_std, cfg.heading_min_speed_mps, cfg.heading_min_speed_sigmas):
             return
         v = t.filter.velocity_mps
-        t.yaw = fuse_motion_heading(t.yaw, float(np.arctan2(v[1], v[0])), speed_std / speed,
+        heading = float(np.arctan2(v[1], v[0]))
+        if t.heading is not None:
+            if abs(angle_diff(t.heading.yaw_rad, heading)) > 0.5 * math.pi:
+                t.heading.flip()  # the front is where it drives
+            t.heading.update_heading(heading, math.hypot(speed_std / speed, cfg.sideslip_std_rad),
+                                     cfg.motion_heading_lag_s)
+            t.yaw, t.yaw_rate = t.heading.yaw_rad, t.heading.yaw_rate_rps
+            return
+        t.yaw = fuse_motion_heading(t.yaw, heading, speed_std / speed,
                                     cfg.yaw_std_rad, cfg.sideslip_std_rad)
 
     def _correct(self, t: _TrackState, det: Array, R: Array, stamp_ns: int,
@@ -352,17 +367,28 @@ class Tracker:
         det_yaw = float(det[4])
         det_class = _CLASSES[int(det[_CLS])]
         t.class_votes[det_class] = t.class_votes.get(det_class, 0.0) + float(det[5])
+        gated = (cfg.motion_yaw_fusion and heading is not None
+                 and abs(angle_diff(align_to(det_yaw, heading), heading)) > cfg.yaw_gate_rad)
         if t.object_class == ObjectClass.PEDESTRIAN:
             # no heading in a pedestrian's footprint: the walking direction, held while standing
             if heading is not None:
                 t.yaw = float(heading)
-        elif not (cfg.motion_yaw_fusion and heading is not None
-                and abs(angle_diff(align_to(det_yaw, heading), heading)) > cfg.yaw_gate_rad):
+                if t.heading is not None:
+                    t.heading.kf.x[:, 0] = (t.yaw, 0.0)
+        elif t.heading is not None:
+            if heading is not None and abs(angle_diff(t.heading.yaw_rad, heading)) > 0.5 * math.pi:
+                t.heading.flip()  # the front is where it drives
+            if not gated:
+                t.heading.update_yaw(det_yaw, t.heading.yaw_rad if heading is None else heading,
+                                     cfg.det_yaw_std_rad, cfg.det_yaw_huber)
+            t.yaw, t.yaw_rate = t.heading.yaw_rad, t.heading.yaw_rate_rps
+        elif not gated:
             t.yaw = resolve_yaw(t.yaw, det_yaw, heading, cfg.yaw_alpha)
         # else: a detector yaw far from the driven direction is an outlier (a half-hidden
         # vehicle); the yaw keeps its prediction and the motion fusion below
-        self._fuse_heading(t)
-        if dt_s and t.filter.yaw_rate_rps is None:
+        if t.object_class != ObjectClass.PEDESTRIAN:
+            self._fuse_heading(t)
+        if dt_s and t.heading is None and t.filter.yaw_rate_rps is None:
             # change of the smoothed yaw since the last frame (a π flip is not a rotation)
             step = float(angle_diff(t.yaw, old_yaw - t.yaw_rate * dt_s))
             if abs(step) > 0.5 * math.pi:
@@ -450,7 +476,7 @@ class Tracker:
         f = t.filter
         xy, v = f.xy_m, f.velocity_mps
         rate = f.yaw_rate_rps
-        yaw_rate = float(t.yaw_rate if rate is None else rate)
+        yaw_rate = float(t.yaw_rate if rate is None or t.heading is not None else rate)
         speed = f.speed_mps
         if t.stopped:
             v, speed, yaw_rate = np.zeros(2), 0.0, 0.0

@@ -1,0 +1,181 @@
+"""Benchmark (issue 15): tracker variants on the bundled model's real detections, replayed.
+
+The accuracy gate (``tests/test_accuracy_gate.py``) and the model card's detector + tracker rows
+run the bundled model over a clip and track its output. The model's output does not depend on
+the tracker, so this script runs the model **once** per clip (``--export``: one detection CSV
+per clip, ``rp.detection.write_detections_csv``, the exact floats it produced) and then replays
+every tracker variant through exactly what ``bag_tool eval`` does (``run_eval`` with a
+``Perception`` whose detector reads the CSV; the tracker from ``build_tracker`` with the
+clip's calibration and the model's grid, as ``build_perception`` builds it). Variants are run
+interleaved per clip. Printed per clip and variant: the accuracy gate's tracked figures
+(precision, recall, position / size / yaw errors), the tracked |Δv| median / p95 and id
+switches; for ``bags/sample`` and ``bags/turns`` a ``gate`` column says whether every tracked
+floor of ``tests/test_accuracy_gate.py`` holds (the detector floors do not depend on the
+tracker).
+
+    # once (torch, the bundled model, one thread as the gate):
+    python benchmarks/bench_tracker_replay.py --export --cache /tmp/replay \\
+        bags/sample bags/turns data/runs/s1_r5 data/runs/s2_r5 data/runs/s4_r5
+    # then any number of times (no inference):
+    python benchmarks/bench_tracker_replay.py --cache /tmp/replay \\
+        bags/sample bags/turns data/runs/s1_r5 ... --variants default ...
+
+Variants: ``--variants NAME ...`` from :data:`VARIANTS` (TrackerConfig overrides).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+from roadside_perception.calibration import load_calibration  # noqa: E402
+from roadside_perception.detection import read_detections_csv, write_detections_csv  # noqa: E402
+from roadside_perception.evaluation.offline import EvalConfig, resolve_inputs, run_eval  # noqa: E402
+from roadside_perception.pipeline import Perception  # noqa: E402
+from roadside_perception.tracking import TrackerConfig, build_tracker  # noqa: E402
+
+#: name -> TrackerConfig overrides (on top of on_time_backwards="reset", as build_perception)
+VARIANTS: dict[str, dict[str, Any]] = {
+    "default": {},
+    "heading_kf": {"heading_filter": True},  # det_yaw_std 0.05 (a 3-degree white detector)
+    "heading_kf_d0.12_nolag": {"heading_filter": True, "det_yaw_std_rad": 0.12,
+                               "motion_heading_lag_s": 0.0},
+    "imm_ct": {"imm_modes": ("stationary", "cv", "ca", "ct")},
+    "no_fusion": {"motion_yaw_fusion": False},
+    "cv": {"motion_model": "cv"},
+}
+
+FIGURES = (("precision", "prec", 3), ("recall", "rec", 3),
+           ("position_error_m.median", "pos med", 3), ("position_error_m.p95", "pos p95", 3),
+           ("size_error_m.median", "size med", 3), ("yaw_error_deg.median", "yaw med", 2),
+           ("yaw_error_deg.p95", "yaw p95", 2), ("speed_error_mps.median", "dv med", 3),
+           ("speed_error_mps.p95", "dv p95", 3), ("id_switches", "id sw", 0))
+
+
+def _value(m: dict[str, Any], path: str) -> float | None:
+    v: Any = m
+    for k in path.split("."):
+        if not isinstance(v, dict) or k not in v:
+            return None
+        v = v[k]
+    return None if v is None else float(v)
+
+
+def _model() -> Path:
+    return Path(os.environ.get("RP_TEST_MODEL") or ROOT / "models" / "default.pt")
+
+
+def export(clip: Path, csv_path: Path) -> None:
+    """Run the bundled model (one thread, as the gate) over ``clip``; write its detections."""
+    from roadside_perception.pipeline import build_perception
+
+    cal = load_calibration(resolve_inputs(clip, None, None, None).calibration)
+    perception = build_perception(_model(), site_id=cal.site_id, sensor_id="replay",
+                                  frame_id=cal.frame_id, num_threads=1, calibration=cal)
+    frames: list[tuple[int, list]] = []
+
+    class Recorder:
+        detect = perception.detect
+        last_detections: list = []
+
+        def process_detections(self, stamp_ns: int, dets: list) -> Any:
+            frames.append((int(stamp_ns), list(dets)))
+            self.last_detections = list(dets)
+            return perception.process_detections(stamp_ns, dets)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        run_eval(clip, Path(tmp), cfg=EvalConfig(figures=False, num_threads=1),
+                 perception=Recorder())
+    write_detections_csv(csv_path, frames)
+
+
+class _Replay:
+    """A detector that returns the recorded detections frame by frame (images unused)."""
+
+    def __init__(self, frames: list[tuple[int, list]]) -> None:
+        self._frames = [d for _, d in frames]
+        self._i = 0
+
+    def detect(self, images: list) -> list[list]:
+        out = self._frames[self._i:self._i + len(images)]
+        self._i += len(images)
+        if len(out) != len(images):
+            raise RuntimeError("the detection CSV has fewer frames than the clip")
+        return out
+
+
+def replay(clip: Path, frames: list[tuple[int, list]], overrides: dict[str, Any],
+           grid: Any) -> dict[str, Any]:
+    cal = load_calibration(resolve_inputs(clip, None, None, None).calibration)
+    cfg = TrackerConfig(on_time_backwards="reset", **overrides)
+    perception = Perception(_Replay(frames), build_tracker(cfg, cal, grid=grid),
+                            site_id=cal.site_id, sensor_id="replay", frame_id=cal.frame_id,
+                            geodetic_deg=getattr(cal, "geodetic_deg", None))
+    with tempfile.TemporaryDirectory() as tmp:
+        return run_eval(clip, Path(tmp), cfg=EvalConfig(figures=False), perception=perception)
+
+
+def gate_verdict(clip_name: str, metrics: dict[str, Any]) -> str:
+    from test_accuracy_gate import FLOORS
+
+    fails = []
+    for f in FLOORS:
+        if f.clip != clip_name or f.metric.startswith("detector."):
+            continue
+        v = _value(metrics, f.metric)
+        if v is None or not (v >= f.value if f.op == ">=" else v <= f.value):
+            fails.append(f"{f.metric} {v if v is None else round(v, 3)} {f.op} {f.value}")
+    return "ok" if not fails else "FAIL: " + "; ".join(fails)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("clips", type=Path, nargs="+", help="run directories (bags/sample, ...)")
+    p.add_argument("--cache", type=Path, required=True, help="folder of the detection CSVs")
+    p.add_argument("--export", action="store_true", help="run the model first (once)")
+    p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    p.add_argument("--out", type=Path)
+    args = p.parse_args()
+    args.cache.mkdir(parents=True, exist_ok=True)
+    grid = None
+    lines = [f"bench_tracker_replay: model {_model().name}, load average "
+             f"{os.getloadavg()[0]:.2f} at start", ""]
+    head = "| clip | variant | " + " | ".join(h for _, h, _ in FIGURES) + " | gate |"
+    lines += [head, "|" + "---|" * (len(FIGURES) + 3)]
+    for clip in args.clips:
+        csv_path = args.cache / f"{clip.name}.detections.csv"
+        if args.export or not csv_path.exists():
+            t0 = time.perf_counter()
+            export(clip, csv_path)
+            print(f"{clip}: detections exported in {time.perf_counter() - t0:.0f} s",
+                  file=sys.stderr)
+        if grid is None:
+            from roadside_perception.geometry import GridBounds
+            from roadside_perception.model.weights import load_checkpoint
+
+            grid = GridBounds(**load_checkpoint(_model()).grid)
+        frames = read_detections_csv(csv_path)
+        for name in args.variants:
+            m = replay(clip, frames, VARIANTS[name], grid)
+            cells = [("-" if (v := _value(m, k)) is None else f"{v:.{d}f}") for k, _, d in FIGURES]
+            verdict = gate_verdict(clip.name, m) if clip.name in ("sample", "turns") else "-"
+            lines.append(f"| {clip.name} | {name} | " + " | ".join(cells) + f" | {verdict} |")
+            print(lines[-1], file=sys.stderr, flush=True)
+    lines.append(f"\nload average at end {os.getloadavg()[0]:.2f}")
+    text = "\n".join(lines)
+    print(text)
+    if args.out:
+        args.out.write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,192 @@
+"""Issue 15: the heading Kalman filter [yaw, yaw rate] and the IMM's coordinated-turn mode."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+from roadside_perception.errors import ConfigError
+from roadside_perception.geometry import angle_diff
+from roadside_perception.tracking import Tracker, TrackerConfig
+from roadside_perception.tracking.heading import HeadingFilter
+from roadside_perception.tracking.motion import (
+    coordinated_turn,
+    imm_transition_matrix,
+    make_motion_filter,
+)
+from roadside_perception.tracking.scenarios import (
+    Segment,
+    VehicleTruth,
+    score_tracking,
+    stamps_ns,
+    traffic_detections,
+    trajectory,
+)
+
+CT_MODES = ("stationary", "cv", "ca", "ct")
+
+
+# ---- coordinated turn ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("omega", [0.5, -0.3, 1e-7, 0.0])
+def test_coordinated_turn_jacobian_matches_central_differences(omega: float) -> None:
+    x = np.array([1.0, 2.0, 5.0, -3.0, 0.2, 0.1, omega])
+    _, J = coordinated_turn(x, 0.1)
+    num = np.zeros((7, 7))
+    for i in range(7):
+        e = np.zeros(7)
+        e[i] = 1e-6
+        num[:, i] = (coordinated_turn(x + e, 0.1)[0] - coordinated_turn(x - e, 0.1)[0]) / 2e-6
+    np.testing.assert_allclose(J, num, atol=1e-7)
+
+
+def test_coordinated_turn_stays_on_the_circle() -> None:
+    # 6 m/s heading East, turning left at 0.5 rad/s: centre (0, 12), radius 12
+    x = np.array([0.0, 0.0, 6.0, 0.0, 0.0, 3.0, 0.5])
+    for _ in range(30):
+        x, _ = coordinated_turn(x, 0.1)
+    assert x[:2] == pytest.approx([12 * math.sin(1.5), 12 * (1 - math.cos(1.5))], abs=1e-9)
+    assert math.hypot(x[2], x[3]) == pytest.approx(6.0)
+    # the acceleration is the centripetal one: 3 m/s^2 toward the centre
+    assert x[4:6] == pytest.approx(3.0 * (np.array([0.0, 12.0]) - x[:2]) / 12.0, abs=1e-9)
+
+
+def test_transition_matrix_with_four_modes_gates_the_standstill() -> None:
+    M = imm_transition_matrix(0.1, (5.0, 4.0, 2.0, 3.0))
+    np.testing.assert_allclose(M.sum(axis=1), 1.0)
+    fast = imm_transition_matrix(0.1, (5.0, 4.0, 2.0, 3.0), speed_mps=8.0, entry_speed_mps=1.0)
+    np.testing.assert_allclose(fast.sum(axis=1), 1.0)
+    assert fast[3, 0] < 1e-6 < M[3, 0]  # a turning car at 8 m/s does not stop
+    # what a fast ct mode may not give to "stationary" goes to cv and ca evenly
+    assert fast[3, 1] - M[3, 1] == pytest.approx(fast[3, 2] - M[3, 2], rel=1e-6)
+    # three modes: as before (the share goes to the one other moving mode)
+    M3 = imm_transition_matrix(0.1, (5.0, 4.0, 2.0), speed_mps=8.0, entry_speed_mps=1.0)
+    assert M3[1, 2] == pytest.approx(1 - M3[1, 1] - M3[1, 0])
+
+
+def _circle_track(filt: Any, steps: int, rng: np.random.Generator, std: float) -> list[float]:
+    """Signed velocity-direction error (rad) of a filter fed a 6 m/s, 0.5 rad/s circle."""
+    errs = []
+    for k in range(1, steps):
+        t = 0.1 * k
+        z = np.array([12 * math.sin(0.5 * t), 12 * (1 - math.cos(0.5 * t))])
+        filt.predict(0.1)
+        filt.update(z + rng.normal(0.0, std, 2))
+        v = filt.velocity_mps
+        errs.append(float(angle_diff(math.atan2(v[1], v[0]), 0.5 * t)))
+    return errs
+
+
+def test_ct_mode_removes_the_velocity_lag_in_a_steady_turn() -> None:
+    """A CV/CA IMM's velocity trails a turn; with the ct mode it points along the path."""
+    lags = {}
+    for name, modes in (("imm3", ("stationary", "cv", "ca")), ("imm4", CT_MODES)):
+        cfg = TrackerConfig(imm_modes=modes)
+        f: Any = make_motion_filter(cfg, np.zeros(2), 0.0)
+        errs = _circle_track(f, 200, np.random.default_rng(1), 0.05)
+        lags[name] = float(np.mean(errs[100:]))  # the last 10 s
+        if name == "imm4":
+            assert f.mode_probabilities[3] > 0.5  # it knows it turns
+            assert f.imm.filters[3].x[6, 0] == pytest.approx(0.5, abs=0.05)  # its ω
+            assert f.yaw_rate_rps == pytest.approx(f.mode_probabilities[3] * 0.5, abs=0.05)
+    assert lags["imm3"] < -0.02  # the velocity lags (more than 1 degree)
+    assert abs(lags["imm4"]) < 0.3 * abs(lags["imm3"])
+
+
+# ---- heading filter -----------------------------------------------------------------------------
+
+def test_heading_filter_follows_a_turn_without_lag() -> None:
+    rng = np.random.default_rng(0)
+    hf = HeadingFilter(0.0, 0.05, 0.5)
+    errs = []
+    for k in range(1, 200):
+        psi = 0.5 * 0.1 * k
+        hf.predict(0.1, 0.15)
+        hf.update_yaw(psi + rng.normal(0.0, 0.05), psi, 0.05, 2.0)
+        errs.append(float(angle_diff(hf.yaw_rad, psi)))
+    assert abs(np.mean(errs[50:])) < math.radians(0.3)  # no lag
+    assert hf.yaw_rate_rps == pytest.approx(0.5, abs=0.05)
+
+
+def test_heading_filter_models_the_velocity_lag() -> None:
+    """Fed only a motion heading that trails the yaw by 0.4 s, it still finds the yaw."""
+    for lag, bias_max in ((0.4, math.radians(0.5)), (0.0, None)):
+        hf = HeadingFilter(0.0, 0.05, 0.5)
+        errs = []
+        for k in range(1, 200):
+            t = 0.1 * k
+            hf.predict(0.1, 0.15)
+            hf.update_heading(0.5 * (t - 0.4), 0.02, lag)
+            errs.append(float(angle_diff(hf.yaw_rad, 0.5 * t)))
+        bias = float(np.mean(errs[100:]))
+        if bias_max is None:
+            assert bias == pytest.approx(-0.2, abs=0.01)  # without the model: ω τ behind
+        else:
+            assert abs(bias) < bias_max
+
+
+def test_heading_filter_huber_bounds_one_outlier_and_flip_keeps_the_rate() -> None:
+    moved = {}
+    for huber in (0.0, 2.0):
+        hf = HeadingFilter(0.0, 0.05, 0.5)
+        for _ in range(30):
+            hf.predict(0.1, 0.15)
+            hf.update_yaw(0.0, 0.0, 0.05, huber)
+        hf.predict(0.1, 0.15)
+        hf.update_yaw(math.radians(60), 0.0, 0.05, huber)  # one 60-degree outlier
+        moved[huber] = math.degrees(abs(hf.yaw_rad))
+    assert moved[2.0] < 0.35 * moved[0.0]
+    hf.kf.x[1, 0] = 0.3
+    yaw = hf.yaw_rad
+    hf.flip()
+    assert angle_diff(hf.yaw_rad, yaw + math.pi) == pytest.approx(0.0, abs=1e-12)
+    assert hf.yaw_rate_rps == 0.3
+    flipped = hf.yaw_rad
+    hf.predict(0.1, 0.15, standing=True)  # a standing vehicle does not turn
+    assert hf.yaw_rate_rps == 0.0 and hf.yaw_rad == flipped
+
+
+def test_tracker_heading_filter_beats_the_smoothing_in_a_turn() -> None:
+    """A 90-degree R = 12 m turn at 6 m/s, detections with 3-degree white yaw noise: the yaw
+    of the heading filter has a smaller error tail than the exponential smoothing's."""
+    w = 6.0 / 12.0
+    st = stamps_ns(9.2, 10.0)
+    tr = trajectory([Segment(3.0), Segment(math.pi / 2 / w, 0.0, w), Segment(3.0)], st,
+                    speed0_mps=6.0)
+    vehicles = [VehicleTruth(1, tr, np.ones(len(st), dtype=bool))]
+    p95 = {}
+    for seed in range(3):
+        dets = traffic_detections(st, vehicles, np.random.default_rng(seed), pos_std_m=0.3)
+        for hf in (False, True):
+            trk = Tracker(TrackerConfig(heading_filter=hf))
+            outs = [trk.update(int(s), d) for s, d in zip(st, dets, strict=True)]
+            p95.setdefault(hf, []).append(score_tracking(st, vehicles, outs)["heading_p95_deg"])
+    assert np.mean(p95[True]) < 0.8 * np.mean(p95[False])
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"imm_modes": ("cv", "stationary")}, "imm_modes: expected a subset"),
+        ({"imm_modes": ("stationary", "ca")}, "imm_modes: expected a subset"),
+        ({"imm_modes": ("stationary", "cv", "turn")}, "imm_modes: expected a subset"),
+        ({"imm_initial_probs": (0.1, 0.9)}, "imm_initial_probs: expected 4 numbers"),
+        ({"heading_filter": 1}, "heading_filter: expected a bool"),
+        ({"det_yaw_std_rad": 0.0}, "det_yaw_std_rad: expected > 0"),
+        ({"motion_heading_lag_s": -0.1}, "motion_heading_lag_s: expected >= 0"),
+    ],
+)
+def test_heading_config_validation(kwargs: dict[str, Any], match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        TrackerConfig(**kwargs)
+
+
+def test_three_initial_probabilities_mean_no_ct() -> None:
+    assert TrackerConfig(imm_initial_probs=(0.1, 0.8, 0.1)).imm_initial_probs == (0.1, 0.8,
+                                                                                   0.1, 0.0)
+    f: Any = make_motion_filter(TrackerConfig(imm_modes=CT_MODES,
+                                              imm_initial_probs=(0.1, 0.8, 0.1)),
+                                np.zeros(2), 0.0)
+    assert f.mode_probabilities[3] < 1e-5
