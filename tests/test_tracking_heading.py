@@ -90,7 +90,8 @@ def test_ct_mode_removes_the_velocity_lag_in_a_steady_turn() -> None:
         if name == "imm4":
             assert f.mode_probabilities[3] > 0.5  # it knows it turns
             assert f.imm.filters[3].x[6, 0] == pytest.approx(0.5, abs=0.05)  # its ω
-            assert f.yaw_rate_rps == pytest.approx(f.mode_probabilities[3] * 0.5, abs=0.05)
+            assert f.turn_rate_rps == pytest.approx(f.mode_probabilities[3] * 0.5, abs=0.05)
+            assert f.yaw_rate_rps is None  # the tracker keeps its own yaw rate
     assert lags["imm3"] < -0.02  # the velocity lags (more than 1 degree)
     assert abs(lags["imm4"]) < 0.3 * abs(lags["imm3"])
 

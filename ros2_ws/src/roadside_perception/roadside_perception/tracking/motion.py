@@ -438,9 +438,8 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
     (τ: the filter's velocity lag, ~0.5 s at 10 Hz, i.e. 13° at 0.5 rad/s), and the tracker
     pulls the yaw toward the velocity direction; the ct mode's velocity rotates with the turn
     and has no such lag, and its ω comes from the positions alone (the detector's heavy-tailed
-    yaw never enters it). The turn rate reported (:attr:`yaw_rate_rps`) is the ct mode's ω
-    weighted by its probability (the other moving modes do not turn, a stationary vehicle
-    neither).
+    yaw never enters it). :attr:`turn_rate_rps` is the ct mode's ω weighted by its
+    probability (the other moving modes do not turn, a stationary vehicle neither).
 
     Between a prediction and an update the mode probabilities are the predicted ones
     (``c̄ = μ M``), and the combined prior (used by gating and by a coasting track) is weighted
@@ -528,8 +527,12 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
         return np.asarray(self.imm.x[4:6, 0], dtype=np.float64)
 
     @property
-    def yaw_rate_rps(self) -> float | None:
-        """P(ct) · ω_ct (None without a ct mode: the tracker then derives a rate from the yaw)."""
+    def turn_rate_rps(self) -> float | None:
+        """P(ct) · ω_ct, the turn rate from the positions alone (None without a ct mode).
+
+        Not :attr:`yaw_rate_rps` (None: the tracker keeps deriving its yaw rate from the yaw):
+        predicting the smoothed yaw with it gave a worse heading (p95 6.1° vs 4.5° on the
+        benchmark traffic), because the ct mode's ω builds up only ~1 s into a turn."""
         if self._ct is None:
             return None
         f = self.imm.filters[self._ct]
