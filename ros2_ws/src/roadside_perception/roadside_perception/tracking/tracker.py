@@ -36,9 +36,10 @@ track's yaw is its walking direction while it moves (held while standing): a ped
 footprint has no heading. The reported class is the score-weighted vote of the track's
 detections within its category.
 
-Yaw rate: with ``heading_filter`` the heading Kalman filter's ω (:class:`.heading.HeadingFilter`,
-any motion model); otherwise the ctrv filter's ω, and with cv / imm an exponential average
-(``yaw_rate_alpha``) of the smoothed yaw's change per second. ``age`` counts frames since birth (birth frame = 1).
+Yaw rate: with ``heading_filter`` the heading Kalman filter's ω
+(:class:`.heading.HeadingFilter`, any motion model); otherwise the ctrv filter's ω, and with
+cv / imm an exponential average (``yaw_rate_alpha``) of the smoothed yaw's change per second.
+``age`` counts frames since birth (birth frame = 1).
 Detections are anything with float attributes ``x_m, y_m, width_m, length_m, yaw_rad, score``
 and optionally ``object_class`` (``rp.detector.Detection``); those with ``score < min_score``
 are ignored.
