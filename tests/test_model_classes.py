@@ -211,3 +211,49 @@ def test_train_option_builds_the_class_head(tmp_path: Path) -> None:
     plain = ["--data", str(tmp_path), "--out", str(tmp_path)]
     default = config_from_options(**vars(build_parser().parse_args(plain)))
     assert default.road_user_classes is False  # the paper's head stays the default
+
+
+def test_vehicle_head_is_transferred_per_anchor_into_the_class_head(tmp_path: Path) -> None:
+    """Fine-tuning the vehicle-only model into the class head keeps what its box rows learned:
+    an anchor with a near source anchor predicts exactly the source's raw [p, x, y, w, l, psi];
+    the person anchor (0.7 x 0.7 m, outside the ratio test of every car anchor) gets the
+    objectness prior (no copied vehicle objectness; the 0.7 x 1.8 m two-wheeler anchor passes
+    the test against 1.8 x 4.2 m, so it keeps it, as the assignment would train it);
+    class logits start uniform. A checkpoint of another size_norm_m is refused by name."""
+    from roadside_perception.cli.train import build_parser, config_from_options
+    from roadside_perception.errors import WeightsError
+    from roadside_perception.model.train import build_model
+    from roadside_perception.model.weights import save_checkpoint, transfer_ground_plane_head
+
+    seed_everything(3)
+    src = YoloModel(yolov5_arch("n"), HeadConfig(size_norm_m=20.0)).eval()
+    with torch.no_grad():  # a "trained" head: every row distinct
+        for conv in src.head.m:
+            conv.weight.normal_(0, 0.05)
+            conv.bias.normal_(0, 1.0)
+    ckpt = save_checkpoint(tmp_path / "vehicles.pt", src, imgsz=64, grid=None)
+    argv = ["--data", str(tmp_path), "--weights", str(ckpt), "--road-user-classes", "--out",
+            str(tmp_path / "run")]
+    cfg = config_from_options(**vars(build_parser().parse_args(argv)))
+    model, what = build_model(cfg, 20.0)
+    model.eval()
+    assert "transferred per anchor" in what and "8 from the nearest anchor, 1 new" in what
+    x = torch.rand(1, 3, 64, 64)
+    with torch.no_grad():
+        out_s, out_t = src(x), model(x)
+    src_anchors, dst_anchors = GROUND_PLANE_ANCHORS_M, ROAD_USER_ANCHORS_M
+    prior_p3 = model.head._objectness_prior(model.head.strides[0])
+    for i in range(3):
+        for a, (aw, al) in enumerate(dst_anchors[i]):
+            j = min(range(3), key=lambda j: abs(np.log(aw / src_anchors[i][j][0]))
+                    + abs(np.log(al / src_anchors[i][j][1])))
+            got, ref = out_t[i][0, a], out_s[i][0, j]
+            if i == 0 and a == 0:  # person 0.7 x 0.7: no car objectness
+                assert torch.allclose(got[..., 0], torch.full_like(got[..., 0], prior_p3))
+                assert torch.allclose(got[..., 1:6], ref[..., 1:6], atol=1e-5)
+            else:
+                assert torch.allclose(got[..., :6], ref[..., :6], atol=1e-5)
+            assert torch.count_nonzero(got[..., 6:]) == 0  # uniform class logits
+    bad = YoloModel(yolov5_arch("n"), HeadConfig(num_classes=K, size_norm_m=25.0))
+    with pytest.raises(WeightsError, match="vehicles.pt.*size_norm_m"):
+        transfer_ground_plane_head(bad, src.state_dict(), src.head_cfg, source=str(ckpt))

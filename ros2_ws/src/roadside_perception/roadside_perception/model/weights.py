@@ -23,6 +23,7 @@ the allow-list — raises WeightsError too.
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import pickle
 import zipfile
@@ -114,6 +115,69 @@ def load_into(
         for k, v in target.items():
             v.copy_(state_dict[k].to(v.dtype))
     return list(target)
+
+
+def transfer_ground_plane_head(model: YoloModel, state_dict: Mapping[str, torch.Tensor],
+                               source_head: HeadConfig, *, source: str,
+                               anchor_t: float = 4.0) -> list[tuple[int, int, int | None]]:
+    """Initialise ``model``'s ground-plane head from another ground-plane head's weights.
+
+    For fine-tuning a vehicle-only checkpoint into a road-user class head (or between anchor
+    sets): per output layer, each target anchor takes the ``[p, x̂, ŷ, ŵ, l̂, ψ̂]`` rows of the
+    source anchor of the same layer nearest in log size. A target anchor that no source anchor
+    of its layer passes within the assignment's ratio test (``anchor_t``, e.g. the 0.7 m person
+    anchor against 1.8 x 4.2 m cars) keeps the box rows but gets the objectness prior (weights
+    0, bias as :meth:`GroundPlaneHead.reset_bias`): it must not fire on the vehicles it was
+    copied from. Class logits start at 0 (uniform). Both heads must have the same number of
+    layers, channels and ``size_norm_m``. Returns ``(layer, target anchor, source anchor or
+    None)`` per anchor; raises WeightsError naming ``source`` when the heads do not fit.
+    """
+    head = model.head
+    cfg = model.head_cfg
+    if cfg.kind != "ground_plane" or source_head.kind != "ground_plane":
+        raise WeightsError(f"{source}: head transfer needs two ground-plane heads, got "
+                           f"{source_head.kind!r} -> {cfg.kind!r}")
+    if source_head.size_norm_m != cfg.size_norm_m:
+        raise WeightsError(f"{source}: size_norm_m {source_head.size_norm_m} vs the model's "
+                           f"{cfg.size_norm_m}; the box rows would mean other sizes")
+    src_anchors = source_head.resolved_anchors
+    dst_anchors = cfg.resolved_anchors
+    if len(src_anchors) != len(dst_anchors):
+        raise WeightsError(f"{source}: {len(src_anchors)} head layers vs the model's "
+                           f"{len(dst_anchors)}")
+    no_s, no_t, k = source_head.no, cfg.no, 6
+    mapping: list[tuple[int, int, int | None]] = []
+    with torch.no_grad():
+        for i, conv in enumerate(head.m):
+            w = state_dict.get(f"model.24.m.{i}.weight")
+            b = state_dict.get(f"model.24.m.{i}.bias")
+            if w is None or b is None or w.shape[0] != len(src_anchors[i]) * no_s \
+                    or w.shape[1:] != conv.weight.shape[1:]:
+                got = None if w is None else tuple(w.shape)
+                raise WeightsError(f"{source}: head layer {i} weight {got} does not fit "
+                                   f"{len(src_anchors[i])} anchors x {no_s} outputs into "
+                                   f"{tuple(conv.weight.shape)}")
+            wv = w.view(len(src_anchors[i]), no_s, *w.shape[1:])
+            bv = b.view(len(src_anchors[i]), no_s)
+            tw = conv.weight.view(len(dst_anchors[i]), no_t, *conv.weight.shape[1:])
+            tb = conv.bias.view(len(dst_anchors[i]), no_t)
+            tw.zero_()
+            tb.zero_()
+            for a, (aw, al) in enumerate(dst_anchors[i]):
+                dist = [abs(math.log(aw / sw)) + abs(math.log(al / sl))
+                        for sw, sl in src_anchors[i]]
+                j = int(min(range(len(dist)), key=dist.__getitem__))
+                sw, sl = src_anchors[i][j]
+                ratio = max(aw / sw, sw / aw, al / sl, sl / al)
+                tw[a, :k] = wv[j, :k].to(tw.dtype)
+                tb[a, :k] = bv[j, :k].to(tb.dtype)
+                if ratio > anchor_t:
+                    tw[a, 0] = 0.0
+                    tb[a, 0] = head._objectness_prior(head.strides[i])
+                    mapping.append((i, a, None))
+                else:
+                    mapping.append((i, a, j))
+    return mapping
 
 
 def load_pretrained(model: YoloModel, path: str | Path,

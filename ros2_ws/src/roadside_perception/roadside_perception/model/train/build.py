@@ -47,10 +47,18 @@ def build_model(cfg: TrainConfig, size_norm_m: float) -> tuple[nn.Module, str]:
     Official YOLOv5 weights: architecture from the checkpoint's yaml, layers 0-23 copied by name
     and shape through the safe loader, head (layer 24) left random (the paper's transfer
     learning). One of our own ground-plane checkpoints with the same ``size_norm_m``: everything,
-    head included, is loaded (fine-tuning); otherwise again only layers 0-23.
+    head included, is loaded (fine-tuning); with another class output (a vehicle-only
+    checkpoint under ``--road-user-classes``) layers 0-23 are loaded and the head is transferred
+    per anchor (:func:`~rp.model.weights.transfer_ground_plane_head`: box rows of the nearest
+    anchor, class logits new); otherwise again only layers 0-23.
     """
     from roadside_perception.model.heads import HeadConfig
-    from roadside_perception.model.weights import BACKBONE_NECK_LAYERS, load_checkpoint, load_into
+    from roadside_perception.model.weights import (
+        BACKBONE_NECK_LAYERS,
+        load_checkpoint,
+        load_into,
+        transfer_ground_plane_head,
+    )
     from roadside_perception.model.yolo import YoloModel, yolov5_arch
     from roadside_perception.road_users import HEAD_CLASSES
 
@@ -72,6 +80,13 @@ def build_model(cfg: TrainConfig, size_norm_m: float) -> tuple[nn.Module, str]:
     layers = None if whole else BACKBONE_NECK_LAYERS
     keys = load_into(model, ckpt.state_dict, source=str(path), layers=layers)
     what = "all layers" if whole else "layers 0-23, head 24 random"
+    if (not whole and ckpt.kind == "roadside" and ckpt.head is not None
+            and ckpt.head.kind == "ground_plane" and ckpt.head.size_norm_m == size_norm_m):
+        # Another class output (e.g. vehicle-only -> road-user classes): keep the box rows.
+        mapping = transfer_ground_plane_head(model, ckpt.state_dict, ckpt.head, source=str(path))
+        fresh = sum(j is None for _, _, j in mapping)
+        what = (f"layers 0-23, head 24 transferred per anchor ({len(mapping) - fresh} from the "
+                f"nearest anchor, {fresh} new, class logits new)")
     return model, f"{path} ({ckpt.kind}: {len(keys)} tensors, {what})"
 
 
