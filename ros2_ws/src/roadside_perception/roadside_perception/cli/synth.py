@@ -9,7 +9,7 @@ Site twin (diverse traffic, randomised catalogue and look; never the five flown 
   --traffic random draws every legal movement with random departures, speeds, gaps, holds,
   lane changes and densities (scenario number 10+, runs 1..N); --look random randomises sun,
   exposure, haze, noise, blur, JPEG quality and the ground; --distractors adds walking and
-  crossing pedestrians and cyclists (never labelled).
+  crossing pedestrians and cyclists (truth rows with their class; never a vehicle label).
 
 Sites as data: --site FILE (or a shipped site: synthetic-4way, t-junction, skewed-4way) takes
 the layout, camera, frame rate, look and grid from a site file (rp.synth.site documents the
@@ -216,7 +216,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--topview", action="store_true", help="also write UAV frames (topview/)")
     p.add_argument("--distractors", action="store_true",
                    help="add walking pedestrians (random traffic: also crossing ones and "
-                        "cyclists); never labelled")
+                        "cyclists): truth rows with class pedestrian / bicycle, "
+                        "never a vehicle label")
     p.add_argument("--no-props", action="store_true", help="no signal poles or trees")
     p.add_argument("--site", default=None,
                    help=f"site file (layout, camera, look, grid) or a shipped site "

@@ -1,6 +1,6 @@
 """Diverse random traffic for the site twin: every legal movement, random departures, speeds,
 gaps, stop-line holds, lane changes, densities from sparse to queued, plus cyclists and
-pedestrians as distractors (never labelled).
+pedestrians (road users with truth rows, never vehicle labels).
 
 A traffic run is a pure function of ``(seed, scenario, run)`` (scenario >= ``TRAFFIC_SCENARIO``
 so that its dataset names never collide with the paper's scenarios 1-4):

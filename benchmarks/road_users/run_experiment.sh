@@ -1,0 +1,68 @@
+#!/usr/bin/env bash
+# Road-user class head (issue 17): the exact commands behind benchmarks/road_users/ (run from
+# the repository root after `source env.sh`). Each step skips work already done (synth and
+# make_dataset skip complete runs; training resumes from OUT/last.pt), so the script can be
+# rerun after an interruption.  DATA (default data/road_users) and RUNS (default runs) say
+# where the rendered runs / datasets and the training runs go.
+set -euo pipefail
+STEP=${1:-all}
+DATA=${DATA:-data/road_users}
+RUNS=${RUNS:-runs}
+rp() { nice -n "${NICE:-5}" ros2 run roadside_perception "$@"; }
+
+if [[ $STEP == data || $STEP == all ]]; then
+  # the paper's runs (standard look, the five flown vehicles) with sidewalk pedestrians, and
+  # the in-context test runs once more without them (for the precision comparison)
+  rp synth --out "$DATA/flown" --scenarios 1 2 3 4 --runs 1 2 3 4 5 --distractors
+  rp synth --out "$DATA/plain" --scenarios 1 2 4 --runs 5
+  # twin runs of the standard site: random traffic, catalogue and look, with walkers,
+  # crossers (waiting at the kerb, then crossing) and cyclists; 30 s at 2 fps
+  rp synth --out "$DATA/twin" --traffic random --look random --distractors --runs 1-60 \
+      --duration-s 30 --fps 2
+  # a road-user test set the model never trains on: random traffic with the STANDARD look
+  # (scenario 19), pedestrians, crossers and cyclists
+  rp synth --out "$DATA/vru_test" --traffic random --scenarios 19 --distractors --runs 1-6 \
+      --duration-s 20 --fps 5
+fi
+
+if [[ $STEP == dataset || $STEP == all ]]; then
+  # train/val: scenarios 1, 2, 4 runs 1-4 (the paper's split) + every twin run; test_in:
+  # runs 5; test_out: scenario 3.  Every label carries its class (7th token).
+  rp make_dataset --runs "$DATA"/flown/s*_r* "$DATA"/twin/s10_r* --out "$DATA/ds_cls" \
+      --train-all-scenarios 10 --road-user-classes
+  rp make_dataset --runs "$DATA"/vru_test/s19_r* --out "$DATA/ds_vru_test" \
+      --test-out-scenarios 19 --road-user-classes    # all test_out
+fi
+
+if [[ $STEP == train || $STEP == all ]]; then
+  # from the bundled vehicle-only model (recipe A): the head is transferred per anchor (box
+  # rows of the nearest anchor, class logits new), the paper's freeze point (layers 1-2)
+  if [[ -f $RUNS/road_users/last.pt ]]; then
+    rp train --resume "$RUNS/road_users/last.pt" ${EPOCHS:+--epochs $EPOCHS}
+  else
+    rp train --data "$DATA/ds_cls" --weights models/default.pt --road-user-classes \
+        --freeze 2 --imgsz 320 --epochs "${EPOCHS:-8}" --batch 32 --lr0 0.004 \
+        --warmup-epochs 0.5 --max-val-images 400 --workers 1 --yaw-encoding wrapped \
+        --out "$RUNS/road_users"
+  fi
+fi
+
+if [[ $STEP == eval || $STEP == all ]]; then
+  # A = the bundled vehicle-only model (the paper's head, the baseline); R = the class head
+  for r in ${EVAL_MODELS:-A R}; do
+    m=models/default.pt; [[ $r == R ]] && m=$RUNS/road_users/best.pt
+    out=$RUNS/eval_road_users_$r
+    rp evaluate_model --data "$DATA/ds_cls" --model "$m" --splits test_in test_out \
+        --out "$out/detector"
+    rp evaluate_model --data "$DATA/ds_vru_test" --model "$m" --splits test_out \
+        --out "$out/detector_vru_test"
+    for run in s1_r5 s2_r5 s4_r5; do   # the same in-context runs with and without pedestrians
+      rp bag_tool eval "$DATA/flown/$run" --model "$m" --no-figures --out "$out/bag/peds_$run"
+      rp bag_tool eval "$DATA/plain/$run" --model "$m" --no-figures --out "$out/bag/plain_$run"
+    done
+    for run in s19_r1 s19_r2; do       # random traffic, standard look: crossers and cyclists
+      rp bag_tool eval "$DATA/vru_test/$run" --model "$m" --no-figures --out "$out/bag/vru_$run"
+    done
+  done
+  python benchmarks/road_users/summarize.py --runs "$RUNS"
+fi
