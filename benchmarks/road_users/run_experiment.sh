@@ -47,10 +47,26 @@ if [[ $STEP == train || $STEP == all ]]; then
   fi
 fi
 
+if [[ $STEP == train2 || $STEP == all ]]; then
+  # stage 2. After stage 1 (run here for 3 of its 8 planned epochs, see README) the vehicle and
+  # class rows had learned, but the new person anchor's objectness had only risen from the prior
+  # 0.005 to 0.017 at pedestrian cells (a new objectness row learns slowly at lr 0.004 under the
+  # mean BCE over every cell): the paper's lr0 0.01, backbone frozen (paper layers 1-10: the
+  # vehicle features stay, and an epoch is cheaper), from stage 1's best weights.
+  if [[ -f $RUNS/road_users2/last.pt ]]; then
+    rp train --resume "$RUNS/road_users2/last.pt" ${EPOCHS2:+--epochs $EPOCHS2}
+  else
+    rp train --data "$DATA/ds_cls" --weights "$RUNS/road_users/best.pt" --road-user-classes \
+        --freeze 10 --imgsz 320 --epochs "${EPOCHS2:-4}" --batch 32 --lr0 0.01 \
+        --warmup-epochs 0.3 --max-val-images 400 --workers 1 --yaw-encoding wrapped \
+        --out "$RUNS/road_users2"
+  fi
+fi
+
 if [[ $STEP == eval || $STEP == all ]]; then
   # A = the bundled vehicle-only model (the paper's head, the baseline); R = the class head
   for r in ${EVAL_MODELS:-A R}; do
-    m=models/default.pt; [[ $r == R ]] && m=$RUNS/road_users/best.pt
+    m=models/default.pt; [[ $r == R ]] && m=$RUNS/road_users2/best.pt
     out=$RUNS/eval_road_users_$r
     rp evaluate_model --data "$DATA/ds_cls" --model "$m" --splits test_in test_out \
         --out "$out/detector"
