@@ -63,16 +63,18 @@ def one(work: Path, name: str, scenario: int, run: int, hc: HoverConfig,
         return json.loads(res_path.read_text())
     video = d / "video"
     t0 = time.monotonic()
+    t_render = None                           # None: the video was reused (not timed)
     if not (video / "uav_video.json").exists():
         render_uav_video(scenario, run, 0, hc, video, density=density)
-    t_render = time.monotonic() - t0
+        t_render = time.monotonic() - t0
     timer = Timer()
     t0 = time.monotonic()
     res = extract_uav_tracks(video / "video.avi", load_top_view(video / "top_view.yaml"),
                              d / "ext", clean_plate=video / "clean_plate.png", progress=timer)
     t_extract = time.monotonic() - t0
     resid = stabilisation_error_px(video, d / "ext")
-    m = evaluate_extraction(d / "ext" / "uav_tracks.csv", video / "truth.csv")
+    m = evaluate_extraction(d / "ext" / "uav_tracks.csv", video / "truth.csv",
+                            unresolved_ids=res.unresolved_heading)
     out = {"name": name, "scenario": scenario, "run": run, "frames": hc.n_frames,
            "size": [hc.width, hc.height], "fps": hc.fps,
            "stab_truth_rms_px": float(np.sqrt(np.mean(resid ** 2))),
@@ -92,14 +94,16 @@ def fmt(r: dict) -> str:
     return (f"{r['name']:<10} {r['frames']:>5} {r['stab_truth_rms_px']:8.3f} "
             f"{r['stab_truth_max_px']:8.3f} {r['stab_reported_rms_px']:8.3f} {r['flagged']:>4} "
             f"{m['found_fraction']:6.3f} {m['centre_rms_m']:7.3f} {m['yaw_rms_deg']:6.2f} "
+            f"{m.get('yaw_rms_deg_resolved', float('nan')):6.2f} "
             f"{m['size_max_abs_err_m']:6.2f} {m['speed_rmse_mps']:6.3f} {m['id_switches']:>3} "
             f"{m['extra_detections']:>5}")
 
 
-HEAD = ("run         frames stab|tru|rms max[px] rep.rms flag  found  centre  yaw    size  "
+HEAD = ("run         frames stab|tru|rms max[px] rep.rms flag  found  centre  yaw   yaw*   size  "
         "speed  idsw extra\n"
-        "                   (vs true H)         (px)        frac  RMS m  RMS deg max m "
-        "RMSE")
+        "                   (vs true H)         (px)        frac  RMS m  RMS deg (deg) max m "
+        "RMSE m/s\n"
+        "(yaw*: without the tracks whose heading uav_extract reports as unresolved)")
 
 
 E2E_HEAD = ("run      exact   extract matched  pos RMS yaw RMS  w RMSE l RMSE\n"
@@ -212,7 +216,9 @@ def main() -> int:
                 density="medium")
         results.append(r)
         lines.append(fmt(r))
-        lines.append(f"render {r['frames'] / r['render_s']:.2f} frames/s ({w}x{h}); extraction "
+        rend = "video reused (not timed)" if not r["render_s"] else \
+            f"{r['frames'] / r['render_s']:.2f} frames/s"
+        lines.append(f"render {rend} ({w}x{h}); extraction "
                      f"{r['frames'] / r['extract_s']:.2f} frames/s overall; per pass "
                      + ", ".join(f"{k} {v:.1f}/s" for k, v in r["pass_frames_per_s"].items()))
         qa = a.work / r["name"] / "ext" / "qa.png"
@@ -240,6 +246,24 @@ def main() -> int:
                 print(lines[-1], flush=True)
         ms = [r["metrics"] for r in results]
         tot = sum(m["truth_vehicle_frames"] for m in ms)
+
+        def pooled(key: str) -> float:      # RMS over every matched vehicle-frame
+            return float(np.sqrt(sum(m[key] ** 2 * m["found"] for m in ms if m["found"])
+                                 / max(sum(m["found"] for m in ms), 1)))
+        floors = (("found >= 0.99", lambda m: m["found_fraction"] >= 0.99),
+                  ("centre <= 0.10 m", lambda m: m["centre_rms_m"] <= 0.10),
+                  ("yaw <= 1.0 deg", lambda m: m["yaw_rms_deg"] <= 1.0),
+                  ("yaw* <= 1.0 deg", lambda m: m.get("yaw_rms_deg_resolved", 1e9) <= 1.0),
+                  ("sizes within 0.15 m", lambda m: m["size_max_abs_err_m"] <= 0.15),
+                  ("speed <= 0.15 m/s", lambda m: m["speed_rmse_mps"] <= 0.15),
+                  ("0 id switches", lambda m: m["id_switches"] == 0))
+        lines.append("runs meeting: " + ", ".join(f"{k} {sum(bool(f(m)) for m in ms)}/{len(ms)}"
+                                                   for k, f in floors))
+        lines.append("pooled over all matched vehicle-frames: centre RMS "
+                     f"{pooled('centre_rms_m'):.3f} m, yaw RMS {pooled('yaw_rms_deg'):.2f} deg; "
+                     "unresolved-heading tracks "
+                     + ", ".join(f"{r['name']} {r['unresolved_heading']}" for r in results
+                                 if r["unresolved_heading"]))
         lines.append(f"all 20 runs: found {sum(m['found'] for m in ms)}/{tot} "
                      f"({sum(m['found'] for m in ms) / tot:.4f}), id switches "
                      f"{sum(m['id_switches'] for m in ms)}, extra "

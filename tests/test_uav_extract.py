@@ -103,6 +103,9 @@ def test_standing_vehicle_found_with_clean_plate(standing: tuple[Path, object]) 
     # the standing car never moved and no traffic passed along its lane: its front/back
     # cannot be known and is reported, not guessed
     assert len(res.unresolved_heading) == 1
+    m2 = evaluate_extraction(d / "ext" / "uav_tracks.csv", d / "video" / "truth.csv",
+                             unresolved_ids=res.unresolved_heading)
+    assert m2["yaw_rms_deg_resolved"] <= 2.0 < m2["yaw_rms_deg"], m2      # the truck's
 
 
 def test_interrupted_stabilisation_resumes_to_the_same_result(turns: tuple[Path, object],

@@ -13,6 +13,7 @@ RMSE against the exact speeds.
 from __future__ import annotations
 
 import csv
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -59,8 +60,11 @@ def _rows_by_time(d: dict[str, np.ndarray]) -> dict[float, list[int]]:
     return out
 
 
-def evaluate_extraction(tracks_csv: str | Path, truth_csv: str | Path, gate_m: float = 2.0
-                        ) -> dict[str, Any]:
+def evaluate_extraction(tracks_csv: str | Path, truth_csv: str | Path, gate_m: float = 2.0,
+                        unresolved_ids: Iterable[int] = ()) -> dict[str, Any]:
+    """Matched (Hungarian within ``gate_m``) per truth frame; ``unresolved_ids``: tracks whose
+    heading uav_extract reported as unresolved (``yaw_rms_deg_resolved`` leaves them out)."""
+    unresolved = {int(v) for v in unresolved_ids}
     ext = load_truth_csv(tracks_csv)
     tru = load_truth_csv(truth_csv)
     if not tru:
@@ -68,6 +72,7 @@ def evaluate_extraction(tracks_csv: str | Path, truth_csv: str | Path, gate_m: f
     e_by_t = _rows_by_time(ext) if ext else {}
     t_by_t = _rows_by_time(tru)
     pos_err, yaw_err, found, total, extra = [], [], 0, 0, 0
+    yaw_res: list[float] = []
     last_id: dict[int, int] = {}
     owner: dict[int, int] = {}
     switches = 0
@@ -91,6 +96,8 @@ def evaluate_extraction(tracks_csv: str | Path, truth_csv: str | Path, gate_m: f
             vid, tid = int(tru["vehicle_id"][i]), int(ext["vehicle_id"][j])
             pos_err.append(d[a, b])
             yaw_err.append(float(angle_diff(ext["yaw_rad"][j], tru["yaw_rad"][i])))
+            if tid not in unresolved:
+                yaw_res.append(yaw_err[-1])
             if vid in last_id and last_id[vid] != tid:
                 switches += 1
             if tid in owner and owner[tid] != vid:
@@ -109,6 +116,8 @@ def evaluate_extraction(tracks_csv: str | Path, truth_csv: str | Path, gate_m: f
         "centre_rms_m": float(np.sqrt(np.mean(pe ** 2))) if len(pe) else float("nan"),
         "centre_p95_m": float(np.percentile(pe, 95)) if len(pe) else float("nan"),
         "yaw_rms_deg": float(np.degrees(np.sqrt(np.mean(ye ** 2)))) if len(ye) else float("nan"),
+        "yaw_rms_deg_resolved": float(np.degrees(np.sqrt(np.mean(np.square(yaw_res)))))
+        if yaw_res else float("nan"),
         "size_max_abs_err_m": max((max(abs(s["width_err_m"]), abs(s["length_err_m"]))
                                    for s in size.values()), default=float("nan")),
         "sizes": size}
