@@ -130,6 +130,14 @@ def intersection_traffic(seed: int, n_vehicles: int = 74, rate_hz: float = 10.0,
     (``contains((N, 2)) -> (N,) bool``, e.g. a :class:`SensorModel`) sets ``in_view``;
     None: everywhere. Returns the common stamps and one :class:`VehicleTruth` per vehicle
     (ids 1..n_vehicles).
+
+    Caveat: the IDM brakes hard when it closes on a standing leader (21 of the 74 default
+    vehicles brake harder than 3 m/s², up to 6.4 m/s², in queues); observed routine stops
+    peak near 0.25 g (Roenitz et al., "Characteristic vehicular deceleration for known
+    hazards") and stay mostly within AASHTO's 3.4 m/s² (Wang et al., TRR 1937, stop-sign
+    approaches, in-vehicle GPS); 5.9 m/s² is the mean only of forced stops 1.6 s before the
+    line at a yellow onset (El-Shawarby et al., TRR 2018). The braking lag of this benchmark is
+    therefore pessimistic. (The motion model is shared with the rendered runs: kept as is.)
     """
     from ..synth.motion import Plan, simulate
     from ..synth.paths import Movement, build_path
