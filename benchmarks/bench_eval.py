@@ -9,10 +9,13 @@ Measures, on the same frames and device:
    alignment and visibility, matching, metrics, outputs; figures off unless ``--figures``),
    including model loading.
 
-Prints frames/s of both and their ratios (eval / bare): the model pass of the evaluation
-(bag reading, decoding in the bounded prefetch thread, batched detection, tracking) and the
-evaluation end to end. Bare and eval runs alternate (``--repeats`` pairs); the load average is
-printed. Without ``--run`` a synthetic run
+Variants, interleaved in each of ``--repeats`` rounds: bare inference one batch at a time on
+a session of the default threads, and as the evaluation's plan runs it
+(:func:`rp.evaluation.offline.detect_plan`: on onnxruntime, one batch per CPU at once on
+single-threaded sessions); the evaluation with one detection thread (the earlier pipeline)
+and with its plan. Prints frames/s of each and their ratio to the *best* bare variant: the
+model pass of the evaluation (bag reading, decoding in the bounded prefetch thread, batched
+detection, tracking) and the evaluation end to end; the load average is printed. Without ``--run`` a synthetic run
 directory (calibration, two UAV tracks, a bag of textured 640x480 JPEG frames) is generated in
 a temporary directory; without ``--model`` an *untrained* YOLOv5n ground-plane checkpoint is
 used (throughput only: its detections are meaningless). Run from the repository root after
@@ -33,6 +36,7 @@ import shutil
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -90,10 +94,12 @@ def untrained_checkpoint(path: Path, imgsz: int, grid: dict[str, float]) -> Path
 
 
 def bare_inference(model: Path, bag: Path, frames: int, batch: int, device: str, backend: str,
-                   threads: int | None) -> float:
+                   threads: int | None, workers: int = 1) -> float:
     """frames/s of GroundPlaneDetector.detect on pre-decoded frames, batched, after a warm-up
-    batch (same backend and threads as the evaluation)."""
+    batch; ``workers`` batches at once in threads on the one session
+    (:func:`rp.evaluation.frames.ordered_map`, as the evaluation runs them)."""
     from roadside_perception.detector import GroundPlaneDetector
+    from roadside_perception.evaluation.frames import ordered_map
 
     det = GroundPlaneDetector(model, device=device, backend=backend, num_threads=threads)
     reader = open_bag(bag)
@@ -103,8 +109,9 @@ def bare_inference(model: Path, bag: Path, frames: int, batch: int, device: str,
     if device.startswith("cuda"):
         torch.cuda.synchronize()
     t = time.perf_counter()
-    for i in range(0, len(images), batch):
-        det.detect(images[i:i + batch])
+    for _ in ordered_map(det.detect, (images[i:i + batch] for i in range(0, len(images), batch)),
+                         workers):
+        pass
     if device.startswith("cuda"):
         torch.cuda.synchronize()
     return len(images) / (time.perf_counter() - t)
@@ -140,33 +147,62 @@ def main(argv: list[str] | None = None) -> int:
         from roadside_perception.detector import GroundPlaneDetector
 
         GroundPlaneDetector(model, device=a.device, backend=a.backend)  # fill the ONNX cache
+        from roadside_perception.evaluation.offline import detect_plan
+
         cfg = EvalConfig(batch_size=a.batch_size, max_frames=a.frames, device=a.device,
                          backend=a.backend, num_threads=threads, figures=a.figures)
-        bare, passes, totals = [], [], []
-        for k in range(a.repeats):  # interleaved: bare, eval, bare, eval, ...
-            bare.append(bare_inference(model, inp.bag, a.frames, a.batch_size, a.device,
-                                       a.backend, threads))
-            t = time.perf_counter()
-            m = run_eval(run, Path(tmp) / f"eval{k}", model=model, cfg=cfg, progress=None)
-            wall = time.perf_counter() - t
-            passes.append(m["timing"]["model_pass_frames_per_s"])
-            totals.append(m["frames"] / wall)
-            lines.append(f"  pair {k}: bare {bare[-1]:.2f} frames/s, eval model pass "
-                         f"{passes[-1]:.2f} frames/s, eval end to end {totals[-1]:.2f} frames/s "
-                         f"(wall {wall:.2f} s incl. model load {m['timing']['model_load_s']:.2f}"
-                         f" s and outputs; load {os.getloadavg()[0]:.2f})")
-            print(lines[-1], flush=True)
-    b, mp, tot = float(np.median(bare)), float(np.median(passes)), float(np.median(totals))
+        workers, plan_threads = detect_plan(cfg)
+        # variants, interleaved per repeat: bare inference with one call at a time on a session
+        # of the default threads, and as the evaluation's plan runs it (``workers`` calls at
+        # once); the evaluation with one detection thread (before) and with its plan
+        bare_cfgs = {"1 call, default threads": (1, threads)}
+        if (workers, plan_threads) != (1, threads):
+            bare_cfgs[f"{workers} calls x {plan_threads} thread(s)"] = (workers, plan_threads)
+        eval_cfgs = {"1 detection thread, default threads": replace(cfg, detect_workers=1)}
+        if workers > 1:
+            eval_cfgs[f"{workers} detection threads x {plan_threads} thread(s)"] = cfg
+        bare: dict[str, list[float]] = {k: [] for k in bare_cfgs}
+        passes: dict[str, list[float]] = {k: [] for k in eval_cfgs}
+        totals: dict[str, list[float]] = {k: [] for k in eval_cfgs}
+        for k in range(a.repeats):  # interleaved: bare, bare, eval, eval, bare, ...
+            for name, (w, t) in bare_cfgs.items():
+                bare[name].append(bare_inference(model, inp.bag, a.frames, a.batch_size,
+                                                 a.device, a.backend, t, w))
+                lines.append(f"  repeat {k}: bare ({name}) {bare[name][-1]:.2f} frames/s "
+                             f"(load {os.getloadavg()[0]:.2f})")
+                print(lines[-1], flush=True)
+            for name, c in eval_cfgs.items():
+                t0 = time.perf_counter()
+                m = run_eval(run, Path(tmp) / f"eval{k}_{len(passes[name])}", model=model,
+                             cfg=c, progress=None)
+                wall = time.perf_counter() - t0
+                passes[name].append(m["timing"]["model_pass_frames_per_s"])
+                totals[name].append(m["frames"] / wall)
+                lines.append(f"  repeat {k}: eval ({name}) model pass {passes[name][-1]:.2f} "
+                             f"frames/s, end to end {totals[name][-1]:.2f} frames/s (wall "
+                             f"{wall:.2f} s incl. model load {m['timing']['model_load_s']:.2f} s"
+                             f" and outputs; load {os.getloadavg()[0]:.2f})")
+                print(lines[-1], flush=True)
     dev = torch.cuda.get_device_name() if a.device.startswith("cuda") else "cpu"
-    lines.append(
-        f"device {dev}, backend {a.backend}, threads {a.threads or 'default'}, {m['frames']} "
-        f"frames, batch {a.batch_size}, model {a.model or 'untrained yolov5n'}, figures "
-        f"{'on' if a.figures else 'off'}: bare batched inference {b:.2f} frames/s, eval model "
-        f"pass (read + decode + detect + track) {mp:.2f} frames/s = {mp / b:.2f}x bare, eval "
-        f"end to end {tot:.2f} frames/s = {tot / b:.2f}x bare (medians of {a.repeats} "
-        f"interleaved pairs)")
+    med = {f"bare ({n})": float(np.median(v)) for n, v in bare.items()}
+    best_name = max(med, key=med.__getitem__)
+    best = med[best_name]
+    model_name = a.model or "untrained yolov5n"
+    lines.append(f"device {dev}, backend {a.backend}, threads {a.threads or 'default'}, "
+                 f"{m['frames']} frames, batch {a.batch_size}, model {model_name}, figures "
+                 f"{'on' if a.figures else 'off'}; medians of {a.repeats} interleaved repeats; "
+                 f"ratios against the best bare ({best_name}):")
+    lines.append("| variant | frames/s | x best bare |")
+    lines.append("|---|---|---|")
+    for n, v in med.items():
+        lines.append(f"| {n} | {v:.2f} | {v / best:.2f} |")
+    for n in eval_cfgs:
+        mp, tot = float(np.median(passes[n])), float(np.median(totals[n]))
+        lines.append(f"| eval model pass, read + decode + detect + track ({n}) | {mp:.2f} | "
+                     f"{mp / best:.2f} |")
+        lines.append(f"| eval end to end ({n}) | {tot:.2f} | {tot / best:.2f} |")
     lines.append(f"# load average (1 min) after: {os.getloadavg()[0]:.2f}")
-    print("\n".join(lines[-2:]))
+    print("\n".join(x for x in lines if not x.startswith("  repeat")))
     if a.out:
         with open(a.out, "a") as f:
             f.write("\n".join(lines) + "\n")

@@ -339,7 +339,11 @@ def test_cli_eval_backend_and_threads_reach_the_perception(
     monkeypatch.setattr(pipeline, "build_perception", fake_build)
     argv = ["eval", str(run_dir), "--model", str(tmp_path / "m.pt"), "--out", str(tmp_path / "o")]
     assert run(**vars(build_parser().parse_args(argv))) == 1
-    assert seen[-1]["backend"] == "auto" and seen[-1]["num_threads"] is None
+    # default: the detection plan's threads per session (1 where it detects in several threads)
+    from roadside_perception.evaluation.offline import detect_plan
+
+    assert seen[-1]["backend"] == "auto"
+    assert seen[-1]["num_threads"] == detect_plan(EvalConfig())[1]
     assert run(**vars(build_parser().parse_args(argv + ["--backend", "torch",
                                                         "--threads", "1"]))) == 1
     assert seen[-1]["backend"] == "torch" and seen[-1]["num_threads"] == 1
@@ -392,23 +396,79 @@ class StagedPerception(FakePerception):
         return self.state(stamp_ns)
 
 
-def test_model_pass_is_a_pipeline_equal_to_the_serial_one(run_dir: Path, tmp_path: Path) -> None:
+@pytest.mark.parametrize("workers", [1, 2])
+def test_model_pass_is_a_pipeline_equal_to_the_serial_one(run_dir: Path, tmp_path: Path,
+                                                          workers: int) -> None:
     import threading
 
     staged = StagedPerception(run_dir)
-    a = _eval(run_dir, tmp_path / "a", staged, cfg={"batch_size": 3})
+    cfg = {"batch_size": 3, "detect_workers": workers}
+    a = _eval(run_dir, tmp_path / "a", staged, cfg=cfg)
     b = _eval(run_dir, tmp_path / "b", FakePerception(run_dir), cfg={"batch_size": 3})
-    assert staged.detect_threads == {"detect-prefetch"}  # detection ran beside tracking
+    if workers == 1:
+        assert staged.detect_threads == {"detect-prefetch"}  # detection ran beside tracking
+    else:  # in the pool's threads, never in the tracking (main) thread
+        assert staged.detect_threads and all(n.startswith("detect_")
+                                             for n in staged.detect_threads)
     assert staged.tracked == sorted(staged.tracked) and len(staged.tracked) == a["frames"]
     for key in ("frames", "counts", "position_error_m", "yaw_error_deg", "id_switches"):
         assert a[key] == b[key], key
     assert a["timing"]["model_pass_frames_per_s"] > 0
     # an error in the detect stage reaches the caller and no stage thread is left running
     with pytest.raises(EvaluationError, match="detector broke"):
-        _eval(run_dir, tmp_path / "c", StagedPerception(run_dir, fail_at_batch=2),
-              cfg={"batch_size": 3})
+        _eval(run_dir, tmp_path / "c", StagedPerception(run_dir, fail_at_batch=2), cfg=cfg)
     names = {t.name for t in threading.enumerate()}
     assert not names & {"detect-prefetch", "frame-prefetch"}, names
+    assert not [n for n in names if n.startswith("detect_")], names
+
+
+def test_ordered_map_keeps_order_bounds_work_and_stops() -> None:
+    """Results in input order although later calls finish first; at most workers + 1 calls in
+    flight; an exception comes out at its place; closing early cancels what has not started."""
+    import threading
+    import time
+
+    from roadside_perception.evaluation.frames import ordered_map
+
+    lock = threading.Lock()
+    running, peak, started = [0], [0], []
+
+    def slow(i: int) -> int:
+        with lock:
+            running[0] += 1
+            peak[0] = max(peak[0], running[0])
+            started.append(i)
+        time.sleep(0.02 if i % 2 == 0 else 0.001)  # odd items finish before even ones
+        with lock:
+            running[0] -= 1
+        if i == 7:
+            raise ValueError("item 7")
+        return i * 10
+
+    out = []
+    with pytest.raises(ValueError, match="item 7"):
+        for v in ordered_map(slow, range(20), workers=2):
+            out.append(v)
+    assert out == [i * 10 for i in range(7)] and peak[0] <= 2
+    started.clear()
+    gen = ordered_map(slow, range(100), workers=2)
+    assert [next(gen), next(gen)] == [0, 10]
+    gen.close()
+    assert len(started) <= 2 + 3  # the two taken plus at most workers + 1 submitted
+    assert list(ordered_map(lambda i: i + 1, range(5), workers=1)) == [1, 2, 3, 4, 5]
+
+
+def test_detect_plan_one_single_threaded_session_per_cpu_on_onnxruntime() -> None:
+    from roadside_perception.evaluation.offline import detect_plan
+    from roadside_perception.model.export import default_threads
+
+    n = default_threads()
+    assert detect_plan(EvalConfig()) == ((n, 1) if n > 1 else (1, None))
+    assert detect_plan(EvalConfig(num_threads=2)) == (1, 2)          # the user's threads
+    assert detect_plan(EvalConfig(detect_workers=3)) == (3, None)
+    assert detect_plan(EvalConfig(backend="torch")) == (1, None)
+    with pytest.raises(ConfigError, match="detect_workers"):
+        EvalConfig(detect_workers=0)
 
 
 class NoisyTrackedPerception:

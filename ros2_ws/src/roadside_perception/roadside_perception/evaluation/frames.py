@@ -12,16 +12,19 @@ Recorded runs: ``std_msgs/msg/String`` messages holding ``VehicleStateArray`` JS
 Frames that fail to decode are counted per reason in :attr:`FrameSource.failed` and skipped.
 
 :func:`prefetch` runs an iterator (bag reading + JPEG decoding) in a worker thread, a few
-batches ahead, so that decoding overlaps inference (both release the GIL).
+batches ahead, so that decoding overlaps inference (both release the GIL); :func:`ordered_map`
+runs the batched detection in several threads and hands the results back in order.
 """
 
 from __future__ import annotations
 
+import collections
 import logging
 import queue
 import threading
 from collections import Counter
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, TypeVar
 
 import numpy as np
@@ -37,6 +40,7 @@ log = logging.getLogger(__name__)
 
 IMAGE_TYPES = (COMPRESSED_IMAGE, IMAGE)
 T = TypeVar("T")
+U = TypeVar("U")
 _END = object()
 
 def find_topic(reader: BagReader, topic: str | None, msgtypes: tuple[str, ...],
@@ -140,6 +144,34 @@ class _Failed:
         self.err = err
 
 
+def ordered_map(fn: Callable[[T], U], items: Iterable[T], workers: int,
+                name: str = "detect") -> Iterator[U]:
+    """``fn(item)`` for each of ``items`` in ``workers`` threads, yielded in input order, at
+    most ``workers + 1`` calls in flight (the one being waited for and one queued per worker).
+
+    For a GIL-releasing ``fn`` (inference): with one single-threaded onnxruntime session per
+    call, two such calls use two cores better than one call on a two-thread session
+    (``benchmarks/results/quiet3``). ``items`` is pulled in the consumer's thread. An exception
+    of ``fn`` is re-raised in order; if the consumer stops early, the calls not started are
+    cancelled and those running are waited for.
+    """
+    if workers <= 1:
+        for x in items:
+            yield fn(x)
+        return
+    pending: collections.deque[Future[U]] = collections.deque()
+    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix=name)
+    try:
+        for x in items:
+            pending.append(pool.submit(fn, x))
+            if len(pending) > workers:
+                yield pending.popleft().result()
+        while pending:
+            yield pending.popleft().result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
 def prefetch(items: Iterable[T], depth: int = 2, name: str = "frame-prefetch") -> Iterator[T]:
     """Iterate ``items`` produced by a worker thread up to ``depth`` items ahead.
 
@@ -165,6 +197,10 @@ def prefetch(items: Iterable[T], depth: int = 2, name: str = "frame-prefetch") -
                     return
         except BaseException as err:  # noqa: BLE001 - handed to the consumer
             put(_Failed(err))
+        finally:  # a generator source (ordered_map) ends here, in the thread that ran it
+            close = getattr(items, "close", None)
+            if callable(close):
+                close()
         put(_END)
 
     th = threading.Thread(target=work, name=name, daemon=True)

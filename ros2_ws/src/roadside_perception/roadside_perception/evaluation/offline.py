@@ -55,7 +55,7 @@ from ..ground_truth.align import (
     OffsetSearch,
     estimate_uav_t0,
 )
-from .frames import IMAGE_TYPES, FrameSource, find_topic, prefetch
+from .frames import IMAGE_TYPES, FrameSource, find_topic, ordered_map, prefetch
 from .matching import Objects
 from .metrics import Frame, MatchRow, evaluate_frames, summarize
 from .progress import Progress
@@ -86,6 +86,8 @@ class EvalConfig:
     device: str = "cpu"
     backend: str = "auto"
     num_threads: int | None = None
+    # batches detected at once, each in its own thread (None: see detect_plan)
+    detect_workers: int | None = None
     conf_threshold: float = 0.25
     offset_search_s: float = 10.0
     figures: bool = True
@@ -104,6 +106,8 @@ class EvalConfig:
             raise ConfigError(f"eval vru_gate_m {self.vru_gate_m!r}: expected > 0")
         if self.batch_size < 1:
             raise ConfigError(f"eval batch_size {self.batch_size!r}: expected >= 1")
+        if self.detect_workers is not None and self.detect_workers < 1:
+            raise ConfigError(f"eval detect_workers {self.detect_workers!r}: expected >= 1")
         if self.max_frames is not None and self.max_frames < 1:
             raise ConfigError(f"eval max_frames {self.max_frames!r}: expected >= 1")
         if self.mode not in ("one_stage", "two_stage"):
@@ -200,13 +204,34 @@ def _flag_region(obj: Objects, cal: Any, edge_distance_m: float) -> Objects:
     return obj
 
 
+def detect_plan(cfg: EvalConfig) -> tuple[int, int | None]:
+    """(detection threads, inference threads of the model) for ``cfg``.
+
+    Given ``detect_workers``: that many, with ``num_threads`` as given. Otherwise, on
+    onnxruntime (CPU) without ``num_threads``: one detection thread per CPU
+    (:func:`rp.model.export.default_threads`) on a single-threaded session each, which used
+    the two cores of the development box better than one call on a two-thread session
+    (onnxruntime's own threads scale poorly: ``benchmarks/results/quiet3``); else one
+    thread with ``num_threads``.
+    """
+    if cfg.detect_workers is not None:
+        return cfg.detect_workers, cfg.num_threads
+    from ..detector import resolve_backend
+    from ..model.export import default_threads
+
+    if cfg.num_threads is None and resolve_backend(cfg.backend, cfg.device) == "onnxruntime":
+        workers = default_threads()
+        return (workers, 1) if workers > 1 else (1, None)
+    return 1, cfg.num_threads
+
+
 def _build_perception(model: Path, cal: Any, cfg: EvalConfig) -> Any:
     from ..pipeline import build_perception
 
     return build_perception(model, site_id=cal.site_id, sensor_id="bag_tool",
                             frame_id=cal.frame_id, device=cfg.device,
                             conf_threshold=cfg.conf_threshold, backend=cfg.backend,
-                            num_threads=cfg.num_threads, mode=cfg.mode, calibration=cal,
+                            num_threads=detect_plan(cfg)[1], mode=cfg.mode, calibration=cal,
                             ground_method=cfg.ground_method, imgsz=cfg.imgsz,
                             two_stage_classes=cfg.two_stage_classes)
 
@@ -246,11 +271,11 @@ def _predict(src: FrameSource, perception: Any, cfg: EvalConfig, progress: TextI
     ``process_detections`` and ``last_detections`` (:class:`rp.pipeline.Perception`), the ground
     detections the tracker got in each frame.
 
-    With that split the model pass is a three-stage pipeline with bounded queues: bag reading +
-    decoding (one thread) -> batched detection (a second thread; onnxruntime/torch release the
-    GIL) -> tracking in stamp order (this thread), each stage at most two batches ahead of the
-    next. Other perceptions (tests' stand-ins) get ``process_batch`` or ``process`` on the
-    decoded batches."""
+    With that split the model pass is a pipeline with bounded queues: bag reading + decoding
+    (one thread) -> batched detection (:func:`detect_plan`'s threads, one batch each;
+    onnxruntime/torch release the GIL; results in order) -> tracking in stamp order (this
+    thread), each stage a few batches ahead of the next. Other perceptions (tests' stand-ins)
+    get ``process_batch`` or ``process`` on the decoded batches."""
     bar = Progress(progress, cfg.max_frames or src.info.count, "eval (model)")
     out: list[VehicleStateArray] = []
     split = callable(getattr(perception, "detect", None)) and \
@@ -261,8 +286,9 @@ def _predict(src: FrameSource, perception: Any, cfg: EvalConfig, progress: TextI
     detected = None
     try:
         if dets_out is not None:
-            detected = prefetch(((stamps, perception.detect(images))
-                                 for stamps, images in decoded), name="detect-prefetch")
+            workers = detect_plan(cfg)[0]
+            detected = prefetch(ordered_map(lambda b: (b[0], perception.detect(b[1])), decoded,
+                                            workers), name="detect-prefetch")
             for stamps, dets in detected:
                 for s, d in zip(stamps, dets, strict=True):
                     out.append(perception.process_detections(s, d))
