@@ -17,9 +17,9 @@ and with its plan. Prints frames/s of each and their ratio to the *best* bare va
 model pass of the evaluation (bag reading, decoding in the bounded prefetch thread, batched
 detection, tracking) and the evaluation end to end; the load average is printed. Without
 ``--run`` a synthetic run directory (calibration, two UAV tracks, a bag of textured 640x480
-JPEG frames) is generated in a temporary directory; without ``--model`` an *untrained* YOLOv5n ground-plane checkpoint is
-used (throughput only: its detections are meaningless). Run from the repository root after
-``source env.sh`` (with the workspace built, or
+JPEG frames) is generated in a temporary directory; without ``--model`` an *untrained*
+YOLOv5n ground-plane checkpoint is used (throughput only: its detections are meaningless).
+Run from the repository root after ``source env.sh`` (with the workspace built, or
 ``PYTHONPATH=ros2_ws/src/roadside_perception:ros2_ws/src/roadside_msgs_py``)::
 
     python benchmarks/bench_eval.py --run bags/sample --model models/default.pt --frames 60
