@@ -347,7 +347,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--device", default="cpu")
     e.add_argument("--backend", choices=("auto", "torch", "onnxruntime"), default="auto",
                    help="inference backend (auto: onnxruntime on CPU, torch on CUDA)")
-    e.add_argument("--threads", type=int, help="CPU inference threads (default: library's)")
+    e.add_argument("--threads", type=int,
+                   help="CPU inference threads, one detection thread (default: onnxruntime "
+                        "detects one batch per CPU at once, single-threaded sessions)")
     e.add_argument("--conf-threshold", type=float, default=0.25)
     e.add_argument("--offset-search-s", type=float, default=10.0,
                    help="half range of the offset search when no offset is known")
