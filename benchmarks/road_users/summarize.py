@@ -44,7 +44,7 @@ def detector_rows(root: Path) -> tuple[list[str], dict[str, Any]]:
              "bicycle recall@1m | bicycle precision | vehicle dets on VRUs |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     out: dict[str, Any] = {}
-    for r, name in MODELS.items():
+    for r in MODELS:
         for sub, label in (("detector", "ds_cls"), ("detector_vru_test", "vru_test")):
             d = _load(root / f"eval_road_users_{r}" / sub / "detection_metrics.json")
             if d is None:
@@ -94,7 +94,8 @@ def tracked_rows(root: Path) -> tuple[list[str], dict[str, Any]]:
             if m is None:
                 continue
             ru = m.get("road_users", {})
-            ped, bike = _get(ru, "classes", "pedestrian") or {}, _get(ru, "classes", "bicycle") or {}
+            ped = _get(ru, "classes", "pedestrian") or {}
+            bike = _get(ru, "classes", "bicycle") or {}
             row = {"precision": m.get("precision"), "recall": m.get("recall"),
                    "position_median_m": _get(m, "position_error_m", "median"),
                    "yaw_median_deg": _get(m, "yaw_error_deg", "median"),
@@ -140,7 +141,9 @@ def main() -> None:
     trk_lines, trk = tracked_rows(args.runs)
     md = ["# Road-user class head (issue 17): results", "",
           "Models: " + "; ".join(f"**{k}** = {v}" for k, v in MODELS.items()) + ".", "",
-          "## Detector (evaluate_model, 1 m gate)", "", *det_lines, "",
+          "## Detector (evaluate_model, 1 m gate)", "",
+          "Per-class columns (pedestrian, bicycle, vehicle detections on VRUs) are over all "
+          "evaluated splits of that dataset and printed on its last row.", "", *det_lines, "",
           "## Tracked (bag_tool eval; vehicles 2 m gate, road users 1 m)", "", *trk_lines, "",
           "## Vehicle precision with and without pedestrians (same runs)", "",
           *precision_deltas(trk), ""]
