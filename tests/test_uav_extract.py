@@ -278,27 +278,3 @@ def test_flat_dark_car_beside_lane_markings_is_tracked_not_pinned_to_them(
             for p in t.poses]
     assert max(err) <= 1.5, err
     assert max(dyaw) <= 1.5, dyaw
-
-
-@pytest.mark.parametrize("shadow_k", [None, 0.40])
-def test_flat_dark_car_on_textured_ground_is_not_removed_as_shadow(
-        shadow_k: float | None) -> None:
-    """A near-black car darkens the asphalt by about the shadows' ratio; its edge windows
-    correlate with the background through the dashes beside it. It used to be removed
-    whole as shadow (joined by connectivity to those few 'confirmed' pixels); its own cast
-    shadow, which keeps the asphalt's texture, must still go."""
-    from roadside_perception.ground_truth.extraction.vehicles import ExtractConfig, segment
-    rng = np.random.default_rng(7)
-    g = cv2.GaussianBlur(rng.normal(0.0, 40.0, (260, 640)), (0, 0), 1.5)
-    bg = np.clip(np.clip(100.0 + g, 0, 255)[..., None] * np.array([1.0, 1.02, 0.98]), 0, 255)
-    for u0 in range(0, 640, 50):
-        bg[119:123, u0:u0 + 25] = 225.0
-    img = bg.copy()
-    img[64:82, 160:250] *= 0.40                       # the cast shadow along its far side
-    img[82:118, 160:250] = (36.0, 38.0, 40.0)         # the car, ratio ~0.37 to the asphalt
-    img = np.clip(img + rng.normal(0.0, 2.0, img.shape), 0, 255).astype(np.uint8)
-    m, est = segment(img, bg.astype(np.uint8), None, ExtractConfig(), shadow_k)
-    assert est is not None and abs(est - 0.40) < 0.03, est
-    assert (m[82:118, 160:250] > 0).mean() >= 0.85
-    assert (m[90:114, 164:246] > 0).mean() >= 0.99     # all but a rim (shadow side)
-    assert (m[64:80, 160:250] > 0).mean() <= 0.02

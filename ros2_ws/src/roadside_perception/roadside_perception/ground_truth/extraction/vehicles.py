@@ -61,8 +61,6 @@ class ExtractConfig:
     shadow_ratio_tol: float = 0.05
     shadow_spread: float = 0.14
     shadow_texture_ncc: float = 0.45
-    shadow_texture_snr: float = 1.0
-    shadow_join_px: int = 3
     regrow: float = 1.15
     regrow_young_frames: int = 15
     fit_mask_level: float = 0.6
@@ -145,35 +143,23 @@ def match_plate(plate: U8, median_bg: U8, valid: U8 | None = None) -> U8:
     return np.clip(plate.astype(np.float32) * gain, 0, 255).astype(np.uint8)
 
 
-def _local_ncc(a: NDArray[np.float32], b: NDArray[np.float32], w: NDArray[np.float32],
-               k: int = 9) -> tuple[NDArray[np.float32], NDArray[np.float32],
-                                    NDArray[np.float32], NDArray[np.float32]]:
-    """(normalised cross-correlation of ``a`` and ``b`` over the pixels of each k x k window
-    where ``w`` is 1, the fraction of the window those are, the variance of ``b`` over them,
-    the regression slope of ``a`` on ``b`` over them)."""
+def _local_ncc(a: NDArray[np.float32], b: NDArray[np.float32], k: int = 9
+               ) -> NDArray[np.float32]:
     box = (k, k)
-    sw = cv2.blur(w, box)
-    inv = 1.0 / np.maximum(sw, 1e-6)
-    wa, wb = w * a, w * b
-    ma, mb = cv2.blur(wa, box) * inv, cv2.blur(wb, box) * inv
-    cov = cv2.blur(wa * b, box) * inv - ma * mb
-    va = cv2.blur(wa * a, box) * inv - ma * ma
-    vb = cv2.blur(wb * b, box) * inv - mb * mb
-    return cov / np.sqrt(np.maximum(va * vb, 1e-3)), sw, vb, cov / np.maximum(vb, 1e-3)
+    ma, mb = cv2.blur(a, box), cv2.blur(b, box)
+    cov = cv2.blur(a * b, box) - ma * mb
+    va = cv2.blur(a * a, box) - ma * ma
+    vb = cv2.blur(b * b, box) - mb * mb
+    return cov / np.sqrt(np.maximum(va * vb, 1e-3))
 
 
 def _shadow_cues(img: U8, bg: U8, cfg: ExtractConfig, shadow_k: float | None = None
                  ) -> tuple[NDArray[np.bool_], NDArray[np.float32], NDArray[np.bool_],
-                            NDArray[np.bool_], NDArray[np.bool_]]:
+                            NDArray[np.bool_]]:
     """(foreground before shadow removal, mean ratio to the background, confirmed shadow,
-    shadow candidates, candidates over flat ground). Candidates darken all channels by one
-    common ratio (the scene's ``shadow_k`` within ``shadow_ratio_tol`` once known); confirmed
-    ones also keep the background's texture: local normalised cross-correlation with it over
-    the *candidate* pixels of the window only (a window straddling a dark body and a marking
-    next to it would otherwise correlate through the marking's edge, which both images share),
-    at least a third of the window. Where the ground is too flat for that (its deviation in
-    the window, darkened by the candidate's ratio, within ``shadow_texture_snr`` times the
-    sensor noise, itself estimated on the ground around) the texture test cannot tell."""
+    shadow candidates). Candidates darken all channels by one common ratio (the scene's
+    ``shadow_k`` within ``shadow_ratio_tol`` once known); confirmed ones also keep the
+    background's texture (local normalised cross-correlation)."""
     d = cv2.absdiff(img, bg)
     fg = np.maximum(np.maximum(d[..., 0], d[..., 1]), d[..., 2]) > cfg.diff_threshold
     r = (img.astype(np.float32) + 1.0) / (bg.astype(np.float32) + 1.0)
@@ -185,21 +171,11 @@ def _shadow_cues(img: U8, bg: U8, cfg: ExtractConfig, shadow_k: float | None = N
     if shadow_k is not None:
         cand &= np.abs(rm - shadow_k) < cfg.shadow_ratio_tol
     like = cand.copy()
-    flat = np.zeros_like(cand)
     if like.any():
         g1 = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).astype(np.float32)
         g0 = cv2.cvtColor(bg, cv2.COLOR_BGR2GRAY).astype(np.float32)
-        ncc, frac, vb, slope = _local_ncc(g1, g0, cand.astype(np.float32))
-        dn = np.abs(g1 - g0)[~fg]
-        noise = 1.4826 * float(np.median(dn)) if dn.size >= 200 else 2.0
-        flat = cand & (rm * np.sqrt(np.maximum(vb, 0.0))
-                       < cfg.shadow_texture_snr * max(noise, 0.5))
-        # correlated and, where the ground has texture to keep, keeping at least half of it
-        # darkened by the candidate's ratio (sensor noise on a flat body can correlate with
-        # the ground by chance, but only weakly)
-        like &= (ncc > cfg.shadow_texture_ncc) & (frac >= 1.0 / 3.0) \
-            & (flat | (slope > 0.5 * rm))
-    return fg, rm, like, cand, flat
+        like &= _local_ncc(g1, g0) > cfg.shadow_texture_ncc
+    return fg, rm, like, cand
 
 
 def _mode_ratio(samples: NDArray[np.float32]) -> float | None:
@@ -232,17 +208,12 @@ def segment(img: U8, bg: U8, valid: U8 | None, cfg: ExtractConfig,
         if area < min_px:
             continue
         x0, y0, x1, y1 = max(x - 8, 0), max(y - 8, 0), min(x + bw + 8, w), min(y + bh + 8, h)
-        sub_fg, rm, like, cand, flat = _shadow_cues(img[y0:y1, x0:x1], bg[y0:y1, x0:x1],
-                                                    cfg, shadow_k)
+        sub_fg, rm, like, cand = _shadow_cues(img[y0:y1, x0:x1], bg[y0:y1, x0:x1], cfg,
+                                              shadow_k)
         samples.append(rm[like])
-        # texture confirms shadow away from the vehicle's edge; candidates join confirmed
-        # shadow through the ratio test alone only within the texture window's reach of it
-        # (next to the body, where the window straddles the edge) or over flat ground (where
-        # texture cannot tell): a candidate over textured ground that lost the texture is a
-        # body as dark as a shadow, not a shadow
-        g = 2 * cfg.shadow_join_px + 1
-        join = cand & (flat | (cv2.dilate(like.astype(np.uint8), np.ones((g, g), np.uint8)) > 0))
-        nl, lab = cv2.connectedComponents(join.astype(np.uint8), connectivity=8)
+        # texture confirms shadow away from the vehicle's edge; the pixels next to the body
+        # (where the texture window straddles it) join through the ratio test alone
+        nl, lab = cv2.connectedComponents(cand.astype(np.uint8), connectivity=8)
         keep = np.zeros(nl, bool)
         keep[np.unique(lab[like])] = True
         keep[0] = False
