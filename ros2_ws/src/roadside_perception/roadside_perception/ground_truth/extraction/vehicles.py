@@ -88,6 +88,7 @@ class ExtractConfig:
     body_min_bg_std: float = 3.0
     body_min_frames: int = 8
     body_ratio_tol: float = 0.08
+    body_gap_m: float = 0.6
     match_bg_sigma_px: float = 8.0
     mask_grow_px: int = 2
     birth_clear_px: int = 4
@@ -780,7 +781,17 @@ class TemplateTracker:
             h, w = fg.shape
             k = 1 + int(np.argmin([np.hypot(*(cents[j] - [(w - 1) / 2, (h - 1) / 2]))
                                    for j in range(1, n)]))
-            comp = (lab == k).astype(np.uint8) * 255
+            # with it, the pieces that lie within the tracked box (a truck's box and cab,
+            # parted where the ground shows between them); a shadow lies mostly outside
+            box = np.zeros_like(fg)
+            hl, hw = tr.length_px / 2 + 3, tr.width_px / 2 + 3
+            box[max(int((h - 1) / 2 - hw), 0):int((h - 1) / 2 + hw) + 1,
+                max(int((w - 1) / 2 - hl), 0):int((w - 1) / 2 + hl) + 1] = 1
+            inside = np.bincount(lab.ravel(), weights=box.ravel().astype(np.float64),
+                                 minlength=n) / np.maximum(stats[:, cv2.CC_STAT_AREA], 1)
+            keep = inside >= 0.8
+            keep[0], keep[k] = False, True
+            comp = keep[lab].astype(np.uint8) * 255
             ys, xs = np.nonzero(comp)
             pts = np.c_[xs, ys].astype(np.float32)
             (cx, cy), (ra, rb), ang = cv2.minAreaRect(pts)
@@ -789,7 +800,8 @@ class TemplateTracker:
             ang = (ang + 90.0) % 180.0 - 90.0             # long axis near the crop's +u
             if abs(ang) < 15 and ra > 0.5 * tr.length_px:
                 phi_fit = float(np.radians(ang))
-                fit = _rect_edges(comp, (cx, cy), phi_fit, ra, rb)
+                fit = _rect_edges(comp, (cx, cy), phi_fit, ra, rb,
+                                  int(round(self.cfg.body_gap_m / self.cfg.m_per_px)))
                 if fit is not None:
                     (cx, cy), ra, rb, phi_fit = fit
                 else:
@@ -819,19 +831,26 @@ class TemplateTracker:
         self.finished.append(VehicleTrackPx(tr.track_id, poses, length, width, resolved))
 
 
-def _edges(profile: NDArray[np.float64]) -> tuple[float, float] | None:
+def _edges(profile: NDArray[np.float64], gap: int = 0) -> tuple[float, float] | None:
     """The 0.5 crossings of a coverage profile either side of its middle (linear
     interpolation between pixel centres: a binary run of pixels i0..i1 gives i0 - 0.5 and
-    i1 + 0.5), or None when the middle is not covered."""
+    i1 + 0.5), or None when the middle is not covered. A dip of at most ``gap`` px with
+    coverage again beyond it is inside the body (where a truck's cab meets its box the ground
+    shows through)."""
     c = (len(profile) - 1) // 2
     if profile[c] < 0.5:
         return None
+    on = profile >= 0.5
     hi = c
-    while hi + 1 < len(profile) and profile[hi + 1] >= 0.5:
+    while hi + 1 < len(profile) and (on[hi + 1] or on[hi + 2:hi + 2 + gap].any()):
         hi += 1
     lo = c
-    while lo > 0 and profile[lo - 1] >= 0.5:
+    while lo > 0 and (on[lo - 1] or on[max(lo - 1 - gap, 0):lo - 1].any()):
         lo -= 1
+    while not on[hi]:
+        hi -= 1
+    while not on[lo]:
+        lo += 1
     if hi + 1 >= len(profile) or lo == 0:
         return None
     fh = hi + (profile[hi] - 0.5) / max(profile[hi] - profile[hi + 1], 1e-9)
@@ -839,7 +858,8 @@ def _edges(profile: NDArray[np.float64]) -> tuple[float, float] | None:
     return float(fl), float(fh)
 
 
-def _rect_edges(comp: U8, c: tuple[float, float], phi: float, ra: float, rb: float
+def _rect_edges(comp: U8, c: tuple[float, float], phi: float, ra: float, rb: float,
+                gap_px: int = 0
                 ) -> tuple[tuple[float, float], float, float, float] | None:
     """Sub-pixel rectangle of a body mask around its minimum-area rectangle (centre ``c``,
     long axis at ``phi``): the mask resampled into the rectangle's axes, and each pair of
@@ -854,7 +874,7 @@ def _rect_edges(comp: U8, c: tuple[float, float], phi: float, ra: float, rb: flo
         rect = crop((comp > 0).astype(np.float32), c, phi, (sw, sh))
     ya, yb = int(round((sh - 1) / 2 - rb / 4)), int(round((sh - 1) / 2 + rb / 4)) + 1
     xa, xb = int(round((sw - 1) / 2 - ra / 4)), int(round((sw - 1) / 2 + ra / 4)) + 1
-    ea = _edges(rect[ya:yb].mean(axis=0).astype(np.float64))
+    ea = _edges(rect[ya:yb].mean(axis=0).astype(np.float64), gap_px)
     eb = _edges(rect[:, xa:xb].mean(axis=1).astype(np.float64))
     if ea is None or eb is None:
         return None
