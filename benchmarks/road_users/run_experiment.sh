@@ -63,10 +63,24 @@ if [[ $STEP == train2 || $STEP == all ]]; then
   fi
 fi
 
+if [[ $STEP == train3 || $STEP == all ]]; then
+  # stage 3: stage 2 ended with the pedestrian objectness still rising and the validation loss
+  # still falling; 4 more epochs from its best (backbone frozen, lr0 0.005)
+  if [[ -f $RUNS/road_users3/last.pt ]]; then
+    rp train --resume "$RUNS/road_users3/last.pt"
+  else
+    rp train --data "$DATA/ds_cls" --weights "$RUNS/road_users2/best.pt" --road-user-classes \
+        --freeze 10 --imgsz 320 --epochs "${EPOCHS3:-4}" --batch 32 --lr0 0.005 \
+        --warmup-epochs 0.2 --max-val-images 400 --workers 1 --yaw-encoding wrapped \
+        --out "$RUNS/road_users3"
+  fi
+fi
+
 if [[ $STEP == eval || $STEP == all ]]; then
   # A = the bundled vehicle-only model (the paper's head, the baseline); R = the class head
-  for r in ${EVAL_MODELS:-A R}; do
+  for r in ${EVAL_MODELS:-A R R3}; do
     m=models/default.pt; [[ $r == R ]] && m=$RUNS/road_users2/best.pt
+    [[ $r == R3 ]] && m=$RUNS/road_users3/best.pt
     out=$RUNS/eval_road_users_$r
     rp evaluate_model --data "$DATA/ds_cls" --model "$m" --splits test_in test_out \
         --out "$out/detector"

@@ -18,7 +18,9 @@ from pathlib import Path
 from typing import Any
 
 HERE = Path(__file__).resolve().parent
-MODELS = {"A": "default.pt (vehicle head, the paper's)", "R": "road-user class head"}
+MODELS = {"A": "default.pt (vehicle head, the paper's)",
+          "R": "road-user class head (stages 1-2, 13 epochs)",
+          "R3": "R + 4 epochs (stage 3)"}
 RUNS_IN = ("s1_r5", "s2_r5", "s4_r5")
 
 
