@@ -9,6 +9,17 @@ STEP=${1:-all}
 DATA=${DATA:-data/road_users}
 RUNS=${RUNS:-runs}
 rp() { nice -n "${NICE:-5}" ros2 run roadside_perception "$@"; }
+# stage OUT WEIGHTS FREEZE EPOCHS LR0 WARMUP: a class-head fine-tuning stage on ds_cls, resumed
+# from OUT/last.pt when it exists (EPOCHS then only overrides the epoch count)
+stage() {
+  if [[ -f $1/last.pt ]]; then
+    rp train --resume "$1/last.pt" --epochs "$4"
+  else
+    rp train --data "$DATA/ds_cls" --weights "$2" --road-user-classes --freeze "$3" \
+        --imgsz 320 --epochs "$4" --batch 32 --lr0 "$5" --warmup-epochs "$6" \
+        --max-val-images 400 --workers 1 --yaw-encoding wrapped --out "$1"
+  fi
+}
 
 if [[ $STEP == data || $STEP == all ]]; then
   # the paper's runs (standard look, the five flown vehicles) with sidewalk pedestrians, and
@@ -37,14 +48,7 @@ fi
 if [[ $STEP == train || $STEP == all ]]; then
   # from the bundled vehicle-only model (recipe A): the head is transferred per anchor (box
   # rows of the nearest anchor, class logits new), the paper's freeze point (layers 1-2)
-  if [[ -f $RUNS/road_users/last.pt ]]; then
-    rp train --resume "$RUNS/road_users/last.pt" ${EPOCHS:+--epochs $EPOCHS}
-  else
-    rp train --data "$DATA/ds_cls" --weights models/default.pt --road-user-classes \
-        --freeze 2 --imgsz 320 --epochs "${EPOCHS:-8}" --batch 32 --lr0 0.004 \
-        --warmup-epochs 0.5 --max-val-images 400 --workers 1 --yaw-encoding wrapped \
-        --out "$RUNS/road_users"
-  fi
+  stage "$RUNS/road_users" models/default.pt 2 "${EPOCHS:-8}" 0.004 0.5
 fi
 
 if [[ $STEP == train2 || $STEP == all ]]; then
@@ -53,27 +57,13 @@ if [[ $STEP == train2 || $STEP == all ]]; then
   # 0.005 to 0.017 at pedestrian cells (a new objectness row learns slowly at lr 0.004 under the
   # mean BCE over every cell): the paper's lr0 0.01, backbone frozen (paper layers 1-10: the
   # vehicle features stay, and an epoch is cheaper), from stage 1's best weights.
-  if [[ -f $RUNS/road_users2/last.pt ]]; then
-    rp train --resume "$RUNS/road_users2/last.pt" ${EPOCHS2:+--epochs $EPOCHS2}
-  else
-    rp train --data "$DATA/ds_cls" --weights "$RUNS/road_users/best.pt" --road-user-classes \
-        --freeze 10 --imgsz 320 --epochs "${EPOCHS2:-4}" --batch 32 --lr0 0.01 \
-        --warmup-epochs 0.3 --max-val-images 400 --workers 1 --yaw-encoding wrapped \
-        --out "$RUNS/road_users2"
-  fi
+  stage "$RUNS/road_users2" "$RUNS/road_users/best.pt" 10 "${EPOCHS2:-4}" 0.01 0.3
 fi
 
 if [[ $STEP == train3 || $STEP == all ]]; then
   # stage 3: stage 2 ended with the pedestrian objectness still rising and the validation loss
   # still falling; 4 more epochs from its best (backbone frozen, lr0 0.005)
-  if [[ -f $RUNS/road_users3/last.pt ]]; then
-    rp train --resume "$RUNS/road_users3/last.pt"
-  else
-    rp train --data "$DATA/ds_cls" --weights "$RUNS/road_users2/best.pt" --road-user-classes \
-        --freeze 10 --imgsz 320 --epochs "${EPOCHS3:-4}" --batch 32 --lr0 0.005 \
-        --warmup-epochs 0.2 --max-val-images 400 --workers 1 --yaw-encoding wrapped \
-        --out "$RUNS/road_users3"
-  fi
+  stage "$RUNS/road_users3" "$RUNS/road_users2/best.pt" 10 "${EPOCHS3:-4}" 0.005 0.2
 fi
 
 if [[ $STEP == eval || $STEP == all ]]; then

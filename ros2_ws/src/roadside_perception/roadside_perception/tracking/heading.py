@@ -126,6 +126,12 @@ class HeadingFilter:
     def flip(self) -> None:
         self.kf.x[0, 0] = wrap_angle(self.kf.x[0, 0] + math.pi)
 
+    def face(self, heading_rad: float | None) -> None:
+        """Flip ψ by π when it points more than 90° from the driven direction ``heading_rad``
+        (the front is where the vehicle drives); None (not moving): unchanged."""
+        if heading_rad is not None and abs(angle_diff(self.yaw_rad, heading_rad)) > _HALF_PI:
+            self.flip()
+
     def predict(self, dt_s: float, yaw_accel_std_rps2: float, standing: bool = False) -> None:
         if standing:  # ω = 0 exactly (a standing vehicle cannot turn), ψ kept
             self.kf.x[1, 0] = 0.0

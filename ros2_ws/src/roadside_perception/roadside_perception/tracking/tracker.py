@@ -338,8 +338,7 @@ class Tracker:
         v = t.filter.velocity_mps
         heading = float(np.arctan2(v[1], v[0]))
         if t.heading is not None:
-            if abs(angle_diff(t.heading.yaw_rad, heading)) > 0.5 * math.pi:
-                t.heading.flip()  # the front is where it drives
+            t.heading.face(heading)
             t.heading.update_heading(heading, math.hypot(speed_std / speed, cfg.sideslip_std_rad),
                                      cfg.motion_heading_lag_s)
             t.yaw, t.yaw_rate = t.heading.yaw_rad, t.heading.yaw_rate_rps
@@ -377,8 +376,7 @@ class Tracker:
                 if t.heading is not None:
                     t.heading.kf.x[:, 0] = (t.yaw, 0.0)
         elif t.heading is not None:
-            if heading is not None and abs(angle_diff(t.heading.yaw_rad, heading)) > 0.5 * math.pi:
-                t.heading.flip()  # the front is where it drives
+            t.heading.face(heading)
             if not gated:
                 t.heading.update_yaw(det_yaw, t.heading.yaw_rad if heading is None else heading,
                                      cfg.det_yaw_std_rad, cfg.det_yaw_huber)

@@ -73,17 +73,17 @@ def build_model(cfg: TrainConfig, size_norm_m: float) -> tuple[nn.Module, str]:
     if ckpt.arch is None:
         raise WeightsError(f"{path}: a plain state dict without architecture; expected an "
                            "official YOLOv5 checkpoint or one of ours")
-    whole = (ckpt.kind == "roadside" and ckpt.head is not None
-             and ckpt.head.kind == "ground_plane" and ckpt.head.size_norm_m == size_norm_m
-             and ckpt.head.num_classes == head.num_classes)
+    ground_plane = (ckpt.kind == "roadside" and ckpt.head is not None
+                    and ckpt.head.kind == "ground_plane" and ckpt.head.size_norm_m == size_norm_m)
+    whole = ground_plane and ckpt.head.num_classes == head.num_classes  # type: ignore[union-attr]
     model = YoloModel(ckpt.arch, ckpt.head if whole else head)  # type: ignore[arg-type]
     layers = None if whole else BACKBONE_NECK_LAYERS
     keys = load_into(model, ckpt.state_dict, source=str(path), layers=layers)
     what = "all layers" if whole else "layers 0-23, head 24 random"
-    if (not whole and ckpt.kind == "roadside" and ckpt.head is not None
-            and ckpt.head.kind == "ground_plane" and ckpt.head.size_norm_m == size_norm_m):
+    if ground_plane and not whole:
         # Another class output (e.g. vehicle-only -> road-user classes): keep the box rows.
-        mapping = transfer_ground_plane_head(model, ckpt.state_dict, ckpt.head, source=str(path))
+        mapping = transfer_ground_plane_head(model, ckpt.state_dict, ckpt.head,  # type: ignore[arg-type]
+                                             source=str(path))
         fresh = sum(j is None for _, _, j in mapping)
         what = (f"layers 0-23, head 24 transferred per anchor ({len(mapping) - fresh} from the "
                 f"nearest anchor, {fresh} new, class logits new)")
