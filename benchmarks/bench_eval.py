@@ -12,10 +12,14 @@ Measures, on the same frames and device:
 Variants, interleaved in each of ``--repeats`` rounds: bare inference one batch at a time on
 a session of the default threads, and as the evaluation's plan runs it
 (:func:`rp.evaluation.offline.detect_plan`: on onnxruntime, one batch per CPU at once on
-single-threaded sessions); the evaluation with one detection thread (the earlier pipeline)
-and with its plan. Prints frames/s of each and their ratio to the *best* bare variant: the
-model pass of the evaluation (bag reading, decoding in the bounded prefetch thread, batched
-detection, tracking) and the evaluation end to end; the load average is printed. Without
+single-threaded sessions), on the frames decoded at full size and (``--no-reduced`` leaves it
+out) at the reduced JPEG scale the evaluation decodes them at by default
+(:func:`rp.image_decode.jpeg_scale_factor`); the evaluation with its plan, decoding at full
+size and at the reduced scale (``--old-pipeline``: also with one detection thread, the
+pipeline before issue 13). Prints frames/s of each and their ratio to the *best* bare variant
+on full-size frames (the detector given the bag's decoded frames): the model pass of the
+evaluation (bag reading, decoding in the bounded prefetch thread, batched detection,
+tracking) and the evaluation end to end; the load average is printed. Without
 ``--run`` a synthetic run directory (calibration, two UAV tracks, a bag of textured 640x480
 JPEG frames) is generated in a temporary directory; without ``--model`` an *untrained*
 YOLOv5n ground-plane checkpoint is used (throughput only: its detections are meaningless).
@@ -94,17 +98,19 @@ def untrained_checkpoint(path: Path, imgsz: int, grid: dict[str, float]) -> Path
 
 
 def bare_inference(model: Path, bag: Path, frames: int, batch: int, device: str, backend: str,
-                   threads: int | None, workers: int = 1) -> float:
+                   threads: int | None, workers: int = 1, reduced: bool = False) -> float:
     """frames/s of GroundPlaneDetector.detect on pre-decoded frames, batched, after a warm-up
     batch; ``workers`` batches at once in threads on the one session
-    (:func:`rp.evaluation.frames.ordered_map`, as the evaluation runs them)."""
+    (:func:`rp.evaluation.frames.ordered_map`, as the evaluation runs them); ``reduced``: the
+    frames decoded at the detector's reduced JPEG scale (as the evaluation decodes them)."""
     from roadside_perception.detector import GroundPlaneDetector
     from roadside_perception.evaluation.frames import ordered_map
 
     det = GroundPlaneDetector(model, device=device, backend=backend, num_threads=threads)
     reader = open_bag(bag)
     src = FrameSource(reader, find_topic(reader, None, IMAGE_TYPES, "image"), frames)
-    images = [im for _, ims in src.images(batch) for im in ims]
+    side = det.source_long_side_px if reduced else None
+    images = [im for _, ims in src.images(batch, side) for im in ims]
     det.detect(images[:batch])  # warm-up
     if device.startswith("cuda"):
         torch.cuda.synchronize()
@@ -130,6 +136,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=0, help="inference threads (0: default)")
     p.add_argument("--repeats", type=int, default=2, help="interleaved bare/eval pairs")
     p.add_argument("--figures", action="store_true", help="include figure rendering")
+    p.add_argument("--no-reduced", dest="reduced", action="store_false",
+                   help="leave out the reduced-scale JPEG decode variants")
+    p.add_argument("--old-pipeline", action="store_true",
+                   help="also the evaluation with one detection thread (before issue 13)")
     p.add_argument("--out", type=Path, help="append the result lines to this file")
     a = p.parse_args(argv)
     threads = a.threads or None
@@ -155,19 +165,26 @@ def main(argv: list[str] | None = None) -> int:
         # variants, interleaved per repeat: bare inference with one call at a time on a session
         # of the default threads, and as the evaluation's plan runs it (``workers`` calls at
         # once); the evaluation with one detection thread (before) and with its plan
-        bare_cfgs = {"1 call, default threads": (1, threads)}
+        bare_cfgs = {"1 call, default threads": (1, threads, False)}
         if (workers, plan_threads) != (1, threads):
-            bare_cfgs[f"{workers} calls x {plan_threads} thread(s)"] = (workers, plan_threads)
-        eval_cfgs = {"1 detection thread, default threads": replace(cfg, detect_workers=1)}
-        if workers > 1:
-            eval_cfgs[f"{workers} detection threads x {plan_threads} thread(s)"] = cfg
+            bare_cfgs[f"{workers} calls x {plan_threads} thread(s)"] = (workers, plan_threads,
+                                                                        False)
+        plan = f"{workers} detection thread(s) x {plan_threads or 'default'} thread(s)"
+        eval_cfgs = {f"{plan}, full-size decode": replace(cfg, reduced_decode=False)}
+        if a.reduced:
+            bare_cfgs[f"{workers} calls x {plan_threads} thread(s), frames decoded at the "
+                      "reduced scale"] = (workers, plan_threads, True)
+            eval_cfgs[f"{plan}, reduced-scale decode (default)"] = cfg
+        if a.old_pipeline:
+            eval_cfgs["1 detection thread, default threads, full-size decode"] = replace(
+                cfg, detect_workers=1, num_threads=threads, reduced_decode=False)
         bare: dict[str, list[float]] = {k: [] for k in bare_cfgs}
         passes: dict[str, list[float]] = {k: [] for k in eval_cfgs}
         totals: dict[str, list[float]] = {k: [] for k in eval_cfgs}
         for k in range(a.repeats):  # interleaved: bare, bare, eval, eval, bare, ...
-            for name, (w, t) in bare_cfgs.items():
+            for name, (w, t, red) in bare_cfgs.items():
                 bare[name].append(bare_inference(model, inp.bag, a.frames, a.batch_size,
-                                                 a.device, a.backend, t, w))
+                                                 a.device, a.backend, t, w, red))
                 lines.append(f"  repeat {k}: bare ({name}) {bare[name][-1]:.2f} frames/s "
                              f"(load {os.getloadavg()[0]:.2f})")
                 print(lines[-1], flush=True)
@@ -185,22 +202,26 @@ def main(argv: list[str] | None = None) -> int:
                 print(lines[-1], flush=True)
     dev = torch.cuda.get_device_name() if a.device.startswith("cuda") else "cpu"
     med = {f"bare ({n})": float(np.median(v)) for n, v in bare.items()}
-    best_name = max(med, key=med.__getitem__)
+    full = {n: v for n, v in med.items() if "reduced" not in n}
+    best_name = max(full, key=full.__getitem__)  # the detector on the bag's decoded frames
     best = med[best_name]
     model_name = a.model or "untrained yolov5n"
     lines.append(f"device {dev}, backend {a.backend}, threads {a.threads or 'default'}, "
                  f"{m['frames']} frames, batch {a.batch_size}, model {model_name}, figures "
                  f"{'on' if a.figures else 'off'}; medians of {a.repeats} interleaved repeats; "
-                 f"ratios against the best bare ({best_name}):")
-    lines.append("| variant | frames/s | x best bare |")
-    lines.append("|---|---|---|")
-    for n, v in med.items():
-        lines.append(f"| {n} | {v:.2f} | {v / best:.2f} |")
+                 f"ratios against the best bare on full-size frames ({best_name}):")
+    red = [v for n, v in med.items() if "reduced" in n]
+    ref = {"x best bare": best} | ({"x bare on reduced frames": red[0]} if red else {})
+    lines.append("| variant | frames/s | " + " | ".join(ref) + " |")
+    lines.append("|---|---|" + "---|" * len(ref))
+    rows = list(med.items())
     for n in eval_cfgs:
-        mp, tot = float(np.median(passes[n])), float(np.median(totals[n]))
-        lines.append(f"| eval model pass, read + decode + detect + track ({n}) | {mp:.2f} | "
-                     f"{mp / best:.2f} |")
-        lines.append(f"| eval end to end ({n}) | {tot:.2f} | {tot / best:.2f} |")
+        rows.append((f"eval model pass, read + decode + detect + track ({n})",
+                     float(np.median(passes[n]))))
+        rows.append((f"eval end to end ({n})", float(np.median(totals[n]))))
+    for n, v in rows:
+        lines.append(f"| {n} | {v:.2f} | " + " | ".join(f"{v / r:.2f}" for r in ref.values())
+                     + " |")
     lines.append(f"# load average (1 min) after: {os.getloadavg()[0]:.2f}")
     print("\n".join(x for x in lines if not x.startswith("  repeat")))
     if a.out:

@@ -20,6 +20,7 @@ from roadside_perception.image_decode import (
     compressed_msg_to_bgr,
     compressed_size,
     image_msg_to_bgr,
+    jpeg_scale_factor,
 )
 
 
@@ -159,3 +160,60 @@ def test_strict_jpeg_decoder_matches_opencv(kind: str) -> None:
     data = cv2.imencode(".jpg", img, params)[1].tobytes()
     np.testing.assert_array_equal(compressed_msg_to_bgr(_comp(data, "jpeg")),
                                   cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR))
+
+
+@pytest.mark.parametrize(("width", "height", "side", "factor"), [
+    (640, 480, 320, 2), (640, 480, 321, 1), (640, 480, 160, 4), (640, 480, 80, 8),
+    (1280, 720, 320, 4), (1920, 1080, 320, 4), (2560, 1440, 320, 8), (640, 480, 640, 1),
+    (642, 480, 320, 2),  # 642 x 480 -> 321 x 240: both whole, 321 >= 320
+    (644, 482, 160, 2), (641, 480, 320, 1), (640, 480, None, 1), (640, 480, 0, 1),
+])
+def test_jpeg_scale_factor(width: int, height: int, side: int | None, factor: int) -> None:
+    """The largest of 8, 4, 2 whose reduced longer side stays >= ``side`` and which divides
+    both sides; else 1."""
+    assert jpeg_scale_factor(width, height, side) == factor
+
+
+@pytest.mark.parametrize("kind", ["420", "444", "progressive", "gray"])
+@pytest.mark.parametrize(("factor", "flag"), [(2, cv2.IMREAD_REDUCED_COLOR_2),
+                                              (4, cv2.IMREAD_REDUCED_COLOR_4),
+                                              (8, cv2.IMREAD_REDUCED_COLOR_8)])
+def test_reduced_jpeg_decode_is_libjpegs_scaled_idct(kind: str, factor: int, flag: int) -> None:
+    """``min_long_side_px``: the frame comes out at 1/f, pixel for pixel what OpenCV's
+    IMREAD_REDUCED_COLOR_f gives (libjpeg-turbo's scaled inverse DCT), and within ~1 gray level
+    on average of a full decode shrunk by INTER_AREA (the letterbox's own shrink)."""
+    rng = np.random.default_rng(11)
+    shape = (96, 128) if kind == "gray" else (96, 128, 3)
+    img = cv2.GaussianBlur(rng.integers(0, 256, shape, dtype=np.uint8), (0, 0), 2)
+    params = {"progressive": [cv2.IMWRITE_JPEG_PROGRESSIVE, 1],
+              "444": [cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444]
+              }.get(kind, [])
+    data = cv2.imencode(".jpg", img, params)[1].tobytes()
+    got = compressed_msg_to_bgr(_comp(data, "jpeg"), min_long_side_px=128 // factor,
+                                expected_size=(128, 96))
+    assert got.shape == (96 // factor, 128 // factor, 3)
+    np.testing.assert_array_equal(got, cv2.imdecode(np.frombuffer(data, np.uint8), flag))
+    full = compressed_msg_to_bgr(_comp(data, "jpeg"))
+    area = cv2.resize(full, (128 // factor, 96 // factor), interpolation=cv2.INTER_AREA)
+    assert np.abs(got.astype(int) - area).mean() < 1.5
+    # a longer side the reduced frame would fall below: full size
+    assert compressed_msg_to_bgr(_comp(data, "jpeg"),
+                                 min_long_side_px=128 // factor + 1).shape[:2] != got.shape[:2]
+
+
+def test_reduced_decode_keeps_admission_and_strictness() -> None:
+    """The header checks use the declared full size; a damaged JPEG is refused at any scale;
+    PNG ignores the hint."""
+    good = _encoded(".jpg", 320, 240)
+    assert compressed_msg_to_bgr(_comp(good, "jpeg"), min_long_side_px=160,
+                                 expected_size=(320, 240)).shape == (120, 160, 3)
+    assert _reason(compressed_msg_to_bgr, _comp(good, "jpeg"), min_long_side_px=160,
+                   expected_size=(160, 120)) == "size_mismatch"
+    assert _reason(compressed_msg_to_bgr, _comp(good, "jpeg"), min_long_side_px=160,
+                   max_pixels=320 * 240 - 1) == "too_large"
+    buf = bytearray(good)
+    buf[len(buf) // 2:len(buf) // 2 + 200] = np.random.default_rng(3).bytes(200)
+    assert _reason(compressed_msg_to_bgr, _comp(bytes(buf), "jpeg"),
+                   min_long_side_px=160) == "corrupt_compressed"
+    png = _encoded(".png", 320, 240)
+    assert compressed_msg_to_bgr(_comp(png, "png"), min_long_side_px=160).shape == (240, 320, 3)

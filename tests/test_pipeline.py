@@ -107,6 +107,23 @@ def test_batch_equals_per_frame() -> None:
     assert det.calls == [8] * (len(st) // 8) + ([len(st) % 8] if len(st) % 8 else [])
 
 
+def test_jpeg_decode_side_follows_detector_mode_and_switch() -> None:
+    """:attr:`Perception.jpeg_min_long_side_px`: a detector that reports ``source_long_side_px``
+    (the ground-plane detector's imgsz) lets callers decode JPEGs down to it, unless
+    ``reduced_decode`` is off or a ground lifter needs the source pixels (two_stage)."""
+
+    class Letterboxing(FakeDetector):
+        source_long_side_px = 320
+
+    assert make([]).jpeg_min_long_side_px is None          # a detector without the attribute
+    det = Letterboxing([])
+    assert Perception(det, Tracker(), "s", "c").jpeg_min_long_side_px == 320
+    assert Perception(det, Tracker(), "s", "c",
+                      reduced_decode=False).jpeg_min_long_side_px is None
+    lifter = type("Lifter", (), {"lift": lambda self, s, raw, tracks: []})()
+    assert Perception(det, Tracker(), "s", "c", lifter=lifter).jpeg_min_long_side_px is None
+
+
 def test_warm_up_runs_every_stage_and_leaves_no_state() -> None:
     """warm_up detects in a blank image of the given shape and tracks a synthetic vehicle on a
     copy of the tracker (the field-of-view test included: its first-use import is what it is

@@ -206,6 +206,27 @@ def test_debug_image_published_with_camera_header(ros: RosHarness, fake_percepti
     assert (stamp_to_ns(msg.header.stamp), msg.header.frame_id) == (77, "cam_optical")
 
 
+@pytest.mark.parametrize(("params", "shape"), [
+    ((), (12, 16, 3)),                                                    # reduced: 1/2
+    ((Parameter("reduced_decode", value=False),), (24, 32, 3)),            # switched off
+    ((Parameter("publish_debug_image", value=True),), (24, 32, 3)),        # overlay: full
+])
+def test_jpeg_decoded_at_the_perceptions_scale(ros: RosHarness, params: tuple[Parameter, ...],
+                                               shape: tuple[int, int, int]) -> None:
+    """A perception with ``jpeg_min_long_side_px`` (one_stage: the model's imgsz) gets JPEG
+    frames decoded at libjpeg's reduced scale (rp.image_decode.jpeg_scale_factor), unless the
+    node decodes at full size for its debug overlay or ``reduced_decode`` is false."""
+    perception = FakePerception()
+    perception.jpeg_min_long_side_px = 16  # 32 x 24 frames -> 1/2
+    make_node(ros, perception, *RELIABLE_INPUT, *params)
+    out = Outputs(ros)
+    pub = ros.publisher(CompressedImage, "/cam0/image_raw/compressed")
+    ros.wait_matched(pub)
+    pub.publish(compressed_msg(bgr_frame(50, 1, 60), 42))
+    assert ros.spin_until(lambda: out.poses)
+    assert perception.calls == [(42, shape)]
+
+
 def test_two_cameras_in_two_namespaces(ros: RosHarness) -> None:
     a, b = FakePerception(), FakePerception()
     make_node(ros, a, *RELIABLE_INPUT, namespace="north")

@@ -215,6 +215,15 @@ class GroundPlaneDetector:
     def imgsz(self) -> int:
         return self._imgsz
 
+    @property
+    def source_long_side_px(self) -> int:
+        """The longest image side this detector can use: it letterboxes every image down to
+        ``imgsz`` and reports ground coordinates (no image pixel), so a JPEG may be decoded
+        straight down to a longer side of ``imgsz`` or more
+        (:func:`rp.image_decode.jpeg_scale_factor`,
+        :attr:`rp.pipeline.Perception.jpeg_min_long_side_px`)."""
+        return self._imgsz
+
     def predict(self, x: np.ndarray | torch.Tensor) -> np.ndarray:
         """(B, 3, imgsz, imgsz) float32 batch -> (B, N, 6) decoded predictions (numpy)."""
         if self._session is not None:  # no torch op on this path (see rp.model.preprocess)

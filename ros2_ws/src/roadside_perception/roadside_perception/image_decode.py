@@ -43,7 +43,7 @@ import simplejpeg
 from .errors import ImageError
 
 __all__ = ["BAD_FRAME_REASONS", "DEFAULT_MAX_PIXELS", "SUPPORTED_ENCODINGS", "BadImageMessage",
-           "compressed_msg_to_bgr", "compressed_size", "image_msg_to_bgr"]
+           "compressed_msg_to_bgr", "compressed_size", "image_msg_to_bgr", "jpeg_scale_factor"]
 
 #: channels and the BGR view recipe per supported raw encoding
 _ENCODINGS: dict[str, int] = {
@@ -181,7 +181,8 @@ def compressed_size(data: bytes | memoryview | np.ndarray, kind: str) -> tuple[i
 
 def compressed_msg_to_bgr(msg: Any, *, expected_size: tuple[int, int] | None = None,
                           max_pixels: int = DEFAULT_MAX_PIXELS,
-                          strict_jpeg: bool = True) -> np.ndarray:
+                          strict_jpeg: bool = True,
+                          min_long_side_px: int | None = None) -> np.ndarray:
     """``sensor_msgs/CompressedImage`` (JPEG or PNG) -> (H, W, 3) uint8 BGR (decoded copy).
 
     ``format`` may be empty (the container is sniffed), ``"jpeg"``/``"jpg"``/``"png"``, or the
@@ -189,8 +190,9 @@ def compressed_msg_to_bgr(msg: Any, *, expected_size: tuple[int, int] | None = N
     (module doc): declared pixels above ``max_pixels`` -> ``too_large``, a size other than
     ``expected_size`` (width, height) -> ``size_mismatch``. ``strict_jpeg``: a JPEG that
     libjpeg warns about (damaged entropy data) is ``corrupt_compressed`` rather than a damaged
-    image. Raises :class:`BadImageMessage` (also ``zero_size``, ``unknown_format``,
-    ``corrupt_compressed``).
+    image. ``min_long_side_px`` (JPEG only): decode at a reduced DCT scale, see
+    :func:`jpeg_scale_factor` (the admission checks above use the declared full size). Raises
+    :class:`BadImageMessage` (also ``zero_size``, ``unknown_format``, ``corrupt_compressed``).
     """
     buf = np.frombuffer(msg.data, dtype=np.uint8)
     if buf.size == 0:
@@ -219,7 +221,8 @@ def compressed_msg_to_bgr(msg: Any, *, expected_size: tuple[int, int] | None = N
                               f"{_MAX_PIXELS_PER_BYTE[kind]} pixels per byte); truncated, or a"
                               " decompression bomb")
     if kind == "jpeg":
-        return _decode_jpeg(buf, strict_jpeg, (width, height), expected_size)
+        return _decode_jpeg(buf, strict_jpeg, (width, height),
+                            jpeg_scale_factor(width, height, min_long_side_px))
     try:
         image = cv2.imdecode(buf, cv2.IMREAD_COLOR)
     except cv2.error as err:
@@ -233,20 +236,49 @@ def compressed_msg_to_bgr(msg: Any, *, expected_size: tuple[int, int] | None = N
     return image
 
 
+def jpeg_scale_factor(width: int, height: int, min_long_side_px: int | None) -> int:
+    """The DCT scale divisor (1, 2, 4 or 8) a ``width`` x ``height`` JPEG is decoded at for a
+    consumer that needs a longer side of at least ``min_long_side_px`` (None: 1).
+
+    libjpeg-turbo can run a smaller inverse DCT per 8x8 block and so decode straight to 1/2,
+    1/4 or 1/8 of the size, at a fraction of the full decode's cost (no full-size image is
+    ever built). The largest divisor ``f`` is taken for which the reduced longer side
+    ``max(width, height) / f`` is still >= ``min_long_side_px`` *and* ``f`` divides both sides
+    (so reduced pixel ``i`` is exactly the block of source pixels ``f i .. f i + f - 1``: the
+    pixel geometry of a box-filter shrink by ``f``, e.g. ``cv2.INTER_AREA`` at an integer
+    ratio). A consumer that letterboxes down to ``imgsz`` (the ground-plane detector) passes
+    ``imgsz``: the image it sees is then shrunk by at most a further factor below 2.
+    """
+    if min_long_side_px is None or min_long_side_px <= 0:
+        return 1
+    long_side = max(width, height)
+    for f in (8, 4, 2):
+        if long_side >= f * min_long_side_px and width % f == 0 and height % f == 0:
+            return f
+    return 1
+
+
 def _decode_jpeg(buf: np.ndarray, strict: bool, size: tuple[int, int],
-                 expected_size: tuple[int, int] | None) -> np.ndarray:
-    """libjpeg-turbo via simplejpeg; ``strict``: any libjpeg warning (corrupt entropy data,
+                 factor: int = 1) -> np.ndarray:
+    """libjpeg-turbo via simplejpeg, at 1/``factor`` of the declared ``size``
+    (:func:`jpeg_scale_factor`); ``strict``: any libjpeg warning (corrupt entropy data,
     extraneous bytes, premature end) refuses the frame instead of returning a damaged image."""
+    want = (size[1] // factor, size[0] // factor)  # (height, width)
     try:
-        image = simplejpeg.decode_jpeg(buf, colorspace="BGR", strict=strict)
+        if factor == 1:
+            image = simplejpeg.decode_jpeg(buf, colorspace="BGR", strict=strict)
+        else:  # simplejpeg picks the smallest libjpeg scale giving at least this size: 1/f
+            image = simplejpeg.decode_jpeg(buf, colorspace="BGR", strict=strict,
+                                           min_height=want[0], min_width=want[1])
     except ValueError as err:
         raise BadImageMessage("corrupt_compressed", f"JPEG ({buf.size} bytes) does not decode "
                               f"{'cleanly ' if strict else ''}(libjpeg: {str(err).strip()})"
                               ) from err
-    if image.ndim != 3 or image.shape[2] != 3 or image.shape[:2] != (size[1], size[0]):
+    if image.ndim != 3 or image.shape[2] != 3 or image.shape[:2] != want:
         raise BadImageMessage("corrupt_compressed", f"JPEG decoded to shape {image.shape}; its"
-                              f" header declares {size[0]}x{size[1]}")
-    _check_expected("decoded jpeg frame", image.shape[1], image.shape[0], expected_size)
+                              f" header declares {size[0]}x{size[1]}"
+                              + (f" (decoded at 1/{factor}: expected {want[1]}x{want[0]})"
+                                 if factor > 1 else ""))
     return image
 
 

@@ -80,7 +80,8 @@ class Perception:
     def __init__(self, detector: Detector, tracker: Tracker, site_id: str, sensor_id: str,
                  frame_id: str = "intersection", *, include_tentative: bool = False,
                  lifter: Lifter | None = None,
-                 geodetic_deg: tuple[float, float] | None = None) -> None:
+                 geodetic_deg: tuple[float, float] | None = None,
+                 reduced_decode: bool = True) -> None:
         for name, value in (("site_id", site_id), ("sensor_id", sensor_id),
                             ("frame_id", frame_id)):
             if not isinstance(value, str) or not value:
@@ -100,6 +101,19 @@ class Perception:
         self.last_detections: list[DetectionLike] = []  # the last frame's detector output
         self.last_smoothed: VehicleStateArray | None = None  # fixed-lag output of the last frame
         self._lag: FixedLagSmoother | None = None
+        self.reduced_decode = reduced_decode
+
+    @property
+    def jpeg_min_long_side_px(self) -> int | None:
+        """What the callers that decode this perception's JPEG frames (the detector node, the
+        bag tool) pass to :func:`rp.image_decode.compressed_msg_to_bgr`: the detector's
+        ``source_long_side_px`` (a ground-plane detector's ``imgsz``) with ``reduced_decode``
+        in mode one_stage, so a frame at least twice that size is decoded at 1/2, 1/4 or 1/8
+        scale; else None (full size: two_stage's image boxes are in source pixels)."""
+        if not self.reduced_decode or self.lifter is not None:
+            return None
+        side = getattr(self.detector, "source_long_side_px", None)
+        return None if side is None else int(side)
 
     def enable_fixed_lag(self, lag_s: float) -> None:
         """Also smooth with a delay of ``lag_s`` (:class:`rp.tracking.smoothing.FixedLagSmoother`):
@@ -217,7 +231,8 @@ def build_perception(checkpoint: Path, *, site_id: str, sensor_id: str,
                      nms_radius_m: float | None = None, num_threads: int | None = None,
                      tracker_config: TrackerConfig | None = None, mode: str = "one_stage",
                      calibration: Any = None, ground_method: str = "ray_corrected",
-                     imgsz: int | None = None, two_stage_classes: str = "vehicles") -> Perception:
+                     imgsz: int | None = None, two_stage_classes: str = "vehicles",
+                     reduced_decode: bool = True) -> Perception:
     """The one assembly of detector + tracker shared by the detector node and the bag tool.
 
     ``mode="one_stage"``: the ground-plane checkpoint (``GroundPlaneDetector``). ``"two_stage"``:
@@ -230,7 +245,8 @@ def build_perception(checkpoint: Path, *, site_id: str, sensor_id: str,
     a camera clock jump restarts tracking instead of stopping the stream. With ``calibration``
     the tracker knows the camera's field of view and per-detection noise
     (:func:`rp.tracking.build_tracker`), and the messages carry WGS84 positions when it has a
-    geodetic origin. torch is imported only here, when a model is loaded.
+    geodetic origin. ``reduced_decode``: see :attr:`Perception.jpeg_min_long_side_px`. torch is
+    imported only here, when a model is loaded.
     """
     from .model.weights import load_checkpoint
 
@@ -264,4 +280,5 @@ def build_perception(checkpoint: Path, *, site_id: str, sensor_id: str,
     tracker = build_tracker(tracker_config or TrackerConfig(on_time_backwards="reset"),
                             calibration, grid=getattr(detector, "grid", None))
     return Perception(detector, tracker, site_id=site_id, sensor_id=sensor_id, frame_id=frame_id,
-                      lifter=lifter, geodetic_deg=getattr(calibration, "geodetic_deg", None))
+                      lifter=lifter, geodetic_deg=getattr(calibration, "geodetic_deg", None),
+                      reduced_decode=reduced_decode)

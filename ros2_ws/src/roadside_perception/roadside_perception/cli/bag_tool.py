@@ -78,7 +78,8 @@ def run_eval_cmd(bag: Path, out: Path, gt: Path | None = None, calibration: Path
                  no_figures: bool = False, mode: str = "one_stage",
                  ground_method: str = "ray_corrected", imgsz: int | None = None,
                  oracle_boxes: bool = False, smooth: bool = False,
-                 two_stage_classes: str = "vehicles", vru_gate_m: float = 1.0) -> int:
+                 two_stage_classes: str = "vehicles", vru_gate_m: float = 1.0,
+                 full_decode: bool = False) -> int:
     """``bag_tool eval``: see :func:`roadside_perception.evaluation.offline.run_eval`."""
     from ..evaluation.offline import EvalConfig, run_eval
     from ..evaluation.truth import EdgeConfig
@@ -89,7 +90,8 @@ def run_eval_cmd(bag: Path, out: Path, gt: Path | None = None, calibration: Path
                      conf_threshold=conf_threshold, offset_search_s=offset_search_s,
                      figures=not no_figures, mode=mode, ground_method=ground_method,
                      imgsz=imgsz, oracle_boxes=oracle_boxes, smooth=smooth,
-                     two_stage_classes=two_stage_classes, vru_gate_m=vru_gate_m)
+                     two_stage_classes=two_stage_classes, vru_gate_m=vru_gate_m,
+                     reduced_decode=not full_decode)
     if model is None and not detections and not oracle_boxes:
         from ..model_paths import find_default_2d_model, find_default_model
 
@@ -139,7 +141,7 @@ def run_tracks_cmd(out: Path, bag: Path | None = None, detections_csv: Path | No
                    device: str = "cpu", backend: str = "auto", threads: int | None = None,
                    conf_threshold: float = 0.25, batch_size: int = 8,
                    mode: str = "one_stage", ground_method: str = "ray_corrected",
-                   imgsz: int | None = None) -> int:
+                   imgsz: int | None = None, full_decode: bool = False) -> int:
     """``bag_tool tracks``: track states per vehicle as CSV (live or RTS-smoothed)."""
     from ..tracking import TrackerConfig
     from ..tracking.export import replay, write_tracks_csv
@@ -168,7 +170,8 @@ def run_tracks_cmd(out: Path, bag: Path | None = None, detections_csv: Path | No
         cfg = EvalConfig(batch_size=batch_size, topic=topic, max_frames=max_frames,
                          device=device, backend=backend, num_threads=threads,
                          conf_threshold=conf_threshold, mode=mode,
-                         ground_method=ground_method, imgsz=imgsz)
+                         ground_method=ground_method, imgsz=imgsz,
+                         reduced_decode=not full_decode)
         assert bag is not None
         tracks = track_bag(bag, calibration, model, cfg, smooth=smooth,
                            include_tentative=include_tentative, progress=sys.stderr)
@@ -317,6 +320,10 @@ def _mode_options(p: argparse.ArgumentParser) -> None:
                    help="two_stage: box -> ground position (default ray_corrected)")
     p.add_argument("--imgsz", type=int,
                    help="two_stage: 2-D input size (default: the checkpoint's, else 640)")
+    p.add_argument("--full-decode", action="store_true",
+                   help="decode JPEG frames at full size (default: one_stage decodes a frame "
+                        "at least twice the model's input size at 1/2, 1/4 or 1/8 scale, as "
+                        "the detector node does; README 'Speed, threads and several cameras')")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -60,12 +60,13 @@ def find_topic(reader: BagReader, topic: str | None, msgtypes: tuple[str, ...],
     return reader.require_topic(cands[0].topic, msgtypes)   # names an undecodable encoding
 
 
-def decode_image(msg: Any, msgtype: str) -> np.ndarray:
-    """BGR uint8 (H, W, 3) from an image message (the node's decoder, :mod:`rp.image_decode`);
-    BagError naming the problem."""
+def decode_image(msg: Any, msgtype: str, min_long_side_px: int | None = None) -> np.ndarray:
+    """BGR uint8 (H, W, 3) from an image message (the node's decoder, :mod:`rp.image_decode`;
+    a JPEG at a reduced DCT scale for ``min_long_side_px``, see
+    :func:`rp.image_decode.jpeg_scale_factor`); BagError naming the problem."""
     try:
         if msgtype == COMPRESSED_IMAGE:
-            return compressed_msg_to_bgr(msg)
+            return compressed_msg_to_bgr(msg, min_long_side_px=min_long_side_px)
         return np.ascontiguousarray(image_msg_to_bgr(msg))
     except BadImageMessage as err:
         raise BagError(f"{msgtype} frame dropped ({err.reason}); {err}") from err
@@ -87,8 +88,9 @@ class FrameSource:
         self.failed: Counter[str] = Counter()
         self.hit_max_frames = False
 
-    def images(self, batch_size: int) -> Iterator[tuple[list[int], list[np.ndarray]]]:
-        """Batches ``(stamps_ns, bgr_images)`` in bag order."""
+    def images(self, batch_size: int, min_long_side_px: int | None = None
+               ) -> Iterator[tuple[list[int], list[np.ndarray]]]:
+        """Batches ``(stamps_ns, bgr_images)`` in bag order (:func:`decode_image`)."""
         stamps: list[int] = []
         imgs: list[np.ndarray] = []
         n = 0
@@ -97,7 +99,7 @@ class FrameSource:
                 self.hit_max_frames = True
                 break
             try:
-                imgs.append(decode_image(m.msg, m.msgtype))
+                imgs.append(decode_image(m.msg, m.msgtype, min_long_side_px))
             except BagError as err:
                 self.failed[str(err).split(";")[0][:80]] += 1
                 continue

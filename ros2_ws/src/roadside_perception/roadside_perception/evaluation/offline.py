@@ -98,6 +98,9 @@ class EvalConfig:
     smooth: bool = False  # evaluate RTS-smoothed tracks (rp.tracking.smoothing), model runs only
     vru_gate_m: float = 1.0  # match gate of the per-class VRU figures (module docstring)
     two_stage_classes: str = "vehicles"  # two_stage: COCO classes kept, or "road_users"
+    # one_stage: JPEG frames >= 2x the model's input decoded at a reduced DCT scale, as the node
+    # does (rp.pipeline.Perception.jpeg_min_long_side_px); False: full size
+    reduced_decode: bool = True
 
     def __post_init__(self) -> None:
         if not self.gate_m > 0:
@@ -233,7 +236,8 @@ def _build_perception(model: Path, cal: Any, cfg: EvalConfig) -> Any:
                             conf_threshold=cfg.conf_threshold, backend=cfg.backend,
                             num_threads=detect_plan(cfg)[1], mode=cfg.mode, calibration=cal,
                             ground_method=cfg.ground_method, imgsz=cfg.imgsz,
-                            two_stage_classes=cfg.two_stage_classes)
+                            two_stage_classes=cfg.two_stage_classes,
+                            reduced_decode=cfg.reduced_decode)
 
 
 class _OracleRun:
@@ -282,7 +286,8 @@ def _predict(src: FrameSource, perception: Any, cfg: EvalConfig, progress: TextI
         callable(getattr(perception, "process_detections", None)) and \
         hasattr(perception, "last_detections")
     dets_out: list[list[Any]] | None = [] if split else None
-    decoded = prefetch(src.images(cfg.batch_size))
+    decoded = prefetch(src.images(cfg.batch_size,
+                                  getattr(perception, "jpeg_min_long_side_px", None)))
     detected = None
     try:
         if dets_out is not None:

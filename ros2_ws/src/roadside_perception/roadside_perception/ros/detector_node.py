@@ -97,7 +97,8 @@ def load_perception(cfg: DetectorConfig, sensor_id: str,
         frame_id=cfg.frame_id, device=cfg.device, conf_threshold=cfg.conf_threshold,
         backend=cfg.backend, nms_radius_m=cfg.nms_radius_m if cfg.nms_radius_m > 0 else None,
         num_threads=cfg.num_threads if cfg.num_threads > 0 else None, mode=cfg.mode,
-        calibration=calibration, ground_method=cfg.ground_method, imgsz=cfg.imgsz or None)
+        calibration=calibration, ground_method=cfg.ground_method, imgsz=cfg.imgsz or None,
+        reduced_decode=cfg.reduced_decode)
     detector = perception.detector
     if cfg.mode == "one_stage" and detector.grid != calibration.grid:
         logger.warning(f"model grid {detector.grid!r} differs from the calibration grid "
@@ -142,6 +143,10 @@ class DetectorNode(Node):
         self._slot: LatestSlot[tuple[str, Any]] = LatestSlot()
         self._last_stamp_ns: int | None = None
         self._expected_size = self._admission_size(cfg)
+        # JPEG decode scale: the perception's (rp.pipeline.Perception.jpeg_min_long_side_px),
+        # full size when the debug image overlays the calibrated camera's pixels
+        self._decode_side = (None if cfg.publish_debug_image or not cfg.reduced_decode else
+                             getattr(perception, "jpeg_min_long_side_px", None))
         self._warm_up()
         self._make_interfaces(cfg)
         self._stop = threading.Event()
@@ -253,7 +258,8 @@ class DetectorNode(Node):
             else:
                 image = compressed_msg_to_bgr(msg, expected_size=self._expected_size,
                                               max_pixels=self.config.max_image_pixels,
-                                              strict_jpeg=self.config.jpeg_strict)
+                                              strict_jpeg=self.config.jpeg_strict,
+                                              min_long_side_px=self._decode_side)
         except BadImageMessage as err:
             return self._reject(err.reason, err)
         stamp_ns = stamp_to_ns(msg.header.stamp)

@@ -75,6 +75,9 @@ class DetectorConfig:
     jpeg_strict: bool = _f(True, "refuse JPEG frames that libjpeg warns about (damaged data);"
                                  " false: process them as decoded (for cameras whose JPEGs"
                                  " always carry a benign warning)")
+    reduced_decode: bool = _f(True, "one_stage: decode a JPEG frame at least twice the model's "
+                                    "input size at 1/2, 1/4 or 1/8 scale (libjpeg's reduced "
+                                    "DCT; not with publish_debug_image); false: full size")
     log_throttle_s: float = _f(5.0, "minimum seconds between repeated bad-frame warnings")
     latency_window: int = _f(300, "frames in the latency percentile window")
     smoothing_lag_s: float = _f(0.0, "> 0: also publish fixed-lag (RTS) smoothed states, this "
