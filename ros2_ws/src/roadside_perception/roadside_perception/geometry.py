@@ -65,8 +65,8 @@ WGS84_E2 = 6.69437999014e-3
 # ----------------------------------------------------------------------------------- angles
 def wrap_angle(a: ArrayLike) -> Any:
     """Wrap angle(s) in radians to (-pi, pi]; values already in range are returned unchanged."""
-    if type(a) is float or type(a) is int:  # the trackers' scalar calls: no array round trip
-        x = float(a)
+    if isinstance(a, float) or type(a) is int:  # the trackers' scalar calls (np.float64 is a
+        x = float(a)                             # float): no array round trip
         if -math.pi < x <= math.pi or x != x:
             return x
         x = (x + math.pi) % TWO_PI - math.pi   # Python's float % is numpy's np.mod
@@ -91,6 +91,8 @@ def quaternion_to_yaw(x: float, y: float, z: float, w: float) -> float:
 
 def angle_diff(a: ArrayLike, b: ArrayLike) -> Any:
     """Signed smallest difference a - b, wrapped to (-pi, pi]."""
+    if (isinstance(a, float) or type(a) is int) and (isinstance(b, float) or type(b) is int):
+        return wrap_angle(float(a) - float(b))  # scalars: the same IEEE difference
     return wrap_angle(np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64))
 
 

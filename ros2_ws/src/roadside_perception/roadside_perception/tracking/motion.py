@@ -27,6 +27,7 @@ Speed and its uncertainty: ``speed = |v|``; cv: ``speed_std = sqrt(J P_v Jᵀ)``
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import sys
@@ -411,14 +412,66 @@ def imm_transition_matrix(dt_s: float, sojourn_s: tuple[float, ...],
     M[np.arange(n), np.arange(n)] = stay
     g = math.exp(-0.5 * (speed_mps / entry_speed_mps) ** 2) if math.isfinite(entry_speed_mps) \
         else 1.0
-    if n > 2:
-        for i in range(1, n):
-            leave = M[i, 0] * (1.0 - g)
-            M[i, 0] -= leave
-            others = [j for j in range(1, n) if j != i]
-            M[i, others] += leave / len(others)
+    if n > 2:  # per moving row i: M[i, 0] -= leave; M[i, j] += leave / (n - 2), j != 0, i
+        leave = M[1:, 0] * (1.0 - g)
+        M[1:, 0] -= leave
+        M[1:, 1:] += (leave / (n - 2))[:, None] * (1.0 - np.eye(n - 1))  # + 0.0 on the diagonal
     M = np.maximum(M, _IMM_MIN_PROB * 1e-3)  # no exact zero: c̄ = μ M stays > 0
     return np.asarray(M / M.sum(axis=1, keepdims=True))
+
+
+@functools.lru_cache(maxsize=16)
+def _imm_step(dt_s: float, cfg: TrackerConfig) -> tuple[tuple[Array | None, Array], ...]:
+    """Per mode of ``cfg.imm_modes``, the (F, Q) of one prediction over ``dt_s`` (F None for
+    "ct", whose Jacobian depends on the state). A pure function of ``dt_s`` and the (frozen)
+    config, so every track of a frame shares one set (constant frame rate: one set per run);
+    read-only arrays."""
+    blocks = _axis_blocks(dt_s, cfg)
+    eps = _IMM_EPS_VAR * dt_s
+    out: list[tuple[Array | None, Array]] = []
+    for mode in cfg.imm_modes:
+        if mode == "ct":
+            F, Q = None, coordinated_turn_noise(dt_s, cfg)
+        else:
+            F, Q = _expand(blocks[mode][0]), _expand(blocks[mode][1])
+            Q[_W, _W] = eps
+            F.flags.writeable = False
+        Q.flags.writeable = False
+        out.append((F, Q))
+    return tuple(out)
+
+
+def _mixing_probabilities(imm: IMMEstimator) -> None:
+    """filterpy's ``IMMEstimator._compute_mixing_probabilities``, vectorised (the same
+    operations per element): ``c̄ = μ M``, ``ω[i, j] = M[i, j] μ[i] / c̄[j]``."""
+    imm.cbar = np.dot(imm.mu, imm.M)
+    imm.omega = (imm.M * imm.mu[:, None]) / imm.cbar[None, :]
+
+
+def _mix(xs: Array, Ps: Array, w: Array) -> tuple[Array, Array]:
+    """Gaussian mixtures of the N mode estimates ``xs`` (N, n, 1), ``Ps`` (N, n, n), one per
+    column of the weights ``w`` (N, K): ``x_k = Σ_j w[j, k] x_j``, ``P_k = Σ_j w[j, k] ((x_j −
+    x_k)(x_j − x_k)ᵀ + P_j)``, summed over j in order from zero as filterpy's loops do (so the
+    results are bit for bit theirs), the K mixtures at once."""
+    k = w.shape[1]
+    x = np.zeros((k, *xs.shape[1:]))
+    for j in range(len(xs)):
+        x += xs[j] * w[j][:, None, None]
+    P = np.zeros((k, *Ps.shape[1:]))
+    for j in range(len(xs)):
+        y = xs[j] - x
+        P += w[j][:, None, None] * (y * y.transpose(0, 2, 1) + Ps[j])
+    return x, P
+
+
+def _state_estimate(imm: IMMEstimator) -> None:
+    """filterpy's ``IMMEstimator._compute_state_estimate`` (``imm.x``, ``imm.P`` in place)
+    through :func:`_mix`."""
+    xs = np.stack([f.x for f in imm.filters])
+    Ps = np.stack([f.P for f in imm.filters])
+    x, P = _mix(xs, Ps, np.asarray(imm.mu, dtype=np.float64)[:, None])
+    imm.x[...] = x[0]
+    imm.P[...] = P[0]
 
 
 class InteractingMultipleModelFilter(_PositionVelocityViews):
@@ -456,24 +509,28 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
         self._ct = self._modes.index("ct") if "ct" in self._modes else None
 
     def predict(self, dt_s: float) -> None:
+        """``IMMEstimator.predict`` step for step (mixing with ω, each mode's prediction), the
+        mixing vectorised over the modes (:func:`_mix`, the same sums) and without filterpy's
+        state estimate under the *old* μ, which was overwritten right after: the estimate is
+        formed once, with the predicted probabilities c̄."""
         imm = self.imm
         imm.M = imm_transition_matrix(dt_s, self._sojourn, self.speed_mps,
                                       self._cfg.stationary_entry_speed_mps)
-        imm._compute_mixing_probabilities()
-        blocks = _axis_blocks(dt_s, self._cfg)
-        eps = _IMM_EPS_VAR * dt_s
-        for f, mode in zip(imm.filters, self._modes, strict=True):
-            if mode == "ct":
-                f.dt, f.Q = dt_s, coordinated_turn_noise(dt_s, self._cfg)
+        _mixing_probabilities(imm)
+        xs, Ps = _mix(np.stack([f.x for f in imm.filters]),
+                      np.stack([f.P for f in imm.filters]), imm.omega)
+        for i, (f, (F, Q)) in enumerate(zip(imm.filters, _imm_step(dt_s, self._cfg),
+                                            strict=True)):
+            if F is None:  # ct: its own (extended) prediction
+                f.dt = dt_s
             else:
-                F, Q = blocks[mode]
-                f.F, f.Q = _expand(F), _expand(Q)
-                f.Q[_W, _W] = eps
-        imm.predict()
-        for f in imm.filters:
+                f.F = F
+            f.Q = Q
+            f.x, f.P = xs[i], Ps[i]
+            f.predict()
             _cap_variance(f.P, _W, _MAX_YAW_RATE_VAR)
         imm.mu = imm.cbar.copy()
-        imm._compute_state_estimate()
+        _state_estimate(imm)
 
     def update(self, xy_m: Array, R: Array | None = None) -> None:
         """``IMMEstimator.update`` step for step, with each mode's likelihood N(y; 0, S) in
@@ -487,10 +544,10 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
             imm.likelihood[i] = _likelihood_2d(f)
         mu = imm.cbar * imm.likelihood
         imm.mu = mu / np.sum(mu)
-        imm._compute_mixing_probabilities()      # from the unfloored posterior, as filterpy
+        _mixing_probabilities(imm)               # from the unfloored posterior, as filterpy
         mu = np.maximum(imm.mu, _IMM_MIN_PROB)   # then the floor, and one state estimate
         imm.mu = mu / mu.sum()
-        imm._compute_state_estimate()
+        _state_estimate(imm)
         imm.x_post, imm.P_post = imm.x.copy(), imm.P.copy()
 
     @property

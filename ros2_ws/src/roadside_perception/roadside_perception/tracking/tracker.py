@@ -134,6 +134,7 @@ class _TrackState:
             if cfg.heading_filter else None
         self.widths: deque[float] = deque([float(det[2])], maxlen=cfg.size_window)
         self.lengths: deque[float] = deque([float(det[3])], maxlen=cfg.size_window)
+        self._size: tuple[float, float] | None = None  # medians of widths, lengths (cache)
         self.score = float(det[5])
         self.age = 1
         self.hits = 1
@@ -141,6 +142,18 @@ class _TrackState:
         self.last_hit_ns = stamp_ns
         self.stopped = False
         self.outside = False  # the last prediction left the sensor's view
+
+    def add_size(self, width_m: float, length_m: float) -> None:
+        self.widths.append(width_m)
+        self.lengths.append(length_m)
+        self._size = None
+
+    @property
+    def size_m(self) -> tuple[float, float]:
+        """(median width, median length) over the size window; computed once per change."""
+        if self._size is None:
+            self._size = (float(np.median(self.widths)), float(np.median(self.lengths)))
+        return self._size
 
     @property
     def object_class(self) -> ObjectClass:
@@ -278,8 +291,6 @@ class Tracker:
                 log.debug("track %d deleted after coasting", t.track_id)
                 continue
             t.filter.predict(dt_s)
-            t.outside = self.sensor is not None and not bool(
-                self.sensor.contains(t.filter.xy_m)[0])
             if t.heading is not None:
                 t.heading.predict(dt_s, t.cfg.heading_yaw_accel_std_rps2, standing=t.stopped)
                 t.yaw, t.yaw_rate = t.heading.yaw_rad, t.heading.yaw_rate_rps
@@ -289,6 +300,13 @@ class Tracker:
             t.age += 1
             alive.append(t)
         self._tracks = alive
+        if self.sensor is not None and alive:  # one field-of-view test for all predictions
+            inside = self.sensor.contains(np.array([t.filter.xy_m for t in alive]))
+            for t, ok in zip(alive, inside, strict=True):
+                t.outside = not bool(ok)
+        else:
+            for t in alive:
+                t.outside = False
 
     def _measurement_covs(self, dets: Array) -> Array:
         """(N, 2, 2) R of each detection (:class:`SensorModel`, else ``meas_std_m² I``)."""
@@ -393,8 +411,7 @@ class Tracker:
             if abs(step) > 0.5 * math.pi:
                 step = float(angle_diff(t.yaw, old_yaw - t.yaw_rate * dt_s + math.pi))
             t.yaw_rate += cfg.yaw_rate_alpha * (step / dt_s - t.yaw_rate)
-        t.widths.append(float(det[2]))
-        t.lengths.append(float(det[3]))
+        t.add_size(float(det[2]), float(det[3]))
         t.score += cfg.score_alpha * (float(det[5]) - t.score)
         t.hits += 1
         t.misses = 0
@@ -466,8 +483,9 @@ class Tracker:
             if t.category == "vehicle" and not own[i]:
                 d = det[:2] - xy[i]
                 c, s_ = math.cos(t.yaw), math.sin(t.yaw)
-                if abs(d[0] * c + d[1] * s_) < 0.5 * float(np.median(t.lengths)) and \
-                        abs(-d[0] * s_ + d[1] * c) < 0.5 * float(np.median(t.widths)):
+                width_m, length_m = t.size_m
+                if abs(d[0] * c + d[1] * s_) < 0.5 * length_m and \
+                        abs(-d[0] * s_ + d[1] * c) < 0.5 * width_m:
                     return True
         return False
 
@@ -484,7 +502,7 @@ class Tracker:
             x_m=float(xy[0]), y_m=float(xy[1]), vx_mps=float(v[0]), vy_mps=float(v[1]),
             speed_mps=speed, speed_std_mps=f.speed_std_mps, pos_std_m=f.pos_std_m,
             yaw_rad=t.yaw, yaw_rate_rps=yaw_rate,
-            width_m=float(np.median(t.widths)), length_m=float(np.median(t.lengths)),
+            width_m=t.size_m[0], length_m=t.size_m[1],
             score=t.score, age=t.age, hits=t.hits,
             time_since_update_s=(stamp_ns - t.last_hit_ns) * 1e-9, moving=not t.stopped,
             stationary_prob=f.stationary_prob, object_class=t.object_class)
