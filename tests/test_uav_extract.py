@@ -59,6 +59,29 @@ def test_hover_motion_starts_nominal_and_moves(tmp_path: Path) -> None:
     assert not np.allclose(Hs[1:, 2, :2], 0.0)               # tilt (perspective) present
 
 
+def test_view_centred_elsewhere_shows_the_vehicles_where_its_top_view_says(
+        tmp_path: Path) -> None:
+    """``centre_m`` puts another point of F at the image centre (a drone over the camera's
+    field of view): the top_view written maps it there, and the vehicles of frame 0 are drawn
+    where that top_view puts their truth poses."""
+    from roadside_perception.cli.uav_extract import main
+    out = tmp_path / "v"
+    assert main(["synth", "--out", str(out), "--scenario", "2", "--run", "1", "--width", "480",
+                 "--height", "320", "--fps", "5", "--duration-s", "0.4", "--start-s", "8",
+                 "--codec", "jpg", "--centre-m", "6", "-4"]) == 0
+    top = load_top_view(out / "top_view.yaml")
+    assert np.allclose(top.to_ground(np.array([[239.5, 159.5]])), [[6.0, -4.0]])
+    f0 = cv2.imread(str(out / "frames" / "000000.jpg")).astype(np.float64)
+    plate = cv2.imread(str(out / "clean_plate.png")).astype(np.float64)
+    changed = np.abs(f0 - plate).max(axis=2) > 40
+    truth = [r.split(",") for r in (out / "truth.csv").read_text().splitlines()[1:]]
+    seen = [r for r in truth if float(r[0]) == 0.0 and r[-1] == "1"]
+    assert seen                                                      # some vehicle in view
+    for r in seen:
+        u, v = np.round(top.to_top(np.array([[float(r[2]), float(r[3])]]))[0]).astype(int)
+        assert changed[v - 3:v + 4, u - 3:u + 4].mean() > 0.5, r      # drawn at its truth
+
+
 def test_stabilisation_is_sub_pixel_against_the_truth(turns: tuple[Path, object]) -> None:
     d, res = turns
     resid = stabilisation_error_px(d / "video", d / "ext")

@@ -7,7 +7,7 @@
       Writes DIR/uav_tracks.csv (t_s on the footage's clock), stabilisation.csv (per-frame
       homography, residual, flag; an interrupted run resumes after its last line),
       background.png, summary.json, qa.png.
-  uav_extract synth --out DIR [--scenario 2 --run 1 --duration-s 20 --fps 60]
+  uav_extract synth --out DIR [--scenario 2 --run 1 --duration-s 20 --fps 60 --centre-m X Y]
       A synthetic shaky hover video of a standard run with exact truth (truth.csv, hover.csv).
   uav_extract score TRACKS.csv TRUTH.csv
       Extraction errors against the truth of a synthetic video (JSON on stdout).
@@ -79,7 +79,7 @@ def _extract(a: argparse.Namespace) -> int:
 def _synth(a: argparse.Namespace) -> int:
     from ..synth.uav_video import HoverConfig, render_uav_video
     hc = HoverConfig(width=a.width, height=a.height, fps=a.fps, duration_s=a.duration_s,
-                     start_s=a.start_s, codec=a.codec)
+                     start_s=a.start_s, codec=a.codec, centre_m=tuple(a.centre_m))
     bar = Progress(sys.stderr, hc.n_frames, "uav_extract synth")
     render_uav_video(a.scenario, a.run, a.seed, hc, a.out, progress=lambda i, n: bar.update(1))
     bar.done()
@@ -121,6 +121,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--fps", type=float, default=60.0)
     s.add_argument("--width", type=int, default=1920)
     s.add_argument("--height", type=int, default=1080)
+    s.add_argument("--centre-m", type=float, nargs=2, default=(0.0, 0.0), metavar=("X", "Y"),
+                   help="point of F at the view's centre (default 0 0: the intersection's "
+                        "centre); e.g. over the roadside camera's field of view")
     s.add_argument("--codec", choices=("mjpg", "jpg"), default="mjpg",
                    help="MJPG video.avi or a JPEG sequence frames/")
     s.set_defaults(fn=_synth)

@@ -69,6 +69,7 @@ class HoverConfig:
     duration_s: float = 20.0
     start_s: float = 0.0                 # scenario time of frame 0
     m_per_px: float = M0_PER_PX
+    centre_m: tuple[float, float] = (0.0, 0.0)   # F point at the nominal view's centre
     drift_px: float = 18.0               # stationary std of the centre drift, per axis
     drift_tau_s: float = 6.0
     yaw_deg: float = 0.35                # std of the yaw wobble
@@ -89,6 +90,9 @@ class HoverConfig:
         if not (0 < self.fps <= 240 and 0 < self.duration_s <= 3600):
             raise ConfigError(f"HoverConfig: fps={self.fps!r} (0..240], duration_s="
                               f"{self.duration_s!r} (0..3600]")
+        if len(self.centre_m) != 2 or not all(abs(float(c)) <= 1000 for c in self.centre_m):
+            raise ConfigError(f"HoverConfig.centre_m {self.centre_m!r}; expected (x, y) in F, "
+                              "metres, |x|, |y| <= 1000")
         if self.codec not in ("mjpg", "jpg"):
             raise ConfigError(f"HoverConfig.codec {self.codec!r}; expected 'mjpg' or 'jpg'")
 
@@ -98,8 +102,11 @@ class HoverConfig:
 
 
 def reference_top_view(hc: HoverConfig) -> TopViewTransform:
-    """Reference (= frame 0, nominal) pixels <-> F: north up, F's origin at the image centre."""
-    return TopViewTransform(hc.m_per_px, 0.0, ((hc.width - 1) / 2.0, (hc.height - 1) / 2.0))
+    """Reference (= frame 0, nominal) pixels <-> F: north up, ``hc.centre_m`` (default F's
+    origin) at the image centre."""
+    cx, cy = (float(c) for c in hc.centre_m)
+    return TopViewTransform(hc.m_per_px, 0.0, ((hc.width - 1) / 2.0 - cx / hc.m_per_px,
+                                               (hc.height - 1) / 2.0 + cy / hc.m_per_px))
 
 
 def _ou(rng: np.random.Generator, n: int, dt: float, tau: float, std: float,
@@ -187,7 +194,8 @@ def render_uav_video(scenario: int, run: int, seed: int, hc: HoverConfig, out: P
         apps = {tr.plan.vehicle_id: fleet_appearance(tr.plan.vehicle_id, rng)
                 for tr in sim.trajectories}
     ref = reference_top_view(hc)
-    half = hc.m_per_px * (np.hypot(hc.width, hc.height) / 2 + 4 * hc.drift_px + 64)
+    half = hc.m_per_px * (np.hypot(hc.width, hc.height) / 2 + 4 * hc.drift_px + 64) \
+        + float(np.abs(np.asarray(hc.centre_m, np.float64)).max())
     top = TopViewRenderer(scene, light, seed, half_extent_m=float(half))
     # texture px -> reference px: same orientation, scale texture m/px over reference m/px
     tex_o = np.asarray(top.tex.top_view.origin_px)
