@@ -62,15 +62,16 @@ def test_hover_motion_starts_nominal_and_moves(tmp_path: Path) -> None:
 def test_view_centred_elsewhere_shows_the_vehicles_where_its_top_view_says(
         tmp_path: Path) -> None:
     """``centre_m`` puts another point of F at the image centre (a drone over the camera's
-    field of view): the top_view written maps it there, and the vehicles of frame 0 are drawn
-    where that top_view puts their truth poses."""
+    field of view), ``m_per_px`` flies it higher: the top_view written maps the centre there
+    at that scale, and the vehicles of frame 0 are drawn where it puts their truth poses."""
     from roadside_perception.cli.uav_extract import main
     out = tmp_path / "v"
-    assert main(["synth", "--out", str(out), "--scenario", "2", "--run", "1", "--width", "480",
-                 "--height", "320", "--fps", "5", "--duration-s", "0.4", "--start-s", "8",
-                 "--codec", "jpg", "--centre-m", "6", "-4"]) == 0
+    assert main(["synth", "--out", str(out), "--scenario", "2", "--run", "1", "--width", "240",
+                 "--height", "160", "--fps", "5", "--duration-s", "0.4", "--start-s", "8",
+                 "--codec", "jpg", "--centre-m", "6", "-4", "--m-per-px", "0.1"]) == 0
     top = load_top_view(out / "top_view.yaml")
-    assert np.allclose(top.to_ground(np.array([[239.5, 159.5]])), [[6.0, -4.0]])
+    assert top.m_per_px == pytest.approx(0.1)
+    assert np.allclose(top.to_ground(np.array([[119.5, 79.5]])), [[6.0, -4.0]])
     f0 = cv2.imread(str(out / "frames" / "000000.jpg")).astype(np.float64)
     plate = cv2.imread(str(out / "clean_plate.png")).astype(np.float64)
     changed = np.abs(f0 - plate).max(axis=2) > 40
@@ -79,7 +80,7 @@ def test_view_centred_elsewhere_shows_the_vehicles_where_its_top_view_says(
     assert seen                                                      # some vehicle in view
     for r in seen:
         u, v = np.round(top.to_top(np.array([[float(r[2]), float(r[3])]]))[0]).astype(int)
-        assert changed[v - 3:v + 4, u - 3:u + 4].mean() > 0.5, r      # drawn at its truth
+        assert changed[v - 2:v + 3, u - 2:u + 3].mean() > 0.5, r      # drawn at its truth
 
 
 def test_stabilisation_is_sub_pixel_against_the_truth(turns: tuple[Path, object]) -> None:

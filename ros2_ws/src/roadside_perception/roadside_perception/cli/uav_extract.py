@@ -79,7 +79,8 @@ def _extract(a: argparse.Namespace) -> int:
 def _synth(a: argparse.Namespace) -> int:
     from ..synth.uav_video import HoverConfig, render_uav_video
     hc = HoverConfig(width=a.width, height=a.height, fps=a.fps, duration_s=a.duration_s,
-                     start_s=a.start_s, codec=a.codec, centre_m=tuple(a.centre_m))
+                     start_s=a.start_s, codec=a.codec, centre_m=tuple(a.centre_m),
+                     m_per_px=a.m_per_px)
     bar = Progress(sys.stderr, hc.n_frames, "uav_extract synth")
     render_uav_video(a.scenario, a.run, a.seed, hc, a.out, progress=lambda i, n: bar.update(1))
     bar.done()
@@ -121,6 +122,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--fps", type=float, default=60.0)
     s.add_argument("--width", type=int, default=1920)
     s.add_argument("--height", type=int, default=1080)
+    s.add_argument("--m-per-px", type=float, default=0.05,
+                   help="ground resolution at the nominal altitude (0.05: the paper's drone)")
     s.add_argument("--centre-m", type=float, nargs=2, default=(0.0, 0.0), metavar=("X", "Y"),
                    help="point of F at the view's centre (default 0 0: the intersection's "
                         "centre); e.g. over the roadside camera's field of view")

@@ -149,11 +149,12 @@ class TopViewRenderer:
     """Draws nadir frames over the UAV texture."""
 
     def __init__(self, cfg: SceneConfig, lighting: Lighting, seed: int = 0,
-                 half_extent_m: float | None = None) -> None:
-        """``half_extent_m``: cover [-h, h]^2 at the finest texture scale instead of the
-        standard UAV image (the hover video needs a margin around its nominal view)."""
+                 half_extent_m: float | None = None, m_per_px: float = M0_PER_PX) -> None:
+        """``half_extent_m``: cover [-h, h]^2 at ``m_per_px`` (default the finest texture
+        scale) instead of the standard UAV image (the hover video needs a margin around its
+        nominal view, and draws at the drone's ground resolution)."""
         self.tex = uav_texture(cfg) if half_extent_m is None else \
-            ground_texture(cfg, M0_PER_PX, float(half_extent_m))
+            ground_texture(cfg, float(m_per_px), float(half_extent_m))
         self.light = lighting
         exposure = np.asarray(lighting.exposure_bgr, np.float32)
         self.background = np.clip(self.tex.image_bgr * exposure, 0, 255).astype(np.uint8)

@@ -90,6 +90,8 @@ class HoverConfig:
         if not (0 < self.fps <= 240 and 0 < self.duration_s <= 3600):
             raise ConfigError(f"HoverConfig: fps={self.fps!r} (0..240], duration_s="
                               f"{self.duration_s!r} (0..3600]")
+        if not 0.005 <= self.m_per_px <= 1.0:
+            raise ConfigError(f"HoverConfig.m_per_px {self.m_per_px!r}; expected 0.005..1.0")
         if len(self.centre_m) != 2 or not all(abs(float(c)) <= 1000 for c in self.centre_m):
             raise ConfigError(f"HoverConfig.centre_m {self.centre_m!r}; expected (x, y) in F, "
                               "metres, |x|, |y| <= 1000")
@@ -196,7 +198,9 @@ def render_uav_video(scenario: int, run: int, seed: int, hc: HoverConfig, out: P
     ref = reference_top_view(hc)
     half = hc.m_per_px * (np.hypot(hc.width, hc.height) / 2 + 4 * hc.drift_px + 64) \
         + float(np.abs(np.asarray(hc.centre_m, np.float64)).max())
-    top = TopViewRenderer(scene, light, seed, half_extent_m=float(half))
+    # drawn at the drone's resolution: the warp to each frame then only shifts and turns by
+    # the hover (a 2x downsampling warp would point-sample the vehicles' exact coverage)
+    top = TopViewRenderer(scene, light, seed, half_extent_m=float(half), m_per_px=hc.m_per_px)
     # texture px -> reference px: same orientation, scale texture m/px over reference m/px
     tex_o = np.asarray(top.tex.top_view.origin_px)
     k = top.tex.m_per_px / hc.m_per_px

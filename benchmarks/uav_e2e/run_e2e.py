@@ -1,0 +1,287 @@
+"""End to end (issue 12): the drone's video instead of exact tracks, through the whole chain.
+
+Two arms, everything else the same (images, split, seed, training settings, test truth):
+
+  exact       the synthetic runs' exact UAV tracks (uav_tracks.csv written by `synth`)
+  extracted   for each train/val run, its hover video rendered *without* the track CSV
+              (`uav_extract synth`, the run's own UAV clock, a view centred over the camera's
+              field of view), then `uav_extract extract` -> uav_tracks.csv
+
+  -> make_dataset -> train (short, from the COCO YOLOv5n) -> evaluate_model on test_in (runs 5
+  of scenarios 1, 2, 4, labels from the exact tracks for both arms) and bag_tool eval on
+  s1_r5, s2_r5, s4_r5 (exact truth). The issue's floor: the extracted arm within 10 % of the
+  exact arm in recall within 1 m and median position error.
+
+Every step skips what is done (training resumes from last.pt), so the script can be rerun
+after an interruption; each command is printed before it runs. Run from the repository root
+after `source env.sh`:
+
+    nice -n 10 python benchmarks/uav_e2e/run_e2e.py               # all steps
+    nice -n 10 python benchmarks/uav_e2e/run_e2e.py --steps uav   # one step
+    python benchmarks/uav_e2e/run_e2e.py --steps summary          # tables from what exists
+"""
+
+from __future__ import annotations
+
+import argparse
+import filecmp
+import json
+import shlex
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+TRAINVAL = [f"s{s}_r{r}" for s in (1, 2, 4) for r in (1, 2, 3, 4)]
+TEST = ["s1_r5", "s2_r5", "s4_r5"]
+ARMS = ("exact", "extracted")
+STEPS = ("data", "uav", "datasets", "train", "eval", "summary")
+
+
+def sh(cmd: list[str], log: Path | None = None) -> None:
+    print("+ " + " ".join(shlex.quote(c) for c in cmd), flush=True)
+    if log is None:
+        subprocess.run(cmd, check=True)
+        return
+    with log.open("a") as f:
+        subprocess.run(cmd, check=True, stdout=f, stderr=subprocess.STDOUT)
+
+
+def rp(*args: str) -> list[str]:
+    return ["ros2", "run", "roadside_perception", *args]
+
+
+def step_data(a: argparse.Namespace) -> None:
+    if all((a.runs / r / "run.json").exists() for r in TRAINVAL + TEST):
+        return
+    sh(rp("synth", "--out", str(a.runs), "--seed", str(a.seed), "--scenarios", "1", "2", "4"))
+
+
+def step_uav(a: argparse.Namespace) -> None:
+    """Hover video of each train/val run on the run's UAV clock, then uav_extract."""
+    for name in TRAINVAL:
+        run = a.runs / name
+        meta = json.loads((run / "run.json").read_text())
+        d = a.work / "uav" / name
+        video, ext = d / "video", d / "ext"
+        if not (video / "uav_video.json").exists():
+            # video frame 0 = UAV time 0 = roadside stamp uav_t0_stamp_ns (make_dataset's clock)
+            lead = (meta["first_stamp_ns"] - meta["uav_t0_stamp_ns"]) * 1e-9
+            w, h = a.uav_size.split("x")
+            sh(rp("uav_extract", "synth", "--out", str(video), "--scenario",
+                  str(meta["scenario"]), "--run", str(meta["run"]), "--seed", str(meta["seed"]),
+                  "--start-s", f"{meta['start_s'] - lead:.6f}", "--duration-s",
+                  f"{meta['duration_s'] + lead + 0.5:.6f}", "--fps", str(a.uav_fps),
+                  "--width", w, "--height", h, "--m-per-px", str(a.uav_m_per_px),
+                  "--centre-m", *map(str, a.uav_centre)))
+        if not (ext / "summary.json").exists():
+            sh(rp("uav_extract", "extract", str(video / "video.avi"), "--top-view",
+                  str(video / "top_view.yaml"), "--clean-plate", str(video / "clean_plate.png"),
+                  "--out", str(ext)))
+        score = d / "score.json"
+        if not score.exists():
+            out = subprocess.run(rp("uav_extract", "score", str(ext / "uav_tracks.csv"),
+                                    str(video / "truth.csv")), check=True,
+                                 capture_output=True, text=True).stdout
+            score.write_text(out)
+        fake = a.work / "runs_extracted" / name     # the run with the extracted tracks
+        fake.mkdir(parents=True, exist_ok=True)
+        for f in ("run.json", "calibration.yaml", "bag"):
+            if not (fake / f).exists():
+                (fake / f).symlink_to((run / f).resolve())
+        if not (fake / "uav_tracks.csv").exists() or not filecmp.cmp(
+                ext / "uav_tracks.csv", fake / "uav_tracks.csv", shallow=False):
+            shutil.copy(ext / "uav_tracks.csv", fake / "uav_tracks.csv")  # else make_dataset
+            # would see a new mtime and rebuild the run
+
+
+def step_datasets(a: argparse.Namespace) -> None:
+    sh(rp("make_dataset", "--runs", *[str(a.runs / r) for r in TRAINVAL + TEST], "--out",
+          str(a.work / "ds_exact"), "--seed", str(a.seed)))
+    sh(rp("make_dataset", "--runs", *[str(a.work / "runs_extracted" / r) for r in TRAINVAL],
+          "--out", str(a.work / "ds_extracted"), "--seed", str(a.seed)))
+
+
+def step_train(a: argparse.Namespace) -> None:
+    for arm in ARMS:
+        out = a.work / f"train_{arm}"
+        if (out / "summary.json").exists():
+            continue
+        if (out / "last.pt").exists():
+            sh(rp("train", "--resume", "--out", str(out)))
+            continue
+        sh(rp("train", "--data", str(a.work / f"ds_{arm}"), "--weights", a.weights,
+              "--freeze", "2", "--imgsz", str(a.imgsz), "--epochs", str(a.epochs), "--batch",
+              str(a.batch), "--warmup-epochs", "0.5", "--seed", str(a.seed),
+              "--max-train-images", str(a.max_train), "--max-val-images", str(a.max_val),
+              "--workers", "1", "--out", str(out)))
+
+
+def step_eval(a: argparse.Namespace) -> None:
+    for arm in ARMS:
+        model = a.work / f"train_{arm}" / "best.pt"
+        ev = a.work / f"eval_{arm}"
+        if not (ev / "detection_metrics.json").exists():
+            sh(rp("evaluate_model", "--data", str(a.work / "ds_exact"), "--model", str(model),
+                  "--splits", "test_in", "--gate-m", "1.0", "--out", str(ev)))
+        for run in TEST:
+            if not (ev / "bag" / run / "metrics.json").exists():
+                sh(rp("bag_tool", "eval", str(a.runs / run), "--model", str(model),
+                      "--no-figures", "--out", str(ev / "bag" / run)))
+
+
+def _label_agreement(a: argparse.Namespace) -> dict:
+    """Labels of the train/val images from extracted vs exact tracks (Hungarian, 2 m)."""
+    from bench_uav_extract import _labels
+    from roadside_perception.geometry import angle_diff
+    from scipy.optimize import linear_sum_assignment
+    la, lb = _labels(a.work / "ds_exact"), _labels(a.work / "ds_extracted")
+    pos, yaw, dw, dl, n_a, n_b = [], [], [], [], 0, 0
+    for k, b in lb.items():
+        x = la.get(k, np.zeros((0, 5)))
+        n_a, n_b = n_a + len(x), n_b + len(b)
+        if not len(x) or not len(b):
+            continue
+        dd = np.linalg.norm(x[:, None, :2] - b[None, :, :2], axis=2)
+        r, c = linear_sum_assignment(np.where(dd < 2.0, dd, 1e6))
+        for i, j in zip(r, c, strict=True):
+            if dd[i, j] < 2.0:
+                pos.append(dd[i, j])
+                yaw.append(abs(float(angle_diff(b[j, 4], x[i, 4]))))
+                dw.append(b[j, 2] - x[i, 2])
+                dl.append(b[j, 3] - x[i, 3])
+    return {"exact_labels": n_a, "extracted_labels": n_b, "matched_2m": len(pos),
+            "pos_median_m": float(np.median(pos)), "pos_p95_m": float(np.percentile(pos, 95)),
+            "yaw_median_deg": float(np.degrees(np.median(yaw))),
+            "width_mean_err_m": float(np.mean(dw)), "length_mean_err_m": float(np.mean(dl))}
+
+
+def step_summary(a: argparse.Namespace) -> None:
+    res: dict = {"settings": {k: (str(v) if isinstance(v, Path) else v)
+                              for k, v in vars(a).items() if k != "steps"}}
+    res["extraction"] = {r: json.loads((a.work / "uav" / r / "score.json").read_text())
+                         for r in TRAINVAL if (a.work / "uav" / r / "score.json").exists()}
+    if (a.work / "ds_extracted" / "manifest.json").exists():
+        res["labels"] = _label_agreement(a)
+        me = json.loads((a.work / "ds_exact" / "manifest.json").read_text())
+        mx = json.loads((a.work / "ds_extracted" / "manifest.json").read_text())
+        res["labels"]["splits_exact"], res["labels"]["splits_extracted"] = \
+            me["splits"], mx["splits"]
+    for arm in ARMS:
+        ev = a.work / f"eval_{arm}"
+        if not (ev / "detection_metrics.json").exists():
+            continue
+        m = json.loads((ev / "detection_metrics.json").read_text())
+        t = m["per_split"]["test_in"]
+        row = {"images": t["n_images"], "labels": t["n_labels"],
+               "recall_1m": t["recall_at_m"]["1"], "recall_2m": t["recall_at_m"]["2"],
+               "precision": t["precision"], "pos_median_m": t["position_error_m"]["median"],
+               "yaw_median_deg": t["yaw_error_deg"]["median"],
+               "per_run": {k: {"recall_1m": v["recall_at_m"]["1"],
+                               "pos_median_m": v["position_error_m"]["median"]}
+                           for k, v in m["per_run"].items()}}
+        summ = json.loads((a.work / f"train_{arm}" / "summary.json").read_text()) \
+            if (a.work / f"train_{arm}" / "summary.json").exists() else {}
+        row["train"] = {k: summ[k] for k in ("epochs", "best_epoch", "best_val_loss",
+                                             "train_images", "wall_s") if k in summ}
+        row["tracker"] = {}
+        for run in TEST:
+            p = ev / "bag" / run / "metrics.json"
+            if p.exists():
+                b = json.loads(p.read_text())
+                row["tracker"][run] = {"precision": b["precision"], "recall": b["recall"],
+                                       "pos_median_m": b["position_error_m"]["median"],
+                                       "yaw_median_deg": b["yaw_error_deg"]["median"]}
+        res[arm] = row
+    lines = ["# End to end: drone video -> uav_extract -> make_dataset -> train -> eval",
+             "", "Settings: " + ", ".join(f"{k} {v}" for k, v in res["settings"].items()), ""]
+    if res["extraction"]:
+        lines += ["## Extraction (train/val runs, against the video's exact truth)", "",
+                  "| run | found | centre RMS m | yaw RMS deg | size max m | speed RMSE m/s "
+                  "| id sw |", "|---|---|---|---|---|---|---|"]
+        for r, s in res["extraction"].items():
+            lines.append(f"| {r} | {s['found_fraction']:.3f} | {s['centre_rms_m']:.3f} | "
+                         f"{s['yaw_rms_deg']:.2f} | {s['size_max_abs_err_m']:.2f} | "
+                         f"{s['speed_rmse_mps']:.3f} | {s['id_switches']} |")
+        lines.append("")
+    if "labels" in res:
+        lb = res["labels"]
+        lines += ["## Labels (train/val images)", "",
+                  f"exact {lb['exact_labels']}, extracted {lb['extracted_labels']}, matched "
+                  f"within 2 m {lb['matched_2m']}; position difference median "
+                  f"{lb['pos_median_m']:.3f} m (p95 {lb['pos_p95_m']:.3f}), yaw median "
+                  f"{lb['yaw_median_deg']:.2f} deg, width {lb['width_mean_err_m']:+.3f} m, "
+                  f"length {lb['length_mean_err_m']:+.3f} m (mean, extracted - exact); "
+                  f"splits exact {lb['splits_exact']}, extracted {lb['splits_extracted']}", ""]
+    if all(arm in res for arm in ARMS):
+        e, x = res["exact"], res["extracted"]
+        lines += ["## Models on the in-context test (test_in: s1_r5, s2_r5, s4_r5; exact "
+                  "labels)", "",
+                  "| arm | recall 1 m | recall 2 m | precision | pos median m | yaw median "
+                  "deg | best epoch |", "|---|---|---|---|---|---|---|"]
+        for arm in ARMS:
+            r = res[arm]
+            lines.append(f"| {arm} | {r['recall_1m']:.3f} | {r['recall_2m']:.3f} | "
+                         f"{r['precision']:.3f} | {r['pos_median_m']:.3f} | "
+                         f"{r['yaw_median_deg']:.2f} | {r['train'].get('best_epoch', '?')} |")
+        rec_ok = x["recall_1m"] >= 0.9 * e["recall_1m"]
+        pos_ok = x["pos_median_m"] <= 1.1 * e["pos_median_m"]
+        res["floor"] = {"recall_ratio": x["recall_1m"] / e["recall_1m"],
+                        "pos_median_ratio": x["pos_median_m"] / e["pos_median_m"],
+                        "recall_within_10pct": rec_ok, "pos_within_10pct": pos_ok}
+        lines += ["", f"Floor (extracted within 10 % of exact): recall 1 m ratio "
+                  f"{res['floor']['recall_ratio']:.3f} ({'met' if rec_ok else 'NOT met'}), "
+                  f"median position error ratio {res['floor']['pos_median_ratio']:.3f} "
+                  f"({'met' if pos_ok else 'NOT met'}).", "",
+                  "Tracked (bag_tool eval, exact truth):", "",
+                  "| run | arm | precision | recall | pos median m | yaw median deg |",
+                  "|---|---|---|---|---|---|"]
+        for run in TEST:
+            for arm in ARMS:
+                t = res[arm]["tracker"].get(run)
+                if t:
+                    lines.append(f"| {run} | {arm} | {t['precision']:.3f} | {t['recall']:.3f} "
+                                 f"| {t['pos_median_m']:.3f} | {t['yaw_median_deg']:.2f} |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    (HERE / "results.md").write_text(text)
+    (HERE / "results.json").write_text(json.dumps(res, indent=1) + "\n")
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--steps", nargs="+", choices=STEPS, default=list(STEPS))
+    p.add_argument("--runs", type=Path, default=Path("data/runs"),
+                   help="standard synthetic runs (synth --out DIR --seed 0)")
+    p.add_argument("--work", type=Path, default=Path("data/uav_e2e"))
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--uav-size", default="600x600",
+                   help="hover video size (600x600 at 0.1 m/px: 60 x 60 m, the labels' area)")
+    p.add_argument("--uav-m-per-px", type=float, default=0.1,
+                   help="ground resolution (0.1: a drone twice the paper's altitude, which "
+                        "fits this benchmark in a shared 2-core CPU; 0.05 with 1200x1200)")
+    p.add_argument("--uav-fps", type=float, default=10.0)
+    p.add_argument("--uav-centre", type=float, nargs=2, default=(12.5, 12.5),
+                   help="F point under the drone: the middle of the labels' x, y range "
+                        "(-15..40 m on the standard site)")
+    p.add_argument("--weights", default="../shared/weights/yolov5n.pt")
+    p.add_argument("--imgsz", type=int, default=320)
+    p.add_argument("--epochs", type=int, default=3)
+    p.add_argument("--batch", type=int, default=16)
+    p.add_argument("--max-train", type=int, default=1000)
+    p.add_argument("--max-val", type=int, default=150)
+    a = p.parse_args()
+    a.work.mkdir(parents=True, exist_ok=True)
+    for s in STEPS:
+        if s in a.steps:
+            globals()[f"step_{s}"](a)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
