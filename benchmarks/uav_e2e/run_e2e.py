@@ -36,7 +36,8 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
-TRAINVAL = [f"s{s}_r{r}" for s in (1, 2, 4) for r in (1, 2, 3, 4)]
+ALL_TRAINVAL = [f"s{s}_r{r}" for s in (1, 2, 4) for r in (1, 2, 3, 4)]
+TRAINVAL = list(ALL_TRAINVAL)                 # --trainval-runs narrows it
 TEST = ["s1_r5", "s2_r5", "s4_r5"]
 ARMS = ("exact", "extracted")
 STEPS = ("data", "uav", "datasets", "train", "eval", "summary")
@@ -100,33 +101,36 @@ def step_uav(a: argparse.Namespace) -> None:
 
 
 def step_datasets(a: argparse.Namespace) -> None:
-    sh(rp("make_dataset", "--runs", *[str(a.runs / r) for r in TRAINVAL + TEST], "--out",
-          str(a.work / "ds_exact"), "--seed", str(a.seed)))
-    sh(rp("make_dataset", "--runs", *[str(a.work / "runs_extracted" / r) for r in TRAINVAL],
-          "--out", str(a.work / "ds_extracted"), "--seed", str(a.seed)))
+    if "exact" in a.arms:
+        sh(rp("make_dataset", "--runs", *[str(a.runs / r) for r in TRAINVAL + TEST], "--out",
+              str(a.sub / "ds_exact"), "--seed", str(a.seed)))
+    if "extracted" in a.arms:
+        sh(rp("make_dataset", "--runs", *[str(a.work / "runs_extracted" / r) for r in TRAINVAL],
+              "--out", str(a.sub / "ds_extracted"), "--seed", str(a.seed)))
 
 
 def step_train(a: argparse.Namespace) -> None:
-    for arm in ARMS:
-        out = a.work / f"train_{arm}"
+    for arm in a.arms:
+        out = a.sub / f"train_{arm}"
         if (out / "summary.json").exists():
             continue
         if (out / "last.pt").exists():
             sh(rp("train", "--resume", "--out", str(out)))
             continue
-        sh(rp("train", "--data", str(a.work / f"ds_{arm}"), "--weights", a.weights,
+        sh(rp("train", "--data", str(a.sub / f"ds_{arm}"), "--weights", a.weights,
               "--freeze", "2", "--imgsz", str(a.imgsz), "--epochs", str(a.epochs), "--batch",
-              str(a.batch), "--warmup-epochs", "0.5", "--seed", str(a.seed),
+              str(a.batch), "--nominal-batch", str(a.batch), "--warmup-epochs", "0.5",
+              "--seed", str(a.seed),
               "--max-train-images", str(a.max_train), "--max-val-images", str(a.max_val),
               "--workers", "1", "--out", str(out)))
 
 
 def step_eval(a: argparse.Namespace) -> None:
-    for arm in ARMS:
-        model = a.work / f"train_{arm}" / "best.pt"
-        ev = a.work / f"eval_{arm}"
+    for arm in a.arms:
+        model = a.sub / f"train_{arm}" / "best.pt"
+        ev = a.sub / f"eval_{arm}"
         if not (ev / "detection_metrics.json").exists():
-            sh(rp("evaluate_model", "--data", str(a.work / "ds_exact"), "--model", str(model),
+            sh(rp("evaluate_model", "--data", str(a.sub / "ds_exact"), "--model", str(model),
                   "--splits", "test_in", "--gate-m", "1.0", "--out", str(ev)))
         for run in TEST:
             if not (ev / "bag" / run / "metrics.json").exists():
@@ -139,7 +143,7 @@ def _label_agreement(a: argparse.Namespace) -> dict:
     from bench_uav_extract import _labels
     from roadside_perception.geometry import angle_diff
     from scipy.optimize import linear_sum_assignment
-    la, lb = _labels(a.work / "ds_exact"), _labels(a.work / "ds_extracted")
+    la, lb = _labels(a.sub / "ds_exact"), _labels(a.sub / "ds_extracted")
     pos, yaw, dw, dl, n_a, n_b = [], [], [], [], 0, 0
     for k, b in lb.items():
         x = la.get(k, np.zeros((0, 5)))
@@ -162,17 +166,18 @@ def _label_agreement(a: argparse.Namespace) -> dict:
 
 def step_summary(a: argparse.Namespace) -> None:
     res: dict = {"settings": {k: (str(v) if isinstance(v, Path) else v)
-                              for k, v in vars(a).items() if k != "steps"}}
+                              for k, v in vars(a).items() if k not in ("steps", "sub")},
+           "trainval_runs": TRAINVAL}
     res["extraction"] = {r: json.loads((a.work / "uav" / r / "score.json").read_text())
                          for r in TRAINVAL if (a.work / "uav" / r / "score.json").exists()}
-    if (a.work / "ds_extracted" / "manifest.json").exists():
+    if (a.sub / "ds_extracted" / "manifest.json").exists():
         res["labels"] = _label_agreement(a)
-        me = json.loads((a.work / "ds_exact" / "manifest.json").read_text())
-        mx = json.loads((a.work / "ds_extracted" / "manifest.json").read_text())
+        me = json.loads((a.sub / "ds_exact" / "manifest.json").read_text())
+        mx = json.loads((a.sub / "ds_extracted" / "manifest.json").read_text())
         res["labels"]["splits_exact"], res["labels"]["splits_extracted"] = \
             me["splits"], mx["splits"]
     for arm in ARMS:
-        ev = a.work / f"eval_{arm}"
+        ev = a.sub / f"eval_{arm}"
         if not (ev / "detection_metrics.json").exists():
             continue
         m = json.loads((ev / "detection_metrics.json").read_text())
@@ -184,8 +189,8 @@ def step_summary(a: argparse.Namespace) -> None:
                "per_run": {k: {"recall_1m": v["recall_at_m"]["1"],
                                "pos_median_m": v["position_error_m"]["median"]}
                            for k, v in m["per_run"].items()}}
-        summ = json.loads((a.work / f"train_{arm}" / "summary.json").read_text()) \
-            if (a.work / f"train_{arm}" / "summary.json").exists() else {}
+        summ = json.loads((a.sub / f"train_{arm}" / "summary.json").read_text()) \
+            if (a.sub / f"train_{arm}" / "summary.json").exists() else {}
         row["train"] = {k: summ[k] for k in ("epochs", "best_epoch", "best_val_loss",
                                              "train_images", "wall_s") if k in summ}
         row["tracker"] = {}
@@ -256,6 +261,12 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--steps", nargs="+", choices=STEPS, default=list(STEPS))
+    p.add_argument("--arms", nargs="+", choices=ARMS, default=list(ARMS),
+                   help="datasets / train / eval only these arms (the exact arm needs no "
+                        "video: it can train while the videos are extracted)")
+    p.add_argument("--trainval-runs", default=",".join(ALL_TRAINVAL),
+                   help="the train/val runs of both arms (default: runs 1-4 of scenarios 1, 2, "
+                        "4)")
     p.add_argument("--runs", type=Path, default=Path("data/runs"),
                    help="standard synthetic runs (synth --out DIR --seed 0)")
     p.add_argument("--work", type=Path, default=Path("data/uav_e2e"))
@@ -271,12 +282,18 @@ def main() -> int:
                         "(-15..40 m on the standard site)")
     p.add_argument("--weights", default="../shared/weights/yolov5n.pt")
     p.add_argument("--imgsz", type=int, default=320)
-    p.add_argument("--epochs", type=int, default=3)
+    p.add_argument("--epochs", type=int, default=2)
     p.add_argument("--batch", type=int, default=16)
-    p.add_argument("--max-train", type=int, default=1000)
+    p.add_argument("--max-train", type=int, default=800)
     p.add_argument("--max-val", type=int, default=150)
     a = p.parse_args()
-    a.work.mkdir(parents=True, exist_ok=True)
+    TRAINVAL[:] = [r for r in a.trainval_runs.split(",") if r]
+    if not TRAINVAL or set(TRAINVAL) - set(ALL_TRAINVAL):
+        p.error(f"--trainval-runs {a.trainval_runs!r}: expected some of {ALL_TRAINVAL}")
+    # videos and extractions per run in WORK/uav, WORK/runs_extracted; datasets, models and
+    # evaluations of this choice of train/val runs in WORK/<choice>
+    a.sub = a.work / ("all" if TRAINVAL == ALL_TRAINVAL else "_".join(TRAINVAL))
+    a.sub.mkdir(parents=True, exist_ok=True)
     for s in STEPS:
         if s in a.steps:
             globals()[f"step_{s}"](a)
