@@ -120,3 +120,45 @@ def test_bad_inputs_raise() -> None:
         scenario_specs(7)
     with pytest.raises(ConfigError, match="duration_s"):
         build_scenario(1, 1, 0, duration_s=-1.0)
+
+
+
+def _two_in_a_lane(car_following: str, gap_m: float, v_lead: float,
+                   lead_held: bool) -> list:  # type: ignore[type-arg]
+    """A leader ``gap_m`` (bumper to bumper) ahead of a follower at 10 m/s in one lane."""
+    from roadside_perception.synth.motion import Plan, simulate
+
+    cfg = SceneConfig()
+    path = build_path(cfg, Movement("W", "E", 0, 0))
+    s_lead = path.stop_s_m - 0.8 - 2.25 - 2.0 if lead_held else 100.0
+    lead = Plan(1, "sedan", 4.5, 1.8, path, max(v_lead, 1.0), s_lead, v_lead, 2.0,
+                float("inf") if lead_held else None)
+    follow = Plan(2, "sedan", 4.5, 1.8, path, 10.0, s_lead - 4.5 - gap_m, 10.0, 2.0)
+    return simulate([lead, follow], 0.0, 15.0, car_following=car_following)
+
+
+def test_acc_brakes_like_a_driver_where_the_idm_brakes_in_an_emergency() -> None:
+    """Treiber & Kesting's ACC model vs the IDM: toward a standing queue seen from afar both
+    stop without touching it within AASHTO's 3.4 m/s²; when a slower vehicle appears 8 m
+    ahead (a cut-in, or crossing traffic entering the lane) the IDM brakes at the emergency
+    clip, the ACC within the comfortable range."""
+    hardest = {}
+    for model in ("idm", "acc"):
+        for case, args in (("queue", (60.0, 0.0, True)), ("cut-in", (8.0, 7.0, False))):
+            lead, follow = _two_in_a_lane(model, *args)
+            gap = lead.s_m - follow.s_m - 4.5  # bumper to bumper (one path, one length)
+            assert gap.min() > 1.0, (model, case, gap.min())  # no crash
+            hardest[model, case] = float(-follow.a_mps2.min())
+        assert _two_in_a_lane(model, 60.0, 0.0, True)[1].v_mps[-1] < 0.05  # queued: stands
+    assert max(hardest["idm", "queue"], hardest["acc", "queue"]) < 3.4, hardest
+    assert hardest["acc", "cut-in"] < 3.4 < 5.0 < hardest["idm", "cut-in"], hardest
+
+
+def test_car_following_model_is_checked_and_idm_stays_the_default() -> None:
+    from roadside_perception.synth import motion
+
+    with pytest.raises(ConfigError, match="car_following"):
+        motion.simulate([], 0.0, 1.0, car_following="gipps")
+    a = _two_in_a_lane("idm", 8.0, 7.0, False)
+    b = motion.simulate([a[0].plan, a[1].plan], 0.0, 15.0)  # the rendered runs' default
+    np.testing.assert_array_equal(a[1].s_m, b[1].s_m)

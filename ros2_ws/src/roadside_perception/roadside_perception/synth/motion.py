@@ -13,6 +13,13 @@ Conventions
   line while a hold is active. A hold ends at ``hold_until_s`` once the intersection box holds
   no vehicle from another leg. The commanded acceleration is followed with time constant
   ``TAU_S`` and a jerk limit (larger for emergency braking).
+- ``car_following="acc"`` (opt-in; the rendered training / held-out runs keep the IDM): the
+  ACC model of Treiber & Kesting (*Traffic Flow Dynamics*, Springer 2013, §11.3.7; the
+  "improved IDM" of §11.3.6 blended with the constant-acceleration heuristic (CAH), coolness
+  c = 0.99), same parameters. The IDM brakes much harder than needed when it closes on a
+  standing leader or the stop line (its s*/s term reacts to the closing speed as if the gap
+  were an emergency); the CAH takes the deceleration that just stops in the gap, and the ACC
+  brakes at most ~b beyond it, so queue stops stay near the comfortable deceleration b.
 """
 
 from __future__ import annotations
@@ -27,7 +34,7 @@ from ..errors import ConfigError
 from ..geometry import wrap_angle
 from .paths import DS_M, Path
 
-__all__ = ["Plan", "Trajectory", "States", "simulate", "A_LAT_MAX"]
+__all__ = ["Plan", "Trajectory", "States", "simulate", "A_LAT_MAX", "CAR_FOLLOWING"]
 
 Array = NDArray[np.float64]
 A_LAT_MAX = 2.2          # m/s^2, comfortable lateral acceleration in turns
@@ -40,6 +47,8 @@ JERK_MAX = 4.0           # m/s^3
 JERK_EMERGENCY = 20.0
 STOP_BEHIND_M = 0.8      # front bumper stops this far before the stop line's outer edge
 V_MAX = 15.0
+CAR_FOLLOWING = ("idm", "acc")
+ACC_COOLNESS = 0.99  # Treiber & Kesting 2013, §11.3.7 (c = 0.99)
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,15 +109,16 @@ def _curve_limits(p: Plan) -> Array:
 
 
 def _lead(i: int, plans: Sequence[Plan], s: Array, v: Array, xy: Array,
-          psi: Array) -> tuple[float, float]:
-    """(gap to the nearest obstacle vehicle ahead in i's corridor, its speed along the path)."""
+          psi: Array, a: Array | None = None) -> tuple[float, float, float]:
+    """(gap to the nearest obstacle vehicle ahead in i's corridor, its speed along the path,
+    its acceleration along the path (0 without ``a``))."""
     p = plans[i]
     i0 = int(s[i] / DS_M)
     idx = np.arange(i0, min(i0 + int(LOOKAHEAD_M / DS_M), len(p.path.s_m)), 5)
     if len(idx) < 2:
-        return np.inf, 0.0
+        return np.inf, 0.0, 0.0
     win = p.path.xy_m[idx]
-    best = (np.inf, 0.0)
+    best = (np.inf, 0.0, 0.0)
     # a vehicle this far away cannot be in the corridor ahead (the window lies within
     # LOOKAHEAD_M of vehicle i, a footprint reaches < 10 m): skipping it changes nothing
     near = np.hypot(xy[:, 0] - xy[i, 0], xy[:, 1] - xy[i, 1]) <= LOOKAHEAD_M + 20.0
@@ -132,7 +142,8 @@ def _lead(i: int, plans: Sequence[Plan], s: Array, v: Array, xy: Array,
     gap = np.where(ok, gap, np.inf)
     m = int(np.argmin(gap))
     if gap[m] < best[0]:
-        best = (float(gap[m]), float(v[js[m]] * np.cos(dpsi[m])))
+        a_lead = 0.0 if a is None else float(a[js[m]] * np.cos(dpsi[m]))
+        best = (float(gap[m]), float(v[js[m]] * np.cos(dpsi[m])), a_lead)
     return best
 
 
@@ -145,6 +156,51 @@ def _idm(p: Plan, v: float, v0: float, gap: float, v_lead: float) -> float:
     return p.a_max_mps2 * (free - (s_star / max(gap, 0.05)) ** 2)
 
 
+def _iidm(p: Plan, v: float, v0: float, gap: float, v_lead: float) -> float:
+    """Improved IDM (Treiber & Kesting 2013, eq. 11.23-11.26, δ = 4): no over-acceleration
+    near the desired speed and no braking below it beyond what the gap asks for."""
+    a_max, v0 = p.a_max_mps2, max(v0, 0.1)
+    if v <= v0:
+        free = a_max * (1.0 - (v / v0) ** 4)
+    else:
+        free = -B_COMF * (1.0 - (v0 / v) ** (a_max * 4 / B_COMF))
+    if not np.isfinite(gap):
+        return free
+    s_star = JAM_GAP_M + max(0.0, v * HEADWAY_S + v * (v - v_lead)
+                             / (2 * np.sqrt(a_max * B_COMF)))
+    z = s_star / max(gap, 0.05)
+    if v <= v0:
+        if z >= 1.0:
+            return a_max * (1.0 - z * z)
+        return free * (1.0 - z ** (2 * a_max / free)) if free > 1e-9 else 0.0
+    return free + a_max * (1.0 - z * z) if z >= 1.0 else free
+
+
+def _cah(v: float, gap: float, v_lead: float, a_lead: float, a_max: float) -> float:
+    """Constant-acceleration heuristic (Treiber & Kesting 2013, eq. 11.27): the acceleration
+    that avoids a crash if the leader keeps its acceleration (capped at ``a_max``) and the
+    follower reacts at once; toward a standing obstacle: −v²/(2 gap)."""
+    a_l = min(a_lead, a_max)
+    dvp = max(v - v_lead, 0.0)
+    denom = v_lead * v_lead - 2.0 * gap * a_l
+    if v_lead * dvp < -2.0 * gap * a_l and denom != 0.0:
+        return v * v * a_l / denom
+    return a_l - 0.5 * dvp * dvp / max(gap, 1e-4)
+
+
+def _acc(p: Plan, v: float, v0: float, gap: float, v_lead: float, a_lead: float) -> float:
+    """ACC model (Treiber & Kesting 2013, eq. 11.28): the IIDM where it brakes less than the
+    CAH, otherwise the CAH plus at most ~``B_COMF`` (tanh blend, coolness ``ACC_COOLNESS``)."""
+    a_iidm = _iidm(p, v, v0, gap, v_lead)
+    if not np.isfinite(gap):
+        return a_iidm
+    a_cah = _cah(v, gap, v_lead, a_lead, p.a_max_mps2)
+    if a_iidm >= a_cah:
+        return a_iidm
+    c = ACC_COOLNESS
+    return (1.0 - c) * a_iidm + c * (a_cah + B_COMF * np.tanh((a_iidm - a_cah) / B_COMF))
+
+
 def _box_busy(i: int, plans: Sequence[Plan], xy: Array, half_m: float) -> bool:
     leg = plans[i].path.movement.frm
     inside = (np.abs(xy[:, 0]) < half_m) & (np.abs(xy[:, 1]) < half_m)
@@ -153,24 +209,34 @@ def _box_busy(i: int, plans: Sequence[Plan], xy: Array, half_m: float) -> bool:
 
 
 def _command(i: int, plans: Sequence[Plan], s: Array, v: Array, xy: Array, psi: Array,
-             vlim: list[Array], holding: bool) -> float:
+             vlim: list[Array], holding: bool, a: Array | None = None) -> float:
+    """Commanded acceleration of vehicle i: the IDM (``a`` None) or the ACC model (``a``: every
+    vehicle's current acceleration, the leader's enters the CAH)."""
     p = plans[i]
     k = int(s[i] / DS_M)
     ahead = vlim[i][k:k + int(LOOKAHEAD_M / DS_M):5]
     dist = np.maximum(np.arange(len(ahead)) * 5 * DS_M, 2.0)
     a_curve = float(np.min((ahead ** 2 - v[i] ** 2) / (2 * dist))) if len(ahead) else 0.0
-    gap, v_lead = _lead(i, plans, s, v, xy, psi)
+    gap, v_lead, a_lead = _lead(i, plans, s, v, xy, psi, a)
     if holding:
         wall = p.path.stop_s_m - STOP_BEHIND_M + JAM_GAP_M - (s[i] + p.length_m / 2)
         if wall < gap:
-            gap, v_lead = wall, 0.0
-    a = _idm(p, v[i], float(vlim[i][k]), gap, v_lead)
-    return min(a, a_curve) if a_curve < 0 else a
+            gap, v_lead, a_lead = wall, 0.0, 0.0
+    if a is None:
+        cmd = _idm(p, v[i], float(vlim[i][k]), gap, v_lead)
+    else:
+        cmd = _acc(p, v[i], float(vlim[i][k]), gap, v_lead, a_lead)
+    return min(cmd, a_curve) if a_curve < 0 else cmd
 
 
 def simulate(plans: Sequence[Plan], t0_s: float, t1_s: float, dt_s: float = 0.02,
-             box_half_m: float = 12.5) -> list[Trajectory]:
-    """Integrate all vehicles together from t0_s to t1_s (explicit Euler, step dt_s)."""
+             box_half_m: float = 12.5, car_following: str = "idm") -> list[Trajectory]:
+    """Integrate all vehicles together from t0_s to t1_s (explicit Euler, step dt_s) with the
+    ``car_following`` model (``CAR_FOLLOWING``; module docstring)."""
+    if car_following not in CAR_FOLLOWING:
+        raise ConfigError(f"simulate: car_following={car_following!r}; expected one of "
+                          f"{CAR_FOLLOWING}")
+    acc = car_following == "acc"
     n_steps = int(np.ceil((t1_s - t0_s) / dt_s)) + 1
     t = t0_s + dt_s * np.arange(n_steps)
     n = len(plans)
@@ -192,8 +258,9 @@ def simulate(plans: Sequence[Plan], t0_s: float, t1_s: float, dt_s: float = 0.02
             if past or (now >= float(p.hold_until_s or 0.0)
                         and not _box_busy(i, plans, xy, box_half_m)):
                 released[i] = True
+        a_now = a.copy() if acc else None  # every vehicle sees the others' current a
         for i, p in enumerate(plans):
-            cmd = float(np.clip(_command(i, plans, s, v, xy, psi, vlim, not released[i]),
+            cmd = float(np.clip(_command(i, plans, s, v, xy, psi, vlim, not released[i], a_now),
                                 -7.0, p.a_max_mps2))
             jerk = JERK_EMERGENCY if cmd < -3.5 else JERK_MAX
             a[i] += float(np.clip((cmd - a[i]) * dt_s / TAU_S, -jerk * dt_s, jerk * dt_s))
@@ -204,3 +271,4 @@ def simulate(plans: Sequence[Plan], t0_s: float, t1_s: float, dt_s: float = 0.02
         v = v_new
     return [Trajectory(p, t, out_s[:, i].copy(), out_v[:, i].copy(), out_a[:, i].copy())
             for i, p in enumerate(plans)]
+

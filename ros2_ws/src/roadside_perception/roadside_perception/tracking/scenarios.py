@@ -113,12 +113,14 @@ class VehicleTruth:
 
 def intersection_traffic(seed: int, n_vehicles: int = 74, rate_hz: float = 10.0,
                          wave_s: float = 30.0, region: object | None = None,
+                         car_following: str = "acc", max_decel_mps2: float | None = 3.4,
                          ) -> tuple[NDArray[np.int64], list[VehicleTruth]]:
     """Real-style traffic at an unsignalised four-leg intersection, in waves of 8 vehicles.
 
-    Each wave (``wave_s`` long, simulated by :func:`rp.synth.motion.simulate`: IDM car
-    following, curve speed limits, stop-line holds, jerk-limited acceleration) has two queues
-    of up to three vehicles that stop at the line and pull away one after another (holds
+    Each wave (``wave_s`` long, simulated by :func:`rp.synth.motion.simulate`: car
+    following (``car_following``, below), curve speed limits, stop-line holds, jerk-limited
+    acceleration) has two queues of up to three vehicles that stop at the line and pull
+    away one after another (holds
     staggered by 2–4 s, so the followers stop behind the leader, creep up and stop again), and
     free-flowing vehicles from the other legs; movements are drawn from all twelve (straight,
     left and right turns), desired speeds 7–13 m/s. Waves follow each other on one clock.
@@ -131,13 +133,21 @@ def intersection_traffic(seed: int, n_vehicles: int = 74, rate_hz: float = 10.0,
     None: everywhere. Returns the common stamps and one :class:`VehicleTruth` per vehicle
     (ids 1..n_vehicles).
 
-    Caveat: the IDM brakes hard when it closes on a standing leader (21 of the 74 default
-    vehicles brake harder than 3 m/s², up to 6.4 m/s², in queues); observed routine stops
-    peak near 0.25 g (Roenitz et al., "Characteristic vehicular deceleration for known
-    hazards") and stay mostly within AASHTO's 3.4 m/s² (Wang et al., TRR 1937, stop-sign
-    approaches, in-vehicle GPS); 5.9 m/s² is the mean only of forced stops 1.6 s before the
-    line at a yellow onset (El-Shawarby et al., TRR 2018). The braking lag of this benchmark is
-    therefore pessimistic. (The motion model is shared with the rendered runs: kept as is.)
+    Realism (``benchmarks/bench_traffic_realism.py``): real routine stops peak near 0.25 g
+    (Roenitz et al., "Characteristic vehicular deceleration for known hazards", stop signs)
+    and stay mostly within AASHTO's 3.4 m/s² (Wang, Dixon, Li, Ogle, TRR 1937, 2005,
+    in-vehicle GPS at stop signs); 5.9 m/s² is the mean only of forced stops 1.6 s before the
+    line at a yellow onset (El-Shawarby et al., TRR 2018, 2007). The plain IDM traffic
+    (``car_following="idm", max_decel_mps2=None``, the earlier benchmark) has 20 of 74
+    vehicles braking harder than 3 m/s² in view, up to 6.4 m/s²: mostly near-collisions in
+    the box (this generator has no right-of-way: a crossing vehicle enters the corridor and
+    the other brakes at the 7 m/s² clip), partly the IDM's over-braking toward standing
+    leaders. So by default the traffic uses the ACC car-following model (Treiber & Kesting,
+    :mod:`rp.synth.motion`: stops near the comfortable deceleration) and a vehicle that
+    brakes harder than ``max_decel_mps2`` (AASHTO's 3.4 m/s²) while in view is dropped like
+    an overlapping one (a near-collision, absent from routine traffic), and further waves
+    are drawn; None: keep every vehicle. (The rendered training / held-out runs keep the IDM
+    and every vehicle: their golden digests are unchanged.)
     """
     from ..synth.motion import Plan, simulate
     from ..synth.paths import Movement, build_path
@@ -184,7 +194,8 @@ def intersection_traffic(seed: int, n_vehicles: int = 74, rate_hz: float = 10.0,
         plans = _spread(plans)
         t_w = len(waves) * wave_s
         accepted = []
-        for tr in simulate(plans, 0.0, wave_s + 15.0, box_half_m=cfg.box_half_m + 0.5):
+        for tr in simulate(plans, 0.0, wave_s + 15.0, box_half_m=cfg.box_half_m + 0.5,
+                           car_following=car_following):
             if vid >= n_vehicles:
                 break
             # frame k of the common clock is at round(k * 1e9 / rate) ns (stamps_ns)
@@ -198,6 +209,9 @@ def intersection_traffic(seed: int, n_vehicles: int = 74, rate_hz: float = 10.0,
             inside = (np.asarray(region.contains(xy), dtype=bool)  # type: ignore[attr-defined]
                       if region is not None else np.ones(len(xy), dtype=bool))
             if any(_footprints_meet(k, xy, inside, tr.plan.width_m, other) for other in kept):
+                continue
+            if max_decel_mps2 is not None and inside.any() and float(np.min(np.interp(
+                    t[sel][inside] - t_w, tr.t_s, tr.a_mps2))) < -max_decel_mps2:
                 continue
             kept.append((k, xy, inside, tr.plan.width_m))
             accepted.append((tr, k, st, inside))
