@@ -9,8 +9,11 @@ Data (``rp.tracking.scenarios``), all at 10 and 30 Hz:
 - single vehicles: constant speed, braking to a stop (−2.5 m/s²), pulling away after a 6 s stop
   (2 m/s²), a 90° turn (R = 12 m at 6 m/s);
 - real-style traffic: ``intersection_traffic`` (74 vehicles in waves of up to 8: queues that
-  stop and pull away one after another, free flow, left/right turns, IDM car following with
-  jerk-limited acceleration) seen through the default calibration's FoV ∩ grid.
+  stop and pull away one after another, free flow, left/right turns, ACC car following with
+  jerk-limited acceleration, no vehicle braking harder than 3.4 m/s² in view: see
+  ``bench_traffic_realism.py``; results before that change, on the IDM traffic with its
+  near-collisions: ``results/bench_kinematics_10hz_heading.txt`` and older) seen through the
+  default calibration's FoV ∩ grid.
 Detections: σ = 0.3 / 0.5 m per axis, 3° yaw noise, 5 % π flips, 5 % misses, 0.15 m size noise.
 Scores (``score_tracking``): published (confirmed + coasting) tracks vs truth, 2 m gate.
 

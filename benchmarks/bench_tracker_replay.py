@@ -48,6 +48,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "heading_kf": {"heading_filter": True},  # det_yaw_std 0.05 (a 3-degree white detector)
     "heading_kf_d0.12_nolag": {"heading_filter": True, "det_yaw_std_rad": 0.12,
                                "motion_heading_lag_s": 0.0},
+    "heading_kf_d0.12": {"heading_filter": True, "det_yaw_std_rad": 0.12},  # lag 0.4 s
     "imm_ct": {"imm_modes": ("stationary", "cv", "ca", "ct")},
     "no_fusion": {"motion_yaw_fusion": False},
     "cv": {"motion_model": "cv"},
