@@ -154,14 +154,16 @@ def bare_process_ms(perception: Any, jpeg: bytes, rate_hz: float, n: int = 30,
                     warmup: int = 10) -> list[float]:
     """ms of decode + Perception.process on ``jpeg`` per frame, paced at ``rate_hz`` like the
     camera (inference pools idle between frames as they do live); the node's overhead is what
-    its latency adds to this."""
+    its latency adds to this. The JPEG is decoded as the node decodes it (at the perception's
+    ``jpeg_min_long_side_px``: reduced scale for a one_stage model, rp.image_decode)."""
     msg = CompressedImage(format="jpeg", data=array.array("B", jpeg))
+    side = getattr(perception, "jpeg_min_long_side_px", None)
     times = []
     base = time.time_ns()
     tick = time.perf_counter()
     for i in range(n + warmup):
         t0 = time.perf_counter()
-        perception.process(base + i * 10**8, compressed_msg_to_bgr(msg))
+        perception.process(base + i * 10**8, compressed_msg_to_bgr(msg, min_long_side_px=side))
         if i >= warmup:
             times.append((time.perf_counter() - t0) * 1e3)
         tick += 1.0 / rate_hz
