@@ -27,14 +27,16 @@ detections of the accuracy-gate clips and the held-out runs):
   straight modes', so it builds up only ~1 s into a turn), and on the bundled model's
   ``bags/sample`` a position median of 0.339 m, beyond the accuracy gate's 0.31. Opt-in.
 - ``heading_filter`` (Kalman filter on [yaw, yaw rate], :class:`.heading.HeadingFilter`):
-  heading p95 4.38° → 3.54° on the traffic (turns 6.1 → 4.3°) with ``det_yaw_std_rad`` =
-  0.05 (the benchmark's 3° detector) and the velocity lag modelled (0.4 s); with the bundled
+  heading p95 4.38° → 3.54° on the earlier IDM traffic (turns 6.1 → 4.3°), 4.75° → 3.55° on
+  the realistic traffic (ACC, no near-collisions) with ``det_yaw_std_rad`` = 0.05 (the
+  benchmark's 3° detector) and the velocity lag modelled (0.4 s); with the bundled
   model's yaw, heavy-tailed and correlated over frames, these settings fail the accuracy gate
   (``bags/sample`` tracked yaw p95 15.5° vs a 7.6° floor). ``det_yaw_std_rad=0.12,
   motion_heading_lag_s=0`` suits the bundled model: gate passes, tracked yaw p95 on the held-out
   runs s1_r5 / s2_r5 / s4_r5 / s3_r1 9.98 / 30.2 / 2.17 / 134° → 8.21 / 15.6 / 1.56 / 85°
   (medians 1.44 / 2.06 / 0.60 / 3.69 → 1.33 / 2.19 / 0.41 / 3.95°), but 6.4° on the 3°-noise
-  traffic. No single setting is better on both detectors, so the default stays the exponential
+  traffic; 0.12 with the 0.4 s lag model fails the gate again (``bags/sample`` yaw p95
+  10.96°): the lag model is what this detector's drifting yaw errors cannot take. No single setting is better on both detectors, so the default stays the exponential
   smoothing; the detector's yaw noise decides (see the README).
 
 Vulnerable road users (``bicycle``, ``pedestrian``; ``rp.road_users``) are tracked with
