@@ -49,6 +49,11 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "heading_kf_d0.12_nolag": {"heading_filter": True, "det_yaw_std_rad": 0.12,
                                "motion_heading_lag_s": 0.0},
     "heading_kf_d0.12": {"heading_filter": True, "det_yaw_std_rad": 0.12},  # lag 0.4 s
+    # sigma_eff of bench_detector_yaw_noise.py on the gate clips (0.17 / 0.20), no lag
+    "heading_kf_d0.17_nolag": {"heading_filter": True, "det_yaw_std_rad": 0.17,
+                               "motion_heading_lag_s": 0.0},
+    "heading_kf_d0.20_nolag": {"heading_filter": True, "det_yaw_std_rad": 0.20,
+                               "motion_heading_lag_s": 0.0},
     "imm_ct": {"imm_modes": ("stationary", "cv", "ca", "ct")},
     "no_fusion": {"motion_yaw_fusion": False},
     "cv": {"motion_model": "cv"},
