@@ -49,7 +49,6 @@ import torch
 import yaml
 from roadside_perception.bag.reader import open_bag
 from roadside_perception.bag.writer import BagWriter, compressed_image
-from roadside_perception.evaluation import offline
 from roadside_perception.evaluation.frames import IMAGE_TYPES, FrameSource, find_topic
 from roadside_perception.evaluation.offline import EvalConfig, resolve_inputs, run_eval
 from roadside_perception.geometry import CameraPose
@@ -139,9 +138,6 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--figures", action="store_true", help="include figure rendering")
     p.add_argument("--no-reduced", dest="reduced", action="store_false",
                    help="leave out the reduced-scale JPEG decode variants")
-    p.add_argument("--switch-interval", action="store_true",
-                   help="also the evaluation without its shorter GIL switch interval "
-                        "(rp.evaluation.offline.PIPELINE_SWITCH_INTERVAL_S)")
     p.add_argument("--old-pipeline", action="store_true",
                    help="also the evaluation with one detection thread (before issue 13)")
     p.add_argument("--out", type=Path, help="append the result lines to this file")
@@ -179,13 +175,9 @@ def main(argv: list[str] | None = None) -> int:
             bare_cfgs[f"{workers} calls x {plan_threads} thread(s), frames decoded at the "
                       "reduced scale"] = (workers, plan_threads, True)
             eval_cfgs[f"{plan}, reduced-scale decode (default)"] = cfg
-        if a.switch_interval:
-            eval_cfgs[f"{plan}, reduced-scale decode, GIL switch interval left at "
-                      f"{sys.getswitchinterval() * 1e3:g} ms"] = cfg
         if a.old_pipeline:
             eval_cfgs["1 detection thread, default threads, full-size decode"] = replace(
                 cfg, detect_workers=1, num_threads=threads, reduced_decode=False)
-        default_switch = offline.PIPELINE_SWITCH_INTERVAL_S
         bare: dict[str, list[float]] = {k: [] for k in bare_cfgs}
         passes: dict[str, list[float]] = {k: [] for k in eval_cfgs}
         totals: dict[str, list[float]] = {k: [] for k in eval_cfgs}
@@ -197,8 +189,6 @@ def main(argv: list[str] | None = None) -> int:
                              f"(load {os.getloadavg()[0]:.2f})")
                 print(lines[-1], flush=True)
             for name, c in eval_cfgs.items():
-                offline.PIPELINE_SWITCH_INTERVAL_S = (None if "switch interval left" in name
-                                                      else default_switch)
                 t0 = time.perf_counter()
                 m = run_eval(run, Path(tmp) / f"eval{k}_{len(passes[name])}", model=model,
                              cfg=c, progress=None)

@@ -34,10 +34,8 @@ positive). ``metrics["road_users"]`` adds, with gate ``EvalConfig.vru_gate_m`` (
 
 from __future__ import annotations
 
-import contextlib
 import json
 import logging
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -271,24 +269,6 @@ def smoothed_arrays(preds: list[VehicleStateArray], tracker: Any) -> list[Vehicl
             for a in preds]
 
 
-#: the interpreter's GIL switch interval while the pipelined model pass runs (s; None: leave
-#: it): the tracking thread is pure Python and holds the GIL for up to the interval (5 ms by
-#: default) while a detection or decode thread that has finished its C call waits to go on,
-#: its core idle; restored afterwards (``benchmarks/results/quiet4``)
-PIPELINE_SWITCH_INTERVAL_S: float | None = 0.001
-
-
-@contextlib.contextmanager
-def _switch_interval(seconds: float | None) -> Any:
-    old = sys.getswitchinterval()
-    if seconds is not None and seconds < old:
-        sys.setswitchinterval(seconds)
-    try:
-        yield
-    finally:
-        sys.setswitchinterval(old)
-
-
 def _predict(src: FrameSource, perception: Any, cfg: EvalConfig, progress: TextIO | None
              ) -> tuple[list[VehicleStateArray], list[list[Any]] | None]:
     """Tracked states per frame and, when ``perception`` exposes ``detect``,
@@ -309,11 +289,9 @@ def _predict(src: FrameSource, perception: Any, cfg: EvalConfig, progress: TextI
     decoded = prefetch(src.images(cfg.batch_size,
                                   getattr(perception, "jpeg_min_long_side_px", None)))
     detected = None
-    stack = contextlib.ExitStack()
     try:
         if dets_out is not None:
             workers = detect_plan(cfg)[0]
-            stack.enter_context(_switch_interval(PIPELINE_SWITCH_INTERVAL_S))
             detected = prefetch(ordered_map(lambda b: (b[0], perception.detect(b[1])), decoded,
                                             workers), name="detect-prefetch")
             for stamps, dets in detected:
@@ -334,7 +312,6 @@ def _predict(src: FrameSource, perception: Any, cfg: EvalConfig, progress: TextI
         if detected is not None:
             detected.close()
         decoded.close()
-        stack.close()
     bar.done()
     return out, dets_out
 
