@@ -5,6 +5,6 @@
 source env.sh >/dev/null 2>&1
 R=benchmarks/results/quiet4
 L() { echo "# $(date -u +%FT%TZ) load $(cut -d' ' -f1-3 /proc/loadavg)"; }
-# ran at 99015ed (the --switch-interval variant was removed after it):
+# ran at 9723153 (the --switch-interval variant was removed after it):
 { L; python benchmarks/bench_eval.py --run /tmp/w13/s1_r5 --model models/default.pt --frames 200 --repeats 6 --switch-interval 2>&1 | grep -v Warn; L; } > $R/w4_eval.log 2>&1
 echo done
