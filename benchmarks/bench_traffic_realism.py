@@ -108,6 +108,8 @@ def main() -> None:
     p.add_argument("--rate", type=float, default=10.0)
     p.add_argument("--seeds", type=int, nargs="+", default=[0])
     p.add_argument("--traffic", nargs="+", default=list(TRAFFIC), choices=list(TRAFFIC))
+    p.add_argument("--sigmas", type=float, nargs="+", default=[0.3],
+                   help="detection position noise per axis (m); 0.212 = 0.3 m radial RMS")
     p.add_argument("--out", type=Path)
     args = p.parse_args()
     cal = load_calibration(ROOT / "models" / "default.calibration.yaml")
@@ -142,9 +144,10 @@ def main() -> None:
                     f" / {b['brake_p5']:.2f} / {b['brake_p1']:.2f} | {b['low']:.3f} | "
                     f"{b['high']:.3f} | {b['braking']:.3f} | {b['pull']:.3f} | "
                     f"{b['turning']:.3f} |")
-                noise = {"sigma 0.3": {}, "perfect": {"pos_std_m": 0.0, "yaw_std_rad": 0.0,
-                                                      "flip_prob": 0.0, "miss_prob": 0.0,
-                                                      "size_std_m": 0.0}}
+                noise: dict[str, dict[str, float]] = {
+                    f"sigma {sg:g}": {"pos_std_m": sg} for sg in args.sigmas}
+                noise |= {"perfect": {"pos_std_m": 0.0, "yaw_std_rad": 0.0, "flip_prob": 0.0,
+                                      "miss_prob": 0.0, "size_std_m": 0.0}}
                 for det_name, kw in noise.items():
                     dets = traffic_detections(stamps, vehicles,
                                               np.random.default_rng([seed, 10, 3]), **kw)
