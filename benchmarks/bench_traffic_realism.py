@@ -32,10 +32,13 @@ from roadside_msgs_py import TrackStatus
 from roadside_perception.calibration import load_calibration
 from roadside_perception.tracking import SensorModel, Tracker, TrackerConfig
 from roadside_perception.tracking.scenarios import (
+    Segment,
     VehicleTruth,
     intersection_traffic,
     score_tracking,
+    stamps_ns,
     traffic_detections,
+    trajectory,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -96,6 +99,24 @@ def braking_stats(vehicles: list[VehicleTruth]) -> dict[str, float]:
             "turning": turning}
 
 
+def noise_floor(old, sigma: float, rate_hz: float, seeds: int = 5) -> list[str]:  # type: ignore[no-untyped-def]
+    """The issue-time tracker's speed RMSE on one vehicle at constant speed (8 m/s) and on one
+    standing, 60 s, at ``sigma`` per axis (same detection noise otherwise): no lag, so this is
+    the least any trajectory's |a| < 0.5 class can show with that noise."""
+    st = stamps_ns(60.0, rate_hz)
+    out = []
+    for v0 in (8.0, 0.0):
+        tr = trajectory([Segment(60.0)], st, x0_m=-100.0, speed0_mps=v0)
+        veh = [VehicleTruth(1, tr, np.ones(len(st), dtype=bool))]
+        r = [score_tracking(st, veh, run(old.Tracker(old.TrackerConfig()), st,
+                                         traffic_detections(st, veh, np.random.default_rng(k),
+                                                            pos_std_m=sigma)))["speed_rmse"]
+             for k in range(seeds)]
+        out.append(f"| {sigma:g} | {'standing' if v0 == 0 else f'{v0:g} m/s'} | "
+                   f"{np.mean(r):.3f} |")
+    return out
+
+
 def run(tracker, stamps: np.ndarray, dets: list[list]) -> list[list]:  # type: ignore[no-untyped-def]
     return [[t for t in tracker.update(int(s), d) if t.status != TrackStatus.TENTATIVE]
             for s, d in zip(stamps, dets, strict=True)]
@@ -110,8 +131,11 @@ def main() -> None:
     p.add_argument("--traffic", nargs="+", default=list(TRAFFIC), choices=list(TRAFFIC))
     p.add_argument("--sigmas", type=float, nargs="+", default=[0.3],
                    help="detection position noise per axis (m); 0.212 = 0.3 m radial RMS")
+    p.add_argument("--floor-only", action="store_true", help="only the noise-floor table")
     p.add_argument("--out", type=Path)
     args = p.parse_args()
+    if args.floor_only:
+        args.seeds = []
     cal = load_calibration(ROOT / "models" / "default.calibration.yaml")
     view = SensorModel.from_calibration(TrackerConfig(), cal)
     lines = [f"bench_traffic_realism: {args.vehicles} vehicles, {args.rate:g} Hz, seeds "
@@ -128,8 +152,12 @@ def main() -> None:
     score_rows.append("| **real (issue)** | - | issue-time CV | perfect | " + " | ".join(
         f"{REAL['perfect'][k]:.{d}f}" if k in REAL["perfect"] else "-" for k, _, d in KEYS)
         + " |")
+    floor_rows = ["| sigma per axis (m) | vehicle | issue-time CV speed RMSE (5 seeds) |",
+                  "|---|---|---|"]
     with tempfile.TemporaryDirectory() as tmp:
         old = issue_tracker(Path(tmp))
+        for sg in args.sigmas:
+            floor_rows += noise_floor(old, sg, args.rate)
         trackers = {"issue-time CV": lambda: old.Tracker(old.TrackerConfig()),
                     "imm (default)": lambda: Tracker(TrackerConfig(), view)}
         for seed in args.seeds:
@@ -159,7 +187,8 @@ def main() -> None:
     lines += ["braking of the vehicles in view (central differences of the true speed, m/s2):",
               "", *stats_rows, "", "tracker scores (score_tracking; 'real (issue)': the issue's "
               "figures on the real trajectories):", "", *score_rows, "",
-              f"load average at end {os.getloadavg()[0]:.2f}"]
+              "noise floor (no acceleration: what the |a| < 0.5 class cannot go below):", "",
+              *floor_rows, "", f"load average at end {os.getloadavg()[0]:.2f}"]
     text = "\n".join(lines)
     print(text)
     if args.out:
