@@ -36,7 +36,8 @@ detections of the accuracy-gate clips and the held-out runs):
   runs s1_r5 / s2_r5 / s4_r5 / s3_r1 9.98 / 30.2 / 2.17 / 134° → 8.21 / 15.6 / 1.56 / 85°
   (medians 1.44 / 2.06 / 0.60 / 3.69 → 1.33 / 2.19 / 0.41 / 3.95°), but 6.4° on the 3°-noise
   traffic; 0.12 with the 0.4 s lag model fails the gate again (``bags/sample`` yaw p95
-  10.96°): the lag model is what this detector's drifting yaw errors cannot take. No single setting is better on both detectors, so the default stays the exponential
+  10.96°): the lag model is what this detector's drifting yaw errors cannot take. No single
+  setting is better on both detectors, so the default stays the exponential
   smoothing; the detector's yaw noise decides (see the README).
 
 Vulnerable road users (``bicycle``, ``pedestrian``; ``rp.road_users``) are tracked with
