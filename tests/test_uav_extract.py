@@ -132,6 +132,47 @@ def test_standing_vehicle_found_with_clean_plate(standing: tuple[Path, object]) 
     assert m2["yaw_rms_deg_resolved"] <= 2.0 < m2["yaw_rms_deg"], m2      # the truck's
 
 
+def test_traffic_side_resolves_a_vehicle_that_never_moved(standing: tuple[Path, object],
+                                                           tmp_path: Path) -> None:
+    """Opt-in: right-hand traffic puts the intersection's centre on the driver's left, which
+    gives the standing car (waiting at a stop line) its front; the truck keeps its motion's."""
+    from roadside_perception.ground_truth.extraction import ExtractionConfig
+    d, _ = standing
+    out = tmp_path / "ext"
+    out.mkdir()
+    shutil.copy(d / "ext" / "stabilisation.csv", out / "stabilisation.csv")   # resumes
+    res = _extract(d / "video", out, cfg=ExtractionConfig(traffic_side="right"), qa=False)
+    assert res.unresolved_heading == [] and len(res.summary["heading_by_traffic_side"]) == 1
+    m = evaluate_extraction(out / "uav_tracks.csv", d / "video" / "truth.csv")
+    assert m["yaw_rms_deg"] <= 2.0 and m["id_switches"] == 0, m
+
+
+def test_traffic_side_rule_left_right_and_too_close_to_call() -> None:
+    from roadside_perception.geometry import TopViewTransform
+    from roadside_perception.ground_truth.extraction import (
+        ExtractionConfig,
+        _resolve_by_traffic_side,
+    )
+    from roadside_perception.ground_truth.extraction.vehicles import TrackPose, VehicleTrackPx
+    top = TopViewTransform(0.05, 0.0, (500.0, 500.0))      # F origin at px (500, 500)
+
+    def track(x: float, y: float, yaw: float) -> VehicleTrackPx:
+        u, v = top.to_top(np.array([[x, y]]))[0]
+        return VehicleTrackPx(1, [TrackPose(i, 0.1 * i, float(u), float(v), -yaw, 1.0, True)
+                                  for i in range(5)], 90.0, 36.0, False)
+
+    # west of the centre, south of the middle line: right-hand traffic drives east (yaw 0)
+    for side, want in (("right", 0.0), ("left", np.pi)):
+        for start in (0.0, np.pi):
+            t = track(-12.0, -1.8, start)
+            assert _resolve_by_traffic_side([t], top, side) == [1] and t.heading_resolved
+            assert abs(np.angle(np.exp(1j * (-t.poses[0].phi - want)))) < 1e-9, (side, start)
+    t = track(-12.0, -0.3, np.pi)                          # on the axis through the centre
+    assert _resolve_by_traffic_side([t], top, "right") == [] and not t.heading_resolved
+    with pytest.raises(ConfigError, match="traffic_side"):
+        ExtractionConfig(traffic_side="up")
+
+
 def test_interrupted_stabilisation_resumes_to_the_same_result(turns: tuple[Path, object],
                                                               tmp_path: Path) -> None:
     d, _ = turns

@@ -83,13 +83,29 @@ def step_uav(a: argparse.Namespace) -> None:
             sh(rp("uav_extract", "extract", str(video / "video.avi"), "--top-view",
                   str(video / "top_view.yaml"), "--clean-plate", str(video / "clean_plate.png"),
                   "--out", str(ext)))
-        score = d / "score.json"
+        if a.traffic_side:
+            # the standard site drives on the right: a vehicle that never moved gets its front
+            # from that (--traffic-side); only tracks left unresolved change, so a run without
+            # them keeps its extraction
+            side = d / f"ext_{a.traffic_side}"
+            if not (side / "summary.json").exists():
+                if not json.loads((ext / "summary.json").read_text())["unresolved_heading"]:
+                    shutil.copytree(ext, side, dirs_exist_ok=True)
+                else:
+                    side.mkdir(exist_ok=True)
+                    shutil.copy(ext / "stabilisation.csv", side / "stabilisation.csv")
+                    sh(rp("uav_extract", "extract", str(video / "video.avi"), "--top-view",
+                          str(video / "top_view.yaml"), "--clean-plate",
+                          str(video / "clean_plate.png"), "--out", str(side),
+                          "--traffic-side", a.traffic_side))
+            ext = side
+        score = ext / "score.json"
         if not score.exists():
             out = subprocess.run(rp("uav_extract", "score", str(ext / "uav_tracks.csv"),
                                     str(video / "truth.csv")), check=True,
                                  capture_output=True, text=True).stdout
             score.write_text(out)
-        fake = a.work / "runs_extracted" / name     # the run with the extracted tracks
+        fake = a.work / f"runs_extracted{'_' + a.traffic_side if a.traffic_side else ''}" / name
         fake.mkdir(parents=True, exist_ok=True)
         for f in ("run.json", "calibration.yaml", "bag"):
             if not (fake / f).exists():
@@ -105,7 +121,9 @@ def step_datasets(a: argparse.Namespace) -> None:
         sh(rp("make_dataset", "--runs", *[str(a.runs / r) for r in TRAINVAL + TEST], "--out",
               str(a.sub / "ds_exact"), "--seed", str(a.seed)))
     if "extracted" in a.arms:
-        sh(rp("make_dataset", "--runs", *[str(a.work / "runs_extracted" / r) for r in TRAINVAL],
+        tag = f"_{a.traffic_side}" if a.traffic_side else ""
+        sh(rp("make_dataset", "--runs",
+              *[str(a.work / f"runs_extracted{tag}" / r) for r in TRAINVAL],
               "--out", str(a.sub / "ds_extracted"), "--seed", str(a.seed)))
 
 
@@ -161,6 +179,7 @@ def _label_agreement(a: argparse.Namespace) -> dict:
     return {"exact_labels": n_a, "extracted_labels": n_b, "matched_2m": len(pos),
             "pos_median_m": float(np.median(pos)), "pos_p95_m": float(np.percentile(pos, 95)),
             "yaw_median_deg": float(np.degrees(np.median(yaw))),
+            "yaw_flipped_fraction": float(np.mean(np.asarray(yaw) > np.pi / 2)),
             "width_mean_err_m": float(np.mean(dw)), "length_mean_err_m": float(np.mean(dl))}
 
 
@@ -168,8 +187,9 @@ def step_summary(a: argparse.Namespace) -> None:
     res: dict = {"settings": {k: (str(v) if isinstance(v, Path) else v)
                               for k, v in vars(a).items() if k not in ("steps", "sub")},
            "trainval_runs": TRAINVAL}
-    res["extraction"] = {r: json.loads((a.work / "uav" / r / "score.json").read_text())
-                         for r in TRAINVAL if (a.work / "uav" / r / "score.json").exists()}
+    ext = f"ext_{a.traffic_side}" if a.traffic_side else "ext"
+    res["extraction"] = {r: json.loads((a.work / "uav" / r / ext / "score.json").read_text())
+                         for r in TRAINVAL if (a.work / "uav" / r / ext / "score.json").exists()}
     if (a.sub / "ds_extracted" / "manifest.json").exists():
         res["labels"] = _label_agreement(a)
         me = json.loads((a.sub / "ds_exact" / "manifest.json").read_text())
@@ -219,7 +239,8 @@ def step_summary(a: argparse.Namespace) -> None:
                   f"exact {lb['exact_labels']}, extracted {lb['extracted_labels']}, matched "
                   f"within 2 m {lb['matched_2m']}; position difference median "
                   f"{lb['pos_median_m']:.3f} m (p95 {lb['pos_p95_m']:.3f}), yaw median "
-                  f"{lb['yaw_median_deg']:.2f} deg, width {lb['width_mean_err_m']:+.3f} m, "
+                  f"{lb['yaw_median_deg']:.2f} deg ({100 * lb['yaw_flipped_fraction']:.1f} % "
+                  f"flipped > 90 deg), width {lb['width_mean_err_m']:+.3f} m, "
                   f"length {lb['length_mean_err_m']:+.3f} m (mean, extracted - exact); "
                   f"splits exact {lb['splits_exact']}, extracted {lb['splits_extracted']}", ""]
     if all(arm in res for arm in ARMS):
@@ -280,6 +301,9 @@ def main() -> int:
     p.add_argument("--uav-centre", type=float, nargs=2, default=(12.5, 12.5),
                    help="F point under the drone: the middle of the labels' x, y range "
                         "(-15..40 m on the standard site)")
+    p.add_argument("--traffic-side", choices=("right", "left", "none"), default="right",
+                   help="uav_extract --traffic-side for vehicles that never moved (the "
+                        "synthetic site drives on the right; none: left unresolved)")
     p.add_argument("--weights", default="../shared/weights/yolov5n.pt")
     p.add_argument("--imgsz", type=int, default=320)
     p.add_argument("--epochs", type=int, default=2)
@@ -287,12 +311,14 @@ def main() -> int:
     p.add_argument("--max-train", type=int, default=800)
     p.add_argument("--max-val", type=int, default=150)
     a = p.parse_args()
+    a.traffic_side = None if a.traffic_side == "none" else a.traffic_side
     TRAINVAL[:] = [r for r in a.trainval_runs.split(",") if r]
     if not TRAINVAL or set(TRAINVAL) - set(ALL_TRAINVAL):
         p.error(f"--trainval-runs {a.trainval_runs!r}: expected some of {ALL_TRAINVAL}")
     # videos and extractions per run in WORK/uav, WORK/runs_extracted; datasets, models and
     # evaluations of this choice of train/val runs in WORK/<choice>
-    a.sub = a.work / ("all" if TRAINVAL == ALL_TRAINVAL else "_".join(TRAINVAL))
+    a.sub = a.work / (("all" if TRAINVAL == ALL_TRAINVAL else "_".join(TRAINVAL))
+                      + (f"_{a.traffic_side}" if a.traffic_side else ""))
     a.sub.mkdir(parents=True, exist_ok=True)
     for s in STEPS:
         if s in a.steps:

@@ -58,13 +58,17 @@ def _extract(a: argparse.Namespace) -> int:
     stages = _Stages()
     res = extract_uav_tracks(a.footage, top, a.out, topic=a.topic, fps=a.fps,
                              clean_plate=a.clean_plate,
-                             cfg=ExtractionConfig(reference_frame=a.reference_frame),
+                             cfg=ExtractionConfig(reference_frame=a.reference_frame,
+                                                  traffic_side=a.traffic_side),
                              qa=not a.no_qa, progress=stages)
     stages.close()
     s = res.summary
     print(f"uav_extract: {res.n_frames} frames ({res.n_flagged} flagged, not used), "
           f"residual RMS {res.residual_px_rms:.3f} px (max {res.residual_px_max:.3f}), "
           f"{res.n_tracks} vehicles, {s['n_rows']} rows -> {res.tracks_csv}")
+    if s.get("heading_by_traffic_side"):
+        print(f"uav_extract: heading of tracks {s['heading_by_traffic_side']} (never moved) "
+              f"from --traffic-side {a.traffic_side}")
     if res.unresolved_heading:
         print(f"uav_extract: WARNING: heading (front/back) unresolved for tracks "
               f"{res.unresolved_heading}: they never moved; check their yaw in qa.png",
@@ -110,6 +114,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the empty scene in reference pixels: makes parked vehicles foreground")
     e.add_argument("--reference-frame", type=int, default=0,
                    help="index of the frame the footage is stabilised to (default 0)")
+    e.add_argument("--traffic-side", choices=("right", "left"),
+                   help="front/back of a vehicle that never moved (and that no traffic "
+                        "passed along its lane) from the side traffic keeps to: F's origin on "
+                        "the driver's left in right-hand traffic (default: reported unresolved)")
     e.add_argument("--no-qa", action="store_true", help="skip qa.png")
     e.set_defaults(fn=_extract)
     s = sub.add_parser("synth", help="a synthetic shaky hover video with exact truth")

@@ -63,6 +63,15 @@ class ExtractionConfig:
     stabilise: StabiliseConfig = field(default_factory=StabiliseConfig)
     vehicles: ExtractConfig = field(default_factory=ExtractConfig)
     min_track_frames: int = 10
+    #: opt-in front/back of a vehicle that never moved and that no traffic passed along its
+    #: axis: "right" (or "left") hand traffic puts F's origin, the intersection's centre, on
+    #: the driver's left (right) side; None: such tracks stay unresolved (reported)
+    traffic_side: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.traffic_side not in (None, "right", "left"):
+            raise ConfigError(f"ExtractionConfig.traffic_side {self.traffic_side!r}; expected "
+                              "None, 'right' or 'left'")
 
 
 @dataclass
@@ -249,6 +258,31 @@ def _resolve_by_flow(tracks: list[VehicleTrackPx], radius_px: float = 60.0) -> N
         t.heading_resolved = True
 
 
+def _resolve_by_traffic_side(tracks: list[VehicleTrackPx], top: TopViewTransform, side: str,
+                             min_offset_m: float = 1.0) -> list[int]:
+    """Front/back of the tracks still unresolved, from the side of the road traffic keeps to:
+    a vehicle standing in its lane (at a stop line, parked at the kerb) has the road's middle
+    and so F's origin, the intersection's centre, on the driver's left in right-hand traffic.
+    Only where the origin lies at least ``min_offset_m`` beside the vehicle's axis (not for one
+    pointing at the centre). Returns the ids resolved this way."""
+    done = []
+    for t in tracks:
+        if t.heading_resolved:
+            continue
+        c = top.to_ground(np.mean([[p.u, p.v] for p in t.poses], axis=0)[None])[0]
+        phi = float(np.angle(np.mean(np.exp(1j * np.array([p.phi for p in t.poses])))))
+        yaw = -phi + top.rotation_rad                     # as _write_tracks converts it
+        left = np.cos(yaw) * -c[1] - np.sin(yaw) * -c[0]  # > 0: the origin on the left
+        if abs(left) < min_offset_m:
+            continue
+        if (left < 0) == (side == "right"):
+            for p in t.poses:
+                p.phi = float(np.angle(np.exp(1j * (p.phi + np.pi))))
+        t.heading_resolved = True
+        done.append(t.track_id)
+    return done
+
+
 def _write_tracks(path: Path, tracks: list[VehicleTrackPx], top: TopViewTransform,
                   m_per_px: float) -> int:
     rows = []
@@ -350,6 +384,8 @@ def extract_uav_tracks(footage: str | Path, top_view: TopViewTransform, out_dir:
     bg, shadow_k = _background(src, rows, stab, cfg, plate, progress)
     cv2.imwrite(str(out / "background.png"), bg)
     tracks = _vehicles(src, rows, stab, bg, shadow_k, cfg, progress)
+    by_side = _resolve_by_traffic_side(tracks, top_view, cfg.traffic_side) \
+        if cfg.traffic_side else []
     csv_path = out / "uav_tracks.csv"
     n_rows = _write_tracks(csv_path, tracks, top_view, top_view.m_per_px)
     res = np.array([r["residual_px"] for r in rows if r["ok"]])
@@ -365,7 +401,7 @@ def extract_uav_tracks(footage: str | Path, top_view: TopViewTransform, out_dir:
                                "median": float(np.median(res)) if len(res) else None,
                                "max": float(res.max()) if len(res) else None},
                "shadow_ratio": shadow_k, "n_tracks": len(tracks), "n_rows": n_rows,
-               "unresolved_heading": unresolved,
+               "unresolved_heading": unresolved, "heading_by_traffic_side": by_side,
                "clean_plate": str(clean_plate) if clean_plate else None,
                "config": json.loads(json.dumps(asdict(cfg)))}
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
