@@ -243,17 +243,31 @@ def step_summary(a: argparse.Namespace) -> None:
                   f"flipped > 90 deg), width {lb['width_mean_err_m']:+.3f} m, "
                   f"length {lb['length_mean_err_m']:+.3f} m (mean, extracted - exact); "
                   f"splits exact {lb['splits_exact']}, extracted {lb['splits_extracted']}", ""]
-    if all(arm in res for arm in ARMS):
-        e, x = res["exact"], res["extracted"]
+    have = [arm for arm in ARMS if arm in res]
+    if have:
         lines += ["## Models on the in-context test (test_in: s1_r5, s2_r5, s4_r5; exact "
                   "labels)", "",
                   "| arm | recall 1 m | recall 2 m | precision | pos median m | yaw median "
                   "deg | best epoch |", "|---|---|---|---|---|---|---|"]
-        for arm in ARMS:
+        for arm in have:
             r = res[arm]
             lines.append(f"| {arm} | {r['recall_1m']:.3f} | {r['recall_2m']:.3f} | "
                          f"{r['precision']:.3f} | {r['pos_median_m']:.3f} | "
                          f"{r['yaw_median_deg']:.2f} | {r['train'].get('best_epoch', '?')} |")
+        lines += ["", "Tracked (bag_tool eval, exact truth):", "",
+                  "| run | arm | precision | recall | pos median m | yaw median deg |",
+                  "|---|---|---|---|---|---|"]
+        for run in TEST:
+            for arm in have:
+                t = res[arm]["tracker"].get(run)
+                if t:
+                    lines.append(f"| {run} | {arm} | {t['precision']:.3f} | {t['recall']:.3f} "
+                                 f"| {t['pos_median_m']:.3f} | {t['yaw_median_deg']:.2f} |")
+        if len(have) < len(ARMS):
+            lines += ["", f"Not yet evaluated: {sorted(set(ARMS) - set(have))}: no floor "
+                      "check."]
+    if all(arm in res for arm in ARMS):
+        e, x = res["exact"], res["extracted"]
         rec_ok = x["recall_1m"] >= 0.9 * e["recall_1m"]
         pos_ok = x["pos_median_m"] <= 1.1 * e["pos_median_m"]
         res["floor"] = {"recall_ratio": x["recall_1m"] / e["recall_1m"],
@@ -262,16 +276,7 @@ def step_summary(a: argparse.Namespace) -> None:
         lines += ["", f"Floor (extracted within 10 % of exact): recall 1 m ratio "
                   f"{res['floor']['recall_ratio']:.3f} ({'met' if rec_ok else 'NOT met'}), "
                   f"median position error ratio {res['floor']['pos_median_ratio']:.3f} "
-                  f"({'met' if pos_ok else 'NOT met'}).", "",
-                  "Tracked (bag_tool eval, exact truth):", "",
-                  "| run | arm | precision | recall | pos median m | yaw median deg |",
-                  "|---|---|---|---|---|---|"]
-        for run in TEST:
-            for arm in ARMS:
-                t = res[arm]["tracker"].get(run)
-                if t:
-                    lines.append(f"| {run} | {arm} | {t['precision']:.3f} | {t['recall']:.3f} "
-                                 f"| {t['pos_median_m']:.3f} | {t['yaw_median_deg']:.2f} |")
+                  f"({'met' if pos_ok else 'NOT met'})."]
     text = "\n".join(lines) + "\n"
     print(text)
     (HERE / "results.md").write_text(text)
