@@ -147,6 +147,34 @@ if [[ $STEP == train_ho_a || $STEP == all2 ]]; then
       --workers 1 --yaw-encoding wrapped
 fi
 
+if [[ $STEP == train_ho_c480 || $STEP == all3 ]]; then
+  # recipe C at 480 px (fourth session): the dense held-out runs lose their far queued vehicles
+  # (45-60 m from the 6.5 m pole: 60 % of the misses there have no detection within 3 m; the
+  # part of a half-occluded car that shows is ~2 px tall at 320 px input). The site's camera
+  # gives 640x480: 320 px input throws half of its pixels away. Still twin only: from C's best,
+  # the same twin dataset at 480 px (the head's image-to-ground mapping is learned again: the
+  # output grid is 1.5x finer and the receptive field relatively smaller)
+  train runs/ho_c480 --data data/ho_twin_ds --weights runs/ho_c2/best.pt --freeze 2 --imgsz 480 \
+      --epochs "${EPOCHS_C480:-6}" --batch 32 --lr0 0.01 --warmup-epochs 0.5 --max-val-images 400 \
+      --workers 1 --yaw-encoding wrapped
+  # ... continued like C: 3 more epochs from its best (a fresh warm-up and linear decay); after 3
+  # of the 6 epochs the dense runs' recall within 1 m was still rising (0.60 at 320 px -> 0.70)
+  train runs/ho_c480b --data data/ho_twin_ds --weights runs/ho_c480/best.pt --freeze 2 \
+      --imgsz 480 --epochs "${EPOCHS_C480B:-3}" --batch 32 --lr0 0.004 --warmup-epochs 0.2 \
+      --max-val-images 400 --workers 1 --yaw-encoding wrapped
+fi
+
+if [[ $STEP == train_c_std || $STEP == all3 ]]; then
+  # recipe C on the standard site (fourth session): COCO yolov5n -> the 200 twin runs only (no
+  # flown run at all); the test runs (runs 5, scenario 3) are in the dataset only as test splits.
+  # Sized to the session's CPU: ${EPOCHS_C_STD:-3} epochs of the 9,600 twin training images.
+  [[ -f data/twin_only/manifest.json ]] || rp make_dataset --runs data/twin/s10_r* \
+      data/runs/s[124]_r5 data/runs/s3_r* --out data/twin_only --train-all-scenarios 10
+  train runs/recipe_c --data data/twin_only --weights yolov5n.pt --freeze 2 --imgsz 320 \
+      --epochs "${EPOCHS_C_STD:-3}" --batch 32 --lr0 0.01 --warmup-epochs 0.5 --max-val-images 400 \
+      --workers 1 --yaw-encoding wrapped
+fi
+
 if [[ $STEP == eval2 || $STEP == all2 ]]; then
   # standard site: B4, B5 (detector + tracker); held-out site: C, B (detector + tracker)
   ev() {  # ev NAME MODEL DATASET RUNSDIR RUN...
@@ -165,9 +193,17 @@ if [[ $STEP == eval2 || $STEP == all2 ]]; then
   ev A2 runs/recipe_a.pt data/dataset data/runs s1_r5 s2_r5 s4_r5 s3_r1
   ev HO_C runs/ho_c2/best.pt data/ho_dataset data/ho_flown s20_r5 s22_r1
   ev HO_B runs/ho_b/best.pt data/ho_dataset data/ho_flown s20_r5 s22_r1
-  if [[ -f runs/ho_a/best.pt ]]; then
+  if [[ -f runs/ho_a/summary.json ]]; then
     ev HO_A runs/ho_a/best.pt data/ho_dataset data/ho_flown s20_r5 s22_r1
   fi
+  if [[ -f runs/recipe_c/summary.json ]]; then
+    ev C runs/recipe_c/best.pt data/dataset data/runs s1_r5 s2_r5 s4_r5 s3_r1
+  fi
+  for c in ho_c480 ho_c480b; do
+    if [[ -f runs/$c/summary.json ]]; then
+      ev "HO_${c#ho_}" "runs/$c/best.pt" data/ho_dataset data/ho_flown s20_r5 s22_r1
+    fi
+  done
 fi
 
 if [[ $STEP == freeze_ft || $STEP == all2 ]]; then
