@@ -121,8 +121,8 @@ def test_play_runs_the_detector_in_the_chosen_mode(ros: RosHarness, mode: str,
         logging.getLogger("test"))
     assert perception.mode == mode
     for a in arrays:
-        ref = perception.process(a.header.stamp_ns,
-                                 compressed_msg_to_bgr(images[a.header.stamp_ns]))
+        ref = perception.process(a.header.stamp_ns, compressed_msg_to_bgr(  # as the node decodes
+            images[a.header.stamp_ns], min_long_side_px=perception.jpeg_min_long_side_px))
         assert [v.track_id for v in a.vehicles] == [v.track_id for v in ref.vehicles]
         assert np.allclose([(v.x_m, v.y_m, v.yaw_rad, v.speed_mps) for v in a.vehicles],
                            [(v.x_m, v.y_m, v.yaw_rad, v.speed_mps) for v in ref.vehicles],
