@@ -466,6 +466,14 @@ class CameraModel:
 
     # ------------------------------------------------------------------ lens mapping
     @functools.cached_property
+    def _K2_inv_T(self) -> Array:
+        """``inv(K[:2, :2]).T`` (read-only), once per camera: pixels -> normalised coordinates
+        on every projection (the tracker's per-detection noise projects each frame)."""
+        out = np.linalg.inv(self.K[:2, :2]).T
+        out.setflags(write=False)
+        return out
+
+    @functools.cached_property
     def _limit(self) -> tuple[float, float]:
         """(max_theta_rad, normalised distorted radius there): end of the monotonic range."""
         if self.kind == "fisheye":
@@ -544,7 +552,7 @@ class CameraModel:
         p = _points(uv_undist_px, 2, "uv_undist_px")
         if len(p) == 0 or (self.kind == "pinhole" and not np.any(self.dist)):
             return p.copy()
-        xn = (p - self.K[:2, 2]) @ np.linalg.inv(self.K[:2, :2]).T
+        xn = (p - self.K[:2, 2]) @ self._K2_inv_T
         return self.project(np.concatenate([xn, np.ones((len(p), 1))], axis=1))
 
     def project(self, xyz_cam: ArrayLike) -> Array:
@@ -589,7 +597,7 @@ class CameraModel:
             st = np.sin(th)
             return np.column_stack([st * az[:, 0], st * az[:, 1], np.cos(th)])
         u = self.undistort_px(p)
-        xn = (u - self.K[:2, 2]) @ np.linalg.inv(self.K[:2, :2]).T
+        xn = (u - self.K[:2, 2]) @ self._K2_inv_T
         r = np.concatenate([xn, np.ones((len(u), 1))], axis=1)
         return np.asarray(r / np.linalg.norm(r, axis=1, keepdims=True))
 

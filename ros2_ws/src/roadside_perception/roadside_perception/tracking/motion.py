@@ -406,18 +406,30 @@ def imm_transition_matrix(dt_s: float, sojourn_s: tuple[float, ...],
     combined estimate) and the rest goes to the other moving modes evenly. Without that, a 2σ
     detection error of a car at 8 m/s makes "stationary" as likely as "moving".
     """
+    M0, off_diag = _transition_base(float(dt_s), tuple(sojourn_s))
+    n = len(M0)
+    M = M0.copy()
+    g = math.exp(-0.5 * (speed_mps / entry_speed_mps) ** 2) if math.isfinite(entry_speed_mps) \
+        else 1.0
+    if n > 2:  # per moving row i: M[i, 0] -= leave; M[i, j] += leave / (n - 2), j != 0, i
+        leave = M0[1:, 0] * (1.0 - g)
+        M[1:, 0] -= leave
+        M[1:, 1:] += (leave / (n - 2))[:, None] * off_diag  # + 0.0 on the diagonal
+    M = np.maximum(M, _IMM_MIN_PROB * 1e-3)  # no exact zero: c̄ = μ M stays > 0
+    return np.asarray(M / M.sum(axis=1, keepdims=True))
+
+
+@functools.lru_cache(maxsize=64)
+def _transition_base(dt_s: float, sojourn_s: tuple[float, ...]) -> tuple[Array, Array]:
+    """The speed-independent part of :func:`imm_transition_matrix` (read-only): the matrix
+    before the stationary entry scaling, and ``1 − I`` over the moving modes."""
     stay = np.exp(-dt_s / np.asarray(sojourn_s, dtype=np.float64))
     n = len(stay)
     M = np.repeat(((1.0 - stay) / (n - 1))[:, None], n, axis=1)
     M[np.arange(n), np.arange(n)] = stay
-    g = math.exp(-0.5 * (speed_mps / entry_speed_mps) ** 2) if math.isfinite(entry_speed_mps) \
-        else 1.0
-    if n > 2:  # per moving row i: M[i, 0] -= leave; M[i, j] += leave / (n - 2), j != 0, i
-        leave = M[1:, 0] * (1.0 - g)
-        M[1:, 0] -= leave
-        M[1:, 1:] += (leave / (n - 2))[:, None] * (1.0 - np.eye(n - 1))  # + 0.0 on the diagonal
-    M = np.maximum(M, _IMM_MIN_PROB * 1e-3)  # no exact zero: c̄ = μ M stays > 0
-    return np.asarray(M / M.sum(axis=1, keepdims=True))
+    off_diag = 1.0 - np.eye(n - 1)
+    M.flags.writeable = off_diag.flags.writeable = False
+    return M, off_diag
 
 
 @functools.lru_cache(maxsize=16)
@@ -441,6 +453,17 @@ def _imm_step(dt_s: float, cfg: TrackerConfig) -> tuple[tuple[Array | None, Arra
     return tuple(out)
 
 
+@functools.lru_cache(maxsize=16)
+def _imm_step_stacked(dt_s: float, cfg: TrackerConfig) -> tuple[Array, Array]:
+    """:func:`_imm_step` stacked over the modes: (F (N, 7, 7), Q (N, 7, 7)), read-only; the
+    "ct" mode's F is the identity placeholder (its prediction is its own)."""
+    steps = _imm_step(dt_s, cfg)
+    F = np.stack([np.eye(_IMM_DIM) if f is None else f for f, _ in steps])
+    Q = np.stack([q for _, q in steps])
+    F.flags.writeable = Q.flags.writeable = False
+    return F, Q
+
+
 def _mixing_probabilities(imm: IMMEstimator) -> None:
     """filterpy's ``IMMEstimator._compute_mixing_probabilities``, vectorised (the same
     operations per element): ``c̄ = μ M``, ``ω[i, j] = M[i, j] μ[i] / c̄[j]``."""
@@ -453,22 +476,20 @@ def _mix(xs: Array, Ps: Array, w: Array) -> tuple[Array, Array]:
     column of the weights ``w`` (N, K): ``x_k = Σ_j w[j, k] x_j``, ``P_k = Σ_j w[j, k] ((x_j −
     x_k)(x_j − x_k)ᵀ + P_j)``, summed over j in order from zero as filterpy's loops do (so the
     results are bit for bit theirs), the K mixtures at once."""
-    k = w.shape[1]
-    x = np.zeros((k, *xs.shape[1:]))
-    for j in range(len(xs)):
-        x += xs[j] * w[j][:, None, None]
-    P = np.zeros((k, *Ps.shape[1:]))
-    for j in range(len(xs)):
-        y = xs[j] - x
-        P += w[j][:, None, None] * (y * y.transpose(0, 2, 1) + Ps[j])
+    w4 = w[:, :, None, None]
+    x = (xs[:, None] * w4).sum(axis=0)  # a reduction over the outer axis j: added in order
+    y = xs[:, None] - x[None]  # (N, K, n, 1)
+    P = (w4 * (y * y.transpose(0, 1, 3, 2) + Ps[:, None])).sum(axis=0)
     return x, P
 
 
-def _state_estimate(imm: IMMEstimator) -> None:
+def _state_estimate(imm: IMMEstimator, xs: Array | None = None, Ps: Array | None = None
+                    ) -> None:
     """filterpy's ``IMMEstimator._compute_state_estimate`` (``imm.x``, ``imm.P`` in place)
-    through :func:`_mix`."""
-    xs = np.stack([f.x for f in imm.filters])
-    Ps = np.stack([f.P for f in imm.filters])
+    through :func:`_mix`; ``xs``, ``Ps``: the modes' states stacked, if the caller has them."""
+    if xs is None or Ps is None:
+        xs = np.stack([f.x for f in imm.filters])
+        Ps = np.stack([f.P for f in imm.filters])
     x, P = _mix(xs, Ps, np.asarray(imm.mu, dtype=np.float64)[:, None])
     imm.x[...] = x[0]
     imm.P[...] = P[0]
@@ -508,6 +529,12 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
         self._sojourn = tuple(sojourn[m] for m in self._modes)
         self._ct = self._modes.index("ct") if "ct" in self._modes else None
 
+    #: True: every mode's Kalman prediction and update at once on the modes' stacked arrays
+    #: (the same products in the same order as filterpy's ``KalmanFilter``, ~5x less CPU);
+    #: False: each mode through filterpy's own ``predict`` / ``update``, the reference the
+    #: stacked path is pinned to (tests/test_tracking_fastpath.py: same tracks, states to 1e-9)
+    stacked = True
+
     def predict(self, dt_s: float) -> None:
         """``IMMEstimator.predict`` step for step (mixing with ω, each mode's prediction), the
         mixing vectorised over the modes (:func:`_mix`, the same sums) and without filterpy's
@@ -519,18 +546,35 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
         _mixing_probabilities(imm)
         xs, Ps = _mix(np.stack([f.x for f in imm.filters]),
                       np.stack([f.P for f in imm.filters]), imm.omega)
-        for i, (f, (F, Q)) in enumerate(zip(imm.filters, _imm_step(dt_s, self._cfg),
-                                            strict=True)):
-            if F is None:  # ct: its own (extended) prediction
-                f.dt = dt_s
-            else:
-                f.F = F
-            f.Q = Q
-            f.x, f.P = xs[i], Ps[i]
-            f.predict()
-            _cap_variance(f.P, _W, _MAX_YAW_RATE_VAR)
+        if not self.stacked:
+            for i, (f, (F, Q)) in enumerate(zip(imm.filters, _imm_step(dt_s, self._cfg),
+                                                strict=True)):
+                if F is None:  # ct: its own (extended) prediction
+                    f.dt = dt_s
+                else:
+                    f.F = F
+                f.Q = Q
+                f.x, f.P = xs[i], Ps[i]
+                f.predict()
+                _cap_variance(f.P, _W, _MAX_YAW_RATE_VAR)
+            imm.mu = imm.cbar.copy()
+            _state_estimate(imm)
+            return
+        F, Q = _imm_step_stacked(dt_s, self._cfg)
+        x = F @ xs  # filterpy: x = F x, P = (F P) Fᵀ + Q, per mode
+        P = F @ Ps @ F.transpose(0, 2, 1) + Q
+        if self._ct is not None:  # the coordinated turn: its extended prediction
+            ct = imm.filters[self._ct]
+            x_ct, J = coordinated_turn(xs[self._ct], dt_s)
+            x[self._ct] = x_ct.reshape(_IMM_DIM, 1)
+            P[self._ct] = J @ Ps[self._ct] @ J.T + Q[self._ct]
+            ct.F, ct.dt = J, dt_s
+        for i in np.flatnonzero(P[:, _W, _W] > _MAX_YAW_RATE_VAR):
+            _cap_variance(P[i], _W, _MAX_YAW_RATE_VAR)
+        for i, f in enumerate(imm.filters):
+            f.x, f.P = x[i], P[i]
         imm.mu = imm.cbar.copy()
-        _state_estimate(imm)
+        _state_estimate(imm, x, P)
 
     def update(self, xy_m: Array, R: Array | None = None) -> None:
         """``IMMEstimator.update`` step for step, with each mode's likelihood N(y; 0, S) in
@@ -538,16 +582,22 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
         eigendecomposition per call: a fifth of the tracker's time)."""
         imm = self.imm
         z = np.asarray(xy_m, dtype=np.float64).reshape(2, 1)
-        for i, f in enumerate(imm.filters):
-            f.R = self.R if R is None else np.asarray(R, dtype=np.float64)
-            f.update(z)
-            imm.likelihood[i] = _likelihood_2d(f)
+        Rm = self.R if R is None else np.asarray(R, dtype=np.float64)
+        if self.stacked:
+            xs, Ps = _update_stacked(imm.filters, z, Rm)
+            imm.likelihood[:] = _likelihoods_2d(imm.filters)
+        else:
+            xs = Ps = None
+            for i, f in enumerate(imm.filters):
+                f.R = Rm
+                f.update(z)
+                imm.likelihood[i] = _likelihood_2d(f)
         mu = imm.cbar * imm.likelihood
         imm.mu = mu / np.sum(mu)
         _mixing_probabilities(imm)               # from the unfloored posterior, as filterpy
         mu = np.maximum(imm.mu, _IMM_MIN_PROB)   # then the floor, and one state estimate
         imm.mu = mu / mu.sum()
-        _state_estimate(imm)
+        _state_estimate(imm, xs, Ps)
         imm.x_post, imm.P_post = imm.x.copy(), imm.P.copy()
 
     @property
@@ -618,6 +668,34 @@ def _likelihood_2d(kf: KalmanFilter) -> float:
         return float(kf.likelihood)
     maha = float(y @ kf.SI @ y)
     return max(math.exp(-0.5 * (maha + math.log(det) + 2.0 * _LOG_2PI)), sys.float_info.min)
+
+
+def _update_stacked(filters: list[KalmanFilter], z: Array, R: Array) -> tuple[Array, Array]:
+    """filterpy's ``KalmanFilter.update(z)`` with ``R`` for every mode at once (they share
+    ``H = [I2 0]``, so ``H x`` and ``P Hᵀ`` are slices), the same products in the same order:
+    ``y = z − H x``, ``S = H P Hᵀ + R``, ``K = P Hᵀ S⁻¹``, ``x += K y``, Joseph-form
+    ``P = (I − K H) P (I − K H)ᵀ + K R Kᵀ``. Writes each filter's x, P, y, S, SI, K, R, z (and
+    clears its cached likelihood, as filterpy does); returns the stacked (x, P)."""
+    xs = np.stack([f.x for f in filters])
+    Ps = np.stack([f.P for f in filters])
+    y = z - xs[:, :2]
+    PHT = Ps[:, :, :2]
+    S = PHT[:, :2] + R
+    SI = np.linalg.inv(S)
+    K = PHT @ SI
+    x = xs + K @ y
+    I_KH = np.repeat(np.eye(xs.shape[1])[None], len(filters), axis=0)
+    I_KH[:, :, :2] -= K
+    P = I_KH @ Ps @ I_KH.transpose(0, 2, 1) + K @ R @ K.transpose(0, 2, 1)
+    for i, f in enumerate(filters):
+        f._log_likelihood = f._likelihood = f._mahalanobis = None
+        f.R, f.y, f.S, f.SI, f.K, f.x, f.P, f.z = R, y[i], S[i], SI[i], K[i], x[i], P[i], z
+    return x, P
+
+
+def _likelihoods_2d(filters: list[KalmanFilter]) -> Array:
+    """:func:`_likelihood_2d` of every filter (after :func:`_update_stacked`)."""
+    return np.array([_likelihood_2d(f) for f in filters])
 
 
 def make_motion_filter(cfg: TrackerConfig, xy_m: Array, yaw_rad: float,

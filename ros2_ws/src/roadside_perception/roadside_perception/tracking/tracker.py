@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import logging
 import math
+import statistics
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -150,9 +151,12 @@ class _TrackState:
 
     @property
     def size_m(self) -> tuple[float, float]:
-        """(median width, median length) over the size window; computed once per change."""
+        """(median width, median length) over the size window; computed once per change
+        (``statistics.median``: numpy's value, (a + b) / 2 of the middle two for an even
+        count, without its ~20 µs per call)."""
         if self._size is None:
-            self._size = (float(np.median(self.widths)), float(np.median(self.lengths)))
+            self._size = (float(statistics.median(self.widths)),
+                          float(statistics.median(self.lengths)))
         return self._size
 
     @property
