@@ -343,3 +343,67 @@ def test_flat_dark_car_beside_lane_markings_is_tracked_not_pinned_to_them(
             for p in t.poses]
     assert max(err) <= 1.5, err
     assert max(dyaw) <= 1.5, dyaw
+
+
+def _dark_car_over_crossing(n: int = 34) -> tuple[np.ndarray, list[np.ndarray], list]:
+    """Textured asphalt with a zebra crossing (white stripes 0.5 m wide across the lane); a
+    near-black 4.5 x 1.8 m car driving +u over it at 8.7 px per frame, its cast shadow (the
+    ground darkened by 0.6: stripes stay visible in it) along one side and behind."""
+    rng = np.random.default_rng(11)
+    g = cv2.GaussianBlur(rng.normal(0.0, 30.0, (240, 680)), (0, 0), 1.5)
+    bg = np.clip(105.0 + g, 0, 255)[..., None] * np.array([1.0, 1.02, 0.98])
+    for u0 in range(250, 470, 20):
+        bg[30:210, u0:u0 + 10] = (222.0, 225.0, 228.0)
+    bg = cv2.GaussianBlur(bg, (0, 0), 0.6)
+    from roadside_perception.synth.topview import coverage
+
+    def cover(poly: np.ndarray) -> np.ndarray:         # exact area coverage per pixel
+        a = np.zeros(bg.shape[:2])
+        cov, (x0, y0) = coverage(poly, bg.shape)
+        a[y0:y0 + cov.shape[0], x0:x0 + cov.shape[1]] = cov
+        return a[..., None]
+
+    frames, truth = [], []
+    for i in range(n):
+        cu, cv_ = 110.0 + 8.7 * i, 120.0
+        sh = cover(np.array([[cu - 59, cv_ - 8], [cu + 45, cv_ - 8], [cu + 45, cv_ + 30],
+                             [cu - 59, cv_ + 30]]))
+        car = cover(np.array([[cu - 45, cv_ - 18], [cu + 45, cv_ - 18], [cu + 45, cv_ + 18],
+                              [cu - 45, cv_ + 18]]))
+        img = bg * (1.0 - 0.4 * sh) * (1.0 - car) + car * np.array([36.0, 38.0, 40.0])
+        frames.append(np.clip(img + rng.normal(0.0, 2.0, img.shape), 0, 255).astype(np.uint8))
+        truth.append((cu, cv_))
+    return np.clip(bg, 0, 255).astype(np.uint8), frames, truth
+
+
+def test_dark_car_over_a_crossing_keeps_its_pose_and_length() -> None:
+    """The crossing's stripes beside and under the shadow of a near-black car: with the
+    ground's texture left in what templates see (a raw ring around the mask, the shadowed
+    stripes), the match slid along the stripes by px and the final length came out long
+    (+0.12 m on the standard runs' sedans). The ground is divided out (flat grey) and the
+    mask's edge unmixed: every frame within 0.5 px, the length within 0.05 m (old: 92 px
+    for 90, frames up to 1.6 px off along), the width within a pixel."""
+    from roadside_perception.ground_truth.extraction.vehicles import (
+        ExtractConfig,
+        TemplateTracker,
+        blobs,
+        segment,
+    )
+    bg, frames, truth = _dark_car_over_crossing()
+    cfg = ExtractConfig()
+    tr = TemplateTracker(cfg, bg)
+    valid = np.full(bg.shape[:2], 255, np.uint8)
+    for i, img in enumerate(frames):
+        fg, k = segment(img, bg, valid, cfg, tr.shadow_k)
+        if k is not None:
+            tr.shadow_k = k if tr.shadow_k is None else 0.9 * tr.shadow_k + 0.1 * k
+        tr.step(i, i / 10.0, img, valid, blobs(fg, cfg), fg)
+    tracks = [t for t in tr.close() if len(t.poses) >= 10]
+    assert len(tracks) == 1, [(t.track_id, len(t.poses)) for t in tracks]
+    t = tracks[0]
+    assert len(t.poses) >= len(frames) - 2
+    along = [p.u - truth[p.frame][0] for p in t.poses]
+    across = [p.v - truth[p.frame][1] for p in t.poses]
+    assert max(np.abs(along)) <= 0.5 and max(np.abs(across)) <= 0.5, (along, across)
+    assert abs(t.length_px * cfg.m_per_px - 4.5) <= 0.05, t.length_px
+    assert abs(t.width_px - 36.0) <= 1.0, t.width_px

@@ -20,8 +20,9 @@ converts to F with the calibration's ``top_view``.
   the track is found by normalised cross-correlation (``cv2.matchTemplate``) over position and a
   fan of yaw offsets around its constant-velocity prediction, with sub-pixel / sub-step parabolic
   peaks: the paper's correlation-based template matching. Templates and frames are matched
-  with the background's fine static structure (markings, kerbs) taken out where the ground
-  shows, so that a flat (dark) body cannot be pinned to a marking next to it; the yaw fan grows
+  with the ground replaced by one flat grey (the known background divided out where it shows,
+  part-vehicle pixels at the mask's edge unmixed), so that no ground texture, marking or
+  crossing enters a template or pulls a match; the yaw fan grows
   towards its better end up to ``max_yaw_rate_dps`` per frame time. Blobs only start tracks,
   so vehicles that merge into one blob or split again keep their tracks; a track ends when its
   footprint leaves the view or it is not found for ``max_misses`` frames.
@@ -89,8 +90,7 @@ class ExtractConfig:
     body_min_frames: int = 8
     body_ratio_tol: float = 0.08
     body_gap_m: float = 0.6
-    match_bg_sigma_px: float = 8.0
-    mask_grow_px: int = 2
+    mix_band_px: int = 1
     birth_clear_px: int = 4
     max_yaw_rate_dps: float = 60.0
 
@@ -334,12 +334,11 @@ class TemplateTracker:
         self.cfg = cfg
         self.bg = background
         self._bg_grey = cv2.cvtColor(background, cv2.COLOR_BGR2GRAY)
-        sg = cfg.match_bg_sigma_px     # the background's fine static structure (markings)
-        self._bg_fine = (background.astype(np.float32)
-                         - cv2.GaussianBlur(background, (0, 0), sg).astype(np.float32)) \
-            if sg > 0 else None
-        g = 2 * cfg.mask_grow_px + 1
-        self._grow = np.ones((g, g), np.uint8)
+        # template matching sees the ground as one flat grey (see match_image)
+        self._bg1 = background.astype(np.float32) + 1.0
+        self._flat = np.median(self._bg1.reshape(-1, 3), axis=0)
+        g = 2 * cfg.mix_band_px + 1
+        self._band = np.ones((g, g), np.uint8)
         self.active: list[_Track] = []
         self.finished: list[VehicleTrackPx] = []
         self._next_id = 1
@@ -422,18 +421,44 @@ class TemplateTracker:
 
     # ---------------------------------------------------------------------------- pieces
     def match_image(self, img: U8, mask: U8) -> U8:
-        """The frame as template matching sees it: where the background shows (outside the
-        vehicle mask grown by ``mask_grow_px``), its fine static structure (lane lines,
-        crossings, kerbs: the background minus its Gaussian blur of ``match_bg_sigma_px``) is
-        taken out. A vehicle's template then carries only the vehicle (and its shadow) and a
-        smooth ground, and cannot lock onto a marking it was born next to: a flat dark body
-        has less texture of its own than a white line has."""
-        if self._bg_fine is None:
-            return img
-        ground = cv2.dilate(mask, self._grow) == 0
-        out = img.astype(np.float32)
-        out[ground] -= self._bg_fine[ground]
-        return np.clip(out, 0, 255).astype(np.uint8)
+        """The frame as template matching sees it: the vehicles on a flat, textureless ground.
+
+        The background is known, so what shows of it is replaced by one flat grey ``c`` (the
+        background's median colour): a pixel outside the vehicle mask is ``I c / B`` (plain
+        ground -> ``c``, a cast shadow -> ``k c``, whatever the markings, crossings, kerbs
+        or asphalt texture under it); a pixel inside it is the image. Pixels within
+        ``mix_band_px`` of the mask's edge are part vehicle, part ground: ``I = f V + (1 -
+        f) s B`` with ``V`` the vehicle's colour next to it (its sure inside) and ``s`` the
+        ratio of its sure outside (1 ground, ``k`` shadow), solved for the vehicle fraction
+        ``f`` by least squares over the channels, and shown as ``f V + (1 - f) s c``. A
+        template then carries only the vehicle and its shadow, and cannot be pulled by the
+        ground texture it was cut from, nor pinned to a white line or a crossing: matching
+        on the raw image, or taking out only the background's fine structure with a raw ring
+        kept around the mask, a flat dark body slid by 2-3 px along a crossing's stripes
+        and a turning SUV lost its track."""
+        im = img.astype(np.float32) + 1.0
+        b = self._bg1
+        ratio = im / b
+        out = ratio * self._flat
+        k3 = self._band
+        inner = cv2.erode(mask, k3) > 0
+        outer = cv2.dilate(mask, k3) == 0
+        band = ~(inner | outer)
+        out[inner] = im[inner]
+        if band.any():
+            box = (7, 7)
+            wi = cv2.blur(inner.astype(np.float32), box)
+            wo = cv2.blur(outer.astype(np.float32), box)
+            vc = cv2.blur(im * inner[..., None], box)[band] / np.maximum(wi[band], 1e-3)[:, None]
+            s = cv2.blur(ratio.mean(axis=2) * outer, box)[band] / np.maximum(wo[band], 1e-3)
+            s = np.where(wo[band] > 0.02, s, 1.0)[:, None]
+            ib, bb = im[band], b[band]
+            d = vc - s * bb
+            f = np.clip(((ib - s * bb) * d).sum(axis=1, keepdims=True)
+                        / np.maximum((d * d).sum(axis=1, keepdims=True), 1.0), 0.0, 1.0)
+            f = np.where((wi[band] > 0.02)[:, None], f, 0.0)   # no inside near: ground
+            out[band] = ib + (1.0 - f) * s * (self._flat - bb)
+        return np.clip(out - 1.0, 0, 255).astype(np.uint8)
 
     def _whole(self, b: Blob, valid: U8) -> bool:
         """The blob's box, grown by ``birth_clear_px``, lies inside the image and the valid
