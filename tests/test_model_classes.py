@@ -257,3 +257,38 @@ def test_vehicle_head_is_transferred_per_anchor_into_the_class_head(tmp_path: Pa
     bad = YoloModel(yolov5_arch("n"), HeadConfig(num_classes=K, size_norm_m=25.0))
     with pytest.raises(WeightsError, match="vehicles.pt.*size_norm_m"):
         transfer_ground_plane_head(bad, src.state_dict(), src.head_cfg, source=str(ckpt))
+
+
+def test_detector_vru_threshold_and_radius(tmp_path: Path) -> None:
+    """``vru_conf_threshold`` keeps VRU detections down to its score (vehicles keep
+    ``conf_threshold``); ``vru_nms_radius_m`` sets the VRUs' NMS radius."""
+    from roadside_perception.detector import GroundPlaneDetector
+    from roadside_perception.errors import ConfigError
+    from roadside_perception.model.weights import save_checkpoint
+
+    grid = GridBounds(-10.0, 10.0, -10.0, 10.0)
+    ckpt = save_checkpoint(tmp_path / "cls.pt", class_model().eval(), imgsz=64,
+                           grid={"x_min_m": -10.0, "x_max_m": 10.0, "y_min_m": -10.0,
+                                 "y_max_m": 10.0})
+    probs = np.eye(K)
+
+    def row(x: float, y: float, p: float, cls: str, w: float = 0.5, ln: float = 0.5
+            ) -> np.ndarray:
+        xy = grid.normalize(np.array([[x, y]]))[0]
+        return np.concatenate([[p, xy[0], xy[1], w / 20, ln / 20, 0.5],
+                               probs[class_index(cls)]])
+
+    pred = np.array([[row(-5.0, -5.0, 0.15, "car", 1.8, 4.5), row(5.0, 5.0, 0.15, "pedestrian"),
+                      row(0.0, 0.0, 0.6, "pedestrian"), row(0.4, 0.0, 0.5, "pedestrian"),
+                      row(3.0, 0.0, 0.05, "pedestrian")]])
+
+    def kept(**kw: float) -> list[tuple[str, float]]:
+        det = GroundPlaneDetector(ckpt, backend="torch", conf_threshold=0.25, **kw)
+        return [(d.object_class, round(d.x_m, 1)) for d in det.postprocess(pred)[0]]
+
+    assert kept() == [("pedestrian", 0.0), ("pedestrian", 0.4)]
+    assert kept(vru_conf_threshold=0.1) == [("pedestrian", 0.0), ("pedestrian", 0.4),
+                                            ("pedestrian", 5.0)]   # not the weak car
+    assert kept(vru_nms_radius_m=0.5) == [("pedestrian", 0.0)]
+    with pytest.raises(ConfigError, match="vru_conf_threshold"):
+        GroundPlaneDetector(ckpt, backend="torch", vru_conf_threshold=1.5)

@@ -148,3 +148,51 @@ def test_vehicle_evaluation_leaves_vrus_out() -> None:
     assert states_to_objects(arr).ids.tolist() == [1, 3]
     dets = [car(0.0), ped(5.0, 5.0), car(9.0, cls="bus")]
     assert len(detections_to_objects(dets).xy_m) == 2
+
+
+def test_pedestrian_noise_never_changes_the_vehicle_tracks() -> None:
+    """The online R scale (``meas_adapt_gain``) is estimated per category: pedestrians with a
+    noisy detector walking far from a car leave the car's track exactly as without them (one
+    scale for all made the pedestrians' innovations inflate the car's R)."""
+    rng = np.random.default_rng(3)
+    car_dets = [car(1.0 * k + rng.normal(0, 0.05), rng.normal(0, 0.05)) for k in range(40)]
+    ped_dets = [[ped(-20 + 0.12 * k + rng.normal(0, 0.6), 15 + rng.normal(0, 0.6)),
+                 ped(-25 + rng.normal(0, 0.6), -15 + 0.12 * k + rng.normal(0, 0.6))]
+                for k in range(40)]
+    alone, mixed = Tracker(TrackerConfig()), Tracker(TrackerConfig())
+    assert alone.config.meas_adapt_gain > 0
+    for k in range(40):
+        a = alone.update(k * STEP_NS, [car_dets[k]])
+        m = [t for t in mixed.update(k * STEP_NS, [car_dets[k], *ped_dets[k]])
+             if t.object_class == "car"]
+        assert [(t.x_m, t.y_m, t.vx_mps, t.vy_mps, t.pos_std_m) for t in a] == \
+            [(t.x_m, t.y_m, t.vx_mps, t.vy_mps, t.pos_std_m) for t in m]
+    assert mixed.noise_scales["vru"] != pytest.approx(mixed.noise_scales["vehicle"], abs=0.05)
+    assert mixed.noise_scale == alone.noise_scale
+
+
+def test_low_score_vru_detection_continues_a_track_but_never_starts_one() -> None:
+    """``vru_birth_min_score``: a pedestrian detection below it is offered only to the VRU
+    tracks that the others left unmatched (ByteTrack's second association) and starts no
+    track; with the default 0 every detection is treated alike."""
+    cfg = TrackerConfig(vru_birth_min_score=0.3)
+    tracker = Tracker(cfg)
+    for k in range(5):
+        tracker.update(k * STEP_NS, [ped(0.12 * k, 0.0, score=0.8)])
+    (track,) = tracker.tracks()
+    # a confident detection 0.25 m off and a weak one on the prediction: the confident one
+    # is taken, the weak one is dropped (no birth)
+    out = tracker.update(5 * STEP_NS, [ped(0.6, 0.25, score=0.8), ped(0.6, 0.0, score=0.1)])
+    assert len(out) == 1 and out[0].status == "confirmed" and out[0].y_m > 0.05
+    # only weak detections: they keep the track confirmed ...
+    for k in range(6, 9):
+        out = tracker.update(k * STEP_NS, [ped(0.12 * k, 0.0, score=0.1)])
+        assert [t.status for t in out] == ["confirmed"]
+    # ... but a weak detection elsewhere starts nothing, a confident one does
+    out = tracker.update(9 * STEP_NS, [ped(1.08, 0.0, score=0.1), ped(8.0, 8.0, score=0.1)])
+    assert len(out) == 1
+    out = tracker.update(10 * STEP_NS, [ped(1.2, 0.0, score=0.1), ped(8.0, 8.0, score=0.5)])
+    assert len(out) == 2
+    # vehicles are untouched by the VRU threshold: a weak car detection starts a car track
+    out = tracker.update(11 * STEP_NS, [car(-10.0, 0.0, score=0.1)])
+    assert any(t.object_class == "car" for t in out)

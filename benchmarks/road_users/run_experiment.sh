@@ -17,7 +17,8 @@ stage() {
   else
     rp train --data "$DATA/ds_cls" --weights "$2" --road-user-classes --freeze "$3" \
         --imgsz 320 --epochs "$4" --batch 32 --lr0 "$5" --warmup-epochs "$6" \
-        --max-val-images 400 --workers 1 --yaw-encoding wrapped --out "$1"
+        --max-val-images 400 --workers 1 --yaw-encoding wrapped --out "$1" \
+        ${MAX_TRAIN:+--max-train-images "$MAX_TRAIN"}
   fi
 }
 
@@ -66,11 +67,23 @@ if [[ $STEP == train3 || $STEP == all ]]; then
   stage "$RUNS/road_users3" "$RUNS/road_users2/best.pt" 10 "${EPOCHS3:-4}" 0.005 0.2
 fi
 
+if [[ $STEP == train4 || $STEP == all ]]; then
+  # stage 4 (fourth session): the diagnosis (diagnose.py) put R3's pedestrian misses at the
+  # objectness (best candidate below conf, or none), not at the NMS, the class or the tracker,
+  # and mostly on small far pedestrians near the image sides: the features, not the head, so
+  # the backbone is unfrozen (the paper's freeze 2) for 3 epochs from R3 at stage 1's lr0.
+  # The CPU is shared with another training at nice 15 (~10 % of a core): a seeded subset of
+  # 1,200 train images per epoch, so that epochs (and checkpoints) finish within 40 min
+  MAX_TRAIN=${MAX_TRAIN:-1200} stage "$RUNS/road_users4" "$RUNS/road_users3/best.pt" 2 \
+      "${EPOCHS4:-3}" 0.004 0.2
+fi
+
 if [[ $STEP == eval || $STEP == all ]]; then
   # A = the bundled vehicle-only model (the paper's head, the baseline); R = the class head
   for r in ${EVAL_MODELS:-A R R3}; do
     m=models/default.pt; [[ $r == R ]] && m=$RUNS/road_users2/best.pt
     [[ $r == R3 ]] && m=$RUNS/road_users3/best.pt
+    [[ $r == R4 ]] && m=$RUNS/road_users4/best.pt
     out=$RUNS/eval_road_users_$r
     rp evaluate_model --data "$DATA/ds_cls" --model "$m" --splits test_in test_out \
         --out "$out/detector"

@@ -19,8 +19,11 @@ and cars consistently. ``nms_radius_m`` is a floor for predictions with implausi
 Road-user classes. A checkpoint whose head has a class output (``HeadConfig.num_classes``)
 names each detection by its most probable class (``object_class``, probability
 ``class_score``, :data:`rp.road_users.HEAD_CLASSES`); NMS then runs per category (vehicles as
-above; VRUs with radius :data:`VRU_NMS_RADIUS_M`, since people walk side by side) and a VRU
-whose centre lies inside a kept vehicle's footprint is dropped (it is that vehicle). The
+above; VRUs with radius ``vru_nms_radius_m``, default :data:`VRU_NMS_RADIUS_M`, since people
+walk side by side) and a VRU whose centre lies inside a kept vehicle's footprint is dropped (it
+is that vehicle). ``vru_conf_threshold`` (default: ``conf_threshold``) keeps VRU detections
+down to that score, for a tracker that only continues tracks with them
+(``TrackerConfig.vru_birth_min_score``, :mod:`rp.tracking.tracker`). The
 paper's vehicle-only head names its detections ``car`` / ``truck`` by footprint length
 (:func:`rp.road_users.vehicle_class_from_length`).
 
@@ -89,16 +92,17 @@ def to_ground(pred: np.ndarray, grid: GridBounds, size_norm_m: float,
 
 
 VRU_NMS_RADIUS_M = 0.3
+_VRU_INDEX = [i for i, c in enumerate(HEAD_CLASSES) if category(c) == "vru"]
 
 
 def class_nms(boxes: np.ndarray, radius_m: float = 1.0, footprint_scale: float = 1.0,
-              max_det: int = 100) -> np.ndarray:
+              max_det: int = 100, vru_radius_m: float = VRU_NMS_RADIUS_M) -> np.ndarray:
     """NMS of (M, 8) class boxes (:func:`to_ground`): per category, then VRUs inside a kept
     vehicle's footprint dropped (module docstring). Indices sorted by descending score."""
     vru = np.array([category(HEAD_CLASSES[int(c)]) == "vru" for c in boxes[:, 6]], dtype=bool)
     veh_idx, vru_idx = np.flatnonzero(~vru), np.flatnonzero(vru)
     kept_veh = veh_idx[ground_nms(boxes[veh_idx], radius_m, footprint_scale, max_det)]
-    kept_vru = vru_idx[ground_nms(boxes[vru_idx], VRU_NMS_RADIUS_M, footprint_scale, max_det)]
+    kept_vru = vru_idx[ground_nms(boxes[vru_idx], vru_radius_m, footprint_scale, max_det)]
     if len(kept_veh) and len(kept_vru):
         both = np.concatenate([kept_veh, kept_vru])
         inside = _inside_footprint(boxes[both], footprint_scale)[:len(kept_veh), len(kept_veh):]
@@ -150,6 +154,8 @@ class GroundPlaneDetector:
         max_det: int = 100,
         backend: str = "auto",
         num_threads: int | None = None,
+        vru_nms_radius_m: float = VRU_NMS_RADIUS_M,
+        vru_conf_threshold: float | None = None,
     ) -> None:
         ckpt = checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint)
         if backend not in BACKENDS:
@@ -165,6 +171,13 @@ class GroundPlaneDetector:
         self.nms_radius_m = float(nms_radius_m)
         self.nms_footprint_scale = float(nms_footprint_scale)
         self.max_det = int(max_det)
+        if not vru_nms_radius_m >= 0:
+            raise ConfigError(f"vru_nms_radius_m {vru_nms_radius_m!r}: expected >= 0")
+        self.vru_nms_radius_m = float(vru_nms_radius_m)
+        if vru_conf_threshold is not None and not 0.0 <= vru_conf_threshold <= 1.0:
+            raise ConfigError(f"vru_conf_threshold: {vru_conf_threshold!r}, expected in [0, 1]")
+        self.vru_conf_threshold = None if vru_conf_threshold is None \
+            else float(vru_conf_threshold)
         self.backend = backend
         self.device = torch.device(device)
         self._session: Any = None
@@ -240,11 +253,19 @@ class GroundPlaneDetector:
     def postprocess(self, pred: np.ndarray) -> list[list[Detection]]:
         """(B, N, 6) decoded predictions -> detections per image (filter, metres, NMS)."""
         out = []
+        vru_conf = self.conf_threshold if self.vru_conf_threshold is None \
+            else self.vru_conf_threshold
         for p in pred:
-            boxes = to_ground(p, self._grid, self.size_norm_m, self.conf_threshold)
+            boxes = to_ground(p, self._grid, self.size_norm_m,
+                              min(self.conf_threshold, vru_conf) if p.shape[-1] > 6
+                              else self.conf_threshold)
             if boxes.shape[1] > 6:
+                if vru_conf != self.conf_threshold:
+                    vru = np.isin(boxes[:, 6], _VRU_INDEX)
+                    boxes = boxes[np.where(vru, boxes[:, 5] >= vru_conf,
+                                           boxes[:, 5] >= self.conf_threshold)]
                 keep = class_nms(boxes, self.nms_radius_m, self.nms_footprint_scale,
-                                 self.max_det)
+                                 self.max_det, self.vru_nms_radius_m)
                 out.append([Detection(*map(float, boxes[k, :6]),
                                       object_class=HEAD_CLASSES[int(boxes[k, 6])].value,
                                       class_score=float(boxes[k, 7])) for k in keep])

@@ -80,7 +80,7 @@ _NON_NEGATIVE = ("det_yaw_huber", "motion_heading_lag_s", "meas_robust_chi2", "m
                  "heading_min_speed_mps", "heading_min_speed_sigmas",
                  "vru_birth_min_separation_m", "vru_birth_gate_chi2",
                  "vru_stop_enter_speed_mps", "vru_stop_exit_speed_mps",
-                 "vru_heading_min_speed_mps")
+                 "vru_heading_min_speed_mps", "vru_birth_min_score")
 _UNIT_INTERVAL = ("stop_enter_prob", "stop_exit_prob", "yaw_alpha", "yaw_rate_alpha",
                   "score_alpha")
 _POSITIVE_INT = ("n_confirm", "tentative_max_misses", "size_window")
@@ -177,6 +177,7 @@ class TrackerConfig:
     vru_stop_enter_speed_mps: float = 0.15
     vru_stop_exit_speed_mps: float = 0.4
     vru_heading_min_speed_mps: float = 0.3
+    vru_birth_min_score: float = 0.0  # in place of birth_min_score (module docstring)
 
     def for_vru(self) -> TrackerConfig:
         """The settings a VRU track runs with (module docstring)."""
@@ -248,4 +249,5 @@ def _vru_config(cfg: TrackerConfig) -> TrackerConfig:
                    birth_gate_chi2=cfg.vru_birth_gate_chi2,
                    stop_enter_speed_mps=cfg.vru_stop_enter_speed_mps,
                    stop_exit_speed_mps=cfg.vru_stop_exit_speed_mps,
-                   heading_min_speed_mps=cfg.vru_heading_min_speed_mps)
+                   heading_min_speed_mps=cfg.vru_heading_min_speed_mps,
+                   birth_min_score=cfg.vru_birth_min_score)

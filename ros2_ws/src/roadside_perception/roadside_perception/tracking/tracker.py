@@ -12,7 +12,8 @@
    With a :class:`~.sensor.SensorModel` (``build_tracker(config, calibration)``), a track whose
    prediction lies outside the camera's FoV ∩ grid and that gets no detection in this frame is
    deleted at once (it left the view: publishing its extrapolation would be a ghost); each
-   detection's R comes from the sensor model, times the tracker's online ``noise_scale``.
+   detection's R comes from the sensor model, times the tracker's online noise scale of the
+   detection's category (``noise_scales``; ``noise_scale`` is the vehicles').
 3. Associate (:mod:`.association`) in two stages: confirmed/coasting tracks first against all
    detections, then tentative tracks against the rest.
 4. Matched: Kalman update, yaw resolved and smoothed (:mod:`.heading`), width/length = running
@@ -34,7 +35,13 @@ a held track of its own category, nor (any category) inside the footprint of a h
 track (a pedestrian cannot stand inside a car: that detection is the car's). A pedestrian
 track's yaw is its walking direction while it moves (held while standing): a pedestrian's
 footprint has no heading. The reported class is the score-weighted vote of the track's
-detections within its category.
+detections within its category. The online R scale (``meas_adapt_gain``) is kept per
+category: a pedestrian detector's noise is not a car detector's, and a VRU must never change a
+vehicle's track. ``vru_birth_min_score`` (ByteTrack's two thresholds, for VRUs): a VRU
+detection below it starts no track and is offered, in a second association, only to the VRU
+tracks the other detections left unmatched, so a detector run with a lower VRU threshold
+(``GroundPlaneDetector(vru_conf_threshold=...)``) can keep a faint pedestrian's track alive
+without phantoms of that score starting new ones.
 
 Yaw rate: with ``heading_filter`` the heading Kalman filter's ω
 (:class:`.heading.HeadingFilter`, any motion model); otherwise the ctrv filter's ω, and with
@@ -203,10 +210,17 @@ class Tracker:
         self.record_history = record_history
         self.history_s = history_s
         self.history: dict[int, list[HistoryEntry]] = {}
-        self.noise_scale = 1.0  # adaptive factor on every R (meas_adapt_gain; docstring)
+        # adaptive factor on R per category (meas_adapt_gain; docstring): a pedestrian's
+        # detection noise is not a car's, so VRU innovations never scale the vehicles' R
+        self.noise_scales: dict[str, float] = {}
         self._tracks: list[_TrackState] = []
         self._next_id = 1
         self._last_ns: int | None = None
+
+    @property
+    def noise_scale(self) -> float:
+        """The vehicles' adaptive R factor (:attr:`noise_scales`; 1 until adapted)."""
+        return self.noise_scales.get("vehicle", 1.0)
 
     @property
     def last_stamp_ns(self) -> int | None:
@@ -318,19 +332,21 @@ class Tracker:
             R = np.repeat((self.config.meas_std_m**2 * np.eye(2))[None], len(dets), axis=0)
         else:
             R = self.sensor.measurement_covs(dets[:, :2], dets[:, 5])
-        return self.noise_scale * R
+        scale = [self.noise_scales.get(category(_CLASSES[int(c)]), 1.0) for c in dets[:, _CLS]]
+        return np.asarray(scale, dtype=np.float64).reshape(-1, 1, 1) * R
 
     def _adapt_noise(self, t: _TrackState, det: Array, R: Array) -> None:
         """Moment estimate of the R scale from one matched innovation (before the update)."""
         gain = self.config.meas_adapt_gain
         if gain == 0 or t.hits < self.config.n_confirm:
             return
+        scale = self.noise_scales.get(t.category, 1.0)
         r = det[:2] - t.filter.xy_m
-        model_R = np.trace(R) / self.noise_scale
+        model_R = np.trace(R) / scale
         observed = (float(r @ r) - float(np.trace(t.filter.pos_cov_m2))) / model_R
         target = min(max(observed, _NOISE_SCALE_MIN), _NOISE_SCALE_MAX)
-        self.noise_scale += gain * (target - self.noise_scale)
-        self.noise_scale = min(max(self.noise_scale, _NOISE_SCALE_MIN), _NOISE_SCALE_MAX)
+        scale += gain * (target - scale)
+        self.noise_scales[t.category] = min(max(scale, _NOISE_SCALE_MIN), _NOISE_SCALE_MAX)
 
     def _associate(self, dets: Array, R: Array
                    ) -> tuple[list[tuple[_TrackState, int]], list[int]]:
@@ -338,17 +354,28 @@ class Tracker:
         matched: list[tuple[_TrackState, int]] = []
         stages = ([t for t in self._tracks if t.status != TrackStatus.TENTATIVE],
                   [t for t in self._tracks if t.status == TrackStatus.TENTATIVE])
+        # a detection below its category's birth score can only continue a track: it is
+        # offered to the tracks the others left unmatched (ByteTrack's second association)
+        low = np.array([d[5] < (self.config.for_vru() if category(_CLASSES[int(d[_CLS])])
+                                == "vru" else self.config).birth_min_score for d in dets],
+                       dtype=bool)
         for group in stages:
-            if not group or not free:
-                continue
-            pred = np.array([t.filter.xy_m for t in group])
-            P = np.array([t.filter.pos_cov_m2 for t in group])
-            det_cat = [category(_CLASSES[int(c)]) for c in dets[free, _CLS]]
-            allowed = np.array([[t.category == c for c in det_cat] for t in group])
-            result = associate_pairwise(pred, P, dets[free, :2], R[free],
-                                        np.array([t.cfg.gate_chi2 for t in group]), allowed)
-            matched += [(group[i], free[j]) for i, j in result.matches]
-            free = [free[j] for j in result.unmatched_detections]
+            for second in (False, True):
+                cand = [j for j in free if low[j] == second]
+                if not group or not cand:
+                    continue
+                pred = np.array([t.filter.xy_m for t in group])
+                P = np.array([t.filter.pos_cov_m2 for t in group])
+                det_cat = [category(_CLASSES[int(c)]) for c in dets[cand, _CLS]]
+                allowed = np.array([[t.category == c for c in det_cat] for t in group])
+                result = associate_pairwise(pred, P, dets[cand, :2], R[cand],
+                                            np.array([t.cfg.gate_chi2 for t in group]),
+                                            allowed)
+                matched += [(group[i], cand[j]) for i, j in result.matches]
+                taken = {cand[j] for _, j in result.matches}
+                free = [j for j in free if j not in taken]
+                hit = {i for i, _ in result.matches}
+                group = [t for i, t in enumerate(group) if i not in hit]
         return matched, free
 
     def _fuse_heading(self, t: _TrackState) -> None:
@@ -466,7 +493,8 @@ class Tracker:
         xy = np.array([t.filter.xy_m for t in held]).reshape(-1, 2)
         born: list[tuple[_TrackState, int]] = []
         for k, det in enumerate(dets):
-            if det[5] < cfg.birth_min_score:
+            vru = category(_CLASSES[int(det[_CLS])]) == "vru"
+            if det[5] < (cfg.for_vru() if vru else cfg).birth_min_score:
                 continue
             if len(held) and self._held_outlier(det, held, xy, d2[:, k]):
                 continue  # an outlier of a held track, not a new road user
