@@ -35,6 +35,10 @@ if [[ $STEP == data || $STEP == all ]]; then
   # (scenario 19), pedestrians, crossers and cyclists
   rp synth --out "$DATA/vru_test" --traffic random --scenarios 19 --distractors --runs 1-6 \
       --duration-s 20 --fps 5
+  # tuning runs for post-processing / tracker settings (fourth session): never trained on,
+  # never reported in the tables (scenario 21)
+  rp synth --out "$DATA/tune" --traffic random --scenarios 21 --distractors --runs 1-3 \
+      --duration-s 20 --fps 5
 fi
 
 if [[ $STEP == dataset || $STEP == all ]]; then
@@ -76,6 +80,19 @@ if [[ $STEP == train4 || $STEP == all ]]; then
   # 1,200 train images per epoch, so that epochs (and checkpoints) finish within 40 min
   MAX_TRAIN=${MAX_TRAIN:-1200} stage "$RUNS/road_users4" "$RUNS/road_users3/best.pt" 2 \
       "${EPOCHS4:-3}" 0.004 0.2
+fi
+
+if [[ $STEP == diagnose || $STEP == all ]]; then
+  # where R3 loses its pedestrians (diagnosis/), and the VRU settings on the tuning runs
+  python benchmarks/road_users/diagnose.py "$DATA"/flown/s{1,2,4}_r5 "$DATA"/vru_test/s19_r{1,2} \
+      --model "$RUNS/road_users3/best.pt" --out "$RUNS/diagnosis_R3"
+  python benchmarks/road_users/sweep_vru.py --model "$RUNS/road_users3/best.pt" \
+      --out "$RUNS/sweep_vru" --runs "$DATA"/tune/s21_r{1,2,3} --setting base \
+      --setting bgate9 trk:vru_birth_gate_chi2=9.21 \
+      --setting bgate9_byte10 trk:vru_birth_gate_chi2=9.21 det:vru_conf_threshold=0.1 \
+      trk:vru_birth_min_score=0.25 \
+      --setting bgate9_byte15 trk:vru_birth_gate_chi2=9.21 det:vru_conf_threshold=0.15 \
+      trk:vru_birth_min_score=0.25
 fi
 
 if [[ $STEP == eval || $STEP == all ]]; then
