@@ -381,8 +381,10 @@ def test_dark_car_over_a_crossing_keeps_its_pose_and_length() -> None:
     ground's texture left in what templates see (a raw ring around the mask, the shadowed
     stripes), the match slid along the stripes by px and the final length came out long
     (+0.12 m on the standard runs' sedans). The ground is divided out (flat grey) and the
-    mask's edge unmixed: every frame within 0.5 px, the length within 0.05 m (old: 92 px
-    for 90, frames up to 1.6 px off along), the width within a pixel."""
+    mask's edge unmixed (old: 92 px long for 90, frames up to 1.6 px off along). The car's
+    long sides lie on pixel centres, half-covered pixels that the binary body map called
+    ground (35 px wide for 36): each side is refined to the midpoint of the slope profile.
+    Every frame within 0.3 px, length and width within 0.3 px (1.5 cm)."""
     from roadside_perception.ground_truth.extraction.vehicles import (
         ExtractConfig,
         TemplateTracker,
@@ -404,6 +406,28 @@ def test_dark_car_over_a_crossing_keeps_its_pose_and_length() -> None:
     assert len(t.poses) >= len(frames) - 2
     along = [p.u - truth[p.frame][0] for p in t.poses]
     across = [p.v - truth[p.frame][1] for p in t.poses]
-    assert max(np.abs(along)) <= 0.5 and max(np.abs(across)) <= 0.5, (along, across)
-    assert abs(t.length_px * cfg.m_per_px - 4.5) <= 0.05, t.length_px
-    assert abs(t.width_px - 36.0) <= 1.0, t.width_px
+    assert max(np.abs(along)) <= 0.3 and max(np.abs(across)) <= 0.3, (along, across)
+    assert abs(t.length_px - 90.0) <= 0.3, t.length_px
+    assert abs(t.width_px - 36.0) <= 0.3, t.width_px
+
+
+def test_a_side_lies_halfway_between_the_slope_levels_inside_and_outside() -> None:
+    """The binary body map puts a side on a pixel boundary; the slope (body 0, ground 1,
+    shadow k) of a part-body pixel is the part not covered, so the side moves to where the
+    profile crosses halfway: against ground and against a shadow alike; kept where the slope
+    was not measured (the ground under the pixels never varied) or shows no step."""
+    from roadside_perception.ground_truth.extraction.vehicles import _refine_side
+    for out_level in (1.0, 0.55):
+        prof = np.array([0.0] * 8 + [0.3 * out_level] + [out_level] * 8)
+        # pixel 8 is 70 % body: the body ends 0.7 px into it, i.e. at 8.2 (pixel edges at
+        # i - 0.5); the binary map's edge (pixel 8 called ground) was 7.5
+        sig = np.stack([prof, np.ones_like(prof)], axis=1).astype(np.float32)
+        assert _refine_side(sig, 7.5, 1) == pytest.approx(8.2, abs=0.02), out_level
+        rev = sig[::-1].copy()                         # the same side seen from the other end
+        assert _refine_side(rev, len(prof) - 1 - 7.5, -1) == pytest.approx(
+            len(prof) - 1 - 8.2, abs=0.02)
+    unmeasured = sig.copy()
+    unmeasured[5, 1] = 0.0
+    assert _refine_side(unmeasured, 7.5, 1) == 7.5
+    flat = np.stack([np.zeros(17), np.ones(17)], axis=1).astype(np.float32)
+    assert _refine_side(flat, 7.5, 1) == 7.5

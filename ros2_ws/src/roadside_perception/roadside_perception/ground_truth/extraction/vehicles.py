@@ -755,8 +755,10 @@ class TemplateTracker:
         else:
             tr.body_stats += st
 
-    def _body_map(self, tr: _Track, mean_mask: NDArray[np.float32]) -> U8:
-        """255 on the vehicle's body in its own (track-aligned) frame.
+    def _body_map(self, tr: _Track, mean_mask: NDArray[np.float32]
+                  ) -> tuple[U8, NDArray[np.float32] | None]:
+        """(255 on the vehicle's body in its own (track-aligned) frame, the slope and where
+        it was measured: 2 x the map's shape, for :func:`_refine_side`, or None).
 
         Where the background under a pixel of the vehicle's frame varied over the track (the
         vehicle moved over textured ground), the regression slope of the image's frame-to-
@@ -773,7 +775,7 @@ class TemplateTracker:
         by_mask = mean_mask > level
         st = tr.body_stats
         if st is None:
-            return by_mask.astype(np.uint8) * 255
+            return by_mask.astype(np.uint8) * 255, None
         n = np.maximum(st[0], 1.0)
         npair = np.maximum(st[1], 1.0)
         var_db = st[3] / npair               # mean square change of the ground per frame
@@ -787,14 +789,16 @@ class TemplateTracker:
         tol = cfg.body_ratio_tol
         flat = (np.abs(ratio - 1.0).max(axis=0) > tol) & (np.abs(ratio - k).max(axis=0) > tol)
         body = np.where(det, slope < 0.5 * k, np.where(seen, flat, by_mask))
-        return body.astype(np.uint8) * 255
+        # the slope, continuous, where it was measured (see _refine_side)
+        signals = np.stack([np.where(det, slope, 0.0), det.astype(np.float64)])
+        return body.astype(np.uint8) * 255, signals.astype(np.float32)
 
     def _finish(self, tr: _Track) -> None:
         self.active.remove(tr)
         if len(tr.poses) < 3 or tr.sum_mask is None:
             return
         mean_mask = tr.sum_mask / tr.n_sum
-        fg = self._body_map(tr, mean_mask)
+        fg, signals = self._body_map(tr, mean_mask)
         # close first: a one-pixel crack of ground-like pixels across the body (a window's
         # edge whose colour ratio happens to equal the shadows') must not split it in two
         fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
@@ -826,7 +830,8 @@ class TemplateTracker:
             if abs(ang) < 15 and ra > 0.5 * tr.length_px:
                 phi_fit = float(np.radians(ang))
                 fit = _rect_edges(comp, (cx, cy), phi_fit, ra, rb,
-                                  int(round(self.cfg.body_gap_m / self.cfg.m_per_px)))
+                                  int(round(self.cfg.body_gap_m / self.cfg.m_per_px)),
+                                  signals)
                 if fit is not None:
                     (cx, cy), ra, rb, phi_fit = fit
                 else:
@@ -883,13 +888,42 @@ def _edges(profile: NDArray[np.float64], gap: int = 0) -> tuple[float, float] | 
     return float(fl), float(fh)
 
 
+def _refine_side(sig: NDArray[np.float32], e: float, out: int) -> float:
+    """One side of the body, from the binary map's edge ``e`` to where the slope profile
+    across it puts it (``sig``: profile x (slope, 1 where the slope was measured); ``out`` =
+    +1 / -1: the outside lies at higher / lower index). The binary map calls a part-body
+    pixel body where its slope is below half the shadow ratio, so a side is up to a pixel
+    off (a pixel half covered by the body next to plain ground is ground). The slope mixes
+    linearly with the body fraction (body 0, ground 1, shadow k): with the levels inside and
+    outside (the two pixels beyond a window of +-2 px around ``e``), each pixel's body
+    fraction is ``(out - slope) / (out - in)``, and the side lies where their sum, from the
+    window's inner end, reaches (exact for a sharp edge and for a symmetrically blurred
+    one). Kept where the slope was not measured on all these pixels (the ground under them
+    never varied: the colour ratios that decide there are not uniform over a body's rim,
+    whose raked faces are shaded otherwise) or inside and outside do not differ."""
+    n = sig.shape[0]
+    if out < 0:                                         # the same side, seen from the other end
+        return float(n - 1 - _refine_side(sig[::-1], n - 1 - e, 1))
+    j0, j1 = int(np.floor(e)) - 2, int(np.ceil(e)) + 2
+    if j0 < 1 or j1 + 2 > n or float(sig[j0 - 1:j1 + 2, 1].min()) < 0.999:
+        return e
+    p = sig[:, 0].astype(np.float64)
+    v_in, v_out = 0.5 * (p[j0 - 1] + p[j0]), 0.5 * (p[j1] + p[j1 + 1])
+    if v_out - v_in < 0.25:
+        return e
+    f = np.clip((v_out - p[j0:j1 + 1]) / (v_out - v_in), 0.0, 1.0)
+    return float(j0 - 0.5 + f.sum())
+
+
 def _rect_edges(comp: U8, c: tuple[float, float], phi: float, ra: float, rb: float,
-                gap_px: int = 0
+                gap_px: int = 0, signals: NDArray[np.float32] | None = None
                 ) -> tuple[tuple[float, float], float, float, float] | None:
     """Sub-pixel rectangle of a body mask around its minimum-area rectangle (centre ``c``,
     long axis at ``phi``): the mask resampled into the rectangle's axes, and each pair of
     sides from where the mean coverage across the middle half of the other axis drops below
-    0.5 (robust to a ragged pixel or a notch: the minimum-area rectangle is not)."""
+    0.5 (robust to a ragged pixel or a notch: the minimum-area rectangle is not), then each
+    side refined on the pixels' continuous ``signals`` (channels x the mask's shape; see
+    :func:`_refine_side`)."""
     pad = 8
     sw, sh = int(np.ceil(ra)) + 2 * pad + 1, int(np.ceil(rb)) + 2 * pad + 1
     rect = crop((comp > 0).astype(np.float32), c, phi, (sw, sh))
@@ -903,6 +937,11 @@ def _rect_edges(comp: U8, c: tuple[float, float], phi: float, ra: float, rb: flo
     eb = _edges(rect[:, xa:xb].mean(axis=1).astype(np.float64))
     if ea is None or eb is None:
         return None
+    if signals is not None:
+        sr = np.stack([crop(ch, c, phi, (sw, sh)) for ch in signals], axis=2)
+        pa, pb = sr[ya:yb].mean(axis=0), sr[:, xa:xb].mean(axis=1)
+        ea = (_refine_side(pa, ea[0], -1), _refine_side(pa, ea[1], 1))
+        eb = (_refine_side(pb, eb[0], -1), _refine_side(pb, eb[1], 1))
     oa = 0.5 * (ea[0] + ea[1]) - (sw - 1) / 2
     ob = 0.5 * (eb[0] + eb[1]) - (sh - 1) / 2
     co, si = np.cos(phi), np.sin(phi)
