@@ -7,10 +7,11 @@ header stamp = publish time) and measures per camera:
 - end-to-end latency: image header stamp -> ``PoseArray`` received by the probe (median, p95),
   and its ratio to the bare ``decode + Perception.process`` time on the same JPEG (**decode is
   included on both sides**; the bare time is measured in this process, with the same backend and
-  threads, paced at the input rate, 30 frames before *and* 30 after each run, and the median of
-  the pooled 60 is used); the node's own processing time (decode -> published) and stamp age at
-  publish (image stamp -> PoseArray published) split the latency into inbound transport + wait
-  for the worker, processing, and the return transport;
+  threads, paced at the input rate, 90 frames before *and* 90 after each run, and the median of
+  the pooled 180 is used: 30 + 30 moved the ratio by up to 0.2 between runs of one window,
+  ``benchmarks/results/quiet5``); the node's own processing time (decode -> published) and
+  stamp age at publish (image stamp -> PoseArray published) split the latency into inbound
+  transport + wait for the worker, processing, and the return transport;
 - throughput: outputs/s, frames dropped as stale by the node (newest-frame policy), bad frames;
 - CPU: CPU ms per frame processed (all CPU time, the dropped frames' receive cost included;
   this process in ``inprocess`` mode, the probe included, so conservative; the node processes in
@@ -27,7 +28,8 @@ same process; ``processes`` = N ``detector`` processes (``python -m ...ros.detec
 
 The 1-minute load average is printed with every run: on a shared machine absolute times only
 mean something side by side, so compared variants run interleaved (backends alternate per
-rate). ``--fake-ms N`` replaces the model by a stand-in that sleeps N ms (node overhead only).
+rate; ``--executors``: the node parameter ``executor``, interleaved). ``--fake-ms N`` replaces
+the model by a stand-in that sleeps N ms (node overhead only).
 Examples::
 
     python benchmarks/bench_node.py --bag bags/sample/bag --rates 30 --duration-s 60
@@ -150,7 +152,7 @@ def input_jpeg(bag: Path | None) -> bytes:
     return buf.tobytes()
 
 
-def bare_process_ms(perception: Any, jpeg: bytes, rate_hz: float, n: int = 30,
+def bare_process_ms(perception: Any, jpeg: bytes, rate_hz: float, n: int = 90,
                     warmup: int = 10) -> list[float]:
     """ms of decode + Perception.process on ``jpeg`` per frame, paced at ``rate_hz`` like the
     camera (inference pools idle between frames as they do live); the node's overhead is what
@@ -441,7 +443,8 @@ def code_sources(refs: list[str], tmp: Path) -> dict[str, Path | None]:
 
 def run(model: Path | None, calibration: Path | None, fake_ms: float | None, rates: list[float],
         duration_s: float, bag: Path | None, backends: list[str], num_threads: int,
-        cameras: int, mode: str, out: Path | None, code: list[str]) -> int:
+        cameras: int, mode: str, out: Path | None, code: list[str],
+        executors: list[str]) -> int:
     jpeg = input_jpeg(bag)
     ctx = Context()
     ctx.init()
@@ -455,14 +458,17 @@ def run(model: Path | None, calibration: Path | None, fake_ms: float | None, rat
     log_dir = Path(tempfile.mkdtemp(prefix="bench_node_"))
     sources = code_sources(code, log_dir)
     try:
-        for j, (rate, backend, ref) in enumerate((r, b, c) for r in rates for b in backends
-                                                 for c in code):  # alternate
+        for j, (rate, backend, ref, ex) in enumerate((r, b, c, e) for r in rates
+                                                     for b in backends for c in code
+                                                     for e in executors):  # alternate
             # fresh names per run: late /diagnostics of a previous run's process never count
             namespaces = [f"/bench/run{j}/cam{k}" for k in range(cameras)]
             if probe is not None:
                 probe.close()
             probe = Probe(ctx, namespaces)
             params = node_params(backend, num_threads, model, calibration)
+            if ex != "default":
+                params["executor"] = ex
             bare = bare_perception(backend, num_threads, model, fake_ms)
             t0 = time.perf_counter()
             group = (InProcess(ctx, namespaces, params, fake_ms) if mode == "inprocess"
@@ -488,7 +494,8 @@ def run(model: Path | None, calibration: Path | None, fake_ms: float | None, rat
             per_thread = thread_cpu_ms_per_frame(threads0, threads1, handled)
             budget = (os.cpu_count() or 1) * 1000.0 * HEADROOM
             for r in runs:
-                r.update(backend=backend, code=ref, bare_process_ms=bare_ms,
+                r.update(backend=backend, code=ref if ex == "default" else f"{ref}, {ex}",
+                         executor=ex, bare_process_ms=bare_ms,
                          bare_ms_before_after=[float(np.median(bare_before)),
                                                float(np.median(bare_after))],
                          latency_over_bare=r["latency_ms_median"] / bare_ms,
@@ -555,7 +562,13 @@ def main() -> None:
     p.add_argument("--code", nargs="+", default=["worktree"],
                    help="node code versions, interleaved (processes mode): 'worktree' (this "
                         "checkout) and/or git refs, e.g. --code main worktree")
+    p.add_argument("--executors", nargs="+", default=["default"],
+                   choices=["default", "events", "single_threaded"],
+                   help="node parameter executor, interleaved (processes mode; default: the "
+                        "node's own default)")
     a = p.parse_args()
+    if a.executors != ["default"] and a.mode != "processes":
+        p.error("--executors needs --mode processes")
     if a.code != ["worktree"] and a.mode != "processes":
         p.error("--code needs --mode processes")
     if a.fake_ms is not None and a.mode == "processes":

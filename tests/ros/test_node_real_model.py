@@ -111,6 +111,52 @@ def test_detectors_serves_several_cameras_in_one_process(ros: RosHarness, model_
     assert proc.returncode == 0, out
 
 
+@pytest.mark.parametrize("executor", ["events", "single_threaded"])
+def test_detector_process_runs_on_either_executor(ros: RosHarness, model_dir: Path,
+                                                  executor: str) -> None:
+    """`ros2 run roadside_perception detector -p executor:=...`: a real process answers frames
+    with their stamps and publishes /diagnostics (its timer), then stops cleanly on SIGTERM."""
+    import os
+    import subprocess
+    import sys
+
+    poses = ros.collect(PoseArray, "/cam/vehicles")
+    diags = ros.collect(DiagnosticArray, "/diagnostics")
+    pub = ros.publisher(CompressedImage, "/cam/image_raw/compressed")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "roadside_perception.ros.detector_node", "--ros-args",
+         "-r", "__ns:=/cam", "-p", f"model_path:={model_dir / 'default.pt'}",
+         "-p", "num_threads:=1", "-p", f"executor:={executor}",
+         "-p", "diagnostics_period_s:=0.2"],
+        env=os.environ.copy(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        ros.wait_matched(pub, timeout_s=60)
+        frame = np.random.default_rng(1).integers(0, 256, (480, 640, 3), dtype=np.uint8)
+        for k in range(3):
+            pub.publish(compressed_msg(frame, 7_000_000_000 + k * 100_000_000))
+            assert ros.spin_until(lambda k=k: len(poses) == k + 1, timeout_s=30), k
+        assert [p.header.stamp.nanosec for p in poses] == [0, 100_000_000, 200_000_000]
+        assert ros.spin_until(lambda: any(s.name.startswith("/cam/") for d in diags
+                                          for s in d.status), timeout_s=10)
+    finally:
+        proc.terminate()
+        out, _ = proc.communicate(timeout=20)
+    assert proc.returncode == 0, out
+
+
+def test_detector_refuses_an_unknown_executor(model_dir: Path) -> None:
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        [sys.executable, "-m", "roadside_perception.ros.detector_node", "--ros-args",
+         "-p", f"model_path:={model_dir / 'default.pt'}", "-p", "executor:=multi"],
+        capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1
+    assert "parameter 'executor' = 'multi' is invalid; expected one of ['events', " \
+           "'single_threaded']" in proc.stderr
+
+
 def test_detectors_refuses_repeated_namespaces() -> None:
     from roadside_perception.ros.multi_detector import main
 

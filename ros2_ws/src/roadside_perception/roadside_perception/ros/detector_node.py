@@ -48,13 +48,13 @@ from typing import Any, Protocol
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
-from ..errors import ImageError, RoadsideError
+from ..errors import ConfigError, ImageError, RoadsideError
 from ..model_paths import resolve_calibration_path, resolve_model_path
 from .annotate import annotate
 from .conversions import (
@@ -69,7 +69,7 @@ from .diagnostics import NodeStats, diagnostic_array, diagnostic_status
 from .latest import LatestSlot
 from .log_bridge import LogBridge
 from .markers import MarkerBuilder, MarkerStyle
-from .params import DetectorConfig, declare_config
+from .params import EXECUTORS, DetectorConfig, declare_config
 
 
 class PerceptionLike(Protocol):
@@ -337,20 +337,51 @@ def freeze_startup_heap() -> None:
     gc.freeze()
 
 
+def make_executor(kind: str) -> Executor:
+    """The process's executor (node parameter ``executor``): ``"single_threaded"`` (default,
+    rclpy's ``SingleThreadedExecutor``) or ``"events"``, rclpy's experimental ``EventsExecutor``
+    (callbacks dispatched from C++; at 30 Hz its thread used 0.5 instead of 1.2-1.3 ms of CPU a
+    frame, the image -> PoseArray latency the same within the noise, one stale drop in three
+    30 s runs against none: ``benchmarks/results/quiet5``). The detector's callbacks only store
+    the newest frame (its worker thread does the rest), which either serves."""
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    if kind == "single_threaded":
+        return SingleThreadedExecutor()
+    raise ConfigError(f"parameter 'executor' = {kind!r} is invalid; expected one of "
+                      f"{list(EXECUTORS)}")
+
+
+def spin(executor: Executor, period_s: float = 0.1) -> None:
+    """Run ``executor`` until its context shuts down (SIGINT / SIGTERM), returning to Python at
+    least every ``period_s``: ``EventsExecutor.spin()`` of this rclpy neither let the worker
+    thread run nor stopped on SIGTERM (it answered one frame), its ``spin_once`` does both."""
+    ctx = getattr(executor, "context", None) or rclpy.get_default_context()
+    while ctx.ok():
+        executor.spin_once(timeout_sec=period_s)
+
+
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``ros2 run roadside_perception detector``; exit 1 on bad configuration."""
     rclpy.init(args=args)
     node: DetectorNode | None = None
+    executor: Executor | None = None
     try:
         node = DetectorNode()
         freeze_startup_heap()
-        rclpy.spin(node)
+        executor = make_executor(node.config.executor)
+        executor.add_node(node)
+        spin(executor)
     except RoadsideError as err:
         print(f"detector: {err}", file=sys.stderr)
         return 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        if executor is not None:
+            executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
@@ -361,4 +392,5 @@ if __name__ == "__main__":
     sys.exit(main())
 
 
-__all__ = ["DetectorConfig", "DetectorNode", "freeze_startup_heap", "load_perception", "main"]
+__all__ = ["DetectorConfig", "DetectorNode", "freeze_startup_heap", "load_perception", "main",
+           "make_executor", "spin"]

@@ -12,7 +12,8 @@
 
 Each node is exactly the ``detector`` node (its own subscriptions, worker thread, tracker,
 ``/diagnostics`` entry); they share one process, one DDS participant and one
-``SingleThreadedExecutor`` whose callbacks only hand frames to the workers. Compared with one
+executor (node parameter ``executor``, the same for all) whose callbacks only hand frames to
+the workers. Compared with one
 process per camera (``multi_camera.launch.py``) this saves the per-process memory (Python, torch,
 onnxruntime, DDS) and keeps onnxruntime's pools from oversubscribing the cores when each node
 sets ``num_threads: 1`` (``benchmarks/results/bench_node_cameras.md``).
@@ -24,11 +25,11 @@ import argparse
 import sys
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.utilities import remove_ros_args
 
-from ..errors import RoadsideError
-from .detector_node import DetectorNode, freeze_startup_heap
+from ..errors import ConfigError, RoadsideError
+from .detector_node import DetectorNode, freeze_startup_heap, make_executor, spin
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -49,20 +50,27 @@ def main(args: list[str] | None = None) -> int:
         return 1
     rclpy.init(args=argv)
     nodes: list[DetectorNode] = []
-    executor = SingleThreadedExecutor()
+    executor: Executor | None = None
     try:
         for ns in opts.namespaces:
             nodes.append(DetectorNode(namespace=ns))
-            executor.add_node(nodes[-1])
+        kinds = sorted({n.config.executor for n in nodes})
+        if len(kinds) > 1:
+            raise ConfigError(f"parameter 'executor': the nodes of one process share one "
+                              f"executor; got {kinds} (give every node the same)")
+        executor = make_executor(kinds[0])
+        for node in nodes:
+            executor.add_node(node)
         freeze_startup_heap()
-        executor.spin()
+        spin(executor)
     except RoadsideError as err:
         print(f"detectors: {err}", file=sys.stderr)
         return 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        executor.shutdown()
+        if executor is not None:
+            executor.shutdown()
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()

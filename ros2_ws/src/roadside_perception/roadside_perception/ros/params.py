@@ -30,6 +30,7 @@ DEFAULT_MAX_IMAGE_PIXELS = 1 << 24  # as rp.image_decode.DEFAULT_MAX_PIXELS
 BACKENDS = ("auto", "torch", "onnxruntime")
 MODES = ("one_stage", "two_stage")  # as rp.pipeline.MODES (not imported: keep params light)
 GROUND_METHODS = ("ray_corrected", "bottom_center")  # as rp.ground_lift.GROUND_METHODS
+EXECUTORS = ("events", "single_threaded")  # rp.ros.detector_node.make_executor
 T = TypeVar("T")
 
 
@@ -78,6 +79,10 @@ class DetectorConfig:
     reduced_decode: bool = _f(True, "one_stage: decode a JPEG frame at least twice the model's "
                                     "input size at 1/2, 1/4 or 1/8 scale (libjpeg's reduced "
                                     "DCT; not with publish_debug_image); false: full size")
+    executor: str = _f("single_threaded", "the process's rclpy executor: single_threaded "
+                                          "(rclpy's) | events (rclpy.experimental."
+                                          "EventsExecutor: ~0.7 ms less CPU a frame at 30 Hz,"
+                                          " experimental)")
     log_throttle_s: float = _f(5.0, "minimum seconds between repeated bad-frame warnings")
     latency_window: int = _f(300, "frames in the latency percentile window")
     smoothing_lag_s: float = _f(0.0, "> 0: also publish fixed-lag (RTS) smoothed states, this "
@@ -97,6 +102,8 @@ class DetectorConfig:
             _bad("qos_reliability", self.qos_reliability, f"one of {list(RELIABILITIES)}")
         if self.backend not in BACKENDS:
             _bad("backend", self.backend, f"one of {list(BACKENDS)}")
+        if self.executor not in EXECUTORS:
+            _bad("executor", self.executor, f"one of {list(EXECUTORS)}")
         if self.expected_size not in EXPECTED_SIZES:
             _bad("expected_size", self.expected_size, f"one of {list(EXPECTED_SIZES)}")
         if self.max_image_pixels < 1:
