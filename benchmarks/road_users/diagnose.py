@@ -68,7 +68,8 @@ def diagnose(run: Path, model: Path, gate_m: float, conf: float, reduced_decode:
     det = GroundPlaneDetector(ckpt, conf_threshold=conf, **(detector_kw or {}))
     tracker = build_tracker(TrackerConfig(on_time_backwards="reset", **(tracker_kw or {})),
                             cal, grid=det.grid)
-    false_pos = Counter()  # pedestrian detections / tracks in the FoV with no pedestrian near
+    false_pos: Counter[str] = Counter()  # pedestrian detections / tracks with none near
+    phantom_cells: Counter[tuple[int, int]] = Counter()
     perception = Perception(det, tracker, site_id=cal.site_id, sensor_id="diag",
                             reduced_decode=reduced_decode)
     reader = open_bag(run / "bag")
@@ -102,6 +103,9 @@ def diagnose(run: Path, model: Path, gate_m: float, conf: float, reduced_decode:
                                  pts[:, None, 1] - ped_xy[None, :, 1]) if len(ped_xy) else None
                     false_pos[name] += len(pts) if d is None else int(np.sum(d.min(1) > gate_m))
                     near = np.full(len(pts), np.inf) if d is None else d.min(1)
+                    if name == "detections":  # where the phantoms (no pedestrian in 5 m) sit
+                        for q in pts[near > 5.0]:
+                            phantom_cells[(2 * round(q[0] / 2), 2 * round(q[1] / 2))] += 1
                     for lo, hi in ((gate_m, 2.0), (2.0, 5.0), (5.0, np.inf)):
                         false_pos[f"{name}_{lo:g}-{hi:g}m"] += int(np.sum((near > lo)
                                                                          & (near <= hi)))
@@ -156,7 +160,9 @@ def diagnose(run: Path, model: Path, gate_m: float, conf: float, reduced_decode:
         rec["height_px_input"] = rec["height_px"] * scale
     return {"run": str(run), "model": str(model), "gate_m": gate_m, "conf": conf,
             "reduced_decode": reduced_decode, "imgsz": det.imgsz, "detector_kw": detector_kw,
-            "tracker_kw": tracker_kw, "false_positives": dict(false_pos), "records": records}
+            "tracker_kw": tracker_kw, "false_positives": dict(false_pos),
+            "phantom_cells": [[list(k), v] for k, v in phantom_cells.most_common(8)],
+            "records": records}
 
 
 def _nearest(xy: np.ndarray, p: np.ndarray) -> float:
@@ -210,6 +216,10 @@ def tables(result: dict[str, Any]) -> str:
                          f"{1 - fp[name] / fp[name + '_all']:.3f}); nearest pedestrian "
                          + ", ".join(f"{k.split('_')[1]}: {v}" for k, v in fp.items()
                                      if k.startswith(name + "_") and k[-1] == "m"))
+    if result.get("phantom_cells"):
+        lines.append("pedestrian detections with no pedestrian within 5 m, most frequent 2 m "
+                     "cells (x, y: frames): " + ", ".join(f"({k[0]}, {k[1]}): {v}"
+                                                       for k, v in result["phantom_cells"]))
     tot = Counter(r["bucket"] for r in recs)
     lines.append("overall: " + ", ".join(f"{b} {tot[b]} ({tot[b] / len(recs):.2f})"
                                           for b in BUCKETS)

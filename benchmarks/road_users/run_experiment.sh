@@ -101,11 +101,21 @@ if [[ $STEP == eval || $STEP == all ]]; then
     m=models/default.pt; [[ $r == R ]] && m=$RUNS/road_users2/best.pt
     [[ $r == R3 ]] && m=$RUNS/road_users3/best.pt
     [[ $r == R4 ]] && m=$RUNS/road_users4/best.pt
+    # R3t: R3's checkpoint through the fourth session's tracker (per-category R scale); its
+    # detector figures are R3's (same checkpoint, same NMS): SKIP_DETECTOR=1 links them
+    [[ $r == R3t ]] && m=$RUNS/road_users3/best.pt
     out=$RUNS/eval_road_users_$r
-    rp evaluate_model --data "$DATA/ds_cls" --model "$m" --splits test_in test_out \
-        --out "$out/detector"
-    rp evaluate_model --data "$DATA/ds_vru_test" --model "$m" --splits test_out \
-        --out "$out/detector_vru_test"
+    if [[ -n ${SKIP_DETECTOR:-} ]]; then
+      mkdir -p "$out"
+      for d in detector detector_vru_test; do
+        [[ -e $out/$d ]] || ln -s "$RUNS/eval_road_users_R3/$d" "$out/$d"
+      done
+    else
+      rp evaluate_model --data "$DATA/ds_cls" --model "$m" --splits test_in test_out \
+          --out "$out/detector"
+      rp evaluate_model --data "$DATA/ds_vru_test" --model "$m" --splits test_out \
+          --out "$out/detector_vru_test"
+    fi
     for run in s1_r5 s2_r5 s4_r5; do   # the same in-context runs with and without pedestrians
       rp bag_tool eval "$DATA/flown/$run" --model "$m" --no-figures --out "$out/bag/peds_$run"
       rp bag_tool eval "$DATA/plain/$run" --model "$m" --no-figures --out "$out/bag/plain_$run"

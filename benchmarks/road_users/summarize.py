@@ -20,7 +20,9 @@ from typing import Any
 HERE = Path(__file__).resolve().parent
 MODELS = {"A": "default.pt (vehicle head, the paper's)",
           "R": "road-user class head (stages 1-2, 13 epochs)",
-          "R3": "R + 4 epochs (stage 3)"}
+          "R3": "R + 4 epochs (stage 3)",
+          "R3t": "R3 through the fourth session's tracker (online R scale per category; "
+                 "detector rows = R3's)"}
 RUNS_IN = ("s1_r5", "s2_r5", "s4_r5")
 
 
