@@ -355,9 +355,13 @@ def make_executor(kind: str) -> Executor:
 
 
 def spin(executor: Executor, period_s: float = 0.1) -> None:
-    """Run ``executor`` until its context shuts down (SIGINT / SIGTERM), returning to Python at
-    least every ``period_s``: ``EventsExecutor.spin()`` of this rclpy neither let the worker
-    thread run nor stopped on SIGTERM (it answered one frame), its ``spin_once`` does both."""
+    """Run ``executor`` until its context shuts down (SIGINT / SIGTERM). rclpy's own executors:
+    their ``spin()``; the ``EventsExecutor`` through ``spin_once(period_s)`` in a loop: its
+    ``spin()`` in this rclpy neither let the worker thread run nor stopped on SIGTERM (it
+    answered one frame), its ``spin_once`` does both."""
+    if isinstance(executor, SingleThreadedExecutor):
+        executor.spin()
+        return
     ctx = getattr(executor, "context", None) or rclpy.get_default_context()
     while ctx.ok():
         executor.spin_once(timeout_sec=period_s)
