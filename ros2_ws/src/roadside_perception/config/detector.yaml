@@ -27,7 +27,7 @@
     max_image_pixels: 16777216  # refuse frames whose header declares more pixels
     jpeg_strict: true           # refuse JPEGs libjpeg warns about (damaged data)
     reduced_decode: true        # one_stage: JPEGs >= 2x the model input decoded at 1/2, 1/4, 1/8
-    executor: "single_threaded" # rclpy executor: single_threaded | events (experimental, less CPU)
+    executor: "single_threaded" # rclpy executor: single_threaded | events (experimental)
     log_throttle_s: 5.0         # min seconds between repeated bad-frame warnings
     latency_window: 300         # frames in the latency percentiles
     smoothing_lag_s: 0.0        # > 0: fixed-lag smoothed states on vehicle_states_smoothed, this late

@@ -340,10 +340,11 @@ def freeze_startup_heap() -> None:
 def make_executor(kind: str) -> Executor:
     """The process's executor (node parameter ``executor``): ``"single_threaded"`` (default,
     rclpy's ``SingleThreadedExecutor``) or ``"events"``, rclpy's experimental ``EventsExecutor``
-    (callbacks dispatched from C++; at 30 Hz its thread used 0.5 instead of 1.2-1.3 ms of CPU a
-    frame, the image -> PoseArray latency the same within the noise, one stale drop in three
-    30 s runs against none: ``benchmarks/results/quiet5``). The detector's callbacks only store
-    the newest frame (its worker thread does the rest), which either serves."""
+    (callbacks dispatched from C++). At 30 Hz its thread used 0.5 instead of 1.2-1.3 ms of CPU a
+    frame, but neither the process's CPU a frame nor the image -> PoseArray latency was lower
+    within the noise, and it dropped one frame stale in five 30 s runs against none
+    (``benchmarks/results/quiet5``): opt-in. The detector's callbacks only store the newest
+    frame (its worker thread does the rest), which either serves."""
     if kind == "events":
         from rclpy.experimental import EventsExecutor
 

@@ -81,8 +81,7 @@ class DetectorConfig:
                                     "DCT; not with publish_debug_image); false: full size")
     executor: str = _f("single_threaded", "the process's rclpy executor: single_threaded "
                                           "(rclpy's) | events (rclpy.experimental."
-                                          "EventsExecutor: ~0.7 ms less CPU a frame at 30 Hz,"
-                                          " experimental)")
+                                          "EventsExecutor, experimental: no gain measured)")
     log_throttle_s: float = _f(5.0, "minimum seconds between repeated bad-frame warnings")
     latency_window: int = _f(300, "frames in the latency percentile window")
     smoothing_lag_s: float = _f(0.0, "> 0: also publish fixed-lag (RTS) smoothed states, this "
