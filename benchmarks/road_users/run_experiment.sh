@@ -92,7 +92,8 @@ if [[ $STEP == diagnose || $STEP == all ]]; then
       --setting bgate9_byte10 trk:vru_birth_gate_chi2=9.21 det:vru_conf_threshold=0.1 \
       trk:vru_birth_min_score=0.25 \
       --setting bgate9_byte15 trk:vru_birth_gate_chi2=9.21 det:vru_conf_threshold=0.15 \
-      trk:vru_birth_min_score=0.25
+      trk:vru_birth_min_score=0.25 \
+      --setting acc03 trk:vru_accel_std_mps2=0.3 --setting acc02 trk:vru_accel_std_mps2=0.2
 fi
 
 if [[ $STEP == eval || $STEP == all ]]; then
