@@ -16,6 +16,11 @@ Data (``rp.tracking.scenarios``), all at 10 and 30 Hz:
   default calibration's FoV ∩ grid.
 Detections: σ = 0.3 / 0.5 m per axis, 3° yaw noise, 5 % π flips, 5 % misses, 0.15 m size noise.
 Scores (``score_tracking``): published (confirmed + coasting) tracks vs truth, 2 m gate.
+``imm`` (default) learns the site's velocity field online (``rp.tracking.flow``), from nothing
+at the start of the run; ``imm + flow prior, warm``: learned first over another draw of the
+same site's traffic (seed + 1, as a node that has been running), then kept over the scored
+run; ``imm, no flow prior``: the IMM as before the flow prior.
+Single-vehicle scenarios: the warm variant is cold there (no warm-up).
 
     python benchmarks/bench_kinematics.py --out benchmarks/results/bench_kinematics.txt
 
@@ -52,9 +57,14 @@ from roadside_perception.tracking.scenarios import (
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = {"cv": TrackerConfig(motion_model="cv"), "ctrv": TrackerConfig(motion_model="ctrv"),
-          "imm": TrackerConfig(),
+          "imm": TrackerConfig(),  # the default (flow prior on: cold, learned in the run)
+          "imm, no flow prior": TrackerConfig(flow_prior=False),
           "imm + ct mode": TrackerConfig(imm_modes=("stationary", "cv", "ca", "ct")),
-          "imm + heading KF": TrackerConfig(heading_filter=True)}
+          "imm + heading KF": TrackerConfig(heading_filter=True),
+          "imm + flow prior, warm": TrackerConfig(flow_prior=True)}
+#: models whose site flow prior (rp.tracking.flow) is learned first on another draw of the
+#: same site's traffic (seed + 1: "the previous hour"), as a node that has run for a while
+WARM = ("imm + flow prior, warm",)
 KEYS = (("speed_rmse", "v RMSE", 2), ("speed_p95", "p95|dv|", 2), ("rmse_settled", "v settled", 2),
         ("rmse_high_accel", "v |a|>1.5", 2), ("stopped_mean_speed", "stopped v", 3),
         ("heading_p95_deg", "yaw p95", 1), ("ghost_frames_max", "ghost max", 0),
@@ -81,8 +91,14 @@ def single(rate_hz: float, region: SensorModel) -> dict[str, tuple[np.ndarray, l
 
 
 def run_model(cfg: TrackerConfig, region: SensorModel | None, stamps: np.ndarray,
-              dets: list[list]) -> tuple[list[list], float, Tracker]:
+              dets: list[list], warm: tuple[np.ndarray, list[list]] | None = None
+              ) -> tuple[list[list], float, Tracker]:
     tracker = Tracker(cfg, region, record_history=True)
+    if warm is not None:  # the flow prior of a tracker that ran over the warm-up traffic
+        before = Tracker(cfg, region)
+        for s, d in zip(*warm, strict=True):
+            before.update(int(s), d)
+        tracker.flow = before.flow
     t0 = time.process_time()
     outs = [[t for t in tracker.update(int(s), d) if t.status != TrackStatus.TENTATIVE]
             for s, d in zip(stamps, dets, strict=True)]
@@ -188,6 +204,8 @@ def main() -> None:
     p.add_argument("--no-single", action="store_true")
     p.add_argument("--breakdown", action="store_true",
                    help="error budgets per phase after each traffic table (module docstring)")
+    p.add_argument("--models", nargs="+", choices=list(MODELS), default=list(MODELS),
+                   help="a subset of the models (default: all)")
     p.add_argument("--out", type=Path)
     args = p.parse_args()
     from roadside_perception.tracking.smoothing import smooth_history
@@ -209,18 +227,28 @@ def main() -> None:
         print(f"traffic at {rate:g} Hz: {len(stamps)} frames, {len(vehicles)} vehicles "
               f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
         sets = {"traffic": (stamps, vehicles)}
+        use_warm = any(m in WARM for m in args.models)
+        if use_warm:
+            warm_stamps, warm_vehicles = intersection_traffic(args.seed + 1, args.vehicles,
+                                                              rate, region=view)
         if not args.no_single:
             sets.update(single(rate, view))
         for sigma in args.sigmas:
             for name, (st, vehs) in sets.items():
                 rng = np.random.default_rng([args.seed, int(rate), int(sigma * 10)])
                 dets = traffic_detections(st, vehs, rng, pos_std_m=sigma)
+                warm = None
+                if name == "traffic" and use_warm:
+                    warm_rng = np.random.default_rng([args.seed + 1, int(rate), int(sigma * 10)])
+                    warm = (warm_stamps, traffic_detections(warm_stamps, warm_vehicles, warm_rng,
+                                                            pos_std_m=sigma))
                 region = view if name == "traffic" else None
                 lines += [f"### {name}, {rate:g} Hz, sigma {sigma} m", "", header]
                 budgets: list[str] = []
-                for model, cfg in MODELS.items():
+                for model, cfg in ((m, MODELS[m]) for m in args.models):
                     outs, us, tracker = run_model(replace(cfg, on_time_backwards="raise"),
-                                                  region, st, dets)
+                                                  region, st, dets,
+                                                  warm if model in WARM else None)
                     recs: list[dict] = []
                     sc = score_tracking(st, vehs, outs, records=recs)
                     lines.append(fmt_row(model, sc, us))

@@ -57,6 +57,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "imm_ct": {"imm_modes": ("stationary", "cv", "ca", "ct")},
     "no_fusion": {"motion_yaw_fusion": False},
     "cv": {"motion_model": "cv"},
+    "flow_prior": {"flow_prior": True},  # the site's velocity field (rp.tracking.flow)
+    "no_flow_prior": {"flow_prior": False},
 }
 
 FIGURES = (("precision", "prec", 3), ("recall", "rec", 3),

@@ -71,10 +71,11 @@ _POSITIVE = ("stationary_entry_speed_mps", "jerk_std_mps3", "smooth_jerk_std_mps
              "init_accel_std_mps2", "accel_std_mps2", "yaw_accel_std_rps2", "meas_std_m",
              "init_speed_std_mps", "yaw_std_rad", "sideslip_std_rad", "yaw_gate_rad",
              "init_yaw_std_rad", "init_yaw_rate_std_rps", "det_yaw_std_rad",
-             "heading_yaw_accel_std_rps2", "gate_chi2", "max_coast_s",
+             "heading_yaw_accel_std_rps2", "gate_chi2", "max_coast_s", "flow_cell_m",
+             "flow_learn_age_s", "flow_yaw_tol_rad",
              "vru_accel_std_mps2", "vru_init_speed_std_mps", "vru_gate_chi2")
-_NON_NEGATIVE = ("det_yaw_huber", "motion_heading_lag_s", "meas_robust_chi2", "meas_adapt_gain",
-                 "birth_gate_chi2", "meas_floor_std_m",
+_NON_NEGATIVE = ("flow_std_floor_mps", "det_yaw_huber", "motion_heading_lag_s",
+                 "meas_robust_chi2", "meas_adapt_gain", "birth_gate_chi2", "meas_floor_std_m",
                  "meas_pixel_std_px", "meas_score_gain", "stop_enter_speed_mps",
                  "stop_exit_speed_mps", "min_score", "birth_min_score", "birth_min_separation_m",
                  "heading_min_speed_mps", "heading_min_speed_sigmas",
@@ -83,7 +84,8 @@ _NON_NEGATIVE = ("det_yaw_huber", "motion_heading_lag_s", "meas_robust_chi2", "m
                  "vru_heading_min_speed_mps", "vru_birth_min_score")
 _UNIT_INTERVAL = ("stop_enter_prob", "stop_exit_prob", "yaw_alpha", "yaw_rate_alpha",
                   "score_alpha")
-_POSITIVE_INT = ("n_confirm", "tentative_max_misses", "size_window")
+_POSITIVE_INT = ("n_confirm", "tentative_max_misses", "size_window", "flow_min_samples",
+                 "flow_memory")
 
 
 @dataclass(frozen=True)
@@ -167,6 +169,19 @@ class TrackerConfig:
     # robust update: a confirmed track's detection with d² (S = P + R) above this gets
     # R · d²/meas_robust_chi2 (Huber-like down-weighting of outliers inside the gate); 0: off
     meas_robust_chi2: float = 0.0
+    # site flow prior (tracking.flow.FlowPrior): a vehicle track is born with the mean velocity
+    # and covariance of the vehicles born in its flow_cell_m cell before (each sampled by the
+    # least-squares line through its detections of its first flow_learn_age_s), once the
+    # cell has flow_min_samples; memory: running moments become an EMA after flow_memory
+    # samples; flow_std_floor_mps² I added to the covariance; skipped when the mean direction
+    # is more than flow_yaw_tol_rad off the detection's yaw axis
+    flow_prior: bool = True
+    flow_cell_m: float = 3.0
+    flow_min_samples: int = 3
+    flow_memory: int = 50
+    flow_std_floor_mps: float = 1.0
+    flow_learn_age_s: float = 1.0
+    flow_yaw_tol_rad: float = 0.5
     # vulnerable road users (bicycle, pedestrian): for_vru() puts these in place of their
     # vehicle twins (module docstring); motion model always "cv"
     vru_accel_std_mps2: float = 0.5
@@ -204,7 +219,7 @@ class TrackerConfig:
             if f.name in _UNIT_INTERVAL and not 0 < value <= 1:
                 raise ConfigError(f"TrackerConfig.{f.name}: expected a gain in (0, 1], "
                                   f"got {value!r}")
-        for name in ("motion_yaw_fusion", "heading_filter"):
+        for name in ("motion_yaw_fusion", "heading_filter", "flow_prior"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"TrackerConfig.{name}: expected a bool, got "
                                   f"{getattr(self, name)!r}")

@@ -699,12 +699,15 @@ def _likelihoods_2d(filters: list[KalmanFilter]) -> Array:
 
 
 def make_motion_filter(cfg: TrackerConfig, xy_m: Array, yaw_rad: float,
-                       R: Array | None = None) -> MotionFilter:
+                       R: Array | None = None,
+                       velocity_prior: tuple[Array, Array] | None = None) -> MotionFilter:
     """The one factory: H, R, P0 (and F, Q per step) of ``cfg.motion_model`` at a new track.
 
     ``xy_m`` is the birth detection's position, ``yaw_rad`` its yaw (used by ctrv only), ``R``
     its (2, 2) measurement covariance (default ``meas_std_m² I``), which is also P0 of the
-    position.
+    position. ``velocity_prior`` (mean (2,), covariance (2, 2); e.g. the site's flow,
+    :mod:`.flow`) replaces the velocity 0 ± ``init_speed_std_mps`` of imm and cv (ctrv
+    ignores it: its polar state has no Gaussian counterpart).
     """
     r = cfg.meas_std_m**2
     R0 = r * np.eye(2) if R is None else np.asarray(R, dtype=np.float64).reshape(2, 2)
@@ -713,10 +716,14 @@ def make_motion_filter(cfg: TrackerConfig, xy_m: Array, yaw_rad: float,
                       cfg.init_accel_std_mps2**2, cfg.init_accel_std_mps2**2,
                       cfg.init_yaw_rate_std_rps**2])
         p0[:2, :2] = R0
+        v0 = np.zeros(2)
+        if velocity_prior is not None:
+            v0 = np.asarray(velocity_prior[0], dtype=np.float64).reshape(2)
+            p0[2:4, 2:4] = np.asarray(velocity_prior[1], dtype=np.float64).reshape(2, 2)
         filters = []
         for mode in cfg.imm_modes:
             kf = (_CoordinatedTurnKF if mode == "ct" else KalmanFilter)(dim_x=_IMM_DIM, dim_z=2)
-            kf.x = np.array([[xy_m[0]], [xy_m[1]], [0.0], [0.0], [0.0], [0.0], [0.0]])
+            kf.x = np.array([[xy_m[0]], [xy_m[1]], [v0[0]], [v0[1]], [0.0], [0.0], [0.0]])
             kf.H = _H7.copy()
             kf.R = R0.copy()
             kf.P = p0.copy()
@@ -733,6 +740,9 @@ def make_motion_filter(cfg: TrackerConfig, xy_m: Array, yaw_rad: float,
         kf.R = R0.copy()
         kf.P = np.diag([r, r, cfg.init_speed_std_mps**2, cfg.init_speed_std_mps**2])
         kf.P[:2, :2] = R0
+        if velocity_prior is not None:
+            kf.x[2:4, 0] = np.asarray(velocity_prior[0], dtype=np.float64).reshape(2)
+            kf.P[2:4, 2:4] = np.asarray(velocity_prior[1], dtype=np.float64).reshape(2, 2)
         return ConstantVelocityFilter(kf, cfg.accel_std_mps2)
     points = MerweScaledSigmaPoints(5, alpha=1.0, beta=2.0, kappa=0.0, subtract=_ctrv_residual)
     ukf = UnscentedKalmanFilter(dim_x=5, dim_z=2, dt=0.1, hx=_ctrv_hx, fx=_ctrv_fx,

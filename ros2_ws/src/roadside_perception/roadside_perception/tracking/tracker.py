@@ -71,6 +71,7 @@ from ..geometry import angle_diff, wrap_angle
 from ..road_users import ObjectClass, category, parse_class
 from .association import associate_pairwise, pairwise_mahalanobis_sq
 from .config import TrackerConfig
+from .flow import FlowPrior, least_squares_velocity
 from .heading import HeadingFilter, align_to, fuse_motion_heading, is_moving, resolve_yaw
 from .motion import MotionFilter, make_motion_filter
 from .sensor import SensorModel
@@ -127,14 +128,16 @@ class _TrackState:
     """Mutable per-track state (internal)."""
 
     def __init__(self, track_id: int, cfg: TrackerConfig, det: Array, stamp_ns: int,
-                 R: Array | None = None) -> None:
+                 R: Array | None = None,
+                 velocity_prior: tuple[Array, Array] | None = None) -> None:
         self.track_id = track_id
         first_class = _CLASSES[int(det[_CLS])]
         self.category = category(first_class)
         self.cfg = cfg.for_vru() if self.category == "vru" else cfg
         cfg = self.cfg
         self.class_votes: dict[ObjectClass, float] = {first_class: float(det[5])}
-        self.filter: MotionFilter = make_motion_filter(cfg, det[:2], float(det[4]), R)
+        self.filter: MotionFilter = make_motion_filter(cfg, det[:2], float(det[4]), R,
+                                                       velocity_prior)
         self.status = TrackStatus.CONFIRMED if cfg.n_confirm <= 1 else TrackStatus.TENTATIVE
         self.yaw = float(wrap_angle(det[4]))
         self.yaw_rate = 0.0
@@ -150,6 +153,11 @@ class _TrackState:
         self.last_hit_ns = stamp_ns
         self.stopped = False
         self.outside = False  # the last prediction left the sensor's view
+        # flow prior (tracking.flow): the matched detections of the first flow_learn_age_s
+        self.birth_xy = det[:2].copy()
+        self.birth_ns = stamp_ns
+        self.first_hits: list[tuple[int, float, float]] | None = [
+            (stamp_ns, float(det[0]), float(det[1]))]
 
     def add_size(self, width_m: float, length_m: float) -> None:
         self.widths.append(width_m)
@@ -213,6 +221,10 @@ class Tracker:
         # adaptive factor on R per category (meas_adapt_gain; docstring): a pedestrian's
         # detection noise is not a car's, so VRU innovations never scale the vehicles' R
         self.noise_scales: dict[str, float] = {}
+        c = self.config
+        # the site's velocity field (flow_prior; tracking.flow), kept across reset()
+        self.flow = FlowPrior(c.flow_cell_m, c.flow_min_samples, c.flow_memory,
+                              c.flow_std_floor_mps, c.flow_yaw_tol_rad) if c.flow_prior else None
         self._tracks: list[_TrackState] = []
         self._next_id = 1
         self._last_ns: int | None = None
@@ -447,8 +459,28 @@ class Tracker:
         t.hits += 1
         t.misses = 0
         t.last_hit_ns = stamp_ns
+        if self.flow is not None and t.first_hits is not None:
+            self._learn_flow(t, det, stamp_ns)
         if t.status == TrackStatus.COASTING or t.hits >= cfg.n_confirm:
             t.status = TrackStatus.CONFIRMED
+
+    def _learn_flow(self, t: _TrackState, det: Array, stamp_ns: int) -> None:
+        """Collect a vehicle track's detections over its first ``flow_learn_age_s``; then
+        one sample of the site's flow: their least-squares velocity, at the birth cell."""
+        assert self.flow is not None and t.first_hits is not None
+        if t.category != "vehicle":
+            t.first_hits = None
+            return
+        t.first_hits.append((stamp_ns, float(det[0]), float(det[1])))
+        if stamp_ns - t.birth_ns < round(t.cfg.flow_learn_age_s * 1e9):
+            return
+        hits = np.array(t.first_hits)
+        t.first_hits = None
+        if t.hits < t.cfg.n_confirm:
+            return
+        v = least_squares_velocity((hits[:, 0] - hits[0, 0]) * 1e-9, hits[:, 1:])
+        if v is not None:
+            self.flow.add(t.birth_xy, v)
 
     def _handle_misses(self, hit_ids: set[int]) -> None:
         alive = []
@@ -498,7 +530,10 @@ class Tracker:
                 continue
             if len(held) and self._held_outlier(det, held, xy, d2[:, k]):
                 continue  # an outlier of a held track, not a new road user
-            self._tracks.append(_TrackState(self._next_id, cfg, det, stamp_ns, R[k]))
+            prior = None
+            if self.flow is not None and category(_CLASSES[int(det[_CLS])]) == "vehicle":
+                prior = self.flow.prior(det[:2], float(det[4]))
+            self._tracks.append(_TrackState(self._next_id, cfg, det, stamp_ns, R[k], prior))
             born.append((self._tracks[-1], k))
             self._next_id += 1
         return born

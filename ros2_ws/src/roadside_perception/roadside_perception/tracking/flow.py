@@ -1,0 +1,105 @@
+"""A site's velocity field, learned online: the prior of a new track's velocity (ROS-free).
+
+A new track knows its position from one detection but nothing of its velocity: the filter
+starts at v = 0 with ``init_speed_std_mps`` (8 m/s) per axis, and the velocity is then bounded
+by what a few noisy positions can tell (at σ 0.3 m and 10 Hz the least-squares slope of 3
+positions has σ ≈ 2 m/s per axis, of 10 positions 0.33 m/s): a track's first second carried
+~30 % of the tracker's squared speed error on the benchmark traffic. At a fixed camera,
+vehicles appear where the lanes enter the view and drive along them, at the speeds of that
+site: the site itself is the prior.
+
+:class:`FlowPrior` keeps, per cell of a regular grid over the ground plane (``flow_cell_m``),
+the mean and covariance of the velocity that the vehicles *born* in that cell had: once a
+track is ``flow_learn_age_s`` old, the least-squares line through its matched detections of
+that first interval gives its mean velocity (from the detections alone, so the filter's lag
+does not enter), and that sample goes to its birth cell. Statistics are running moments with
+a bounded memory (weight ``1 / min(n, flow_memory)``: after ``flow_memory`` samples an
+exponential average, so the prior follows a site whose traffic changes, e.g. signal phases).
+A birth in a cell with at least ``flow_min_samples`` samples starts with that cell's mean
+velocity and covariance (plus ``flow_std_floor_mps²`` I: a queue that reaches into an entry
+cell for the first time must not be ruled out), unless the mean direction disagrees with the
+detection's yaw axis (π-ambiguous) by more than ``flow_yaw_tol_rad`` (a vehicle crossing the
+cell another way). Cells are small (2 m, half a lane width ... less than a lane) and never
+pooled with their neighbours: the opposite lane is 3–4 m away and drives the other way.
+
+The stationary mode of the IMM keeps a standing newborn cheap: its prediction does not move,
+whatever the prior, so its likelihood wins within a few frames if the vehicle stands.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..geometry import angle_diff
+
+__all__ = ["FlowPrior", "least_squares_velocity"]
+
+Array = NDArray[np.float64]
+
+
+def least_squares_velocity(t_s: Array, xy_m: Array) -> Array | None:
+    """Slope (vx, vy) of the least-squares line through positions ``xy_m`` (N, 2) at times
+    ``t_s`` (N,); None with fewer than 3 positions or no spread in time."""
+    t = np.asarray(t_s, dtype=np.float64)
+    if len(t) < 3:
+        return None
+    tc = t - t.mean()
+    den = float(tc @ tc)
+    if den <= 0:
+        return None
+    xy = np.asarray(xy_m, dtype=np.float64)
+    return np.asarray(tc @ (xy - xy.mean(axis=0)) / den)
+
+
+class FlowPrior:
+    """Per-cell running velocity moments (module docstring)."""
+
+    def __init__(self, cell_m: float, min_samples: int, memory: int, std_floor_mps: float,
+                 yaw_tol_rad: float) -> None:
+        self.cell_m = float(cell_m)
+        self.min_samples = int(min_samples)
+        self.memory = int(memory)
+        self.std_floor_mps = float(std_floor_mps)
+        self.yaw_tol_rad = float(yaw_tol_rad)
+        # cell -> [n, mean (2,), second moment E[v vᵀ] (2, 2)]
+        self._cells: dict[tuple[int, int], list] = {}  # type: ignore[type-arg]
+
+    def _key(self, xy_m: Array) -> tuple[int, int]:
+        return (math.floor(float(xy_m[0]) / self.cell_m),
+                math.floor(float(xy_m[1]) / self.cell_m))
+
+    def __len__(self) -> int:
+        """Number of samples over all cells."""
+        return int(sum(c[0] for c in self._cells.values()))
+
+    def add(self, xy_m: Array, velocity_mps: Array) -> None:
+        """One vehicle born at ``xy_m`` drove at ``velocity_mps``."""
+        v = np.asarray(velocity_mps, dtype=np.float64).reshape(2)
+        if not np.all(np.isfinite(v)):
+            return
+        cell = self._cells.setdefault(self._key(xy_m), [0, np.zeros(2), np.zeros((2, 2))])
+        cell[0] += 1
+        w = 1.0 / min(cell[0], self.memory)
+        cell[1] += w * (v - cell[1])
+        cell[2] += w * (np.outer(v, v) - cell[2])
+
+    def prior(self, xy_m: Array, yaw_rad: float) -> tuple[Array, Array] | None:
+        """(mean velocity, its 2x2 covariance) for a vehicle born at ``xy_m`` with detector
+        yaw ``yaw_rad``, or None (too few samples in the cell, or a direction that disagrees
+        with the yaw axis)."""
+        cell = self._cells.get(self._key(xy_m))
+        if cell is None or cell[0] < self.min_samples:
+            return None
+        n, mean, second = cell
+        n_eff = min(n, self.memory)
+        cov = (second - np.outer(mean, mean)) * (n_eff / max(n_eff - 1, 1))
+        cov = 0.5 * (cov + cov.T) + self.std_floor_mps**2 * np.eye(2)
+        speed = float(np.hypot(*mean))
+        if speed > self.std_floor_mps:
+            off = abs(float(angle_diff(math.atan2(mean[1], mean[0]), yaw_rad)))
+            if min(off, math.pi - off) > self.yaw_tol_rad:
+                return None
+        return mean.copy(), cov
