@@ -9,6 +9,8 @@
 - :mod:`.sensor`: :class:`SensorModel` (field of view, per-detection measurement covariance
   from the calibration); :func:`build_tracker` assembles a tracker for a site.
 - :mod:`.heading`: how a box's π-ambiguous yaw is resolved against the direction of motion.
+- :mod:`.flow`: :class:`~.flow.FlowPrior`, the site's velocity field learned online, the prior
+  of a new vehicle track's velocity.
 - :mod:`.scenarios`: synthetic trajectories / noisy detections for tests and benchmarks.
 
 Frame F: x East, y North, metres; yaw CCW from East in (−π, π] (``rp.geometry``); stamps are

@@ -19,8 +19,12 @@ A birth in a cell with at least ``flow_min_samples`` samples starts with that ce
 velocity and covariance (plus ``flow_std_floor_mps²`` I: a queue that reaches into an entry
 cell for the first time must not be ruled out), unless the mean direction disagrees with the
 detection's yaw axis (π-ambiguous) by more than ``flow_yaw_tol_rad`` (a vehicle crossing the
-cell another way). Cells are small (2 m, half a lane width ... less than a lane) and never
-pooled with their neighbours: the opposite lane is 3–4 m away and drives the other way.
+cell another way). Cells (3 m by default) are narrower than a lane (~3.5 m) and never pooled
+with their neighbours: the opposite lane is 3–4 m away and drives the other way. A cell that
+straddles two opposite lanes holds both flows; its moments then average to a slow mean with a
+covariance as wide as the speeds, which is about the uninformed start (harmless, not wrong).
+On the benchmark traffic 2 m cells learned more slowly for the same steady state (σ 0.3 m,
+10 Hz, prior learned on another draw: speed RMSE 0.564 vs 0.553 m/s with 3 m).
 
 The stationary mode of the IMM keeps a standing newborn cheap: its prediction does not move,
 whatever the prior, so its likelihood wins within a few frames if the vehicle stands.
