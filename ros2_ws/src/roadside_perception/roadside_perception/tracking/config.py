@@ -40,6 +40,16 @@ detections of the accuracy-gate clips and the held-out runs):
   setting is better on both detectors, so the default stays the exponential
   smoothing; the detector's yaw noise decides (see the README).
 
+Birth velocity (issue 15, ``benchmarks/results/bench_kinematics_flow_10hz.txt``):
+
+- ``flow_prior=True`` (:mod:`.flow`, the site's velocity field learned online): speed RMSE on
+  the traffic at σ 0.3 m 0.582 → 0.567 m/s learned within the run, 0.553 learned before (first
+  second of a track 1.07 → 0.97 / 0.88); σ 0.5 m 0.78 → 0.76 / 0.74, id switches 2 / 2 / 1;
+  stopped speed, ghosts and heading unchanged; the short gate clips unchanged (no cell fills).
+  Even the true velocity at birth (σ 0.3 m/s, an oracle) gives only 0.517: the rest is the
+  settled error (lag in pull-away / braking, noise). ``flow_cell_m`` 3 m: below a lane width;
+  2 m learned more slowly (0.564 warm). The other values are magnitudes, not tuned.
+
 Vulnerable road users (``bicycle``, ``pedestrian``; ``rp.road_users``) are tracked with
 :meth:`TrackerConfig.for_vru`: the same settings with the ``vru_*`` fields in place of their
 vehicle twins. A pedestrian walks at 1–2 m/s, stops and turns within a step, is 0.5 m wide and
