@@ -46,8 +46,9 @@ Birth velocity (issue 15, ``benchmarks/results/bench_kinematics_flow_10hz.txt``)
   the traffic at σ 0.3 m 0.582 → 0.567 m/s learned within the run, 0.553 learned before (first
   second of a track 1.07 → 0.97 / 0.88); σ 0.5 m 0.78 → 0.76 / 0.74, id switches 2 / 2 / 1;
   stopped speed, ghosts and heading unchanged; the short gate clips unchanged (no cell fills).
-  Even the true velocity at birth (σ 0.3 m/s, an oracle) gives only 0.517: the rest is the
-  settled error (lag in pull-away / braking, noise). ``flow_cell_m`` 3 m: below a lane width;
+  A one-off diagnostic (not a committed benchmark) that gave every newborn its true velocity
+  (σ 0.3 m/s) reached only 0.517: the rest is the settled error (lag in pull-away / braking,
+  noise). ``flow_cell_m`` 3 m: below a lane width;
   2 m learned more slowly (0.564 warm). The other values are magnitudes, not tuned.
 
 Vulnerable road users (``bicycle``, ``pedestrian``; ``rp.road_users``) are tracked with
