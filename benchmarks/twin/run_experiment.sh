@@ -164,6 +164,21 @@ if [[ $STEP == train_ho_c480 || $STEP == all3 ]]; then
       --max-val-images 400 --workers 1 --yaw-encoding wrapped
 fi
 
+if [[ $STEP == train_ho_c480c || $STEP == all4 ]]; then
+  # recipe C at 480 px, more twin data (fifth session): C480b's training loss (0.61) had fallen
+  # well below its validation loss (1.05) on the 100 twin runs, so 100 more twin runs of the
+  # same generator (runs 101-200: new traffic, catalogue draws and looks; density drawn per run
+  # as before, nothing chosen from the test runs), then 3 epochs on all 200 from C480b's best.
+  rp synth --out data/ho_twin --site skewed-4way --calibration data/ho_flown/s20_r1/calibration.yaml \
+      --traffic random --look random --distractors --runs 101-200 --duration-s 30 --fps 2
+  ho_twin2=$(eval echo "data/ho_twin/s10_r{1..200}")
+  [[ -f data/ho_twin2_ds/manifest.json ]] || rp make_dataset --runs $ho_twin2 \
+      --out data/ho_twin2_ds --train-all-scenarios 10
+  train runs/ho_c480c --data data/ho_twin2_ds --weights runs/ho_c480b/best.pt --freeze 2 \
+      --imgsz 480 --epochs "${EPOCHS_C480C:-3}" --batch 32 --lr0 0.004 --warmup-epochs 0.2 \
+      --max-val-images 400 --workers 1 --yaw-encoding wrapped
+fi
+
 if [[ $STEP == train_c_std || $STEP == all3 ]]; then
   # recipe C on the standard site (fourth session): COCO yolov5n -> the 200 twin runs only (no
   # flown run at all); the test runs (runs 5, scenario 3) are in the dataset only as test splits.
@@ -199,7 +214,7 @@ if [[ $STEP == eval2 || $STEP == all2 ]]; then
   if [[ -f runs/recipe_c/summary.json ]]; then
     ev C runs/recipe_c/best.pt data/dataset data/runs s1_r5 s2_r5 s4_r5 s3_r1
   fi
-  for c in ho_c480 ho_c480b; do
+  for c in ho_c480 ho_c480b ho_c480c; do
     if [[ -f runs/$c/summary.json ]]; then
       ev "HO_${c#ho_}" "runs/$c/best.pt" data/ho_dataset data/ho_flown s20_r5 s22_r1
     fi
