@@ -20,9 +20,8 @@ converts to F with the calibration's ``top_view``.
   the track is found by normalised cross-correlation (``cv2.matchTemplate``) over position and a
   fan of yaw offsets around its constant-velocity prediction, with sub-pixel / sub-step parabolic
   peaks: the paper's correlation-based template matching. Templates and frames are matched
-  with the ground replaced by one flat grey (the known background divided out where it shows,
-  part-vehicle pixels at the mask's edge unmixed), so that no ground texture, marking or
-  crossing enters a template or pulls a match; the yaw fan grows
+  with the background's fine static structure (markings, kerbs) taken out where the ground
+  shows, so that a flat (dark) body cannot be pinned to a marking next to it; the yaw fan grows
   towards its better end up to ``max_yaw_rate_dps`` per frame time. Blobs only start tracks,
   so vehicles that merge into one blob or split again keep their tracks; a track ends when its
   footprint leaves the view or it is not found for ``max_misses`` frames.
@@ -90,7 +89,8 @@ class ExtractConfig:
     body_min_frames: int = 8
     body_ratio_tol: float = 0.08
     body_gap_m: float = 0.6
-    mix_band_px: int = 1
+    match_bg_sigma_px: float = 8.0
+    mask_grow_px: int = 2
     birth_clear_px: int = 4
     max_yaw_rate_dps: float = 60.0
 
@@ -334,11 +334,12 @@ class TemplateTracker:
         self.cfg = cfg
         self.bg = background
         self._bg_grey = cv2.cvtColor(background, cv2.COLOR_BGR2GRAY)
-        # template matching sees the ground as one flat grey (see match_image)
-        self._bg1 = background.astype(np.float32) + 1.0
-        self._flat = np.median(self._bg1.reshape(-1, 3), axis=0)
-        g = 2 * cfg.mix_band_px + 1
-        self._band = np.ones((g, g), np.uint8)
+        sg = cfg.match_bg_sigma_px     # the background's fine static structure (markings)
+        self._bg_fine = (background.astype(np.float32)
+                         - cv2.GaussianBlur(background, (0, 0), sg).astype(np.float32)) \
+            if sg > 0 else None
+        g = 2 * cfg.mask_grow_px + 1
+        self._grow = np.ones((g, g), np.uint8)
         self.active: list[_Track] = []
         self.finished: list[VehicleTrackPx] = []
         self._next_id = 1
@@ -421,44 +422,18 @@ class TemplateTracker:
 
     # ---------------------------------------------------------------------------- pieces
     def match_image(self, img: U8, mask: U8) -> U8:
-        """The frame as template matching sees it: the vehicles on a flat, textureless ground.
-
-        The background is known, so what shows of it is replaced by one flat grey ``c`` (the
-        background's median colour): a pixel outside the vehicle mask is ``I c / B`` (plain
-        ground -> ``c``, a cast shadow -> ``k c``, whatever the markings, crossings, kerbs
-        or asphalt texture under it); a pixel inside it is the image. Pixels within
-        ``mix_band_px`` of the mask's edge are part vehicle, part ground: ``I = f V + (1 -
-        f) s B`` with ``V`` the vehicle's colour next to it (its sure inside) and ``s`` the
-        ratio of its sure outside (1 ground, ``k`` shadow), solved for the vehicle fraction
-        ``f`` by least squares over the channels, and shown as ``f V + (1 - f) s c``. A
-        template then carries only the vehicle and its shadow, and cannot be pulled by the
-        ground texture it was cut from, nor pinned to a white line or a crossing: matching
-        on the raw image, or taking out only the background's fine structure with a raw ring
-        kept around the mask, a flat dark body slid by 2-3 px along a crossing's stripes
-        and a turning SUV lost its track."""
-        im = img.astype(np.float32) + 1.0
-        b = self._bg1
-        ratio = im / b
-        out = ratio * self._flat
-        k3 = self._band
-        inner = cv2.erode(mask, k3) > 0
-        outer = cv2.dilate(mask, k3) == 0
-        band = ~(inner | outer)
-        out[inner] = im[inner]
-        if band.any():
-            box = (7, 7)
-            wi = cv2.blur(inner.astype(np.float32), box)
-            wo = cv2.blur(outer.astype(np.float32), box)
-            vc = cv2.blur(im * inner[..., None], box)[band] / np.maximum(wi[band], 1e-3)[:, None]
-            s = cv2.blur(ratio.mean(axis=2) * outer, box)[band] / np.maximum(wo[band], 1e-3)
-            s = np.where(wo[band] > 0.02, s, 1.0)[:, None]
-            ib, bb = im[band], b[band]
-            d = vc - s * bb
-            f = np.clip(((ib - s * bb) * d).sum(axis=1, keepdims=True)
-                        / np.maximum((d * d).sum(axis=1, keepdims=True), 1.0), 0.0, 1.0)
-            f = np.where((wi[band] > 0.02)[:, None], f, 0.0)   # no inside near: ground
-            out[band] = ib + (1.0 - f) * s * (self._flat - bb)
-        return np.clip(out - 1.0, 0, 255).astype(np.uint8)
+        """The frame as template matching sees it: where the background shows (outside the
+        vehicle mask grown by ``mask_grow_px``), its fine static structure (lane lines,
+        crossings, kerbs: the background minus its Gaussian blur of ``match_bg_sigma_px``) is
+        taken out. A vehicle's template then carries only the vehicle (and its shadow) and a
+        smooth ground, and cannot lock onto a marking it was born next to: a flat dark body
+        has less texture of its own than a white line has."""
+        if self._bg_fine is None:
+            return img
+        ground = cv2.dilate(mask, self._grow) == 0
+        out = img.astype(np.float32)
+        out[ground] -= self._bg_fine[ground]
+        return np.clip(out, 0, 255).astype(np.uint8)
 
     def _whole(self, b: Blob, valid: U8) -> bool:
         """The blob's box, grown by ``birth_clear_px``, lies inside the image and the valid
@@ -755,10 +730,8 @@ class TemplateTracker:
         else:
             tr.body_stats += st
 
-    def _body_map(self, tr: _Track, mean_mask: NDArray[np.float32]
-                  ) -> tuple[U8, NDArray[np.float32] | None]:
-        """(255 on the vehicle's body in its own (track-aligned) frame, the slope and where
-        it was measured: 2 x the map's shape, for :func:`_refine_side`, or None).
+    def _body_map(self, tr: _Track, mean_mask: NDArray[np.float32]) -> U8:
+        """255 on the vehicle's body in its own (track-aligned) frame.
 
         Where the background under a pixel of the vehicle's frame varied over the track (the
         vehicle moved over textured ground), the regression slope of the image's frame-to-
@@ -775,7 +748,7 @@ class TemplateTracker:
         by_mask = mean_mask > level
         st = tr.body_stats
         if st is None:
-            return by_mask.astype(np.uint8) * 255, None
+            return by_mask.astype(np.uint8) * 255
         n = np.maximum(st[0], 1.0)
         npair = np.maximum(st[1], 1.0)
         var_db = st[3] / npair               # mean square change of the ground per frame
@@ -789,16 +762,14 @@ class TemplateTracker:
         tol = cfg.body_ratio_tol
         flat = (np.abs(ratio - 1.0).max(axis=0) > tol) & (np.abs(ratio - k).max(axis=0) > tol)
         body = np.where(det, slope < 0.5 * k, np.where(seen, flat, by_mask))
-        # the slope, continuous, where it was measured (see _refine_side)
-        signals = np.stack([np.where(det, slope, 0.0), det.astype(np.float64)])
-        return body.astype(np.uint8) * 255, signals.astype(np.float32)
+        return body.astype(np.uint8) * 255
 
     def _finish(self, tr: _Track) -> None:
         self.active.remove(tr)
         if len(tr.poses) < 3 or tr.sum_mask is None:
             return
         mean_mask = tr.sum_mask / tr.n_sum
-        fg, signals = self._body_map(tr, mean_mask)
+        fg = self._body_map(tr, mean_mask)
         # close first: a one-pixel crack of ground-like pixels across the body (a window's
         # edge whose colour ratio happens to equal the shadows') must not split it in two
         fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
@@ -830,8 +801,7 @@ class TemplateTracker:
             if abs(ang) < 15 and ra > 0.5 * tr.length_px:
                 phi_fit = float(np.radians(ang))
                 fit = _rect_edges(comp, (cx, cy), phi_fit, ra, rb,
-                                  int(round(self.cfg.body_gap_m / self.cfg.m_per_px)),
-                                  signals)
+                                  int(round(self.cfg.body_gap_m / self.cfg.m_per_px)))
                 if fit is not None:
                     (cx, cy), ra, rb, phi_fit = fit
                 else:
@@ -888,42 +858,13 @@ def _edges(profile: NDArray[np.float64], gap: int = 0) -> tuple[float, float] | 
     return float(fl), float(fh)
 
 
-def _refine_side(sig: NDArray[np.float32], e: float, out: int) -> float:
-    """One side of the body, from the binary map's edge ``e`` to where the slope profile
-    across it puts it (``sig``: profile x (slope, 1 where the slope was measured); ``out`` =
-    +1 / -1: the outside lies at higher / lower index). The binary map calls a part-body
-    pixel body where its slope is below half the shadow ratio, so a side is up to a pixel
-    off (a pixel half covered by the body next to plain ground is ground). The slope mixes
-    linearly with the body fraction (body 0, ground 1, shadow k): with the levels inside and
-    outside (the two pixels beyond a window of +-2 px around ``e``), each pixel's body
-    fraction is ``(out - slope) / (out - in)``, and the side lies where their sum, from the
-    window's inner end, reaches (exact for a sharp edge and for a symmetrically blurred
-    one). Kept where the slope was not measured on all these pixels (the ground under them
-    never varied: the colour ratios that decide there are not uniform over a body's rim,
-    whose raked faces are shaded otherwise) or inside and outside do not differ."""
-    n = sig.shape[0]
-    if out < 0:                                         # the same side, seen from the other end
-        return float(n - 1 - _refine_side(sig[::-1], n - 1 - e, 1))
-    j0, j1 = int(np.floor(e)) - 2, int(np.ceil(e)) + 2
-    if j0 < 1 or j1 + 2 > n or float(sig[j0 - 1:j1 + 2, 1].min()) < 0.999:
-        return e
-    p = sig[:, 0].astype(np.float64)
-    v_in, v_out = 0.5 * (p[j0 - 1] + p[j0]), 0.5 * (p[j1] + p[j1 + 1])
-    if v_out - v_in < 0.25:
-        return e
-    f = np.clip((v_out - p[j0:j1 + 1]) / (v_out - v_in), 0.0, 1.0)
-    return float(j0 - 0.5 + f.sum())
-
-
 def _rect_edges(comp: U8, c: tuple[float, float], phi: float, ra: float, rb: float,
-                gap_px: int = 0, signals: NDArray[np.float32] | None = None
+                gap_px: int = 0
                 ) -> tuple[tuple[float, float], float, float, float] | None:
     """Sub-pixel rectangle of a body mask around its minimum-area rectangle (centre ``c``,
     long axis at ``phi``): the mask resampled into the rectangle's axes, and each pair of
     sides from where the mean coverage across the middle half of the other axis drops below
-    0.5 (robust to a ragged pixel or a notch: the minimum-area rectangle is not), then each
-    side refined on the pixels' continuous ``signals`` (channels x the mask's shape; see
-    :func:`_refine_side`)."""
+    0.5 (robust to a ragged pixel or a notch: the minimum-area rectangle is not)."""
     pad = 8
     sw, sh = int(np.ceil(ra)) + 2 * pad + 1, int(np.ceil(rb)) + 2 * pad + 1
     rect = crop((comp > 0).astype(np.float32), c, phi, (sw, sh))
@@ -937,11 +878,6 @@ def _rect_edges(comp: U8, c: tuple[float, float], phi: float, ra: float, rb: flo
     eb = _edges(rect[:, xa:xb].mean(axis=1).astype(np.float64))
     if ea is None or eb is None:
         return None
-    if signals is not None:
-        sr = np.stack([crop(ch, c, phi, (sw, sh)) for ch in signals], axis=2)
-        pa, pb = sr[ya:yb].mean(axis=0), sr[:, xa:xb].mean(axis=1)
-        ea = (_refine_side(pa, ea[0], -1), _refine_side(pa, ea[1], 1))
-        eb = (_refine_side(pb, eb[0], -1), _refine_side(pb, eb[1], 1))
     oa = 0.5 * (ea[0] + ea[1]) - (sw - 1) / 2
     ob = 0.5 * (eb[0] + eb[1]) - (sh - 1) / 2
     co, si = np.cos(phi), np.sin(phi)
