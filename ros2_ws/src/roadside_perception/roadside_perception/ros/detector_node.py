@@ -359,13 +359,24 @@ def spin(executor: Executor, period_s: float = 0.1) -> None:
     """Run ``executor`` until its context shuts down (SIGINT / SIGTERM). rclpy's own executors:
     their ``spin()``; the ``EventsExecutor`` through ``spin_once(period_s)`` in a loop: its
     ``spin()`` in this rclpy neither let the worker thread run nor stopped on SIGTERM (it
-    answered one frame), its ``spin_once`` does both."""
-    if isinstance(executor, SingleThreadedExecutor):
-        executor.spin()
-        return
+    answered one frame), its ``spin_once`` does both.
+
+    A signal shuts the context down asynchronously: when it lands while the executor builds
+    its wait set, rclpy raises ``RCLError`` ("the given context is not valid") instead of
+    ``ExternalShutdownException``. With the context already shut down that is the requested
+    stop, not a failure; any error while the context is still valid is raised."""
     ctx = getattr(executor, "context", None) or rclpy.get_default_context()
-    while ctx.ok():
-        executor.spin_once(timeout_sec=period_s)
+    try:
+        if isinstance(executor, SingleThreadedExecutor):
+            executor.spin()
+            return
+        while ctx.ok():
+            executor.spin_once(timeout_sec=period_s)
+    except ExternalShutdownException:
+        raise
+    except Exception:
+        if ctx.ok():
+            raise
 
 
 def main(args: list[str] | None = None) -> int:
