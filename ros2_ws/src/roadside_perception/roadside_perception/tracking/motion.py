@@ -585,7 +585,7 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
         Rm = self.R if R is None else np.asarray(R, dtype=np.float64)
         if self.stacked:
             xs, Ps = _update_stacked(imm.filters, z, Rm)
-            imm.likelihood[:] = _likelihoods_2d(imm.filters)
+            imm.likelihood[:] = [_likelihood_2d(f) for f in imm.filters]
         else:
             xs = Ps = None
             for i, f in enumerate(imm.filters):
@@ -693,11 +693,6 @@ def _update_stacked(filters: list[KalmanFilter], z: Array, R: Array) -> tuple[Ar
     return x, P
 
 
-def _likelihoods_2d(filters: list[KalmanFilter]) -> Array:
-    """:func:`_likelihood_2d` of every filter (after :func:`_update_stacked`)."""
-    return np.array([_likelihood_2d(f) for f in filters])
-
-
 def make_motion_filter(cfg: TrackerConfig, xy_m: Array, yaw_rad: float,
                        R: Array | None = None,
                        velocity_prior: tuple[Array, Array] | None = None) -> MotionFilter:
@@ -711,19 +706,21 @@ def make_motion_filter(cfg: TrackerConfig, xy_m: Array, yaw_rad: float,
     """
     r = cfg.meas_std_m**2
     R0 = r * np.eye(2) if R is None else np.asarray(R, dtype=np.float64).reshape(2, 2)
+    v0, Pv = (None, None) if velocity_prior is None else (
+        np.asarray(velocity_prior[0], dtype=np.float64).reshape(2),
+        np.asarray(velocity_prior[1], dtype=np.float64).reshape(2, 2))
     if cfg.motion_model == "imm":
         p0 = np.diag([r, r, cfg.init_speed_std_mps**2, cfg.init_speed_std_mps**2,
                       cfg.init_accel_std_mps2**2, cfg.init_accel_std_mps2**2,
                       cfg.init_yaw_rate_std_rps**2])
         p0[:2, :2] = R0
-        v0 = np.zeros(2)
-        if velocity_prior is not None:
-            v0 = np.asarray(velocity_prior[0], dtype=np.float64).reshape(2)
-            p0[2:4, 2:4] = np.asarray(velocity_prior[1], dtype=np.float64).reshape(2, 2)
+        if Pv is not None:
+            p0[2:4, 2:4] = Pv
+        vx, vy = (0.0, 0.0) if v0 is None else v0
         filters = []
         for mode in cfg.imm_modes:
             kf = (_CoordinatedTurnKF if mode == "ct" else KalmanFilter)(dim_x=_IMM_DIM, dim_z=2)
-            kf.x = np.array([[xy_m[0]], [xy_m[1]], [v0[0]], [v0[1]], [0.0], [0.0], [0.0]])
+            kf.x = np.array([[xy_m[0]], [xy_m[1]], [vx], [vy], [0.0], [0.0], [0.0]])
             kf.H = _H7.copy()
             kf.R = R0.copy()
             kf.P = p0.copy()
@@ -740,9 +737,9 @@ def make_motion_filter(cfg: TrackerConfig, xy_m: Array, yaw_rad: float,
         kf.R = R0.copy()
         kf.P = np.diag([r, r, cfg.init_speed_std_mps**2, cfg.init_speed_std_mps**2])
         kf.P[:2, :2] = R0
-        if velocity_prior is not None:
-            kf.x[2:4, 0] = np.asarray(velocity_prior[0], dtype=np.float64).reshape(2)
-            kf.P[2:4, 2:4] = np.asarray(velocity_prior[1], dtype=np.float64).reshape(2, 2)
+        if v0 is not None:
+            kf.x[2:4, 0] = v0
+            kf.P[2:4, 2:4] = Pv
         return ConstantVelocityFilter(kf, cfg.accel_std_mps2)
     points = MerweScaledSigmaPoints(5, alpha=1.0, beta=2.0, kappa=0.0, subtract=_ctrv_residual)
     ukf = UnscentedKalmanFilter(dim_x=5, dim_z=2, dt=0.1, hx=_ctrv_hx, fx=_ctrv_fx,

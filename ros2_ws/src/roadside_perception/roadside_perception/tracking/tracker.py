@@ -88,6 +88,11 @@ _CLASSES = tuple(ObjectClass)  # detection array column 6: index into this tuple
 _CLS = 6
 
 
+def _det_category(det: Array) -> str:
+    """"vehicle" or "vru" of one detection row (its class code in column ``_CLS``)."""
+    return category(_CLASSES[int(det[_CLS])])
+
+
 class DetectionLike(Protocol):
     x_m: float
     y_m: float
@@ -338,13 +343,19 @@ class Tracker:
             for t in alive:
                 t.outside = False
 
+    def _below_birth_score(self, det: Array) -> bool:
+        """A detection too faint to start a track of its category (``birth_min_score``, for
+        VRUs ``vru_birth_min_score``): it may only continue one."""
+        cfg = self.config.for_vru() if _det_category(det) == "vru" else self.config
+        return bool(det[5] < cfg.birth_min_score)
+
     def _measurement_covs(self, dets: Array) -> Array:
         """(N, 2, 2) R of each detection (:class:`SensorModel`, else ``meas_std_m² I``)."""
         if self.sensor is None:
             R = np.repeat((self.config.meas_std_m**2 * np.eye(2))[None], len(dets), axis=0)
         else:
             R = self.sensor.measurement_covs(dets[:, :2], dets[:, 5])
-        scale = [self.noise_scales.get(category(_CLASSES[int(c)]), 1.0) for c in dets[:, _CLS]]
+        scale = [self.noise_scales.get(_det_category(d), 1.0) for d in dets]
         return np.asarray(scale, dtype=np.float64).reshape(-1, 1, 1) * R
 
     def _adapt_noise(self, t: _TrackState, det: Array, R: Array) -> None:
@@ -368,9 +379,7 @@ class Tracker:
                   [t for t in self._tracks if t.status == TrackStatus.TENTATIVE])
         # a detection below its category's birth score can only continue a track: it is
         # offered to the tracks the others left unmatched (ByteTrack's second association)
-        low = np.array([d[5] < (self.config.for_vru() if category(_CLASSES[int(d[_CLS])])
-                                == "vru" else self.config).birth_min_score for d in dets],
-                       dtype=bool)
+        low = [self._below_birth_score(d) for d in dets]
         for group in stages:
             for second in (False, True):
                 cand = [j for j in free if low[j] == second]
@@ -378,7 +387,7 @@ class Tracker:
                     continue
                 pred = np.array([t.filter.xy_m for t in group])
                 P = np.array([t.filter.pos_cov_m2 for t in group])
-                det_cat = [category(_CLASSES[int(c)]) for c in dets[cand, _CLS]]
+                det_cat = [_det_category(dets[j]) for j in cand]
                 allowed = np.array([[t.category == c for c in det_cat] for t in group])
                 result = associate_pairwise(pred, P, dets[cand, :2], R[cand],
                                             np.array([t.cfg.gate_chi2 for t in group]),
@@ -525,13 +534,12 @@ class Tracker:
         xy = np.array([t.filter.xy_m for t in held]).reshape(-1, 2)
         born: list[tuple[_TrackState, int]] = []
         for k, det in enumerate(dets):
-            vru = category(_CLASSES[int(det[_CLS])]) == "vru"
-            if det[5] < (cfg.for_vru() if vru else cfg).birth_min_score:
+            if self._below_birth_score(det):
                 continue
             if len(held) and self._held_outlier(det, held, xy, d2[:, k]):
                 continue  # an outlier of a held track, not a new road user
             prior = None
-            if self.flow is not None and category(_CLASSES[int(det[_CLS])]) == "vehicle":
+            if self.flow is not None and _det_category(det) == "vehicle":
                 prior = self.flow.prior(det[:2], float(det[4]))
             self._tracks.append(_TrackState(self._next_id, cfg, det, stamp_ns, R[k], prior))
             born.append((self._tracks[-1], k))
@@ -540,7 +548,7 @@ class Tracker:
 
     def _held_outlier(self, det: Array, held: list[_TrackState], xy: Array, d2: Array) -> bool:
         """Birth suppression of one detection against the held tracks (module docstring)."""
-        cat = category(_CLASSES[int(det[_CLS])])
+        cat = _det_category(det)
         own = np.array([t.category == cat for t in held])
         cfg = self.config.for_vru() if cat == "vru" else self.config
         dist = np.hypot(*(xy - det[:2]).T)
