@@ -4,8 +4,11 @@ Pinned on recorded detection sequences: the bundled model's detections of ``bags
 ``bags/turns`` (``tests/data/detections/*.csv``: the detection CSV plus an ``object_class``
 column), replayed through the tracker as ``build_perception`` builds it (the bag's calibration:
 field of view and per-detection noise). The IMM's stacked predict / update
-(``InteractingMultipleModelFilter.stacked``) must give the per-mode filterpy path's tracks:
-the same ids and statuses in every frame, every state to 1e-9.
+(``InteractingMultipleModelFilter.stacked``: all tracks and modes of a frame in one array pass,
+``motion.predict_filters`` / ``update_filters``) must give the per-mode filterpy path's tracks
+(each track on its own, each mode through filterpy): the same ids and statuses in every frame,
+every state to 1e-9. The one-pass functions must give what each filter gives alone, whatever
+mix of configs and motion models they get.
 """
 
 from __future__ import annotations
@@ -22,7 +25,12 @@ from roadside_perception.calibration import load_calibration
 from roadside_perception.detection import DETECTION_CSV_COLUMNS, Detection
 from roadside_perception.tracking import TrackerConfig, build_tracker
 from roadside_perception.tracking import motion as motion_mod
-from roadside_perception.tracking.motion import InteractingMultipleModelFilter
+from roadside_perception.tracking.motion import (
+    InteractingMultipleModelFilter,
+    make_motion_filter,
+    predict_filters,
+    update_filters,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).parent / "data" / "detections"
@@ -81,22 +89,66 @@ def test_the_pin_fails_for_a_wrong_covariance_update(monkeypatch: pytest.MonkeyP
     its ``K R Kᵀ`` term. (The textbook ``P = (I − K H) P`` is the same update to rounding and
     passes, as it should.)"""
     ref = _replay("sample", CONFIGS["default"], False, monkeypatch)
-    original = motion_mod._update_stacked
+    original = motion_mod._update_imm
 
-    def slipped(filters: list[Any], z: np.ndarray, R: np.ndarray) -> tuple[Any, Any]:
-        Ps0 = np.stack([f.P for f in filters])
-        x, _ = original(filters, z, R)
-        I_KH = np.repeat(np.eye(Ps0.shape[1])[None], len(filters), axis=0)
-        I_KH[:, :, :2] -= np.stack([f.K for f in filters])
-        P = I_KH @ Ps0 @ I_KH.transpose(0, 2, 1)
-        for i, f in enumerate(filters):
-            f.P = P[i]
-        return x, P
+    def slipped(fs: list[Any], z: np.ndarray, R: np.ndarray) -> None:
+        Ps0 = [[f.P.copy() for f in m.imm.filters] for m in fs]
+        original(fs, z, R)
+        for m, P0 in zip(fs, Ps0, strict=True):
+            for f, P in zip(m.imm.filters, P0, strict=True):
+                I_KH = np.eye(7)
+                I_KH[:, :2] -= f.K
+                f.P = I_KH @ P @ I_KH.T
 
-    monkeypatch.setattr(motion_mod, "_update_stacked", slipped)
+    monkeypatch.setattr(motion_mod, "_update_imm", slipped)
     out = _replay("sample", CONFIGS["default"], True, monkeypatch)
     with pytest.raises(AssertionError):
         _assert_same(out, ref)
+
+
+def _filters(rng: np.random.Generator) -> list[Any]:
+    """Motion filters of three IMM configs (two mode sets, other noise) and the VRU settings
+    (cv), interleaved, with different states (a few steps of their own)."""
+    cfgs = [CONFIGS["default"], CONFIGS["with ct"], CONFIGS["default"].for_vru(),
+            TrackerConfig(accel_std_mps2=3.0, stationary_entry_speed_mps=2.0)]
+    out = []
+    for k in range(11):
+        f = make_motion_filter(cfgs[k % 4], rng.normal(0.0, 20.0, 2), 0.3 * k)
+        for _ in range(3 + k % 3):
+            f.predict(0.1)
+            f.update(f.xy_m + rng.normal(0.0, 0.5, 2) + [0.8, 0.1 * k],
+                     np.diag(rng.uniform(0.05, 0.4, 2)))
+        out.append(f)
+    return out
+
+
+def _state(f: Any) -> list[np.ndarray]:
+    if hasattr(f, "imm"):
+        imm = f.imm
+        return [imm.x, imm.P, imm.mu, imm.cbar, imm.omega, imm.likelihood,
+                *(a for kf in imm.filters for a in (kf.x, kf.P))]
+    return [f.kf.x, f.kf.P]
+
+
+def test_one_pass_over_all_tracks_is_each_filter_alone() -> None:
+    """``predict_filters`` / ``update_filters`` on a mix of configs and models = each filter's
+    own ``predict`` / ``update``, exactly; a wrong row of z or R (the grouping) would show."""
+    rng = np.random.default_rng(11)
+    batch, alone = _filters(rng), _filters(np.random.default_rng(11))
+    for step in range(6):
+        dt = 0.1 + 0.003 * step  # a jittering frame interval: F, Q of every frame its own
+        predict_filters(batch, dt)
+        for f in alone:
+            f.predict(dt)
+        z = np.array([f.xy_m for f in alone]) + rng.normal(0.0, 0.4, (len(alone), 2))
+        R = np.array([np.diag(rng.uniform(0.05, 0.5, 2)) for _ in alone])
+        update_filters(batch, z, R)
+        for f, zk, Rk in zip(alone, z, R, strict=True):
+            f.update(zk, Rk)
+        for fb, fa in zip(batch, alone, strict=True):
+            for a, b in zip(_state(fb), _state(fa), strict=True):
+                assert np.array_equal(a, b), f"step {step}: {type(fb).__name__}"
+    assert len({id(f._cfg) for f in batch if hasattr(f, "imm")}) == 3  # three IMM groups
 
 
 def test_mix_is_filterpys_loops_bit_for_bit() -> None:

@@ -31,6 +31,7 @@ import functools
 import logging
 import math
 import sys
+from collections.abc import Sequence
 from typing import Protocol
 
 import numpy as np
@@ -46,7 +47,8 @@ from ..geometry import angle_diff, wrap_angle
 from .config import IMM_MODES, TrackerConfig
 
 __all__ = ["IMM_MODES", "InteractingMultipleModelFilter", "MotionFilter", "coordinated_turn",
-           "cv_transition", "imm_transition_matrix", "make_motion_filter"]
+           "cv_transition", "imm_transition_matrix", "make_motion_filter", "predict_filters",
+           "update_filters"]
 
 log = logging.getLogger(__name__)
 
@@ -229,6 +231,19 @@ def _cap_variance(P: Array, i: int, cap: float) -> None:
         P[:, i] *= s
 
 
+def _cap_variances(P: Array, i: int, cap: float) -> None:
+    """:func:`_cap_variance` of every matrix of the stack ``P`` (..., n, n) at once (the same
+    products: row and column i times ``sqrt(cap / P[i, i])`` where over the cap, times 1 —
+    exact — elsewhere)."""
+    var = P[..., i, i]
+    over = var > cap
+    if not over.any():
+        return
+    s = np.where(over, np.sqrt(cap / np.where(over, var, cap)), 1.0)
+    P[..., i, :] *= s[..., None]
+    P[..., :, i] *= s[..., None]
+
+
 class ConstantTurnRateFilter:
     """State ``[x, y, v, ψ, ω]`` in a filterpy UnscentedKalmanFilter (built by the factory)."""
 
@@ -406,17 +421,24 @@ def imm_transition_matrix(dt_s: float, sojourn_s: tuple[float, ...],
     combined estimate) and the rest goes to the other moving modes evenly. Without that, a 2σ
     detection error of a car at 8 m/s makes "stationary" as likely as "moving".
     """
-    M0, off_diag = _transition_base(float(dt_s), tuple(sojourn_s))
+    return _transition_matrices(float(dt_s), tuple(sojourn_s),
+                                np.array([speed_mps], dtype=np.float64), entry_speed_mps)[0]
+
+
+def _transition_matrices(dt_s: float, sojourn_s: tuple[float, ...], speeds_mps: Array,
+                         entry_speed_mps: float) -> Array:
+    """:func:`imm_transition_matrix` for T speeds at once: (T, N, N)."""
+    M0, off_diag = _transition_base(dt_s, sojourn_s)
     n = len(M0)
-    M = M0.copy()
-    g = math.exp(-0.5 * (speed_mps / entry_speed_mps) ** 2) if math.isfinite(entry_speed_mps) \
-        else 1.0
+    M = np.repeat(M0[None], len(speeds_mps), axis=0)
     if n > 2:  # per moving row i: M[i, 0] -= leave; M[i, j] += leave / (n - 2), j != 0, i
-        leave = M0[1:, 0] * (1.0 - g)
-        M[1:, 0] -= leave
-        M[1:, 1:] += (leave / (n - 2))[:, None] * off_diag  # + 0.0 on the diagonal
+        g = np.exp(-0.5 * (speeds_mps / entry_speed_mps) ** 2) \
+            if math.isfinite(entry_speed_mps) else np.ones(len(speeds_mps))
+        leave = M0[None, 1:, 0] * (1.0 - g)[:, None]  # (T, n - 1)
+        M[:, 1:, 0] -= leave
+        M[:, 1:, 1:] += (leave / (n - 2))[:, :, None] * off_diag  # + 0.0 on the diagonal
     M = np.maximum(M, _IMM_MIN_PROB * 1e-3)  # no exact zero: c̄ = μ M stays > 0
-    return np.asarray(M / M.sum(axis=1, keepdims=True))
+    return np.asarray(M / M.sum(axis=2, keepdims=True))
 
 
 @functools.lru_cache(maxsize=64)
@@ -456,41 +478,53 @@ def _imm_step(dt_s: float, cfg: TrackerConfig) -> tuple[tuple[Array | None, Arra
 @functools.lru_cache(maxsize=16)
 def _imm_step_stacked(dt_s: float, cfg: TrackerConfig) -> tuple[Array, Array]:
     """:func:`_imm_step` stacked over the modes: (F (N, 7, 7), Q (N, 7, 7)), read-only; the
-    "ct" mode's F is the identity placeholder (its prediction is its own)."""
-    steps = _imm_step(dt_s, cfg)
-    F = np.stack([np.eye(_IMM_DIM) if f is None else f for f, _ in steps])
-    Q = np.stack([q for _, q in steps])
+    "ct" mode's F is the identity placeholder (its prediction is its own). Built directly
+    (the same blocks as :func:`_imm_step`): with a jittering frame interval every frame has
+    its own dt, so this runs once a frame."""
+    blocks = _axis_blocks(dt_s, cfg)
+    n = len(cfg.imm_modes)
+    F = np.zeros((n, _IMM_DIM, _IMM_DIM))
+    Q = np.zeros((n, _IMM_DIM, _IMM_DIM))
+    for i, mode in enumerate(cfg.imm_modes):
+        if mode == "ct":
+            F[i] = np.eye(_IMM_DIM)
+            Q[i] = coordinated_turn_noise(dt_s, cfg)
+            continue
+        f, q = blocks[mode]
+        F[i, 0:6:2, 0:6:2] = F[i, 1:6:2, 1:6:2] = f
+        Q[i, 0:6:2, 0:6:2] = Q[i, 1:6:2, 1:6:2] = q
+        F[i, _W, _W] = 1.0
+        Q[i, _W, _W] = _IMM_EPS_VAR * dt_s
     F.flags.writeable = Q.flags.writeable = False
     return F, Q
 
 
-def _mixing_probabilities(imm: IMMEstimator) -> None:
-    """filterpy's ``IMMEstimator._compute_mixing_probabilities``, vectorised (the same
-    operations per element): ``c̄ = μ M``, ``ω[i, j] = M[i, j] μ[i] / c̄[j]``."""
-    imm.cbar = np.dot(imm.mu, imm.M)
-    imm.omega = (imm.M * imm.mu[:, None]) / imm.cbar[None, :]
+def _mixing(mu: Array, M: Array) -> tuple[Array, Array]:
+    """filterpy's ``IMMEstimator._compute_mixing_probabilities`` for T filters at once (the
+    same operations per element): ``c̄ = μ M``, ``ω[i, j] = M[i, j] μ[i] / c̄[j]``; ``mu``
+    (T, N), ``M`` (T, N, N) -> (c̄ (T, N), ω (T, N, N))."""
+    cbar = (mu[:, None, :] @ M)[:, 0]
+    return cbar, (M * mu[:, :, None]) / cbar[:, None, :]
 
 
 def _mix(xs: Array, Ps: Array, w: Array) -> tuple[Array, Array]:
-    """Gaussian mixtures of the N mode estimates ``xs`` (N, n, 1), ``Ps`` (N, n, n), one per
-    column of the weights ``w`` (N, K): ``x_k = Σ_j w[j, k] x_j``, ``P_k = Σ_j w[j, k] ((x_j −
-    x_k)(x_j − x_k)ᵀ + P_j)``, summed over j in order from zero as filterpy's loops do (so the
-    results are bit for bit theirs), the K mixtures at once."""
-    w4 = w[:, :, None, None]
-    x = (xs[:, None] * w4).sum(axis=0)  # a reduction over the outer axis j: added in order
-    y = xs[:, None] - x[None]  # (N, K, n, 1)
-    P = (w4 * (y * y.transpose(0, 1, 3, 2) + Ps[:, None])).sum(axis=0)
+    """Gaussian mixtures of the N mode estimates ``xs`` (..., N, n, 1), ``Ps`` (..., N, n, n),
+    one per column of the weights ``w`` (..., N, K): ``x_k = Σ_j w[j, k] x_j``, ``P_k = Σ_j
+    w[j, k] ((x_j − x_k)(x_j − x_k)ᵀ + P_j)``, summed over j in order from zero as filterpy's
+    loops do (so the results are bit for bit theirs), the K mixtures (and any leading batch
+    axes: all tracks) at once."""
+    w4 = w[..., None, None]  # (..., N, K, 1, 1)
+    x = (xs[..., :, None, :, :] * w4).sum(axis=-4)  # reduction over j (N < 8: in order)
+    y = xs[..., :, None, :, :] - x[..., None, :, :, :]  # (..., N, K, n, 1)
+    P = (w4 * (y * np.swapaxes(y, -1, -2) + Ps[..., :, None, :, :])).sum(axis=-4)
     return x, P
 
 
-def _state_estimate(imm: IMMEstimator, xs: Array | None = None, Ps: Array | None = None
-                    ) -> None:
+def _state_estimate(imm: IMMEstimator) -> None:
     """filterpy's ``IMMEstimator._compute_state_estimate`` (``imm.x``, ``imm.P`` in place)
-    through :func:`_mix`; ``xs``, ``Ps``: the modes' states stacked, if the caller has them."""
-    if xs is None or Ps is None:
-        xs = np.stack([f.x for f in imm.filters])
-        Ps = np.stack([f.P for f in imm.filters])
-    x, P = _mix(xs, Ps, np.asarray(imm.mu, dtype=np.float64)[:, None])
+    through :func:`_mix` (the reference path)."""
+    x, P = _mix(np.stack([f.x for f in imm.filters]), np.stack([f.P for f in imm.filters]),
+                np.asarray(imm.mu, dtype=np.float64)[:, None])
     imm.x[...] = x[0]
     imm.P[...] = P[0]
 
@@ -530,7 +564,8 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
         self._ct = self._modes.index("ct") if "ct" in self._modes else None
 
     #: True: every mode's Kalman prediction and update at once on the modes' stacked arrays
-    #: (the same products in the same order as filterpy's ``KalmanFilter``, ~5x less CPU);
+    #: (:func:`predict_filters` / :func:`update_filters`, which do all the tracks of a frame
+    #: in one array pass; the same products in the same order as filterpy's ``KalmanFilter``);
     #: False: each mode through filterpy's own ``predict`` / ``update``, the reference the
     #: stacked path is pinned to (tests/test_tracking_fastpath.py: same tracks, states to 1e-9)
     stacked = True
@@ -540,64 +575,50 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
         mixing vectorised over the modes (:func:`_mix`, the same sums) and without filterpy's
         state estimate under the *old* μ, which was overwritten right after: the estimate is
         formed once, with the predicted probabilities c̄."""
+        if self.stacked:
+            _predict_imm([self], dt_s)
+            return
         imm = self.imm
         imm.M = imm_transition_matrix(dt_s, self._sojourn, self.speed_mps,
                                       self._cfg.stationary_entry_speed_mps)
-        _mixing_probabilities(imm)
+        cbar, omega = _mixing(np.asarray(imm.mu)[None], imm.M[None])
+        imm.cbar, imm.omega = cbar[0], omega[0]
         xs, Ps = _mix(np.stack([f.x for f in imm.filters]),
                       np.stack([f.P for f in imm.filters]), imm.omega)
-        if not self.stacked:
-            for i, (f, (F, Q)) in enumerate(zip(imm.filters, _imm_step(dt_s, self._cfg),
-                                                strict=True)):
-                if F is None:  # ct: its own (extended) prediction
-                    f.dt = dt_s
-                else:
-                    f.F = F
-                f.Q = Q
-                f.x, f.P = xs[i], Ps[i]
-                f.predict()
-                _cap_variance(f.P, _W, _MAX_YAW_RATE_VAR)
-            imm.mu = imm.cbar.copy()
-            _state_estimate(imm)
-            return
-        F, Q = _imm_step_stacked(dt_s, self._cfg)
-        x = F @ xs  # filterpy: x = F x, P = (F P) Fᵀ + Q, per mode
-        P = F @ Ps @ F.transpose(0, 2, 1) + Q
-        if self._ct is not None:  # the coordinated turn: its extended prediction
-            ct = imm.filters[self._ct]
-            x_ct, J = coordinated_turn(xs[self._ct], dt_s)
-            x[self._ct] = x_ct.reshape(_IMM_DIM, 1)
-            P[self._ct] = J @ Ps[self._ct] @ J.T + Q[self._ct]
-            ct.F, ct.dt = J, dt_s
-        for i in np.flatnonzero(P[:, _W, _W] > _MAX_YAW_RATE_VAR):
-            _cap_variance(P[i], _W, _MAX_YAW_RATE_VAR)
-        for i, f in enumerate(imm.filters):
-            f.x, f.P = x[i], P[i]
+        for i, (f, (F, Q)) in enumerate(zip(imm.filters, _imm_step(dt_s, self._cfg),
+                                            strict=True)):
+            if F is None:  # ct: its own (extended) prediction
+                f.dt = dt_s
+            else:
+                f.F = F
+            f.Q = Q
+            f.x, f.P = xs[i], Ps[i]
+            f.predict()
+            _cap_variance(f.P, _W, _MAX_YAW_RATE_VAR)
         imm.mu = imm.cbar.copy()
-        _state_estimate(imm, x, P)
+        _state_estimate(imm)
 
     def update(self, xy_m: Array, R: Array | None = None) -> None:
         """``IMMEstimator.update`` step for step, with each mode's likelihood N(y; 0, S) in
         closed form (:func:`_likelihood_2d`) instead of filterpy's scipy ``logpdf`` (an
         eigendecomposition per call: a fifth of the tracker's time)."""
-        imm = self.imm
         z = np.asarray(xy_m, dtype=np.float64).reshape(2, 1)
         Rm = self.R if R is None else np.asarray(R, dtype=np.float64)
         if self.stacked:
-            xs, Ps = _update_stacked(imm.filters, z, Rm)
-            imm.likelihood[:] = [_likelihood_2d(f) for f in imm.filters]
-        else:
-            xs = Ps = None
-            for i, f in enumerate(imm.filters):
-                f.R = Rm
-                f.update(z)
-                imm.likelihood[i] = _likelihood_2d(f)
+            _update_imm([self], z.reshape(1, 2), Rm.reshape(1, 2, 2))
+            return
+        imm = self.imm
+        for i, f in enumerate(imm.filters):
+            f.R = Rm
+            f.update(z)
+            imm.likelihood[i] = _likelihood_2d(f)
         mu = imm.cbar * imm.likelihood
         imm.mu = mu / np.sum(mu)
-        _mixing_probabilities(imm)               # from the unfloored posterior, as filterpy
+        cbar, omega = _mixing(imm.mu[None], imm.M[None])  # from the unfloored posterior,
+        imm.cbar, imm.omega = cbar[0], omega[0]            # as filterpy
         mu = np.maximum(imm.mu, _IMM_MIN_PROB)   # then the floor, and one state estimate
         imm.mu = mu / mu.sum()
-        _state_estimate(imm, xs, Ps)
+        _state_estimate(imm)
         imm.x_post, imm.P_post = imm.x.copy(), imm.P.copy()
 
     @property
@@ -670,27 +691,144 @@ def _likelihood_2d(kf: KalmanFilter) -> float:
     return max(math.exp(-0.5 * (maha + math.log(det) + 2.0 * _LOG_2PI)), sys.float_info.min)
 
 
-def _update_stacked(filters: list[KalmanFilter], z: Array, R: Array) -> tuple[Array, Array]:
-    """filterpy's ``KalmanFilter.update(z)`` with ``R`` for every mode at once (they share
-    ``H = [I2 0]``, so ``H x`` and ``P Hᵀ`` are slices), the same products in the same order:
-    ``y = z − H x``, ``S = H P Hᵀ + R``, ``K = P Hᵀ S⁻¹``, ``x += K y``, Joseph-form
-    ``P = (I − K H) P (I − K H)ᵀ + K R Kᵀ``. Writes each filter's x, P, y, S, SI, K, R, z (and
-    clears its cached likelihood, as filterpy does); returns the stacked (x, P)."""
-    xs = np.stack([f.x for f in filters])
-    Ps = np.stack([f.P for f in filters])
-    y = z - xs[:, :2]
-    PHT = Ps[:, :, :2]
-    S = PHT[:, :2] + R
+def _groups(filters: Sequence[MotionFilter]) -> tuple[list[list[InteractingMultipleModelFilter]],
+                                                      list[int]]:
+    """The stacked IMM filters grouped by their config (one set of modes, F, Q, sojourn
+    times per group), and the indices of the others (each on its own)."""
+    groups: dict[int, list[InteractingMultipleModelFilter]] = {}
+    alone = []
+    for i, f in enumerate(filters):
+        if isinstance(f, InteractingMultipleModelFilter) and f.stacked:
+            groups.setdefault(id(f._cfg), []).append(f)
+        else:
+            alone.append(i)
+    return list(groups.values()), alone
+
+
+def predict_filters(filters: Sequence[MotionFilter], dt_s: float) -> None:
+    """``f.predict(dt_s)`` for every filter: the IMMs (:attr:`InteractingMultipleModelFilter.
+    stacked`) of one config in one array pass over all their tracks and modes, stacked
+    ``(tracks, modes, 7, 7)``, the others one by one. The same result as predicting each
+    alone (the same products per track and mode)."""
+    groups, alone = _groups(filters)
+    for group in groups:
+        _predict_imm(group, dt_s)
+    for i in alone:
+        filters[i].predict(dt_s)
+
+
+def update_filters(filters: Sequence[MotionFilter], xy_m: Array, R: Array) -> None:
+    """``filters[k].update(xy_m[k], R[k])`` for every k (``xy_m`` (T, 2), ``R`` (T, 2, 2)),
+    the stacked IMMs of one config in one array pass (:func:`predict_filters`)."""
+    xy_m = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
+    R = np.asarray(R, dtype=np.float64).reshape(-1, 2, 2)
+    index = {id(f): k for k, f in enumerate(filters)}
+    groups, alone = _groups(filters)
+    for group in groups:
+        rows = [index[id(f)] for f in group]
+        _update_imm(group, xy_m[rows], R[rows])
+    for i in alone:
+        filters[i].update(xy_m[i], R[i])
+
+
+def _stack_modes(imms: list[IMMEstimator]) -> tuple[Array, Array]:
+    """The modes' states of T estimators: x (T, N, 7, 1), P (T, N, 7, 7)."""
+    return (np.array([[f.x for f in imm.filters] for imm in imms], dtype=np.float64),
+            np.array([[f.P for f in imm.filters] for imm in imms], dtype=np.float64))
+
+
+def _predict_imm(fs: Sequence[InteractingMultipleModelFilter], dt_s: float) -> None:
+    """The stacked IMM prediction of T filters of one config (:meth:`InteractingMultiple
+    ModelFilter.predict`'s steps on (T, N, ...) arrays): mode-switch matrices from each
+    track's speed, mixing, F x and F P Fᵀ + Q per mode (the ct mode's extended prediction),
+    the ω-variance cap, the estimate under the predicted probabilities c̄."""
+    f0 = fs[0]
+    cfg = f0._cfg
+    imms = [f.imm for f in fs]
+    est = np.array([imm.x for imm in imms], dtype=np.float64)  # (T, 7, 1)
+    speeds = np.hypot(est[:, 2, 0], est[:, 3, 0])
+    M = _transition_matrices(float(dt_s), f0._sojourn, speeds, cfg.stationary_entry_speed_mps)
+    mu = np.array([imm.mu for imm in imms], dtype=np.float64)
+    cbar, omega = _mixing(mu, M)
+    xs0, Ps0 = _stack_modes(imms)
+    xs, Ps = _mix(xs0, Ps0, omega)
+    F, Q = _imm_step_stacked(dt_s, cfg)
+    x = F @ xs  # filterpy: x = F x, P = (F P) Fᵀ + Q, per mode
+    P = F @ Ps @ F.transpose(0, 2, 1) + Q
+    ct = f0._ct
+    if ct is not None:  # the coordinated turn: its extended prediction, per track
+        for k, imm in enumerate(imms):
+            x_ct, J = coordinated_turn(xs[k, ct], dt_s)
+            x[k, ct] = x_ct.reshape(_IMM_DIM, 1)
+            P[k, ct] = J @ Ps[k, ct] @ J.T + Q[ct]
+            imm.filters[ct].F, imm.filters[ct].dt = J, dt_s
+    _cap_variances(P, _W, _MAX_YAW_RATE_VAR)
+    ex, eP = _mix(x, P, cbar[:, :, None])
+    for k, imm in enumerate(imms):
+        imm.M, imm.cbar, imm.omega, imm.mu = M[k], cbar[k], omega[k], cbar[k].copy()
+        for i, f in enumerate(imm.filters):
+            f.x, f.P = x[k, i], P[k, i]
+        imm.x[...] = ex[k, 0]
+        imm.P[...] = eP[k, 0]
+
+
+def _update_imm(fs: Sequence[InteractingMultipleModelFilter], z: Array, R: Array) -> None:
+    """The stacked IMM update of T filters with ``z`` (T, 2), ``R`` (T, 2, 2): filterpy's
+    ``KalmanFilter.update`` for every track and mode at once (they share ``H = [I2 0]``, so
+    ``H x`` and ``P Hᵀ`` are slices), the same products in the same order: ``y = z − H x``,
+    ``S = H P Hᵀ + R``, ``K = P Hᵀ S⁻¹``, ``x += K y``, Joseph-form ``P = (I − K H) P (I −
+    K H)ᵀ + K R Kᵀ``; each mode's likelihood N(y; 0, S) in closed form (:func:`_likelihood_2d`),
+    then ``IMMEstimator.update``'s probabilities, mixing and estimate (the floored μ).
+    Writes each mode's x, P, y, S, SI, K, R, z (and clears its cached likelihood, as filterpy
+    does)."""
+    imms = [f.imm for f in fs]
+    xs, Ps = _stack_modes(imms)
+    n_modes = xs.shape[1]
+    zc = z.reshape(-1, 1, 2, 1)
+    Rm = R.reshape(-1, 1, 2, 2)
+    y = zc - xs[:, :, :2]  # (T, N, 2, 1)
+    PHT = Ps[:, :, :, :2]
+    S = PHT[:, :, :2] + Rm
     SI = np.linalg.inv(S)
     K = PHT @ SI
     x = xs + K @ y
-    I_KH = np.repeat(np.eye(xs.shape[1])[None], len(filters), axis=0)
-    I_KH[:, :, :2] -= K
-    P = I_KH @ Ps @ I_KH.transpose(0, 2, 1) + K @ R @ K.transpose(0, 2, 1)
-    for i, f in enumerate(filters):
-        f._log_likelihood = f._likelihood = f._mahalanobis = None
-        f.R, f.y, f.S, f.SI, f.K, f.x, f.P, f.z = R, y[i], S[i], SI[i], K[i], x[i], P[i], z
-    return x, P
+    I_KH = np.repeat(np.eye(_IMM_DIM)[None, None], len(fs), axis=0).repeat(n_modes, axis=1)
+    I_KH[:, :, :, :2] -= K
+    P = I_KH @ Ps @ np.swapaxes(I_KH, -1, -2) + K @ Rm @ np.swapaxes(K, -1, -2)
+    lik = _likelihoods_2d(y[..., 0], S, SI)  # (T, N), NaN where S is not positive definite
+    z_in = [zc[k, 0] for k in range(len(fs))]
+    for k, imm in enumerate(imms):
+        for i, f in enumerate(imm.filters):
+            f._log_likelihood = f._likelihood = f._mahalanobis = None
+            f.R, f.y, f.S, f.SI, f.K, f.x, f.P, f.z = (R[k], y[k, i], S[k, i], SI[k, i],
+                                                        K[k, i], x[k, i], P[k, i], z_in[k])
+            if math.isnan(lik[k, i]):  # filterpy's own (scipy) path
+                lik[k, i] = float(f.likelihood)
+    cbar0 = np.array([imm.cbar for imm in imms], dtype=np.float64)
+    mu = cbar0 * lik
+    mu = mu / mu.sum(axis=1, keepdims=True)
+    cbar, omega = _mixing(mu, np.array([imm.M for imm in imms], dtype=np.float64))
+    mu_floor = np.maximum(mu, _IMM_MIN_PROB)  # from the unfloored posterior, as filterpy;
+    mu_floor = mu_floor / mu_floor.sum(axis=1, keepdims=True)  # then the floor, one estimate
+    ex, eP = _mix(x, P, mu_floor[:, :, None])
+    for k, imm in enumerate(imms):
+        imm.likelihood[:] = lik[k]
+        imm.cbar, imm.omega, imm.mu = cbar[k], omega[k], mu_floor[k]
+        imm.x[...] = ex[k, 0]
+        imm.P[...] = eP[k, 0]
+        imm.x_post, imm.P_post = imm.x.copy(), imm.P.copy()
+
+
+def _likelihoods_2d(y: Array, S: Array, SI: Array) -> Array:
+    """:func:`_likelihood_2d` of (..., 2) innovations ``y`` with (..., 2, 2) ``S``, ``SI = S⁻¹``
+    at once; NaN where S is not positive definite (the caller takes filterpy's value)."""
+    det = S[..., 0, 0] * S[..., 1, 1] - S[..., 0, 1] * S[..., 1, 0]
+    ok = (det > 0.0) & (S[..., 0, 0] > 0.0) & np.isfinite(det)
+    maha = ((y[..., None, :] @ SI)[..., 0, :] * y).sum(axis=-1)  # (yᵀ S⁻¹) y, as 1-D @
+    with np.errstate(invalid="ignore", divide="ignore"):
+        lik = np.maximum(np.exp(-0.5 * (maha + np.log(np.where(ok, det, 1.0))
+                                        + 2.0 * _LOG_2PI)), sys.float_info.min)
+    return np.where(ok, lik, np.nan)
 
 
 def make_motion_filter(cfg: TrackerConfig, xy_m: Array, yaw_rad: float,

@@ -73,7 +73,7 @@ from .association import associate_pairwise, pairwise_mahalanobis_sq
 from .config import TrackerConfig
 from .flow import FlowPrior, least_squares_velocity
 from .heading import HeadingFilter, align_to, fuse_motion_heading, is_moving, resolve_yaw
-from .motion import MotionFilter, make_motion_filter
+from .motion import MotionFilter, make_motion_filter, predict_filters, update_filters
 from .sensor import SensorModel
 from .smoothing import HistoryEntry
 
@@ -263,8 +263,7 @@ class Tracker:
             self._predict(stamp_ns, dt_s)
         R = self._measurement_covs(dets)
         matched, free = self._associate(dets, R)
-        for track, j in matched:
-            self._correct(track, dets[j], R[j], stamp_ns, dt_s)
+        self._correct(matched, dets, R, stamp_ns, dt_s)
         measured = {t.track_id: (dets[j, :2].copy(), R[j].copy()) for t, j in matched}
         hit_ids = {t.track_id for t, _ in matched}
         for track in self._tracks:
@@ -325,7 +324,9 @@ class Tracker:
             if t.status != TrackStatus.TENTATIVE and stamp_ns - t.last_hit_ns > max_coast_ns:
                 log.debug("track %d deleted after coasting", t.track_id)
                 continue
-            t.filter.predict(dt_s)
+            alive.append(t)
+        predict_filters([t.filter for t in alive], dt_s)  # all tracks in one array pass
+        for t in alive:
             if t.heading is not None:
                 t.heading.predict(dt_s, t.cfg.heading_yaw_accel_std_rps2, standing=t.stopped)
                 t.yaw, t.yaw_rate = t.heading.yaw_rad, t.heading.yaw_rate_rps
@@ -333,7 +334,6 @@ class Tracker:
                 rate = t.filter.yaw_rate_rps
                 t.yaw = float(wrap_angle(t.yaw + (t.yaw_rate if rate is None else rate) * dt_s))
             t.age += 1
-            alive.append(t)
         self._tracks = alive
         if self.sensor is not None and alive:  # one field-of-view test for all predictions
             inside = self.sensor.contains(np.array([t.filter.xy_m for t in alive]))
@@ -416,8 +416,21 @@ class Tracker:
         t.yaw = fuse_motion_heading(t.yaw, heading, speed_std / speed,
                                     cfg.yaw_std_rad, cfg.sideslip_std_rad)
 
-    def _correct(self, t: _TrackState, det: Array, R: Array, stamp_ns: int,
-                 dt_s: float | None) -> None:
+    def _correct(self, matched: list[tuple[_TrackState, int]], dets: Array, R: Array,
+                 stamp_ns: int, dt_s: float | None) -> None:
+        """The matched tracks' updates: each detection's R (noise adaptation, robust
+        inflation; from the predictions, in match order), every motion filter's update in one
+        array pass (:func:`.motion.update_filters`), then each track's yaw, size, score."""
+        if not matched:
+            return
+        Rs = np.array([self._matched_cov(t, dets[j], R[j]) for t, j in matched])
+        update_filters([t.filter for t, _ in matched],
+                       dets[[j for _, j in matched], :2], Rs)
+        for t, j in matched:
+            self._after_update(t, dets[j], stamp_ns, dt_s)
+
+    def _matched_cov(self, t: _TrackState, det: Array, R: Array) -> Array:
+        """The R a matched detection updates its track with (before the update)."""
         cfg = t.cfg
         self._adapt_noise(t, det, R)
         if cfg.meas_robust_chi2 > 0 and t.hits >= cfg.n_confirm:
@@ -427,7 +440,11 @@ class Tracker:
             d2 = float(r @ np.linalg.solve(t.filter.pos_cov_m2 + R, r))
             if d2 > cfg.meas_robust_chi2:
                 R = R * (d2 / cfg.meas_robust_chi2)
-        t.filter.update(det[:2], R)
+        return R
+
+    def _after_update(self, t: _TrackState, det: Array, stamp_ns: int,
+                      dt_s: float | None) -> None:
+        cfg = t.cfg
         heading = None
         if is_moving(t.filter.speed_mps, t.filter.speed_std_mps, cfg.heading_min_speed_mps,
                      cfg.heading_min_speed_sigmas):
