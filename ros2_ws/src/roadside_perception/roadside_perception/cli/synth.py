@@ -23,6 +23,8 @@ Examples:
       --traffic random --look random --distractors --runs 1-80 --duration-s 30 --fps 2
   synth --out runs/twin --traffic random --look random --distractors --runs 1-80 \
       --duration-s 30 --fps 2                             # 80 twin runs, 60 frames each
+  synth --out runs/twin_vru --traffic random --look random --distractors --vru-layout site \
+      --runs 61-150 --duration-s 30 --fps 2               # pedestrians over every sidewalk
   synth --run-dir bags/sample --scenarios 1 --runs 5 --start-s 4 --duration-s 6   # flat
   synth --out /tmp/tiny --scenarios 2 --runs 1 --duration-s 0.5 --width 160 --height 120
   synth --run-dir /tmp/fe --scenarios 1 --runs 1 --duration-s 1 --fisheye --width 1280 \
@@ -45,7 +47,7 @@ from ..synth.camera import CameraConfig
 from ..synth.recorder import RunConfig, record_run, run_complete, run_dir_name
 from ..synth.scenarios import RUNS, SCENARIOS
 from ..synth.site import bundled_sites, load_site, resolve_site, with_calibration
-from ..synth.traffic import DENSITIES, TRAFFIC_SCENARIO
+from ..synth.traffic import DENSITIES, TRAFFIC_SCENARIO, VRU_LAYOUTS
 
 log = logging.getLogger("synth")
 
@@ -96,7 +98,8 @@ def run(out: Path | None = None, seed: int = 0, scenarios: Sequence[int] = SCENA
         force: bool = False, run_dir: Path | None = None,
         camera_height_m: float = 8.0, traffic: str = "paper", look: str = "standard",
         density: str | None = None, fisheye_dist: Sequence[float] | None = None,
-        site: str | None = None, calibration: Path | None = None) -> int:
+        site: str | None = None, calibration: Path | None = None,
+        vru_layout: str = "near") -> int:
     """Generate the requested runs into ``out/s{S}_r{R}`` (or the single run into
     ``run_dir``); returns the process exit status."""
     try:
@@ -132,7 +135,7 @@ def run(out: Path | None = None, seed: int = 0, scenarios: Sequence[int] = SCENA
                           camera=camera,
                           jpeg_quality=jpeg_quality, topview=topview, distractors=distractors,
                           props=not no_props, traffic=traffic, look=look, density=density,
-                          **extra)  # type: ignore[arg-type]
+                          vru_layout=vru_layout, **extra)  # type: ignore[arg-type]
                 for s in scenarios for r in runs]
         def where(c: RunConfig) -> Path:
             return run_dir if run_dir is not None else \
@@ -218,6 +221,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="add walking pedestrians (random traffic: also crossing ones and "
                         "cyclists): truth rows with class pedestrian / bicycle, "
                         "never a vehicle label")
+    p.add_argument("--vru-layout", choices=VRU_LAYOUTS, default="near",
+                   help="random traffic with --distractors: 'near' (default) walkers 3-35 m "
+                        "out along each leg, crossers waiting at the kerb; 'site' walkers and "
+                        "groups of 2-4 on every sidewalk out to the grid, crossers who wait "
+                        "0-4 s, 2-5 cyclists (training data)")
     p.add_argument("--no-props", action="store_true", help="no signal poles or trees")
     p.add_argument("--site", default=None,
                    help=f"site file (layout, camera, look, grid) or a shipped site "

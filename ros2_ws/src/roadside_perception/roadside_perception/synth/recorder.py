@@ -52,7 +52,7 @@ from .renderer import RoadsideRenderer, SceneObject, default_props
 from .scenarios import SCENARIOS, ScenarioRun, build_scenario
 from .scene import SceneConfig, control_point_candidates
 from .topview import TopViewRenderer
-from .traffic import DENSITIES, TRAFFIC_SCENARIO, Walker, build_traffic, walkers
+from .traffic import DENSITIES, TRAFFIC_SCENARIO, VRU_LAYOUTS, Walker, build_traffic, walkers
 from .vehicles import (
     PEDESTRIAN_SIZE_M,
     Appearance,
@@ -108,6 +108,7 @@ class RunConfig:
     traffic: str = "paper"          # "paper": scenarios 1-4; "random": rp.synth.traffic
     look: str = "standard"          # "standard" or "random" (Lighting.sample_wide + Look)
     density: str | None = None      # random traffic: one of traffic.DENSITIES (None: drawn)
+    vru_layout: str = "near"        # random traffic + distractors: one of traffic.VRU_LAYOUTS
 
     def __post_init__(self) -> None:
         if self.traffic not in ("paper", "random") or self.look not in ("standard", "random"):
@@ -124,6 +125,11 @@ class RunConfig:
                                          or self.density not in DENSITIES):
             raise ConfigError(f"RunConfig.density {self.density!r}: only with random traffic, "
                               f"one of {DENSITIES!r}")
+        if self.vru_layout not in VRU_LAYOUTS or (self.vru_layout != "near" and not (
+                self.traffic == "random" and self.distractors)):
+            raise ConfigError(f"RunConfig.vru_layout {self.vru_layout!r}: one of "
+                              f"{VRU_LAYOUTS!r}, other than 'near' only with random traffic "
+                              "and distractors")
         if not 0 < self.fps <= 120 or not 0 < self.duration_s <= 600 \
                 or not 0 <= self.start_s <= 600:
             raise ConfigError(f"RunConfig: fps={self.fps!r} (0..120], duration_s="
@@ -147,7 +153,8 @@ class RunConfig:
         return d
 
 
-_TWIN_DEFAULTS: dict[str, Any] = {"traffic": "paper", "look": "standard", "density": None}
+_TWIN_DEFAULTS: dict[str, Any] = {"traffic": "paper", "look": "standard", "density": None,
+                                  "vru_layout": "near"}
 _SCENE_DEFAULTS: dict[str, Any] = {"median_m": 0.0, "ns_lanes_per_direction": None,
                                    "ns_lane_width_m": None, "ns_median_m": None,
                                    "skew_deg": 0.0, "missing_leg": None, "crosswalks": True}
@@ -284,18 +291,14 @@ class RoadUser(NamedTuple):
             return self.trajectory.states(t_s)
         t = np.asarray(t_s, dtype=np.float64)
         if isinstance(self.walker, Walker):
-            w = self.walker
-            p0, vel = np.asarray(w.p0_m, float), np.asarray(w.vel_mps, float)
-            dt = np.clip(t, w.t_start_s, w.t_stop_s) - w.t_start_s
-            walking = (t >= w.t_start_s) & (t <= w.t_stop_s)
+            x, y, yaw, vx, vy = self.walker.track(t)
         else:
             p0, vel = np.asarray(self.walker[0], float), np.asarray(self.walker[1], float)
-            dt, walking = t, np.ones(t.shape, bool)
-        vx, vy = vel[0] * walking, vel[1] * walking
-        return States(t_s=t, x_m=p0[0] + vel[0] * dt, y_m=p0[1] + vel[1] * dt,
-                      yaw_rad=np.full(t.shape, float(np.arctan2(vel[1], vel[0]))),
-                      speed_mps=np.hypot(vx, vy), vx_mps=vx, vy_mps=vy,
-                      yaw_rate_rps=np.zeros(t.shape))
+            x, y = p0[0] + vel[0] * t, p0[1] + vel[1] * t
+            yaw = np.full(t.shape, float(np.arctan2(vel[1], vel[0])))
+            vx, vy = np.full(t.shape, vel[0]), np.full(t.shape, vel[1])
+        return States(t_s=t, x_m=x, y_m=y, yaw_rad=yaw, speed_mps=np.hypot(vx, vy),
+                      vx_mps=vx, vy_mps=vy, yaw_rate_rps=np.zeros(t.shape))
 
 
 def road_users(sim: ScenarioRun, walkers: list[Any]) -> list[RoadUser]:
@@ -374,7 +377,7 @@ def _prepare(cfg: RunConfig, run_dir: Path) -> _Run:
     else:
         sim = build_traffic(cfg.run, cfg.seed, cfg.start_s + cfg.duration_s, cfg.scene,
                             scenario=cfg.scenario, density=cfg.density,
-                            cyclists=cfg.distractors)
+                            cyclists=cfg.distractors, vru_layout=cfg.vru_layout)
     model, pose = cfg.camera.model(), cfg.camera.pose()
     cal = site_calibration(cfg, model, pose, str(run_dir / "calibration.yaml"))
     save_calibration(cal, run_dir / "calibration.yaml")
@@ -401,7 +404,7 @@ def _prepare(cfg: RunConfig, run_dir: Path) -> _Run:
         people = _pedestrians(cfg.scene, rng)
     else:
         people = walkers(cfg.scene, np.random.default_rng([cfg.seed, cfg.scenario, cfg.run, 6]),
-                         sim.t0_s, sim.t1_s)
+                         sim.t0_s, sim.t1_s, layout=cfg.vru_layout, extent_m=cfg.grid_m)
     top = TopViewRenderer(cfg.scene, light, cfg.seed) if cfg.topview else None
     t_frames = cfg.start_s + (stamps - first) * 1e-9
     users = road_users(sim, people)

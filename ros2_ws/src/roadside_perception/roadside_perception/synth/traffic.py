@@ -40,7 +40,8 @@ from .scene import SceneConfig, from_road_frame, lane_offset_m, road_of
 from .vehicles import Appearance
 
 __all__ = ["TRAFFIC_SCENARIO", "DENSITIES", "DENSITY_VEHICLES", "CONTROLS", "CYCLIST_ID0",
-           "legal_movements", "build_traffic", "Walker", "walkers", "remove_overlaps"]
+           "VRU_LAYOUTS", "CYCLISTS", "legal_movements", "build_traffic", "Walker", "walkers",
+           "sidewalk_stretches", "remove_overlaps"]
 
 TRAFFIC_SCENARIO = 10
 DENSITIES = ("sparse", "medium", "dense", "queued")
@@ -127,8 +128,10 @@ def _pick_movement(moves: tuple[Movement, ...], rng: np.random.Generator,
 
 def build_traffic(run: int, seed: int, duration_s: float, cfg: SceneConfig | None = None,
                   lead_s: float = 4.0, scenario: int = TRAFFIC_SCENARIO,
-                  density: str | None = None, cyclists: bool = True) -> ScenarioRun:
-    """Plans and simulates one random-traffic run over [-lead_s, duration_s + 1] seconds."""
+                  density: str | None = None, cyclists: bool = True,
+                  vru_layout: str = "near") -> ScenarioRun:
+    """Plans and simulates one random-traffic run over [-lead_s, duration_s + 1] seconds;
+    with ``cyclists``, ``CYCLISTS[vru_layout]`` of them."""
     if scenario < TRAFFIC_SCENARIO or run < 1:
         raise ConfigError(f"traffic scenario {scenario!r} run {run!r}; expected scenario >= "
                           f"{TRAFFIC_SCENARIO} and run >= 1")
@@ -136,6 +139,8 @@ def build_traffic(run: int, seed: int, duration_s: float, cfg: SceneConfig | Non
         raise ConfigError(f"duration_s {duration_s!r}; expected in (0, 600]")
     if density is not None and density not in DENSITIES:
         raise ConfigError(f"density {density!r}; expected one of {DENSITIES!r}")
+    if vru_layout not in VRU_LAYOUTS:
+        raise ConfigError(f"vru_layout {vru_layout!r}; expected one of {VRU_LAYOUTS!r}")
     cfg = cfg or SceneConfig()
     rng = np.random.default_rng([seed, scenario, run, 21])
     t0, t1 = -float(lead_s), float(duration_s) + 1.0
@@ -188,7 +193,8 @@ def build_traffic(run: int, seed: int, duration_s: float, cfg: SceneConfig | Non
         w, ln = CYCLIST_SIZE_M
         rides = [m for m in moves if turn_kind(m, cfg) in ("straight", "right")
                  and m.lane_in == lanes_of(cfg, m.frm) - 1]
-        for k in range(int(rng.integers(0, 4))):
+        lo_c, hi_c = CYCLISTS[vru_layout]
+        for k in range(int(rng.integers(lo_c, hi_c + 1))):
             m = rides[int(rng.integers(len(rides)))]
             edge = -(road_of(cfg, m.frm).lane_width_m / 2 - 0.75)
             arrive = t0 + 2.0 + float(rng.uniform(0.0, span))
@@ -253,32 +259,103 @@ def remove_overlaps(plans: list[Plan], t0: float, t1: float, cfg: SceneConfig,
 @dataclass(frozen=True, eq=False)
 class Walker:
     """A pedestrian: at ``p0_m`` until ``t_start_s``, then walking at ``vel_mps`` until
-    ``t_stop_s``, then standing."""
+    ``t_stop_s``; then standing there, or, with ``then``, the next part of the walk (a walker
+    that starts where this one stops, at ``then.t_start_s >= t_stop_s``: a wait at the kerb,
+    the crossing, the walk on). The appearance is the first part's."""
 
     p0_m: tuple[float, float]
     vel_mps: tuple[float, float]
     t_start_s: float
     t_stop_s: float
     appearance: Appearance
+    then: Walker | None = None
+
+    def __post_init__(self) -> None:
+        nxt = self.then
+        if nxt is None:
+            return
+        end = self.end_m
+        if nxt.t_start_s < self.t_stop_s or np.hypot(nxt.p0_m[0] - end[0],
+                                                     nxt.p0_m[1] - end[1]) > 1e-6:
+            raise ConfigError(f"Walker: the next part starts at {nxt.p0_m!r} at "
+                              f"t={nxt.t_start_s!r} s; expected where this part stops, {end!r}, "
+                              f"at t >= {self.t_stop_s!r} s")
+
+    @property
+    def end_m(self) -> tuple[float, float]:
+        """Where this part of the walk stops."""
+        dt = self.t_stop_s - self.t_start_s
+        return (self.p0_m[0] + self.vel_mps[0] * dt, self.p0_m[1] + self.vel_mps[1] * dt)
+
+    def parts(self) -> list[Walker]:
+        """This part and every ``then`` after it, in time order."""
+        out, w = [], self
+        while w is not None:
+            out.append(w)
+            w = w.then
+        return out
 
     def pose(self, t_s: float) -> tuple[float, float, float]:
+        if self.then is not None and t_s > self.t_stop_s:
+            return self.then.pose(t_s)
         dt = float(np.clip(t_s, self.t_start_s, self.t_stop_s)) - self.t_start_s
         return (self.p0_m[0] + self.vel_mps[0] * dt, self.p0_m[1] + self.vel_mps[1] * dt,
                 float(np.arctan2(self.vel_mps[1], self.vel_mps[0])))
 
+    def track(self, t_s: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(x, y, yaw, vx, vy) at times ``t_s``: the poses :meth:`pose` gives, the velocity
+        while walking (0 while standing). A waiting walker faces its next part's way."""
+        t = np.asarray(t_s, dtype=np.float64)
+        parts = self.parts()
+        # part k applies from just after part k-1 stops up to its own t_stop_s (last: on)
+        which = np.searchsorted(np.array([w.t_stop_s for w in parts[:-1]]), t, side="left")
+        out = [np.zeros(t.shape) for _ in range(5)]
+        for k, w in enumerate(parts):
+            sel = which == k
+            if not sel.any():
+                continue
+            p0, vel = np.asarray(w.p0_m, float), np.asarray(w.vel_mps, float)
+            dt = np.clip(t[sel], w.t_start_s, w.t_stop_s) - w.t_start_s
+            walking = (t[sel] >= w.t_start_s) & (t[sel] <= w.t_stop_s)
+            for o, v in zip(out, (p0[0] + vel[0] * dt, p0[1] + vel[1] * dt,
+                                  np.full(dt.shape, float(np.arctan2(vel[1], vel[0]))),
+                                  vel[0] * walking, vel[1] * walking), strict=True):
+                o[sel] = v
+        return tuple(out)
 
-def walkers(cfg: SceneConfig, rng: np.random.Generator, t0: float, t1: float) -> list[Walker]:
-    """Sidewalk walkers (2-6) and crosswalk crossers (1-4) for one run, on the legs that exist
-    (in each road's own frame, so they follow a skewed road too)."""
-    def side(leg: str) -> float:
-        return road_of(cfg, leg).half_width_m + cfg.curb_width_m + cfg.verge_m \
-            + cfg.sidewalk_width_m / 2
 
-    def world(leg: str, along: float, across: float, v_along: float, v_across: float
-              ) -> tuple[tuple[float, float], tuple[float, float]]:
-        p = from_road_frame(cfg, leg, along, across)
-        q = from_road_frame(cfg, leg, along + v_along, across + v_across)
-        return p, (q[0] - p[0], q[1] - p[1])
+#: pedestrian layouts of a random-traffic run (``walkers(layout=)``): "near" = the first
+#: layout (walkers 3-35 m out along each leg, crossers waiting at the kerb from the start);
+#: "site" = every sidewalk stretch out to the visible grid, groups, crossers who walk up, wait
+#: a few seconds at most and walk on, and more cyclists (``CYCLISTS``)
+VRU_LAYOUTS = ("near", "site")
+#: cyclists per random-traffic run (inclusive range) by layout
+CYCLISTS = {"near": (0, 3), "site": (2, 5)}
+#: group sizes of the site layout's sidewalk walkers and their probabilities
+GROUP_SIZES = ((1, 0.55), (2, 0.25), (3, 0.12), (4, 0.08))
+MAX_WALKERS = 55                  # renderer ids 200..254
+
+
+def walkers(cfg: SceneConfig, rng: np.random.Generator, t0: float, t1: float,
+            layout: str = "near",
+            extent_m: tuple[float, float, float, float] | None = None) -> list[Walker]:
+    """The pedestrians of one random-traffic run, on the legs that exist (in each road's own
+    frame, so they follow a skewed road too).
+
+    ``layout`` "near" (the default, the first layout): sidewalk walkers (2-6) 3-35 m out along
+    each leg and crosswalk crossers (1-4) who stand at the kerb until they cross, then stand on
+    the far side. "site": 4-10 walking units (a pedestrian, or a group of 2-4 walking together)
+    placed uniformly over every sidewalk stretch from the crosswalk out to where it leaves
+    ``extent_m`` = (x_min, x_max, y_min, y_max) (the detection grid, required) plus 3 m, near
+    and far sidewalks alike, and 1-3 crossers who walk up to a crosswalk, wait 0-4 s, cross
+    and walk on along the far sidewalk (nobody stands still for long anywhere)."""
+    if layout not in VRU_LAYOUTS:
+        raise ConfigError(f"walkers: layout {layout!r}; expected one of {VRU_LAYOUTS!r}")
+    if layout == "site":
+        if extent_m is None:
+            raise ConfigError("walkers: layout 'site' needs extent_m (x_min, x_max, y_min, "
+                              "y_max), the area the camera's grid covers")
+        return _site_walkers(cfg, rng, t0, t1, extent_m)
 
     out = []
     legs = cfg.legs
@@ -287,8 +364,8 @@ def walkers(cfg: SceneConfig, rng: np.random.Generator, t0: float, t1: float) ->
         sgn = 1.0 if leg in "NE" else -1.0
         speed = float(rng.uniform(0.9, 1.7) * rng.choice([-1.0, 1.0]))
         along = sgn * float(rng.uniform(cfg.clearance_m(leg) + 3.0, 35.0))
-        across = float(rng.choice([-1.0, 1.0])) * side(leg)
-        p0, vel = world(leg, along, across, speed, 0.0)
+        across = float(rng.choice([-1.0, 1.0])) * _sidewalk_m(cfg, leg)
+        p0, vel = _world(cfg, leg, along, across, speed, 0.0)
         out.append(Walker(p0, vel, t0, t1, _clothes(rng)))
     if cfg.crosswalks:
         cross = sum(cfg.crosswalk_m) / 2
@@ -297,10 +374,99 @@ def walkers(cfg: SceneConfig, rng: np.random.Generator, t0: float, t1: float) ->
             sgn = 1.0 if leg in "NE" else -1.0
             speed = float(rng.uniform(1.0, 1.6))
             start = float(rng.uniform(t0, t1 - 5.0))
-            across = float(rng.choice([-1.0, 1.0])) * side(leg)
+            side = _sidewalk_m(cfg, leg)
+            across = float(rng.choice([-1.0, 1.0])) * side
             along = sgn * cross + float(rng.uniform(-0.8, 0.8))
-            p0, vel = world(leg, along, across, 0.0, -np.sign(across) * speed)
-            out.append(Walker(p0, vel, start, start + 2 * side(leg) / speed, _clothes(rng)))
+            p0, vel = _world(cfg, leg, along, across, 0.0, -np.sign(across) * speed)
+            out.append(Walker(p0, vel, start, start + 2 * side / speed, _clothes(rng)))
+    return out
+
+
+def _sidewalk_m(cfg: SceneConfig, leg: str) -> float:
+    """Distance of ``leg``'s sidewalk centre lines from its road's centre line."""
+    return road_of(cfg, leg).half_width_m + cfg.curb_width_m + cfg.verge_m \
+        + cfg.sidewalk_width_m / 2
+
+
+def _world(cfg: SceneConfig, leg: str, along: float, across: float, v_along: float,
+           v_across: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """World position and velocity of a road-frame point and velocity on ``leg``'s road."""
+    p = from_road_frame(cfg, leg, along, across)
+    q = from_road_frame(cfg, leg, along + v_along, across + v_across)
+    return p, (q[0] - p[0], q[1] - p[1])
+
+
+def sidewalk_stretches(cfg: SceneConfig, extent_m: tuple[float, float, float, float],
+                       margin_m: float = 3.0) -> list[tuple[str, float, float, float]]:
+    """(leg, across, s_from, s_to) of every sidewalk stretch: ``across`` the sidewalk's
+    centre line in ``leg``'s road frame, ``s_from..s_to`` the distance out along the leg from
+    the crosswalk to the last point within ``extent_m`` grown by ``margin_m`` (stretches that
+    never enter it are left out)."""
+    x0, x1, y0, y1 = extent_m
+    cross = sum(cfg.crosswalk_m) / 2
+    s = np.arange(cross, 200.0, 0.25)
+    out = []
+    for leg in cfg.legs:
+        sgn = 1.0 if leg in "NE" else -1.0
+        for side in (-1.0, 1.0):
+            across = side * _sidewalk_m(cfg, leg)
+            xy = np.array([from_road_frame(cfg, leg, sgn * v, across) for v in s])
+            inside = (xy[:, 0] >= x0 - margin_m) & (xy[:, 0] <= x1 + margin_m) \
+                & (xy[:, 1] >= y0 - margin_m) & (xy[:, 1] <= y1 + margin_m)
+            if inside.any():
+                out.append((leg, across, cross, float(s[np.flatnonzero(inside)[-1]])))
+    return out
+
+
+def _site_walkers(cfg: SceneConfig, rng: np.random.Generator, t0: float, t1: float,
+                  extent_m: tuple[float, float, float, float]) -> list[Walker]:
+    stretches = sidewalk_stretches(cfg, extent_m)
+    if not stretches:
+        return []
+    lengths = np.array([hi - lo for _, _, lo, hi in stretches])
+    sizes = np.array([g for g, _ in GROUP_SIZES])
+    p_size = np.array([p for _, p in GROUP_SIZES])
+    out: list[Walker] = []
+    for _ in range(int(rng.integers(4, 11))):
+        leg, across, lo, hi = stretches[int(rng.choice(len(stretches), p=lengths / lengths.sum()))]
+        sgn = 1.0 if leg in "NE" else -1.0
+        n = int(sizes[int(rng.choice(len(sizes), p=p_size))])
+        speed = float(rng.uniform(0.8, 1.7) * rng.choice([-1.0, 1.0]))
+        tau = float(rng.uniform(t0, t1))                    # when the unit is at s_tau
+        s_tau = float(rng.uniform(lo, hi))
+        row_gap = float(rng.uniform(1.0, 1.4))
+        lateral = float(rng.uniform(-0.45, 0.45))
+        for j in range(n):
+            row, col = divmod(j, 2)
+            in_row = min(2, n - 2 * row)
+            off = lateral if in_row == 1 else (col - 0.5) * 0.8   # side by side: 0.8 m apart
+            s0 = s_tau - np.sign(speed) * row * row_gap - speed * (tau - t0)
+            p0, vel = _world(cfg, leg, sgn * s0, across + off, sgn * speed, 0.0)
+            out.append(Walker(p0, vel, t0, t1, _clothes(rng)))
+    if cfg.crosswalks:
+        for _ in range(int(rng.integers(1, 4))):
+            leg = cfg.legs[int(rng.integers(len(cfg.legs)))]
+            cross = sum(cfg.crosswalk_m) / 2 + float(rng.uniform(-0.8, 0.8))
+            sgn = 1.0 if leg in "NE" else -1.0
+            side = _sidewalk_m(cfg, leg)
+            across = float(rng.choice([-1.0, 1.0])) * side
+            speed = float(rng.uniform(1.0, 1.6))
+            wait = 0.0 if rng.random() < 0.4 else float(rng.uniform(0.5, 4.0))
+            t_cross = float(rng.uniform(t0 + wait, t1 - 2.0))
+            t_kerb = t_cross - wait
+            t_over = t_cross + 2 * side / speed
+            # walk up the sidewalk (from wherever it was at t0), wait, cross, walk on outwards
+            p_a, v_a = _world(cfg, leg, sgn * (cross + speed * (t_kerb - t0)), across,
+                              -sgn * speed, 0.0)
+            p_c, v_c = _world(cfg, leg, sgn * cross, across, 0.0, -np.sign(across) * speed)
+            p_o, v_o = _world(cfg, leg, sgn * cross, -across, sgn * speed, 0.0)
+            app = _clothes(rng)
+            on = Walker(p_o, v_o, t_over, max(t1, t_over), app)
+            over = Walker(p_c, v_c, t_cross, t_over, app, then=on)
+            out.append(Walker(p_a, v_a, t0, t_kerb, app, then=over))
+    if len(out) > MAX_WALKERS:
+        raise ConfigError(f"walkers: {len(out)} pedestrians; the renderer has ids for "
+                          f"{MAX_WALKERS}")
     return out
 
 
