@@ -9,13 +9,13 @@ STEP=${1:-all}
 DATA=${DATA:-data/road_users}
 RUNS=${RUNS:-runs}
 rp() { nice -n "${NICE:-5}" ros2 run roadside_perception "$@"; }
-# stage OUT WEIGHTS FREEZE EPOCHS LR0 WARMUP: a class-head fine-tuning stage on ds_cls, resumed
-# from OUT/last.pt when it exists (EPOCHS then only overrides the epoch count)
+# stage OUT WEIGHTS FREEZE EPOCHS LR0 WARMUP: a class-head fine-tuning stage on $DATA/$DS (default
+# ds_cls), resumed from OUT/last.pt when it exists (EPOCHS then only overrides the epoch count)
 stage() {
   if [[ -f $1/last.pt ]]; then
     rp train --resume "$1/last.pt" --epochs "$4"
   else
-    rp train --data "$DATA/ds_cls" --weights "$2" --road-user-classes --freeze "$3" \
+    rp train --data "$DATA/${DS:-ds_cls}" --weights "$2" --road-user-classes --freeze "$3" \
         --imgsz 320 --epochs "$4" --batch 32 --lr0 "$5" --warmup-epochs "$6" \
         --max-val-images 400 --workers 1 --yaw-encoding wrapped --out "$1" \
         ${MAX_TRAIN:+--max-train-images "$MAX_TRAIN"}
@@ -41,6 +41,14 @@ if [[ $STEP == data || $STEP == all ]]; then
       --duration-s 20 --fps 5
 fi
 
+if [[ $STEP == data5 || $STEP == all ]]; then
+  # fifth session: 100 new twin runs with the 'site' pedestrian layout (walkers and groups on
+  # every sidewalk out to the grid, far and at the image sides; crossers wait 0-4 s; 2-5
+  # cyclists), run numbers 61-160 so that no name repeats the first twin's
+  rp synth --out "$DATA/twin_site" --traffic random --look random --distractors \
+      --vru-layout site --runs 61-160 --duration-s 30 --fps 2
+fi
+
 if [[ $STEP == dataset || $STEP == all ]]; then
   # train/val: scenarios 1, 2, 4 runs 1-4 (the paper's split) + every twin run; test_in:
   # runs 5; test_out: scenario 3.  Every label carries its class (7th token).
@@ -48,6 +56,14 @@ if [[ $STEP == dataset || $STEP == all ]]; then
       --train-all-scenarios 10 --road-user-classes
   rp make_dataset --runs "$DATA"/vru_test/s19_r* --out "$DATA/ds_vru_test" \
       --test-out-scenarios 19 --road-user-classes    # all test_out
+fi
+
+if [[ $STEP == dataset5 || $STEP == all ]]; then
+  # the flown runs as in ds_cls (same train/val/test split: runs 5 test_in, scenario 3
+  # test_out) + the site-layout twin runs instead of the first twin's (whose crossers stood at
+  # the corners for half a run: the phantoms' place prior)
+  rp make_dataset --runs "$DATA"/flown/s*_r* "$DATA"/twin_site/s10_r* --out "$DATA/ds_site" \
+      --train-all-scenarios 10 --road-user-classes
 fi
 
 if [[ $STEP == train || $STEP == all ]]; then
@@ -82,6 +98,13 @@ if [[ $STEP == train4 || $STEP == all ]]; then
       "${EPOCHS4:-3}" 0.004 0.2
 fi
 
+if [[ $STEP == train5 || $STEP == all ]]; then
+  # stage 5 (fifth session, the CPU to itself): from R3, backbone unfrozen (freeze 2), on the
+  # site-layout dataset; 320 px like R3 (a 480 px input makes the head learn its image-to-ground
+  # mapping again: issue 11 measured box loss 10.7 at 480 vs 0.8 at 320 from a 320 px model)
+  DS=ds_site stage "$RUNS/road_users5" "$RUNS/road_users3/best.pt" 2 "${EPOCHS5:-8}" 0.004 0.2
+fi
+
 if [[ $STEP == diagnose || $STEP == all ]]; then
   # where R3 loses its pedestrians (diagnosis/), and the VRU settings on the tuning runs
   python benchmarks/road_users/diagnose.py "$DATA"/flown/s{1,2,4}_r5 "$DATA"/vru_test/s19_r{1,2} \
@@ -102,6 +125,7 @@ if [[ $STEP == eval || $STEP == all ]]; then
     m=models/default.pt; [[ $r == R ]] && m=$RUNS/road_users2/best.pt
     [[ $r == R3 ]] && m=$RUNS/road_users3/best.pt
     [[ $r == R4 ]] && m=$RUNS/road_users4/best.pt
+    [[ $r == R5 ]] && m=$RUNS/road_users5/best.pt
     # R3t: R3's checkpoint through the fourth session's tracker (per-category R scale); its
     # detector figures are R3's (same checkpoint, same NMS): SKIP_DETECTOR=1 links them
     [[ $r == R3t ]] && m=$RUNS/road_users3/best.pt
