@@ -120,20 +120,23 @@ if [[ $STEP == diagnose || $STEP == all ]]; then
 fi
 
 if [[ $STEP == eval || $STEP == all ]]; then
-  # A = the bundled vehicle-only model (the paper's head, the baseline); R = the class head
+  # A = the bundled vehicle-only model (the paper's head, the baseline); R = the class head.
+  # BAG_RUNS limits the bag_tool eval runs (default: all eight), e.g. the plain runs only
   for r in ${EVAL_MODELS:-A R R3}; do
     m=models/default.pt; [[ $r == R ]] && m=$RUNS/road_users2/best.pt
     [[ $r == R3 ]] && m=$RUNS/road_users3/best.pt
     [[ $r == R4 ]] && m=$RUNS/road_users4/best.pt
     [[ $r == R5 ]] && m=$RUNS/road_users5/best.pt
-    # R3t: R3's checkpoint through the fourth session's tracker (per-category R scale); its
-    # detector figures are R3's (same checkpoint, same NMS): SKIP_DETECTOR=1 links them
+    # R3t: R3's checkpoint through the fourth session's tracker (per-category R scale); At:
+    # default.pt through the fifth session's code. Their detector figures are R3's / A's
+    # (same checkpoint, same NMS): SKIP_DETECTOR=1 links them
     [[ $r == R3t ]] && m=$RUNS/road_users3/best.pt
     out=$RUNS/eval_road_users_$r
     if [[ -n ${SKIP_DETECTOR:-} ]]; then
       mkdir -p "$out"
+      from=R3; [[ $r == At ]] && from=A
       for d in detector detector_vru_test; do
-        [[ -e $out/$d ]] || ln -s "$RUNS/eval_road_users_R3/$d" "$out/$d"
+        [[ -e $out/$d ]] || ln -s "$RUNS/eval_road_users_$from/$d" "$out/$d"
       done
     else
       rp evaluate_model --data "$DATA/ds_cls" --model "$m" --splits test_in test_out \
@@ -141,12 +144,17 @@ if [[ $STEP == eval || $STEP == all ]]; then
       rp evaluate_model --data "$DATA/ds_vru_test" --model "$m" --splits test_out \
           --out "$out/detector_vru_test"
     fi
-    for run in s1_r5 s2_r5 s4_r5; do   # the same in-context runs with and without pedestrians
-      rp bag_tool eval "$DATA/flown/$run" --model "$m" --no-figures --out "$out/bag/peds_$run"
-      rp bag_tool eval "$DATA/plain/$run" --model "$m" --no-figures --out "$out/bag/plain_$run"
-    done
-    for run in s19_r1 s19_r2; do       # random traffic, standard look: crossers and cyclists
-      rp bag_tool eval "$DATA/vru_test/$run" --model "$m" --no-figures --out "$out/bag/vru_$run"
+    # the same in-context runs with (peds_) and without (plain_) pedestrians; vru_: random
+    # traffic, standard look, crossers and cyclists
+    for name in ${BAG_RUNS:-peds_s1_r5 plain_s1_r5 peds_s2_r5 plain_s2_r5 peds_s4_r5 \
+                            plain_s4_r5 vru_s19_r1 vru_s19_r2}; do
+      case $name in
+        peds_*) src=$DATA/flown/${name#peds_} ;;
+        plain_*) src=$DATA/plain/${name#plain_} ;;
+        vru_*) src=$DATA/vru_test/${name#vru_} ;;
+        *) echo "unknown BAG_RUNS entry $name" >&2; exit 2 ;;
+      esac
+      rp bag_tool eval "$src" --model "$m" --no-figures --out "$out/bag/$name"
     done
   done
   python benchmarks/road_users/summarize.py --runs "$RUNS"

@@ -22,7 +22,10 @@ MODELS = {"A": "default.pt (vehicle head, the paper's)",
           "R": "road-user class head (stages 1-2, 13 epochs)",
           "R3": "R + 4 epochs (stage 3)",
           "R3t": "R3 through the fourth session's tracker (online R scale per category; "
-                 "detector rows = R3's)"}
+                 "detector rows = R3's)",
+          "At": "A through the fifth session's code (plain runs; detector rows = A's)",
+          "R5": "R3 + 8 epochs with the backbone unfrozen (freeze 2) on ds_site: the twin "
+                "runs with pedestrians on every sidewalk (fifth session)"}
 RUNS_IN = ("s1_r5", "s2_r5", "s4_r5")
 
 
@@ -137,6 +140,28 @@ def precision_deltas(tracked: dict[str, Any]) -> list[str]:
     return lines
 
 
+def vehicle_error_deltas(tracked: dict[str, Any]) -> list[str]:
+    """Vehicle figures of each model minus the baseline's on the runs without pedestrians
+    (issue: recall and errors no worse than today's model); the baseline is At (A through the
+    current code) where it was evaluated, else A."""
+    base = "At" if any(k.startswith("At/") for k in tracked) else "A"
+    lines = [f"Baseline: {base}.", "",
+             "| model | run | recall | pos. median m | \\|Δψ\\| median ° | \\|Δv\\| median m/s |",
+             "|---|---|---|---|---|---|"]
+    keys = ("recall", "position_median_m", "yaw_median_deg", "speed_median_mps")
+    for r in MODELS:
+        if r in ("A", base):
+            continue
+        for run in RUNS_IN:
+            a, b = tracked.get(f"{base}/plain_{run}"), tracked.get(f"{r}/plain_{run}")
+            if a is None or b is None or any(a[k] is None or b[k] is None for k in keys):
+                continue
+            d = [b[k] - a[k] for k in keys]
+            lines.append(f"| {r} | {run} | {d[0]:+.3f} | {d[1]:+.3f} | {d[2]:+.2f} | "
+                         f"{d[3]:+.3f} |")
+    return lines
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=Path, default=Path("runs"))
@@ -150,7 +175,9 @@ def main() -> None:
           "evaluated splits of that dataset and printed on its last row.", "", *det_lines, "",
           "## Tracked (bag_tool eval; vehicles 2 m gate, road users 1 m)", "", *trk_lines, "",
           "## Vehicle precision with and without pedestrians (same runs)", "",
-          *precision_deltas(trk), ""]
+          *precision_deltas(trk), "",
+          "## Vehicle recall and errors against the baseline (runs without pedestrians)", "",
+          *vehicle_error_deltas(trk), ""]
     (HERE / "results.md").write_text("\n".join(md), encoding="utf-8")
     (HERE / "results.json").write_text(json.dumps({"detector": det, "tracked": trk}, indent=1,
                                                   sort_keys=True) + "\n", encoding="utf-8")
