@@ -121,7 +121,8 @@ fi
 
 if [[ $STEP == eval || $STEP == all ]]; then
   # A = the bundled vehicle-only model (the paper's head, the baseline); R = the class head.
-  # BAG_RUNS limits the bag_tool eval runs (default: all eight), e.g. the plain runs only
+  # BAG_RUNS limits the bag_tool eval runs (default: all eight), e.g. the plain runs only;
+  # PARTS (default "detector bag") picks evaluate_model and / or the bag_tool evals
   for r in ${EVAL_MODELS:-A R R3}; do
     m=models/default.pt; [[ $r == R ]] && m=$RUNS/road_users2/best.pt
     [[ $r == R3 ]] && m=$RUNS/road_users3/best.pt
@@ -132,7 +133,9 @@ if [[ $STEP == eval || $STEP == all ]]; then
     # (same checkpoint, same NMS): SKIP_DETECTOR=1 links them
     [[ $r == R3t ]] && m=$RUNS/road_users3/best.pt
     out=$RUNS/eval_road_users_$r
-    if [[ -n ${SKIP_DETECTOR:-} ]]; then
+    if [[ ${PARTS:-detector bag} != *detector* ]]; then
+      :   # PARTS=bag: the bag_tool evals only (e.g. in a second process beside PARTS=detector)
+    elif [[ -n ${SKIP_DETECTOR:-} ]]; then
       mkdir -p "$out"
       from=R3; [[ $r == At ]] && from=A
       for d in detector detector_vru_test; do
@@ -146,6 +149,7 @@ if [[ $STEP == eval || $STEP == all ]]; then
     fi
     # the same in-context runs with (peds_) and without (plain_) pedestrians; vru_: random
     # traffic, standard look, crossers and cyclists
+    [[ ${PARTS:-detector bag} == *bag* ]] || continue
     for name in ${BAG_RUNS:-peds_s1_r5 plain_s1_r5 peds_s2_r5 plain_s2_r5 peds_s4_r5 \
                             plain_s4_r5 vru_s19_r1 vru_s19_r2}; do
       case $name in
