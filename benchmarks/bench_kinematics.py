@@ -61,6 +61,8 @@ MODELS = {"cv": TrackerConfig(motion_model="cv"), "ctrv": TrackerConfig(motion_m
           "imm, no flow prior": TrackerConfig(flow_prior=False),
           "imm + ct mode": TrackerConfig(imm_modes=("stationary", "cv", "ca", "ct")),
           "imm + heading KF": TrackerConfig(heading_filter=True),
+          "imm, nca in place of cv": TrackerConfig(imm_modes=("stationary", "nca", "ca")),
+          "imm, nca beside cv": TrackerConfig(imm_modes=("stationary", "cv", "nca", "ca")),
           "imm + flow prior, warm": TrackerConfig(flow_prior=True)}
 #: models whose site flow prior (rp.tracking.flow) is learned first on another draw of the
 #: same site's traffic (seed + 1: "the previous hour"), as a node that has run for a while

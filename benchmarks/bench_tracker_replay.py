@@ -59,6 +59,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "cv": {"motion_model": "cv"},
     "flow_prior": {"flow_prior": True},  # the site's velocity field (rp.tracking.flow)
     "no_flow_prior": {"flow_prior": False},
+    # the smooth mode as nearly constant acceleration (low white jerk) in place of cv
+    "imm_nca": {"imm_modes": ("stationary", "nca", "ca")},
+    "imm_cv_nca": {"imm_modes": ("stationary", "cv", "nca", "ca")},  # beside cv
 }
 
 FIGURES = (("precision", "prec", 3), ("recall", "rec", 3),

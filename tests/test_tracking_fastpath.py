@@ -38,6 +38,8 @@ CONFIGS = {
     "default": TrackerConfig(on_time_backwards="reset"),
     "with ct": TrackerConfig(on_time_backwards="reset",
                              imm_modes=("stationary", "cv", "ca", "ct")),
+    "with nca": TrackerConfig(on_time_backwards="reset",
+                              imm_modes=("stationary", "cv", "nca", "ca")),
 }
 
 

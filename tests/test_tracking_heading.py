@@ -173,7 +173,11 @@ def test_tracker_heading_filter_beats_the_smoothing_in_a_turn() -> None:
         ({"imm_modes": ("cv", "stationary")}, "imm_modes: expected a subset"),
         ({"imm_modes": ("stationary", "ca")}, "imm_modes: expected a subset"),
         ({"imm_modes": ("stationary", "cv", "turn")}, "imm_modes: expected a subset"),
-        ({"imm_initial_probs": (0.1, 0.9)}, "imm_initial_probs: expected 4 numbers"),
+        ({"imm_initial_probs": (0.1, 0.9)}, "imm_initial_probs: expected 5 numbers"),
+        ({"imm_modes": ("stationary", "ca")}, "with 'stationary' and 'cv' or 'nca'"),
+        ({"imm_modes": ("nca", "ca")}, "with 'stationary' and 'cv' or 'nca'"),
+        ({"imm_modes": ("stationary", "ca", "nca")}, "imm_modes: expected a subset"),
+        ({"nca_jerk_std_mps3": 0.0}, "nca_jerk_std_mps3: expected > 0"),
         ({"heading_filter": 1}, "heading_filter: expected a bool"),
         ({"det_yaw_std_rad": 0.0}, "det_yaw_std_rad: expected > 0"),
         ({"motion_heading_lag_s": -0.1}, "motion_heading_lag_s: expected >= 0"),
@@ -185,8 +189,11 @@ def test_heading_config_validation(kwargs: dict[str, Any], match: str) -> None:
 
 
 def test_three_initial_probabilities_mean_no_ct() -> None:
-    assert TrackerConfig(imm_initial_probs=(0.1, 0.8, 0.1)).imm_initial_probs == (0.1, 0.8,
-                                                                                   0.1, 0.0)
+    # the older forms (stationary, cv, ca[, ct]): nca weighs as cv (both are smooth modes)
+    assert TrackerConfig(imm_initial_probs=(0.1, 0.8, 0.1)).imm_initial_probs == (
+        0.1, 0.8, 0.8, 0.1, 0.0)
+    assert TrackerConfig(imm_initial_probs=(0.1, 0.7, 0.1, 0.1)).imm_initial_probs == (
+        0.1, 0.7, 0.7, 0.1, 0.1)
     f: Any = make_motion_filter(TrackerConfig(imm_modes=CT_MODES,
                                               imm_initial_probs=(0.1, 0.8, 0.1)),
                                 np.zeros(2), 0.0)

@@ -217,3 +217,23 @@ def test_intersection_traffic_has_no_two_vehicles_in_one_place() -> None:
                    for frame in at.values() for i, a in enumerate(frame) for b in frame[i + 1:]),
                   default=np.inf)
     assert closest >= 0.0
+
+
+def test_nca_smooth_mode_keeps_a_sustained_acceleration() -> None:
+    """The opt-in "nca" smooth mode (nearly constant acceleration) lags less than "cv" in a
+    long pull-away: cv zeroes the acceleration whenever it dominates the mixing, nca keeps it."""
+    segs = [Segment(3.0), Segment(5.0, 2.0), Segment(4.0)]
+    st = stamps_ns(12.0, 10.0)
+    truth = trajectory(segs, st, speed0_mps=2.0)
+    t_s = (st - st[0]) * 1e-9
+    accelerating = (t_s > 4.5) & (t_s < 8.0)
+    bias: dict[str, list[float]] = {"cv": [], "nca": []}
+    for smooth in bias:
+        cfg = TrackerConfig(imm_modes=("stationary", smooth, "ca"))
+        for seed in range(3):
+            dets = [[d] for d in noisy_detections(truth, np.random.default_rng(seed))]
+            out = _run(Tracker(cfg), st, dets)
+            bias[smooth] += [out[i][0].speed_mps - truth.speed_mps[i]
+                             for i in np.flatnonzero(accelerating)]
+    assert np.mean(bias["cv"]) < -0.2  # the constant-velocity mode trails the pull-away
+    assert abs(np.mean(bias["nca"])) < 0.5 * abs(np.mean(bias["cv"]))

@@ -51,6 +51,24 @@ Birth velocity (issue 15, ``benchmarks/results/bench_kinematics_flow_10hz.txt``)
   noise). ``flow_cell_m`` 3 m: below a lane width;
   2 m learned more slowly (0.564 warm). The other values are magnitudes, not tuned.
 
+Smooth mode (issue 15, ``benchmarks/results/bench_kinematics_nca_10hz.txt``, ``..._30hz.txt``,
+``bench_tracker_replay_nca.txt``; the error budget in ``bench_kinematics_bound_10hz.txt``):
+
+- ``imm_modes=("stationary", "nca", "ca")``: "nca" is the "ca" model with a low white jerk
+  (``nca_jerk_std_mps3`` = 0.2) in place of "cv". The "cv" mode zeroes the acceleration
+  whenever it dominates the mixing, so a braking or a pull-away restarts from a = 0 in
+  every frame the smooth mode wins; "nca" keeps it. On the traffic (σ 0.3 m, white noise,
+  10 Hz) speed RMSE 0.567 → 0.537 m/s (pull-away bias −0.49 → −0.27, braking +0.63 → +0.43,
+  |a| > 1.5 0.86 → 0.76), but a Cartesian CA overestimates the speed in turns (+0.07 → +0.26
+  m/s bias: a centripetal acceleration extrapolated along a straight line lengthens the
+  velocity), so the heading p95 goes 4.7 → 5.1° and stopped 0.025 → 0.029 m/s; σ 0.5 m 0.76
+  → 0.74. Beside "cv" (four modes): the same speed, more stopped error. With the bundled
+  model's detections, whose errors persist over frames (which nca reads as acceleration),
+  both fail the accuracy gate (``bags/sample`` tracked yaw p95 10.6° vs a 7.6° floor,
+  ``bags/turns`` speed median 0.50 vs 0.46 m/s): opt-in, for a detector whose position
+  noise is white. 0.1–0.5 m/s³ gave the same RMSE within 0.002 (scratch runs with ideal
+  association, 20 vehicles: a magnitude, not tuned).
+
 Vulnerable road users (``bicycle``, ``pedestrian``; ``rp.road_users``) are tracked with
 :meth:`TrackerConfig.for_vru`: the same settings with the ``vru_*`` fields in place of their
 vehicle twins. A pedestrian walks at 1–2 m/s, stops and turns within a step, is 0.5 m wide and
@@ -73,12 +91,12 @@ from ..errors import ConfigError
 __all__ = ["MOTION_MODELS", "TIME_BACKWARDS_POLICIES", "TrackerConfig"]
 
 MOTION_MODELS = ("imm", "cv", "ctrv")
-IMM_MODES = ("stationary", "cv", "ca", "ct")  # every IMM mode (rp.tracking.motion)
+IMM_MODES = ("stationary", "cv", "nca", "ca", "ct")  # every IMM mode (rp.tracking.motion)
 TIME_BACKWARDS_POLICIES = ("raise", "reset")
 
 _POSITIVE = ("stationary_entry_speed_mps", "jerk_std_mps3", "smooth_jerk_std_mps3",
-             "stationary_pos_std_m", "stationary_sojourn_s", "cv_sojourn_s", "ca_sojourn_s",
-             "ct_sojourn_s",
+             "nca_jerk_std_mps3", "stationary_pos_std_m", "stationary_sojourn_s",
+             "cv_sojourn_s", "nca_sojourn_s", "ca_sojourn_s", "ct_sojourn_s",
              "init_accel_std_mps2", "accel_std_mps2", "yaw_accel_std_rps2", "meas_std_m",
              "init_speed_std_mps", "yaw_std_rad", "sideslip_std_rad", "yaw_gate_rad",
              "init_yaw_std_rad", "init_yaw_rate_std_rps", "det_yaw_std_rad",
@@ -116,13 +134,19 @@ class TrackerConfig:
     stationary_sojourn_s: float = 5.0  # imm: mean time in each mode (mode-switch rates)
     stationary_entry_speed_mps: float = 1.0  # imm: moving -> stationary only near this speed
     cv_sojourn_s: float = 4.0
+    nca_sojourn_s: float = 4.0  # imm "nca": the smooth mode's, as cv's
     ca_sojourn_s: float = 2.0
     ct_sojourn_s: float = 3.0  # imm "ct" (coordinated turn): about one 90-degree turn
-    # imm modes, a subset of IMM_MODES in that order, "stationary" and "cv" included; "ct"
-    # (coordinated turn) is opt-in: no gain on the benchmarks (module docstring)
+    # imm "nca" (nearly constant acceleration): the "ca" model with a low white jerk, the
+    # smooth mode that keeps a braking / pull-away's acceleration (module docstring)
+    nca_jerk_std_mps3: float = 0.2
+    # imm modes, a subset of IMM_MODES in that order with "stationary" and at least one of the
+    # smooth modes "cv" / "nca"; "ct" (coordinated turn) and "nca" are opt-in (module
+    # docstring)
     imm_modes: tuple[str, ...] = ("stationary", "cv", "ca")
-    # at birth: P(stationary, cv, ca, ct) (modes not in imm_modes ignored; a 3-tuple = no ct)
-    imm_initial_probs: tuple[float, ...] = (0.02, 0.85, 0.08, 0.05)
+    # at birth: relative weights of (stationary, cv, nca, ca, ct), normalised over imm_modes
+    # (the others ignored); the older forms (stationary, cv, ca[, ct]) give nca cv's weight
+    imm_initial_probs: tuple[float, ...] = (0.02, 0.85, 0.85, 0.08, 0.05)
     init_accel_std_mps2: float = 1.0  # imm: P0 of the acceleration (per axis)
     yaw_accel_std_rps2: float = 0.3  # ctrv and the imm "ct" mode: white turn acceleration
     meas_std_m: float = 0.3  # detection position noise, 1 σ per axis (R)
@@ -235,20 +259,24 @@ class TrackerConfig:
                 raise ConfigError(f"TrackerConfig.{name}: expected a bool, got "
                                   f"{getattr(self, name)!r}")
         probs = self.imm_initial_probs
-        if not isinstance(probs, tuple) or len(probs) not in (3, 4) or any(
+        if not isinstance(probs, tuple) or len(probs) not in (3, 4, 5) or any(
                 isinstance(p, bool) or not isinstance(p, (int, float)) or not math.isfinite(p)
                 or p < 0 for p in probs) or sum(probs) <= 0:
-            raise ConfigError(f"TrackerConfig.imm_initial_probs: expected 4 numbers >= 0 "
-                              f"(stationary, cv, ca, ct; or 3 without ct) with a positive sum, "
+            raise ConfigError(f"TrackerConfig.imm_initial_probs: expected 5 numbers >= 0 "
+                              f"(stationary, cv, nca, ca, ct; or 4 without nca: stationary, "
+                              f"cv, ca, ct; or 3 without nca and ct) with a positive sum, "
                               f"got {probs!r}")
-        if len(probs) == 3:
-            object.__setattr__(self, "imm_initial_probs", (*probs, 0.0))
+        if len(probs) < 5:  # (stationary, cv, ca[, ct]): nca weighs as cv, the smooth mode
+            ct = probs[3] if len(probs) == 4 else 0.0
+            object.__setattr__(self, "imm_initial_probs",
+                               (probs[0], probs[1], probs[1], probs[2], ct))
         modes = self.imm_modes
         if not isinstance(modes, tuple) or not all(isinstance(m, str) for m in modes) or \
                 list(modes) != [m for m in IMM_MODES if m in modes] or \
-                not {"stationary", "cv"} <= set(modes):
+                "stationary" not in modes or not {"cv", "nca"} & set(modes):
             raise ConfigError(f"TrackerConfig.imm_modes: expected a subset of {IMM_MODES} in "
-                              f"that order with 'stationary' and 'cv', got {modes!r}")
+                              f"that order with 'stationary' and 'cv' or 'nca' (or both), "
+                              f"got {modes!r}")
         if self.stop_exit_prob >= self.stop_enter_prob:
             raise ConfigError(f"TrackerConfig.stop_exit_prob {self.stop_exit_prob!r}: expected "
                               f"< stop_enter_prob {self.stop_enter_prob!r} (hysteresis)")

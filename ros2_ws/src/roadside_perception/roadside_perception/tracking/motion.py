@@ -10,8 +10,8 @@ the stamps and may vary per call.
   an interval into two predictions gives the same Q, which matters for dropped frames).
   ``P0 = diag(meas_std^2, meas_std^2, init_speed_std^2, init_speed_std^2)``, velocity 0.
 - ``"imm"`` (default) — :class:`InteractingMultipleModelFilter` over ``cfg.imm_modes``
-  (stationary / CV / CA, optionally a coordinated-turn mode "ct"), state
-  ``[x, y, vx, vy, ax, ay, ω]``.
+  (stationary / CV / CA, optionally a nearly-constant-acceleration smooth mode "nca" and a
+  coordinated-turn mode "ct"), state ``[x, y, vx, vy, ax, ay, ω]``.
 - ``"ctrv"`` — constant turn rate and velocity, ``filterpy.kalman.UnscentedKalmanFilter``
   (Merwe points α=1, β=2, κ=0: all weights ≥ 0), state ``[x, y, v, ψ, ω]`` with *signed* speed
   ``v`` along the motion heading ψ (so a π-ambiguous initial ψ is absorbed by the sign of v).
@@ -322,10 +322,12 @@ def _axis_blocks(dt_s: float, cfg: TrackerConfig) -> dict[str, tuple[Array, Arra
     q_cv[:2, :2] = _white_accel_block(d, cfg.accel_std_mps2**2)
     q_cv[2, 2] = eps
     f_ca = np.array([[1.0, d, 0.5 * d * d], [0.0, 1.0, d], [0.0, 0.0, 1.0]])
-    q_ca = cfg.jerk_std_mps3**2 * np.array([[d**5 / 20, d**4 / 8, d**3 / 6],
-                                             [d**4 / 8, d**3 / 3, d**2 / 2],
-                                             [d**3 / 6, d**2 / 2, d]])
-    return {"stationary": (f_stop, q_stop), "cv": (f_cv, q_cv), "ca": (f_ca, q_ca)}
+    jerk = np.array([[d**5 / 20, d**4 / 8, d**3 / 6],
+                     [d**4 / 8, d**3 / 3, d**2 / 2],
+                     [d**3 / 6, d**2 / 2, d]])  # white jerk of unit intensity
+    return {"stationary": (f_stop, q_stop), "cv": (f_cv, q_cv),
+            "nca": (f_ca, cfg.nca_jerk_std_mps3**2 * jerk),
+            "ca": (f_ca, cfg.jerk_std_mps3**2 * jerk)}
 
 
 def _expand(block: Array) -> Array:
@@ -536,8 +538,11 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
     *stationary* zeroes velocity and acceleration (position random walk of
     ``stationary_pos_std_m`` per √s), *cv* keeps the velocity (white acceleration
     ``accel_std_mps2``) with zero acceleration, *ca* integrates the acceleration (white jerk
-    ``jerk_std_mps3``), *ct* turns the velocity at the turn rate ω (:func:`coordinated_turn`,
-    an extended-Kalman prediction; white turn acceleration ``yaw_accel_std_rps2``). The linear
+    ``jerk_std_mps3``), *nca* is the same model with a low white jerk ``nca_jerk_std_mps3``
+    (a smooth mode that, unlike *cv*, keeps the acceleration of a braking or a pull-away
+    instead of zeroing it at every mixing; opt-in, see ``rp.tracking.config``), *ct* turns
+    the velocity at the turn rate ω (:func:`coordinated_turn`, an extended-Kalman
+    prediction; white turn acceleration ``yaw_accel_std_rps2``). The linear
     modes carry ω unchanged. Mode switches follow :func:`imm_transition_matrix` with the mean
     sojourn times ``*_sojourn_s``, re-evaluated for each ``dt`` (so 10 Hz and 30 Hz behave
     alike).
@@ -559,7 +564,7 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
         self._cfg = cfg
         self._modes = cfg.imm_modes
         sojourn = {"stationary": cfg.stationary_sojourn_s, "cv": cfg.cv_sojourn_s,
-                   "ca": cfg.ca_sojourn_s, "ct": cfg.ct_sojourn_s}
+                   "nca": cfg.nca_sojourn_s, "ca": cfg.ca_sojourn_s, "ct": cfg.ct_sojourn_s}
         self._sojourn = tuple(sojourn[m] for m in self._modes)
         self._ct = self._modes.index("ct") if "ct" in self._modes else None
 
