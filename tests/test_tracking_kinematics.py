@@ -177,8 +177,11 @@ def test_score_tracking_records_one_row_per_matched_frame() -> None:
 
 
 def test_batched_measurement_covariances_equal_the_per_detection_formula() -> None:
-    """One projection for all detections of a frame gives each detection's own R (central
-    differences of the calibration, ±0.5 px), and a point off the lens model gets the floor."""
+    """One projection for all detections of a frame gives each detection's own R from
+    ``J = ∂ground/∂pixel`` at the detection: R = s² J Jᵀ + floor, J the pixel -> ground
+    mapping's own derivative (its central differences at ±0.01 px) to 1e-6 — closer than the
+    ±0.5 px differences it replaced (1e-5 .. 1e-4 off); a point off the lens model gets the
+    floor."""
     cal = load_calibration(CAL)
     cfg = TrackerConfig(meas_pixel_std_px=0.3, meas_score_gain=1.5)
     sm = SensorModel.from_calibration(cfg, cal)
@@ -188,11 +191,19 @@ def test_batched_measurement_covariances_equal_the_per_detection_formula() -> No
     scores = np.array([0.9, 0.5, 0.3, 0.8])
     R = sm.measurement_covs(xy, scores)
     assert R.shape == (4, 2, 2)
+    probe = np.array([[1, 0], [-1, 0], [0, 1], [0, -1]])
+
+    def pixel_differences(uv: np.ndarray, h: float) -> np.ndarray:
+        g = cal.pixel_to_ground(uv + h * probe, strict=False)
+        return np.column_stack([g[0] - g[1], g[2] - g[3]]) / (2 * h)
+
     for k in range(3):
         uv = cal.ground_to_pixel(xy[k:k + 1], strict=False)[0]
-        g = cal.pixel_to_ground(uv + 0.5 * np.array([[1, 0], [-1, 0], [0, 1], [0, -1]]),
-                                strict=False)
-        J = np.column_stack([g[0] - g[1], g[2] - g[3]])
+        J_ref = pixel_differences(uv, 0.01)
+        J = sm._jacobian(xy[k:k + 1])[0]
+        scale = np.abs(J_ref).max()
+        assert np.abs(J - J_ref).max() < 1e-6 * scale
+        assert np.abs(pixel_differences(uv, 0.5) - J_ref).max() > 5e-6 * scale  # the old one
         s = 0.3 * (1.0 + 1.5 * (1.0 - scores[k]))
         np.testing.assert_allclose(R[k], s * s * J @ J.T + cfg.meas_floor_std_m**2 * np.eye(2),
                                    rtol=1e-12)

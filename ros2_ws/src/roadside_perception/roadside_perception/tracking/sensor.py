@@ -8,8 +8,11 @@
 - ``measurement_cov(xy_m, score)``: the (2, 2) covariance R of a detection at ``xy_m``. A
   ground-plane detector's error grows with the ground footprint of one image pixel, which
   grows with range and with grazing viewing angles, elongated along the line of sight. With
-  ``J = ∂(ground)/∂(pixel)`` of the calibration at the detection (central differences of
-  ``Calibration.pixel_to_ground`` around ``ground_to_pixel(xy)``, ±0.5 px)::
+  ``J = ∂(ground)/∂(pixel)`` of the calibration at the detection, the inverse of
+  ``∂(pixel)/∂(ground)`` (central differences of ``Calibration.ground_to_pixel``, ±1 mm on the
+  ground: one projection of four points per detection, all detections of a frame at once;
+  the step's truncation error is ~1e-8 relative at 10 m, below the ±0.5 px differences of
+  the pixel -> ground mapping it replaced, which needed an undistortion per probe)::
 
       R = (σ_px · (1 + g · (1 − score)))² · J Jᵀ + σ_floor² · I
 
@@ -34,8 +37,8 @@ from .config import TrackerConfig
 __all__ = ["SensorModel"]
 
 Array = NDArray[np.float64]
-_HALF_PX = 0.5
-_PROBE = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])  # ±u, ±v
+_GROUND_STEP_M = 1e-3  # central-difference step of ∂(pixel)/∂(ground)
+_PROBE = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])  # ±x, ±y
 
 
 class SensorModel:
@@ -79,15 +82,16 @@ class SensorModel:
         def jacobian(xy: Array) -> Array:
             xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
             J = np.full((len(xy), 2, 2), np.nan)
-            uv = np.asarray(cal.ground_to_pixel(xy, strict=False), dtype=np.float64)
-            seen = np.flatnonzero(np.isfinite(uv).all(axis=1))
-            if len(seen) == 0:
+            if len(xy) == 0:
                 return J
-            probe = (uv[seen, None, :] + _HALF_PX * _PROBE[None]).reshape(-1, 2)  # (4n, 2)
-            g = np.asarray(cal.pixel_to_ground(probe, strict=False),
-                           dtype=np.float64).reshape(-1, 4, 2)
-            J[seen] = np.stack([(g[:, 0] - g[:, 1]) / (2 * _HALF_PX),
-                                (g[:, 2] - g[:, 3]) / (2 * _HALF_PX)], axis=-1)  # du, dv
+            probe = (xy[:, None, :] + _GROUND_STEP_M * _PROBE[None]).reshape(-1, 2)  # (4n, 2)
+            uv = np.asarray(cal.ground_to_pixel(probe, strict=False),
+                            dtype=np.float64).reshape(-1, 4, 2)
+            D = np.stack([(uv[:, 0] - uv[:, 1]) / (2 * _GROUND_STEP_M),
+                          (uv[:, 2] - uv[:, 3]) / (2 * _GROUND_STEP_M)], axis=-1)  # ∂uv/∂xy
+            det = D[:, 0, 0] * D[:, 1, 1] - D[:, 0, 1] * D[:, 1, 0]
+            ok = np.isfinite(det) & (np.abs(det) > 0.0)
+            J[ok] = np.linalg.inv(D[ok])  # unseen probes (behind, beyond the lens): NaN
             return J
 
         return cls(config, region=region, pixel_jacobian=jacobian)
