@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -10,7 +13,12 @@ from roadside_msgs_py import TrackStatus
 from roadside_perception.detection import Detection
 from roadside_perception.errors import ConfigError
 from roadside_perception.tracking import Tracker, TrackerConfig
-from roadside_perception.tracking.flow import FlowPrior, least_squares_velocity
+from roadside_perception.tracking.flow import (
+    FlowPrior,
+    least_squares_velocity,
+    load_flow,
+    save_flow,
+)
 from roadside_perception.tracking.scenarios import Segment, noisy_detections, stamps_ns, trajectory
 
 
@@ -148,3 +156,85 @@ def test_the_flow_prior_survives_a_reset_and_vrus_do_not_use_it() -> None:
         out = tracker.update(int(s), [d])
     assert len(tracker.flow) == n  # type: ignore[arg-type]
     assert out and abs(out[0].speed_mps - 1.2) < 0.8
+
+
+def _learned() -> FlowPrior:
+    flow = _prior()
+    rng = np.random.default_rng(4)
+    for x, y, v in ((31.0, 1.2, (-7.0, 0.0)), (-20.5, -1.5, (9.0, 0.4)), (2.0, 25.0, (0, -6))):
+        for _ in range(5):
+            flow.add(np.array([x, y]), np.asarray(v, dtype=float) + rng.normal(0, 0.5, 2))
+    return flow
+
+
+def test_saved_flow_loads_back_to_the_same_priors(tmp_path: Path) -> None:
+    flow = _learned()
+    path = tmp_path / "site.flow.json"
+    save_flow(flow, path)
+    doc = json.loads(path.read_text())
+    assert doc["format"] == "roadside_perception/flow_prior" and len(doc["cells"]) == 3
+    again = _prior()
+    load_flow(again, path)
+    assert len(again) == len(flow) == 15
+    for xy, yaw in (((31.0, 1.2), math.pi), ((-20.5, -1.5), 0.0), ((2.0, 25.0), -math.pi / 2)):
+        a, b = flow.prior(np.array(xy), yaw), again.prior(np.array(xy), yaw)
+        assert a is not None and b is not None
+        np.testing.assert_array_equal(a[0], b[0])
+        np.testing.assert_array_equal(a[1], b[1])
+    # saving again replaces the file atomically: no temporary file is left beside it
+    save_flow(again, path)
+    assert [p.name for p in tmp_path.iterdir()] == ["site.flow.json"]
+
+
+def test_a_tracker_with_a_loaded_flow_starts_new_tracks_warm(tmp_path: Path) -> None:
+    """A restarted tracker that loads the flow saved by the one before it gives a newborn the
+    site's velocity at once (its first prediction moves with the lane), a fresh one does not."""
+    cfg = TrackerConfig()
+    before = Tracker(cfg)
+    assert before.flow is not None
+    for _ in range(5):
+        before.flow.add(np.array([31.0, 1.2]), np.array([-8.0, 0.0]))
+    save_flow(before.flow, tmp_path / "flow.json")
+    warm, cold = Tracker(cfg), Tracker(cfg)
+    assert warm.flow is not None
+    load_flow(warm.flow, tmp_path / "flow.json")
+    det = Detection(x_m=31.0, y_m=1.2, width_m=1.8, length_m=4.5, yaw_rad=math.pi, score=0.9)
+    vx = {}
+    for name, trk in (("warm", warm), ("cold", cold)):
+        (track,) = trk.update(1_000_000_000, [det])  # the tentative newborn
+        vx[name] = track.vx_mps
+    assert vx["warm"] == pytest.approx(-8.0, abs=1e-9) and vx["cold"] == 0.0
+
+
+@pytest.mark.parametrize(
+    ("edit", "match"),
+    [
+        (lambda d: d.update(format="other"), "format: expected"),
+        (lambda d: d.update(version=2), "version: expected 1"),
+        (lambda d: d.update(cell_m=2.0), "cell_m: expected 3.0"),
+        (lambda d: d["cells"][1].update(n=0), r"cells\[1\]\.n: expected an integer >= 1"),
+        (lambda d: d["cells"][0].update(mean=[1.0]), r"cells\[0\]\.mean: expected"),
+        (lambda d: d["cells"][0].update(second_moment=[[1, 2], [3, 4]]),
+         r"cells\[0\]\.second_moment: expected a symmetric"),
+        (lambda d: d["cells"].append(dict(d["cells"][0])), r"cells\[3\]\.cell: expected each"),
+    ],
+)
+def test_a_bad_flow_file_is_refused_naming_the_file_and_field(
+        edit: Any, match: str, tmp_path: Path) -> None:
+    path = tmp_path / "flow.json"
+    doc = _learned().to_json_dict()
+    edit(doc)
+    path.write_text(json.dumps(doc))
+    flow = _prior()
+    with pytest.raises(ConfigError, match=match) as info:
+        load_flow(flow, path)
+    assert str(path) in str(info.value)
+    assert len(flow) == 0  # nothing half-loaded
+
+
+def test_an_unreadable_flow_file_is_a_config_error(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="cannot read the flow prior"):
+        load_flow(_prior(), tmp_path / "missing.json")
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(ConfigError, match="not JSON"):
+        load_flow(_prior(), tmp_path / "bad.json")

@@ -430,3 +430,57 @@ def test_smoothing_lag_publishes_delayed_smoothed_states(ros: RosHarness) -> Non
     late = [v for a in arrays[-5:] for v in a.vehicles]
     assert late and all(abs(v.speed_mps - 10.0) < 1.0 for v in late)
     assert all(a.sensor_id == "cam0" for a in arrays)
+
+
+def test_flow_prior_file_is_loaded_at_start_and_saved_at_shutdown(ros: RosHarness,
+                                                                   tmp_path) -> None:
+    """flow_prior_file: a restarted node starts with the flow the previous one saved (its
+    newborn moves with the lane at once) and writes what it learned on top at shutdown."""
+    from roadside_perception.pipeline import Perception
+    from roadside_perception.tracking import Tracker
+    from roadside_perception.tracking.flow import FlowPrior, load_flow, save_flow
+
+    path = tmp_path / "site.flow.json"
+    before = Tracker()
+    assert before.flow is not None
+    for _ in range(4):  # a lane driving east at 10 m/s, entering the view at x = 10 m
+        before.flow.add(np.array([10.0, 5.0]), np.array([10.0, 0.0]))
+    save_flow(before.flow, path)
+    tracker = Tracker()
+    perception = Perception(_PixelDetector(), tracker, "test-site", "cam0")
+    node = DetectorNode(perception=perception, context=ros.ctx, namespace="cam0",
+                        parameter_overrides=[*RELIABLE_INPUT,
+                                             Parameter("flow_prior_file", value=str(path))])
+    ros.executor.add_node(node)
+    assert tracker.flow is not None and len(tracker.flow) == 4  # loaded before any frame
+    out = Outputs(ros)
+    pub = ros.publisher(Image, "/cam0/image_raw")
+    ros.wait_matched(pub)
+    t0, step = 1_700_000_000_000_000_000, 100_000_000
+    for i in range(15):  # 10 m/s east from x = 10 m: 1.4 s, a second of it learned
+        pub.publish(image_msg(bgr_frame(10 + i, 1, 5), t0 + i * step))
+        assert ros.spin_until(lambda n=i + 1: _handled(node) == n)
+    assert ros.spin_until(lambda: len(out.json) == 15)
+    ros.executor.remove_node(node)
+    node.destroy_node()
+    saved = FlowPrior(3.0, 3, 50, 1.0, 0.5)
+    load_flow(saved, path)
+    assert len(saved) == 5  # the 4 loaded + the vehicle of this run
+    mean, _ = saved.prior(np.array([10.0, 5.0]), 0.0)
+    assert abs(mean[0] - 10.0) < 0.5 and abs(mean[1]) < 0.5
+    assert [p.name for p in tmp_path.iterdir()] == ["site.flow.json"]
+
+
+def test_a_flow_prior_file_it_cannot_use_is_a_warning_not_a_stop(ros: RosHarness,
+                                                                 tmp_path) -> None:
+    from roadside_perception.pipeline import Perception
+    from roadside_perception.tracking import Tracker
+
+    path = tmp_path / "broken.json"
+    path.write_text("{not json")
+    tracker = Tracker()
+    node = make_node(ros, Perception(_PixelDetector(), tracker, "test-site", "cam0"),
+                     *RELIABLE_INPUT, Parameter("flow_prior_file", value=str(path)))
+    assert tracker.flow is not None and len(tracker.flow) == 0
+    assert node.save_flow_prior()  # the unusable file is replaced by a valid one
+    assert '"format": "roadside_perception/flow_prior"' in path.read_text()

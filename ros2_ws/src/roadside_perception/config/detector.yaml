@@ -31,4 +31,5 @@
     log_throttle_s: 5.0         # min seconds between repeated bad-frame warnings
     latency_window: 300         # frames in the latency percentiles
     smoothing_lag_s: 0.0        # > 0: fixed-lag smoothed states on vehicle_states_smoothed, this late
+    flow_prior_file: ""         # site flow prior JSON: loaded at start if present, saved at shutdown
     clock_mismatch_s: 10.0      # latency not meaningful when image stamps and node clock differ more

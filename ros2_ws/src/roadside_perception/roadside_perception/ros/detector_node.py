@@ -147,6 +147,8 @@ class DetectorNode(Node):
         # full size when the debug image overlays the calibrated camera's pixels
         self._decode_side = (None if cfg.publish_debug_image or not cfg.reduced_decode else
                              getattr(perception, "jpeg_min_long_side_px", None))
+        self._flow_file = cfg.flow_prior_file or None
+        self._load_flow_prior()
         self._warm_up()
         self._make_interfaces(cfg)
         self._stop = threading.Event()
@@ -154,6 +156,57 @@ class DetectorNode(Node):
         self._worker.start()
         shown = {**asdict(cfg), "sensor_id": self.sensor_id, **info}
         self.get_logger().info(f"configuration: {json.dumps(shown, sort_keys=True)}")
+
+    def _flow(self) -> Any:
+        """The tracker's site flow prior (rp.tracking.flow.FlowPrior), or None."""
+        return getattr(getattr(self.perception, "tracker", None), "flow", None)
+
+    def _load_flow_prior(self) -> None:
+        """``flow_prior_file``: start from the flow a previous run saved. A file that does
+        not exist yet: learned from scratch; one that cannot be used: a warning, learned from
+        scratch (it is overwritten at shutdown)."""
+        if self._flow_file is None:
+            return
+        flow = self._flow()
+        if flow is None:
+            self.get_logger().warning(f"flow_prior_file {self._flow_file!r} set but the "
+                                      f"tracker has no flow prior (TrackerConfig.flow_prior "
+                                      f"off): not used")
+            self._flow_file = None
+            return
+        from pathlib import Path
+
+        from ..tracking.flow import load_flow
+
+        if not Path(self._flow_file).exists():
+            self.get_logger().info(f"flow prior {self._flow_file}: no file yet, learning the "
+                                   f"site's flow from scratch")
+            return
+        try:
+            load_flow(flow, self._flow_file)
+        except ConfigError as err:
+            self.get_logger().warning(f"flow prior not loaded, learning from scratch: {err}")
+            return
+        self.get_logger().info(f"flow prior {self._flow_file}: {len(flow)} vehicles' "
+                               f"velocities loaded")
+
+    def save_flow_prior(self) -> bool:
+        """Write the tracker's flow prior to ``flow_prior_file`` (atomically; done by
+        :meth:`destroy_node` after the worker stopped). False if there is none to write or
+        the write failed (logged)."""
+        flow = self._flow() if self._flow_file is not None else None
+        if flow is None:
+            return False
+        from ..tracking.flow import save_flow
+
+        try:
+            save_flow(flow, self._flow_file)
+        except OSError as err:
+            self.get_logger().error(f"flow prior not saved to {self._flow_file}: {err}")
+            return False
+        self.get_logger().info(f"flow prior saved to {self._flow_file} ({len(flow)} "
+                               f"vehicles' velocities)")
+        return True
 
     def _warm_up(self) -> None:
         """Before subscribing: one throwaway pass through perception
@@ -322,6 +375,8 @@ class DetectorNode(Node):
             self._stop.set()
             self._slot.close()
             self._worker.join(timeout=5.0)
+            if not self._worker.is_alive():  # the tracker is no longer being updated
+                self.save_flow_prior()
         if hasattr(self, "_log_bridge"):
             self._log_bridge.close()
         super().destroy_node()

@@ -86,6 +86,9 @@ class DetectorConfig:
     latency_window: int = _f(300, "frames in the latency percentile window")
     smoothing_lag_s: float = _f(0.0, "> 0: also publish fixed-lag (RTS) smoothed states, this "
                                 "many seconds late, on vehicle_states_smoothed; 0: off")
+    flow_prior_file: str = _f("", "JSON file of the tracker's site flow prior "
+                                  "(rp.tracking.flow): loaded at start if it exists, written "
+                                  "at shutdown; empty: learned anew at every start")
     clock_mismatch_s: float = _f(10.0, "a |node clock - image stamp| beyond this many seconds "
                                        "marks the stamp age not meaningful (replayed bag without"
                                        " --clock/use_sim_time)")

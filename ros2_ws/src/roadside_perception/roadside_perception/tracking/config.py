@@ -64,8 +64,8 @@ Smooth mode (issue 15, ``benchmarks/results/bench_kinematics_nca_10hz.txt``, ``.
   velocity), so the heading p95 goes 4.7 → 5.1° and stopped 0.025 → 0.029 m/s; σ 0.5 m 0.76
   → 0.74; 30 Hz σ 0.3 m 0.52 → 0.49, heading 4.2 → 4.5°, stopped 0.012 → 0.022. Beside
   "cv" (four modes): the same speed, more stopped error. An acceleration that decays
-  (Singer model, τ = 1–4 s) in the nca mode: 0.53–0.54, heading unchanged (scratch). With the bundled
-  model's detections, whose errors persist over frames (which nca reads as acceleration),
+  (Singer model, τ = 1–4 s) in the nca mode: 0.53–0.54, heading unchanged (scratch). With
+  the bundled model's detections, whose errors persist over frames (read as acceleration),
   both fail the accuracy gate (``bags/sample`` tracked yaw p95 10.6° vs a 7.6° floor,
   ``bags/turns`` speed median 0.50 vs 0.46 m/s): opt-in, for a detector whose position
   noise is white. 0.1–0.5 m/s³ gave the same RMSE within 0.002 (scratch runs with ideal

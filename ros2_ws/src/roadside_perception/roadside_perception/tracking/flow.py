@@ -28,18 +28,40 @@ On the benchmark traffic 2 m cells learned more slowly for the same steady state
 
 The stationary mode of the IMM keeps a standing newborn cheap: its prediction does not move,
 whatever the prior, so its likelihood wins within a few frames if the vehicle stands.
+
+Persistence (:func:`save_flow` / :func:`load_flow`, the detector node's ``flow_prior_file``):
+a JSON document of the per-cell moments, so a restarted node starts with the site's flow
+instead of relearning it (a few vehicles per lane)::
+
+    {"format": "roadside_perception/flow_prior", "version": 1, "cell_m": 3.0,
+     "cells": [{"cell": [ix, iy], "n": 12, "mean": [vx, vy],
+                "second_moment": [[E vx², E vx vy], [E vx vy, E vy²]]}, ...]}
+
+``cell_m`` must equal the loading tracker's ``flow_cell_m`` (the cells would not map); the
+other settings (``flow_min_samples``, memory, floor, yaw tolerance) are the loader's. Written
+atomically (a temporary file renamed over the old one), so a crash mid-write keeps the last
+good file.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ..errors import ConfigError
 from ..geometry import angle_diff
 
-__all__ = ["FlowPrior", "least_squares_velocity"]
+__all__ = ["FLOW_FORMAT", "FlowPrior", "least_squares_velocity", "load_flow", "save_flow"]
+
+FLOW_FORMAT = "roadside_perception/flow_prior"
+FLOW_VERSION = 1
 
 Array = NDArray[np.float64]
 
@@ -107,3 +129,87 @@ class FlowPrior:
             if min(off, math.pi - off) > self.yaw_tol_rad:
                 return None
         return mean.copy(), cov
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """The cells' moments as a JSON-ready dict (module docstring)."""
+        cells = [{"cell": [int(k[0]), int(k[1])], "n": int(c[0]),
+                  "mean": [float(v) for v in c[1]],
+                  "second_moment": [[float(v) for v in row] for row in c[2]]}
+                 for k, c in sorted(self._cells.items())]
+        return {"format": FLOW_FORMAT, "version": FLOW_VERSION, "cell_m": self.cell_m,
+                "cells": cells}
+
+    def load_json_dict(self, doc: Any, source: str = "flow prior") -> None:
+        """Replace the cells by those of ``doc`` (:meth:`to_json_dict`'s form); ConfigError
+        naming ``source`` and the field if it is not that form or its ``cell_m`` differs."""
+        def bad(field: str, value: Any, expected: str) -> ConfigError:
+            return ConfigError(f"{source}: {field}: expected {expected}, got {value!r}")
+
+        if not isinstance(doc, dict):
+            raise bad("document", type(doc).__name__, "a JSON object")
+        if doc.get("format") != FLOW_FORMAT:
+            raise bad("format", doc.get("format"), repr(FLOW_FORMAT))
+        if doc.get("version") != FLOW_VERSION:
+            raise bad("version", doc.get("version"), str(FLOW_VERSION))
+        cell_m = doc.get("cell_m")
+        if isinstance(cell_m, bool) or not isinstance(cell_m, (int, float)) \
+                or not math.isclose(float(cell_m), self.cell_m, rel_tol=1e-9):
+            raise bad("cell_m", cell_m, f"{self.cell_m} (the tracker's flow_cell_m)")
+        raw = doc.get("cells")
+        if not isinstance(raw, list):
+            raise bad("cells", type(raw).__name__, "a list")
+        cells: dict[tuple[int, int], list] = {}  # type: ignore[type-arg]
+        for i, c in enumerate(raw):
+            where = f"cells[{i}]"
+            if not isinstance(c, dict):
+                raise bad(where, c, "an object with cell, n, mean, second_moment")
+            key, n = c.get("cell"), c.get("n")
+            if not (isinstance(key, list) and len(key) == 2
+                    and all(isinstance(v, int) and not isinstance(v, bool) for v in key)):
+                raise bad(f"{where}.cell", key, "[ix, iy] integers")
+            if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+                raise bad(f"{where}.n", n, "an integer >= 1")
+            try:
+                mean = np.asarray(c.get("mean"), dtype=np.float64)
+                second = np.asarray(c.get("second_moment"), dtype=np.float64)
+            except (TypeError, ValueError) as err:
+                raise bad(f"{where}.mean / second_moment", c.get("mean"), "numbers") from err
+            if mean.shape != (2,) or not np.all(np.isfinite(mean)):
+                raise bad(f"{where}.mean", c.get("mean"), "[vx, vy] finite m/s")
+            if second.shape != (2, 2) or not np.all(np.isfinite(second)) \
+                    or not np.allclose(second, second.T):
+                raise bad(f"{where}.second_moment", c.get("second_moment"),
+                          "a symmetric 2x2 of finite numbers")
+            if (tuple(key)) in cells:
+                raise bad(f"{where}.cell", key, "each cell once")
+            cells[(key[0], key[1])] = [n, mean, second]
+        self._cells = cells
+
+
+def save_flow(flow: FlowPrior, path: str | os.PathLike[str]) -> None:
+    """Write ``flow`` to ``path`` as JSON, atomically (module docstring)."""
+    target = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=target.name + ".", suffix=".tmp",
+                               dir=target.parent if str(target.parent) else ".")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            json.dump(flow.to_json_dict(), f, indent=1)
+            f.write("\n")
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load_flow(flow: FlowPrior, path: str | os.PathLike[str]) -> None:
+    """Replace ``flow``'s cells by those saved in ``path`` (:func:`save_flow`); ConfigError
+    naming the file if it cannot be read, is not JSON or not a flow prior of this cell size."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot read the flow prior: {err.strerror or err}") from err
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise ConfigError(f"{path}: not JSON (line {err.lineno}: {err.msg})") from err
+    flow.load_json_dict(doc, str(path))
