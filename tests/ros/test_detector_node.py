@@ -248,6 +248,7 @@ def test_two_cameras_in_two_namespaces(ros: RosHarness) -> None:
     (Parameter("marker_style", value="blob"), r"'marker_style' = 'blob'"),
     (Parameter("expected_size", value="640x480"), r"'expected_size' = '640x480'"),
     (Parameter("max_image_pixels", value=0), r"'max_image_pixels' = 0"),
+    (Parameter("flow_prior_save_period_s", value=-1.0), r"'flow_prior_save_period_s' = -1.0"),
 ])
 def test_invalid_parameters_raise_config_error(ros: RosHarness, fake_perception,
                                                param: Parameter, match: str) -> None:
@@ -484,3 +485,32 @@ def test_a_flow_prior_file_it_cannot_use_is_a_warning_not_a_stop(ros: RosHarness
     assert tracker.flow is not None and len(tracker.flow) == 0
     assert node.save_flow_prior()  # the unusable file is replaced by a valid one
     assert '"format": "roadside_perception/flow_prior"' in path.read_text()
+
+
+def test_flow_prior_is_saved_periodically_while_running(ros: RosHarness, tmp_path) -> None:
+    """flow_prior_save_period_s: the processing thread writes the file between frames, so a
+    node that is killed keeps what it learned up to the last period."""
+    from roadside_perception.pipeline import Perception
+    from roadside_perception.tracking import Tracker
+    from roadside_perception.tracking.flow import FlowPrior, load_flow
+
+    path = tmp_path / "site.flow.json"
+    node = make_node(ros, Perception(_PixelDetector(), Tracker(), "test-site", "cam0"),
+                     *RELIABLE_INPUT, Parameter("flow_prior_file", value=str(path)),
+                     Parameter("flow_prior_save_period_s", value=0.01))
+    pub = ros.publisher(Image, "/cam0/image_raw")
+    ros.wait_matched(pub)
+    t0, step = 1_700_000_000_000_000_000, 100_000_000
+    for i in range(15):
+        pub.publish(image_msg(bgr_frame(10 + i, 1, 5), t0 + i * step))
+        assert ros.spin_until(lambda n=i + 1: _handled(node) == n)
+    saved = FlowPrior(3.0, 3, 50, 1.0, 0.5)
+
+    def learned() -> bool:
+        if not path.exists():
+            return False
+        load_flow(saved, path)
+        return len(saved) == 1
+
+    assert ros.spin_until(learned, timeout_s=10.0)  # the node still runs: not its shutdown
+    assert not [p for p in tmp_path.iterdir() if p.suffix == ".tmp"]

@@ -32,4 +32,5 @@
     latency_window: 300         # frames in the latency percentiles
     smoothing_lag_s: 0.0        # > 0: fixed-lag smoothed states on vehicle_states_smoothed, this late
     flow_prior_file: ""         # site flow prior JSON: loaded at start if present, saved at shutdown
+    flow_prior_save_period_s: 300.0  # ... and saved this often (s) while running; 0: shutdown only
     clock_mismatch_s: 10.0      # latency not meaningful when image stamps and node clock differ more

@@ -149,6 +149,7 @@ class DetectorNode(Node):
                              getattr(perception, "jpeg_min_long_side_px", None))
         self._flow_file = cfg.flow_prior_file or None
         self._load_flow_prior()
+        self._flow_saved_at = time.monotonic()
         self._warm_up()
         self._make_interfaces(cfg)
         self._stop = threading.Event()
@@ -190,10 +191,20 @@ class DetectorNode(Node):
         self.get_logger().info(f"flow prior {self._flow_file}: {len(flow)} vehicles' "
                                f"velocities loaded")
 
+    def _save_flow_if_due(self) -> None:
+        """On the processing thread (which owns the tracker), between frames."""
+        period = self.config.flow_prior_save_period_s
+        if self._flow_file is None or period <= 0 \
+                or time.monotonic() - self._flow_saved_at < period:
+            return
+        self.save_flow_prior()
+        self._flow_saved_at = time.monotonic()
+
     def save_flow_prior(self) -> bool:
-        """Write the tracker's flow prior to ``flow_prior_file`` (atomically; done by
-        :meth:`destroy_node` after the worker stopped). False if there is none to write or
-        the write failed (logged)."""
+        """Write the tracker's flow prior to ``flow_prior_file`` (atomically; done every
+        ``flow_prior_save_period_s`` by the processing thread and by :meth:`destroy_node`
+        after it stopped: never while a frame updates the tracker). False if there is none
+        to write or the write failed (logged)."""
         flow = self._flow() if self._flow_file is not None else None
         if flow is None:
             return False
@@ -204,8 +215,8 @@ class DetectorNode(Node):
         except OSError as err:
             self.get_logger().error(f"flow prior not saved to {self._flow_file}: {err}")
             return False
-        self.get_logger().info(f"flow prior saved to {self._flow_file} ({len(flow)} "
-                               f"vehicles' velocities)")
+        self.get_logger().debug(f"flow prior saved to {self._flow_file} ({len(flow)} "
+                                f"vehicles' velocities)")
         return True
 
     def _warm_up(self) -> None:
@@ -283,6 +294,7 @@ class DetectorNode(Node):
                 item = self._slot.take(timeout_s=0.1)
                 if item is not None:
                     self.process_message(*item)
+                    self._save_flow_if_due()
         except BaseException:
             # a bug, not a bad frame: say so loudly; /diagnostics turns ERROR
             self.get_logger().fatal("processing thread died; no more outputs", once=True)

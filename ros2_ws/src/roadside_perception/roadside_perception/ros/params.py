@@ -89,6 +89,10 @@ class DetectorConfig:
     flow_prior_file: str = _f("", "JSON file of the tracker's site flow prior "
                                   "(rp.tracking.flow): loaded at start if it exists, written "
                                   "at shutdown; empty: learned anew at every start")
+    flow_prior_save_period_s: float = _f(300.0, "with flow_prior_file: also written every "
+                                         "this many seconds by the processing thread (a "
+                                         "killed node keeps most of its learning); 0: at "
+                                         "shutdown only")
     clock_mismatch_s: float = _f(10.0, "a |node clock - image stamp| beyond this many seconds "
                                        "marks the stamp age not meaningful (replayed bag without"
                                        " --clock/use_sim_time)")
@@ -120,6 +124,10 @@ class DetectorConfig:
             _bad("nms_radius_m", self.nms_radius_m, "a finite number >= 0 (0: detector default)")
         if self.marker_style not in MARKER_STYLES:
             _bad("marker_style", self.marker_style, f"one of {list(MARKER_STYLES)}")
+        if not (math.isfinite(self.flow_prior_save_period_s)
+                and self.flow_prior_save_period_s >= 0.0):
+            _bad("flow_prior_save_period_s", self.flow_prior_save_period_s,
+                 "a finite number of seconds >= 0 (0: at shutdown only)")
         if not (math.isfinite(self.smoothing_lag_s) and 0.0 <= self.smoothing_lag_s <= 10.0):
             _bad("smoothing_lag_s", self.smoothing_lag_s, "seconds in [0, 10] (0: off)")
         for name in ("marker_lifetime_s", "log_throttle_s"):
