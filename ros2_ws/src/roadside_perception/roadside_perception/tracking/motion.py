@@ -769,12 +769,13 @@ def _predict_imm(fs: Sequence[InteractingMultipleModelFilter], dt_s: float) -> N
             imm.filters[ct].F, imm.filters[ct].dt = J, dt_s
     _cap_variances(P, _W, _MAX_YAW_RATE_VAR)
     ex, eP = _mix(x, P, cbar[:, :, None])
-    for k, imm in enumerate(imms):
-        imm.M, imm.cbar, imm.omega, imm.mu = M[k], cbar[k], omega[k], cbar[k].copy()
-        for i, f in enumerate(imm.filters):
-            f.x, f.P = x[k, i], P[k, i]
-        imm.x[...] = ex[k, 0]
-        imm.P[...] = eP[k, 0]
+    for imm, Mk, cbk, omk, xk, Pk, exk, ePk in zip(imms, M, cbar, omega, x, P, ex, eP,
+                                                  strict=True):
+        imm.M, imm.cbar, imm.omega, imm.mu = Mk, cbk, omk, cbk.copy()
+        for f, xi, Pi in zip(imm.filters, xk, Pk, strict=True):
+            f.x, f.P = xi, Pi
+        imm.x[...] = exk[0]
+        imm.P[...] = ePk[0]
 
 
 def _update_imm(fs: Sequence[InteractingMultipleModelFilter], z: Array, R: Array) -> None:
@@ -801,14 +802,14 @@ def _update_imm(fs: Sequence[InteractingMultipleModelFilter], z: Array, R: Array
     I_KH[:, :, :, :2] -= K
     P = I_KH @ Ps @ np.swapaxes(I_KH, -1, -2) + K @ Rm @ np.swapaxes(K, -1, -2)
     lik = _likelihoods_2d(y[..., 0], S, SI)  # (T, N), NaN where S is not positive definite
-    z_in = [zc[k, 0] for k in range(len(fs))]
-    for k, imm in enumerate(imms):
-        for i, f in enumerate(imm.filters):
+    for imm, Rk, zk, yk, Sk, SIk, Kk, xk, Pk in zip(imms, R, zc[:, 0], y, S, SI, K, x, P,
+                                                 strict=True):
+        for f, yi, Si, SIi, Ki, xi, Pi in zip(imm.filters, yk, Sk, SIk, Kk, xk, Pk,
+                                              strict=True):
             f._log_likelihood = f._likelihood = f._mahalanobis = None
-            f.R, f.y, f.S, f.SI, f.K, f.x, f.P, f.z = (R[k], y[k, i], S[k, i], SI[k, i],
-                                                        K[k, i], x[k, i], P[k, i], z_in[k])
-            if math.isnan(lik[k, i]):  # filterpy's own (scipy) path
-                lik[k, i] = float(f.likelihood)
+            f.R, f.y, f.S, f.SI, f.K, f.x, f.P, f.z = Rk, yi, Si, SIi, Ki, xi, Pi, zk
+    for k, i in zip(*np.nonzero(np.isnan(lik)), strict=True):  # filterpy's own (scipy) path
+        lik[k, i] = float(imms[k].filters[i].likelihood)
     cbar0 = np.array([imm.cbar for imm in imms], dtype=np.float64)
     mu = cbar0 * lik
     mu = mu / mu.sum(axis=1, keepdims=True)
@@ -816,11 +817,12 @@ def _update_imm(fs: Sequence[InteractingMultipleModelFilter], z: Array, R: Array
     mu_floor = np.maximum(mu, _IMM_MIN_PROB)  # from the unfloored posterior, as filterpy;
     mu_floor = mu_floor / mu_floor.sum(axis=1, keepdims=True)  # then the floor, one estimate
     ex, eP = _mix(x, P, mu_floor[:, :, None])
-    for k, imm in enumerate(imms):
-        imm.likelihood[:] = lik[k]
-        imm.cbar, imm.omega, imm.mu = cbar[k], omega[k], mu_floor[k]
-        imm.x[...] = ex[k, 0]
-        imm.P[...] = eP[k, 0]
+    for imm, lk, cbk, omk, muk, exk, ePk in zip(imms, lik, cbar, omega, mu_floor, ex, eP,
+                                               strict=True):
+        imm.likelihood[:] = lk
+        imm.cbar, imm.omega, imm.mu = cbk, omk, muk
+        imm.x[...] = exk[0]
+        imm.P[...] = ePk[0]
         imm.x_post, imm.P_post = imm.x.copy(), imm.P.copy()
 
 
@@ -830,9 +832,9 @@ def _likelihoods_2d(y: Array, S: Array, SI: Array) -> Array:
     det = S[..., 0, 0] * S[..., 1, 1] - S[..., 0, 1] * S[..., 1, 0]
     ok = (det > 0.0) & (S[..., 0, 0] > 0.0) & np.isfinite(det)
     maha = ((y[..., None, :] @ SI)[..., 0, :] * y).sum(axis=-1)  # (yᵀ S⁻¹) y, as 1-D @
-    with np.errstate(invalid="ignore", divide="ignore"):
-        lik = np.maximum(np.exp(-0.5 * (maha + np.log(np.where(ok, det, 1.0))
-                                        + 2.0 * _LOG_2PI)), sys.float_info.min)
+    # where S is not positive definite: log 1 and maha 0 (no warnings), NaN in the result
+    lik = np.maximum(np.exp(-0.5 * (np.where(ok, maha, 0.0) + np.log(np.where(ok, det, 1.0))
+                                    + 2.0 * _LOG_2PI)), sys.float_info.min)
     return np.where(ok, lik, np.nan)
 
 

@@ -163,6 +163,18 @@ class _TrackState:
         self.birth_ns = stamp_ns
         self.first_hits: list[tuple[int, float, float]] | None = [
             (stamp_ns, float(det[0]), float(det[1]))]
+        self._kin: tuple[Array, float, float] | None = None  # kinematics() cache
+
+    def kinematics(self) -> tuple[Array, float, float]:
+        """(velocity, speed, speed σ) of the motion filter, computed once per filter state:
+        the tracker calls :meth:`moved` after every predict / update."""
+        if self._kin is None:
+            f = self.filter
+            self._kin = (f.velocity_mps, f.speed_mps, f.speed_std_mps)
+        return self._kin
+
+    def moved(self) -> None:
+        self._kin = None
 
     def add_size(self, width_m: float, length_m: float) -> None:
         self.widths.append(width_m)
@@ -327,6 +339,7 @@ class Tracker:
             alive.append(t)
         predict_filters([t.filter for t in alive], dt_s)  # all tracks in one array pass
         for t in alive:
+            t.moved()
             if t.heading is not None:
                 t.heading.predict(dt_s, t.cfg.heading_yaw_accel_std_rps2, standing=t.stopped)
                 t.yaw, t.yaw_rate = t.heading.yaw_rad, t.heading.yaw_rate_rps
@@ -401,11 +414,10 @@ class Tracker:
 
     def _fuse_heading(self, t: _TrackState) -> None:
         cfg = t.cfg
-        speed, speed_std = t.filter.speed_mps, t.filter.speed_std_mps
+        v, speed, speed_std = t.kinematics()
         if not cfg.motion_yaw_fusion or not is_moving(
                 speed, speed_std, cfg.heading_min_speed_mps, cfg.heading_min_speed_sigmas):
             return
-        v = t.filter.velocity_mps
         heading = float(np.arctan2(v[1], v[0]))
         if t.heading is not None:
             t.heading.face(heading)
@@ -427,6 +439,7 @@ class Tracker:
         update_filters([t.filter for t, _ in matched],
                        dets[[j for _, j in matched], :2], Rs)
         for t, j in matched:
+            t.moved()
             self._after_update(t, dets[j], stamp_ns, dt_s)
 
     def _matched_cov(self, t: _TrackState, det: Array, R: Array) -> Array:
@@ -446,9 +459,9 @@ class Tracker:
                       dt_s: float | None) -> None:
         cfg = t.cfg
         heading = None
-        if is_moving(t.filter.speed_mps, t.filter.speed_std_mps, cfg.heading_min_speed_mps,
+        v, speed, speed_std = t.kinematics()
+        if is_moving(speed, speed_std, cfg.heading_min_speed_mps,
                      cfg.heading_min_speed_sigmas):
-            v = t.filter.velocity_mps
             heading = float(np.arctan2(v[1], v[0]))
         old_yaw = t.yaw
         det_yaw = float(det[4])
@@ -535,7 +548,7 @@ class Tracker:
             elif not t.stopped and p > cfg.stop_enter_prob:
                 t.stopped = True
             return
-        speed = t.filter.speed_mps
+        speed = t.kinematics()[1]
         if t.stopped and speed > cfg.stop_exit_speed_mps:
             t.stopped = False
         elif not t.stopped and speed < cfg.stop_enter_speed_mps:
@@ -583,16 +596,16 @@ class Tracker:
 
     def _snapshot(self, t: _TrackState, stamp_ns: int) -> Track:
         f = t.filter
-        xy, v = f.xy_m, f.velocity_mps
+        xy = f.xy_m
+        v, speed, speed_std = t.kinematics()
         rate = f.yaw_rate_rps
         yaw_rate = float(t.yaw_rate if rate is None or t.heading is not None else rate)
-        speed = f.speed_mps
         if t.stopped:
             v, speed, yaw_rate = np.zeros(2), 0.0, 0.0
         return Track(
             track_id=t.track_id, status=t.status, stamp_ns=stamp_ns,
             x_m=float(xy[0]), y_m=float(xy[1]), vx_mps=float(v[0]), vy_mps=float(v[1]),
-            speed_mps=speed, speed_std_mps=f.speed_std_mps, pos_std_m=f.pos_std_m,
+            speed_mps=speed, speed_std_mps=speed_std, pos_std_m=f.pos_std_m,
             yaw_rad=t.yaw, yaw_rate_rps=yaw_rate,
             width_m=t.size_m[0], length_m=t.size_m[1],
             score=t.score, age=t.age, hits=t.hits,
