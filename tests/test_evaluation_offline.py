@@ -422,6 +422,24 @@ def test_model_pass_is_a_pipeline_equal_to_the_serial_one(run_dir: Path, tmp_pat
     assert not [n for n in names if n.startswith("detect_")], names
 
 
+def test_the_perception_is_warmed_up_before_the_model_pass(run_dir: Path,
+                                                            tmp_path: Path) -> None:
+    """A perception with ``warm_up`` (rp.pipeline.Perception) runs it once, at the calibrated
+    image size and the eval's batch size, before the first frame is detected; its time is
+    reported apart from the model pass (``timing.warm_up_s``)."""
+    calls: list[Any] = []
+
+    class Warmed(StagedPerception):
+        def warm_up(self, image_shape: tuple[int, int], *, batch: int) -> None:
+            calls.append((tuple(image_shape), batch, self.batches))
+
+    m = _eval(run_dir, tmp_path / "a", Warmed(run_dir), cfg={"batch_size": 3})
+    assert calls == [((480, 640), 3, 0)]  # once, before any batch was detected
+    assert m["timing"]["warm_up_s"] >= 0 and m["timing"]["model_pass_frames_per_s"] > 0
+    assert "warm_up_s" not in _eval(run_dir, tmp_path / "b", StagedPerception(run_dir),
+                                    cfg={"batch_size": 3})["timing"]
+
+
 def test_ordered_map_keeps_order_bounds_work_and_stops() -> None:
     """Results in input order although later calls finish first; at most workers + 1 calls in
     flight; an exception comes out at its place; closing early cancels what has not started."""

@@ -155,6 +155,9 @@ def test_warm_up_runs_every_stage_and_leaves_no_state() -> None:
     assert warmed.last_tracks == [] and warmed.tracker.tracks() == []
     assert warmed.last_detections == [] and warmed.last_smoothed is None
     shapes.clear()
+    warmed.warm_up((6, 8), batch=3)                  # the offline evaluation's full batch
+    assert shapes == [(6, 8, 3)] * 3
+    shapes.clear()
     imgs = images(len(st))
     got = [warmed.process(int(s), img) for s, img in zip(st, imgs, strict=True)]
     assert got == [fresh.process(int(s), img) for s, img in zip(st, imgs, strict=True)]

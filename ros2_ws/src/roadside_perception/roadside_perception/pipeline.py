@@ -136,19 +136,20 @@ class Perception:
             reset()
 
     def warm_up(self, image_shape: tuple[int, int] = (480, 640),
-                frames: int = 4) -> VehicleStateArray:
+                frames: int = 4, *, batch: int = 1) -> VehicleStateArray:
         """Run the per-frame path once on throwaway inputs so that the first real frame does not
         pay its first-use costs: onnxruntime's first run (buffer allocation) and modules imported
         on first use (matplotlib for the field-of-view test, ~100 ms of CPU: the live node dropped
         its second frame for it, ``benchmarks/results/quiet3``).
 
-        Detects in a blank (H, W) = ``image_shape`` image, then tracks one synthetic vehicle at
+        Detects in ``batch`` blank (H, W) = ``image_shape`` images at once (the offline
+        evaluation warms its batch size), then tracks one synthetic vehicle at
         the origin of F for ``frames`` frames on a *copy* of the tracker, and returns the message
         of the last frame (tentative tracks included), for callers that warm their own output
         path. Leaves this object untouched: tracks, track ids, noise scale and ``last_*``.
         """
         h, w = (int(v) for v in image_shape)
-        self.detect([np.zeros((h, w, 3), dtype=np.uint8)])
+        self.detect([np.zeros((h, w, 3), dtype=np.uint8)] * max(1, int(batch)))
         tracker = copy.deepcopy(self.tracker)
         tracker.reset()
         tracker.record_history = False

@@ -386,6 +386,14 @@ def run_eval(bag: Path, out: Path, *, gt: Path | None = None, calibration: Path 
             t0 = time.perf_counter()
             perception = _build_perception(Path(model), cal, cfg)
             timing["model_load_s"] = time.perf_counter() - t0
+        warm_up = getattr(perception, "warm_up", None)
+        if callable(warm_up):
+            # first-use costs out of the model pass, as the node pays them before subscribing
+            # (rp.pipeline.Perception.warm_up: the first inference of a full batch, imports on
+            # first use; ~0.1-0.2 s, a tenth of a 200-frame pass); the tracker is not touched
+            t0 = time.perf_counter()
+            warm_up((int(cal.camera.height), int(cal.camera.width)), batch=cfg.batch_size)
+            timing["warm_up_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         tracker = getattr(getattr(perception, "perception", perception), "tracker", None)
         if cfg.smooth:
