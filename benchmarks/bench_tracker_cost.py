@@ -7,8 +7,10 @@ detections of each run directory (computed once, here) through
 ``build_perception`` builds it (the run's calibration: field of view, per-detection noise),
 in a subprocess per variant: this checkout and each ``--code REF`` (``git archive`` of the
 package sources into a temporary directory, on ``PYTHONPATH``), interleaved over
-``--repeats`` rounds. Prints core-ms per frame (``time.process_time``, median) and whether
-every variant's output messages are identical (JSON) to this checkout's.
+``--repeats`` rounds. Prints core-ms per frame (``time.process_time``, median) and how every
+variant's output messages compare with this checkout's: "identical" (the same JSON), "same
+tracks, floats within X" (every non-float field equal, the largest float difference X), or
+"DIFFERENT tracks".
 
 Run from the repository root after ``source env.sh``::
 
@@ -18,7 +20,7 @@ Run from the repository root after ``source env.sh``::
 from __future__ import annotations
 
 import argparse
-import hashlib
+import json
 import os
 import pickle
 import subprocess
@@ -34,7 +36,7 @@ PKGS = ("ros2_ws/src/roadside_perception", "ros2_ws/src/roadside_msgs_py")
 
 
 def worker(dets_file: Path, out_file: Path, repeats: int) -> None:
-    """In the variant's interpreter: replay, time, write (times, output JSON digest)."""
+    """In the variant's interpreter: replay, time, write (times, output JSON texts)."""
     from roadside_perception.calibration import load_calibration
     from roadside_perception.pipeline import Perception
     from roadside_perception.tracking import TrackerConfig, build_tracker
@@ -42,15 +44,39 @@ def worker(dets_file: Path, out_file: Path, repeats: int) -> None:
     data = pickle.loads(dets_file.read_bytes())
     cal = load_calibration(Path(data["calibration"]))
     frames = data["frames"]
-    times, digest = [], ""
+    times: list[float] = []
+    texts: list[str] = []
     for _ in range(repeats):
         tracker = build_tracker(TrackerConfig(on_time_backwards="reset"), cal, grid=data["grid"])
         p = Perception(None, tracker, site_id="bench", sensor_id="bench")  # type: ignore[arg-type]
         t0 = time.process_time()
         out = [p.process_detections(s, d) for s, d in frames]
         times.append((time.process_time() - t0) * 1e3 / len(frames))
-        digest = hashlib.sha256("\n".join(a.to_json() for a in out).encode()).hexdigest()
-    out_file.write_bytes(pickle.dumps((times, digest)))
+        texts = [a.to_json() for a in out]
+    out_file.write_bytes(pickle.dumps((times, texts)))
+
+
+def compare(a: list[str], b: list[str]) -> str:
+    """How two variants' output messages (JSON per frame) differ (module docstring)."""
+    if a == b:
+        return "identical"
+    worst = [0.0]
+
+    def walk(x: object, y: object) -> bool:
+        if isinstance(x, dict) and isinstance(y, dict):
+            return x.keys() == y.keys() and all(walk(x[k], y[k]) for k in x)
+        if isinstance(x, list) and isinstance(y, list):
+            return len(x) == len(y) and all(walk(u, v) for u, v in zip(x, y, strict=True))
+        if isinstance(x, float) and isinstance(y, (int, float)) or \
+                isinstance(y, float) and isinstance(x, int):
+            worst[0] = max(worst[0], abs(float(x) - float(y)))
+            return True
+        return x == y
+
+    if len(a) == len(b) and all(walk(json.loads(x), json.loads(y))
+                                for x, y in zip(a, b, strict=True)):
+        return f"same tracks, floats within {worst[0]:.1e}"
+    return "DIFFERENT tracks"
 
 
 def detections(run: Path, model: Path) -> dict:
@@ -96,22 +122,21 @@ def main(argv: list[str] | None = None) -> int:
             dets = Path(tmp) / f"{run.name}.pkl"
             dets.write_bytes(pickle.dumps(detections(run, a.model)))
             times: dict[str, list[float]] = {k: [] for k in envs}
-            digests: dict[str, str] = {}
+            outputs: dict[str, list[str]] = {}
             for _ in range(a.repeats):
                 for name, path in envs.items():
                     out = Path(tmp) / "out.pkl"
                     subprocess.run([sys.executable, __file__, "--worker", str(dets), str(out),
                                     "--inner", str(a.inner)], check=True, cwd=REPO,
                                    env={**os.environ, "PYTHONPATH": path})
-                    t, digests[name] = pickle.loads(out.read_bytes())
+                    t, outputs[name] = pickle.loads(out.read_bytes())
                     times[name].extend(t)
             n = len(pickle.loads(dets.read_bytes())["frames"])
             print(f"{run} ({n} frames): core-ms per frame, median of {len(times[name])} "
                   f"replays (load {os.getloadavg()[0]:.2f})")
             for name, v in times.items():
-                same = digests[name] == digests["this checkout"]
                 print(f"  {name:16s} {np.median(v):7.3f}  (min {min(v):.3f})  output "
-                      f"{'identical' if same else 'DIFFERENT'}", flush=True)
+                      f"{compare(outputs[name], outputs['this checkout'])}", flush=True)
     print(f"# load average (1 min) after: {os.getloadavg()[0]:.2f}")
     return 0
 
