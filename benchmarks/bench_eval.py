@@ -19,10 +19,13 @@ size and at the reduced scale (``--old-pipeline``: also with one detection threa
 pipeline before issue 13). Prints frames/s of each and their ratio to the *best* bare variant
 on full-size frames (the detector given the bag's decoded frames): the model pass of the
 evaluation (bag reading, decoding in the bounded prefetch thread, batched detection,
-tracking) and the evaluation end to end; the load average is printed. Without
-``--run`` a synthetic run directory (calibration, two UAV tracks, a bag of textured 640x480
-JPEG frames) is generated in a temporary directory; without ``--model`` an *untrained*
-YOLOv5n ground-plane checkpoint is used (throughput only: its detections are meaningless).
+tracking) and the evaluation end to end, with the CPU time of the timed part per frame (all
+threads, ``time.process_time``) and the cores it kept busy on average (CPU / wall: below the
+CPU count, the stages waited or the box was busy with other work); the load average is
+printed. Without ``--run`` a synthetic run directory (calibration, two UAV tracks, a bag of
+textured 640x480 JPEG frames) is generated in a temporary directory; without ``--model`` an
+*untrained* YOLOv5n ground-plane checkpoint is used (throughput only: its detections are
+meaningless).
 Run from the repository root after ``source env.sh`` (with the workspace built, or
 ``PYTHONPATH=ros2_ws/src/roadside_perception:ros2_ws/src/roadside_msgs_py``)::
 
@@ -98,9 +101,10 @@ def untrained_checkpoint(path: Path, imgsz: int, grid: dict[str, float]) -> Path
 
 
 def bare_inference(model: Path, bag: Path, frames: int, batch: int, device: str, backend: str,
-                   threads: int | None, workers: int = 1, reduced: bool = False) -> float:
-    """frames/s of GroundPlaneDetector.detect on pre-decoded frames, batched, after a warm-up
-    batch; ``workers`` batches at once in threads on the one session
+                   threads: int | None, workers: int = 1, reduced: bool = False
+                   ) -> tuple[float, float]:
+    """(frames/s, CPU core-ms a frame) of GroundPlaneDetector.detect on pre-decoded frames,
+    batched, after a warm-up batch; ``workers`` batches at once in threads on the one session
     (:func:`rp.evaluation.frames.ordered_map`, as the evaluation runs them); ``reduced``: the
     frames decoded at the detector's reduced JPEG scale (as the evaluation decodes them)."""
     from roadside_perception.detector import GroundPlaneDetector
@@ -114,13 +118,14 @@ def bare_inference(model: Path, bag: Path, frames: int, batch: int, device: str,
     det.detect(images[:batch])  # warm-up
     if device.startswith("cuda"):
         torch.cuda.synchronize()
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     for _ in ordered_map(det.detect, (images[i:i + batch] for i in range(0, len(images), batch)),
                          workers):
         pass
     if device.startswith("cuda"):
         torch.cuda.synchronize()
-    return len(images) / (time.perf_counter() - t)
+    return (len(images) / (time.perf_counter() - t),
+            (time.process_time() - c) * 1e3 / len(images))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -179,12 +184,15 @@ def main(argv: list[str] | None = None) -> int:
             eval_cfgs["1 detection thread, default threads, full-size decode"] = replace(
                 cfg, detect_workers=1, num_threads=threads, reduced_decode=False)
         bare: dict[str, list[float]] = {k: [] for k in bare_cfgs}
+        cpu: dict[str, list[float]] = {}  # CPU core-ms a frame, per table row
         passes: dict[str, list[float]] = {k: [] for k in eval_cfgs}
         totals: dict[str, list[float]] = {k: [] for k in eval_cfgs}
         for k in range(a.repeats):  # interleaved: bare, bare, eval, eval, bare, ...
             for name, (w, t, red) in bare_cfgs.items():
-                bare[name].append(bare_inference(model, inp.bag, a.frames, a.batch_size,
-                                                 a.device, a.backend, t, w, red))
+                fps, cms = bare_inference(model, inp.bag, a.frames, a.batch_size, a.device,
+                                          a.backend, t, w, red)
+                bare[name].append(fps)
+                cpu.setdefault(f"bare ({name})", []).append(cms)
                 lines.append(f"  repeat {k}: bare ({name}) {bare[name][-1]:.2f} frames/s "
                              f"(load {os.getloadavg()[0]:.2f})")
                 print(lines[-1], flush=True)
@@ -194,6 +202,8 @@ def main(argv: list[str] | None = None) -> int:
                              cfg=c, progress=None)
                 wall = time.perf_counter() - t0
                 passes[name].append(m["timing"]["model_pass_frames_per_s"])
+                cpu.setdefault(f"eval model pass, read + decode + detect + track ({name})",
+                               []).append(m["timing"]["model_pass_cpu_s"] * 1e3 / m["frames"])
                 totals[name].append(m["frames"] / wall)
                 lines.append(f"  repeat {k}: eval ({name}) model pass {passes[name][-1]:.2f} "
                              f"frames/s, end to end {totals[name][-1]:.2f} frames/s (wall "
@@ -212,16 +222,19 @@ def main(argv: list[str] | None = None) -> int:
                  f"ratios against the best bare on full-size frames ({best_name}):")
     red = [v for n, v in med.items() if "reduced" in n]
     ref = {"x best bare": best} | ({"x bare on reduced frames": red[0]} if red else {})
-    lines.append("| variant | frames/s | " + " | ".join(ref) + " |")
-    lines.append("|---|---|" + "---|" * len(ref))
+    lines.append("| variant | frames/s | " + " | ".join(ref) + " | CPU core-ms / frame | "
+                 "cores busy |")
+    lines.append("|---|---|" + "---|" * len(ref) + "---|---|")
     rows = list(med.items())
     for n in eval_cfgs:
         rows.append((f"eval model pass, read + decode + detect + track ({n})",
                      float(np.median(passes[n]))))
         rows.append((f"eval end to end ({n})", float(np.median(totals[n]))))
     for n, v in rows:
+        c = float(np.median(cpu[n])) if n in cpu else None
+        extra = " - | - |" if c is None else f" {c:.2f} | {c * v / 1e3:.2f} |"
         lines.append(f"| {n} | {v:.2f} | " + " | ".join(f"{v / r:.2f}" for r in ref.values())
-                     + " |")
+                     + " |" + extra)
     lines.append(f"# load average (1 min) after: {os.getloadavg()[0]:.2f}")
     print("\n".join(x for x in lines if not x.startswith("  repeat")))
     if a.out:

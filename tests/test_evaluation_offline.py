@@ -436,6 +436,7 @@ def test_the_perception_is_warmed_up_before_the_model_pass(run_dir: Path,
     m = _eval(run_dir, tmp_path / "a", Warmed(run_dir), cfg={"batch_size": 3})
     assert calls == [((480, 640), 3, 0)]  # once, before any batch was detected
     assert m["timing"]["warm_up_s"] >= 0 and m["timing"]["model_pass_frames_per_s"] > 0
+    assert 0 < m["timing"]["model_pass_cpu_s"] < 10 * m["timing"]["model_pass_s"] + 1
     assert "warm_up_s" not in _eval(run_dir, tmp_path / "b", StagedPerception(run_dir),
                                     cfg={"batch_size": 3})["timing"]
 

@@ -394,7 +394,7 @@ def run_eval(bag: Path, out: Path, *, gt: Path | None = None, calibration: Path 
             t0 = time.perf_counter()
             warm_up((int(cal.camera.height), int(cal.camera.width)), batch=cfg.batch_size)
             timing["warm_up_s"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()  # wall, and CPU of all threads
         tracker = getattr(getattr(perception, "perception", perception), "tracker", None)
         if cfg.smooth:
             if tracker is None:
@@ -404,6 +404,7 @@ def run_eval(bag: Path, out: Path, *, gt: Path | None = None, calibration: Path 
         if cfg.smooth:
             preds = smoothed_arrays(preds, tracker)
         timing["model_pass_s"] = time.perf_counter() - t0
+        timing["model_pass_cpu_s"] = time.process_time() - c0
         timing["model_pass_frames_per_s"] = len(preds) / max(timing["model_pass_s"], 1e-9)
     if not preds:
         skipped = dict(reader.skipped.get(src.info.topic, {}))
