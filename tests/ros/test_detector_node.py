@@ -513,4 +513,7 @@ def test_flow_prior_is_saved_periodically_while_running(ros: RosHarness, tmp_pat
         return len(saved) == 1
 
     assert ros.spin_until(learned, timeout_s=10.0)  # the node still runs: not its shutdown
-    assert not [p for p in tmp_path.iterdir() if p.suffix == ".tmp"]
+    # the saver keeps writing every 10 ms, so a temporary file may exist for an instant; one
+    # that is never renamed or removed (a leaked write) stays and fails this
+    assert ros.spin_until(lambda: not [p for p in tmp_path.iterdir() if p.suffix == ".tmp"],
+                          timeout_s=5.0)
