@@ -343,3 +343,144 @@ def test_flat_dark_car_beside_lane_markings_is_tracked_not_pinned_to_them(
             for p in t.poses]
     assert max(err) <= 1.5, err
     assert max(dyaw) <= 1.5, dyaw
+
+
+def _cover(poly: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """Exact area coverage of a polygon per pixel (h x w x 1)."""
+    from roadside_perception.synth.topview import coverage
+    a = np.zeros(shape[:2])
+    cov, (x0, y0) = coverage(poly, shape)
+    a[y0:y0 + cov.shape[0], x0:x0 + cov.shape[1]] = cov
+    return a[..., None]
+
+
+def _rect(cu: float, cv_: float, a0: float, a1: float, b0: float, b1: float) -> np.ndarray:
+    return np.array([[cu + a0, cv_ + b0], [cu + a1, cv_ + b0], [cu + a1, cv_ + b1],
+                     [cu + a0, cv_ + b1]])
+
+
+def _crossing(rng: np.random.Generator, h: int, w: int, u0: int, u1: int) -> np.ndarray:
+    """Textured asphalt with a zebra crossing (white stripes 0.5 m wide across the lane)."""
+    g = cv2.GaussianBlur(rng.normal(0.0, 30.0, (h, w)), (0, 0), 1.5)
+    bg = np.clip(105.0 + g, 0, 255)[..., None] * np.array([1.0, 1.02, 0.98])
+    for u in range(u0, u1, 20):
+        bg[30:h - 30, u:u + 10] = (222.0, 225.0, 228.0)
+    return cv2.GaussianBlur(bg, (0, 0), 0.6)
+
+
+def _dark_car_over_crossing(n: int = 34) -> tuple[np.ndarray, list[np.ndarray], list]:
+    """A near-black 4.5 x 1.8 m car driving +u over a crossing at 8.7 px per frame, its cast
+    shadow (the ground darkened by 0.6: stripes stay visible in it) along one side and behind."""
+    rng = np.random.default_rng(11)
+    bg = _crossing(rng, 240, 680, 250, 470)
+    frames, truth = [], []
+    for i in range(n):
+        cu, cv_ = 110.0 + 8.7 * i, 120.0
+        sh = _cover(_rect(cu, cv_, -59, 45, -8, 30), bg.shape)
+        car = _cover(_rect(cu, cv_, -45, 45, -18, 18), bg.shape)
+        img = bg * (1.0 - 0.4 * sh) * (1.0 - car) + car * np.array([36.0, 38.0, 40.0])
+        frames.append(np.clip(img + rng.normal(0.0, 2.0, img.shape), 0, 255).astype(np.uint8))
+        truth.append((cu, cv_))
+    return np.clip(bg, 0, 255).astype(np.uint8), frames, truth
+
+
+def _white_truck_over_crossing(n: int = 46) -> tuple[np.ndarray, list[np.ndarray], list]:
+    """An 8 x 2.5 m truck (160 x 50 px: a white cargo box a little darker than the crossing's
+    stripes, a red cab ahead of it, 3 px of ground between) driving +u over a crossing at
+    8 px per frame, its shadow along one side."""
+    rng = np.random.default_rng(13)
+    bg = _crossing(rng, 260, 820, 300, 560)
+    frames, truth = [], []
+    for i in range(n):
+        cu, cv_ = 120.0 + 8.0 * i, 130.0
+        sh = _cover(_rect(cu, cv_, -80, 80, -25, 40), bg.shape)
+        box = _cover(_rect(cu, cv_, -80, 45, -25, 25), bg.shape)
+        cab = _cover(_rect(cu, cv_, 48, 80, -24, 24), bg.shape)
+        img = bg * (1.0 - 0.4 * sh) * (1.0 - box - cab) \
+            + box * np.array([204.0, 207.0, 211.0]) + cab * np.array([40.0, 45.0, 175.0])
+        frames.append(np.clip(img + rng.normal(0.0, 2.0, img.shape), 0, 255).astype(np.uint8))
+        truth.append((cu, cv_))
+    return np.clip(bg, 0, 255).astype(np.uint8), frames, truth
+
+
+def _run_tracker(bg: np.ndarray, frames: list[np.ndarray], outline: np.ndarray | None = None):
+    from roadside_perception.ground_truth.extraction.vehicles import (
+        ExtractConfig,
+        TemplateTracker,
+        blobs,
+        segment,
+    )
+    cfg = ExtractConfig()
+    tr = TemplateTracker(cfg, bg)
+    valid = np.full(bg.shape[:2], 255, np.uint8)
+    if outline is not None:
+        valid[:] = 0
+        cv2.fillConvexPoly(valid, np.round(outline).astype(np.int32), 255)
+    for i, img in enumerate(frames):
+        fg, k = segment(img, bg, valid, cfg, tr.shadow_k)
+        if k is not None:
+            tr.shadow_k = k if tr.shadow_k is None else 0.9 * tr.shadow_k + 0.1 * k
+        tr.step(i, i / 10.0, img, valid, blobs(fg, cfg), fg, outline)
+    return cfg, tr.close()
+
+
+def test_dark_car_over_a_crossing_keeps_its_pose_and_length() -> None:
+    """The crossing's stripes beside and under the shadow of a near-black car: with the
+    ground's texture left in what templates see (a raw ring around the mask, the shadowed
+    stripes), the match slid along the stripes by px and the final length came out long
+    (+0.12 m on the standard runs' sedans). The ground is divided out (flat grey) and the
+    mask's edge unmixed: every frame within 0.5 px, the length within 0.05 m (old: 92 px
+    for 90, frames up to 1.6 px off along), the width within a pixel."""
+    bg, frames, truth = _dark_car_over_crossing()
+    cfg, tracks = _run_tracker(bg, frames)
+    tracks = [t for t in tracks if len(t.poses) >= 10]
+    assert len(tracks) == 1, [(t.track_id, len(t.poses)) for t in tracks]
+    t = tracks[0]
+    assert len(t.poses) >= len(frames) - 2
+    along = [p.u - truth[p.frame][0] for p in t.poses]
+    across = [p.v - truth[p.frame][1] for p in t.poses]
+    assert max(np.abs(along)) <= 0.5 and max(np.abs(across)) <= 0.5, (along, across)
+    assert abs(t.length_px * cfg.m_per_px - 4.5) <= 0.05, t.length_px
+    assert abs(t.width_px - 36.0) <= 1.0, t.width_px
+
+
+def test_white_truck_over_a_crossing_is_not_pinned_to_its_stripes() -> None:
+    """Where a white cargo box covers a white stripe the vehicle mask has a notch (no
+    difference to the background): taking such pixels for ground put the static stripes
+    into the truck's template and its match stuck to them (the standard runs' trucks in
+    their turns slid 0.7 m back over a crossing, their length came out 0.5 m short). A
+    vehicle is convex from above, so its mask's convex hull is the vehicle: every frame
+    within 0.5 px, the length within 0.1 m."""
+    bg, frames, truth = _white_truck_over_crossing()
+    cfg, tracks = _run_tracker(bg, frames)
+    tracks = [t for t in tracks if len(t.poses) >= 10]
+    assert len(tracks) == 1, [(t.track_id, len(t.poses)) for t in tracks]
+    t = tracks[0]
+    assert len(t.poses) >= len(frames) - 2
+    along = [p.u - truth[p.frame][0] for p in t.poses]
+    across = [p.v - truth[p.frame][1] for p in t.poses]
+    assert max(np.abs(along)) <= 0.5 and max(np.abs(across)) <= 0.5, (along, across)
+    assert abs(t.length_px * cfg.m_per_px - 8.0) <= 0.1, t.length_px
+
+
+def test_a_vehicle_leaving_the_view_ends_its_track_where_it_leaves() -> None:
+    """A car driving out of the view: once its footprint crosses the view's edge the
+    template no longer fits and its match slid back into the view, so the track lingered
+    there (until ``max_misses``, free to take the next vehicle that came by). A pose partly
+    out of view follows the track's motion instead: the track ends within a frame of its
+    centre leaving, every pose it kept on the car."""
+    bg, frames, truth = _dark_car_over_crossing(n=60)
+    h, w = bg.shape[:2]
+    edge = 420.0                                  # the view ends here (a drifted frame)
+    outline = np.array([[0.0, 0.0], [edge, 0.0], [edge, h - 1.0], [0.0, h - 1.0]])
+    frames = [f.copy() for f in frames]
+    for f in frames:
+        f[:, int(edge) + 1:] = 0                  # what the stabilised frame shows there
+    cfg, tracks = _run_tracker(bg, frames, outline)
+    tracks = [t for t in tracks if len(t.poses) >= 10]
+    assert len(tracks) == 1, [(t.track_id, len(t.poses)) for t in tracks]
+    t = tracks[0]
+    gone = next(i for i, (u, _) in enumerate(truth) if u > edge - cfg.border_margin_px)
+    assert t.poses[-1].frame <= gone, (t.poses[-1].frame, gone)
+    err = [np.hypot(p.u - truth[p.frame][0], p.v - truth[p.frame][1]) for p in t.poses]
+    assert max(err) <= 2.0, err

@@ -89,8 +89,8 @@ class ExtractConfig:
     body_min_frames: int = 8
     body_ratio_tol: float = 0.08
     body_gap_m: float = 0.6
-    match_bg_sigma_px: float = 8.0
-    mask_grow_px: int = 2
+    mix_band_px: int = 1
+    ground_ratio_tol: float = 0.04
     birth_clear_px: int = 4
     max_yaw_rate_dps: float = 60.0
 
@@ -334,12 +334,11 @@ class TemplateTracker:
         self.cfg = cfg
         self.bg = background
         self._bg_grey = cv2.cvtColor(background, cv2.COLOR_BGR2GRAY)
-        sg = cfg.match_bg_sigma_px     # the background's fine static structure (markings)
-        self._bg_fine = (background.astype(np.float32)
-                         - cv2.GaussianBlur(background, (0, 0), sg).astype(np.float32)) \
-            if sg > 0 else None
-        g = 2 * cfg.mask_grow_px + 1
-        self._grow = np.ones((g, g), np.uint8)
+        # template matching sees the ground as one flat grey (see match_image)
+        self._bg1 = background.astype(np.float32) + 1.0
+        self._flat = np.median(self._bg1.reshape(-1, 3), axis=0)
+        g = 2 * cfg.mix_band_px + 1
+        self._band = np.ones((g, g), np.uint8)
         self.active: list[_Track] = []
         self.finished: list[VehicleTrackPx] = []
         self._next_id = 1
@@ -364,6 +363,11 @@ class TemplateTracker:
         for tr in list(self.active):
             pose = self._match(tr, cur.mimg, frame, t_s)
             fp = _footprint(pose.u, pose.v, pose.phi, tr.length_px, tr.width_px)
+            if len(tr.poses) >= 3 and not self._in_view(fp, cur):
+                # partly out of view the template no longer fits and its match slides back
+                # into the view: follow the track's motion until its centre leaves
+                pose.u, pose.v, pose.phi = self._predict(tr)
+                fp = _footprint(pose.u, pose.v, pose.phi, tr.length_px, tr.width_px)
             if not self._centre_in_view(pose.u, pose.v, valid):
                 log.debug("track %d left the view at frame %d", tr.track_id, frame)
                 self._finish(tr)
@@ -422,18 +426,58 @@ class TemplateTracker:
 
     # ---------------------------------------------------------------------------- pieces
     def match_image(self, img: U8, mask: U8) -> U8:
-        """The frame as template matching sees it: where the background shows (outside the
-        vehicle mask grown by ``mask_grow_px``), its fine static structure (lane lines,
-        crossings, kerbs: the background minus its Gaussian blur of ``match_bg_sigma_px``) is
-        taken out. A vehicle's template then carries only the vehicle (and its shadow) and a
-        smooth ground, and cannot lock onto a marking it was born next to: a flat dark body
-        has less texture of its own than a white line has."""
-        if self._bg_fine is None:
-            return img
-        ground = cv2.dilate(mask, self._grow) == 0
-        out = img.astype(np.float32)
-        out[ground] -= self._bg_fine[ground]
-        return np.clip(out, 0, 255).astype(np.uint8)
+        """The frame as template matching sees it: the vehicles on a flat, textureless ground.
+
+        The background is known, so what shows of it is replaced by one flat grey ``c`` (the
+        background's median colour): a ground pixel is ``I c / B`` (plain ground -> ``c``, a
+        cast shadow -> ``k c``, whatever the markings, crossings, kerbs or asphalt texture
+        under it). The vehicles are the vehicle mask with each vehicle's convex hull filled
+        (pieces less than ``body_gap_m`` apart are one vehicle: a truck's cab and box), since
+        a vehicle is convex from above and where its body looks like the ground under it (a
+        white box over a white stripe) the mask has a notch; there the image is kept. Outside
+        them a pixel is ground as far as its colour ratios to the background are all 1 or all
+        ``k`` (within ``ground_ratio_tol``; a ramp to the image over as much again), so a
+        body the mask missed stays in the image. Pixels within ``mix_band_px`` of a hull's
+        edge are part vehicle, part ground: ``I = f V + (1 - f) s B`` with ``V`` the
+        vehicle's colour next to it (its sure inside) and ``s`` the ratio of its sure outside
+        (1 ground, ``k`` shadow), solved for the vehicle fraction ``f`` by least squares over
+        the channels, and shown as ``f V + (1 - f) s c``. A template then carries only the
+        vehicle and its shadow, and cannot be pulled by the ground texture it was cut from,
+        nor pinned to a white line or a crossing: with the ground's fine structure only taken
+        out and a raw ring kept around the mask, a flat dark body slid by 2-3 px along a
+        crossing's stripes and a turning SUV lost its track; with the mask's notches taken
+        for ground, trucks stuck to the stripes under their box."""
+        mask = _hulls(mask, int(round(self.cfg.body_gap_m / self.cfg.m_per_px)))
+        im = img.astype(np.float32) + 1.0
+        b = self._bg1
+        ratio = im / b
+        out = ratio * self._flat
+        tol = self.cfg.ground_ratio_tol
+        if tol > 0:
+            d = np.abs(ratio - 1.0).max(axis=2)
+            if self.shadow_k is not None:
+                d = np.minimum(d, np.abs(ratio - self.shadow_k).max(axis=2))
+            w = np.clip(2.0 - d / tol, 0.0, 1.0)[..., None]
+            out = w * out + (1.0 - w) * im
+        k3 = self._band
+        inner = cv2.erode(mask, k3) > 0
+        outer = cv2.dilate(mask, k3) == 0
+        band = ~(inner | outer)
+        out[inner] = im[inner]
+        if band.any():
+            box = (7, 7)
+            wi = cv2.blur(inner.astype(np.float32), box)
+            wo = cv2.blur(outer.astype(np.float32), box)
+            vc = cv2.blur(im * inner[..., None], box)[band] / np.maximum(wi[band], 1e-3)[:, None]
+            s = cv2.blur(ratio.mean(axis=2) * outer, box)[band] / np.maximum(wo[band], 1e-3)
+            s = np.where(wo[band] > 0.02, s, 1.0)[:, None]
+            ib, bb = im[band], b[band]
+            d = vc - s * bb
+            f = np.clip(((ib - s * bb) * d).sum(axis=1, keepdims=True)
+                        / np.maximum((d * d).sum(axis=1, keepdims=True), 1.0), 0.0, 1.0)
+            f = np.where((wi[band] > 0.02)[:, None], f, 0.0)   # no inside near: ground
+            out[band] = ib + (1.0 - f) * s * (self._flat - bb)
+        return np.clip(out - 1.0, 0, 255).astype(np.uint8)
 
     def _whole(self, b: Blob, valid: U8) -> bool:
         """The blob's box, grown by ``birth_clear_px``, lies inside the image and the valid
@@ -829,6 +873,28 @@ class TemplateTracker:
         for p in poses:
             p.phi = float(np.angle(np.exp(1j * p.phi)))
         self.finished.append(VehicleTrackPx(tr.track_id, poses, length, width, resolved))
+
+
+def _hulls(mask: U8, gap_px: int = 0) -> U8:
+    """The mask with each vehicle's convex hull filled; pieces less than ``gap_px`` apart are
+    one vehicle."""
+    cnts, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    out = mask.copy()
+    if not cnts:
+        return out
+    if gap_px > 0:
+        r = (gap_px + 1) // 2
+        near = cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE,
+                                                          (2 * r + 1, 2 * r + 1)))
+        _, lab = cv2.connectedComponents(near, connectivity=8)
+        groups: dict[int, list] = {}
+        for c in cnts:
+            x, y = c[0, 0]
+            groups.setdefault(int(lab[y, x]), []).append(c)
+        cnts = [np.vstack(g) for g in groups.values()]
+    for c in cnts:
+        cv2.fillConvexPoly(out, cv2.convexHull(c), 255)
+    return out
 
 
 def _edges(profile: NDArray[np.float64], gap: int = 0) -> tuple[float, float] | None:
