@@ -361,13 +361,14 @@ class TemplateTracker:
                      self.match_image(img, mask))
         matched: list[tuple[_Track, TrackPose]] = []
         for tr in list(self.active):
-            pose = self._match(tr, cur.mimg, frame, t_s)
-            fp = _footprint(pose.u, pose.v, pose.phi, tr.length_px, tr.width_px)
-            if len(tr.poses) >= 3 and not self._in_view(fp, cur):
+            pred = self._predict(tr)
+            pose = self._match(tr, cur.mimg, frame, t_s, pred)
+            if len(tr.poses) >= 3 and not self._in_view(
+                    _footprint(*pred, tr.length_px, tr.width_px), cur):
                 # partly out of view the template no longer fits and its match slides back
                 # into the view: follow the track's motion until its centre leaves
-                pose.u, pose.v, pose.phi = self._predict(tr)
-                fp = _footprint(pose.u, pose.v, pose.phi, tr.length_px, tr.width_px)
+                pose.u, pose.v, pose.phi = pred
+            fp = _footprint(pose.u, pose.v, pose.phi, tr.length_px, tr.width_px)
             if not self._centre_in_view(pose.u, pose.v, valid):
                 log.debug("track %d left the view at frame %d", tr.track_id, frame)
                 self._finish(tr)
