@@ -457,7 +457,9 @@ class TemplateTracker:
         if tol > 0:
             d = np.abs(ratio - 1.0).max(axis=2)
             if self.shadow_k is not None:
-                d = np.minimum(d, np.abs(ratio - self.shadow_k).max(axis=2))
+                dk = np.abs(ratio - self.shadow_k).max(axis=2)
+                out = np.where((dk < d)[..., None], out / self.shadow_k, out)   # shadow: c
+                d = np.minimum(d, dk)
             w = np.clip(2.0 - d / tol, 0.0, 1.0)[..., None]
             out = w * out + (1.0 - w) * im
         k3 = self._band
@@ -477,7 +479,7 @@ class TemplateTracker:
             f = np.clip(((ib - s * bb) * d).sum(axis=1, keepdims=True)
                         / np.maximum((d * d).sum(axis=1, keepdims=True), 1.0), 0.0, 1.0)
             f = np.where((wi[band] > 0.02)[:, None], f, 0.0)   # no inside near: ground
-            out[band] = ib + (1.0 - f) * s * (self._flat - bb)
+            out[band] = ib + (1.0 - f) * (self._flat - s * bb)
         return np.clip(out - 1.0, 0, 255).astype(np.uint8)
 
     def _whole(self, b: Blob, valid: U8) -> bool:
