@@ -292,6 +292,7 @@ class _Track:
     prev: tuple[int, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None = \
         None                                         # the last frame's (frame, I, B, weight)
     birth_phi_ambiguous: bool = True
+    backtrack_pending: bool = True   # followed back once it has a velocity (3 poses)
 
 
 @dataclass
@@ -399,6 +400,10 @@ class TemplateTracker:
                     if t2 is not tr and _boxes_overlap(box, (p2.u, p2.v, p2.phi, t2.length_px,
                                                              t2.width_px))]
             self._accumulate(tr, pose, cur, near)
+        for tr in self.active:
+            if tr.backtrack_pending and len(tr.poses) >= 3:
+                tr.backtrack_pending = False
+                self._backtrack(tr)
 
         for b in found:
             owners = self._explained(b)
@@ -573,7 +578,7 @@ class TemplateTracker:
                 q.phi += phi - ref.phi
             tr.poses[-1] = pose
         if young:
-            self._backtrack(tr)
+            tr.backtrack_pending = True
         log.debug("track %d regrown to %.0fx%.0f px at frame %d", tr.track_id, L, W, frame)
 
     def _remap_stats(self, tr: _Track, m: NDArray[np.float64]) -> None:
@@ -603,12 +608,15 @@ class TemplateTracker:
         tr.poses.append(pose)
         self._accumulate(tr, pose, fr)
         self.active.append(tr)
-        self._backtrack(tr)
 
     def _backtrack(self, tr: _Track) -> None:
         """Follow a newborn track backwards through the recent frames (the vehicle was in view
         before its blob first qualified: entering the frame, merged, or partly masked), while
-        the template still matches, the vehicle mask supports it and no other track is there."""
+        the template still matches, the vehicle mask supports it, no other track is there and
+        the vehicle, moved back by its velocity, was wholly in view. Done once the track has
+        three poses: at birth it has no velocity, and a template matched where the vehicle was
+        still entering the view slides back inside it and sticks there (poses up to 1.6 m
+        behind, a speed 2.5 m/s off at the track's start)."""
         cfg = self.cfg
         keep = tr.prev                 # frame pairs backwards; the forward pass goes on after
         for fr in reversed(self._buf):
@@ -628,6 +636,9 @@ class TemplateTracker:
                 pred = (p0.u, p0.v, p0.phi)
                 r = max(cfg.search_px, min(int(np.ceil(cfg.max_speed_mps * (p0.t_s - fr.t_s)
                                                        / cfg.m_per_px)), 80))
+            if len(tr.poses) >= 2 and not self._in_view(
+                    _footprint(*pred, tr.length_px, tr.width_px), fr):
+                break                                  # entering the view: it was partly out
             pose = self._match(tr, fr.mimg, fr.frame, fr.t_s, pred, r)
             # only where the whole vehicle is seen: a template half outside the view slides
             pose.inside = self._in_view(_footprint(pose.u, pose.v, pose.phi, tr.length_px,
