@@ -485,3 +485,68 @@ def test_a_vehicle_leaving_the_view_ends_its_track_where_it_leaves() -> None:
     assert t.poses[-1].frame <= gone, (t.poses[-1].frame, gone)
     err = [np.hypot(p.u - truth[p.frame][0], p.v - truth[p.frame][1]) for p in t.poses]
     assert max(err) <= 2.0, err
+
+
+def _dark_car_turning_with_its_shadow(n: int = 36) -> tuple[np.ndarray, list, list]:
+    """A near-black 4.5 x 1.8 m car turning at -45 deg/s from its first frame (born mid-turn)
+    on textured ground, its cast shadow (ground darkened by 0.6) the car's outline moved
+    by a fixed offset: the sun does not turn with the car."""
+    rng = np.random.default_rng(17)
+    g = cv2.GaussianBlur(rng.normal(0.0, 30.0, (300, 640)), (0, 0), 1.5)
+    bg = np.clip(105.0 + g, 0, 255)[..., None] * np.array([1.0, 1.02, 0.98])
+    frames, truth = [], []
+    for i in range(n):
+        phi = np.radians(-45.0 * i / 10.0)
+        cu, cv_ = 120.0 + 7.0 * i, 200.0 - 0.12 * i * i
+        c, s = np.cos(phi), np.sin(phi)
+        box = np.array([[cu + a * c - b * s, cv_ + a * s + b * c]
+                        for a, b in ((-45, -18), (45, -18), (45, 18), (-45, 18))])
+        sh = _cover(box + [12.0, 14.0], bg.shape)
+        car = _cover(box, bg.shape)
+        img = bg * (1.0 - 0.4 * sh) * (1.0 - car) + car * np.array([36.0, 38.0, 40.0])
+        frames.append(np.clip(img + rng.normal(0.0, 2.0, img.shape), 0, 255).astype(np.uint8))
+        truth.append((cu, cv_, phi))
+    return np.clip(bg, 0, 255).astype(np.uint8), frames, truth
+
+
+def test_dark_car_turning_is_not_held_back_by_its_shadow() -> None:
+    """A dark car's cast shadow is about as dark as the car and fixed to the sun: as the car
+    turns, the shadow turns against it, and a template that carried the shadow (as a dark
+    copy of the ground) settled between the two (the standard runs' sedan born mid-turn lagged
+    up to 14 deg and 0.45 m; here 4 px and 6 deg). The shadow is flat ground in what
+    templates see: every frame within a pixel and a degree."""
+    bg, frames, truth = _dark_car_turning_with_its_shadow()
+    cfg, tracks = _run_tracker(bg, frames)
+    tracks = [t for t in tracks if len(t.poses) >= 10]
+    assert len(tracks) == 1, [(t.track_id, len(t.poses)) for t in tracks]
+    t = tracks[0]
+    assert len(t.poses) >= len(frames) - 2
+    err = [np.hypot(p.u - truth[p.frame][0], p.v - truth[p.frame][1]) for p in t.poses]
+    dyaw = [np.degrees(abs(np.angle(np.exp(1j * (p.phi - truth[p.frame][2])))))
+            for p in t.poses]
+    assert max(err) <= 1.0, err
+    assert max(dyaw) <= 1.0, dyaw
+
+
+def test_a_vehicle_entering_the_view_is_followed_back_only_while_wholly_in_it() -> None:
+    """A car driving into the view: its track starts once its blob is whole and is followed
+    back through the frames before. Followed back from its first pose (no velocity yet), the
+    template matched where the car was still entering slid back inside the view and stuck
+    (the standard runs' tracks started with poses up to 1.6 m behind the vehicle, a speed
+    2.5 m/s off). Followed back once it has a velocity, and only while the car moved back by
+    it is wholly in view: from the first frame the car is wholly in view, every pose on it."""
+    bg, frames, truth = _dark_car_over_crossing()
+    h, w = bg.shape[:2]
+    edge = 100.0                                  # the view begins here (a drifted frame)
+    outline = np.array([[edge, 0.0], [w - 1.0, 0.0], [w - 1.0, h - 1.0], [edge, h - 1.0]])
+    frames = [f.copy() for f in frames]
+    for f in frames:
+        f[:, :int(edge)] = 0
+    cfg, tracks = _run_tracker(bg, frames, outline)
+    tracks = [t for t in tracks if len(t.poses) >= 10]
+    assert len(tracks) == 1, [(t.track_id, len(t.poses)) for t in tracks]
+    t = tracks[0]
+    whole = next(i for i, (u, _) in enumerate(truth) if u - 45.0 >= edge)
+    assert t.poses[0].frame in (whole, whole + 1), (t.poses[0].frame, whole)
+    err = [np.hypot(p.u - truth[p.frame][0], p.v - truth[p.frame][1]) for p in t.poses]
+    assert max(err) <= 1.0, err
