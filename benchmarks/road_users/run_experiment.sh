@@ -101,8 +101,10 @@ fi
 if [[ $STEP == train5 || $STEP == all ]]; then
   # stage 5 (fifth session, the CPU to itself): from R3, backbone unfrozen (freeze 2), on the
   # site-layout dataset; 320 px like R3 (a 480 px input makes the head learn its image-to-ground
-  # mapping again: issue 11 measured box loss 10.7 at 480 vs 0.8 at 320 from a 320 px model)
-  DS=ds_site stage "$RUNS/road_users5" "$RUNS/road_users3/best.pt" 2 "${EPOCHS5:-8}" 0.004 0.2
+  # mapping again: issue 11 measured box loss 10.7 at 480 vs 0.8 at 320 from a 320 px model).
+  # Started for 8 epochs; after epoch 4 resumed for 7 (the session's time limit; the linear lr
+  # decay then ends at epoch 7): run with EPOCHS5=8 to epoch 4, then EPOCHS5=7 to repeat it
+  DS=ds_site stage "$RUNS/road_users5" "$RUNS/road_users3/best.pt" 2 "${EPOCHS5:-7}" 0.004 0.2
 fi
 
 if [[ $STEP == diagnose || $STEP == all ]]; then
