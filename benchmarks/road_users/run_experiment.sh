@@ -102,9 +102,9 @@ if [[ $STEP == train5 || $STEP == all ]]; then
   # stage 5 (fifth session, the CPU to itself): from R3, backbone unfrozen (freeze 2), on the
   # site-layout dataset; 320 px like R3 (a 480 px input makes the head learn its image-to-ground
   # mapping again: issue 11 measured box loss 10.7 at 480 vs 0.8 at 320 from a 320 px model).
-  # Started for 8 epochs; after epoch 4 resumed for 7 (the session's time limit; the linear lr
-  # decay then ends at epoch 7): run with EPOCHS5=8 to epoch 4, then EPOCHS5=7 to repeat it
-  DS=ds_site stage "$RUNS/road_users5" "$RUNS/road_users3/best.pt" 2 "${EPOCHS5:-7}" 0.004 0.2
+  # Started for 8 epochs; after epoch 4 resumed for 6 (the session's time limit at 6-9 img/s;
+  # the linear lr decay then ends at epoch 6): EPOCHS5=8 to epoch 4, then EPOCHS5=6 repeats it
+  DS=ds_site stage "$RUNS/road_users5" "$RUNS/road_users3/best.pt" 2 "${EPOCHS5:-6}" 0.004 0.2
 fi
 
 if [[ $STEP == diagnose || $STEP == all ]]; then
@@ -119,6 +119,17 @@ if [[ $STEP == diagnose || $STEP == all ]]; then
       --setting bgate9_byte15 trk:vru_birth_gate_chi2=9.21 det:vru_conf_threshold=0.15 \
       trk:vru_birth_min_score=0.25 \
       --setting acc03 trk:vru_accel_std_mps2=0.3 --setting acc02 trk:vru_accel_std_mps2=0.2
+fi
+
+if [[ $STEP == diagnose5 || $STEP == all ]]; then
+  # the same diagnosis for R5, and the VRU settings on the tuning runs (never the test runs)
+  python benchmarks/road_users/diagnose.py "$DATA"/flown/s{1,2,4}_r5 "$DATA"/vru_test/s19_r{1,2} \
+      --model "$RUNS/road_users5/best.pt" --out "$RUNS/diagnosis_R5"
+  python benchmarks/road_users/sweep_vru.py --model "$RUNS/road_users5/best.pt" \
+      --out "$RUNS/sweep_vru_R5" --runs "$DATA"/tune/s21_r{1,2,3} --setting base \
+      --setting nms05 det:vru_nms_radius_m=0.5 \
+      --setting byte10 det:vru_conf_threshold=0.1 trk:vru_birth_min_score=0.25 \
+      --setting acc02 trk:vru_accel_std_mps2=0.2
 fi
 
 if [[ $STEP == eval || $STEP == all ]]; then
