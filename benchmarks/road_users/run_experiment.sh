@@ -130,6 +130,9 @@ if [[ $STEP == diagnose5 || $STEP == all ]]; then
       --setting nms05 det:vru_nms_radius_m=0.5 \
       --setting byte10 det:vru_conf_threshold=0.1 trk:vru_birth_min_score=0.25 \
       --setting acc02 trk:vru_accel_std_mps2=0.2
+  # the VRU detections never change the vehicle tracks (same detections, with / without them)
+  python benchmarks/road_users/vehicle_tracks_check.py "$DATA"/flown/s{1,2,4}_r5 \
+      "$DATA"/vru_test/s19_r{1,2} --model "$RUNS/road_users5/best.pt"
 fi
 
 if [[ $STEP == eval || $STEP == all ]]; then
