@@ -460,9 +460,9 @@ class TemplateTracker:
         out = ratio * self._flat
         tol = self.cfg.ground_ratio_tol
         if tol > 0:
-            d = np.abs(ratio - 1.0).max(axis=2)
+            d = _chan_max(np.abs(ratio - 1.0))
             if self.shadow_k is not None:
-                dk = np.abs(ratio - self.shadow_k).max(axis=2)
+                dk = _chan_max(np.abs(ratio - self.shadow_k))
                 out = np.where((dk < d)[..., None], out / self.shadow_k, out)   # shadow: c
                 d = np.minimum(d, dk)
             w = np.clip(2.0 - d / tol, 0.0, 1.0)[..., None]
@@ -477,7 +477,8 @@ class TemplateTracker:
             wi = cv2.blur(inner.astype(np.float32), box)
             wo = cv2.blur(outer.astype(np.float32), box)
             vc = cv2.blur(im * inner[..., None], box)[band] / np.maximum(wi[band], 1e-3)[:, None]
-            s = cv2.blur(ratio.mean(axis=2) * outer, box)[band] / np.maximum(wo[band], 1e-3)
+            s = cv2.blur((ratio[..., 0] + ratio[..., 1] + ratio[..., 2]) / 3.0 * outer,
+                         box)[band] / np.maximum(wo[band], 1e-3)
             s = np.where(wo[band] > 0.02, s, 1.0)[:, None]
             ib, bb = im[band], b[band]
             d = vc - s * bb
@@ -887,6 +888,11 @@ class TemplateTracker:
         for p in poses:
             p.phi = float(np.angle(np.exp(1j * p.phi)))
         self.finished.append(VehicleTrackPx(tr.track_id, poses, length, width, resolved))
+
+
+def _chan_max(a: NDArray[np.float32]) -> NDArray[np.float32]:
+    """The largest of an image's three channels (``a.max(axis=2)``, several times faster)."""
+    return np.maximum(np.maximum(a[..., 0], a[..., 1]), a[..., 2])
 
 
 def _hulls(mask: U8, gap_px: int = 0) -> U8:
