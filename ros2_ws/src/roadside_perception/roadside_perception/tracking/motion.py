@@ -220,21 +220,13 @@ def ctrv_process_noise(x: Array, dt_s: float, accel_std_mps2: float,
 
 
 def _cap_variance(P: Array, i: int, cap: float) -> None:
-    """Scale row and column i of P in place so that P[i, i] <= cap (keeps P PSD).
+    """Scale row and column i of P in place so that P[i, i] <= cap (keeps P PSD); ``P`` one
+    (n, n) matrix or a stack (..., n, n), each capped on its own (row and column i times
+    ``sqrt(cap / P[i, i])`` where over the cap, times 1 — exact — elsewhere).
 
     A stopped vehicle gives no information on ψ and ω, whose variance would otherwise grow
     without bound (and ψ's sigma points would wrap around the circle several times).
     """
-    if P[i, i] > cap:
-        s = np.sqrt(cap / P[i, i])
-        P[i, :] *= s
-        P[:, i] *= s
-
-
-def _cap_variances(P: Array, i: int, cap: float) -> None:
-    """:func:`_cap_variance` of every matrix of the stack ``P`` (..., n, n) at once (the same
-    products: row and column i times ``sqrt(cap / P[i, i])`` where over the cap, times 1 —
-    exact — elsewhere)."""
     var = P[..., i, i]
     over = var > cap
     if not over.any():
@@ -767,7 +759,7 @@ def _predict_imm(fs: Sequence[InteractingMultipleModelFilter], dt_s: float) -> N
             x[k, ct] = x_ct.reshape(_IMM_DIM, 1)
             P[k, ct] = J @ Ps[k, ct] @ J.T + Q[ct]
             imm.filters[ct].F, imm.filters[ct].dt = J, dt_s
-    _cap_variances(P, _W, _MAX_YAW_RATE_VAR)
+    _cap_variance(P, _W, _MAX_YAW_RATE_VAR)
     ex, eP = _mix(x, P, cbar[:, :, None])
     for imm, Mk, cbk, omk, xk, Pk, exk, ePk in zip(imms, M, cbar, omega, x, P, ex, eP,
                                                   strict=True):

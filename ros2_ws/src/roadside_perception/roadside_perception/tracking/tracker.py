@@ -158,11 +158,10 @@ class _TrackState:
         self.last_hit_ns = stamp_ns
         self.stopped = False
         self.outside = False  # the last prediction left the sensor's view
-        # flow prior (tracking.flow): the matched detections of the first flow_learn_age_s
-        self.birth_xy = det[:2].copy()
-        self.birth_ns = stamp_ns
-        self.first_hits: list[tuple[int, float, float]] | None = [
-            (stamp_ns, float(det[0]), float(det[1]))]
+        # flow prior (tracking.flow): a vehicle's matched detections of its first
+        # flow_learn_age_s, the birth first (None: done, or a VRU, which never feeds it)
+        self.first_hits: list[tuple[int, float, float]] | None = (
+            [(stamp_ns, float(det[0]), float(det[1]))] if self.category == "vehicle" else None)
         self._kin: tuple[Array, float, float] | None = None  # kinematics() cache
 
     def kinematics(self) -> tuple[Array, float, float]:
@@ -507,11 +506,8 @@ class Tracker:
         """Collect a vehicle track's detections over its first ``flow_learn_age_s``; then
         one sample of the site's flow: their least-squares velocity, at the birth cell."""
         assert self.flow is not None and t.first_hits is not None
-        if t.category != "vehicle":
-            t.first_hits = None
-            return
         t.first_hits.append((stamp_ns, float(det[0]), float(det[1])))
-        if stamp_ns - t.birth_ns < round(t.cfg.flow_learn_age_s * 1e9):
+        if stamp_ns - t.first_hits[0][0] < round(t.cfg.flow_learn_age_s * 1e9):
             return
         hits = np.array(t.first_hits)
         t.first_hits = None
@@ -519,7 +515,7 @@ class Tracker:
             return
         v = least_squares_velocity((hits[:, 0] - hits[0, 0]) * 1e-9, hits[:, 1:])
         if v is not None:
-            self.flow.add(t.birth_xy, v)
+            self.flow.add(hits[0, 1:], v)  # at the birth cell
 
     def _handle_misses(self, hit_ids: set[int]) -> None:
         alive = []
