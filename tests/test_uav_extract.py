@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import shutil
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -424,6 +425,13 @@ def _run_tracker(bg: np.ndarray, frames: list[np.ndarray], outline: np.ndarray |
     return cfg, tr.close()
 
 
+def _the_track(tracks: list) -> Any:
+    """The one track of at least 10 poses (asserted: the scene has one vehicle)."""
+    long = [t for t in tracks if len(t.poses) >= 10]
+    assert len(long) == 1, [(t.track_id, len(t.poses)) for t in long]
+    return long[0]
+
+
 def test_dark_car_over_a_crossing_keeps_its_pose_and_length() -> None:
     """The crossing's stripes beside and under the shadow of a near-black car: with the
     ground's texture left in what templates see (a raw ring around the mask, the shadowed
@@ -433,9 +441,7 @@ def test_dark_car_over_a_crossing_keeps_its_pose_and_length() -> None:
     for 90, frames up to 1.6 px off along), the width within a pixel."""
     bg, frames, truth = _dark_car_over_crossing()
     cfg, tracks = _run_tracker(bg, frames)
-    tracks = [t for t in tracks if len(t.poses) >= 10]
-    assert len(tracks) == 1, [(t.track_id, len(t.poses)) for t in tracks]
-    t = tracks[0]
+    t = _the_track(tracks)
     assert len(t.poses) >= len(frames) - 2
     along = [p.u - truth[p.frame][0] for p in t.poses]
     across = [p.v - truth[p.frame][1] for p in t.poses]
@@ -454,9 +460,7 @@ def test_white_truck_over_a_crossing_is_not_pinned_to_its_stripes() -> None:
     within 0.8 px (old: 1.6-2 px, jumping with the stripes), the length within 0.1 m."""
     bg, frames, truth = _white_truck_over_crossing()
     cfg, tracks = _run_tracker(bg, frames)
-    tracks = [t for t in tracks if len(t.poses) >= 10]
-    assert len(tracks) == 1, [(t.track_id, len(t.poses)) for t in tracks]
-    t = tracks[0]
+    t = _the_track(tracks)
     assert len(t.poses) >= len(frames) - 2
     along = [p.u - truth[p.frame][0] for p in t.poses]
     across = [p.v - truth[p.frame][1] for p in t.poses]
@@ -478,9 +482,7 @@ def test_a_vehicle_leaving_the_view_ends_its_track_where_it_leaves() -> None:
     for f in frames:
         f[:, int(edge) + 1:] = 0                  # what the stabilised frame shows there
     cfg, tracks = _run_tracker(bg, frames, outline)
-    tracks = [t for t in tracks if len(t.poses) >= 10]
-    assert len(tracks) == 1, [(t.track_id, len(t.poses)) for t in tracks]
-    t = tracks[0]
+    t = _the_track(tracks)
     gone = next(i for i, (u, _) in enumerate(truth) if u > edge - cfg.border_margin_px)
     assert t.poses[-1].frame <= gone, (t.poses[-1].frame, gone)
     err = [np.hypot(p.u - truth[p.frame][0], p.v - truth[p.frame][1]) for p in t.poses]
@@ -517,9 +519,7 @@ def test_dark_car_turning_is_not_held_back_by_its_shadow() -> None:
     templates see: every frame within a pixel and a degree."""
     bg, frames, truth = _dark_car_turning_with_its_shadow()
     cfg, tracks = _run_tracker(bg, frames)
-    tracks = [t for t in tracks if len(t.poses) >= 10]
-    assert len(tracks) == 1, [(t.track_id, len(t.poses)) for t in tracks]
-    t = tracks[0]
+    t = _the_track(tracks)
     assert len(t.poses) >= len(frames) - 2
     err = [np.hypot(p.u - truth[p.frame][0], p.v - truth[p.frame][1]) for p in t.poses]
     dyaw = [np.degrees(abs(np.angle(np.exp(1j * (p.phi - truth[p.frame][2])))))
@@ -543,9 +543,7 @@ def test_a_vehicle_entering_the_view_is_followed_back_only_while_wholly_in_it() 
     for f in frames:
         f[:, :int(edge)] = 0
     cfg, tracks = _run_tracker(bg, frames, outline)
-    tracks = [t for t in tracks if len(t.poses) >= 10]
-    assert len(tracks) == 1, [(t.track_id, len(t.poses)) for t in tracks]
-    t = tracks[0]
+    t = _the_track(tracks)
     whole = next(i for i, (u, _) in enumerate(truth) if u - 45.0 >= edge)
     assert t.poses[0].frame in (whole, whole + 1), (t.poses[0].frame, whole)
     err = [np.hypot(p.u - truth[p.frame][0], p.v - truth[p.frame][1]) for p in t.poses]
