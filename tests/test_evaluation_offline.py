@@ -407,8 +407,8 @@ def test_model_pass_is_a_pipeline_equal_to_the_serial_one(run_dir: Path, tmp_pat
     b = _eval(run_dir, tmp_path / "b", FakePerception(run_dir), cfg={"batch_size": 3})
     if workers == 1:
         assert staged.detect_threads == {"detect-prefetch"}  # detection ran beside tracking
-    else:  # in the pool's threads, never in the tracking (main) thread
-        assert staged.detect_threads and all(n.startswith("detect_")
+    else:  # decoded + detected in the pool's threads, never in the tracking (main) thread
+        assert staged.detect_threads and all(n.startswith("decode-detect_")
                                              for n in staged.detect_threads)
     assert staged.tracked == sorted(staged.tracked) and len(staged.tracked) == a["frames"]
     for key in ("frames", "counts", "position_error_m", "yaw_error_deg", "id_switches"):
@@ -419,7 +419,7 @@ def test_model_pass_is_a_pipeline_equal_to_the_serial_one(run_dir: Path, tmp_pat
         _eval(run_dir, tmp_path / "c", StagedPerception(run_dir, fail_at_batch=2), cfg=cfg)
     names = {t.name for t in threading.enumerate()}
     assert not names & {"detect-prefetch", "frame-prefetch"}, names
-    assert not [n for n in names if n.startswith("detect_")], names
+    assert not [n for n in names if n.startswith(("detect_", "decode-detect_"))], names
 
 
 def test_the_perception_is_warmed_up_before_the_model_pass(run_dir: Path,

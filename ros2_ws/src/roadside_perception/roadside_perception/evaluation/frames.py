@@ -23,7 +23,7 @@ import logging
 import queue
 import threading
 from collections import Counter
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, TypeVar
 
@@ -110,6 +110,94 @@ class FrameSource:
                 stamps, imgs = [], []
         if imgs:
             yield stamps, imgs
+
+    def detected(self, detect: Callable[[list[np.ndarray]], Sequence[U]], batch_size: int,
+                 min_long_side_px: int | None = None, workers: int = 2
+                 ) -> Iterator[tuple[list[int], list[U]]]:
+        """Batches ``(stamps_ns, detect(bgr_images))`` in bag order, each batch *decoded and
+        detected in one of* ``workers`` *threads*: the frames, failures (:attr:`failed`) and
+        ``max_frames`` of :meth:`images`, without its decode stage.
+
+        The bag is read in the calling thread (~0.04 ms a frame); a worker decodes its batch of
+        ``batch_size`` messages (:func:`decode_image`) and runs ``detect`` on it, so a frame
+        crosses one thread boundary each way instead of two (decode thread, detect thread) and
+        is detected while its pixels are still in the worker's cache. At most ``workers + 1``
+        batches are in flight; results come back in order, an exception of a worker is
+        re-raised in order, and if the caller stops early the batches not started are
+        cancelled and the running ones waited for. A batch whose messages fail to decode
+        detects fewer images (:meth:`images` refills its batches instead); no message past
+        what :meth:`images` reads is read, and none past ``max_frames`` frames is decoded.
+        """
+
+        def work(batch: list[tuple[Any, str, int]]) -> tuple[list[int], list[U], list[str]]:
+            stamps: list[int] = []
+            images: list[np.ndarray] = []
+            failed: list[str] = []  # per message in order: "" decoded, else the reason
+            for msg, msgtype, log_ns in batch:
+                try:
+                    images.append(decode_image(msg, msgtype, min_long_side_px))
+                except BagError as err:
+                    failed.append(str(err).split(";")[0][:80])
+                    continue
+                failed.append("")
+                stamps.append(_stamp(msg, log_ns))
+            return stamps, list(detect(images)) if images else [], failed
+
+        reader = iter(self.reader.messages([self.info.topic]))
+        limit = self.max_frames
+        sent = bad = used = 0  # messages submitted, failures seen, frames yielded
+
+        def next_batch() -> list[tuple[Any, str, int]]:
+            nonlocal sent
+            out: list[tuple[Any, str, int]] = []
+            # read no further than max_frames decoded frames could need (failures in flight
+            # are counted when they come back: the budget then grows)
+            while len(out) < batch_size and (limit is None or sent - bad < limit):
+                m = next(reader, None)
+                if m is None:
+                    break
+                out.append((m.msg, m.msgtype, m.stamp_ns))
+                sent += 1
+            return out
+
+        pending: collections.deque[Future[Any]] = collections.deque()
+        pool = ThreadPoolExecutor(max_workers=max(1, workers), thread_name_prefix="decode-detect")
+        try:
+            while True:
+                while len(pending) <= workers:
+                    batch = next_batch()
+                    if not batch:
+                        break
+                    pending.append(pool.submit(work, batch))
+                if not pending:
+                    break
+                stamps, dets, failed = pending.popleft().result()
+                k = 0
+                out_s: list[int] = []
+                out_d: list[U] = []
+                for reason in failed:
+                    if limit is not None and used >= limit:
+                        self.hit_max_frames = True
+                        break
+                    if reason:
+                        self.failed[reason] += 1
+                        bad += 1
+                        continue
+                    out_s.append(stamps[k])
+                    out_d.append(dets[k])
+                    k += 1
+                    used += 1
+                if out_s:
+                    yield out_s, out_d
+                if limit is not None and used >= limit:
+                    if not self.hit_max_frames and (pending or next(reader, None) is not None):
+                        self.hit_max_frames = True
+                    return
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+            close = getattr(reader, "close", None)
+            if callable(close):
+                close()
 
     def image_at(self, stamp_ns: int) -> np.ndarray | None:
         """The decoded frame with this stamp (a second pass over the topic), or None."""

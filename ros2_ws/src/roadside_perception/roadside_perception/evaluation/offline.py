@@ -275,31 +275,38 @@ def _predict(src: FrameSource, perception: Any, cfg: EvalConfig, progress: TextI
     ``process_detections`` and ``last_detections`` (:class:`rp.pipeline.Perception`), the ground
     detections the tracker got in each frame.
 
-    With that split the model pass is a pipeline with bounded queues: bag reading + decoding
-    (one thread) -> batched detection (:func:`detect_plan`'s threads, one batch each;
-    onnxruntime/torch release the GIL; results in order) -> tracking in stamp order (this
-    thread), each stage a few batches ahead of the next. Other perceptions (tests' stand-ins)
-    get ``process_batch`` or ``process`` on the decoded batches."""
+    With that split the model pass is a pipeline with bounded queues. With several detection
+    threads (:func:`detect_plan`; onnxruntime on CPU): the bag read here -> each batch decoded
+    *and* detected in one of the threads (:meth:`FrameSource.detected`; JPEG decoding and
+    onnxruntime release the GIL; results in order) -> tracking in stamp order (this thread).
+    With one (torch, CUDA): bag reading + decoding (one thread) -> batched detection (one
+    thread) -> tracking here, so that decoding overlaps inference. Each stage runs a few
+    batches ahead of the next. Other perceptions (tests' stand-ins) get ``process_batch`` or
+    ``process`` on the decoded batches."""
     bar = Progress(progress, cfg.max_frames or src.info.count, "eval (model)")
     out: list[VehicleStateArray] = []
     split = callable(getattr(perception, "detect", None)) and \
         callable(getattr(perception, "process_detections", None)) and \
         hasattr(perception, "last_detections")
     dets_out: list[list[Any]] | None = [] if split else None
-    decoded = prefetch(src.images(cfg.batch_size,
-                                  getattr(perception, "jpeg_min_long_side_px", None)))
+    side = getattr(perception, "jpeg_min_long_side_px", None)
+    workers = detect_plan(cfg)[0] if split else 1
+    decoded = None if split and workers > 1 else prefetch(src.images(cfg.batch_size, side))
     detected = None
     try:
         if dets_out is not None:
-            workers = detect_plan(cfg)[0]
-            detected = prefetch(ordered_map(lambda b: (b[0], perception.detect(b[1])), decoded,
-                                            workers), name="detect-prefetch")
+            if decoded is None:  # each batch decoded + detected in one thread, no stage between
+                detected = src.detected(perception.detect, cfg.batch_size, side, workers)
+            else:
+                detected = prefetch(ordered_map(lambda b: (b[0], perception.detect(b[1])),
+                                                decoded, workers), name="detect-prefetch")
             for stamps, dets in detected:
                 for s, d in zip(stamps, dets, strict=True):
                     out.append(perception.process_detections(s, d))
                     dets_out.append(list(perception.last_detections))
                 bar.update(len(stamps))
         else:
+            assert decoded is not None
             batch_fn = getattr(perception, "process_batch", None)
             for stamps, images in decoded:
                 if batch_fn is not None:
@@ -311,7 +318,8 @@ def _predict(src: FrameSource, perception: Any, cfg: EvalConfig, progress: TextI
     finally:  # on an error: stop (and join) the detect stage first, then the decoder
         if detected is not None:
             detected.close()
-        decoded.close()
+        if decoded is not None:
+            decoded.close()
     bar.done()
     return out, dets_out
 
