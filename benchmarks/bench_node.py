@@ -12,6 +12,10 @@ header stamp = publish time) and measures per camera:
   ``benchmarks/results/quiet5``); the node's own processing time (decode -> published) and
   stamp age at publish (image stamp -> PoseArray published) split the latency into inbound
   transport + wait for the worker, processing, and the return transport;
+- where the latency goes, per PoseArray from rmw's message info (one host clock): image stamp
+  -> written by the node (its source timestamp), -> received by the probe's middleware, -> the
+  probe's callback (its own executor's dispatch), medians; and the probe's own ``publish()``
+  call per image (the camera driver's cost, inside the latency: the stamp is set before it);
 - throughput: outputs/s, frames dropped as stale by the node (newest-frame policy), bad frames;
 - CPU: CPU ms per frame processed (all CPU time, the dropped frames' receive cost included;
   this process in ``inprocess`` mode, the probe included, so conservative; the node processes in
@@ -180,12 +184,18 @@ class Probe:
     def __init__(self, ctx: Context, namespaces: list[str]) -> None:
         self.node = rclpy.create_node("bench_probe", context=ctx)
         self.lat: dict[str, list[float]] = {ns: [] for ns in namespaces}
+        # per PoseArray (rmw message info, same host clock): image stamp -> written by the node
+        # (source timestamp), written -> in this process's middleware (received timestamp),
+        # received -> this probe's callback (its executor's dispatch)
+        self.split: dict[str, list[tuple[float, float, float]]] = {ns: [] for ns in namespaces}
+        self.publish_ms: list[float] = []  # the probe's own publish() call per image
         self.diag: dict[str, dict[str, str]] = {}
         self.pubs = {}
         qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
         for ns in namespaces:
             self.node.create_subscription(PoseArray, f"{ns}/vehicles",
-                                          lambda m, ns=ns: self._on_pose(ns, m), 100)
+                                          lambda m, info, ns=ns: self._on_pose(ns, m, info),
+                                          100)
             self.pubs[ns] = self.node.create_publisher(CompressedImage,
                                                        f"{ns}/image_raw/compressed", qos)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
@@ -193,10 +203,16 @@ class Probe:
         self.executor.add_node(self.node)
         self.recording = False
 
-    def _on_pose(self, ns: str, m: PoseArray) -> None:
+    def _on_pose(self, ns: str, m: PoseArray, info: Any) -> None:
         if self.recording:
             now = self.node.get_clock().now().nanoseconds
-            self.lat[ns].append((now - stamp_to_ns(m.header.stamp)) * 1e-6)
+            stamp = stamp_to_ns(m.header.stamp)
+            self.lat[ns].append((now - stamp) * 1e-6)
+            src, rcv = (info or {}).get("source_timestamp"), (info or {}).get(
+                "received_timestamp")
+            if src and rcv:
+                self.split[ns].append(((src - stamp) * 1e-6, (rcv - src) * 1e-6,
+                                       (now - rcv) * 1e-6))
 
     def _on_diag(self, m: DiagnosticArray) -> None:
         for st in m.status:
@@ -233,6 +249,9 @@ def run_rate(probe: Probe, jpeg: bytes, rate_hz: float, duration_s: float, read_
              read_rss: Any) -> list[dict[str, Any]]:
     for lat in probe.lat.values():
         lat.clear()
+    for split in probe.split.values():
+        split.clear()
+    probe.publish_ms.clear()
     before = read_counters()
     rss: list[tuple[float, float]] = []
     names = list(probe.pubs)
@@ -251,7 +270,9 @@ def run_rate(probe: Probe, jpeg: bytes, rate_hz: float, duration_s: float, read_
             if now >= next_pub[k]:
                 msg = msgs[ns]
                 msg.header = make_header(probe.node.get_clock().now().nanoseconds, "cam")
+                t_pub = time.perf_counter()
                 probe.pubs[ns].publish(msg)
+                probe.publish_ms.append((time.perf_counter() - t_pub) * 1e3)
                 sent[ns] += 1
                 next_pub[k] += period
         if now >= next_rss:
@@ -267,9 +288,18 @@ def run_rate(probe: Probe, jpeg: bytes, rate_hz: float, duration_s: float, read_
     after = read_counters()
     drops.append((time.monotonic() - t_start,
                   {ns: c["dropped_stale"] for ns, c in after.items()}))
-    return [summarise(ns, rate_hz, duration_s, sent[ns], probe.lat[ns], before[ns], after[ns],
-                      rss, drop_timeline(ns, drops, before[ns]["dropped_stale"]))
-            for ns in names]
+    out = [summarise(ns, rate_hz, duration_s, sent[ns], probe.lat[ns], before[ns], after[ns],
+                     rss, drop_timeline(ns, drops, before[ns]["dropped_stale"]))
+           for ns in names]
+    for r in out:
+        split = np.asarray(probe.split[r["camera"]]).reshape(-1, 3)
+        r["latency_split_ms_median"] = (
+            {k: float(np.median(split[:, i])) for i, k in enumerate(
+                ("stamp_to_node_write", "node_write_to_probe_middleware",
+                 "probe_middleware_to_callback"))} if len(split) else None)
+        r["probe_publish_ms_median"] = float(np.median(probe.publish_ms)) \
+            if probe.publish_ms else None
+    return out
 
 
 def drop_timeline(ns: str, samples: list[tuple[float, dict[str, int]]],
@@ -523,8 +553,10 @@ def print_table(results: dict[str, Any]) -> None:
     print("\n| backend | code | mode | cameras | rate Hz | out Hz (min cam) | "
           "dropped stale (sum) | latency median ms (max cam) | node processing ms | bare ms | "
           "ratio (max cam) | "
-          "RSS slope MB/min | CPU ms/frame | cameras by CPU budget (10/30 Hz) | load 1 min |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "RSS slope MB/min | CPU ms/frame | cameras by CPU budget (10/30 Hz) | load 1 min | "
+          "split ms: stamp -> node write / -> probe middleware / -> probe callback | "
+          "probe publish ms |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     keys = sorted({(r["backend"], r["input_rate_hz"], r["code"]) for r in results["runs"]},
                   key=lambda k: (k[1], k[0], k[2]))
     for backend, rate, ref in keys:
@@ -539,7 +571,10 @@ def print_table(results: dict[str, Any]) -> None:
               f"{worst['latency_over_bare']:.2f} | {rs[0]['rss_slope_mb_per_min']:+.2f} | "
               f"{rs[0]['cpu_ms_per_frame']:.1f} | {rs[0]['cameras_by_cpu_budget']['10 Hz']} / "
               f"{rs[0]['cameras_by_cpu_budget']['30 Hz']} | "
-              f"{rs[0]['load1_before_after'][0]:.2f}-{rs[0]['load1_before_after'][1]:.2f} |")
+              f"{rs[0]['load1_before_after'][0]:.2f}-{rs[0]['load1_before_after'][1]:.2f} | "
+              + (" / ".join(f"{v:.2f}" for v in worst["latency_split_ms_median"].values())
+                 if worst.get("latency_split_ms_median") else "-")
+              + f" | {worst.get('probe_publish_ms_median') or float('nan'):.2f} |")
 
 
 def main() -> None:

@@ -29,6 +29,39 @@ def test_latest_slot_keeps_newest_and_reports_drops() -> None:
     assert slot.take(5.0) is None           # closed: returns at once
 
 
+def test_latest_slot_hands_off_to_a_waiting_taker_only() -> None:
+    """put(hand_off_s): returns once a waiting taker has the item (it never returns first);
+    with nobody waiting, or a taker that never comes back, it does not block past hand_off_s."""
+    import time
+
+    slot: LatestSlot[int] = LatestSlot()
+    t0 = time.monotonic()
+    assert slot.put(1, hand_off_s=5.0) is False   # nobody waiting: at once
+    assert time.monotonic() - t0 < 1.0 and slot.take(0.0) == 1
+    events: list[str] = []
+
+    def taker() -> None:
+        item = slot.take(5.0)
+        time.sleep(0.05)  # the putter must already be unblocked by the take itself
+        events.append(f"took {item}")
+
+    for k in range(20):
+        th = threading.Thread(target=taker)
+        th.start()
+        while not slot._waiting:  # the taker is blocked in take()
+            time.sleep(0.001)
+        assert slot.put(10 + k, hand_off_s=5.0) is False
+        assert not slot._has_item  # already taken when put returned
+        events.append("put returned")
+        th.join(2.0)
+        assert events[-2:] == ["put returned", f"took {10 + k}"]
+    # a taker that has timed out is not waited for
+    assert slot.take(0.01) is None
+    t0 = time.monotonic()
+    slot.put(99, hand_off_s=5.0)
+    assert time.monotonic() - t0 < 1.0 and slot.take(0.0) == 99
+
+
 class FakeClock:
     def __init__(self) -> None:
         self.ns = 0

@@ -17,8 +17,9 @@ Topics (relative, remappable; one node per camera, cameras under namespaces):
 Parameters: :class:`rp.ros.params.DetectorConfig` (one read-only parameter per field).
 
 Threading: the subscription callbacks only store the newest message in a
-:class:`~rp.ros.latest.LatestSlot` (an overwritten, unprocessed frame counts as dropped-stale); a
-worker thread converts, runs ``Perception.process(stamp_ns, image_bgr)`` and publishes. Bad frames
+:class:`~rp.ros.latest.LatestSlot` (an overwritten, unprocessed frame counts as dropped-stale),
+handing it straight to the worker when it is idle; a worker thread converts, runs
+``Perception.process(stamp_ns, image_bgr)`` and publishes. Bad frames
 (:class:`ImageError`) and other project errors are logged (throttled), counted per reason and
 skipped; any other exception while processing a frame is logged with its traceback (throttled),
 counted as ``internal_error`` and turns ``/diagnostics`` ERROR, and the worker goes on with the
@@ -70,6 +71,10 @@ from .latest import LatestSlot
 from .log_bridge import LogBridge
 from .markers import MarkerBuilder, MarkerStyle
 from .params import EXECUTORS, DetectorConfig, declare_config
+
+
+#: longest the executor thread waits for an idle worker to take a frame (rp.ros.latest)
+HAND_OFF_S = 0.005
 
 
 class PerceptionLike(Protocol):
@@ -276,7 +281,9 @@ class DetectorNode(Node):
 
     def _enqueue(self, kind: str, msg: Any) -> None:
         self.stats.on_received()
-        if self._slot.put((kind, msg)):
+        # an idle worker takes the frame before this (executor) thread runs on, so that it
+        # starts at once instead of waiting for the executor's Python to release the GIL
+        if self._slot.put((kind, msg), hand_off_s=HAND_OFF_S):
             self.stats.on_dropped_stale()
 
     def publish_diagnostics(self) -> None:
