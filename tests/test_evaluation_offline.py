@@ -353,7 +353,9 @@ def test_detector_output_is_scored_beside_the_tracked_states(run_dir: Path,
                                                              tmp_path: Path) -> None:
     fake = SplitPerception(run_dir, det_dyaw_rad=math.radians(30.0))
     fake.pending = _stamps()  # the fake detector's frames, in bag order
-    m = _eval(run_dir, tmp_path / "o", fake)
+    # the fake's detect() relies on being called batch after batch in bag order (a real one is
+    # a function of the images): one detection thread
+    m = _eval(run_dir, tmp_path / "o", fake, cfg={"detect_workers": 1})
     assert m["yaw_error_deg"]["max"] == pytest.approx(0.0, abs=1e-9)
     det = m["detector"]
     assert det["counts"] == m["counts"] and det["recall"] == 1.0
