@@ -72,7 +72,6 @@ from .log_bridge import LogBridge
 from .markers import MarkerBuilder, MarkerStyle
 from .params import EXECUTORS, DetectorConfig, declare_config
 
-
 #: longest the executor thread waits for an idle worker to take a frame (rp.ros.latest)
 HAND_OFF_S = 0.005
 
