@@ -24,6 +24,7 @@ after `source env.sh`:
 from __future__ import annotations
 
 import argparse
+import csv
 import filecmp
 import json
 import shlex
@@ -79,26 +80,21 @@ def step_uav(a: argparse.Namespace) -> None:
                   f"{meta['duration_s'] + lead + 0.5:.6f}", "--fps", str(a.uav_fps),
                   "--width", w, "--height", h, "--m-per-px", str(a.uav_m_per_px),
                   "--centre-m", *map(str, a.uav_centre)))
+        if a.traffic_side:
+            # the standard site drives on the right: a vehicle that never moved gets its front
+            # from that (--traffic-side; only tracks left unresolved without it change). One
+            # extraction with the flag; a stabilisation already made in ext/ is reused
+            side = d / f"ext_{a.traffic_side}"
+            side.mkdir(parents=True, exist_ok=True)
+            if (ext / "stabilisation.csv").exists() and not (side / "stabilisation.csv").exists():
+                shutil.copy(ext / "stabilisation.csv", side / "stabilisation.csv")
+            ext, flag = side, ["--traffic-side", a.traffic_side]
+        else:
+            flag = []
         if not (ext / "summary.json").exists():
             sh(rp("uav_extract", "extract", str(video / "video.avi"), "--top-view",
                   str(video / "top_view.yaml"), "--clean-plate", str(video / "clean_plate.png"),
-                  "--out", str(ext)))
-        if a.traffic_side:
-            # the standard site drives on the right: a vehicle that never moved gets its front
-            # from that (--traffic-side); only tracks left unresolved change, so a run without
-            # them keeps its extraction
-            side = d / f"ext_{a.traffic_side}"
-            if not (side / "summary.json").exists():
-                if not json.loads((ext / "summary.json").read_text())["unresolved_heading"]:
-                    shutil.copytree(ext, side, dirs_exist_ok=True)
-                else:
-                    side.mkdir(exist_ok=True)
-                    shutil.copy(ext / "stabilisation.csv", side / "stabilisation.csv")
-                    sh(rp("uav_extract", "extract", str(video / "video.avi"), "--top-view",
-                          str(video / "top_view.yaml"), "--clean-plate",
-                          str(video / "clean_plate.png"), "--out", str(side),
-                          "--traffic-side", a.traffic_side))
-            ext = side
+                  "--out", str(ext), *flag))
         score = ext / "score.json"
         if not score.exists():
             out = subprocess.run(rp("uav_extract", "score", str(ext / "uav_tracks.csv"),
@@ -127,33 +123,45 @@ def step_datasets(a: argparse.Namespace) -> None:
               "--out", str(a.sub / "ds_extracted"), "--seed", str(a.seed)))
 
 
+def _model_dirs(a: argparse.Namespace, arm: str, seed: int) -> tuple[Path, Path]:
+    """(training dir, evaluation dir) of one arm and training seed under this design's tag."""
+    base = a.sub / a.tag if a.tag else a.sub
+    sfx = f"_s{seed}" if a.tag else ""
+    return base / f"train_{arm}{sfx}", base / f"eval_{arm}{sfx}"
+
+
 def step_train(a: argparse.Namespace) -> None:
-    for arm in a.arms:
-        out = a.sub / f"train_{arm}"
-        if (out / "summary.json").exists():
-            continue
-        if (out / "last.pt").exists():
-            sh(rp("train", "--resume", "--out", str(out)))
-            continue
-        sh(rp("train", "--data", str(a.sub / f"ds_{arm}"), "--weights", a.weights,
-              "--freeze", "2", "--imgsz", str(a.imgsz), "--epochs", str(a.epochs), "--batch",
-              str(a.batch), "--nominal-batch", str(a.batch), "--warmup-epochs", "0.5",
-              "--seed", str(a.seed),
-              "--max-train-images", str(a.max_train), "--max-val-images", str(a.max_val),
-              "--workers", "1", "--out", str(out)))
+    for seed in a.seeds:
+        for arm in a.arms:
+            out, _ = _model_dirs(a, arm, seed)
+            if (out / "summary.json").exists():
+                continue
+            if (out / "last.pt").exists():
+                sh(rp("train", "--resume", "--out", str(out)))
+                continue
+            opt = [] if a.lr0 is None else ["--lr0", str(a.lr0)]
+            opt += [] if not a.max_train else ["--max-train-images", str(a.max_train)]
+            opt += [] if not a.max_val else ["--max-val-images", str(a.max_val)]
+            sh(rp("train", "--data", str(a.sub / f"ds_{arm}"), "--weights", a.weights,
+                  "--freeze", str(a.freeze), "--imgsz", str(a.imgsz), "--epochs",
+                  str(a.epochs), "--batch", str(a.batch), "--nominal-batch",
+                  str(a.nominal_batch or a.batch), "--warmup-epochs", str(a.warmup_epochs),
+                  "--yaw-encoding", a.yaw_encoding, "--seed", str(seed), *opt,
+                  "--workers", "1", "--out", str(out)))
 
 
 def step_eval(a: argparse.Namespace) -> None:
-    for arm in a.arms:
-        model = a.sub / f"train_{arm}" / "best.pt"
-        ev = a.sub / f"eval_{arm}"
-        if not (ev / "detection_metrics.json").exists():
-            sh(rp("evaluate_model", "--data", str(a.sub / "ds_exact"), "--model", str(model),
-                  "--splits", "test_in", "--gate-m", "1.0", "--out", str(ev)))
-        for run in TEST:
-            if not (ev / "bag" / run / "metrics.json").exists():
-                sh(rp("bag_tool", "eval", str(a.runs / run), "--model", str(model),
-                      "--no-figures", "--out", str(ev / "bag" / run)))
+    for seed in a.seeds:
+        for arm in a.arms:
+            tr, ev = _model_dirs(a, arm, seed)
+            model = tr / "best.pt"
+            if not (ev / "detection_metrics.json").exists():
+                sh(rp("evaluate_model", "--data", str(a.sub / "ds_exact"), "--model",
+                      str(model), "--splits", "test_in", "--gate-m", "1.0", "--out", str(ev)))
+            for run in TEST:
+                if not (ev / "bag" / run / "metrics.json").exists():
+                    sh(rp("bag_tool", "eval", str(a.runs / run), "--model", str(model),
+                          "--no-figures", "--out", str(ev / "bag" / run)))
 
 
 def _label_agreement(a: argparse.Namespace) -> dict:
@@ -183,6 +191,111 @@ def _label_agreement(a: argparse.Namespace) -> dict:
             "width_mean_err_m": float(np.mean(dw)), "length_mean_err_m": float(np.mean(dl))}
 
 
+def _model_row(a: argparse.Namespace, arm: str, seed: int) -> dict | None:
+    """test_in (exact labels) and bag_tool figures of one trained model; None if not evaluated."""
+    tr, ev = _model_dirs(a, arm, seed)
+    if not (ev / "detection_metrics.json").exists():
+        return None
+    m = json.loads((ev / "detection_metrics.json").read_text())
+    t = m["per_split"]["test_in"]
+    row = {"images": t["n_images"], "labels": t["n_labels"],
+           "recall_1m": t["recall_at_m"]["1"], "recall_2m": t["recall_at_m"]["2"],
+           "precision": t["precision"], "pos_median_m": t["position_error_m"]["median"],
+           "yaw_median_deg": t["yaw_error_deg"]["median"],
+           "per_run": {k: {"recall_1m": v["recall_at_m"]["1"],
+                           "pos_median_m": v["position_error_m"]["median"]}
+                       for k, v in m["per_run"].items()}}
+    summ = json.loads((tr / "summary.json").read_text()) \
+        if (tr / "summary.json").exists() else {}
+    row["train"] = {k: summ[k] for k in ("epochs", "best_epoch", "best_val_total",
+                                         "best_val_loss", "stopped_early") if k in summ}
+    if (tr / "results.csv").exists():
+        with (tr / "results.csv").open() as f:
+            rows = list(csv.DictReader(f))
+        row["train"]["val_total"] = [float(r["val_total"]) for r in rows if r.get("val_total")]
+        row["train"]["images_per_s"] = [float(r["images_per_s"]) for r in rows
+                                        if r.get("images_per_s")]
+    row["tracker"] = {}
+    for run in TEST:
+        p = ev / "bag" / run / "metrics.json"
+        if p.exists():
+            b = json.loads(p.read_text())
+            row["tracker"][run] = {"precision": b["precision"], "recall": b["recall"],
+                                   "pos_median_m": b["position_error_m"]["median"],
+                                   "yaw_median_deg": b["yaw_error_deg"]["median"]}
+    return row
+
+
+def _model_lines(models: dict[str, dict[int, dict]]) -> list[str]:
+    if not models:
+        return []
+    lines = ["## Models on the in-context test (test_in: s1_r5, s2_r5, s4_r5; exact labels)",
+             "", "| arm | seed | recall 1 m | recall 2 m | precision | pos median m | yaw "
+             "median deg | best epoch / epochs | val loss per epoch |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for arm in ARMS:
+        for seed, r in models.get(arm, {}).items():
+            tr = r["train"]
+            curve = " ".join(f"{v:.3f}" for v in tr.get("val_total", []))
+            lines.append(f"| {arm} | {seed} | {r['recall_1m']:.3f} | {r['recall_2m']:.3f} | "
+                         f"{r['precision']:.3f} | {r['pos_median_m']:.3f} | "
+                         f"{r['yaw_median_deg']:.2f} | {tr.get('best_epoch', '?')} / "
+                         f"{tr.get('epochs', '?')} | {curve} |")
+    lines += ["", "Tracked (bag_tool eval, exact truth):", "",
+              "| run | arm | seed | precision | recall | pos median m | yaw median deg |",
+              "|---|---|---|---|---|---|---|"]
+    for run in TEST:
+        for arm in ARMS:
+            for seed, r in models.get(arm, {}).items():
+                t = r["tracker"].get(run)
+                if t:
+                    lines.append(f"| {run} | {arm} | {seed} | {t['precision']:.3f} | "
+                                 f"{t['recall']:.3f} | {t['pos_median_m']:.3f} | "
+                                 f"{t['yaw_median_deg']:.2f} |")
+    missing = [f"{arm} (seeds {sorted(set(models.get('exact', {})) - set(models.get(arm, {})))})"
+               for arm in ARMS if set(models.get(arm, {})) != set(models.get("exact", {}))]
+    if missing or len(models) < len(ARMS):
+        lines += ["", f"Not evaluated yet: {missing or sorted(set(ARMS) - set(models))}."]
+    return lines
+
+
+def _floor(models: dict[str, dict[int, dict]], pairs: list[int]) -> dict:
+    """The issue's floor on the seed-mean of each arm, and the ratios of each seed's pair (the
+    spread between seeds says how much of a difference is training noise)."""
+    mean = {arm: {k: float(np.mean([models[arm][sd][k] for sd in pairs]))
+                  for k in ("recall_1m", "pos_median_m")} for arm in ARMS}
+    e, x = mean["exact"], mean["extracted"]
+    per_seed = {str(sd): {"recall_ratio": models["extracted"][sd]["recall_1m"]
+                          / models["exact"][sd]["recall_1m"],
+                          "pos_median_ratio": models["extracted"][sd]["pos_median_m"]
+                          / models["exact"][sd]["pos_median_m"]} for sd in pairs}
+    spread = {arm: {k: float(np.ptp([models[arm][sd][k] for sd in pairs]))
+                    for k in ("recall_1m", "pos_median_m")} for arm in ARMS}
+    return {"seeds": pairs, "mean": mean, "per_seed": per_seed, "seed_range": spread,
+            "recall_ratio": x["recall_1m"] / e["recall_1m"],
+            "pos_median_ratio": x["pos_median_m"] / e["pos_median_m"],
+            "recall_within_10pct": bool(x["recall_1m"] >= 0.9 * e["recall_1m"]),
+            "pos_within_10pct": bool(x["pos_median_m"] <= 1.1 * e["pos_median_m"])}
+
+
+def _floor_lines(f: dict, pairs: list[int]) -> list[str]:
+    ok = {True: "met", False: "NOT met"}
+    lines = ["", f"Floor (extracted within 10 % of exact; means over training seeds {pairs}): "
+             f"recall 1 m {f['mean']['extracted']['recall_1m']:.3f} vs "
+             f"{f['mean']['exact']['recall_1m']:.3f}, ratio {f['recall_ratio']:.3f} "
+             f"({ok[f['recall_within_10pct']]}); median position error "
+             f"{f['mean']['extracted']['pos_median_m']:.3f} vs "
+             f"{f['mean']['exact']['pos_median_m']:.3f} m, ratio {f['pos_median_ratio']:.3f} "
+             f"({ok[f['pos_within_10pct']]})."]
+    if len(pairs) > 1:
+        lines += ["", "Per training seed (extracted / exact): " + "; ".join(
+            f"seed {sd}: recall {v['recall_ratio']:.3f}, position {v['pos_median_ratio']:.3f}"
+            for sd, v in f["per_seed"].items()) + ". Range between seeds: " + "; ".join(
+            f"{arm} recall {v['recall_1m']:.3f}, position {v['pos_median_m']:.3f} m"
+            for arm, v in f["seed_range"].items()) + "."]
+    return lines
+
+
 def step_summary(a: argparse.Namespace) -> None:
     res: dict = {"settings": {k: (str(v) if isinstance(v, Path) else v)
                               for k, v in vars(a).items() if k not in ("steps", "sub")},
@@ -196,32 +309,6 @@ def step_summary(a: argparse.Namespace) -> None:
         mx = json.loads((a.sub / "ds_extracted" / "manifest.json").read_text())
         res["labels"]["splits_exact"], res["labels"]["splits_extracted"] = \
             me["splits"], mx["splits"]
-    for arm in ARMS:
-        ev = a.sub / f"eval_{arm}"
-        if not (ev / "detection_metrics.json").exists():
-            continue
-        m = json.loads((ev / "detection_metrics.json").read_text())
-        t = m["per_split"]["test_in"]
-        row = {"images": t["n_images"], "labels": t["n_labels"],
-               "recall_1m": t["recall_at_m"]["1"], "recall_2m": t["recall_at_m"]["2"],
-               "precision": t["precision"], "pos_median_m": t["position_error_m"]["median"],
-               "yaw_median_deg": t["yaw_error_deg"]["median"],
-               "per_run": {k: {"recall_1m": v["recall_at_m"]["1"],
-                               "pos_median_m": v["position_error_m"]["median"]}
-                           for k, v in m["per_run"].items()}}
-        summ = json.loads((a.sub / f"train_{arm}" / "summary.json").read_text()) \
-            if (a.sub / f"train_{arm}" / "summary.json").exists() else {}
-        row["train"] = {k: summ[k] for k in ("epochs", "best_epoch", "best_val_loss",
-                                             "train_images", "wall_s") if k in summ}
-        row["tracker"] = {}
-        for run in TEST:
-            p = ev / "bag" / run / "metrics.json"
-            if p.exists():
-                b = json.loads(p.read_text())
-                row["tracker"][run] = {"precision": b["precision"], "recall": b["recall"],
-                                       "pos_median_m": b["position_error_m"]["median"],
-                                       "yaw_median_deg": b["yaw_error_deg"]["median"]}
-        res[arm] = row
     lines = ["# End to end: drone video -> uav_extract -> make_dataset -> train -> eval",
              "", "Settings: " + ", ".join(f"{k} {v}" for k, v in res["settings"].items()), ""]
     if res["extraction"]:
@@ -243,44 +330,23 @@ def step_summary(a: argparse.Namespace) -> None:
                   f"flipped > 90 deg), width {lb['width_mean_err_m']:+.3f} m, "
                   f"length {lb['length_mean_err_m']:+.3f} m (mean, extracted - exact); "
                   f"splits exact {lb['splits_exact']}, extracted {lb['splits_extracted']}", ""]
-    have = [arm for arm in ARMS if arm in res]
-    if have:
-        lines += ["## Models on the in-context test (test_in: s1_r5, s2_r5, s4_r5; exact "
-                  "labels)", "",
-                  "| arm | recall 1 m | recall 2 m | precision | pos median m | yaw median "
-                  "deg | best epoch |", "|---|---|---|---|---|---|---|"]
-        for arm in have:
-            r = res[arm]
-            lines.append(f"| {arm} | {r['recall_1m']:.3f} | {r['recall_2m']:.3f} | "
-                         f"{r['precision']:.3f} | {r['pos_median_m']:.3f} | "
-                         f"{r['yaw_median_deg']:.2f} | {r['train'].get('best_epoch', '?')} |")
-        lines += ["", "Tracked (bag_tool eval, exact truth):", "",
-                  "| run | arm | precision | recall | pos median m | yaw median deg |",
-                  "|---|---|---|---|---|---|"]
-        for run in TEST:
-            for arm in have:
-                t = res[arm]["tracker"].get(run)
-                if t:
-                    lines.append(f"| {run} | {arm} | {t['precision']:.3f} | {t['recall']:.3f} "
-                                 f"| {t['pos_median_m']:.3f} | {t['yaw_median_deg']:.2f} |")
-        if len(have) < len(ARMS):
-            lines += ["", f"Not yet evaluated: {sorted(set(ARMS) - set(have))}: no floor "
-                      "check."]
-    if all(arm in res for arm in ARMS):
-        e, x = res["exact"], res["extracted"]
-        rec_ok = x["recall_1m"] >= 0.9 * e["recall_1m"]
-        pos_ok = x["pos_median_m"] <= 1.1 * e["pos_median_m"]
-        res["floor"] = {"recall_ratio": x["recall_1m"] / e["recall_1m"],
-                        "pos_median_ratio": x["pos_median_m"] / e["pos_median_m"],
-                        "recall_within_10pct": rec_ok, "pos_within_10pct": pos_ok}
-        lines += ["", f"Floor (extracted within 10 % of exact): recall 1 m ratio "
-                  f"{res['floor']['recall_ratio']:.3f} ({'met' if rec_ok else 'NOT met'}), "
-                  f"median position error ratio {res['floor']['pos_median_ratio']:.3f} "
-                  f"({'met' if pos_ok else 'NOT met'})."]
+    models: dict[str, dict[int, dict]] = {}       # arm -> seed -> figures
+    for arm in ARMS:
+        for seed in a.seeds:
+            row = _model_row(a, arm, seed)
+            if row is not None:
+                models.setdefault(arm, {})[seed] = row
+    res["models"] = {arm: {str(k): v for k, v in rows.items()} for arm, rows in models.items()}
+    lines += _model_lines(models)
+    pairs = [sd for sd in a.seeds if all(sd in models.get(arm, {}) for arm in ARMS)]
+    if pairs:
+        res["floor"] = _floor(models, pairs)
+        lines += _floor_lines(res["floor"], pairs)
     text = "\n".join(lines) + "\n"
     print(text)
-    (HERE / "results.md").write_text(text)
-    (HERE / "results.json").write_text(json.dumps(res, indent=1) + "\n")
+    name = f"results_{a.tag}" if a.tag else "results"   # no tag: the first, short design
+    (HERE / f"{name}.md").write_text(text)
+    (HERE / f"{name}.json").write_text(json.dumps(res, indent=1) + "\n")
 
 
 def main() -> int:
@@ -309,14 +375,32 @@ def main() -> int:
     p.add_argument("--traffic-side", choices=("right", "left", "none"), default="right",
                    help="uav_extract --traffic-side for vehicles that never moved (the "
                         "synthetic site drives on the right; none: left unresolved)")
-    p.add_argument("--weights", default="../shared/weights/yolov5n.pt")
+    p.add_argument("--weights", default="../shared/weights/yolov5n.pt",
+                   help="the start of both arms' training: the COCO YOLOv5n (the first, short "
+                        "comparison) or a ground-plane model that never saw this site's labels "
+                        "(fine-tuning, e.g. issue 11's held-out-site twin model)")
+    p.add_argument("--tag", default="",
+                   help="name of this training design: its models and evaluations go to "
+                        "WORK/<runs choice>/<tag>/{train,eval}_<arm>_s<seed> (no tag: "
+                        "train_<arm>, eval_<arm>, one seed)")
+    p.add_argument("--seeds", type=int, nargs="+",
+                   help="training seeds (default: --seed); each seed trains both arms, so the "
+                        "spread between seeds shows the training noise")
+    p.add_argument("--freeze", type=int, default=2)
     p.add_argument("--imgsz", type=int, default=320)
     p.add_argument("--epochs", type=int, default=2)
     p.add_argument("--batch", type=int, default=16)
-    p.add_argument("--max-train", type=int, default=800)
-    p.add_argument("--max-val", type=int, default=150)
+    p.add_argument("--nominal-batch", type=int, default=0, help="(0: --batch)")
+    p.add_argument("--lr0", type=float, default=None, help="(train's default)")
+    p.add_argument("--warmup-epochs", type=float, default=0.5)
+    p.add_argument("--yaw-encoding", choices=("paper", "wrapped"), default="paper")
+    p.add_argument("--max-train", type=int, default=800, help="(0: every training image)")
+    p.add_argument("--max-val", type=int, default=150, help="(0: every validation image)")
     a = p.parse_args()
     a.traffic_side = None if a.traffic_side == "none" else a.traffic_side
+    a.seeds = a.seeds or [a.seed]
+    if not a.tag and len(a.seeds) > 1:
+        p.error("--seeds with more than one seed needs --tag")
     TRAINVAL[:] = [r for r in a.trainval_runs.split(",") if r]
     if not TRAINVAL or set(TRAINVAL) - set(ALL_TRAINVAL):
         p.error(f"--trainval-runs {a.trainval_runs!r}: expected some of {ALL_TRAINVAL}")
