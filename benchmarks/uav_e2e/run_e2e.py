@@ -42,6 +42,12 @@ TRAINVAL = list(ALL_TRAINVAL)                 # --trainval-runs narrows it
 TEST = ["s1_r5", "s2_r5", "s4_r5"]
 ARMS = ("exact", "extracted")
 STEPS = ("data", "uav", "datasets", "train", "eval", "summary")
+# the training settings the summary reads back from each model's checkpoint
+TRAIN_KEYS = ("data", "weights", "seed", "epochs", "batch", "nominal_batch", "imgsz", "lr0",
+              "warmup_epochs", "freeze", "yaw_encoding", "max_train_images", "max_val_images")
+# command-line options of the training (reported from the checkpoints, not from this command)
+TRAIN_OPTS = ("weights", "continue_from", "seeds", "freeze", "imgsz", "epochs", "batch",
+              "nominal_batch", "lr0", "warmup_epochs", "yaw_encoding", "max_train", "max_val")
 
 
 def sh(cmd: list[str], log: Path | None = None) -> None:
@@ -142,7 +148,12 @@ def step_train(a: argparse.Namespace) -> None:
             opt = [] if a.lr0 is None else ["--lr0", str(a.lr0)]
             opt += [] if not a.max_train else ["--max-train-images", str(a.max_train)]
             opt += [] if not a.max_val else ["--max-val-images", str(a.max_val)]
-            sh(rp("train", "--data", str(a.sub / f"ds_{arm}"), "--weights", a.weights,
+            weights = a.weights
+            if a.continue_from:
+                # each arm goes on from its own model of the same seed in that design
+                weights = str(_model_dirs(argparse.Namespace(sub=a.sub, tag=a.continue_from),
+                                          arm, seed)[0] / "best.pt")
+            sh(rp("train", "--data", str(a.sub / f"ds_{arm}"), "--weights", weights,
                   "--freeze", str(a.freeze), "--imgsz", str(a.imgsz), "--epochs",
                   str(a.epochs), "--batch", str(a.batch), "--nominal-batch",
                   str(a.nominal_batch or a.batch), "--warmup-epochs", str(a.warmup_epochs),
@@ -215,6 +226,11 @@ def _model_row(a: argparse.Namespace, arm: str, seed: int) -> dict | None:
         row["train"]["val_total"] = [float(r["val_total"]) for r in rows if r.get("val_total")]
         row["train"]["images_per_s"] = [float(r["images_per_s"]) for r in rows
                                         if r.get("images_per_s")]
+    if (tr / "best.pt").exists():
+        from roadside_perception.model.weights import load_checkpoint
+
+        cfg = load_checkpoint(tr / "best.pt").train_config or {}
+        row["train"]["config"] = {k: cfg.get(k) for k in TRAIN_KEYS}
     row["tracker"] = {}
     for run in TEST:
         p = ev / "bag" / run / "metrics.json"
@@ -298,7 +314,8 @@ def _floor_lines(f: dict, pairs: list[int]) -> list[str]:
 
 def step_summary(a: argparse.Namespace) -> None:
     res: dict = {"settings": {k: (str(v) if isinstance(v, Path) else v)
-                              for k, v in vars(a).items() if k not in ("steps", "sub")},
+                              for k, v in vars(a).items()
+                              if k not in ("steps", "sub", "arms", *TRAIN_OPTS)},
            "trainval_runs": TRAINVAL}
     ext = f"ext_{a.traffic_side}" if a.traffic_side else "ext"
     res["extraction"] = {r: json.loads((a.work / "uav" / r / ext / "score.json").read_text())
@@ -310,7 +327,8 @@ def step_summary(a: argparse.Namespace) -> None:
         res["labels"]["splits_exact"], res["labels"]["splits_extracted"] = \
             me["splits"], mx["splits"]
     lines = ["# End to end: drone video -> uav_extract -> make_dataset -> train -> eval",
-             "", "Settings: " + ", ".join(f"{k} {v}" for k, v in res["settings"].items()), ""]
+             "", "Settings: " + ", ".join(f"{'dataset split seed' if k == 'seed' else k} {v}"
+                                         for k, v in res["settings"].items()), ""]
     if res["extraction"]:
         lines += ["## Extraction (train/val runs, against the video's exact truth)", "",
                   "| run | found | centre RMS m | yaw RMS deg | size max m | speed RMSE m/s "
@@ -337,6 +355,17 @@ def step_summary(a: argparse.Namespace) -> None:
             if row is not None:
                 models.setdefault(arm, {})[seed] = row
     res["models"] = {arm: {str(k): v for k, v in rows.items()} for arm, rows in models.items()}
+    cfgs = [r["train"].get("config", {}) for rows in models.values() for r in rows.values()]
+    if cfgs:
+        same = {k: v for k, v in cfgs[0].items() if all(c.get(k) == v for c in cfgs)}
+        res["training"] = {"common": same, "per_model": {
+            f"{arm}_s{sd}": {k: v for k, v in r["train"].get("config", {}).items()
+                             if k not in same}
+            for arm, rows in models.items() for sd, r in rows.items()}}
+        lines += ["Training (read from the models' checkpoints; the same for every model): "
+                  + ", ".join(f"{k} {v}" for k, v in same.items()) + "; per model: "
+                  + "; ".join(f"{m}: " + ", ".join(f"{k} {v}" for k, v in d.items())
+                              for m, d in res["training"]["per_model"].items()), ""]
     lines += _model_lines(models)
     pairs = [sd for sd in a.seeds if all(sd in models.get(arm, {}) for arm in ARMS)]
     if pairs:
@@ -383,6 +412,10 @@ def main() -> int:
                    help="name of this training design: its models and evaluations go to "
                         "WORK/<runs choice>/<tag>/{train,eval}_<arm>_s<seed> (no tag: "
                         "train_<arm>, eval_<arm>, one seed)")
+    p.add_argument("--continue-from", default="", metavar="TAG",
+                   help="instead of --weights, each arm and seed starts from its own best.pt "
+                        "in design TAG (a second fine-tuning stage: does the comparison hold "
+                        "as the training goes on?)")
     p.add_argument("--seeds", type=int, nargs="+",
                    help="training seeds (default: --seed); each seed trains both arms, so the "
                         "spread between seeds shows the training noise")

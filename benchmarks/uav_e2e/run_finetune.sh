@@ -4,20 +4,38 @@
 # recipe C, runs/ho_c2/best.pt from `benchmarks/twin/run_experiment.sh train_ho`) and fine-tune
 # on the site's own drone labels, exact or extracted; the same images, split, seeds and epochs.
 # Seed by seed, each arm is trained and then evaluated, so an interrupted run leaves whole
-# pairs; rerunning resumes (train --resume, finished steps skipped). From the repository root
+# pairs; rerunning resumes (train --resume, finished steps skipped). Then a second stage: each
+# arm of the seeds in CONT_SEEDS goes on from its own model for CONT_EPOCHS more epochs at a
+# lower rate (does the comparison hold as the training goes on?). From the repository root
 # after `source env.sh`, once `run_e2e.py --steps data uav datasets` has run:
 #   benchmarks/uav_e2e/run_finetune.sh [SEED...]        (default seeds: 0 1)
+#   STAGE=pairs|continue|all (default all), CONT_SEEDS (default 0), CONT_EPOCHS (default 3)
 set -euo pipefail
 WEIGHTS=${WEIGHTS:-runs/ho_c2/best.pt}
 EPOCHS=${EPOCHS:-5}
-common=(--tag ft_ho_c2 --weights "$WEIGHTS" --freeze 2 --imgsz 320 --epochs "$EPOCHS"
-        --batch 16 --nominal-batch 16 --lr0 0.01 --warmup-epochs 0.5 --yaw-encoding wrapped
-        --max-train 0 --max-val 0)
+STAGE=${STAGE:-all}
+e2e=(python benchmarks/uav_e2e/run_e2e.py)
+same=(--freeze 2 --imgsz 320 --batch 16 --nominal-batch 16 --yaw-encoding wrapped
+      --max-train 0 --max-val 0)
+first=(--tag ft_ho_c2 --weights "$WEIGHTS" --epochs "$EPOCHS" --lr0 0.01 --warmup-epochs 0.5
+       "${same[@]}")
+read -r -a cont_seeds <<< "${CONT_SEEDS:-0}"
+second=(--tag ft_ho_c2_plus3 --continue-from ft_ho_c2 --epochs "${CONT_EPOCHS:-3}" --lr0 0.003
+        --warmup-epochs 0.2 "${same[@]}")
 seeds=("$@"); [[ ${#seeds[@]} -gt 0 ]] || seeds=(0 1)
-for seed in "${seeds[@]}"; do
-  for arm in exact extracted; do
-    python benchmarks/uav_e2e/run_e2e.py --steps train eval --arms "$arm" --seeds "$seed" \
-        "${common[@]}"
+if [[ $STAGE != continue ]]; then
+  for seed in "${seeds[@]}"; do
+    for arm in exact extracted; do
+      "${e2e[@]}" --steps train eval --arms "$arm" --seeds "$seed" "${first[@]}"
+    done
   done
-done
-python benchmarks/uav_e2e/run_e2e.py --steps summary --seeds "${seeds[@]}" "${common[@]}"
+  "${e2e[@]}" --steps summary --seeds "${seeds[@]}" "${first[@]}"
+fi
+if [[ $STAGE != pairs ]]; then
+  for seed in "${cont_seeds[@]}"; do
+    for arm in exact extracted; do
+      "${e2e[@]}" --steps train eval --arms "$arm" --seeds "$seed" "${second[@]}"
+    done
+  done
+  "${e2e[@]}" --steps summary --seeds "${cont_seeds[@]}" "${second[@]}"
+fi
