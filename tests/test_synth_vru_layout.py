@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import hashlib
 import json
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,7 @@ from roadside_perception.synth.traffic import (
     CYCLISTS,
     Walker,
     build_traffic,
+    kerbs,
     sidewalk_stretches,
     walkers,
 )
@@ -176,24 +178,59 @@ def test_near_layout_run_stays_byte_identical(tmp_path: Path) -> None:
     assert got == NEAR_GOLDEN
 
 
-def test_site_layout_run_has_pedestrian_truth(tmp_path: Path) -> None:
+@pytest.mark.parametrize("layout", ["site", "site_waits"])
+def test_site_layout_run_has_pedestrian_truth(tmp_path: Path, layout: str) -> None:
     assert synth(out=tmp_path, traffic="random", look="random", distractors=True, runs=[3],
-                 duration_s=2.0, fps=2.0, width=160, height=120, vru_layout="site") == 0
+                 duration_s=2.0, fps=2.0, width=160, height=120, vru_layout=layout) == 0
     d = tmp_path / "s10_r3"
     meta = json.loads((d / "run.json").read_text())
-    assert meta["generator"]["vru_layout"] == "site"
+    assert meta["generator"]["vru_layout"] == layout
     with (d / "truth.csv").open() as f:
         peds = [r for r in csv.DictReader(f) if r["class"] == "pedestrian"]
     n_walkers = len(walkers(SceneConfig(), np.random.default_rng([0, 10, 3, 6]), -4.0, 3.0,
-                            layout="site", extent_m=EXTENT))
+                            layout=layout, extent_m=EXTENT))
     assert len({r["vehicle_id"] for r in peds}) == n_walkers
     assert {r["vehicle_id"] for r in peds} == \
         {str(u["vehicle_id"]) for u in meta["road_users"] if u["class"] == "pedestrian"}
     # a second run with the same settings is complete and skipped; 'near' is another run
     cfg = RunConfig(10, 3, duration_s=2.0, fps=2.0, traffic="random", look="random",
-                    distractors=True, vru_layout="site",
+                    distractors=True, vru_layout=layout,
                     camera=camera_config(160, 120, False, 8.0, None))
     assert run_complete(d, cfg)
     assert not run_complete(d, RunConfig(10, 3, duration_s=2.0, fps=2.0, traffic="random",
                                          look="random", distractors=True,
                                          camera=cfg.camera))
+
+
+def test_site_waits_layout_adds_long_kerb_waits_over_every_kerb() -> None:
+    # the same run's site pedestrians first, unchanged: the site data stay reproducible
+    site, waits = _people("site"), _people("site_waits")
+    for a, b in zip(site, waits, strict=True):
+        assert [(w.p0_m, w.vel_mps, w.t_start_s) for w in b[:len(a)]] == \
+            [(w.p0_m, w.vel_mps, w.t_start_s) for w in a]
+        assert 1 <= len(b) - len(a) <= 3
+    _, _, v_site = _samples("site")
+    _, _, v = _samples("site_waits")
+    # standing people: site ~1 %, near ~30 % of the in-grid pedestrian time (above)
+    assert np.mean(v_site < 0.1) < 0.03 < 0.05 < np.mean(v < 0.1) < 0.2
+    at_kerb = Counter()
+    for a, b in zip(site, waits, strict=True):
+        for w in b[len(a):]:
+            parts = w.parts()
+            assert len(parts) == 3 and parts[0].t_start_s <= T0
+            wait = parts[1].t_start_s - parts[0].t_stop_s
+            assert 0.0 <= wait <= 30.0
+            x, y = parts[1].p0_m                               # where it waits: a kerb
+            on_line = [abs(abs(c) - 9.4) < 1e-6 for c in (x, y)]   # a sidewalk centre line
+            along = abs(y) if on_line[0] else abs(x)                # ... at a crosswalk
+            assert any(on_line) and 8.6 < along < 10.4, (x, y)
+            at_kerb[(np.sign(x), np.sign(y), on_line[0])] += 1   # corner, which leg
+            if wait >= 8.0:                                    # a long wait, in the run
+                ts = T[(T > parts[0].t_stop_s) & (T < parts[1].t_start_s)]
+                if len(ts):
+                    assert np.all(np.hypot(*w.track(ts)[3:5]) == 0.0)
+    # every crosswalk end of the four-way site gets waiters (2 per corner, 8 in all), none
+    # a place prior: the least used has at least a third of the mean
+    assert len(at_kerb) == 8 and min(at_kerb.values()) > np.mean(list(at_kerb.values())) / 3
+    assert kerbs(SceneConfig(crosswalks=False)) == []
+    assert len(kerbs(SceneConfig(missing_leg="W"))) == 6

@@ -225,7 +225,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="random traffic with --distractors: 'near' (default) walkers 3-35 m "
                         "out along each leg, crossers waiting at the kerb; 'site' walkers and "
                         "groups of 2-4 on every sidewalk out to the grid, crossers who wait "
-                        "0-4 s, 2-5 cyclists (training data)")
+                        "0-4 s, 2-5 cyclists (training data); 'site_waits' the same 'site' "
+                        "pedestrians plus 1-3 crossers waiting 8-30 s at kerbs drawn over "
+                        "every crosswalk end")
     p.add_argument("--no-props", action="store_true", help="no signal poles or trees")
     p.add_argument("--site", default=None,
                    help=f"site file (layout, camera, look, grid) or a shipped site "

@@ -40,8 +40,8 @@ from .scene import SceneConfig, from_road_frame, lane_offset_m, road_of
 from .vehicles import Appearance
 
 __all__ = ["TRAFFIC_SCENARIO", "DENSITIES", "DENSITY_VEHICLES", "CONTROLS", "CYCLIST_ID0",
-           "VRU_LAYOUTS", "CYCLISTS", "legal_movements", "build_traffic", "Walker", "walkers",
-           "sidewalk_stretches", "remove_overlaps"]
+           "VRU_LAYOUTS", "CYCLISTS", "KERB_WAITERS", "KERB_WAIT_S", "kerbs", "legal_movements",
+           "build_traffic", "Walker", "walkers", "sidewalk_stretches", "remove_overlaps"]
 
 TRAFFIC_SCENARIO = 10
 DENSITIES = ("sparse", "medium", "dense", "queued")
@@ -327,10 +327,15 @@ class Walker:
 #: pedestrian layouts of a random-traffic run (``walkers(layout=)``): "near" = the first
 #: layout (walkers 3-35 m out along each leg, crossers waiting at the kerb from the start);
 #: "site" = every sidewalk stretch out to the visible grid, groups, crossers who walk up, wait
-#: a few seconds at most and walk on, and more cyclists (``CYCLISTS``)
-VRU_LAYOUTS = ("near", "site")
+#: a few seconds at most and walk on, and more cyclists (``CYCLISTS``); "site_waits" = the
+#: same run's "site" pedestrians plus ``KERB_WAITERS`` crossers who wait long at a kerb
+#: (``KERB_WAIT_S``), each at a crosswalk end drawn uniformly over every kerb of the site
+VRU_LAYOUTS = ("near", "site", "site_waits")
 #: cyclists per random-traffic run (inclusive range) by layout
-CYCLISTS = {"near": (0, 3), "site": (2, 5)}
+CYCLISTS = {"near": (0, 3), "site": (2, 5), "site_waits": (2, 5)}
+#: "site_waits": long kerb waiters per run (inclusive range) and their wait (s, uniform)
+KERB_WAITERS = (1, 3)
+KERB_WAIT_S = (8.0, 30.0)
 #: group sizes of the site layout's sidewalk walkers and their probabilities
 GROUP_SIZES = ((1, 0.55), (2, 0.25), (3, 0.12), (4, 0.08))
 MAX_WALKERS = 55                  # renderer ids 200..254
@@ -348,14 +353,24 @@ def walkers(cfg: SceneConfig, rng: np.random.Generator, t0: float, t1: float,
     placed uniformly over every sidewalk stretch from the crosswalk out to where it leaves
     ``extent_m`` = (x_min, x_max, y_min, y_max) (the detection grid, required) plus 3 m, near
     and far sidewalks alike, and 1-3 crossers who walk up to a crosswalk, wait 0-4 s, cross
-    and walk on along the far sidewalk (nobody stands still for long anywhere)."""
+    and walk on along the far sidewalk (nobody stands still for long anywhere).
+    "site_waits": exactly the "site" pedestrians of the same ``rng`` state, then 1-3 kerb
+    waiters (:func:`_kerb_waiters`: real crossers wait for their signal, up to most of a
+    run), each at a crosswalk end drawn uniformly over every kerb, so that standing people
+    are taught everywhere, not at a few corners (a place prior: the first layout's phantoms)."""
     if layout not in VRU_LAYOUTS:
         raise ConfigError(f"walkers: layout {layout!r}; expected one of {VRU_LAYOUTS!r}")
-    if layout == "site":
+    if layout in ("site", "site_waits"):
         if extent_m is None:
-            raise ConfigError("walkers: layout 'site' needs extent_m (x_min, x_max, y_min, "
-                              "y_max), the area the camera's grid covers")
-        return _site_walkers(cfg, rng, t0, t1, extent_m)
+            raise ConfigError(f"walkers: layout {layout!r} needs extent_m (x_min, x_max, "
+                              "y_min, y_max), the area the camera's grid covers")
+        out = _site_walkers(cfg, rng, t0, t1, extent_m)
+        if layout == "site_waits":
+            out += _kerb_waiters(cfg, rng, t0, t1)
+            if len(out) > MAX_WALKERS:
+                raise ConfigError(f"walkers: {len(out)} pedestrians; the renderer has ids "
+                                  f"for {MAX_WALKERS}")
+        return out
 
     out = []
     legs = cfg.legs
@@ -467,6 +482,43 @@ def _site_walkers(cfg: SceneConfig, rng: np.random.Generator, t0: float, t1: flo
     if len(out) > MAX_WALKERS:
         raise ConfigError(f"walkers: {len(out)} pedestrians; the renderer has ids for "
                           f"{MAX_WALKERS}")
+    return out
+
+
+def kerbs(cfg: SceneConfig) -> list[tuple[str, float]]:
+    """(leg, across) of every crosswalk end: both sidewalks of each leg with a crosswalk."""
+    return [(leg, side * _sidewalk_m(cfg, leg)) for leg in cfg.legs for side in (-1.0, 1.0)] \
+        if cfg.crosswalks else []
+
+
+def _kerb_waiters(cfg: SceneConfig, rng: np.random.Generator, t0: float,
+                  t1: float) -> list[Walker]:
+    """Crossers who wait long at a kerb: each at a crosswalk end of :func:`kerbs` (uniform),
+    waiting ``KERB_WAIT_S`` before crossing at a time drawn over the run and up to half a wait
+    after it (so some stand for the whole run, as at a long red); walked up the sidewalk
+    before, walk on along the far sidewalk after (the site crossers' parts)."""
+    ends = kerbs(cfg)
+    if not ends:
+        return []
+    out: list[Walker] = []
+    for _ in range(int(rng.integers(KERB_WAITERS[0], KERB_WAITERS[1] + 1))):
+        leg, across = ends[int(rng.integers(len(ends)))]
+        sgn = 1.0 if leg in "NE" else -1.0
+        side = abs(across)
+        cross = sum(cfg.crosswalk_m) / 2 + float(rng.uniform(-0.8, 0.8))
+        speed = float(rng.uniform(1.0, 1.6))
+        wait = float(rng.uniform(*KERB_WAIT_S))
+        t_cross = float(rng.uniform(t0 + 2.0, t1 + 0.5 * wait))
+        t_kerb = max(t_cross - wait, t0)
+        t_over = t_cross + 2 * side / speed
+        p_a, v_a = _world(cfg, leg, sgn * (cross + speed * (t_kerb - t0)), across,
+                          -sgn * speed, 0.0)
+        p_c, v_c = _world(cfg, leg, sgn * cross, across, 0.0, -np.sign(across) * speed)
+        p_o, v_o = _world(cfg, leg, sgn * cross, -across, sgn * speed, 0.0)
+        app = _clothes(rng)
+        on = Walker(p_o, v_o, t_over, max(t1, t_over), app)
+        over = Walker(p_c, v_c, t_cross, t_over, app, then=on)
+        out.append(Walker(p_a, v_a, t0, t_kerb, app, then=over))
     return out
 
 
