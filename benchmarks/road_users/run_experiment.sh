@@ -10,13 +10,14 @@ DATA=${DATA:-data/road_users}
 RUNS=${RUNS:-runs}
 rp() { nice -n "${NICE:-5}" ros2 run roadside_perception "$@"; }
 # stage OUT WEIGHTS FREEZE EPOCHS LR0 WARMUP: a class-head fine-tuning stage on $DATA/$DS (default
-# ds_cls), resumed from OUT/last.pt when it exists (EPOCHS then only overrides the epoch count)
+# ds_cls) at $IMGSZ px (default 320), resumed from OUT/last.pt when it exists (EPOCHS then only
+# overrides the epoch count)
 stage() {
   if [[ -f $1/last.pt ]]; then
     rp train --resume "$1/last.pt" --epochs "$4"
   else
     rp train --data "$DATA/${DS:-ds_cls}" --weights "$2" --road-user-classes --freeze "$3" \
-        --imgsz 320 --epochs "$4" --batch 32 --lr0 "$5" --warmup-epochs "$6" \
+        --imgsz "${IMGSZ:-320}" --epochs "$4" --batch 32 --lr0 "$5" --warmup-epochs "$6" \
         --max-val-images 400 --workers 1 --yaw-encoding wrapped --out "$1" \
         ${MAX_TRAIN:+--max-train-images "$MAX_TRAIN"}
   fi
@@ -107,6 +108,40 @@ if [[ $STEP == train5 || $STEP == all ]]; then
   DS=ds_site stage "$RUNS/road_users5" "$RUNS/road_users3/best.pt" 2 "${EPOCHS5:-6}" 0.004 0.2
 fi
 
+if [[ $STEP == data6 ]]; then
+  # sixth session (written, not run: no training slot): 100 twin runs of the 'site_waits'
+  # layout (the site pedestrians + 1-3 crossers waiting 8-30 s at kerbs drawn over every
+  # crosswalk end: s19_r1's waiting crossers regressed with the site layout's 0-4 s waits),
+  # runs 161-260 (no name repeats). ~8 min in two processes (as data5)
+  rp synth --out "$DATA/twin_waits" --traffic random --look random --distractors \
+      --vru-layout site_waits --runs 161-260 --duration-s 30 --fps 2
+fi
+
+if [[ $STEP == dataset6 ]]; then
+  # the flown runs as in ds_cls / ds_site (same test_in / test_out) + both site twins:
+  # ~11,500 train / 2,900 val images
+  rp make_dataset --runs "$DATA"/flown/s*_r* "$DATA"/twin_site/s10_r* "$DATA"/twin_waits/s10_r* \
+      --out "$DATA/ds_waits" --train-all-scenarios 10 --road-user-classes
+fi
+
+if [[ $STEP == train6 ]]; then
+  # sixth session's plan for the next training (written, NOT run). 480 px input: s2_r5's far
+  # pedestrians are 8-12 px tall at 320 px and all missed (diagnosis/R5); the camera gives
+  # 640x480, so 480 px keeps all its rows, and P3's ground cells shrink from 1.6 m to 1.07 m
+  # (two people 0.8 m apart then share a person anchor less often: sixth-session duplicate
+  # diagnosis). From R5, the recipe that relearned the image-to-ground mapping at 480 px in
+  # benchmarks/twin (C480 -> C480b): 6 epochs freeze 2 at lr0 0.01 (the box loss starts near
+  # 10 at a new input size), then 3 epochs at lr0 0.004 from its best.
+  # Expected cost: ~11,500 train images x 9 epochs ~ 104,000 images: on this machine's two
+  # shared cores at 480 px (5-8 img/s measured for C480) ~4-6 h; on one GPU (batch 32, data
+  # loading the limit) well under an hour. Then `eval` with EVAL_MODELS=R6 / R6b (add their
+  # paths below) and `diagnose6`-style runs of diagnose.py and sweep_vru.py on the tune runs.
+  IMGSZ=480 DS=ds_waits stage "$RUNS/road_users6" "$RUNS/road_users5/best.pt" 2 \
+      "${EPOCHS6:-6}" 0.01 0.5
+  IMGSZ=480 DS=ds_waits stage "$RUNS/road_users6b" "$RUNS/road_users6/best.pt" 2 \
+      "${EPOCHS6B:-3}" 0.004 0.2
+fi
+
 if [[ $STEP == diagnose || $STEP == all ]]; then
   # where R3 loses its pedestrians (diagnosis/), and the VRU settings on the tuning runs
   python benchmarks/road_users/diagnose.py "$DATA"/flown/s{1,2,4}_r5 "$DATA"/vru_test/s19_r{1,2} \
@@ -144,6 +179,8 @@ if [[ $STEP == eval || $STEP == all ]]; then
     [[ $r == R3 ]] && m=$RUNS/road_users3/best.pt
     [[ $r == R4 ]] && m=$RUNS/road_users4/best.pt
     [[ $r == R5 ]] && m=$RUNS/road_users5/best.pt
+    [[ $r == R6 ]] && m=$RUNS/road_users6/best.pt
+    [[ $r == R6b ]] && m=$RUNS/road_users6b/best.pt
     # R3t: R3's checkpoint through the fourth session's tracker (per-category R scale); At:
     # default.pt through the fifth session's code. Their detector figures are R3's / A's
     # (same checkpoint, same NMS): SKIP_DETECTOR=1 links them
