@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 from roadside_perception.detector import class_nms, to_ground
-from roadside_perception.errors import DatasetError, ModelError
+from roadside_perception.errors import ConfigError, DatasetError, ModelError
 from roadside_perception.geometry import GridBounds
 from roadside_perception.ground_truth.labels import (
     format_labels,
@@ -194,6 +194,38 @@ def test_detector_postprocess_names_classes_and_keeps_a_group() -> None:
     assert [HEAD_CLASSES[int(boxes[k, 6])].value for k in keep] == ["car", "pedestrian",
                                                                      "pedestrian"]
     assert boxes[keep, 0].tolist() == pytest.approx([0.0, 5.0, 5.5])
+
+
+def test_cross_category_keeps_the_more_confident_of_a_vehicle_and_a_vru_inside_it() -> None:
+    """A VRU centre inside a vehicle footprint is one road user seen twice: "vehicle" (default)
+    always drops the VRU, "score" keeps whichever is more confident; elsewhere nothing moves."""
+    grid = GridBounds(-10.0, 10.0, -10.0, 10.0)
+    probs = np.eye(K)
+
+    def row(x: float, y: float, w: float, ln: float, p: float, cls: str) -> np.ndarray:
+        xy = grid.normalize(np.array([[x, y]]))[0]
+        return np.concatenate([[p, xy[0], xy[1], w / 20, ln / 20, 0.5],
+                               probs[class_index(cls)]])
+
+    pred = np.array([row(0.0, 0.0, 1.8, 4.5, 0.4, "car"),          # a faint car ...
+                     row(0.6, 0.3, 0.5, 0.5, 0.8, "pedestrian"),   # ... on a clear pedestrian
+                     row(6.0, 0.0, 1.8, 4.5, 0.9, "car"),          # a clear car ...
+                     row(6.5, 0.2, 0.5, 0.5, 0.5, "pedestrian"),   # ... and a faint one in it
+                     row(6.0, 5.0, 0.5, 0.5, 0.3, "pedestrian"),   # alone: kept by both
+                     row(0.0, 6.0, 1.8, 4.5, 0.35, "car")])        # alone: kept by both
+    boxes = to_ground(pred, grid, 20.0, 0.25)
+
+    def kept(rule: str) -> list[tuple[str, float, float]]:
+        return [(HEAD_CLASSES[int(boxes[k, 6])].value, round(float(boxes[k, 0]), 1),
+                 round(float(boxes[k, 1]), 1)) for k in class_nms(boxes, 1.0,
+                                                                  cross_category=rule)]
+
+    assert kept("vehicle") == [("car", 6.0, 0.0), ("car", 0.0, 0.0), ("car", 0.0, 6.0),
+                               ("pedestrian", 6.0, 5.0)]
+    assert kept("score") == [("car", 6.0, 0.0), ("pedestrian", 0.6, 0.3), ("car", 0.0, 6.0),
+                             ("pedestrian", 6.0, 5.0)]
+    with pytest.raises(ConfigError, match="cross_category 'x'"):
+        class_nms(boxes, 1.0, cross_category="x")
 
 
 def test_train_option_builds_the_class_head(tmp_path: Path) -> None:

@@ -19,6 +19,18 @@ Then, with the tracker of ``bag_tool eval`` fed the same detections, ``tracked``
 published (confirmed / coasting) pedestrian track lies within the gate (exact truth, so the
 UAV-truth smoothing is out of the picture; ``--uav`` adds the eval's truth distance).
 
+Duplicates and phantoms: every VRU track's birth is put in an *origin* bucket (:data:`ORIGINS`,
+:func:`_birth_origin`): ``beside_held_matched`` (within 1.5 m of a held - confirmed / coasting -
+VRU track that got a detection in the same frame: a second detection of one road user that the
+NMS kept), ``beside_held_missed`` (beside a held VRU track that got none: the track's gate missed
+its road user's detection), ``twin_birth`` (another VRU track is born within 1.5 m in the same
+frame), ``beside_tentative`` (beside a tentative VRU track, which suppresses no birth) or
+``alone``. A *lone* pedestrian (no other VRU within 1.5 m) with two or more published pedestrian
+tracks within 1.5 m has duplicates: the extra tracks (all but the nearest) are counted by their
+birth origin, and so are the published pedestrian tracks with no pedestrian within 5 m
+(phantoms, with whether they ever moved). Pedestrians with another VRU within 1.5 m (groups,
+crossers passing) are reported apart: a fix of the duplicates must not lose them.
+
 The buckets are broken down by range from the camera, by the pedestrian's height in the image
 (px, at the source resolution and at the model input), by the feet's distance to the image
 border (px, source resolution: left, right or bottom), by visible fraction and by crowding
@@ -42,14 +54,17 @@ from roadside_perception.bag.reader import open_bag
 from roadside_perception.calibration import load_calibration
 from roadside_perception.detector import GroundPlaneDetector, _inside_footprint, to_ground
 from roadside_perception.evaluation.frames import IMAGE_TYPES, FrameSource, find_topic
+from roadside_perception.evaluation.matching import Objects, match_frame
 from roadside_perception.evaluation.truth import read_truth_csv, truth_visible
 from roadside_perception.model.preprocess import preprocess_array
 from roadside_perception.model.weights import load_checkpoint
 from roadside_perception.pipeline import Perception
 from roadside_perception.road_users import HEAD_CLASSES, category
-from roadside_perception.tracking import TrackerConfig, build_tracker
+from roadside_perception.tracking import TrackerConfig, TrackStatus, build_tracker
 
 BUCKETS = ("found", "suppressed", "wrong_class", "mislocated", "low_score", "unseen")
+ORIGINS = ("beside_held_matched", "beside_held_missed", "twin_birth", "beside_tentative", "alone")
+NEAR_M = 1.5  # duplicates / group / birth-neighbour radius
 PED = [i for i, c in enumerate(HEAD_CLASSES) if c.value == "pedestrian"][0]
 
 
@@ -77,12 +92,19 @@ def diagnose(run: Path, model: Path, gate_m: float, conf: float, reduced_decode:
     truth = read_truth_csv(run / "truth.csv")
     cam = np.asarray(cal.camera_pose.position_m, float)
     records: list[dict[str, Any]] = []
+    origin: dict[int, str] = {}  # VRU track id -> birth origin (ORIGINS)
+    ever_moved: set[int] = set()  # VRU track ids published as moving at least once
+    phantom_tracks: Counter[str] = Counter()  # published ped tracks, no pedestrian in 5 m
     for stamps, images in src.images(8, perception.jpeg_min_long_side_px):
         x, _ = preprocess_array(images, det.imgsz)
         raw = det.predict(x)
         kept_lists = det.postprocess(raw)
         for s, pred, kept in zip(stamps, raw, kept_lists, strict=True):
+            before = list(perception.last_tracks)
             tracks = perception.process_detections(s, kept).vehicles
+            origin.update(_birth_origins(before, perception.last_tracks, origin))
+            ever_moved.update(t.track_id for t in tracks
+                              if t.object_class == "pedestrian" and t.moving)
             rows = truth.get(int(s), [])
             vis = truth_visible(rows, cal.grid)
             cls = [r.get("class") or "car" for r in rows]
@@ -95,6 +117,10 @@ def diagnose(run: Path, model: Path, gate_m: float, conf: float, reduced_decode:
             t_xy = np.array([[t.x_m, t.y_m] for t in tr]).reshape(-1, 2)
             veh_kept = [d for d in kept if category(d.object_class) == "vehicle"]
             ped_xy = xy_all[[c == "pedestrian" for c in cls]]
+            one = _one_to_one(t_xy, xy_all, cls, vis, cal, gate_m)
+            false_pos["tracks_1to1_tp"] += len(one)
+            false_pos["tracks_1to1_fp"] += int(np.sum(cal.in_fov(t_xy) & cal.grid.contains(t_xy))
+                                               ) - len(one) if len(t_xy) else 0
             for name, pts in (("detections", k_xy[[c == "pedestrian" for c in k_cls]]),
                               ("tracks", t_xy)):
                 if len(pts):
@@ -106,6 +132,14 @@ def diagnose(run: Path, model: Path, gate_m: float, conf: float, reduced_decode:
                     if name == "detections":  # where the phantoms (no pedestrian in 5 m) sit
                         for q in pts[near > 5.0]:
                             phantom_cells[(2 * round(q[0] / 2), 2 * round(q[1] / 2))] += 1
+                    else:  # the phantom tracks by birth origin (and whether they ever moved)
+                        ok = cal.in_fov(t_xy) & cal.grid.contains(t_xy) if len(t_xy) \
+                            else np.zeros(0, bool)
+                        for t, far in zip([t for t, o in zip(tr, ok, strict=True) if o],
+                                          near > 5.0, strict=True):
+                            if far:
+                                moved = "moved" if t.track_id in ever_moved else "never_moved"
+                                phantom_tracks[f"{origin.get(t.track_id, 'alone')}:{moved}"] += 1
                     for lo, hi in ((gate_m, 2.0), (2.0, 5.0), (5.0, np.inf)):
                         false_pos[f"{name}_{lo:g}-{hi:g}m"] += int(np.sum((near > lo)
                                                                          & (near <= hi)))
@@ -146,6 +180,13 @@ def diagnose(run: Path, model: Path, gate_m: float, conf: float, reduced_decode:
                     rec["det_xy_m"] = [float(v) for v in kp[np.argmin(np.hypot(*(kp - p).T))]]
                 dt = np.hypot(*(t_xy - p).T) if len(t_xy) else np.zeros(0)
                 rec["tracked"] = bool(len(dt)) and float(dt.min()) <= gate_m
+                rec["tracked_1to1"] = i in one
+                # all but the nearest track within NEAR_M: their birth origins (duplicates
+                # when the pedestrian is alone, i.e. rec["nearest_vru_m"] > NEAR_M)
+                extra = [tr[j] for j in np.argsort(dt)[1:] if dt[j] <= NEAR_M]
+                rec["extra_track_origins"] = [origin.get(t.track_id, "alone") for t in extra]
+                rec["extra_track_status"] = [getattr(t.status, "value", str(t.status))
+                                             for t in extra]
                 if rec["tracked"]:
                     t = tr[int(np.argmin(dt))]
                     rec["track_speed_mps"] = float(t.speed_mps)
@@ -162,7 +203,71 @@ def diagnose(run: Path, model: Path, gate_m: float, conf: float, reduced_decode:
             "reduced_decode": reduced_decode, "imgsz": det.imgsz, "detector_kw": detector_kw,
             "tracker_kw": tracker_kw, "false_positives": dict(false_pos),
             "phantom_cells": [[list(k), v] for k, v in phantom_cells.most_common(8)],
+            "phantom_tracks": dict(phantom_tracks),
+            "births": dict(Counter(origin.values())),
             "records": records}
+
+
+def _is_vru(track: Any) -> bool:
+    return category(getattr(track.object_class, "value", track.object_class)) == "vru"
+
+
+def _birth_origin(xy: np.ndarray, held_matched: np.ndarray, held_missed: np.ndarray,
+                  born: np.ndarray, tentative: np.ndarray) -> str:
+    """Origin bucket of one VRU birth at ``xy`` (module docstring) from the (n, 2) positions
+    of the other VRU tracks after the frame's update: held ones matched / missed in the frame,
+    the frame's other births, and older tentative ones."""
+    def near(pts: np.ndarray) -> bool:
+        return bool(len(pts)) and bool(np.any(np.hypot(*(pts - xy).T) <= NEAR_M))
+    if near(held_matched):
+        return "beside_held_matched"
+    if near(held_missed):
+        return "beside_held_missed"
+    if near(born):
+        return "twin_birth"
+    if near(tentative):
+        return "beside_tentative"
+    return "alone"
+
+
+def _birth_origins(before: list[Any], after: list[Any], known: dict[int, str]
+                   ) -> dict[int, str]:
+    """Birth origin of each VRU track of ``after`` (the tracker's tracks after a frame) that is
+    new: not in ``known`` nor in ``before`` (the tracks before the frame)."""
+    old = {t.track_id for t in before} | set(known)
+    vru = [t for t in after if _is_vru(t)]
+    new = [t for t in vru if t.track_id not in old]
+    if not new:
+        return {}
+
+    def xy(ts: list[Any]) -> np.ndarray:
+        return np.array([[t.x_m, t.y_m] for t in ts]).reshape(-1, 2)
+    held = [t for t in vru if t.track_id in old and t.status != TrackStatus.TENTATIVE]
+    matched = xy([t for t in held if t.time_since_update_s == 0.0])
+    missed = xy([t for t in held if t.time_since_update_s > 0.0])
+    tentative = xy([t for t in vru if t.track_id in old and t.status == TrackStatus.TENTATIVE])
+    out = {}
+    for t in new:
+        others = xy([o for o in new if o is not t])
+        out[t.track_id] = _birth_origin(np.array([t.x_m, t.y_m]), matched, missed, others,
+                                        tentative)
+    return out
+
+
+def _one_to_one(t_xy: np.ndarray, xy_all: np.ndarray, cls: list[str], vis: np.ndarray,
+                cal: Any, gate_m: float) -> set[int]:
+    """Truth row indices of the visible pedestrians matched one-to-one (Hungarian, ``gate_m``,
+    :func:`rp.evaluation.matching.match_frame`) by a pedestrian track; the tracks matched to
+    a pedestrian that is not visible are neither right nor wrong (don't care)."""
+    rows = [i for i, c in enumerate(cls) if c == "pedestrian"]
+    if not len(t_xy) or not rows:
+        return set()
+    n = len(t_xy)
+    tracks = Objects.build(range(n), t_xy, np.zeros(n), np.ones(n), np.ones(n),
+                           evaluated=cal.in_fov(t_xy) & cal.grid.contains(t_xy))
+    gt = Objects.build(rows, xy_all[rows], np.zeros(len(rows)), np.ones(len(rows)),
+                       np.ones(len(rows)), evaluated=vis[rows])
+    return {rows[g] for p, g in match_frame(tracks, gt, gate_m).pairs if tracks.evaluated[p]}
 
 
 def _nearest(xy: np.ndarray, p: np.ndarray) -> float:
@@ -209,6 +314,11 @@ def tables(result: dict[str, Any]) -> str:
     fp = result.get("false_positives", {})
     lines.append(f"settings: detector {result.get('detector_kw')}, tracker "
                  f"{result.get('tracker_kw')}")
+    if fp.get("tracks_1to1_tp") is not None:
+        tp, fpn = fp["tracks_1to1_tp"], fp.get("tracks_1to1_fp", 0)
+        lines.append(f"pedestrian tracks matched one-to-one (1 m, exact truth): recall "
+                     f"{np.mean([r['tracked_1to1'] for r in recs]):.3f}, precision "
+                     f"{tp / max(tp + fpn, 1):.3f} ({tp} TP, {fpn} FP)")
     for name in ("detections", "tracks"):
         if fp.get(name + "_all"):
             lines.append(f"pedestrian {name} in the FoV: {fp[name + '_all']}, of them "
@@ -257,6 +367,30 @@ def tables(result: dict[str, Any]) -> str:
         c = Counter(min(r[key], 3) for r in recs)
         lines.append(f"{key} (duplicates): " + ", ".join(
             f"{k if k < 3 else '3+'}: {c[k]}" for k in sorted(c)))
+    lone = [r for r in recs if r["nearest_vru_m"] > NEAR_M]
+    dup = [r for r in lone if r["extra_track_origins"]]
+    if lone:
+        org = Counter(o for r in dup for o in r["extra_track_origins"])
+        lines.append(f"lone pedestrian-frames (no other VRU within {NEAR_M:g} m) with 2+ "
+                     f"pedestrian tracks within {NEAR_M:g} m: {len(dup)} of {len(lone)} "
+                     f"({len(dup) / len(lone):.3f}); their extra tracks by birth origin: "
+                     + ", ".join(f"{o} {org[o]}" for o in ORIGINS if org[o])
+                     + "; by status: " + ", ".join(f"{k} {v}" for k, v in Counter(
+                         st for r in dup for st in r.get("extra_track_status", [])).items()))
+    grp = [r for r in recs if r["nearest_vru_m"] <= NEAR_M]
+    if grp:
+        c = Counter(r["bucket"] for r in grp)
+        lines.append(f"pedestrian-frames with another VRU within {NEAR_M:g} m (groups, "
+                     f"passing): {len(grp)}, found {c['found'] / len(grp):.3f}, tracked "
+                     f"{np.mean([r['tracked'] for r in grp]):.3f}, one-to-one "
+                     f"{np.mean([r['tracked_1to1'] for r in grp]):.3f}")
+    if result.get("births"):
+        lines.append("VRU track births by origin: " + ", ".join(
+            f"{o} {result['births'].get(o, 0)}" for o in ORIGINS))
+    if result.get("phantom_tracks"):
+        lines.append("published pedestrian track-frames with no pedestrian within 5 m, by "
+                     "birth origin: " + ", ".join(f"{k} {v}" for k, v in sorted(
+                         result["phantom_tracks"].items(), key=lambda kv: -kv[1])))
     gaps = [g for r in recs for g in r["duplicate_gaps_m"]]
     if gaps:
         q = np.percentile(gaps, [10, 25, 50, 75, 90])
@@ -290,8 +424,15 @@ def _overrides(items: list[str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for item in items:
         k, _, v = item.partition("=")
-        out[k] = int(v) if v.isdigit() else (v == "True" if v in ("True", "False")
-                                               else float(v))
+        if v.isdigit():
+            out[k] = int(v)
+        elif v in ("True", "False"):
+            out[k] = v == "True"
+        else:
+            try:
+                out[k] = float(v)
+            except ValueError:
+                out[k] = v  # a word, e.g. cross_category=score
     return out
 
 

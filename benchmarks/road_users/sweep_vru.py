@@ -31,7 +31,12 @@ def _value(v: str) -> Any:
         return v == "True"
     if v == "None":
         return None
-    return int(v) if v.lstrip("-").isdigit() else float(v)
+    if v.lstrip("-").isdigit():
+        return int(v)
+    try:
+        return float(v)
+    except ValueError:
+        return v  # a word, e.g. det:cross_category=score
 
 
 def parse_setting(items: list[str]) -> tuple[str, dict[str, Any], dict[str, Any]]:

@@ -95,18 +95,39 @@ VRU_NMS_RADIUS_M = 0.3
 _VRU_INDEX = [i for i, c in enumerate(HEAD_CLASSES) if category(c) == "vru"]
 
 
+CROSS_CATEGORY = ("vehicle", "score")
+
+
 def class_nms(boxes: np.ndarray, radius_m: float = 1.0, footprint_scale: float = 1.0,
-              max_det: int = 100, vru_radius_m: float = VRU_NMS_RADIUS_M) -> np.ndarray:
-    """NMS of (M, 8) class boxes (:func:`to_ground`): per category, then VRUs inside a kept
-    vehicle's footprint dropped (module docstring). Indices sorted by descending score."""
+              max_det: int = 100, vru_radius_m: float = VRU_NMS_RADIUS_M,
+              cross_category: str = "vehicle") -> np.ndarray:
+    """NMS of (M, 8) class boxes (:func:`to_ground`, sorted by descending score): per
+    category, then a VRU whose centre lies inside a kept vehicle's footprint (one road user
+    seen twice: nobody stands inside a car) is resolved by ``cross_category``: ``"vehicle"``
+    drops the VRU, ``"score"`` keeps the more confident of the two (greedy in descending score;
+    module docstring). Indices sorted by descending score."""
+    if cross_category not in CROSS_CATEGORY:
+        raise ConfigError(f"cross_category {cross_category!r}: expected one of "
+                          f"{CROSS_CATEGORY}")
     vru = np.array([category(HEAD_CLASSES[int(c)]) == "vru" for c in boxes[:, 6]], dtype=bool)
     veh_idx, vru_idx = np.flatnonzero(~vru), np.flatnonzero(vru)
     kept_veh = veh_idx[ground_nms(boxes[veh_idx], radius_m, footprint_scale, max_det)]
     kept_vru = vru_idx[ground_nms(boxes[vru_idx], vru_radius_m, footprint_scale, max_det)]
     if len(kept_veh) and len(kept_vru):
         both = np.concatenate([kept_veh, kept_vru])
-        inside = _inside_footprint(boxes[both], footprint_scale)[:len(kept_veh), len(kept_veh):]
-        kept_vru = kept_vru[~inside.any(axis=0)]
+        nv = len(kept_veh)
+        inside = _inside_footprint(boxes[both], footprint_scale)[:nv, nv:]
+        if cross_category == "vehicle":
+            kept_vru = kept_vru[~inside.any(axis=0)]
+        else:
+            clash = np.zeros((len(both), len(both)), dtype=bool)
+            clash[:nv, nv:] = inside
+            clash |= clash.T
+            removed = np.zeros(len(both), dtype=bool)
+            for k in np.argsort(both, kind="stable"):  # descending score
+                if not removed[k]:
+                    removed |= clash[k]
+            kept_veh, kept_vru = kept_veh[~removed[:nv]], kept_vru[~removed[nv:]]
     return np.sort(np.concatenate([kept_veh, kept_vru]))[:max_det]
 
 
@@ -156,6 +177,7 @@ class GroundPlaneDetector:
         num_threads: int | None = None,
         vru_nms_radius_m: float = VRU_NMS_RADIUS_M,
         vru_conf_threshold: float | None = None,
+        cross_category: str = "vehicle",
     ) -> None:
         ckpt = checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint)
         if backend not in BACKENDS:
@@ -178,6 +200,10 @@ class GroundPlaneDetector:
             raise ConfigError(f"vru_conf_threshold: {vru_conf_threshold!r}, expected in [0, 1]")
         self.vru_conf_threshold = None if vru_conf_threshold is None \
             else float(vru_conf_threshold)
+        if cross_category not in CROSS_CATEGORY:
+            raise ConfigError(f"cross_category {cross_category!r}: expected one of "
+                              f"{CROSS_CATEGORY}")
+        self.cross_category = cross_category
         self.backend = backend
         self.device = torch.device(device)
         self._session: Any = None
@@ -265,7 +291,7 @@ class GroundPlaneDetector:
                     boxes = boxes[np.where(vru, boxes[:, 5] >= vru_conf,
                                            boxes[:, 5] >= self.conf_threshold)]
                 keep = class_nms(boxes, self.nms_radius_m, self.nms_footprint_scale,
-                                 self.max_det, self.vru_nms_radius_m)
+                                 self.max_det, self.vru_nms_radius_m, self.cross_category)
                 out.append([Detection(*map(float, boxes[k, :6]),
                                       object_class=HEAD_CLASSES[int(boxes[k, 6])].value,
                                       class_score=float(boxes[k, 7])) for k in keep])
