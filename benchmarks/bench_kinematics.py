@@ -63,6 +63,13 @@ MODELS = {"cv": TrackerConfig(motion_model="cv"), "ctrv": TrackerConfig(motion_m
           "imm + heading KF": TrackerConfig(heading_filter=True),
           "imm, nca in place of cv": TrackerConfig(imm_modes=("stationary", "nca", "ca")),
           "imm, nca beside cv": TrackerConfig(imm_modes=("stationary", "cv", "nca", "ca")),
+          "imm, path-aligned nctra/ctra": TrackerConfig(
+              imm_modes=("stationary", "nctra", "ctra")),
+          "imm, cv/ctra": TrackerConfig(imm_modes=("stationary", "cv", "ctra")),
+          "imm, nctra/ca": TrackerConfig(imm_modes=("stationary", "nctra", "ca")),
+          "imm, lnca/ctra": TrackerConfig(imm_modes=("stationary", "lnca", "ctra")),
+          "imm, lnca/ca": TrackerConfig(imm_modes=("stationary", "lnca", "ca")),
+          "imm, cv/lnca/ctra": TrackerConfig(imm_modes=("stationary", "cv", "lnca", "ctra")),
           "imm + flow prior, warm": TrackerConfig(flow_prior=True)}
 #: models whose site flow prior (rp.tracking.flow) is learned first on another draw of the
 #: same site's traffic (seed + 1: "the previous hour"), as a node that has run for a while

@@ -119,6 +119,7 @@ def frame_mse(t: np.ndarray, xy: np.ndarray, t_eval: float, v_true: np.ndarray,
 #: >= 0.3 m/s²; else cv) with the IMM's own mode models (CA white jerk 2 m/s³, and 1 m/s³);
 #: and the IMM with the opt-in "nca" smooth mode in place of "cv"
 REFERENCES = ("imm (default), ideal association", "imm, nca in place of cv, ideal association",
+              "imm, path-aligned nctra/ctra, ideal association",
               "mode-oracle KF, ca jerk 2", "mode-oracle KF, ca jerk 1")
 _MODE_ACCEL_MPS2 = 0.3
 
@@ -202,6 +203,7 @@ def run(traffic: tuple[np.ndarray, list[VehicleTruth]], seed: int, rate: float, 
     cfg = TrackerConfig()
     cfg_j1 = replace(cfg, jerk_std_mps3=1.0)
     cfg_nca = replace(cfg, imm_modes=("stationary", "nca", "ca"))
+    cfg_path = replace(cfg, imm_modes=("stationary", "nctra", "ctra"))
     rows_mse, rows_v, rows_a, rows_w, rows_settled = [], [], [], [], []
     rows_ref: list[list[float]] = []
     for veh in vehicles:
@@ -228,6 +230,7 @@ def run(traffic: tuple[np.ndarray, list[VehicleTruth]], seed: int, rate: float, 
         t_f = t_all[frames]
         refs = [imm_speeds(cfg, t_f, z, detected, sigma, ref_prior),
                 imm_speeds(cfg_nca, t_f, z, detected, sigma, ref_prior),
+                imm_speeds(cfg_path, t_f, z, detected, sigma, ref_prior),
                 mode_oracle_speeds(cfg, t_f, z, detected, sigma, ref_prior, modes),
                 mode_oracle_speeds(cfg_j1, t_f, z, detected, sigma, ref_prior, modes)]
         row_of = {int(r): i for i, r in enumerate(frames)}

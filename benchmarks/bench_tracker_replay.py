@@ -21,11 +21,16 @@ tracker).
         bags/sample bags/turns data/runs/s1_r5 ... --variants default ...
 
 Variants: ``--variants NAME ...`` from :data:`VARIANTS` (TrackerConfig overrides).
+
+``--warm-flow s1_r5=s1_r1,s1_r2,s1_r3,s1_r4``: each variant with a site flow prior is also
+replayed on the clip with the prior learned first over the listed runs of the same site (a
+node that ran through them, restarted between runs with its ``flow_prior_file``).
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import os
 import sys
 import tempfile
@@ -62,6 +67,20 @@ VARIANTS: dict[str, dict[str, Any]] = {
     # the smooth mode as nearly constant acceleration (low white jerk) in place of cv
     "imm_nca": {"imm_modes": ("stationary", "nca", "ca")},
     "imm_cv_nca": {"imm_modes": ("stationary", "cv", "nca", "ca")},  # beside cv
+    # the path-aligned (CTRA-like) modes (rp.tracking.motion.path_aligned)
+    "imm_path": {"imm_modes": ("stationary", "nctra", "ctra")},
+    "imm_cv_ctra": {"imm_modes": ("stationary", "cv", "ctra")},
+    "imm_lnca_ctra": {"imm_modes": ("stationary", "lnca", "ctra")},
+    "imm_lnca_ca": {"imm_modes": ("stationary", "lnca", "ca")},
+    "imm_cv_lnca_ctra": {"imm_modes": ("stationary", "cv", "lnca", "ctra")},
+    # the heading filter without its velocity-lag model on a motion model whose velocity
+    # turns with the path (no lag to model in turns)
+    "imm_cv_ctra_heading_kf_d0.17_nolag": {"imm_modes": ("stationary", "cv", "ctra"),
+                                           "heading_filter": True, "det_yaw_std_rad": 0.17,
+                                           "motion_heading_lag_s": 0.0},
+    "imm_path_heading_kf_d0.17_nolag": {"imm_modes": ("stationary", "nctra", "ctra"),
+                                        "heading_filter": True, "det_yaw_std_rad": 0.17,
+                                        "motion_heading_lag_s": 0.0},
 }
 
 FIGURES = (("precision", "prec", 3), ("recall", "rec", 3),
@@ -123,15 +142,61 @@ class _Replay:
         return out
 
 
+class _Blank:
+    """The detector during ``Perception.warm_up``: no detections (the recorded frames are
+    the clip's, not the warm-up's blank images)."""
+
+    def detect(self, images: list) -> list[list]:
+        return [[] for _ in images]
+
+
+class _ReplayPerception(Perception):
+    """``Perception`` over a :class:`_Replay` detector whose warm-up (``run_eval`` warms the
+    perception before its model pass) takes no recorded frame."""
+
+    def warm_up(self, *args: Any, **kwargs: Any) -> Any:
+        detector, self.detector = self.detector, _Blank()
+        try:
+            return super().warm_up(*args, **kwargs)
+        finally:
+            self.detector = detector
+
+
 def replay(clip: Path, frames: list[tuple[int, list]], overrides: dict[str, Any],
-           grid: Any) -> dict[str, Any]:
+           grid: Any, flow: Any = None) -> dict[str, Any]:
+    """``run_eval`` of ``clip`` with its recorded detections through ``TrackerConfig(
+    **overrides)``; ``flow``: a site flow prior (``rp.tracking.flow``) to start from."""
     cal = load_calibration(resolve_inputs(clip, None, None, None).calibration)
     cfg = TrackerConfig(on_time_backwards="reset", **overrides)
-    perception = Perception(_Replay(frames), build_tracker(cfg, cal, grid=grid),
-                            site_id=cal.site_id, sensor_id="replay", frame_id=cal.frame_id,
-                            geodetic_deg=getattr(cal, "geodetic_deg", None))
+    tracker = build_tracker(cfg, cal, grid=grid)
+    if flow is not None:
+        tracker.flow = copy.deepcopy(flow)
+    perception = _ReplayPerception(_Replay(frames), tracker,
+                                   site_id=cal.site_id, sensor_id="replay", frame_id=cal.frame_id,
+                                   geodetic_deg=getattr(cal, "geodetic_deg", None))
     with tempfile.TemporaryDirectory() as tmp:
-        return run_eval(clip, Path(tmp), cfg=EvalConfig(figures=False), perception=perception)
+        return run_eval(clip, Path(tmp), cfg=EvalConfig(figures=False), perception=perception), \
+            tracker
+
+
+def warm_flow(clips: list[Path], cache: Path, overrides: dict[str, Any], grid: Any) -> Any:
+    """The site flow prior a node running ``TrackerConfig(**overrides)`` has after ``clips``
+    in turn (the prior carried from one to the next, restarted between clips through
+    ``save_flow`` / ``load_flow`` as the node's ``flow_prior_file`` does); None if the
+    variant has no flow prior."""
+    from roadside_perception.tracking.flow import load_flow, save_flow
+
+    flow = None
+    for clip in clips:
+        _, tracker = replay(clip, read_detections_csv(cache / f"{clip.name}.detections.csv"),
+                            overrides, grid, flow)
+        if tracker.flow is None:
+            return None
+        with tempfile.TemporaryDirectory() as tmp:
+            save_flow(tracker.flow, Path(tmp) / "flow.json")
+            load_flow(tracker.flow, Path(tmp) / "flow.json")
+        flow = tracker.flow
+    return flow
 
 
 def gate_verdict(clip_name: str, metrics: dict[str, Any]) -> str:
@@ -154,6 +219,10 @@ def main() -> None:
     p.add_argument("--cache", type=Path, required=True, help="folder of the detection CSVs")
     p.add_argument("--export", action="store_true", help="run the model first (once)")
     p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    p.add_argument("--warm-flow", nargs="+", default=[], metavar="SUFFIX=RUN,...",
+                   help="also replay each clip whose name ends with SUFFIX with the site flow "
+                        "prior learned first over the comma-separated runs (clip folders "
+                        "beside it), e.g. s1_r5=s1_r1,s1_r2,s1_r3,s1_r4 (warm_flow)")
     p.add_argument("--out", type=Path)
     args = p.parse_args()
     args.cache.mkdir(parents=True, exist_ok=True)
@@ -175,12 +244,27 @@ def main() -> None:
 
             grid = GridBounds(**load_checkpoint(_model()).grid)
         frames = read_detections_csv(csv_path)
+        warm_runs = [r for spec in args.warm_flow for suffix, _, runs in [spec.partition("=")]
+                     if clip.name.endswith(suffix) for r in runs.split(",")]
+        for run in warm_runs:  # the warm-up clips' detections, exported once as well
+            warm_csv = args.cache / f"{run}.detections.csv"
+            if not warm_csv.exists():
+                export(clip.parent / run, warm_csv)
         for name in args.variants:
-            m = replay(clip, frames, VARIANTS[name], grid)
-            cells = [("-" if (v := _value(m, k)) is None else f"{v:.{d}f}") for k, _, d in FIGURES]
-            verdict = gate_verdict(clip.name, m) if clip.name in ("sample", "turns") else "-"
-            lines.append(f"| {clip.name} | {name} | " + " | ".join(cells) + f" | {verdict} |")
-            print(lines[-1], file=sys.stderr, flush=True)
+            flows = [("", None)]
+            if warm_runs:
+                flow = warm_flow([clip.parent / r for r in warm_runs], args.cache,
+                                 VARIANTS[name], grid)
+                if flow is not None:
+                    flows.append((f", flow warmed on {'+'.join(warm_runs)}", flow))
+            for label, flow in flows:
+                m, _ = replay(clip, frames, VARIANTS[name], grid, flow)
+                cells = [("-" if (v := _value(m, k)) is None else f"{v:.{d}f}")
+                         for k, _, d in FIGURES]
+                verdict = gate_verdict(clip.name, m) if clip.name in ("sample", "turns") else "-"
+                lines.append(f"| {clip.name} | {name}{label} | " + " | ".join(cells)
+                             + f" | {verdict} |")
+                print(lines[-1], file=sys.stderr, flush=True)
     lines.append(f"\nload average at end {os.getloadavg()[0]:.2f}")
     text = "\n".join(lines)
     print(text)

@@ -40,6 +40,8 @@ CONFIGS = {
                              imm_modes=("stationary", "cv", "ca", "ct")),
     "with nca": TrackerConfig(on_time_backwards="reset",
                               imm_modes=("stationary", "cv", "nca", "ca")),
+    "path-aligned": TrackerConfig(on_time_backwards="reset",
+                                  imm_modes=("stationary", "cv", "lnca", "nctra", "ctra")),
 }
 
 
@@ -109,13 +111,14 @@ def test_the_pin_fails_for_a_wrong_covariance_update(monkeypatch: pytest.MonkeyP
 
 
 def _filters(rng: np.random.Generator) -> list[Any]:
-    """Motion filters of three IMM configs (two mode sets, other noise) and the VRU settings
+    """Motion filters of four IMM configs (three mode sets, other noise) and the VRU settings
     (cv), interleaved, with different states (a few steps of their own)."""
     cfgs = [CONFIGS["default"], CONFIGS["with ct"], CONFIGS["default"].for_vru(),
-            TrackerConfig(accel_std_mps2=3.0, stationary_entry_speed_mps=2.0)]
+            TrackerConfig(accel_std_mps2=3.0, stationary_entry_speed_mps=2.0),
+            CONFIGS["path-aligned"]]
     out = []
-    for k in range(11):
-        f = make_motion_filter(cfgs[k % 4], rng.normal(0.0, 20.0, 2), 0.3 * k)
+    for k in range(14):
+        f = make_motion_filter(cfgs[k % 5], rng.normal(0.0, 20.0, 2), 0.3 * k)
         for _ in range(3 + k % 3):
             f.predict(0.1)
             f.update(f.xy_m + rng.normal(0.0, 0.5, 2) + [0.8, 0.1 * k],
@@ -150,7 +153,7 @@ def test_one_pass_over_all_tracks_is_each_filter_alone() -> None:
         for fb, fa in zip(batch, alone, strict=True):
             for a, b in zip(_state(fb), _state(fa), strict=True):
                 assert np.array_equal(a, b), f"step {step}: {type(fb).__name__}"
-    assert len({id(f._cfg) for f in batch if hasattr(f, "imm")}) == 3  # three IMM groups
+    assert len({id(f._cfg) for f in batch if hasattr(f, "imm")}) == 4  # four IMM groups
 
 
 def test_mix_is_filterpys_loops_bit_for_bit() -> None:

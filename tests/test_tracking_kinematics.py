@@ -10,7 +10,7 @@ from roadside_msgs_py import TrackStatus
 from roadside_perception.calibration import load_calibration
 from roadside_perception.detection import Detection
 from roadside_perception.tracking import SensorModel, Tracker, TrackerConfig, build_tracker
-from roadside_perception.tracking.motion import imm_transition_matrix
+from roadside_perception.tracking.motion import imm_transition_matrix, path_aligned
 from roadside_perception.tracking.scenarios import (
     Segment,
     intersection_traffic,
@@ -248,3 +248,71 @@ def test_nca_smooth_mode_keeps_a_sustained_acceleration() -> None:
                              for i in np.flatnonzero(accelerating)]
     assert np.mean(bias["cv"]) < -0.2  # the constant-velocity mode trails the pull-away
     assert abs(np.mean(bias["nca"])) < 0.5 * abs(np.mean(bias["cv"]))
+
+
+def test_path_aligned_transition_follows_the_arc_and_its_jacobian() -> None:
+    """``path_aligned`` (the "nctra" / "ctra" modes' prediction) moves a vehicle along its
+    circle exactly, is the Cartesian CA where it does not turn, and its analytic Jacobian is
+    the finite-difference one (also for long coasting steps, and through the series branch
+    of small turns)."""
+    # 10 m/s with a 5 m/s² centripetal acceleration: R = 20 m, ω = 0.5 rad/s; a quarter turn
+    x = np.array([[0.0, 0.0, 10.0, 0.0, 0.0, 5.0, 0.3]])
+    out, _ = path_aligned(x, np.pi, turn_speed_mps=0.0)
+    np.testing.assert_allclose(out[0], [20.0, 20.0, 0.0, 10.0, -5.0, 0.0, 0.3], atol=1e-9)
+    straight = np.array([[1.0, 2.0, 10.0, 0.0, 1.0, 0.0, 0.0]])
+    np.testing.assert_allclose(path_aligned(straight, 2.0, 1.0)[0][0],
+                               [23.0, 2.0, 12.0, 0.0, 1.0, 0.0, 0.0], atol=1e-12)
+    rng = np.random.default_rng(0)
+    xs = rng.normal(size=(40, 7)) * np.array([10, 10, 5, 5, 2, 2, 0.3])
+    xs[:5, 4:6] = 1e-4 * xs[:5, 2:4]  # nearly straight: the series branch
+    for dt in (0.1, 1.0, 3.0):
+        _, J = path_aligned(xs, dt, 1.0)
+        h = 1e-6
+        for j in range(7):
+            d = np.zeros(7)
+            d[j] = h
+            col = (path_aligned(xs + d, dt, 1.0)[0] - path_aligned(xs - d, dt, 1.0)[0]) / (2 * h)
+            np.testing.assert_allclose(J[:, :, j], col, atol=1e-6)
+
+
+def test_path_aligned_modes_read_a_turn_as_a_turn() -> None:
+    """A Cartesian CA-type mode extrapolates the stale direction of a turn's centripetal
+    acceleration along a straight line and reads the turn as speeding up; the path-aligned
+    modes turn the velocity (and the acceleration) with the path: on a constant-speed
+    half turn (R = 12 m at 6 m/s) their speed bias is a fraction of the Cartesian ones'."""
+    w = 0.5
+    segs = [Segment(3.0), Segment(np.pi / w, 0.0, w), Segment(3.0)]
+    st = stamps_ns(6.0 + np.pi / w, 10.0)
+    truth = trajectory(segs, st, speed0_mps=6.0)
+    t_s = (st - st[0]) * 1e-9
+    turning = np.flatnonzero((t_s > 4.0) & (t_s < 3.0 + np.pi / w))
+    bias: dict[tuple[str, ...], float] = {}
+    for modes in (("stationary", "cv", "ca"), ("stationary", "nca", "ca"),
+                  ("stationary", "nctra", "ctra")):
+        errs = []
+        for seed in range(3):
+            dets = [[d] for d in noisy_detections(truth, np.random.default_rng(seed))]
+            out = _run(Tracker(TrackerConfig(imm_modes=modes)), st, dets)
+            errs += [out[i][0].speed_mps - truth.speed_mps[i] for i in turning]
+        bias[modes] = float(np.mean(errs))
+    cartesian = min(bias[("stationary", "cv", "ca")], bias[("stationary", "nca", "ca")])
+    assert cartesian > 0.15  # both Cartesian sets overestimate the speed in the turn
+    assert abs(bias[("stationary", "nctra", "ctra")]) < 0.4 * cartesian
+
+
+def test_lnca_drops_the_lateral_acceleration_and_keeps_the_longitudinal() -> None:
+    """``path_aligned(turn=False)`` (the "lnca" mode): the acceleration along the heading is
+    extrapolated on a straight line, the normal part (a made-up turn on a straight path) is
+    dropped; at a standstill (no heading) the whole acceleration is kept, as "nca" does."""
+    out, _ = path_aligned(np.array([[0.0, 0.0, 10.0, 0.0, 1.0, 3.0, 0.0]]), 1.0, 0.0, turn=False)
+    np.testing.assert_allclose(out[0], [10.5, 0.0, 11.0, 0.0, 1.0, 0.0, 0.0], atol=1e-12)
+    still, _ = path_aligned(np.array([[0.0, 0.0, 0.0, 0.0, 1.0, 2.0, 0.0]]), 1.0, 1.0, turn=False)
+    np.testing.assert_allclose(still[0], [0.5, 1.0, 1.0, 2.0, 1.0, 2.0, 0.0], atol=1e-12)
+    xs = np.random.default_rng(1).normal(size=(20, 7)) * np.array([10, 10, 5, 5, 2, 2, 0.3])
+    _, J = path_aligned(xs, 0.5, 1.0, turn=False)
+    for j in range(7):
+        d = np.zeros(7)
+        d[j] = 1e-6
+        col = (path_aligned(xs + d, 0.5, 1.0, False)[0] - path_aligned(xs - d, 0.5, 1.0, False)[0]
+               ) / 2e-6
+        np.testing.assert_allclose(J[:, :, j], col, atol=1e-6)

@@ -71,6 +71,28 @@ Smooth mode (issue 15, ``benchmarks/results/bench_kinematics_nca_10hz.txt``, ``.
   noise is white. 0.1–0.5 m/s³ gave the same RMSE within 0.002 (scratch runs with ideal
   association, 20 vehicles: a magnitude, not tuned).
 
+Path-aligned modes (issue 15, ``rp.tracking.motion.path_aligned``; results in
+``benchmarks/results/bench_kinematics_path_10hz.txt`` and ``bench_tracker_replay_path.txt``):
+
+- ``"ctra"`` / ``"nctra"``: the "ca" / "nca" models (same white jerk, sojourn time and birth
+  weight) with the acceleration read in the velocity's frame, tangential part and turn rate
+  ``ω = v × a / (|v|² + ctra_turn_speed_mps²)`` kept over the step (CTRA), so a turn is not
+  read as speeding up; ``"lnca"``: "nca" with the lateral acceleration dropped (a straight
+  line that keeps a braking / pull-away's acceleration). All three share the IMM's Cartesian
+  state, so mixing stays exact; their predictions are extended-Kalman (analytic Jacobians).
+  On a constant-speed half turn (R 12 m, 6 m/s, σ 0.3 m) the speed bias of ("stationary",
+  "nctra", "ctra") is +0.05 m/s against +0.25 (default) and +0.49 (nca). On the traffic
+  (σ 0.3 m, 10 Hz) the turning frames' bias goes +0.26 → +0.11 m/s against nca, but overall
+  nothing moves: default 0.57 m/s / heading 4.7°; cv/ctra 0.56 / 4.7°; nctra/ctra 0.54 /
+  5.4°; lnca/ctra 0.55 / 5.0° (1 id switch). Turns are 23 % of the frames and 17–26 % of
+  the squared speed error; the rest (a track's first second, pull-away, braking) is what a
+  model of the path does not touch.
+  With the bundled model's detections every set that keeps an acceleration in its smooth
+  mode (nca, nctra, lnca) fails the accuracy gate's ``bags/sample`` yaw p95 (8.1–10.6° vs
+  7.6); ("stationary", "cv", "ctra") passes it with figures at or a little better than the
+  default (``bags/turns`` speed median 0.38 vs 0.40 m/s). Opt-in; ``ctra_turn_speed_mps``
+  (1 m/s, a car's creeping speed) is a magnitude, not tuned.
+
 Vulnerable road users (``bicycle``, ``pedestrian``; ``rp.road_users``) are tracked with
 :meth:`TrackerConfig.for_vru`: the same settings with the ``vru_*`` fields in place of their
 vehicle twins. A pedestrian walks at 1–2 m/s, stops and turns within a step, is 0.5 m wide and
@@ -90,16 +112,25 @@ from functools import lru_cache
 
 from ..errors import ConfigError
 
-__all__ = ["MOTION_MODELS", "TIME_BACKWARDS_POLICIES", "TrackerConfig"]
+__all__ = ["IMM_MODES", "IMM_PROB_MODES", "MOTION_MODELS", "PATH_ALIGNED_TWINS",
+           "TIME_BACKWARDS_POLICIES", "TURNING_PATH_MODES", "TrackerConfig"]
 
 MOTION_MODELS = ("imm", "cv", "ctrv")
-IMM_MODES = ("stationary", "cv", "nca", "ca", "ct")  # every IMM mode (rp.tracking.motion)
+IMM_MODES = ("stationary", "cv", "lnca", "nca", "nctra", "ca", "ctra", "ct")  # every IMM mode
+#: the path-aligned modes (rp.tracking.motion.path_aligned) and their Cartesian twins, whose
+#: noise, sojourn time and birth weight they take
+PATH_ALIGNED_TWINS = {"lnca": "nca", "nctra": "nca", "ctra": "ca"}
+#: the path-aligned modes that turn with the path ("lnca" goes straight)
+TURNING_PATH_MODES = ("nctra", "ctra")
+#: the modes imm_initial_probs weighs, in its order
+IMM_PROB_MODES = ("stationary", "cv", "nca", "ca", "ct")
 TIME_BACKWARDS_POLICIES = ("raise", "reset")
 
 _POSITIVE = ("stationary_entry_speed_mps", "jerk_std_mps3", "smooth_jerk_std_mps3",
              "nca_jerk_std_mps3", "stationary_pos_std_m", "stationary_sojourn_s",
              "cv_sojourn_s", "nca_sojourn_s", "ca_sojourn_s", "ct_sojourn_s",
-             "init_accel_std_mps2", "accel_std_mps2", "yaw_accel_std_rps2", "meas_std_m",
+             "ctra_turn_speed_mps", "init_accel_std_mps2", "accel_std_mps2",
+             "yaw_accel_std_rps2", "meas_std_m",
              "init_speed_std_mps", "yaw_std_rad", "sideslip_std_rad", "yaw_gate_rad",
              "init_yaw_std_rad", "init_yaw_rate_std_rps", "det_yaw_std_rad",
              "heading_yaw_accel_std_rps2", "gate_chi2", "max_coast_s", "flow_cell_m",
@@ -142,12 +173,18 @@ class TrackerConfig:
     # imm "nca" (nearly constant acceleration): the "ca" model with a low white jerk, the
     # smooth mode that keeps a braking / pull-away's acceleration (module docstring)
     nca_jerk_std_mps3: float = 0.2
+    # imm path-aligned modes "nctra" / "ctra" (the nca / ca models along a curved path:
+    # tangential acceleration and turn rate ω = (v × a)/(|v|² + ctra_turn_speed_mps²) kept;
+    # module docstring): below about this speed they fade into their Cartesian twins (the
+    # heading of a crawling vehicle is not known); a magnitude (a car's creeping speed)
+    ctra_turn_speed_mps: float = 1.0
     # imm modes, a subset of IMM_MODES in that order with "stationary" and at least one of the
-    # smooth modes "cv" / "nca"; "ct" (coordinated turn) and "nca" are opt-in (module
-    # docstring)
+    # smooth modes "cv" / "lnca" / "nca" / "nctra"; "ct" (coordinated turn), "nca" and the
+    # path-aligned "lnca" / "nctra" / "ctra" are opt-in (module docstring)
     imm_modes: tuple[str, ...] = ("stationary", "cv", "ca")
     # at birth: relative weights of (stationary, cv, nca, ca, ct), normalised over imm_modes
-    # (the others ignored); the older forms (stationary, cv, ca[, ct]) give nca cv's weight
+    # (the others ignored; a path-aligned mode takes its twin's: lnca, nctra nca's, ctra
+    # ca's); the older forms (stationary, cv, ca[, ct]) give nca cv's weight
     imm_initial_probs: tuple[float, ...] = (0.02, 0.85, 0.85, 0.08, 0.05)
     init_accel_std_mps2: float = 1.0  # imm: P0 of the acceleration (per axis)
     yaw_accel_std_rps2: float = 0.3  # ctrv and the imm "ct" mode: white turn acceleration
@@ -275,10 +312,10 @@ class TrackerConfig:
         modes = self.imm_modes
         if not isinstance(modes, tuple) or not all(isinstance(m, str) for m in modes) or \
                 list(modes) != [m for m in IMM_MODES if m in modes] or \
-                "stationary" not in modes or not {"cv", "nca"} & set(modes):
+                "stationary" not in modes or not {"cv", "lnca", "nca", "nctra"} & set(modes):
             raise ConfigError(f"TrackerConfig.imm_modes: expected a subset of {IMM_MODES} in "
-                              f"that order with 'stationary' and 'cv' or 'nca' (or both), "
-                              f"got {modes!r}")
+                              f"that order with 'stationary' and at least one smooth mode "
+                              f"('cv', 'lnca', 'nca' or 'nctra'), got {modes!r}")
         if self.stop_exit_prob >= self.stop_enter_prob:
             raise ConfigError(f"TrackerConfig.stop_exit_prob {self.stop_exit_prob!r}: expected "
                               f"< stop_enter_prob {self.stop_enter_prob!r} (hysteresis)")

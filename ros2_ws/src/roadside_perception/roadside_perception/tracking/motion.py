@@ -10,8 +10,9 @@ the stamps and may vary per call.
   an interval into two predictions gives the same Q, which matters for dropped frames).
   ``P0 = diag(meas_std^2, meas_std^2, init_speed_std^2, init_speed_std^2)``, velocity 0.
 - ``"imm"`` (default) — :class:`InteractingMultipleModelFilter` over ``cfg.imm_modes``
-  (stationary / CV / CA, optionally a nearly-constant-acceleration smooth mode "nca" and a
-  coordinated-turn mode "ct"), state ``[x, y, vx, vy, ax, ay, ω]``.
+  (stationary / CV / CA, optionally a nearly-constant-acceleration smooth mode "nca", the
+  path-aligned (CTRA-like) modes "nctra" / "ctra" and a coordinated-turn mode "ct"), state
+  ``[x, y, vx, vy, ax, ay, ω]``.
 - ``"ctrv"`` — constant turn rate and velocity, ``filterpy.kalman.UnscentedKalmanFilter``
   (Merwe points α=1, β=2, κ=0: all weights ≥ 0), state ``[x, y, v, ψ, ω]`` with *signed* speed
   ``v`` along the motion heading ψ (so a π-ambiguous initial ψ is absorbed by the sign of v).
@@ -44,11 +45,17 @@ from filterpy.kalman import (
 from numpy.typing import NDArray
 
 from ..geometry import angle_diff, wrap_angle
-from .config import IMM_MODES, TrackerConfig
+from .config import (
+    IMM_MODES,
+    IMM_PROB_MODES,
+    PATH_ALIGNED_TWINS,
+    TURNING_PATH_MODES,
+    TrackerConfig,
+)
 
 __all__ = ["IMM_MODES", "InteractingMultipleModelFilter", "MotionFilter", "coordinated_turn",
-           "cv_transition", "imm_transition_matrix", "make_motion_filter", "predict_filters",
-           "update_filters"]
+           "cv_transition", "imm_transition_matrix", "make_motion_filter", "path_aligned",
+           "predict_filters", "update_filters"]
 
 log = logging.getLogger(__name__)
 
@@ -402,6 +409,116 @@ class _CoordinatedTurnKF(KalmanFilter):
         self.P_prior = self.P.copy()
 
 
+_SERIES_MAX_THETA = 0.5  # |ωT| below: the G_n integrals by their power series
+_SERIES_TERMS = 16  # 0.5**16 / 16! < 1e-17
+
+
+def _arc_integrals(w: Array, T: float) -> tuple[Array, Array, Array]:
+    """``G_n = ∫_0^T t^n e^{iωt} dt`` for n = 0, 1, 2 (complex, per element of ``w``): closed
+    form ``G_0 = (e^{iωT} − 1)/(iω)``, ``G_n = (T^n e^{iωT} − n G_{n−1})/(iω)`` where
+    ``|ωT| >= 0.5``, the power series ``T^{n+1} Σ_k (iωT)^k / (k! (k + n + 1))`` below (no
+    cancellation near the straight line)."""
+    theta = w * T
+    small = np.abs(theta) < _SERIES_MAX_THETA
+    e = np.exp(1j * theta)
+    iw = 1j * np.where(small, 1.0, w)  # no division by zero in the unused branch
+    c0 = (e - 1.0) / iw
+    c1 = (T * e - c0) / iw
+    c2 = (T * T * e - 2.0 * c1) / iw
+    s0 = np.zeros_like(e)
+    s1 = np.zeros_like(e)
+    s2 = np.zeros_like(e)
+    term = np.ones_like(e)  # (iθ)^k / k!
+    for k in range(_SERIES_TERMS):
+        s0 += term / (k + 1)
+        s1 += term / (k + 2)
+        s2 += term / (k + 3)
+        term = term * (1j * theta) / (k + 1)
+    return (np.where(small, T * s0, c0), np.where(small, T * T * s1, c1),
+            np.where(small, T**3 * s2, c2))
+
+
+def path_aligned(x: Array, dt_s: float, turn_speed_mps: float,
+                 turn: bool = True) -> tuple[Array, Array]:
+    """The path-aligned (CTRA-like) transition of IMM states ``x`` (T, 7[, 1]) ``[x, y, vx,
+    vy, ax, ay, ω]`` over ``dt_s``: ``(f(x) (T, 7), ∂f/∂x (T, 7, 7))``.
+
+    The Cartesian acceleration ``a`` is read in the path frame of the velocity ``v``: the turn
+    rate ``ω_a = (v × a) / (|v|² + s₀²)`` (s₀ = ``turn_speed_mps``; ``v × a / |v|²`` is the
+    exact turn rate of a path, s₀ fades it out at a crawl, where the heading is unknown) and
+    the tangential part ``a_t = a − ω_a J v`` (J: the rotation by +90°). Over the step the
+    tangential acceleration and the turn rate stay constant (constant turn rate and
+    acceleration): in complex numbers ``V(t) = (V + t A_t) e^{iω_a t}``, the position its
+    integral ``X + V G_0 + A_t G_1`` (:func:`_arc_integrals`), the acceleration ``A' = A_t
+    e^{iω_a T} + iω_a V'`` (its path-frame components unchanged). So the velocity turns with
+    the path instead of growing along a straight line, as a Cartesian CA extrapolating a
+    centripetal acceleration does (which reads a turn as speeding up); with ``ω_a = 0`` it is
+    the Cartesian CA exactly. ``turn=False`` (the "lnca" mode): the normal part ``ω_a J v``
+    of the acceleration is dropped and the rest, the acceleration along the heading, is
+    extrapolated along a straight line (``X + V T + A_t T²/2``, ``V + A_t T``, ``A' = A_t``):
+    a CV that keeps a braking's or a pull-away's acceleration, as "nca" does, but not the
+    lateral acceleration that position noise makes up on a straight path. The state's own ω
+    slot (the "ct" mode's) is carried unchanged. The Jacobian is analytic (checked against
+    finite differences in the tests).
+    """
+    x = np.asarray(x, dtype=np.float64).reshape(-1, _IMM_DIM)
+    T = float(dt_s)
+    V = x[:, 2] + 1j * x[:, 3]
+    A = x[:, 4] + 1j * x[:, 5]
+    vx, vy, ax, ay = x[:, 2], x[:, 3], x[:, 4], x[:, 5]
+    N = vx * vx + vy * vy + turn_speed_mps**2
+    w = (vx * ay - vy * ax) / N
+    At = A - 1j * w * V
+    # the turn rate the step turns with (0: straight), and its derivatives below
+    wt = w if turn else np.zeros_like(w)
+    G0, G1, G2 = _arc_integrals(wt, T)
+    e = np.exp(1j * wt * T)
+    Xd = V * G0 + At * G1
+    V1 = (V + T * At) * e
+    A1 = At * e + 1j * wt * V1
+    out = x.copy()
+    out[:, 0] += Xd.real
+    out[:, 1] += Xd.imag
+    out[:, 2], out[:, 3] = V1.real, V1.imag
+    out[:, 4], out[:, 5] = A1.real, A1.imag
+    # derivatives by vx, vy, ax, ay (columns 2..5)
+    dw = np.stack([(ay - 2.0 * vx * w) / N, (-ax - 2.0 * vy * w) / N, -vy / N, vx / N], axis=1)
+    dV = np.array([1.0, 1j, 0.0, 0.0])[None, :]
+    dA = np.array([0.0, 0.0, 1.0, 1j])[None, :]
+    dAt = dA - 1j * (dw * V[:, None] + w[:, None] * dV)
+    dwt = dw if turn else np.zeros_like(dw)
+    dX = dV * G0[:, None] + (1j * V * G1)[:, None] * dwt + dAt * G1[:, None] \
+        + (1j * At * G2)[:, None] * dwt
+    dV1 = (dV + T * dAt) * e[:, None] + (1j * T * V1)[:, None] * dwt
+    dA1 = dAt * e[:, None] + (1j * T * At * e)[:, None] * dwt + (1j * V1)[:, None] * dwt \
+        + 1j * wt[:, None] * dV1
+    J = np.zeros((len(x), _IMM_DIM, _IMM_DIM))
+    J[:, 0, 0] = J[:, 1, 1] = J[:, _W, _W] = 1.0
+    J[:, 0, 2:6], J[:, 1, 2:6] = dX.real, dX.imag
+    J[:, 2, 2:6], J[:, 3, 2:6] = dV1.real, dV1.imag
+    J[:, 4, 2:6], J[:, 5, 2:6] = dA1.real, dA1.imag
+    return out, J
+
+
+class _PathAlignedKF(KalmanFilter):
+    """filterpy KalmanFilter whose prediction is the (extended) path-aligned model
+    (:func:`path_aligned`); the update (positions: linear) is filterpy's. ``dt`` and
+    ``turn_speed`` are set before each prediction."""
+
+    dt = 0.1
+    turn_speed = 1.0
+    turn = True
+
+    def predict(self, u: Array | None = None, B: Array | None = None, F: Array | None = None,
+                Q: Array | None = None) -> None:
+        x, J = path_aligned(self.x, self.dt, self.turn_speed, self.turn)
+        self.F = J[0]
+        self.x = x.reshape(_IMM_DIM, 1)
+        self.P = self.F @ self.P @ self.F.T + (self.Q if Q is None else Q)
+        self.x_prior = self.x.copy()
+        self.P_prior = self.P.copy()
+
+
 def imm_transition_matrix(dt_s: float, sojourn_s: tuple[float, ...],
                           speed_mps: float = 0.0, entry_speed_mps: float = math.inf) -> Array:
     """Markov mode-switch matrix over ``dt_s``; mode 0 is *stationary*, the others move
@@ -451,15 +568,18 @@ def _transition_base(dt_s: float, sojourn_s: tuple[float, ...]) -> tuple[Array, 
 @functools.lru_cache(maxsize=16)
 def _imm_step(dt_s: float, cfg: TrackerConfig) -> tuple[tuple[Array | None, Array], ...]:
     """Per mode of ``cfg.imm_modes``, the (F, Q) of one prediction over ``dt_s`` (F None for
-    "ct", whose Jacobian depends on the state). A pure function of ``dt_s`` and the (frozen)
-    config, so every track of a frame shares one set (constant frame rate: one set per run);
-    read-only arrays."""
+    "ct" and the path-aligned modes, whose Jacobians depend on the state). A pure function of
+    ``dt_s`` and the (frozen) config, so every track of a frame shares one set (constant frame
+    rate: one set per run); read-only arrays."""
     blocks = _axis_blocks(dt_s, cfg)
     eps = _IMM_EPS_VAR * dt_s
     out: list[tuple[Array | None, Array]] = []
     for mode in cfg.imm_modes:
         if mode == "ct":
             F, Q = None, coordinated_turn_noise(dt_s, cfg)
+        elif mode in PATH_ALIGNED_TWINS:  # the twin's noise, its own (extended) prediction
+            F, Q = None, _expand(blocks[PATH_ALIGNED_TWINS[mode]][1])
+            Q[_W, _W] = eps
         else:
             F, Q = _expand(blocks[mode][0]), _expand(blocks[mode][1])
             Q[_W, _W] = eps
@@ -472,7 +592,8 @@ def _imm_step(dt_s: float, cfg: TrackerConfig) -> tuple[tuple[Array | None, Arra
 @functools.lru_cache(maxsize=16)
 def _imm_step_stacked(dt_s: float, cfg: TrackerConfig) -> tuple[Array, Array]:
     """:func:`_imm_step` stacked over the modes: (F (N, 7, 7), Q (N, 7, 7)), read-only; the
-    "ct" mode's F is the identity placeholder (its prediction is its own). Built directly
+    "ct" and path-aligned modes' F is the identity placeholder (their predictions are their
+    own). Built directly
     (the same blocks as :func:`_imm_step`): with a jittering frame interval every frame has
     its own dt, so this runs once a frame."""
     blocks = _axis_blocks(dt_s, cfg)
@@ -484,7 +605,8 @@ def _imm_step_stacked(dt_s: float, cfg: TrackerConfig) -> tuple[Array, Array]:
             F[i] = np.eye(_IMM_DIM)
             Q[i] = coordinated_turn_noise(dt_s, cfg)
             continue
-        f, q = blocks[mode]
+        f, q = blocks[mode] if mode not in PATH_ALIGNED_TWINS else (
+            np.eye(3), blocks[PATH_ALIGNED_TWINS[mode]][1])
         F[i, 0:6:2, 0:6:2] = F[i, 1:6:2, 1:6:2] = f
         Q[i, 0:6:2, 0:6:2] = Q[i, 1:6:2, 1:6:2] = q
         F[i, _W, _W] = 1.0
@@ -534,8 +656,12 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
     (a smooth mode that, unlike *cv*, keeps the acceleration of a braking or a pull-away
     instead of zeroing it at every mixing; opt-in, see ``rp.tracking.config``), *ct* turns
     the velocity at the turn rate ω (:func:`coordinated_turn`, an extended-Kalman
-    prediction; white turn acceleration ``yaw_accel_std_rps2``). The linear
-    modes carry ω unchanged. Mode switches follow :func:`imm_transition_matrix` with the mean
+    prediction; white turn acceleration ``yaw_accel_std_rps2``). The path-aligned modes
+    *ctra* / *nctra* (the ca / nca noise) predict along a curve with constant tangential
+    acceleration and turn rate read from (v, a), *lnca* (nca's noise) along a straight line
+    with the acceleration along the heading only (:func:`path_aligned`; extended-Kalman
+    predictions, all tracks at once in the stacked path). The linear and path-aligned modes
+    carry ω unchanged. Mode switches follow :func:`imm_transition_matrix` with the mean
     sojourn times ``*_sojourn_s``, re-evaluated for each ``dt`` (so 10 Hz and 30 Hz behave
     alike).
 
@@ -557,8 +683,9 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
         self._modes = cfg.imm_modes
         sojourn = {"stationary": cfg.stationary_sojourn_s, "cv": cfg.cv_sojourn_s,
                    "nca": cfg.nca_sojourn_s, "ca": cfg.ca_sojourn_s, "ct": cfg.ct_sojourn_s}
-        self._sojourn = tuple(sojourn[m] for m in self._modes)
+        self._sojourn = tuple(sojourn[PATH_ALIGNED_TWINS.get(m, m)] for m in self._modes)
         self._ct = self._modes.index("ct") if "ct" in self._modes else None
+        self._path = tuple(i for i, m in enumerate(self._modes) if m in PATH_ALIGNED_TWINS)
 
     #: True: every mode's Kalman prediction and update at once on the modes' stacked arrays
     #: (:func:`predict_filters` / :func:`update_filters`, which do all the tracks of a frame
@@ -584,7 +711,7 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
                       np.stack([f.P for f in imm.filters]), imm.omega)
         for i, (f, (F, Q)) in enumerate(zip(imm.filters, _imm_step(dt_s, self._cfg),
                                             strict=True)):
-            if F is None:  # ct: its own (extended) prediction
+            if F is None:  # ct, path-aligned: their own (extended) predictions
                 f.dt = dt_s
             else:
                 f.F = F
@@ -759,6 +886,13 @@ def _predict_imm(fs: Sequence[InteractingMultipleModelFilter], dt_s: float) -> N
             x[k, ct] = x_ct.reshape(_IMM_DIM, 1)
             P[k, ct] = J @ Ps[k, ct] @ J.T + Q[ct]
             imm.filters[ct].F, imm.filters[ct].dt = J, dt_s
+    for i in f0._path:  # the path-aligned modes: their extended predictions, all tracks at once
+        x_pa, J = path_aligned(xs[:, i], dt_s, cfg.ctra_turn_speed_mps,
+                               cfg.imm_modes[i] in TURNING_PATH_MODES)
+        x[:, i] = x_pa[:, :, None]
+        P[:, i] = J @ Ps[:, i] @ np.swapaxes(J, -1, -2) + Q[i]
+        for imm, Jk in zip(imms, J, strict=True):
+            imm.filters[i].F, imm.filters[i].dt = Jk, dt_s
     _cap_variance(P, _W, _MAX_YAW_RATE_VAR)
     ex, eP = _mix(x, P, cbar[:, :, None])
     for imm, Mk, cbk, omk, xk, Pk, exk, ePk in zip(imms, M, cbar, omega, x, P, ex, eP,
@@ -856,13 +990,19 @@ def make_motion_filter(cfg: TrackerConfig, xy_m: Array, yaw_rad: float,
         vx, vy = (0.0, 0.0) if v0 is None else v0
         filters = []
         for mode in cfg.imm_modes:
-            kf = (_CoordinatedTurnKF if mode == "ct" else KalmanFilter)(dim_x=_IMM_DIM, dim_z=2)
+            kind = (_CoordinatedTurnKF if mode == "ct" else _PathAlignedKF
+                    if mode in PATH_ALIGNED_TWINS else KalmanFilter)
+            kf = kind(dim_x=_IMM_DIM, dim_z=2)
+            if mode in PATH_ALIGNED_TWINS:
+                kf.turn_speed = cfg.ctra_turn_speed_mps
+                kf.turn = mode in TURNING_PATH_MODES
             kf.x = np.array([[xy_m[0]], [xy_m[1]], [vx], [vy], [0.0], [0.0], [0.0]])
             kf.H = _H7.copy()
             kf.R = R0.copy()
             kf.P = p0.copy()
             filters.append(kf)
-        mu0 = np.array([cfg.imm_initial_probs[IMM_MODES.index(m)] for m in cfg.imm_modes])
+        mu0 = np.array([cfg.imm_initial_probs[IMM_PROB_MODES.index(
+            PATH_ALIGNED_TWINS.get(m, m))] for m in cfg.imm_modes])
         mu0 = np.maximum(mu0, _IMM_MIN_PROB)
         imm = IMMEstimator(filters, mu0 / mu0.sum(), np.full((len(filters),) * 2,
                                                                1.0 / len(filters)))
