@@ -175,8 +175,9 @@ def replay(clip: Path, frames: list[tuple[int, list]], overrides: dict[str, Any]
                                    site_id=cal.site_id, sensor_id="replay", frame_id=cal.frame_id,
                                    geodetic_deg=getattr(cal, "geodetic_deg", None))
     with tempfile.TemporaryDirectory() as tmp:
-        return run_eval(clip, Path(tmp), cfg=EvalConfig(figures=False), perception=perception), \
-            tracker
+        # one detection thread: the recorded frames are handed out in bag order
+        return run_eval(clip, Path(tmp), cfg=EvalConfig(figures=False, detect_workers=1),
+                        perception=perception), tracker
 
 
 def warm_flow(clips: list[Path], cache: Path, overrides: dict[str, Any], grid: Any) -> Any:

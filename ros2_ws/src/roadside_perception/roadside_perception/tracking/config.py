@@ -72,7 +72,7 @@ Smooth mode (issue 15, ``benchmarks/results/bench_kinematics_nca_10hz.txt``, ``.
   association, 20 vehicles: a magnitude, not tuned).
 
 Path-aligned modes (issue 15, ``rp.tracking.motion.path_aligned``; results in
-``benchmarks/results/bench_kinematics_path_10hz.txt`` and ``bench_tracker_replay_path.txt``):
+``benchmarks/results/bench_kinematics_path.txt`` and ``bench_tracker_replay_path.txt``):
 
 - ``"ctra"`` / ``"nctra"``: the "ca" / "nca" models (same white jerk, sojourn time and birth
   weight) with the acceleration read in the velocity's frame, tangential part and turn rate
