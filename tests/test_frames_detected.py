@@ -10,9 +10,21 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from roadside_perception.bag.messages import COMPRESSED_IMAGE, IMAGE
+from roadside_perception.bag.messages import image as image_msg
 from roadside_perception.bag.reader import open_bag
 from roadside_perception.bag.writer import BagWriter, compressed_image
-from roadside_perception.evaluation.frames import IMAGE_TYPES, FrameSource, find_topic
+from roadside_perception.errors import BagError
+from roadside_perception.evaluation.frames import (
+    IMAGE_TYPES,
+    FrameSource,
+    decode_image,
+    decode_onto,
+    find_topic,
+)
+from roadside_perception.model.preprocess import PAD_VALUE, letterbox, to_rgb
+
+REPO = Path(__file__).resolve().parents[1]
 
 T0 = 1_700_000_000_000_000_000
 TOPIC = "/camera/image_raw/compressed"
@@ -68,6 +80,84 @@ def test_detected_equals_images_then_detect(bag: Path, max_frames: int | None, w
     else:
         assert len(got) == max_frames and src.hit_max_frames
     assert threads and all(n.startswith("decode-detect") for n in threads)
+
+
+def _canvas_detect(canvases: np.ndarray) -> list[tuple[tuple[int, ...], float]]:
+    return [(c.shape, float(c.astype(np.float64).mean())) for c in canvases]
+
+
+@pytest.mark.parametrize("max_frames", [None, 4, 11])
+def test_detected_on_canvases_equals_images_then_letterbox(bag: Path,
+                                                           max_frames: int | None) -> None:
+    ref = _source(bag, max_frames)
+    want = [d for _, ims in ref.images(3, 32)
+            for d in _canvas_detect(np.stack([letterbox(to_rgb(im), 32)[0] for im in ims]))]
+    src = _source(bag, max_frames)
+    got = [d for _, dets in src.detected(_canvas_detect, 3, 32, 2, canvas=32) for d in dets]
+    assert got == want and len(got) == (max_frames or 23 - len(BAD))
+    assert src.failed == ref.failed and src.hit_max_frames == ref.hit_max_frames
+
+
+def _jpeg(h: int, w: int, seed: int = 0) -> bytes:
+    rng = np.random.default_rng(seed)
+    img = cv2.GaussianBlur(rng.integers(0, 255, (h, w, 3), dtype=np.uint8), (0, 0), 2)
+    return cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes()
+
+
+@pytest.mark.parametrize("kind,h,w,side", [
+    ("jpeg", 480, 640, 320),   # 1/2 scale, lands unscaled: decoded straight into the canvas
+    ("jpeg", 240, 320, None),  # full size, lands unscaled
+    ("jpeg", 640, 480, 320),   # portrait: not full rows, decoded then copied
+    ("jpeg", 600, 800, 320),   # 1/2 scale is 400 x 300: scaled down onto the canvas
+    ("jpeg", 48, 64, 320),     # enlarged
+    ("png", 480, 640, 320),
+    ("bgr8", 240, 320, None), ("rgb8", 120, 160, None), ("mono8", 240, 320, None),
+])
+def test_decode_onto_equals_decode_then_letterbox(kind: str, h: int, w: int,
+                                                  side: int | None) -> None:
+    rng = np.random.default_rng(1)
+    raw = cv2.GaussianBlur(rng.integers(0, 255, (h, w, 3), dtype=np.uint8), (0, 0), 2)
+    if kind in ("jpeg", "png"):
+        data = _jpeg(h, w) if kind == "jpeg" else cv2.imencode(".png", raw)[1].tobytes()
+        msg, msgtype = compressed_image(1, "cam", data, kind), COMPRESSED_IMAGE
+    else:
+        arr = raw[..., 0] if kind == "mono8" else raw
+        msg, msgtype = image_msg(1, "cam", arr, kind), IMAGE
+    want = letterbox(to_rgb(decode_image(msg, msgtype, side)), 320)[0]
+    canvas = np.full((320, 320, 3), PAD_VALUE, np.uint8)
+    decode_onto(canvas, msg, msgtype, side)
+    np.testing.assert_array_equal(canvas, want)
+
+
+def test_decode_onto_writes_a_fitting_jpeg_in_place_and_names_a_bad_one(monkeypatch) -> None:
+    import roadside_perception.evaluation.frames as frames
+
+    copies = []
+    real = frames.letterbox_into
+    monkeypatch.setattr(frames, "letterbox_into",
+                        lambda c, im: copies.append(not np.may_share_memory(c, im)) or
+                        real(c, im))
+    canvas = np.full((320, 320, 3), PAD_VALUE, np.uint8)
+    decode_onto(canvas, compressed_image(1, "cam", _jpeg(480, 640)), COMPRESSED_IMAGE, 320)
+    assert copies == [False]  # the decoded image *is* the canvas's rows
+    with pytest.raises(BagError, match="corrupt_compressed"):
+        decode_onto(canvas, compressed_image(1, "cam", _jpeg(480, 640)[:5000]),
+                    COMPRESSED_IMAGE, 320)
+
+
+def test_canvas_path_detects_what_the_image_path_detects_with_the_bundled_model() -> None:
+    from roadside_perception.pipeline import build_perception
+
+    p = build_perception(REPO / "models" / "default.pt", site_id="t", sensor_id="t",
+                         num_threads=1)
+    assert p.canvas_size == 320
+    bag = REPO / "bags" / "sample" / "bag"
+    a = [x for s, d in _source(bag, 24).detected(p.detect, 8, p.jpeg_min_long_side_px, 2)
+         for x in zip(s, d, strict=True)]
+    b = [x for s, d in _source(bag, 24).detected(p.detect_canvases, 8,
+                                                 p.jpeg_min_long_side_px, 2, p.canvas_size)
+         for x in zip(s, d, strict=True)]
+    assert len(a) == 24 and sum(len(d) for _, d in a) > 24 and a == b
 
 
 def test_detected_reraises_in_order_and_stops_its_threads(bag: Path) -> None:

@@ -51,10 +51,10 @@ import numpy as np
 import torch
 
 from roadside_perception.detection import Detection
-from roadside_perception.errors import ConfigError, WeightsError
+from roadside_perception.errors import ConfigError, ImageError, WeightsError
 from roadside_perception.geometry import GridBounds, unit_to_yaw
 from roadside_perception.model.export import INPUT_NAME, cached_onnx, export_onnx, ort_session
-from roadside_perception.model.preprocess import preprocess_array
+from roadside_perception.model.preprocess import canvas_to_array, preprocess_array
 from roadside_perception.model.weights import Checkpoint, load_checkpoint
 from roadside_perception.road_users import HEAD_CLASSES, category, vehicle_class_from_length
 
@@ -306,3 +306,13 @@ class GroundPlaneDetector:
         """Detections for each image (uint8 BGR by default; see rp.model.preprocess)."""
         x, _ = preprocess_array(images, self._imgsz, color)
         return self.postprocess(self.predict(x))
+
+    def detect_canvases(self, canvases: np.ndarray) -> list[list[Detection]]:
+        """Detections for a (B, imgsz, imgsz, 3) uint8 batch of RGB images already letterboxed
+        (:func:`rp.model.preprocess.letterbox_into`; e.g. JPEGs decoded straight into it):
+        :meth:`detect` without its colour conversion and letterbox copies, the same output."""
+        if canvases.ndim != 4 or canvases.shape[1:] != (self._imgsz, self._imgsz, 3) or \
+                canvases.dtype != np.uint8:
+            raise ImageError(f"canvases: shape {canvases.shape} dtype {canvases.dtype}; "
+                             f"expected (B, {self._imgsz}, {self._imgsz}, 3) uint8")
+        return self.postprocess(self.predict(canvas_to_array(canvases)))

@@ -34,6 +34,7 @@ imports rclpy.
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable
 from typing import Any
 
 import cv2
@@ -43,7 +44,8 @@ import simplejpeg
 from .errors import ImageError
 
 __all__ = ["BAD_FRAME_REASONS", "DEFAULT_MAX_PIXELS", "SUPPORTED_ENCODINGS", "BadImageMessage",
-           "compressed_msg_to_bgr", "compressed_size", "image_msg_to_bgr", "jpeg_scale_factor"]
+           "compressed_msg_to_bgr", "compressed_msg_to_rgb", "compressed_size", "image_msg_to_bgr",
+           "jpeg_scale_factor"]
 
 #: channels and the BGR view recipe per supported raw encoding
 _ENCODINGS: dict[str, int] = {
@@ -179,6 +181,21 @@ def compressed_size(data: bytes | memoryview | np.ndarray, kind: str) -> tuple[i
         i += 2 + seg_len
 
 
+def compressed_msg_to_rgb(msg: Any, *, expected_size: tuple[int, int] | None = None,
+                          max_pixels: int = DEFAULT_MAX_PIXELS, strict_jpeg: bool = True,
+                          min_long_side_px: int | None = None,
+                          out_for: Callable[[int, int], np.ndarray | None] | None = None
+                          ) -> np.ndarray:
+    """:func:`compressed_msg_to_bgr` (the same admission, strictness, scale and errors) with
+    the pixels in **RGB** order, the network's, decoded straight into a caller's buffer where
+    one fits: a JPEG is written into ``out_for(height, width)`` (its decoded size) when that
+    returns an array (a writable, C-contiguous (height, width, 3) uint8 region, e.g. the rows
+    of a letterbox canvas it lands on unscaled, :func:`rp.model.preprocess.letterbox_slot`), and
+    that array is returned; otherwise (None, or a PNG) a new array is."""
+    return _decode_compressed(msg, expected_size, max_pixels, strict_jpeg, min_long_side_px,
+                              "RGB", out_for)
+
+
 def compressed_msg_to_bgr(msg: Any, *, expected_size: tuple[int, int] | None = None,
                           max_pixels: int = DEFAULT_MAX_PIXELS,
                           strict_jpeg: bool = True,
@@ -194,6 +211,13 @@ def compressed_msg_to_bgr(msg: Any, *, expected_size: tuple[int, int] | None = N
     :func:`jpeg_scale_factor` (the admission checks above use the declared full size). Raises
     :class:`BadImageMessage` (also ``zero_size``, ``unknown_format``, ``corrupt_compressed``).
     """
+    return _decode_compressed(msg, expected_size, max_pixels, strict_jpeg, min_long_side_px,
+                              "BGR", None)
+
+
+def _decode_compressed(msg: Any, expected_size: tuple[int, int] | None, max_pixels: int,
+                       strict_jpeg: bool, min_long_side_px: int | None, colorspace: str,
+                       out_for: Callable[[int, int], np.ndarray | None] | None) -> np.ndarray:
     buf = np.frombuffer(msg.data, dtype=np.uint8)
     if buf.size == 0:
         raise BadImageMessage("zero_size", f"compressed image (format {msg.format!r}) has no data")
@@ -221,8 +245,9 @@ def compressed_msg_to_bgr(msg: Any, *, expected_size: tuple[int, int] | None = N
                               f"{_MAX_PIXELS_PER_BYTE[kind]} pixels per byte); truncated, or a"
                               " decompression bomb")
     if kind == "jpeg":
-        return _decode_jpeg(buf, strict_jpeg, (width, height),
-                            jpeg_scale_factor(width, height, min_long_side_px))
+        factor = jpeg_scale_factor(width, height, min_long_side_px)
+        out = None if out_for is None else out_for(height // factor, width // factor)
+        return _decode_jpeg(buf, strict_jpeg, (width, height), factor, colorspace, out)
     try:
         image = cv2.imdecode(buf, cv2.IMREAD_COLOR)
     except cv2.error as err:
@@ -233,7 +258,7 @@ def compressed_msg_to_bgr(msg: Any, *, expected_size: tuple[int, int] | None = N
                               f" bytes of {kind} (format {msg.format!r})")
     if image.shape[:2] != (height, width):   # e.g. an EXIF rotation applied by imdecode
         _check_expected(f"decoded {kind} frame", image.shape[1], image.shape[0], expected_size)
-    return image
+    return image if colorspace == "BGR" else cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
 def jpeg_scale_factor(width: int, height: int, min_long_side_px: int | None) -> int:
@@ -259,17 +284,24 @@ def jpeg_scale_factor(width: int, height: int, min_long_side_px: int | None) -> 
 
 
 def _decode_jpeg(buf: np.ndarray, strict: bool, size: tuple[int, int],
-                 factor: int = 1) -> np.ndarray:
+                 factor: int = 1, colorspace: str = "BGR",
+                 out: np.ndarray | None = None) -> np.ndarray:
     """libjpeg-turbo via simplejpeg, at 1/``factor`` of the declared ``size``
-    (:func:`jpeg_scale_factor`); ``strict``: any libjpeg warning (corrupt entropy data,
-    extraneous bytes, premature end) refuses the frame instead of returning a damaged image."""
+    (:func:`jpeg_scale_factor`), in ``colorspace`` ("BGR" or "RGB"), into ``out`` when given
+    (shape checked); ``strict``: any libjpeg warning (corrupt entropy data, extraneous bytes,
+    premature end) refuses the frame instead of returning a damaged image."""
     want = (size[1] // factor, size[0] // factor)  # (height, width)
+    if out is not None and (out.shape != (*want, 3) or out.dtype != np.uint8
+                            or not out.flags.c_contiguous or not out.flags.writeable):
+        raise ValueError(f"decode buffer {out.shape} {out.dtype}: expected a writable "
+                         f"C-contiguous {(*want, 3)} uint8 array")
     try:
         if factor == 1:
-            image = simplejpeg.decode_jpeg(buf, colorspace="BGR", strict=strict)
+            image = simplejpeg.decode_jpeg(buf, colorspace=colorspace, strict=strict,
+                                           buffer=out)
         else:  # simplejpeg picks the smallest libjpeg scale giving at least this size: 1/f
-            image = simplejpeg.decode_jpeg(buf, colorspace="BGR", strict=strict,
-                                           min_height=want[0], min_width=want[1])
+            image = simplejpeg.decode_jpeg(buf, colorspace=colorspace, strict=strict,
+                                           min_height=want[0], min_width=want[1], buffer=out)
     except ValueError as err:
         raise BadImageMessage("corrupt_compressed", f"JPEG ({buf.size} bytes) does not decode "
                               f"{'cleanly ' if strict else ''}(libjpeg: {str(err).strip()})"
@@ -279,7 +311,7 @@ def _decode_jpeg(buf: np.ndarray, strict: bool, size: tuple[int, int],
                               f" header declares {size[0]}x{size[1]}"
                               + (f" (decoded at 1/{factor}: expected {want[1]}x{want[0]})"
                                  if factor > 1 else ""))
-    return image
+    return image if out is None else out
 
 
 def _compressed_kind(fmt: str, buf: np.ndarray) -> str:

@@ -212,6 +212,26 @@ class Perception:
                              f"{len(images)} images; expected one list per image")
         return [list(dets) for dets in result]
 
+    @property
+    def canvas_size(self) -> int | None:
+        """The letterbox canvas side :meth:`detect_canvases` takes (the ground-plane detector's
+        ``imgsz``) in mode one_stage, else None (the detector takes only images)."""
+        if self.lifter is not None or not callable(getattr(self.detector, "detect_canvases",
+                                                           None)):
+            return None
+        size = getattr(self.detector, "imgsz", None)
+        return None if size is None else int(size)
+
+    def detect_canvases(self, canvases: np.ndarray) -> list[list[DetectionLike]]:
+        """:meth:`detect` on a (B, S, S, 3) uint8 RGB batch already letterboxed to
+        :attr:`canvas_size` (``rp.model.preprocess.letterbox_into``; the offline evaluation
+        decodes its JPEG frames straight into it); the same detections, no tracker state."""
+        result = self.detector.detect_canvases(canvases)  # type: ignore[attr-defined]
+        if len(result) != len(canvases):
+            raise ModelError(f"detector returned {len(result)} detection lists for "
+                             f"{len(canvases)} images; expected one list per image")
+        return [list(dets) for dets in result]
+
     # ---- helpers --------------------------------------------------------------------------
     def _message(self, stamp_ns: int, tracks: list[Track]) -> VehicleStateArray:
         keep = [t for t in tracks

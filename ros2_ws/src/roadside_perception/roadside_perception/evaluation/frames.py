@@ -33,7 +33,13 @@ from roadside_msgs_py import MessageError, VehicleStateArray
 from ..bag.messages import COMPRESSED_IMAGE, IMAGE, STRING
 from ..bag.reader import BagReader, TopicInfo
 from ..errors import BagError
-from ..image_decode import BadImageMessage, compressed_msg_to_bgr, image_msg_to_bgr
+from ..image_decode import (
+    BadImageMessage,
+    compressed_msg_to_bgr,
+    compressed_msg_to_rgb,
+    image_msg_to_bgr,
+)
+from ..model.preprocess import PAD_VALUE, letterbox_into, letterbox_slot, to_rgb
 from ..stamps import stamp_to_ns
 
 log = logging.getLogger(__name__)
@@ -70,6 +76,25 @@ def decode_image(msg: Any, msgtype: str, min_long_side_px: int | None = None) ->
         return np.ascontiguousarray(image_msg_to_bgr(msg))
     except BadImageMessage as err:
         raise BagError(f"{msgtype} frame dropped ({err.reason}); {err}") from err
+
+
+def decode_onto(canvas: np.ndarray, msg: Any, msgtype: str,
+                min_long_side_px: int | None = None) -> None:
+    """An image message letterboxed onto ``canvas`` ((S, S, 3) uint8 filled with the pad
+    value, RGB): what :func:`decode_image` + the detector's letterbox would give
+    (:func:`rp.model.preprocess.letterbox_into`), but a JPEG that lands on it unscaled is
+    decoded straight into its rows (:func:`rp.image_decode.compressed_msg_to_rgb`,
+    :func:`rp.model.preprocess.letterbox_slot`): no BGR image, colour conversion or copy.
+    BagError naming the problem (the canvas may then hold part of the frame)."""
+    try:
+        if msgtype == COMPRESSED_IMAGE:
+            image = compressed_msg_to_rgb(msg, min_long_side_px=min_long_side_px,
+                                          out_for=lambda h, w: letterbox_slot(canvas, h, w))
+        else:
+            image = to_rgb(image_msg_to_bgr(msg))
+    except BadImageMessage as err:
+        raise BagError(f"{msgtype} frame dropped ({err.reason}); {err}") from err
+    letterbox_into(canvas, image)
 
 
 def _stamp(msg: Any, log_stamp_ns: int) -> int:
@@ -111,12 +136,14 @@ class FrameSource:
         if imgs:
             yield stamps, imgs
 
-    def detected(self, detect: Callable[[list[np.ndarray]], Sequence[U]], batch_size: int,
-                 min_long_side_px: int | None = None, workers: int = 2
-                 ) -> Iterator[tuple[list[int], list[U]]]:
+    def detected(self, detect: Callable[[Any], Sequence[U]], batch_size: int,
+                 min_long_side_px: int | None = None, workers: int = 2,
+                 canvas: int | None = None) -> Iterator[tuple[list[int], list[U]]]:
         """Batches ``(stamps_ns, detect(bgr_images))`` in bag order, each batch *decoded and
         detected in one of* ``workers`` *threads*: the frames, failures (:attr:`failed`) and
-        ``max_frames`` of :meth:`images`, without its decode stage.
+        ``max_frames`` of :meth:`images`, without its decode stage. With ``canvas`` (a
+        letterbox side S), ``detect`` gets the batch as one (B, S, S, 3) uint8 RGB array of
+        letterboxed frames instead (:func:`decode_onto`: JPEGs decoded straight into it).
 
         The bag is read in the calling thread (~0.04 ms a frame); a worker decodes its batch of
         ``batch_size`` messages (:func:`decode_image`) and runs ``detect`` on it, so a frame
@@ -133,15 +160,25 @@ class FrameSource:
             stamps: list[int] = []
             images: list[np.ndarray] = []
             failed: list[str] = []  # per message in order: "" decoded, else the reason
+            canvases = None if canvas is None else np.full((len(batch), canvas, canvas, 3),
+                                                           PAD_VALUE, np.uint8)
             for msg, msgtype, log_ns in batch:
                 try:
-                    images.append(decode_image(msg, msgtype, min_long_side_px))
+                    if canvases is None:
+                        images.append(decode_image(msg, msgtype, min_long_side_px))
+                    else:
+                        decode_onto(canvases[len(stamps)], msg, msgtype, min_long_side_px)
                 except BagError as err:
                     failed.append(str(err).split(";")[0][:80])
+                    if canvases is not None:  # the next frame goes onto a clean canvas
+                        canvases[len(stamps)] = PAD_VALUE
                     continue
                 failed.append("")
                 stamps.append(_stamp(msg, log_ns))
-            return stamps, list(detect(images)) if images else [], failed
+            if not stamps:
+                return stamps, [], failed
+            return stamps, list(detect(images if canvases is None
+                                       else canvases[:len(stamps)])), failed
 
         reader = iter(self.reader.messages([self.info.topic]))
         limit = self.max_frames

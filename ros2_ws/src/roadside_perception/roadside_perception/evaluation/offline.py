@@ -278,7 +278,9 @@ def _predict(src: FrameSource, perception: Any, cfg: EvalConfig, progress: TextI
     With that split the model pass is a pipeline with bounded queues. With several detection
     threads (:func:`detect_plan`; onnxruntime on CPU): the bag read here -> each batch decoded
     *and* detected in one of the threads (:meth:`FrameSource.detected`; JPEG decoding and
-    onnxruntime release the GIL; results in order) -> tracking in stamp order (this thread).
+    onnxruntime release the GIL; results in order; with a ``canvas_size``, the frames decoded
+    straight onto the detector's letterbox canvases, ``detect_canvases``) -> tracking in stamp
+    order (this thread).
     With one (torch, CUDA): bag reading + decoding (one thread) -> batched detection (one
     thread) -> tracking here, so that decoding overlaps inference. Each stage runs a few
     batches ahead of the next. Other perceptions (tests' stand-ins) get ``process_batch`` or
@@ -296,7 +298,10 @@ def _predict(src: FrameSource, perception: Any, cfg: EvalConfig, progress: TextI
     try:
         if dets_out is not None:
             if decoded is None:  # each batch decoded + detected in one thread, no stage between
-                detected = src.detected(perception.detect, cfg.batch_size, side, workers)
+                canvas = getattr(perception, "canvas_size", None)
+                detected = src.detected(perception.detect if canvas is None
+                                        else perception.detect_canvases, cfg.batch_size, side,
+                                        workers, canvas)
             else:
                 detected = prefetch(ordered_map(lambda b: (b[0], perception.detect(b[1])),
                                                 decoded, workers), name="detect-prefetch")

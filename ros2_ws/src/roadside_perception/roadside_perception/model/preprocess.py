@@ -93,16 +93,46 @@ def to_rgb(image: np.ndarray, color: str = "bgr") -> np.ndarray:
 def letterbox(image_rgb: np.ndarray, imgsz: int) -> tuple[np.ndarray, Letterbox]:
     """(H, W, 3) uint8 -> (imgsz, imgsz, 3) uint8 canvas and its :class:`Letterbox`."""
     imgsz = check_imgsz(imgsz)
-    h, w = image_rgb.shape[:2]
+    canvas = np.full((imgsz, imgsz, 3), PAD_VALUE, np.uint8)
+    return canvas, letterbox_into(canvas, image_rgb)
+
+
+def _placement(h: int, w: int, imgsz: int) -> tuple[float, int, int, int, int]:
+    """(scale r, new width, new height, pad x, pad y) of an h x w image on the canvas."""
     r = imgsz / max(h, w)
     nw, nh = min(imgsz, max(1, round(w * r))), min(imgsz, max(1, round(h * r)))
+    return r, nw, nh, (imgsz - nw) // 2, (imgsz - nh) // 2
+
+
+def letterbox_into(canvas: np.ndarray, image_rgb: np.ndarray) -> Letterbox:
+    """:func:`letterbox` onto an existing (S, S, 3) uint8 ``canvas`` filled with
+    :data:`PAD_VALUE` (e.g. one image of a (B, S, S, 3) batch): the image is scaled and copied
+    in, unless it already is the canvas's :func:`letterbox_slot` (decoded in place)."""
+    imgsz = canvas.shape[0]
+    h, w = image_rgb.shape[:2]
+    r, nw, nh, px, py = _placement(h, w, imgsz)
+    region = canvas[py : py + nh, px : px + nw]
     if (nw, nh) != (w, h):
         interp = cv2.INTER_AREA if r < 1 else cv2.INTER_LINEAR
         image_rgb = cv2.resize(image_rgb, (nw, nh), interpolation=interp)
-    px, py = (imgsz - nw) // 2, (imgsz - nh) // 2
-    canvas = np.full((imgsz, imgsz, 3), PAD_VALUE, np.uint8)
-    canvas[py : py + nh, px : px + nw] = image_rgb
-    return canvas, Letterbox(r, px, py, w, h, imgsz)
+    if not np.may_share_memory(region, image_rgb):
+        region[...] = image_rgb
+    return Letterbox(r, px, py, w, h, imgsz)
+
+
+def letterbox_slot(canvas: np.ndarray, height: int, width: int) -> np.ndarray | None:
+    """The region of an (S, S, 3) ``canvas`` where a ``height`` x ``width`` image lands
+    *unscaled* (its longer side is S) as a C-contiguous view (full rows: the image is as wide
+    as the canvas), so that a decoder can write the image there directly
+    (:func:`rp.image_decode.compressed_msg_to_rgb`); None when the image would be scaled or the
+    region is not contiguous (then decode, and :func:`letterbox_into`)."""
+    imgsz = canvas.shape[0]
+    if height < 1 or width < 1:
+        return None
+    _, nw, nh, px, py = _placement(height, width, imgsz)
+    if (nw, nh) != (width, height) or nw != imgsz or not canvas.flags.c_contiguous:
+        return None
+    return canvas[py : py + nh]
 
 
 def canvas_to_array(canvases: Sequence[np.ndarray]) -> np.ndarray:
