@@ -135,9 +135,11 @@ def letterbox_slot(canvas: np.ndarray, height: int, width: int) -> np.ndarray | 
     return canvas[py : py + nh]
 
 
-def canvas_to_array(canvases: Sequence[np.ndarray]) -> np.ndarray:
-    """List of (S, S, 3) uint8 RGB canvases -> contiguous (B, 3, S, S) float32 in [0, 1]."""
-    batch = np.stack(canvases).transpose(0, 3, 1, 2)
+def canvas_to_array(canvases: Sequence[np.ndarray] | np.ndarray) -> np.ndarray:
+    """List of (S, S, 3) uint8 RGB canvases (or one (B, S, S, 3) array of them) -> contiguous
+    (B, 3, S, S) float32 in [0, 1]."""
+    batch = (canvases if isinstance(canvases, np.ndarray) and canvases.ndim == 4
+             else np.stack(canvases)).transpose(0, 3, 1, 2)
     return np.divide(batch, np.float32(255.0), dtype=np.float32)  # C-contiguous result
 
 
