@@ -62,36 +62,6 @@ def test_latest_slot_hands_off_to_a_waiting_taker_only() -> None:
     assert time.monotonic() - t0 < 1.0 and slot.take(0.0) == 99
 
 
-def test_latest_slot_until_done_waits_for_the_processing_bounded() -> None:
-    import time
-
-    slot: LatestSlot[int] = LatestSlot()
-    events: list[str] = []
-
-    def taker(work_s: float) -> None:
-        slot.take(5.0)
-        time.sleep(work_s)
-        events.append("processed")
-        slot.task_done()
-
-    th = threading.Thread(target=taker, args=(0.05,))
-    th.start()
-    while not slot._waiting:
-        time.sleep(0.001)
-    slot.put(1, hand_off_s=5.0, until_done=True)
-    events.append("put returned")
-    th.join(2.0)
-    assert events == ["processed", "put returned"]  # waited for task_done, not only the take
-    th = threading.Thread(target=taker, args=(0.5,))
-    th.start()
-    while not slot._waiting:
-        time.sleep(0.001)
-    t0 = time.monotonic()
-    slot.put(2, hand_off_s=0.05, until_done=True)  # bounded: returns before the processing ends
-    assert time.monotonic() - t0 < 0.4 and events[-1] == "put returned"
-    th.join(2.0)
-
-
 class FakeClock:
     def __init__(self) -> None:
         self.ns = 0

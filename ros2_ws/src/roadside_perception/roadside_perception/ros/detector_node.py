@@ -18,9 +18,8 @@ Parameters: :class:`rp.ros.params.DetectorConfig` (one read-only parameter per f
 
 Threading: the subscription callbacks only store the newest message in a
 :class:`~rp.ros.latest.LatestSlot` (an overwritten, unprocessed frame counts as dropped-stale),
-handing it straight to the worker when it is idle (and, for a node alone on its executor,
-waiting until the frame is processed, at most 3/4 of the frame interval: ``_enqueue``); a worker
-thread converts, runs ``Perception.process(stamp_ns, image_bgr)`` and publishes. Bad frames
+handing it straight to the worker when it is idle; a worker thread converts, runs
+``Perception.process(stamp_ns, image_bgr)`` and publishes. Bad frames
 (:class:`ImageError`) and other project errors are logged (throttled), counted per reason and
 skipped; any other exception while processing a frame is logged with its traceback (throttled),
 counted as ``internal_error`` and turns ``/diagnostics`` ERROR, and the worker goes on with the
@@ -75,8 +74,6 @@ from .params import EXECUTORS, DetectorConfig, declare_config
 
 #: longest the executor thread waits for an idle worker to take a frame (rp.ros.latest)
 HAND_OFF_S = 0.005
-#: longest it waits for the frame to be processed (the node alone on its executor)
-PROCESS_WAIT_MAX_S = 0.05
 
 
 class PerceptionLike(Protocol):
@@ -148,7 +145,6 @@ class DetectorNode(Node):
                                          cfg.marker_lifetime_s)
         self._markers = MarkerBuilder(self._marker_style)
         self._slot: LatestSlot[tuple[str, Any]] = LatestSlot()
-        self._last_arrival = float("-inf")  # monotonic s of the last frame received
         self._last_stamp_ns: int | None = None
         self._expected_size = self._admission_size(cfg)
         # JPEG decode scale: the perception's (rp.pipeline.Perception.jpeg_min_long_side_px),
@@ -284,24 +280,10 @@ class DetectorNode(Node):
 
     def _enqueue(self, kind: str, msg: Any) -> None:
         self.stats.on_received()
-        now = time.monotonic()
-        gap, self._last_arrival = now - self._last_arrival, now
-        # An idle worker takes the frame before this (executor) thread runs on, so that it
-        # starts at once instead of waiting for the executor's Python to release the GIL. When
-        # this node is its executor's only one, the executor also waits (GIL released) until the
-        # frame is processed, for at most 3/4 of the last frame interval: its own Python (~1 ms
-        # a frame) then does not take a core from the inference. A frame arriving meanwhile
-        # waits in the subscription's queue, and at most one can (the wait is shorter than the
-        # interval), so none is lost uncounted; with nodes sharing the executor, no such wait.
-        wait = min(PROCESS_WAIT_MAX_S, 0.75 * gap)
-        sole = wait > HAND_OFF_S and self._sole_node()
-        if self._slot.put((kind, msg), hand_off_s=wait if sole else min(HAND_OFF_S, wait),
-                          until_done=sole):
+        # an idle worker takes the frame before this (executor) thread runs on, so that it
+        # starts at once instead of waiting for the executor's Python to release the GIL
+        if self._slot.put((kind, msg), hand_off_s=HAND_OFF_S):
             self.stats.on_dropped_stale()
-
-    def _sole_node(self) -> bool:
-        executor = self.executor
-        return executor is not None and len(executor.get_nodes()) == 1
 
     def publish_diagnostics(self) -> None:
         snapshot = self.stats.snapshot()
@@ -317,10 +299,7 @@ class DetectorNode(Node):
             while not self._stop.is_set():
                 item = self._slot.take(timeout_s=0.1)
                 if item is not None:
-                    try:
-                        self.process_message(*item)
-                    finally:
-                        self._slot.task_done()
+                    self.process_message(*item)
                     self._save_flow_if_due()
         except BaseException:
             # a bug, not a bad frame: say so loudly; /diagnostics turns ERROR

@@ -8,9 +8,7 @@ Hand-off (``put(item, hand_off_s=...)``): when a taker is already waiting, the p
 (releasing the GIL) until the item is taken, for at most ``hand_off_s``. The woken taker then
 gets the interpreter at once instead of waiting for the putter's thread (rclpy's executor runs
 Python after each callback, rebuilding its wait set) to block or be preempted; a busy taker is
-never waited for. With ``until_done=True`` the putter waits until the taker has *finished*
-with the item (:meth:`task_done`), so that the putter's own work after ``put`` does not
-compete with the processing for the CPU either.
+never waited for.
 """
 
 from __future__ import annotations
@@ -31,31 +29,18 @@ class LatestSlot(Generic[T]):
         self._closed = False
         self._waiting = 0  # takers blocked in take()
         self._taken = 0  # items taken so far
-        self._done = 0  # task_done() calls so far
 
-    def put(self, item: T, hand_off_s: float = 0.0, until_done: bool = False) -> bool:
+    def put(self, item: T, hand_off_s: float = 0.0) -> bool:
         """Store ``item``; True when an untaken older item was dropped. With ``hand_off_s`` > 0
-        and a taker waiting, return once it has taken ``item`` (``until_done``: once it has
-        called :meth:`task_done` after taking it), or after ``hand_off_s``."""
+        and a taker waiting, return once it has taken ``item`` (or after ``hand_off_s``)."""
         with self._cond:
             dropped = self._has_item
             self._item, self._has_item = item, True
             self._cond.notify_all()
             if hand_off_s > 0 and self._waiting and not self._closed:
-                target = self._taken + 1
-                if until_done:
-                    self._cond.wait_for(lambda: self._done >= target or self._closed,
-                                        hand_off_s)
-                else:
-                    self._cond.wait_for(lambda: self._taken >= target or self._closed,
-                                        hand_off_s)
+                taken = self._taken
+                self._cond.wait_for(lambda: self._taken != taken or self._closed, hand_off_s)
             return dropped
-
-    def task_done(self) -> None:
-        """The taker has finished with the item it took last (wakes a ``put(until_done=True)``)."""
-        with self._cond:
-            self._done = self._taken
-            self._cond.notify_all()
 
     def take(self, timeout_s: float | None = None) -> T | None:
         """The newest item (removing it), or None on timeout or after :meth:`close`."""
