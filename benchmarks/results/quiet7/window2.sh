@@ -11,6 +11,6 @@ L() { echo "# $(date -u +%FT%TZ) load $(cut -d' ' -f1-3 /proc/loadavg)"; }
 { L; python benchmarks/bench_eval_threads.py --run /tmp/w13/s1_r5 --code 45567bc 7346026 --repeats 3 2>&1 | grep -v Warn; L; } > $R/w2_threads.log 2>&1
 { L; python benchmarks/bench_eval.py --run /tmp/w13/s1_r5 --model models/default.pt --frames 200 --repeats 3 2>&1 | grep -v Warn; L; } > $R/w2_eval.log 2>&1
 for k in 1 2 3; do
-  { L; python benchmarks/bench_node.py --mode processes --rates 30 --duration-s 60 --out $R/node_30hz_60s_run$k.json 2>&1 | grep -v '^{'; L; } > $R/w2_node_30hz_run$k.log 2>&1
+  { L; python benchmarks/bench_node.py --mode processes --rates 30 --duration-s 60 --out $R/w2_node_30hz_60s_run$k.json 2>&1 | grep -v '^{'; L; } > $R/w2_node_30hz_run$k.log 2>&1
 done
 echo done
