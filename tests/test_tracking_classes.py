@@ -105,6 +105,32 @@ def test_pedestrian_speed_and_walking_direction() -> None:
     assert tracker.tracks()[0].moving
 
 
+def test_walker_speed_is_steadier_with_the_vru_acceleration_default() -> None:
+    """A 1.3 m/s walk with 0.25 m detection noise at 5 Hz: the default VRU acceleration
+    intensity (0.2 m/s²) gives a smaller speed-error median than the former 0.5, and the
+    walker's stop is still reported within 3 s (about 2 s; 0.5: about 1.5 s)."""
+    def run(cfg: TrackerConfig) -> tuple[float, float]:
+        rng = np.random.default_rng(11)
+        tracker = Tracker(cfg)
+        errs, stopped_at = [], math.inf
+        for k in range(150):   # 20 s walking, then 10 s standing
+            t = 0.2 * k
+            x = 1.3 * min(t, 20.0)
+            out = tracker.update(k * 2 * STEP_NS, [ped(x + rng.normal(0, 0.25),
+                                                       2.0 + rng.normal(0, 0.25))])
+            if 5.0 <= t < 20.0:
+                errs.append(abs(out[0].speed_mps - 1.3))
+            if t >= 20.0 and not out[0].moving and stopped_at == math.inf:
+                stopped_at = t - 20.0
+        return float(np.median(errs)), stopped_at
+
+    err, stop_s = run(TrackerConfig())
+    err_05, _ = run(TrackerConfig(vru_accel_std_mps2=0.5))
+    assert TrackerConfig().vru_accel_std_mps2 < 0.5
+    assert err < 0.8 * err_05
+    assert stop_s <= 3.0
+
+
 def test_standing_pedestrian_is_stopped() -> None:
     rng = np.random.default_rng(4)
     tracker = Tracker(TrackerConfig())

@@ -100,8 +100,13 @@ has no heading in its footprint, so its model is constant velocity (an IMM's sta
 is entered only near ``stationary_entry_speed_mps`` = 1 m/s, a car's creeping speed, which is
 a pedestrian's walking pace), with a lower acceleration intensity than a car's braking but a
 birth separation of a person's width (groups walk side by side) and stop speeds of a slow
-walk. The defaults are choices from these magnitudes, not tuned on data (none with pedestrian
-truth exists in this repository yet).
+walk. The defaults are choices from these magnitudes; ``vru_accel_std_mps2`` 0.2 m/s² (was
+0.5) was then chosen on the pedestrian tuning runs of ``benchmarks/road_users`` (scenario 21,
+never trained on or reported): with the bundled class head's detections it lowered the
+tracked pedestrian speed-error median on all six (three near-layout, three site-layout runs;
+e.g. 0.31 → 0.21 and 0.43 → 0.26 m/s) at one-to-one recall −0.003 and precision +0.004
+(a walker's velocity changes slowly; the detections' errors persist over frames and a
+larger intensity follows them).
 """
 
 from __future__ import annotations
@@ -258,7 +263,7 @@ class TrackerConfig:
     flow_yaw_tol_rad: float = 0.5
     # vulnerable road users (bicycle, pedestrian): for_vru() puts these in place of their
     # vehicle twins (module docstring); motion model always "cv"
-    vru_accel_std_mps2: float = 0.5
+    vru_accel_std_mps2: float = 0.2  # tuning runs (module docstring)
     vru_init_speed_std_mps: float = 2.0
     vru_gate_chi2: float = 13.82
     vru_birth_min_separation_m: float = 0.4
