@@ -322,5 +322,12 @@ def test_detector_vru_threshold_and_radius(tmp_path: Path) -> None:
     assert kept(vru_conf_threshold=0.1) == [("pedestrian", 0.0), ("pedestrian", 0.4),
                                             ("pedestrian", 5.0)]   # not the weak car
     assert kept(vru_nms_radius_m=0.5) == [("pedestrian", 0.0)]
+    # vru_merge: the kept pedestrian at the score-weighted mean of what it suppressed
+    det = GroundPlaneDetector(ckpt, backend="torch", vru_nms_radius_m=0.5, vru_merge=True)
+    (d,) = det.postprocess(pred)[0]
+    assert (d.x_m, d.y_m, d.score) == pytest.approx(((0.6 * 0.0 + 0.5 * 0.4) / 1.1, 0.0, 0.6))
+    det = GroundPlaneDetector(ckpt, backend="torch", vru_merge=True)  # nothing suppressed
+    assert [v for d in det.postprocess(pred)[0] for v in (d.x_m, d.y_m)] == \
+        pytest.approx([0.0, 0.0, 0.4, 0.0])
     with pytest.raises(ConfigError, match="vru_conf_threshold"):
         GroundPlaneDetector(ckpt, backend="torch", vru_conf_threshold=1.5)

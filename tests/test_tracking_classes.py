@@ -200,7 +200,7 @@ def test_pedestrian_noise_never_changes_the_vehicle_tracks() -> None:
 def test_low_score_vru_detection_continues_a_track_but_never_starts_one() -> None:
     """``vru_birth_min_score``: a pedestrian detection below it is offered only to the VRU
     tracks that the others left unmatched (ByteTrack's second association) and starts no
-    track; with the default 0 every detection is treated alike."""
+    track; with 0 every detection is treated alike."""
     cfg = TrackerConfig(vru_birth_min_score=0.3)
     tracker = Tracker(cfg)
     for k in range(5):
@@ -222,3 +222,28 @@ def test_low_score_vru_detection_continues_a_track_but_never_starts_one() -> Non
     # vehicles are untouched by the VRU threshold: a weak car detection starts a car track
     out = tracker.update(11 * STEP_NS, [car(-10.0, 0.0, score=0.1)])
     assert any(t.object_class == "car" for t in out)
+
+
+def test_faint_static_vru_detections_start_no_track_by_default() -> None:
+    """The defaults (ByteTrack's two thresholds for VRUs, ``vru_birth_min_score`` 0.5): a faint
+    detection standing at one place (a signal pole seen as a pedestrian, score 0.3) starts no
+    pedestrian track in 3 s; a walker whose first detections are confident keeps its track
+    through faint ones; with 0 the faint pole is a confirmed pedestrian."""
+    def run(cfg: TrackerConfig) -> list[list[str]]:
+        rng = np.random.default_rng(5)
+        tracker = Tracker(cfg)
+        out = []
+        for k in range(30):
+            walker_score = 0.8 if k < 5 else 0.2
+            dets = [ped(-9.2 + rng.normal(0, 0.1), 9.2 + rng.normal(0, 0.1), score=0.3),
+                    ped(0.13 * k, 3.0, score=walker_score)]
+            out.append([f"{t.status}@{round(t.x_m)}" for t in tracker.update(k * STEP_NS, dets)
+                        if t.status != "tentative"])
+        return out
+
+    assert TrackerConfig().vru_birth_min_score == pytest.approx(0.5)
+    got = run(TrackerConfig())
+    assert all(not any(s.endswith("@-9") for s in frame) for frame in got)   # no pole track
+    assert all(any(s.startswith("confirmed@") and not s.endswith("@-9") for s in frame)
+               for frame in got[5:])                                         # the walker
+    assert any(s.endswith("@-9") for s in run(TrackerConfig(vru_birth_min_score=0.0))[-1])

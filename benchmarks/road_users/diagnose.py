@@ -58,7 +58,7 @@ from roadside_perception.evaluation.matching import Objects, match_frame
 from roadside_perception.evaluation.truth import read_truth_csv, truth_visible
 from roadside_perception.model.preprocess import preprocess_array
 from roadside_perception.model.weights import load_checkpoint
-from roadside_perception.pipeline import Perception
+from roadside_perception.pipeline import VRU_CONTINUE_SCORE, Perception
 from roadside_perception.road_users import HEAD_CLASSES, category
 from roadside_perception.tracking import TrackerConfig, TrackStatus, build_tracker
 
@@ -80,7 +80,9 @@ def diagnose(run: Path, model: Path, gate_m: float, conf: float, reduced_decode:
              tracker_kw: dict[str, Any] | None = None) -> dict[str, Any]:
     cal = load_calibration(run / "calibration.yaml")
     ckpt = load_checkpoint(model)
-    det = GroundPlaneDetector(ckpt, conf_threshold=conf, **(detector_kw or {}))
+    # as build_perception (bag_tool eval, the node): VRUs down to VRU_CONTINUE_SCORE
+    det = GroundPlaneDetector(ckpt, conf_threshold=conf, **{
+        "vru_conf_threshold": min(conf, VRU_CONTINUE_SCORE), **(detector_kw or {})})
     tracker = build_tracker(TrackerConfig(on_time_backwards="reset", **(tracker_kw or {})),
                             cal, grid=det.grid)
     false_pos: Counter[str] = Counter()  # pedestrian detections / tracks with none near
@@ -105,6 +107,7 @@ def diagnose(run: Path, model: Path, gate_m: float, conf: float, reduced_decode:
             origin.update(_birth_origins(before, perception.last_tracks, origin))
             ever_moved.update(t.track_id for t in tracks
                               if t.object_class == "pedestrian" and t.moving)
+            kept = [d for d in kept if d.score >= conf]  # the detector buckets: at conf
             rows = truth.get(int(s), [])
             vis = truth_visible(rows, cal.grid)
             cls = [r.get("class") or "car" for r in rows]

@@ -108,6 +108,44 @@ if [[ $STEP == train5 || $STEP == all ]]; then
   DS=ds_site stage "$RUNS/road_users5" "$RUNS/road_users3/best.pt" 2 "${EPOCHS5:-6}" 0.004 0.2
 fi
 
+if [[ $STEP == diagnose6 || $STEP == all ]]; then
+  # sixth session: where duplicate / phantom pedestrian tracks are born and what fixes them,
+  # chosen on tuning runs only: the three first-layout ones (s21 r1-3) and three new ones
+  # with the site layout's groups (s21 r4-6, 20 s at 5 fps, 81 s to render)
+  rp synth --out "$DATA/tune_site" --traffic random --scenarios 21 --distractors \
+      --vru-layout site --runs 4-6 --duration-s 20 --fps 5
+  tune=("$DATA"/tune/s21_r{1,2,3} "$DATA"/tune_site/s21_r{4,5,6})
+  d6() { tag=$1; shift; python benchmarks/road_users/diagnose.py "${tune[@]}" \
+      --model "$RUNS/road_users5/best.pt" --out "$RUNS/diagnosis6_tune" --tag "_$tag" "$@"; }
+  # as run, every setting spelled out (the defaults changed during the session: diagnose.py
+  # now runs the new ones, VRU acceleration 0.2, VRU births from 0.5, VRUs reported from 0.15)
+  old="vru_birth_min_score=0"; c25=vru_conf_threshold=0.25
+  a5=vru_accel_std_mps2=0.5; a2=vru_accel_std_mps2=0.2
+  d6 base --detector $c25 --tracker $a5 $old
+  for r in 5 6 7 8; do d6 nms0$r --detector vru_nms_radius_m=0.$r $c25 --tracker $a5 $old; done
+  d6 b40 --detector $c25 --tracker vru_birth_min_score=0.4 $a5
+  d6 b50 --detector $c25 --tracker vru_birth_min_score=0.5 $a5
+  d6 nms05_b40 --detector vru_nms_radius_m=0.5 $c25 --tracker vru_birth_min_score=0.4 $a5
+  d6 nms05_b40_c15 --detector vru_nms_radius_m=0.5 vru_conf_threshold=0.15 \
+      --tracker vru_birth_min_score=0.4 $a5
+  d6 acc02 --detector $c25 --tracker $a2 $old
+  d6 nms05_w --detector vru_nms_radius_m=0.5 vru_merge=True $c25 --tracker $a2 $old
+  d6 nms07_w --detector vru_nms_radius_m=0.7 vru_merge=True $c25 --tracker $a2 $old
+  d6 bgate9 --detector $c25 --tracker vru_birth_gate_chi2=9.21 $a2 $old
+  d6 b40_c15 --detector vru_conf_threshold=0.15 --tracker vru_birth_min_score=0.4 $a2
+  d6 b40_a --detector $c25 --tracker vru_birth_min_score=0.4 $a2
+  d6 b40_c20 --detector vru_conf_threshold=0.2 --tracker vru_birth_min_score=0.4 $a2
+  d6 b50_c15 --detector vru_conf_threshold=0.15 --tracker vru_birth_min_score=0.5 $a2  # chosen
+  python benchmarks/road_users/tune_table.py "$RUNS/diagnosis6_tune" base nms05 nms06 nms07 \
+      nms08 b40 b50 nms05_b40 nms05_b40_c15 acc02 nms05_w nms07_w bgate9 b40_c15 b40_a \
+      b40_c20 b50_c15 > benchmarks/road_users/diagnosis/R5/tune_settings.md
+  # the vehicle figures of the cross-category rule (a VRU inside a vehicle: the more
+  # confident stays) on the same tuning runs, tracked (bag_tool eval's code)
+  python benchmarks/road_users/sweep_vru.py --model "$RUNS/road_users5/best.pt" \
+      --out "$RUNS/sweep6_cross" --runs "${tune[@]}" --setting base \
+      --setting cross_score det:cross_category=score
+fi
+
 if [[ $STEP == data6 ]]; then
   # sixth session (written, not run: no training slot): 100 twin runs of the 'site_waits'
   # layout (the site pedestrians + 1-3 crossers waiting 8-30 s at kerbs drawn over every
@@ -179,18 +217,20 @@ if [[ $STEP == eval || $STEP == all ]]; then
     [[ $r == R3 ]] && m=$RUNS/road_users3/best.pt
     [[ $r == R4 ]] && m=$RUNS/road_users4/best.pt
     [[ $r == R5 ]] && m=$RUNS/road_users5/best.pt
+    # R5t: R5's checkpoint through the sixth session's post-processing / VRU tracker defaults
+    [[ $r == R5t ]] && m=$RUNS/road_users5/best.pt
     [[ $r == R6 ]] && m=$RUNS/road_users6/best.pt
     [[ $r == R6b ]] && m=$RUNS/road_users6b/best.pt
     # R3t: R3's checkpoint through the fourth session's tracker (per-category R scale); At:
-    # default.pt through the fifth session's code. Their detector figures are R3's / A's
-    # (same checkpoint, same NMS): SKIP_DETECTOR=1 links them
+    # default.pt through the fifth session's code; R5t: R5 through the sixth's. Their detector
+    # figures are R3's / A's / R5's (same checkpoint, same NMS): SKIP_DETECTOR=1 links them
     [[ $r == R3t ]] && m=$RUNS/road_users3/best.pt
     out=$RUNS/eval_road_users_$r
     if [[ ${PARTS:-detector bag} != *detector* ]]; then
       :   # PARTS=bag: the bag_tool evals only (e.g. in a second process beside PARTS=detector)
     elif [[ -n ${SKIP_DETECTOR:-} ]]; then
       mkdir -p "$out"
-      from=R3; [[ $r == At ]] && from=A
+      from=R3; [[ $r == At ]] && from=A; [[ $r == R5t ]] && from=R5
       for d in detector detector_vru_test; do
         [[ -e $out/$d ]] || ln -s "$RUNS/eval_road_users_$from/$d" "$out/$d"
       done

@@ -26,7 +26,9 @@ MODELS = {"A": "default.pt (vehicle head, the paper's)",
           "At": "A through the fifth session's code (plain runs; detector rows = A's)",
           "R5": "R3 + 6 epochs (8 planned, resumed for 6 to end in time) with the backbone "
                 "unfrozen (freeze 2) on ds_site: the twin runs with pedestrians on every "
-                "sidewalk (fifth session; bundled as models/road_users.pt)"}
+                "sidewalk (fifth session; bundled as models/road_users.pt)",
+          "R5t": "R5 through the sixth session's post-processing and VRU tracker defaults "
+                 "(same checkpoint)"}
 RUNS_IN = ("s1_r5", "s2_r5", "s4_r5")
 
 

@@ -22,7 +22,7 @@ from roadside_perception.calibration import load_calibration
 from roadside_perception.detector import GroundPlaneDetector
 from roadside_perception.evaluation.offline import EvalConfig, run_eval
 from roadside_perception.model.weights import load_checkpoint
-from roadside_perception.pipeline import Perception
+from roadside_perception.pipeline import VRU_CONTINUE_SCORE, Perception
 from roadside_perception.tracking import TrackerConfig, build_tracker
 
 
@@ -85,7 +85,9 @@ def main(argv: list[str] | None = None) -> int:
             key = f"{run.name}/{name}"
             if key in results:
                 continue
-            det = GroundPlaneDetector(ckpt, **det_kw)
+            # as build_perception (bag_tool eval, the node): VRUs down to VRU_CONTINUE_SCORE
+            det = GroundPlaneDetector(ckpt, **{"vru_conf_threshold": VRU_CONTINUE_SCORE,
+                                               **det_kw})
             tracker = build_tracker(TrackerConfig(on_time_backwards="reset", **trk_kw), cal,
                                     grid=det.grid)
             perception = Perception(det, tracker, site_id=cal.site_id, sensor_id="sweep",

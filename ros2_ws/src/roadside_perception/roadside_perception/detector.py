@@ -23,8 +23,14 @@ above; VRUs with radius ``vru_nms_radius_m``, default :data:`VRU_NMS_RADIUS_M`, 
 walk side by side) and a VRU whose centre lies inside a kept vehicle's footprint is dropped (it
 is that vehicle). ``vru_conf_threshold`` (default: ``conf_threshold``) keeps VRU detections
 down to that score, for a tracker that only continues tracks with them
-(``TrackerConfig.vru_birth_min_score``, :mod:`rp.tracking.tracker`). The
-paper's vehicle-only head names its detections ``car`` / ``truck`` by footprint length
+(``TrackerConfig.vru_birth_min_score``, :mod:`rp.tracking.tracker`).
+``cross_category="score"`` (opt-in) resolves a VRU inside a kept vehicle's footprint by score
+instead: the more confident of the two stays (a faint vehicle detection on a clear pedestrian
+goes). ``vru_merge`` (opt-in) puts each kept VRU at the score-weighted mean of itself and the
+VRU candidates it suppressed: YOLO's assignment trains the neighbouring cells of a person to
+predict it too, so a person's candidates scatter around it (benchmarks/road_users, sixth
+session: all duplicates came from the person anchor in adjacent P3 cells, 0.3-0.8 m apart).
+The paper's vehicle-only head names its detections ``car`` / ``truck`` by footprint length
 (:func:`rp.road_users.vehicle_class_from_length`).
 
 Backends: ``"auto"`` (default: ``"onnxruntime"`` on CPU, ``"torch"`` on CUDA), ``"torch"`` (CPU
@@ -131,6 +137,26 @@ def class_nms(boxes: np.ndarray, radius_m: float = 1.0, footprint_scale: float =
     return np.sort(np.concatenate([kept_veh, kept_vru]))[:max_det]
 
 
+def merge_vru_positions(boxes: np.ndarray, keep: np.ndarray, radius_m: float) -> np.ndarray:
+    """A copy of (M, 8) ``boxes`` whose kept VRUs (``keep``) sit at the score-weighted mean of
+    themselves and the VRU candidates they suppressed (each unkept VRU candidate within
+    ``radius_m`` goes to its nearest kept VRU): the cells around a person all see it."""
+    out = boxes.copy()
+    vru = np.isin(boxes[:, 6], _VRU_INDEX)
+    kv = np.array([k for k in keep if vru[k]], dtype=np.int64)
+    rest = np.setdiff1d(np.flatnonzero(vru), kv)
+    if not len(kv) or not len(rest):
+        return out
+    d = np.hypot(boxes[rest, None, 0] - boxes[None, kv, 0],
+                 boxes[rest, None, 1] - boxes[None, kv, 1])
+    owner = np.argmin(d, axis=1)
+    for i, k in enumerate(kv):
+        members = np.concatenate([[k], rest[(owner == i) & (d[:, i] < radius_m)]])
+        w = boxes[members, 5]
+        out[k, 0:2] = (w[:, None] * boxes[members, 0:2]).sum(0) / w.sum()
+    return out
+
+
 def _inside_footprint(boxes: np.ndarray, scale: float) -> np.ndarray:
     """(M, M) bool: centre of j inside the (scaled) footprint of i."""
     d = boxes[None, :, 0:2] - boxes[:, None, 0:2]  # d[i, j] = c_j − c_i
@@ -178,6 +204,7 @@ class GroundPlaneDetector:
         vru_nms_radius_m: float = VRU_NMS_RADIUS_M,
         vru_conf_threshold: float | None = None,
         cross_category: str = "vehicle",
+        vru_merge: bool = False,
     ) -> None:
         ckpt = checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint)
         if backend not in BACKENDS:
@@ -204,6 +231,7 @@ class GroundPlaneDetector:
             raise ConfigError(f"cross_category {cross_category!r}: expected one of "
                               f"{CROSS_CATEGORY}")
         self.cross_category = cross_category
+        self.vru_merge = bool(vru_merge)
         self.backend = backend
         self.device = torch.device(device)
         self._session: Any = None
@@ -292,6 +320,8 @@ class GroundPlaneDetector:
                                            boxes[:, 5] >= self.conf_threshold)]
                 keep = class_nms(boxes, self.nms_radius_m, self.nms_footprint_scale,
                                  self.max_det, self.vru_nms_radius_m, self.cross_category)
+                if self.vru_merge:
+                    boxes = merge_vru_positions(boxes, keep, self.vru_nms_radius_m)
                 out.append([Detection(*map(float, boxes[k, :6]),
                                       object_class=HEAD_CLASSES[int(boxes[k, 6])].value,
                                       class_score=float(boxes[k, 7])) for k in keep])

@@ -37,7 +37,8 @@ from .geometry import wgs84_from_enu
 from .tracking import DetectionLike, Track, Tracker, TrackerConfig, build_tracker
 from .tracking.smoothing import FixedLagSmoother
 
-__all__ = ["MODES", "Detector", "Perception", "build_perception", "track_to_state"]
+__all__ = ["MODES", "VRU_CONTINUE_SCORE", "Detector", "Perception", "build_perception",
+           "track_to_state"]
 
 MODES = ("one_stage", "two_stage")
 
@@ -246,6 +247,13 @@ class Perception:
                                                 for t, ll in zip(keep, lls, strict=True)))
 
 
+#: a class-head detector built by :func:`build_perception` reports VRU detections down to
+#: this score (``GroundPlaneDetector(vru_conf_threshold=...)``; at most ``conf_threshold``):
+#: below ``TrackerConfig.vru_birth_min_score`` they only continue a VRU track (ByteTrack's
+#: low threshold; chosen on the pedestrian tuning runs, :mod:`rp.tracking.config`)
+VRU_CONTINUE_SCORE = 0.15
+
+
 def build_perception(checkpoint: Path, *, site_id: str, sensor_id: str,
                      frame_id: str = "intersection", device: str = "cpu",
                      conf_threshold: float = 0.25, backend: str = "auto",
@@ -262,6 +270,8 @@ def build_perception(checkpoint: Path, *, site_id: str, sensor_id: str,
     ``rp.calibration.Calibration``) is required there, ``nms_radius_m`` does not apply;
     ``two_stage_classes``: the COCO classes kept (``rp.box_detector.TWO_STAGE_CLASSES``:
     ``vehicles``, or ``road_users`` = also person -> pedestrian and bicycle).
+    A ground-plane class head reports VRUs down to :data:`VRU_CONTINUE_SCORE` (the tracker
+    starts VRU tracks only from ``TrackerConfig.vru_birth_min_score``).
     ``tracker_config`` defaults to ``TrackerConfig(on_time_backwards="reset")``: a looped bag or
     a camera clock jump restarts tracking instead of stopping the stream. With ``calibration``
     the tracker knows the camera's field of view and per-detection noise
@@ -283,6 +293,7 @@ def build_perception(checkpoint: Path, *, site_id: str, sensor_id: str,
 
         if nms_radius_m is not None:
             kwargs["nms_radius_m"] = nms_radius_m
+        kwargs["vru_conf_threshold"] = min(float(conf_threshold), VRU_CONTINUE_SCORE)
         detector: Any = GroundPlaneDetector(load_checkpoint(checkpoint), **kwargs)
     else:
         from .box_detector import TWO_STAGE_CLASSES, BoxDetector

@@ -106,7 +106,15 @@ never trained on or reported): with the bundled class head's detections it lower
 tracked pedestrian speed-error median on all six (three near-layout, three site-layout runs;
 e.g. 0.31 → 0.21 and 0.43 → 0.26 m/s) at one-to-one recall −0.003 and precision +0.004
 (a walker's velocity changes slowly; the detections' errors persist over frames and a
-larger intensity follows them).
+larger intensity follows them). ``vru_birth_min_score`` 0.5 (was 0: every detection alike):
+ByteTrack's two thresholds for VRUs, a VRU detection below 0.5 only continues a track, and
+:func:`rp.pipeline.build_perception` asks a class-head detector for VRU detections down to
+``rp.pipeline.VRU_CONTINUE_SCORE`` (0.15) for that. On the same tuning runs, against the
+single 0.25 threshold: one-to-one recall 0.561 -> 0.549, precision 0.355 -> 0.409, phantom
+pedestrian track-frames (no pedestrian within 5 m) 1,135 -> 690, lone pedestrian-frames with
+a duplicate track 0.42 -> 0.39, group recall 0.50 -> 0.48 (0.4 / 0.15: 0.564 / 0.370; 0.4
+alone: 0.530 / 0.413): the faint static detections on signal poles (score median 0.31-0.40)
+no longer start pedestrians, and the tracks of faint walkers are kept.
 """
 
 from __future__ import annotations
@@ -271,7 +279,7 @@ class TrackerConfig:
     vru_stop_enter_speed_mps: float = 0.15
     vru_stop_exit_speed_mps: float = 0.4
     vru_heading_min_speed_mps: float = 0.3
-    vru_birth_min_score: float = 0.0  # in place of birth_min_score (module docstring)
+    vru_birth_min_score: float = 0.5  # in place of birth_min_score (module docstring)
 
     def for_vru(self) -> TrackerConfig:
         """The settings a VRU track runs with (module docstring)."""
