@@ -53,6 +53,7 @@ def parse_setting(items: list[str]) -> tuple[str, dict[str, Any], dict[str, Any]
 
 def figures(m: dict[str, Any]) -> dict[str, Any]:
     ped = m.get("road_users", {}).get("classes", {}).get("pedestrian", {})
+    bike = m.get("road_users", {}).get("classes", {}).get("bicycle", {})
     d = ped.get("detector", {})
     return {
         "vehicle_precision": m["precision"], "vehicle_recall": m["recall"],
@@ -62,6 +63,8 @@ def figures(m: dict[str, Any]) -> dict[str, Any]:
         "ped_pos_median_m": ped.get("position_error_m", {}).get("median"),
         "ped_id_switches": ped.get("id_switches"),
         "ped_det_recall": d.get("recall"), "ped_det_precision": d.get("precision"),
+        "bicycle_recall": bike.get("recall"), "bicycle_precision": bike.get("precision"),
+        "bicycle_speed_median_mps": bike.get("speed_error_mps", {}).get("median"),
     }
 
 
