@@ -143,6 +143,10 @@ def test_vru_config_and_class_vote() -> None:
     cfg = TrackerConfig()
     vru = cfg.for_vru()
     assert vru.motion_model == "cv" and vru.accel_std_mps2 == cfg.vru_accel_std_mps2
+    # a cyclist keeps a larger acceleration intensity than a walker (tuning runs)
+    assert cfg.for_vru("bicycle").accel_std_mps2 == cfg.vru_bicycle_accel_std_mps2 > \
+        cfg.for_vru("pedestrian").accel_std_mps2 == cfg.vru_accel_std_mps2
+    assert cfg.for_vru(ObjectClass.BICYCLE) == cfg.for_vru("bicycle")
     assert vru.birth_min_separation_m == cfg.vru_birth_min_separation_m < 1.0
     tracker = Tracker(cfg)
     for k in range(10):
@@ -152,6 +156,7 @@ def test_vru_config_and_class_vote() -> None:
     for k in range(6):   # a cyclist seen once as a pedestrian stays a cyclist (same category)
         tracker.update(k * STEP_NS, [ped(0.5 * k, 0.0, cls="pedestrian" if k == 2 else "bicycle")])
     assert [t.object_class for t in tracker.tracks()] == ["bicycle"]
+    assert tracker._tracks[0].cfg.accel_std_mps2 == cfg.vru_bicycle_accel_std_mps2
 
 
 def test_bad_class_is_named() -> None:

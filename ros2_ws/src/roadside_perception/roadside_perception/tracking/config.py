@@ -114,7 +114,11 @@ single 0.25 threshold: one-to-one recall 0.561 -> 0.549, precision 0.355 -> 0.40
 pedestrian track-frames (no pedestrian within 5 m) 1,135 -> 690, lone pedestrian-frames with
 a duplicate track 0.42 -> 0.39, group recall 0.50 -> 0.48 (0.4 / 0.15: 0.564 / 0.370; 0.4
 alone: 0.530 / 0.413): the faint static detections on signal poles (score median 0.31-0.40)
-no longer start pedestrians, and the tracks of faint walkers are kept.
+no longer start pedestrians, and the tracks of faint walkers are kept. A track born as a
+``bicycle`` keeps ``vru_bicycle_accel_std_mps2`` 0.5 m/s² (the former VRU value): on the same
+tuning runs 0.2 changed the cyclists' speed-error median by -0.01 / -0.07 / -0.04 / +0.07 /
++0.01 m/s and cost s21_r3 cyclist recall 0.59 -> 0.42 (a cyclist accelerates and turns more
+than a walker); on the test run s19_r2 its median went 0.475 -> 0.742 m/s with 0.2.
 """
 
 from __future__ import annotations
@@ -148,7 +152,8 @@ _POSITIVE = ("stationary_entry_speed_mps", "jerk_std_mps3", "smooth_jerk_std_mps
              "init_yaw_std_rad", "init_yaw_rate_std_rps", "det_yaw_std_rad",
              "heading_yaw_accel_std_rps2", "gate_chi2", "max_coast_s", "flow_cell_m",
              "flow_learn_age_s", "flow_yaw_tol_rad",
-             "vru_accel_std_mps2", "vru_init_speed_std_mps", "vru_gate_chi2")
+             "vru_accel_std_mps2", "vru_bicycle_accel_std_mps2", "vru_init_speed_std_mps",
+             "vru_gate_chi2")
 _NON_NEGATIVE = ("flow_std_floor_mps", "det_yaw_huber", "motion_heading_lag_s",
                  "meas_robust_chi2", "meas_adapt_gain", "birth_gate_chi2", "meas_floor_std_m",
                  "meas_pixel_std_px", "meas_score_gain", "stop_enter_speed_mps",
@@ -272,6 +277,7 @@ class TrackerConfig:
     # vulnerable road users (bicycle, pedestrian): for_vru() puts these in place of their
     # vehicle twins (module docstring); motion model always "cv"
     vru_accel_std_mps2: float = 0.2  # tuning runs (module docstring)
+    vru_bicycle_accel_std_mps2: float = 0.5  # a cyclist's, in place of it (module docstring)
     vru_init_speed_std_mps: float = 2.0
     vru_gate_chi2: float = 13.82
     vru_birth_min_separation_m: float = 0.4
@@ -281,9 +287,10 @@ class TrackerConfig:
     vru_heading_min_speed_mps: float = 0.3
     vru_birth_min_score: float = 0.5  # in place of birth_min_score (module docstring)
 
-    def for_vru(self) -> TrackerConfig:
-        """The settings a VRU track runs with (module docstring)."""
-        return _vru_config(self)
+    def for_vru(self, object_class: str | None = None) -> TrackerConfig:
+        """The settings a VRU track runs with (module docstring); a ``bicycle`` track's
+        acceleration intensity is ``vru_bicycle_accel_std_mps2``."""
+        return _vru_config(self, getattr(object_class, "value", object_class) == "bicycle")
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -348,8 +355,9 @@ class TrackerConfig:
 
 
 @lru_cache(maxsize=16)
-def _vru_config(cfg: TrackerConfig) -> TrackerConfig:
-    return replace(cfg, motion_model="cv", accel_std_mps2=cfg.vru_accel_std_mps2,
+def _vru_config(cfg: TrackerConfig, bicycle: bool = False) -> TrackerConfig:
+    accel = cfg.vru_bicycle_accel_std_mps2 if bicycle else cfg.vru_accel_std_mps2
+    return replace(cfg, motion_model="cv", accel_std_mps2=accel,
                    init_speed_std_mps=cfg.vru_init_speed_std_mps, gate_chi2=cfg.vru_gate_chi2,
                    birth_min_separation_m=cfg.vru_birth_min_separation_m,
                    birth_gate_chi2=cfg.vru_birth_gate_chi2,

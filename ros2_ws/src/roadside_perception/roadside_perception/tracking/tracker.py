@@ -138,7 +138,7 @@ class _TrackState:
         self.track_id = track_id
         first_class = _CLASSES[int(det[_CLS])]
         self.category = category(first_class)
-        self.cfg = cfg.for_vru() if self.category == "vru" else cfg
+        self.cfg = cfg.for_vru(first_class) if self.category == "vru" else cfg
         cfg = self.cfg
         self.class_votes: dict[ObjectClass, float] = {first_class: float(det[5])}
         self.filter: MotionFilter = make_motion_filter(cfg, det[:2], float(det[4]), R,
