@@ -6,7 +6,8 @@ scheduler statistics (``/proc/thread-self/schedstat``, when the thread ends): ti
 CPU**, time **runnable but waiting for a CPU** (more runnable threads than cores) and the
 rest of its life **blocked** (waiting on a queue, a future or the GIL), as shares of the
 pass's wall time; "cores busy" is the sum of the on-CPU times over the wall time (2.0 = both
-cores of a 2-core box kept busy by this pass).
+cores of a 2-core box kept busy by this pass); minor page faults per frame over the pass
+(``getrusage``: fresh memory the kernel maps and zeroes).
 
 Variants, each in its own interpreter and interleaved over ``--repeats`` rounds:
 
@@ -31,6 +32,7 @@ import argparse
 import json
 import os
 import re
+import resource
 import shutil
 import subprocess
 import sys
@@ -60,6 +62,7 @@ class ThreadLog:
 
     def __init__(self) -> None:
         self.rows: list[tuple[str, float, float, float]] = []
+        self.faults = 0  # minor page faults over the last main_span
         self._lock = threading.Lock()
         orig = threading.Thread.run
         log = self
@@ -77,10 +80,12 @@ class ThreadLog:
 
     def main_span(self, fn: Any, *args: Any, **kw: Any) -> Any:
         t0, (c0, w0) = time.perf_counter(), _sched()
+        f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
         try:
             return fn(*args, **kw)
         finally:
             c1, w1 = _sched()
+            self.faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0
             self.rows.append(("MainThread", c1 - c0, w1 - w0, time.perf_counter() - t0))
 
 
@@ -131,7 +136,7 @@ def worker(kind: str, run: Path, model: Path, frames: int, batch: int, out: Path
         wall, cpu = m["timing"]["model_pass_s"], m["timing"]["model_pass_cpu_s"]
         n = m["frames"]
     out.write_text(json.dumps({"frames": n, "wall_s": wall, "cpu_s": cpu,
-                               "threads": log.rows}))
+                               "minor_faults": log.faults, "threads": log.rows}))
 
 
 def role(name: str) -> str:
@@ -184,9 +189,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{a.run}, {a.frames} frames, batch {a.batch_size}, medians of {a.repeats} "
           "interleaved rounds; per thread role (summed over its threads): on CPU / runnable, "
           "waiting for a CPU / blocked (queue, future or GIL), in % of the pass's wall time")
-    print("| variant | frames/s | x bare | CPU core-ms / frame | cores busy | thread: on CPU / "
-          "runnable / blocked % |")
-    print("|---|---|---|---|---|---|")
+    print("| variant | frames/s | x bare | CPU core-ms / frame | cores busy | page faults / frame "
+          "| thread: on CPU / runnable / blocked % |")
+    print("|---|---|---|---|---|---|---|")
     for name, runs in res.items():
         fps = float(np.median([r["frames"] / r["wall_s"] for r in runs]))
         cms = float(np.median([r["cpu_s"] * 1e3 / r["frames"] for r in runs]))
@@ -205,7 +210,9 @@ def main(argv: list[str] | None = None) -> int:
                           + " / ".join(f"{100 * float(np.median([v[i] for v in vals])):.0f}"
                                        for i in range(3))
                           for rl, vals in per.items())
-        print(f"| {name} | {fps:.1f} | {fps / best:.2f} | {cms:.2f} | {busy:.2f} | {cells} |")
+        flt = float(np.median([r.get("minor_faults", np.nan) / r["frames"] for r in runs]))
+        print(f"| {name} | {fps:.1f} | {fps / best:.2f} | {cms:.2f} | {busy:.2f} | {flt:.0f} | "
+              f"{cells} |")
     print(f"# load average (1 min) after: {os.getloadavg()[0]:.2f}")
     return 0
 

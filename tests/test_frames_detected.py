@@ -158,6 +158,11 @@ def test_canvas_path_detects_what_the_image_path_detects_with_the_bundled_model(
                                                  p.jpeg_min_long_side_px, 2, p.canvas_size)
          for x in zip(s, d, strict=True)]
     assert len(a) == 24 and sum(len(d) for _, d in a) > 24 and a == b
+    # and what one thread detecting batch after batch gets (each thread has its own reused
+    # input buffer: two at once must not share one)
+    c = [x for s, ims in _source(bag, 24).images(8, p.jpeg_min_long_side_px)
+         for x in zip(s, p.detect(ims), strict=True)]
+    assert a == c
 
 
 def test_detected_reraises_in_order_and_stops_its_threads(bag: Path) -> None:

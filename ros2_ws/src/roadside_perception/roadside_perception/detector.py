@@ -49,6 +49,7 @@ Threads (``num_threads``): onnxruntime intra-op threads (None:
 from __future__ import annotations
 
 import logging
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -235,6 +236,7 @@ class GroundPlaneDetector:
         self.backend = backend
         self.device = torch.device(device)
         self._session: Any = None
+        self._buffers = threading.local()  # per-thread network input (_input_buffer)
         self.onnx_source: str | None = None  # where the ONNX graph came from (cache or export)
         if backend == "onnxruntime":
             if Path(ckpt.path).is_file():
@@ -332,9 +334,21 @@ class GroundPlaneDetector:
                         for k in keep])
         return out
 
+    def _input_buffer(self, n: int) -> np.ndarray | None:
+        """This thread's (n, 3, imgsz, imgsz) float32 network input, reused from call to call
+        (a fresh one a call cost ~300 page faults a frame, ~0.3-0.5 core-ms, quiet7); one per
+        thread, as detect may run in several at once; None off the CPU."""
+        if self.device.type != "cpu":
+            return None
+        buf = getattr(self._buffers, "x", None)
+        if buf is None or buf.shape[0] != n:
+            buf = np.empty((n, 3, self._imgsz, self._imgsz), np.float32)
+            self._buffers.x = buf
+        return buf
+
     def detect(self, images: Sequence[np.ndarray], color: str = "bgr") -> list[list[Detection]]:
         """Detections for each image (uint8 BGR by default; see rp.model.preprocess)."""
-        x, _ = preprocess_array(images, self._imgsz, color)
+        x, _ = preprocess_array(images, self._imgsz, color, self._input_buffer(len(images)))
         return self.postprocess(self.predict(x))
 
     def detect_canvases(self, canvases: np.ndarray) -> list[list[Detection]]:
@@ -345,4 +359,5 @@ class GroundPlaneDetector:
                 canvases.dtype != np.uint8:
             raise ImageError(f"canvases: shape {canvases.shape} dtype {canvases.dtype}; "
                              f"expected (B, {self._imgsz}, {self._imgsz}, 3) uint8")
-        return self.postprocess(self.predict(canvas_to_array(canvases)))
+        return self.postprocess(self.predict(canvas_to_array(
+            canvases, self._input_buffer(len(canvases)))))

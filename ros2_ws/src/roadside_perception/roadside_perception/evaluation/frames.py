@@ -156,12 +156,20 @@ class FrameSource:
         what :meth:`images` reads is read, and none past ``max_frames`` frames is decoded.
         """
 
+        mine = threading.local()
+
         def work(batch: list[tuple[Any, str, int]]) -> tuple[list[int], list[U], list[str]]:
             stamps: list[int] = []
             images: list[np.ndarray] = []
             failed: list[str] = []  # per message in order: "" decoded, else the reason
-            canvases = None if canvas is None else np.full((len(batch), canvas, canvas, 3),
-                                                           PAD_VALUE, np.uint8)
+            canvases = None
+            if canvas is not None:  # this thread's canvases, reused (page faults: quiet7)
+                canvases = getattr(mine, "canvases", None)
+                if canvases is None or len(canvases) < len(batch):
+                    canvases = mine.canvases = np.empty((len(batch), canvas, canvas, 3),
+                                                        np.uint8)
+                canvases = canvases[:len(batch)]
+                canvases[...] = PAD_VALUE
             for msg, msgtype, log_ns in batch:
                 try:
                     if canvases is None:

@@ -135,12 +135,19 @@ def letterbox_slot(canvas: np.ndarray, height: int, width: int) -> np.ndarray | 
     return canvas[py : py + nh]
 
 
-def canvas_to_array(canvases: Sequence[np.ndarray] | np.ndarray) -> np.ndarray:
+def canvas_to_array(canvases: Sequence[np.ndarray] | np.ndarray,
+                    out: np.ndarray | None = None) -> np.ndarray:
     """List of (S, S, 3) uint8 RGB canvases (or one (B, S, S, 3) array of them) -> contiguous
-    (B, 3, S, S) float32 in [0, 1]."""
+    (B, 3, S, S) float32 in [0, 1], into ``out`` when given (a C-contiguous float32 array of
+    that shape, e.g. a buffer reused from batch to batch: a fresh 1.2 MB a frame costs ~300
+    page faults, ``benchmarks/results/quiet7``)."""
     batch = (canvases if isinstance(canvases, np.ndarray) and canvases.ndim == 4
              else np.stack(canvases)).transpose(0, 3, 1, 2)
-    return np.divide(batch, np.float32(255.0), dtype=np.float32)  # C-contiguous result
+    if out is not None and (out.shape != batch.shape or out.dtype != np.float32
+                            or not out.flags.c_contiguous):
+        raise ConfigError(f"canvas_to_array out: {out.shape} {out.dtype}; expected a "
+                          f"C-contiguous float32 {batch.shape}")
+    return np.divide(batch, np.float32(255.0), dtype=np.float32, out=out)  # C-contiguous
 
 
 def canvas_to_tensor(canvases: Sequence[np.ndarray]) -> torch.Tensor:
@@ -162,9 +169,10 @@ def preprocess(images: Sequence[np.ndarray], imgsz: int, color: str = "bgr"
     return torch.from_numpy(x), boxes
 
 
-def preprocess_array(images: Sequence[np.ndarray], imgsz: int, color: str = "bgr"
-                     ) -> tuple[np.ndarray, list[Letterbox]]:
-    """:func:`preprocess` as a numpy (B, 3, imgsz, imgsz) float32 array (no torch op)."""
+def preprocess_array(images: Sequence[np.ndarray], imgsz: int, color: str = "bgr",
+                     out: np.ndarray | None = None) -> tuple[np.ndarray, list[Letterbox]]:
+    """:func:`preprocess` as a numpy (B, 3, imgsz, imgsz) float32 array (no torch op), into
+    ``out`` when given (:func:`canvas_to_array`)."""
     if isinstance(images, np.ndarray) and images.ndim != 4:
         raise ImageError(f"images: a single array of shape {images.shape!r}; pass a list of "
                          "images (or a (B, H, W, C) array)")
@@ -178,4 +186,4 @@ def preprocess_array(images: Sequence[np.ndarray], imgsz: int, color: str = "bgr
             raise ImageError(f"images[{i}]: {err}") from err
         canvases.append(canvas)
         boxes.append(lb)
-    return canvas_to_array(canvases), boxes
+    return canvas_to_array(canvases, out), boxes
