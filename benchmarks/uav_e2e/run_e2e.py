@@ -257,6 +257,13 @@ def _model_lines(models: dict[str, dict[int, dict]]) -> list[str]:
                          f"{r['precision']:.3f} | {r['pos_median_m']:.3f} | "
                          f"{r['yaw_median_deg']:.2f} | {tr.get('best_epoch', '?')} / "
                          f"{tr.get('epochs', '?')} | {curve} |")
+    lines += ["", "Per test run (detector, exact labels): recall 1 m / pos median m", "",
+              "| arm | seed | " + " | ".join(TEST) + " |", "|---|---|" + "---|" * len(TEST)]
+    for arm in ARMS:
+        for seed, r in models.get(arm, {}).items():
+            cells = [f"{r['per_run'][t]['recall_1m']:.3f} / {r['per_run'][t]['pos_median_m']:.3f}"
+                     if t in r["per_run"] else "-" for t in TEST]
+            lines.append(f"| {arm} | {seed} | " + " | ".join(cells) + " |")
     lines += ["", "Tracked (bag_tool eval, exact truth):", "",
               "| run | arm | seed | precision | recall | pos median m | yaw median deg |",
               "|---|---|---|---|---|---|---|"]
@@ -310,6 +317,39 @@ def _floor_lines(f: dict, pairs: list[int]) -> list[str]:
             f"{arm} recall {v['recall_1m']:.3f}, position {v['pos_median_m']:.3f} m"
             for arm, v in f["seed_range"].items()) + "."]
     return lines
+
+
+def _figure(models: dict[str, dict[int, dict]], path: Path) -> None:
+    """Validation loss per epoch of every model (each arm on its own labels) and the test_in
+    recall within 1 m and median position error (exact labels) per arm and seed."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 3, figsize=(13, 3.8))
+    colour = {"exact": "tab:blue", "extracted": "tab:orange"}
+    for arm, rows in models.items():
+        for k, (seed, r) in enumerate(sorted(rows.items())):
+            v = r["train"].get("val_total", [])
+            ax[0].plot(range(1, len(v) + 1), v, "o-", color=colour[arm],
+                       ls=("-", "--", ":")[k % 3], label=f"{arm} seed {seed}")
+            for j, key in enumerate(("recall_1m", "pos_median_m")):
+                x = list(ARMS).index(arm) + 0.15 * (k - (len(rows) - 1) / 2)
+                ax[1 + j].bar(x, r[key], width=0.14, color=colour[arm])
+                ax[1 + j].text(x, r[key], f"{r[key]:.3f}", ha="center", va="bottom",
+                               fontsize=7)
+    ax[0].set(xlabel="epoch", ylabel="validation loss (own labels)", yscale="log")
+    ax[0].legend(fontsize=7)
+    for j, t in enumerate(("test_in recall within 1 m", "test_in median position error m")):
+        ax[1 + j].set(title=t, xticks=range(len(ARMS)), xticklabels=ARMS)
+    ax[1].set_ylim(0, 1.05)
+    for a_ in ax:
+        a_.grid(True, alpha=0.3)
+    fig.suptitle("End to end: fine-tuned on exact vs extracted drone labels (bars: one per "
+                 "training seed)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
 
 
 def step_summary(a: argparse.Namespace) -> None:
@@ -371,9 +411,12 @@ def step_summary(a: argparse.Namespace) -> None:
     if pairs:
         res["floor"] = _floor(models, pairs)
         lines += _floor_lines(res["floor"], pairs)
+    name = f"results_{a.tag}" if a.tag else "results"   # no tag: the first, short design
+    if models and a.tag:
+        _figure(models, HERE / f"{name}.png")
+        lines += ["", f"![validation loss per epoch and test_in figures per model]({name}.png)"]
     text = "\n".join(lines) + "\n"
     print(text)
-    name = f"results_{a.tag}" if a.tag else "results"   # no tag: the first, short design
     (HERE / f"{name}.md").write_text(text)
     (HERE / f"{name}.json").write_text(json.dumps(res, indent=1) + "\n")
 
