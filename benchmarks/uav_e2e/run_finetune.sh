@@ -9,7 +9,7 @@
 # lower rate (does the comparison hold as the training goes on?). From the repository root
 # after `source env.sh`, once `run_e2e.py --steps data uav datasets` has run:
 #   benchmarks/uav_e2e/run_finetune.sh [SEED...]        (default seeds: 0 1)
-#   STAGE=pairs|continue|all (default all), CONT_SEEDS (default 0), CONT_EPOCHS (default 3)
+#   STAGE=pairs|continue|all (default all), CONT_SEEDS (default 0), CONT_EPOCHS (default 2)
 set -euo pipefail
 WEIGHTS=${WEIGHTS:-runs/ho_c2/best.pt}
 EPOCHS=${EPOCHS:-5}
@@ -20,8 +20,9 @@ same=(--freeze 2 --imgsz 320 --batch 16 --nominal-batch 16 --yaw-encoding wrappe
 first=(--tag ft_ho_c2 --weights "$WEIGHTS" --epochs "$EPOCHS" --lr0 0.01 --warmup-epochs 0.5
        "${same[@]}")
 read -r -a cont_seeds <<< "${CONT_SEEDS:-0}"
-second=(--tag ft_ho_c2_plus3 --continue-from ft_ho_c2 --epochs "${CONT_EPOCHS:-3}" --lr0 0.003
-        --warmup-epochs 0.2 "${same[@]}")
+CONT_EPOCHS=${CONT_EPOCHS:-2}
+second=(--tag "ft_ho_c2_plus$CONT_EPOCHS" --continue-from ft_ho_c2 --epochs "$CONT_EPOCHS"
+        --lr0 0.003 --warmup-epochs 0.2 "${same[@]}")
 seeds=("$@"); [[ ${#seeds[@]} -gt 0 ]] || seeds=(0 1)
 if [[ $STAGE != continue ]]; then
   for seed in "${seeds[@]}"; do
