@@ -44,6 +44,9 @@ def track_range(run: Path, a: int, b: int, cfg: ExtractConfig, fps: float):
     tk.shadow_k = json.loads((ext / "summary.json").read_text())["shadow_ratio"]
     cap = cv2.VideoCapture(str(run / "video" / "video.avi"))
     i = -1
+    if a > 0 and cap.set(cv2.CAP_PROP_POS_FRAMES, a) \
+            and int(cap.get(cv2.CAP_PROP_POS_FRAMES)) == a:
+        i = a - 1                    # seeked (exact for intra-only codecs such as MJPG)
     while i < b:
         ok, img = cap.read()
         i += 1

@@ -548,3 +548,48 @@ def test_a_vehicle_entering_the_view_is_followed_back_only_while_wholly_in_it() 
     assert t.poses[0].frame in (whole, whole + 1), (t.poses[0].frame, whole)
     err = [np.hypot(p.u - truth[p.frame][0], p.v - truth[p.frame][1]) for p in t.poses]
     assert max(err) <= 1.0, err
+
+
+def test_a_vehicle_standing_at_the_drifting_view_edge_keeps_one_track() -> None:
+    """A car standing where the drone's drift moves the view's edge across its front (the
+    60 s 1080p60 clip's parked car, cut by up to 20 px for seconds at a time): scored on its
+    whole template, half black outside the view, the track was lost after ``max_misses``, and a
+    new one could start only once the car was again 10 px clear of the edge (an id switch and
+    358 missed frames). At the edge the track keeps its pose as it moved while wholly in view
+    and is judged by the part of it in view: one track, on the car in every frame it is wholly
+    in view."""
+    rng = np.random.default_rng(19)
+    bg = _crossing(rng, 240, 520, 200, 330)
+    car_u, car_v, half = 300.0, 120.0, 45.0
+    edges = np.r_[np.full(8, 380.0), np.linspace(380.0, 318.0, 16), np.full(30, 318.0),
+                  np.linspace(318.0, 380.0, 16), np.full(10, 380.0)]
+    car = _cover(_rect(car_u, car_v, -half, half, -18, 18), bg.shape)
+    still = bg * (1.0 - car) + car * np.array([150.0, 62.0, 40.0])     # a blue car
+    bg8 = np.clip(bg, 0, 255).astype(np.uint8)
+    from roadside_perception.ground_truth.extraction.vehicles import (
+        ExtractConfig,
+        TemplateTracker,
+        blobs,
+        segment,
+    )
+    cfg = ExtractConfig()
+    tk = TemplateTracker(cfg, bg8)
+    h, w = bg.shape[:2]
+    for i, e in enumerate(edges):
+        img = np.clip(still + rng.normal(0.0, 2.0, still.shape), 0, 255).astype(np.uint8)
+        img[:, int(e) + 1:] = 0                   # what the stabilised frame shows there
+        outline = np.array([[0.0, 0.0], [e, 0.0], [e, h - 1.0], [0.0, h - 1.0]])
+        valid = np.zeros((h, w), np.uint8)        # what Stabiliser.coverage gives
+        valid[:, :int(e) - cfg.border_margin_px + 1] = 255
+        fg, k = segment(img, bg8, valid, cfg, tk.shadow_k)
+        if k is not None:
+            tk.shadow_k = k if tk.shadow_k is None else 0.9 * tk.shadow_k + 0.1 * k
+        tk.step(i, i / 10.0, img, valid, blobs(fg, cfg), fg, outline)
+    tracks = [t for t in tk.close() if len(t.poses) >= 3]
+    assert len(tracks) == 1, [(t.track_id, t.poses[0].frame, t.poses[-1].frame) for t in tracks]
+    t = tracks[0]
+    whole = {i for i, e in enumerate(edges) if e >= car_u + half + 1.0}
+    seen = {p.frame for p in t.poses if p.inside}
+    assert whole - seen == set(), sorted(whole - seen)
+    err = [np.hypot(p.u - car_u, p.v - car_v) for p in t.poses]
+    assert max(err) <= 1.0, err

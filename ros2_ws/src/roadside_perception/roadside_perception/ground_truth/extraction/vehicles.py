@@ -93,6 +93,8 @@ class ExtractConfig:
     ground_ratio_tol: float = 0.04
     birth_clear_px: int = 4
     max_yaw_rate_dps: float = 60.0
+    edge_motion_s: float = 0.5
+    edge_min_seen: float = 0.4
 
 
 @dataclass(frozen=True)
@@ -293,6 +295,7 @@ class _Track:
         None                                         # the last frame's (frame, I, B, weight)
     birth_phi_ambiguous: bool = True
     backtrack_pending: bool = True   # followed back once it has a velocity (3 poses)
+    edge_motion: NDArray[np.float64] | None = None   # du/dt, dv/dt, dphi/dt while at the edge
 
 
 @dataclass
@@ -363,18 +366,26 @@ class TemplateTracker:
         matched: list[tuple[_Track, TrackPose]] = []
         for tr in list(self.active):
             pred = self._predict(tr)
-            pose = self._match(tr, cur.mimg, frame, t_s, pred)
-            if len(tr.poses) >= 3 and not self._in_view(
-                    _footprint(*pred, tr.length_px, tr.width_px), cur):
-                # partly out of view the template no longer fits and its match slides back
-                # into the view: follow the track's motion until its centre leaves
-                pose.u, pose.v, pose.phi = pred
+            # near the view's edge a whole template no longer fits (the frame is black
+            # beyond it) and its match slides back into the view, a little more each frame:
+            # there only the template's pixels that the view shows are matched
+            pose, seen = self._match(tr, cur.mimg, frame, t_s, pred,
+                                     view=valid if len(tr.poses) >= 3 else None)
+            at_edge = seen < 1.0
+            if seen < cfg.edge_min_seen:
+                # too little of it in view to match: follow the track's motion (as it moved
+                # while wholly in view) until its centre leaves, and judge whether it is
+                # still there by the part of it in view
+                pose.u, pose.v, pose.phi = pred = self._edge_predict(tr, t_s)
+                pose.score = self._score_in_view(tr, pred, cur)
+            elif not at_edge:
+                tr.edge_motion = None
             fp = _footprint(pose.u, pose.v, pose.phi, tr.length_px, tr.width_px)
             if not self._centre_in_view(pose.u, pose.v, valid):
                 log.debug("track %d left the view at frame %d", tr.track_id, frame)
                 self._finish(tr)
                 continue
-            support = self._support(tr, pose, mask)
+            support = self._support(tr, pose, mask, valid if at_edge else None)
             if support < cfg.min_support:      # nothing unlike the background there any more
                 pose.score = min(pose.score, 0.0)
             if pose.score < cfg.min_score + 0.1:
@@ -411,14 +422,8 @@ class TemplateTracker:
                 self._maybe_regrow(owners[0], b, cur)
             if owners:
                 continue
-            L, W = b.size
-            if W * cfg.m_per_px > cfg.max_width_m or L * cfg.m_per_px > cfg.max_length_m \
-                    or b.area_px < cfg.min_fill * L * W:
-                continue                               # merged blob: wait until it splits
-            if L < cfg.min_aspect * W or L * cfg.m_per_px < cfg.min_length_m:
-                continue                               # not a whole vehicle (yet)
-            if L > cfg.max_aspect * W:
-                continue                               # a strip: shadow edge, half a body
+            if not self._vehicle_shaped(b):
+                continue
             if not self._whole(b, valid):
                 continue                               # entering: start when fully inside
             self._birth(b, cur)
@@ -488,6 +493,17 @@ class TemplateTracker:
             out[band] = ib + (1.0 - f) * (self._flat - s * bb)
         return np.clip(out - 1.0, 0, 255).astype(np.uint8)
 
+    def _vehicle_shaped(self, b: Blob) -> bool:
+        """The blob looks like one whole vehicle from above: not wider or longer than one
+        (merged blobs wait until they split), filled like a rectangle, not too short or
+        stubby (part of a vehicle) nor a strip (a shadow's edge, half a body)."""
+        cfg = self.cfg
+        L, W = b.size
+        return not (W * cfg.m_per_px > cfg.max_width_m or L * cfg.m_per_px > cfg.max_length_m
+                    or b.area_px < cfg.min_fill * L * W
+                    or L < cfg.min_aspect * W or L * cfg.m_per_px < cfg.min_length_m
+                    or L > cfg.max_aspect * W)
+
     def _whole(self, b: Blob, valid: U8) -> bool:
         """The blob's box, grown by ``birth_clear_px``, lies inside the image and the valid
         region: a blob that reaches the edge of the view is a vehicle cut by it."""
@@ -528,6 +544,12 @@ class TemplateTracker:
         """Restart the template of a track born on part of a vehicle (entering, or a dark
         vehicle before the shadow ratio was known) when its one blob is clearly larger."""
         cfg = self.cfg
+        L, W = b.size
+        if not (L > cfg.regrow * tr.length_px or W > cfg.regrow * tr.width_px):
+            return
+        b = self._body_blob(b, fr)                 # the blob less its shadow-like pixels
+        if b is None or not self._vehicle_shaped(b):
+            return
         L, W = b.size
         if not (L > cfg.regrow * tr.length_px or W > cfg.regrow * tr.width_px):
             return
@@ -581,6 +603,38 @@ class TemplateTracker:
         if young:
             tr.backtrack_pending = True
         log.debug("track %d regrown to %.0fx%.0f px at frame %d", tr.track_id, L, W, frame)
+
+    def _body_blob(self, b: Blob, fr: _Frame) -> Blob | None:
+        """The blob without the pixels whose colour ratios to the background are the scene's
+        shadow's (:func:`_shadow_cues` candidates, by ratio alone: the vehicle mask keeps the
+        cast shadow where the ground under it has no texture to confirm it), or None when
+        too little is left. A template regrown from a blob that took in the shadow along a
+        dark car carried it, 15 px wider than the car, and the car's pose swung by up to 8
+        deg against it."""
+        if self.shadow_k is None:
+            return b
+        x, y, w, h = b.bbox
+        g = 2
+        H, Wd = fr.mask.shape
+        x0, y0, x1, y1 = max(x - g, 0), max(y - g, 0), min(x + w + g, Wd), min(y + h + g, H)
+        sub = fr.mask[y0:y1, x0:x1] > 0
+        _, _, _, cand = _shadow_cues(fr.img[y0:y1, x0:x1], self.bg[y0:y1, x0:x1], self.cfg,
+                                     self.shadow_k)
+        body = cv2.morphologyEx((sub & ~cand).astype(np.uint8), cv2.MORPH_OPEN,
+                                np.ones((3, 3), np.uint8))
+        n, lab, stats, _ = cv2.connectedComponentsWithStats(body, connectivity=8)
+        if n < 2:
+            return None
+        k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        if stats[k, cv2.CC_STAT_AREA] >= b.area_px:
+            return b
+        found = blobs((lab == k).astype(np.uint8) * 255, self.cfg)
+        if not found:
+            return None
+        c = found[0]
+        bx, by, bw, bh = c.bbox
+        return Blob((c.centre[0] + x0, c.centre[1] + y0), c.size, c.phi, c.area_px,
+                    (bx + x0, by + y0, bw, bh))
 
     def _remap_stats(self, tr: _Track, m: NDArray[np.float64]) -> None:
         """Resample the track's accumulated mask and statistics into its new fit crop
@@ -640,7 +694,7 @@ class TemplateTracker:
             if len(tr.poses) >= 2 and not self._in_view(
                     _footprint(*pred, tr.length_px, tr.width_px), fr):
                 break                                  # entering the view: it was partly out
-            pose = self._match(tr, fr.mimg, fr.frame, fr.t_s, pred, r)
+            pose, _ = self._match(tr, fr.mimg, fr.frame, fr.t_s, pred, r)
             # only where the whole vehicle is seen: a template half outside the view slides
             pose.inside = self._in_view(_footprint(pose.u, pose.v, pose.phi, tr.length_px,
                                                    tr.width_px), fr)
@@ -668,10 +722,57 @@ class TemplateTracker:
                     return True
         return False
 
-    def _support(self, tr: _Track, pose: TrackPose, mask: U8) -> float:
-        """Fraction of the track's box that this frame's vehicle mask covers."""
+    def _support(self, tr: _Track, pose: TrackPose, mask: U8, valid: U8 | None = None
+                 ) -> float:
+        """Fraction of the track's box that this frame's vehicle mask covers (of its part
+        within ``valid`` when given)."""
         size = (max(int(round(tr.length_px * 0.8)), 3), max(int(round(tr.width_px * 0.8)), 3))
-        return float(crop(mask, (pose.u, pose.v), pose.phi, size).mean()) / 255.0
+        m = crop(mask, (pose.u, pose.v), pose.phi, size)
+        if valid is None:
+            return float(m.mean()) / 255.0
+        seen = crop(valid, (pose.u, pose.v), pose.phi, size) > 127
+        return float(m[seen].mean()) / 255.0 if seen.any() else 0.0
+
+    def _edge_predict(self, tr: _Track, t_s: float) -> tuple[float, float, float]:
+        """The pose of a track partly out of view: its last pose moved on by the motion it
+        had over its last ``edge_motion_s`` wholly in view (a least-squares line in time;
+        two frames' difference, extrapolated over many frames, let a standing vehicle's
+        track wander off it)."""
+        if tr.edge_motion is None:
+            end = tr.poses[-1].t_s
+            q = [p for p in tr.poses if p.inside and end - p.t_s <= self.cfg.edge_motion_s]
+            if len(q) >= 3:
+                t = np.array([p.t_s for p in q])
+                a = np.c_[[p.u for p in q], [p.v for p in q],
+                          np.unwrap([p.phi for p in q])]
+                vel = np.polyfit(t - t[-1], a, 1)[0]
+            else:
+                p, o = tr.poses[-1], tr.poses[-3]
+                dt = max(p.t_s - o.t_s, 1e-6)
+                vel = np.array([(p.u - o.u) / dt, (p.v - o.v) / dt,
+                                float(np.angle(np.exp(1j * (p.phi - o.phi)))) / dt])
+            tr.edge_motion = vel
+        p = tr.poses[-1]
+        dt = t_s - p.t_s
+        return (p.u + tr.edge_motion[0] * dt, p.v + tr.edge_motion[1] * dt,
+                p.phi + tr.edge_motion[2] * dt)
+
+    def _score_in_view(self, tr: _Track, pose: tuple[float, float, float], fr: _Frame
+                       ) -> float:
+        """Normalised cross-correlation (``TM_CCOEFF_NORMED``) of the track's template with
+        the frame at ``pose``, over the template's pixels that the frame's valid region
+        covers."""
+        th, tw = tr.template.shape[:2]
+        c = (pose[0], pose[1])
+        seen = crop(fr.valid, c, pose[2], (tw, th)) > 127
+        if seen.sum() < 0.25 * seen.size:
+            return 0.0
+        a = self._smooth(crop(fr.mimg, c, pose[2], (tw, th)))[seen].astype(np.float64)
+        b = tr.template[seen].astype(np.float64)
+        a -= a.mean(axis=0)
+        b -= b.mean(axis=0)
+        den = np.sqrt((a * a).sum() * (b * b).sum())
+        return float((a * b).sum() / den) if den > 0 else 0.0
 
     def _smooth(self, img: U8) -> U8:
         """Sensor noise off flat vehicle bodies before correlation (edges carry the match)."""
@@ -690,8 +791,13 @@ class TemplateTracker:
         return p.u + du, p.v + dv, p.phi + dphi
 
     def _match(self, tr: _Track, img: U8, frame: int, t_s: float,
-               pred: tuple[float, float, float] | None = None, r: int | None = None
-               ) -> TrackPose:
+               pred: tuple[float, float, float] | None = None, r: int | None = None,
+               view: U8 | None = None) -> tuple[TrackPose, float]:
+        """The best pose over the search window and the yaw fan around ``pred``, and the
+        fraction of the template matched: with ``view`` (the frame's valid region) given,
+        where the search window reaches beyond it, only the template's pixels that lie
+        within it at every offset of the window are compared (masked ``TM_CCOEFF_NORMED``);
+        below ``edge_min_seen`` of them the pose is not matched (fraction returned only)."""
         cfg = self.cfg
         u, v, phi = pred if pred is not None else self._predict(tr)
         if r is None:
@@ -709,11 +815,28 @@ class TemplateTracker:
         reach = max(cfg.yaw_steps, int(np.ceil(np.radians(cfg.max_yaw_rate_dps) * dt / step)))
         ks = list(range(-cfg.yaw_steps, cfg.yaw_steps + 1))
         evals: dict[int, tuple[float, tuple[int, int], NDArray[np.float32]]] = {}
+        seen = 1.0
+        if view is not None and crop(view, (u, v), phi, size).min() <= 127:
+            # the search window reaches beyond the view: a template pixel counts when the
+            # window pixel under it is seen at every offset (and at the fan's widest yaw)
+            grow = int(np.ceil(0.5 * np.hypot(tw, th) * np.sin(reach * step))) + 1
+            k = 2 * (r + grow) + 1
+            win = crop(view, (u, v), phi, (tw + 2 * (r + grow), th + 2 * (r + grow))) > 127
+            tmask = cv2.erode(win.astype(np.uint8), np.ones((k, k), np.uint8),
+                              anchor=(0, 0), borderType=cv2.BORDER_CONSTANT,
+                              borderValue=0)[:th, :tw]
+            seen = float(tmask.mean())
+            if seen < cfg.edge_min_seen:
+                return TrackPose(frame, t_s, u, v, phi, 0.0, False), seen
         while True:
             for j in ks:
                 if j not in evals:
                     s = self._smooth(crop(img, (u, v), phi + j * step, size))
-                    res = cv2.matchTemplate(s, tr.template, cv2.TM_CCOEFF_NORMED)
+                    res = cv2.matchTemplate(s, tr.template, cv2.TM_CCOEFF_NORMED) \
+                        if seen == 1.0 else \
+                        np.nan_to_num(cv2.matchTemplate(s, tr.template, cv2.TM_CCOEFF_NORMED,
+                                                        mask=tmask), nan=-1.0, posinf=-1.0,
+                                      neginf=-1.0)
                     _, mx, _, loc = cv2.minMaxLoc(res)
                     evals[j] = (mx, loc, res)
             jb = max(evals, key=lambda j: evals[j][0])
@@ -741,7 +864,7 @@ class TemplateTracker:
         co, si = np.cos(phi_b), np.sin(phi_b)
         cu, cv_ = u + co * a - si * b, v + si * a + co * b
         return TrackPose(frame, t_s, float(cu), float(cv_), float(phi_b + dk * step),
-                         float(mx), False)
+                         float(mx), False), seen
 
     def _fit_size(self, tr: _Track) -> tuple[int, int]:
         m = self._fit_margin
