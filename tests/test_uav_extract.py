@@ -593,3 +593,46 @@ def test_a_vehicle_standing_at_the_drifting_view_edge_keeps_one_track() -> None:
     assert whole - seen == set(), sorted(whole - seen)
     err = [np.hypot(p.u - car_u, p.v - car_v) for p in t.poses]
     assert max(err) <= 1.0, err
+
+
+def test_a_car_that_rolled_up_a_metre_and_stood_gets_its_heading_from_that() -> None:
+    """A car that drove 1 m (20 px) and then stood for the rest of the footage (the 60 s
+    clip's car rolling up to a queue): 1 m is some 20 times the extracted centres' error, so it
+    is motion and gives the front (2 m were needed: the car stayed unresolved)."""
+    rng = np.random.default_rng(23)
+    bg = _crossing(rng, 240, 520, 200, 330)
+    frames, truth = [], []
+    for i in range(40):
+        cu = 280.0 + min(2.0 * i, 20.0)            # 2 px per frame for 10 frames, then stands
+        car = _cover(_rect(cu, 120.0, -45, 45, -18, 18), bg.shape)
+        img = bg * (1.0 - car) + car * np.array([150.0, 62.0, 40.0])
+        frames.append(np.clip(img + rng.normal(0.0, 2.0, img.shape), 0, 255).astype(np.uint8))
+        truth.append(cu)
+    cfg, tracks = _run_tracker(np.clip(bg, 0, 255).astype(np.uint8), frames)
+    t = _the_track(tracks)
+    assert t.heading_resolved
+    assert all(np.cos(p.phi) > 0.99 for p in t.poses), [p.phi for p in t.poses]   # +u
+    assert max(abs(p.u - truth[p.frame]) for p in t.poses) <= 1.0
+
+
+def test_a_standing_vehicle_takes_the_heading_of_its_lane_not_the_next_one() -> None:
+    """Front/back of a vehicle that never moved, from the traffic that moved along its lane: the
+    car queued 7 m behind it counts, the next lane's (2.75 m across, the other way) does not. A
+    disc of 3 m around it took the next lane's traffic and turned the car round."""
+    from roadside_perception.ground_truth.extraction import _resolve_by_flow
+    from roadside_perception.ground_truth.extraction.vehicles import TrackPose, VehicleTrackPx
+
+    def track(tid: int, uv: list[tuple[float, float]], phi: float, resolved: bool
+              ) -> VehicleTrackPx:
+        return VehicleTrackPx(tid, [TrackPose(i, 0.1 * i, u, v, phi, 1.0, True)
+                                    for i, (u, v) in enumerate(uv)], 90.0, 36.0, resolved)
+    up, down = -np.pi / 2, np.pi / 2                  # image angles: -v and +v
+    stand = track(1, [(500.0, 300.0)] * 30, down, False)   # blob orientation: either way
+    queue = track(2, [(505.0, 460.0 - min(i, 20)) for i in range(40)], up, True)
+    other = track(3, [(555.0, 100.0 + 10.0 * i) for i in range(40)], down, True)
+    _resolve_by_flow([stand, queue, other], 0.05)
+    assert stand.heading_resolved
+    assert all(abs(np.angle(np.exp(1j * (p.phi - up)))) < 1e-9 for p in stand.poses)
+    alone = track(4, [(500.0, 300.0)] * 30, down, False)   # only the next lane's traffic
+    _resolve_by_flow([alone, other], 0.05)
+    assert not alone.heading_resolved and alone.poses[0].phi == down

@@ -229,14 +229,19 @@ def _vehicles(src: FrameSource, rows: list[dict[str, Any]], stab: Stabiliser, bg
             progress("vehicles", i + 1, src.n_frames)
     tracks = [tr for tr in tracker.close()
               if sum(p.inside for p in tr.poses) >= cfg.min_track_frames]
-    _resolve_by_flow(tracks)
+    _resolve_by_flow(tracks, vc.m_per_px)
     return tracks
 
 
-def _resolve_by_flow(tracks: list[VehicleTrackPx], radius_px: float = 60.0) -> None:
-    """Front/back of vehicles that never moved, from the traffic that moved through the same
-    place along the same axis (lanes are one-way): a majority vote of the nearby resolved poses.
-    Tracks with no such traffic stay unresolved (reported in summary.json)."""
+def _resolve_by_flow(tracks: list[VehicleTrackPx], m_per_px: float, lane_half_m: float = 1.0,
+                     lane_reach_m: float = 25.0) -> None:
+    """Front/back of vehicles that never moved, from the traffic that moved along the same lane
+    (lanes are one-way): a majority vote of the resolved poses, parallel to the vehicle's axis
+    (within 18 deg), on the line through it along that axis (within ``lane_half_m`` of it) and
+    at most ``lane_reach_m`` ahead or behind: the car queued behind it that rolled up to the
+    stop, the traffic that passed through before. A disc around the vehicle (3 m before)
+    missed the queue behind it and could take in the next lane, 3 m across, whose traffic may
+    run the other way. Tracks with no such traffic stay unresolved (reported in summary.json)."""
     moved = [p for t in tracks if t.heading_resolved for p in t.poses[::5]]
     if not moved:
         return
@@ -247,7 +252,10 @@ def _resolve_by_flow(tracks: list[VehicleTrackPx], radius_px: float = 60.0) -> N
             continue
         c = np.mean([[p.u, p.v] for p in t.poses], axis=0)
         phi = float(np.median([p.phi for p in t.poses]))
-        near = np.hypot(*(uv - c).T) < radius_px
+        d = uv - c
+        along = d @ [np.cos(phi), np.sin(phi)]
+        across = d @ [-np.sin(phi), np.cos(phi)]
+        near = (np.abs(across) < lane_half_m / m_per_px) & (np.abs(along) < lane_reach_m / m_per_px)
         cosd = np.cos(ph[near] - phi)
         aligned = np.abs(cosd) > 0.95
         if aligned.sum() < 3:

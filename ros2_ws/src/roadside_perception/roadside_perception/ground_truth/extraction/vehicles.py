@@ -29,8 +29,9 @@ converts to F with the calibration's ``top_view``.
   matched poses, are averaged (and those of the background at the same poses); the vehicle's
   rectangle in that sharp mean image gives the robust size and a constant correction of the
   centre and yaw of the template's first guess. The heading (front vs back) is resolved by the
-  track's motion; a track that never moves more than ``resolve_motion_px`` keeps the blob's
-  orientation and is reported as unresolved.
+  track's motion along its axis; a track that never moves more than ``resolve_motion_px``
+  along it keeps the blob's orientation (:func:`uav_extract` then asks the traffic of its
+  lane) and is reported as unresolved.
 """
 
 from __future__ import annotations
@@ -81,7 +82,7 @@ class ExtractConfig:
     min_length_m: float = 2.8
     match_blur_sigma: float = 1.0
     max_misses: int = 15
-    resolve_motion_px: float = 40.0
+    resolve_motion_px: float = 10.0
     fit_margin_m: float = 1.2
     backtrack_s: float = 0.5
     backtrack_max_frames: int = 30
@@ -998,16 +999,19 @@ class TemplateTracker:
             co, si = np.cos(p.phi), np.sin(p.phi)
             poses.append(TrackPose(p.frame, p.t_s, p.u + co * da - si * db,
                                    p.v + si * da + co * db, p.phi + dphi, p.score, p.inside))
+        # heading by the motion along the vehicle's axis: a net ``resolve_motion_px`` (0.5 m
+        # at 5 cm/px, some 20 times the centres' error) is motion, not jitter; a car that
+        # rolled 1.6 m up to a queue and stood there for the rest of the footage used to be
+        # left unresolved (2 m needed)
         uv = np.array([[p.u, p.v] for p in poses])
-        disp = uv[-1] - uv[0]
-        resolved = bool(np.hypot(*disp) >= self.cfg.resolve_motion_px)
-        if resolved:
-            mov = np.diff(uv, axis=0)
-            fwd = np.array([np.cos(p.phi) for p in poses[1:]]) * mov[:, 0] + \
-                np.array([np.sin(p.phi) for p in poses[1:]]) * mov[:, 1]
-            if fwd.sum() < 0:
-                for p in poses:
-                    p.phi += np.pi
+        mov = np.diff(uv, axis=0)
+        fwd = float((np.array([np.cos(p.phi) for p in poses[1:]]) * mov[:, 0]
+                     + np.array([np.sin(p.phi) for p in poses[1:]]) * mov[:, 1]).sum()) \
+            if len(poses) > 1 else 0.0
+        resolved = abs(fwd) >= self.cfg.resolve_motion_px
+        if resolved and fwd < 0:
+            for p in poses:
+                p.phi += np.pi
         for p in poses:
             p.phi = float(np.angle(np.exp(1j * p.phi)))
         self.finished.append(VehicleTrackPx(tr.track_id, poses, length, width, resolved))
