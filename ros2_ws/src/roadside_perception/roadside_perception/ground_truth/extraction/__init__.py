@@ -255,7 +255,8 @@ def _resolve_by_flow(tracks: list[VehicleTrackPx], m_per_px: float, lane_half_m:
         d = uv - c
         along = d @ [np.cos(phi), np.sin(phi)]
         across = d @ [-np.sin(phi), np.cos(phi)]
-        near = (np.abs(across) < lane_half_m / m_per_px) & (np.abs(along) < lane_reach_m / m_per_px)
+        near = (np.abs(across) < lane_half_m / m_per_px) \
+            & (np.abs(along) < lane_reach_m / m_per_px)
         cosd = np.cos(ph[near] - phi)
         aligned = np.abs(cosd) > 0.95
         if aligned.sum() < 3:
