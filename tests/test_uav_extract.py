@@ -636,3 +636,51 @@ def test_a_standing_vehicle_takes_the_heading_of_its_lane_not_the_next_one() -> 
     alone = track(4, [(500.0, 300.0)] * 30, down, False)   # only the next lane's traffic
     _resolve_by_flow([alone, other], 0.05)
     assert not alone.heading_resolved and alone.poses[0].phi == down
+
+
+def test_a_track_is_not_regrown_into_its_shadow() -> None:
+    """Where the ground under a cast shadow has no texture to confirm it, the vehicle mask
+    keeps the shadow, and a car's blob grows by it (0.9 m trailing behind, 0.3 m along its
+    side: 108 x 42 px for a 90 x 36 px car). Such a blob, 20 % longer than the track, regrew
+    its template into car and shadow (the standard runs' SUV: 131 x 45 px for 94 x 38; its
+    footprint, too long, then counted as out of view near the edge while the car was wholly
+    in it). A regrow takes the blob less its pixels of the shadows' colour ratio: this track
+    keeps its car's size; a blob of a larger body still regrows it."""
+    from roadside_perception.ground_truth.extraction.vehicles import (
+        ExtractConfig,
+        TemplateTracker,
+        TrackPose,
+        _Frame,
+        _Track,
+        blobs,
+    )
+    rng = np.random.default_rng(29)
+    h, w = 200, 600
+    bg = np.full((h, w, 3), 105.0) * np.array([1.0, 1.02, 0.98])       # plain asphalt
+    bg8 = np.clip(bg, 0, 255).astype(np.uint8)
+    cfg = ExtractConfig()
+    valid = np.full((h, w), 255, np.uint8)
+
+    def regrown(body: tuple[float, float, float, float]) -> tuple[float, float]:
+        tk = TemplateTracker(cfg, bg8)
+        tk.shadow_k = 0.6
+        sh = _cover(_rect(300.0, 100.0, -63, 45, -18, 24), bg.shape)
+        car = _cover(_rect(300.0, 100.0, *body), bg.shape)
+        img = bg * (1.0 - 0.4 * sh) * (1.0 - car) + car * np.array([150.0, 62.0, 40.0])
+        img = np.clip(img + rng.normal(0.0, 1.0, img.shape), 0, 255).astype(np.uint8)
+        mask = (np.abs(img.astype(float) - bg8).max(axis=2) > cfg.diff_threshold)
+        mask = mask.astype(np.uint8) * 255                # the car and its untextured shadow
+        fr = _Frame(0, 0.0, img, cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), valid, mask, None,
+                    tk.match_image(img, mask))
+        tr = _Track(1, np.zeros((44, 98, 3), np.uint8), 90.0, 36.0,
+                    [TrackPose(0, 0.0, 300.0, 100.0, 0.0, 1.0, True)])
+        tk.active.append(tr)
+        (b,) = blobs(mask, cfg)
+        assert b.size[0] >= 106.0, b                      # the blob has taken the shadow in
+        tk._maybe_regrow(tr, b, fr)
+        return tr.length_px, tr.width_px
+
+    L, W = regrown((-45, 45, -18, 18))
+    assert (L, W) == (90.0, 36.0), (L, W)
+    L, W = regrown((-62, 45, -18, 18))                     # a longer body than tracked
+    assert L >= 105.0, (L, W)
