@@ -90,8 +90,12 @@ Path-aligned modes (issue 15, ``rp.tracking.motion.path_aligned``; results in
   With the bundled model's detections every set that keeps an acceleration in its smooth
   mode (nca, nctra, lnca) fails the accuracy gate's ``bags/sample`` yaw p95 (8.1–10.6° vs
   7.6); ("stationary", "cv", "ctra") passes it with figures at or a little better than the
-  default (``bags/turns`` speed median 0.38 vs 0.40 m/s). Opt-in; ``ctra_turn_speed_mps``
-  (1 m/s, a car's creeping speed) is a magnitude, not tuned.
+  default (``bags/turns`` speed median 0.38 vs 0.40 m/s). The heading from the motion model
+  does not help either: the velocity direction of the path-aligned sets is what the yaw
+  fusion already uses (heading p95 above), and predicting the yaw with the model's turn rate
+  ``v × a / (|v|² + s₀²)`` instead of the smoothed yaw's rate gave 4.7 → 7.0–7.1° (default
+  and cv/ctra; a scratch run, not kept). Opt-in; ``ctra_turn_speed_mps`` (1 m/s, a car's
+  creeping speed) is a magnitude, not tuned.
 
 Vulnerable road users (``bicycle``, ``pedestrian``; ``rp.road_users``) are tracked with
 :meth:`TrackerConfig.for_vru`: the same settings with the ``vru_*`` fields in place of their
