@@ -84,9 +84,12 @@ Path-aligned modes (issue 15, ``rp.tracking.motion.path_aligned``; results in
   "nctra", "ctra") is +0.05 m/s against +0.25 (default) and +0.49 (nca). On the traffic
   (σ 0.3 m, 10 Hz) the turning frames' bias goes +0.26 → +0.11 m/s against nca, but overall
   nothing moves: default 0.57 m/s / heading 4.7°; cv/ctra 0.56 / 4.7°; nctra/ctra 0.54 /
-  5.4°; lnca/ctra 0.55 / 5.0° (1 id switch). Turns are 23 % of the frames and 17–26 % of
+  5.4°; lnca/ctra 0.55 / 5.0° (1 id switch); 30 Hz 0.52 / 0.52 / 0.49, σ 0.5 m 0.76 / 0.76 /
+  0.75 (default / cv/ctra / nctra/ctra). Turns are 23 % of the frames and 17–26 % of
   the squared speed error; the rest (a track's first second, pull-away, braking) is what a
-  model of the path does not touch.
+  model of the path does not touch. With ideal association and a perfect birth prior
+  (``bench_kinematics_bound_path_10hz.txt``): nctra/ctra 0.490 vs nca 0.482, default 0.517
+  (turning frames 0.553 / 0.564 / 0.504).
   With the bundled model's detections every set that keeps an acceleration in its smooth
   mode (nca, nctra, lnca) fails the accuracy gate's ``bags/sample`` yaw p95 (8.1–10.6° vs
   7.6); ("stationary", "cv", "ctra") passes it with figures at or a little better than the
