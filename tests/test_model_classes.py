@@ -176,13 +176,18 @@ def test_dataset_with_classes_gives_eight_column_targets(tmp_path: Path) -> None
     json.loads((root / "manifest.json").read_text())  # untouched
 
 
+_GRID = GridBounds(-10.0, 10.0, -10.0, 10.0)
+
+
+def row(x: float, y: float, w: float, ln: float, p: float, cls: str) -> np.ndarray:
+    """One raw head row on ``_GRID`` (20 m size normalisation, yaw 0.5): a road user of class
+    ``cls`` at (x, y) with score ``p`` and a one-hot class probability."""
+    xy = _GRID.normalize(np.array([[x, y]]))[0]
+    return np.concatenate([[p, xy[0], xy[1], w / 20, ln / 20, 0.5], np.eye(K)[class_index(cls)]])
+
+
 def test_detector_postprocess_names_classes_and_keeps_a_group() -> None:
-    grid = GridBounds(-10.0, 10.0, -10.0, 10.0)
-    probs = np.eye(K)
-    def row(x: float, y: float, w: float, ln: float, p: float, cls: str) -> np.ndarray:
-        xy = grid.normalize(np.array([[x, y]]))[0]
-        return np.concatenate([[p, xy[0], xy[1], w / 20, ln / 20, 0.5],
-                               probs[class_index(cls)]])
+    grid = _GRID
     pred = np.array([row(0.0, 0.0, 1.8, 4.5, 0.9, "car"),
                      row(0.5, 0.2, 0.5, 0.5, 0.8, "pedestrian"),   # inside the car: dropped
                      row(5.0, 5.0, 0.5, 0.5, 0.7, "pedestrian"),
@@ -199,14 +204,7 @@ def test_detector_postprocess_names_classes_and_keeps_a_group() -> None:
 def test_cross_category_keeps_the_more_confident_of_a_vehicle_and_a_vru_inside_it() -> None:
     """A VRU centre inside a vehicle footprint is one road user seen twice: "vehicle" (default)
     always drops the VRU, "score" keeps whichever is more confident; elsewhere nothing moves."""
-    grid = GridBounds(-10.0, 10.0, -10.0, 10.0)
-    probs = np.eye(K)
-
-    def row(x: float, y: float, w: float, ln: float, p: float, cls: str) -> np.ndarray:
-        xy = grid.normalize(np.array([[x, y]]))[0]
-        return np.concatenate([[p, xy[0], xy[1], w / 20, ln / 20, 0.5],
-                               probs[class_index(cls)]])
-
+    grid = _GRID
     pred = np.array([row(0.0, 0.0, 1.8, 4.5, 0.4, "car"),          # a faint car ...
                      row(0.6, 0.3, 0.5, 0.5, 0.8, "pedestrian"),   # ... on a clear pedestrian
                      row(6.0, 0.0, 1.8, 4.5, 0.9, "car"),          # a clear car ...

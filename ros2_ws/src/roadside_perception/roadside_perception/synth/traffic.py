@@ -462,23 +462,14 @@ def _site_walkers(cfg: SceneConfig, rng: np.random.Generator, t0: float, t1: flo
         for _ in range(int(rng.integers(1, 4))):
             leg = cfg.legs[int(rng.integers(len(cfg.legs)))]
             cross = sum(cfg.crosswalk_m) / 2 + float(rng.uniform(-0.8, 0.8))
-            sgn = 1.0 if leg in "NE" else -1.0
             side = _sidewalk_m(cfg, leg)
             across = float(rng.choice([-1.0, 1.0])) * side
             speed = float(rng.uniform(1.0, 1.6))
             wait = 0.0 if rng.random() < 0.4 else float(rng.uniform(0.5, 4.0))
             t_cross = float(rng.uniform(t0 + wait, t1 - 2.0))
             t_kerb = t_cross - wait
-            t_over = t_cross + 2 * side / speed
-            # walk up the sidewalk (from wherever it was at t0), wait, cross, walk on outwards
-            p_a, v_a = _world(cfg, leg, sgn * (cross + speed * (t_kerb - t0)), across,
-                              -sgn * speed, 0.0)
-            p_c, v_c = _world(cfg, leg, sgn * cross, across, 0.0, -np.sign(across) * speed)
-            p_o, v_o = _world(cfg, leg, sgn * cross, -across, sgn * speed, 0.0)
-            app = _clothes(rng)
-            on = Walker(p_o, v_o, t_over, max(t1, t_over), app)
-            over = Walker(p_c, v_c, t_cross, t_over, app, then=on)
-            out.append(Walker(p_a, v_a, t0, t_kerb, app, then=over))
+            out.append(_crosser(cfg, leg, across, cross, speed, (t0, t_kerb, t_cross, t1),
+                                _clothes(rng)))
     if len(out) > MAX_WALKERS:
         raise ConfigError(f"walkers: {len(out)} pedestrians; the renderer has ids for "
                           f"{MAX_WALKERS}")
@@ -503,23 +494,32 @@ def _kerb_waiters(cfg: SceneConfig, rng: np.random.Generator, t0: float,
     out: list[Walker] = []
     for _ in range(int(rng.integers(KERB_WAITERS[0], KERB_WAITERS[1] + 1))):
         leg, across = ends[int(rng.integers(len(ends)))]
-        sgn = 1.0 if leg in "NE" else -1.0
-        side = abs(across)
         cross = sum(cfg.crosswalk_m) / 2 + float(rng.uniform(-0.8, 0.8))
         speed = float(rng.uniform(1.0, 1.6))
         wait = float(rng.uniform(*KERB_WAIT_S))
         t_cross = float(rng.uniform(t0 + 2.0, t1 + 0.5 * wait))
         t_kerb = max(t_cross - wait, t0)
-        t_over = t_cross + 2 * side / speed
-        p_a, v_a = _world(cfg, leg, sgn * (cross + speed * (t_kerb - t0)), across,
-                          -sgn * speed, 0.0)
-        p_c, v_c = _world(cfg, leg, sgn * cross, across, 0.0, -np.sign(across) * speed)
-        p_o, v_o = _world(cfg, leg, sgn * cross, -across, sgn * speed, 0.0)
-        app = _clothes(rng)
-        on = Walker(p_o, v_o, t_over, max(t1, t_over), app)
-        over = Walker(p_c, v_c, t_cross, t_over, app, then=on)
-        out.append(Walker(p_a, v_a, t0, t_kerb, app, then=over))
+        out.append(_crosser(cfg, leg, across, cross, speed, (t0, t_kerb, t_cross, t1),
+                            _clothes(rng)))
     return out
+
+
+def _crosser(cfg: SceneConfig, leg: str, across: float, cross: float, speed: float,
+             times: tuple[float, float, float, float], app: Appearance) -> Walker:
+    """A pedestrian who crosses ``leg`` at ``cross`` m along it, from the sidewalk at
+    ``across``: walks up that sidewalk (from wherever it was at ``t0``) until ``t_kerb``, waits
+    until ``t_cross``, crosses at ``speed`` and walks on outwards along the far sidewalk until
+    ``t1``; ``times`` = (t0, t_kerb, t_cross, t1). One walk in three parts (`Walker.then`)."""
+    t0, t_kerb, t_cross, t1 = times
+    sgn = 1.0 if leg in "NE" else -1.0
+    t_over = t_cross + 2 * abs(across) / speed
+    p_a, v_a = _world(cfg, leg, sgn * (cross + speed * (t_kerb - t0)), across,
+                      -sgn * speed, 0.0)
+    p_c, v_c = _world(cfg, leg, sgn * cross, across, 0.0, -np.sign(across) * speed)
+    p_o, v_o = _world(cfg, leg, sgn * cross, -across, sgn * speed, 0.0)
+    on = Walker(p_o, v_o, t_over, max(t1, t_over), app)
+    over = Walker(p_c, v_c, t_cross, t_over, app, then=on)
+    return Walker(p_a, v_a, t0, t_kerb, app, then=over)
 
 
 def _clothes(rng: np.random.Generator) -> Appearance:
