@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 import pytest
 from roadside_perception.errors import ConfigError, ImageError
+from roadside_perception.geometry import angle_diff
 from roadside_perception.ground_truth.extraction import (
     TRACK_COLUMNS,
     extract_uav_tracks,
@@ -339,9 +340,8 @@ def test_flat_dark_car_beside_lane_markings_is_tracked_not_pinned_to_them(
     assert len(tracks) == 1, [(t.track_id, len(t.poses)) for t in tracks]
     t = tracks[0]
     assert len(t.poses) == len(frames)
-    err = [np.hypot(p.u - truth[p.frame][0], p.v - truth[p.frame][1]) for p in t.poses]
-    dyaw = [np.degrees(abs(np.angle(np.exp(1j * (p.phi - truth[p.frame][2])))))
-            for p in t.poses]
+    e = _pose_errors(t, truth)
+    err, dyaw = e["centre"], e["yaw_deg"]
     assert max(err) <= 1.5, err
     assert max(dyaw) <= 1.5, dyaw
 
@@ -432,6 +432,22 @@ def _the_track(tracks: list) -> Any:
     return long[0]
 
 
+def _pose_errors(t: Any, truth: list) -> dict[str, list[float]]:
+    """Per pose of track ``t`` against ``truth[frame]`` = (u, v[, phi]) in px / rad: the
+    signed along (u) and across (v) errors, the centre distance and, with a truth yaw, the
+    absolute yaw error in degrees."""
+    out: dict[str, list[float]] = {"along": [], "across": [], "centre": [], "yaw_deg": []}
+    for p in t.poses:
+        tu = truth[p.frame]
+        du, dv = p.u - tu[0], p.v - tu[1]
+        out["along"].append(du)
+        out["across"].append(dv)
+        out["centre"].append(float(np.hypot(du, dv)))
+        if len(tu) > 2:
+            out["yaw_deg"].append(float(np.degrees(abs(angle_diff(p.phi, tu[2])))))
+    return out
+
+
 def test_dark_car_over_a_crossing_keeps_its_pose_and_length() -> None:
     """The crossing's stripes beside and under the shadow of a near-black car: with the
     ground's texture left in what templates see (a raw ring around the mask, the shadowed
@@ -443,8 +459,8 @@ def test_dark_car_over_a_crossing_keeps_its_pose_and_length() -> None:
     cfg, tracks = _run_tracker(bg, frames)
     t = _the_track(tracks)
     assert len(t.poses) >= len(frames) - 2
-    along = [p.u - truth[p.frame][0] for p in t.poses]
-    across = [p.v - truth[p.frame][1] for p in t.poses]
+    e = _pose_errors(t, truth)
+    along, across = e["along"], e["across"]
     assert max(np.abs(along)) <= 0.5 and max(np.abs(across)) <= 0.5, (along, across)
     assert abs(t.length_px * cfg.m_per_px - 4.5) <= 0.05, t.length_px
     assert abs(t.width_px - 36.0) <= 1.0, t.width_px
@@ -462,8 +478,8 @@ def test_white_truck_over_a_crossing_is_not_pinned_to_its_stripes() -> None:
     cfg, tracks = _run_tracker(bg, frames)
     t = _the_track(tracks)
     assert len(t.poses) >= len(frames) - 2
-    along = [p.u - truth[p.frame][0] for p in t.poses]
-    across = [p.v - truth[p.frame][1] for p in t.poses]
+    e = _pose_errors(t, truth)
+    along, across = e["along"], e["across"]
     assert max(np.abs(along)) <= 0.8 and max(np.abs(across)) <= 0.8, (along, across)
     assert abs(t.length_px * cfg.m_per_px - 8.0) <= 0.1, t.length_px
 
@@ -485,7 +501,7 @@ def test_a_vehicle_leaving_the_view_ends_its_track_where_it_leaves() -> None:
     t = _the_track(tracks)
     gone = next(i for i, (u, _) in enumerate(truth) if u > edge - cfg.border_margin_px)
     assert t.poses[-1].frame <= gone, (t.poses[-1].frame, gone)
-    err = [np.hypot(p.u - truth[p.frame][0], p.v - truth[p.frame][1]) for p in t.poses]
+    err = _pose_errors(t, truth)["centre"]
     assert max(err) <= 2.0, err
 
 
@@ -521,9 +537,8 @@ def test_dark_car_turning_is_not_held_back_by_its_shadow() -> None:
     cfg, tracks = _run_tracker(bg, frames)
     t = _the_track(tracks)
     assert len(t.poses) >= len(frames) - 2
-    err = [np.hypot(p.u - truth[p.frame][0], p.v - truth[p.frame][1]) for p in t.poses]
-    dyaw = [np.degrees(abs(np.angle(np.exp(1j * (p.phi - truth[p.frame][2])))))
-            for p in t.poses]
+    e = _pose_errors(t, truth)
+    err, dyaw = e["centre"], e["yaw_deg"]
     assert max(err) <= 1.0, err
     assert max(dyaw) <= 1.0, dyaw
 
@@ -546,7 +561,7 @@ def test_a_vehicle_entering_the_view_is_followed_back_only_while_wholly_in_it() 
     t = _the_track(tracks)
     whole = next(i for i, (u, _) in enumerate(truth) if u - 45.0 >= edge)
     assert t.poses[0].frame in (whole, whole + 1), (t.poses[0].frame, whole)
-    err = [np.hypot(p.u - truth[p.frame][0], p.v - truth[p.frame][1]) for p in t.poses]
+    err = _pose_errors(t, truth)["centre"]
     assert max(err) <= 1.0, err
 
 

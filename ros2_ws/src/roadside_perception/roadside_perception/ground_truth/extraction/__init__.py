@@ -263,7 +263,7 @@ def _resolve_by_flow(tracks: list[VehicleTrackPx], m_per_px: float, lane_half_m:
             continue
         if np.sum(np.sign(cosd[aligned])) < 0:
             for p in t.poses:
-                p.phi = float(np.angle(np.exp(1j * (p.phi + np.pi))))
+                p.phi = wrap_angle(p.phi + np.pi)
         t.heading_resolved = True
 
 
@@ -286,7 +286,7 @@ def _resolve_by_traffic_side(tracks: list[VehicleTrackPx], top: TopViewTransform
             continue
         if (left < 0) == (side == "right"):
             for p in t.poses:
-                p.phi = float(np.angle(np.exp(1j * (p.phi + np.pi))))
+                p.phi = wrap_angle(p.phi + np.pi)
         t.heading_resolved = True
         done.append(t.track_id)
     return done

@@ -44,7 +44,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ...geometry import footprint_corners
+from ...geometry import angle_diff, footprint_corners, wrap_angle
 
 __all__ = ["ExtractConfig", "Blob", "TrackPose", "VehicleTrackPx", "median_background",
            "match_plate", "foreground", "segment", "blobs", "TemplateTracker"]
@@ -685,7 +685,7 @@ class TemplateTracker:
             if len(tr.poses) >= 2:
                 p1 = tr.poses[1]
                 k = (p0.frame - fr.frame) / max(p1.frame - p0.frame, 1)
-                dphi = float(np.angle(np.exp(1j * (p0.phi - p1.phi))))
+                dphi = angle_diff(p0.phi, p1.phi)
                 pred = (p0.u + (p0.u - p1.u) * k, p0.v + (p0.v - p1.v) * k, p0.phi + dphi * k)
                 r = cfg.search_px
             else:
@@ -751,7 +751,7 @@ class TemplateTracker:
                 p, o = tr.poses[-1], tr.poses[-3]
                 dt = max(p.t_s - o.t_s, 1e-6)
                 vel = np.array([(p.u - o.u) / dt, (p.v - o.v) / dt,
-                                float(np.angle(np.exp(1j * (p.phi - o.phi)))) / dt])
+                                angle_diff(p.phi, o.phi) / dt])
             tr.edge_motion = vel
         p = tr.poses[-1]
         dt = t_s - p.t_s
@@ -788,7 +788,7 @@ class TemplateTracker:
         k = (p.frame - q.frame) or 1
         gap = 1 + tr.misses
         du, dv = (p.u - q.u) / k * gap, (p.v - q.v) / k * gap
-        dphi = float(np.angle(np.exp(1j * (p.phi - q.phi)))) / k * gap
+        dphi = angle_diff(p.phi, q.phi) / k * gap
         return p.u + du, p.v + dv, p.phi + dphi
 
     def _match(self, tr: _Track, img: U8, frame: int, t_s: float,
@@ -1013,7 +1013,7 @@ class TemplateTracker:
             for p in poses:
                 p.phi += np.pi
         for p in poses:
-            p.phi = float(np.angle(np.exp(1j * p.phi)))
+            p.phi = wrap_angle(p.phi)
         self.finished.append(VehicleTrackPx(tr.track_id, poses, length, width, resolved))
 
 
