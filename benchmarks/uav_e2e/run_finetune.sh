@@ -24,19 +24,18 @@ CONT_EPOCHS=${CONT_EPOCHS:-2}
 second=(--tag "ft_ho_c2_plus$CONT_EPOCHS" --continue-from ft_ho_c2 --epochs "$CONT_EPOCHS"
         --lr0 0.003 --warmup-epochs 0.2 "${same[@]}")
 seeds=("$@"); [[ ${#seeds[@]} -gt 0 ]] || seeds=(0 1)
-if [[ $STAGE != continue ]]; then
-  for seed in "${seeds[@]}"; do
+
+# pairs N SEED... -- OPTION...: each seed's two arms trained then evaluated, then the summary
+pairs() {
+  local n=$1; shift
+  local run_seeds=("${@:1:n}"); shift "$n"; shift   # the seeds, then "--"
+  for seed in "${run_seeds[@]}"; do
     for arm in exact extracted; do
-      "${e2e[@]}" --steps train eval --arms "$arm" --seeds "$seed" "${first[@]}"
+      "${e2e[@]}" --steps train eval --arms "$arm" --seeds "$seed" "$@"
     done
   done
-  "${e2e[@]}" --steps summary --seeds "${seeds[@]}" "${first[@]}"
-fi
-if [[ $STAGE != pairs ]]; then
-  for seed in "${cont_seeds[@]}"; do
-    for arm in exact extracted; do
-      "${e2e[@]}" --steps train eval --arms "$arm" --seeds "$seed" "${second[@]}"
-    done
-  done
-  "${e2e[@]}" --steps summary --seeds "${cont_seeds[@]}" "${second[@]}"
-fi
+  "${e2e[@]}" --steps summary --seeds "${run_seeds[@]}" "$@"
+}
+
+[[ $STAGE == continue ]] || pairs "${#seeds[@]}" "${seeds[@]}" -- "${first[@]}"
+[[ $STAGE == pairs ]] || pairs "${#cont_seeds[@]}" "${cont_seeds[@]}" -- "${second[@]}"
