@@ -109,14 +109,14 @@ def test_cache_beside_checkpoint_reused_and_keyed_by_content(
 def test_cache_falls_back_to_xdg_when_checkpoint_dir_read_only(
         ckpt_file: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     if os.geteuid() == 0:  # root ignores directory permissions: make the write fail instead
-        real = export_mod._write_atomic
+        real = export_mod.write_bytes
 
         def write(path: Path, data: bytes) -> None:
             if path.parent == ckpt_file.parent:
                 raise PermissionError(13, "Permission denied", str(path.parent))
             real(path, data)
 
-        monkeypatch.setattr(export_mod, "_write_atomic", write)
+        monkeypatch.setattr(export_mod, "write_bytes", write)
     site = ckpt_file.parent
     site.chmod(0o555)
     try:
@@ -130,7 +130,7 @@ def test_cache_falls_back_to_xdg_when_checkpoint_dir_read_only(
         assert src == f"cache:{cached[0]}" and calls == []
         # neither writable: exported in memory, still a working session
         monkeypatch.setenv("XDG_CACHE_HOME", str(site / "nope"))
-        monkeypatch.setattr(export_mod, "_write_atomic", lambda p, d: (_ for _ in ()).throw(
+        monkeypatch.setattr(export_mod, "write_bytes", lambda p, d: (_ for _ in ()).throw(
             PermissionError(13, "Permission denied", str(p))))
         session, src = cached_onnx(ckpt_file, calibrated(HeadConfig()), 96, num_threads=1)
         assert src == "exported:memory" and calls == [96]

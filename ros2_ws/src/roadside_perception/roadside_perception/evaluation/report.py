@@ -18,8 +18,6 @@ import csv
 import io
 import json
 import math
-import os
-import tempfile
 from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
@@ -27,27 +25,16 @@ from typing import Any
 
 import numpy as np
 
+from ..atomic import write_bytes
 from .metrics import Frame, MatchRow
 
-__all__ = ["atomic_write_bytes", "write_outputs", "render_markdown"]
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+__all__ = ["write_outputs", "render_markdown"]
 
 
 def _save_fig(path: Path, fig: Any) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
-    atomic_write_bytes(path, buf.getvalue())
+    write_bytes(path, buf.getvalue())
 
 
 def _jsonable(x: Any) -> Any:
@@ -201,8 +188,8 @@ def write_outputs(out: Path, metrics: dict[str, Any], rows: Sequence[MatchRow],
                "series": gt_series(frames, truth.in_fov), "entries": truth.entry_stamps_ns}
         figures = save_all(out, ctx, _save_fig)
     metrics["figures"] = figures
-    atomic_write_bytes(out / "metrics.json",
+    write_bytes(out / "metrics.json",
                        json.dumps(_jsonable(metrics), indent=2, allow_nan=False).encode())
-    atomic_write_bytes(out / "frames.csv", _frames_csv(rows, frames, t0).encode())
-    atomic_write_bytes(out / "matches.csv", _csv_text(rows, t0).encode())
-    atomic_write_bytes(out / "report.md", render_markdown(_jsonable(metrics), figures).encode())
+    write_bytes(out / "frames.csv", _frames_csv(rows, frames, t0).encode())
+    write_bytes(out / "matches.csv", _csv_text(rows, t0).encode())
+    write_bytes(out / "report.md", render_markdown(_jsonable(metrics), figures).encode())

@@ -38,7 +38,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -48,6 +47,7 @@ from typing import Any
 
 import numpy as np
 
+from ..atomic import write_text
 from ..errors import ConfigError, DatasetError
 from .boxes2d import format_labels2d, hull_box
 from .labels import format_labels
@@ -202,15 +202,6 @@ def _fingerprint(inputs: RunInputs, cfg: DatasetConfig) -> str:
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()
 
 
-def _write_atomic(path: Path, text: str | bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    if isinstance(text, str):
-        tmp.write_text(text, encoding="utf-8")
-    else:
-        tmp.write_bytes(text)
-    os.replace(tmp, path)
-
-
 def _clear_run(out: Path, name: str) -> None:
     for sub, ext in (("images", "jpg"), ("labels", "txt"), ("labels2d", "txt")):
         for p in (out / sub).glob(f"{name}_*.{ext}"):
@@ -274,7 +265,7 @@ def build_run(inputs: RunInputs, out: Path, cfg: DatasetConfig,
         "smoothing": {"dropped_segments": [list(x) for x in labeller.smoothing_report.dropped],
                       "shrunk_windows": [list(x) for x in labeller.smoothing_report.shrunk]},
         "entries": entries}
-    _write_atomic(out / "runs" / f"{name}.json", json.dumps(record))
+    write_text(out / "runs" / f"{name}.json", json.dumps(record))
     return _summary(record, skipped=False)
 
 
@@ -363,7 +354,7 @@ def build_dataset(run_dirs: Sequence[str | Path], out_dir: str | Path,
             from .figures import write_run_figures
             write_run_figures(r, out / "figures" / r.name, cfg)
     manifest = _manifest(out, summaries, cfg)
-    _write_atomic(out / "manifest.json", json.dumps(manifest, indent=1))
+    write_text(out / "manifest.json", json.dumps(manifest, indent=1))
     return DatasetReport(out_dir=out, runs=tuple(summaries), splits=manifest["splits"],
                          drops=manifest["drops"], n_images=len(manifest["images"]),
                          n_labels=manifest["n_labels"], elapsed_s=time.monotonic() - t0)

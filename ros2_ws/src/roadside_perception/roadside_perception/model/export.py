@@ -21,7 +21,6 @@ import hashlib
 import io
 import logging
 import os
-import tempfile
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -30,6 +29,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from roadside_perception.atomic import write_bytes
 from roadside_perception.errors import ModelError
 from roadside_perception.model.preprocess import check_imgsz
 from roadside_perception.model.yolo import YoloModel
@@ -113,18 +113,6 @@ def cache_candidates(checkpoint: str | Path, imgsz: int) -> list[Path]:
     return [ckpt.with_name(name), user_cache_dir() / name]
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)  # concurrent writers: the last complete file wins, never a torn one
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def cached_onnx(checkpoint: str | Path, model: YoloModel | Callable[[], YoloModel], imgsz: int,
                 num_threads: int | None = None, **session_kwargs: Any) -> tuple[Any, str]:
     """An onnxruntime session for ``model`` (loaded from ``checkpoint``; a callable is called
@@ -145,7 +133,7 @@ def cached_onnx(checkpoint: str | Path, model: YoloModel | Callable[[], YoloMode
     session = ort_session(data, num_threads, **session_kwargs)
     for path in candidates:
         try:
-            _write_atomic(path, data)
+            write_bytes(path, data)  # concurrent writers: the last complete file wins
         except OSError as err:
             LOG.info("ONNX cache %s not writable (%s)", path.parent, err)
             continue

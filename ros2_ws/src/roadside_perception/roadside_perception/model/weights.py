@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import pickle
 import zipfile
 from collections.abc import Iterable, Mapping
@@ -35,6 +34,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from roadside_perception.atomic import atomic_open
 from roadside_perception.errors import ModelError, WeightsError
 from roadside_perception.model.heads import HeadConfig
 from roadside_perception.model.unpickle import module_state_dict, pickle_globals, read_zip_pickle
@@ -319,8 +319,6 @@ def save_checkpoint(
         "train_config": dict(_plain(train_config) or {}), "state_dict": sd,
         "epoch": int(epoch), "metrics": dict(metrics or {}),
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    with atomic_open(path, "wb") as f:
+        torch.save(obj, f)
     return path

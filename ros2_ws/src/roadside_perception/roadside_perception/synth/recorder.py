@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import shutil
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
@@ -40,6 +39,7 @@ from typing import Any, NamedTuple
 import cv2
 import numpy as np
 
+from ..atomic import write_text
 from ..bag.writer import CAMERA_INFO, COMPRESSED_IMAGE, BagWriter, camera_info, compressed_image
 from ..calibration import Calibration, save_calibration
 from ..errors import ConfigError, ImageError
@@ -472,9 +472,7 @@ def record_run(cfg: RunConfig, run_dir: Path | str,
                         for k, v in asdict(r.look).items()}
     if r.sim.info:
         meta["traffic"] = dict(r.sim.info)
-    tmp = run_dir / ".run.json.tmp"
-    tmp.write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n", encoding="utf-8")
-    os.replace(tmp, run_dir / "run.json")
+    write_text(run_dir / "run.json", json.dumps(meta, indent=1, sort_keys=True) + "\n")
     return meta
 
 

@@ -32,7 +32,6 @@ Everything is a pure function of (scenario, run, seed, HoverConfig).
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -43,6 +42,7 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
+from ..atomic import write_text
 from ..errors import ConfigError, ImageError
 from ..geometry import TopViewTransform, footprint_corners
 from .background import M0_PER_PX
@@ -279,7 +279,5 @@ def render_uav_video(scenario: int, run: int, seed: int, hc: HoverConfig, out: P
             "video": "video.avi" if writer is not None else "frames",
             "lighting": {k: (list(v) if isinstance(v, tuple) else v)
                          for k, v in asdict(light).items()}}
-    tmp = out / ".uav_video.json.tmp"
-    tmp.write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
-    os.replace(tmp, meta_path)
+    write_text(meta_path, json.dumps(meta, indent=1) + "\n")
     return meta

@@ -48,13 +48,13 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ..atomic import atomic_open
 from ..errors import ConfigError
 from ..geometry import angle_diff
 
@@ -188,17 +188,9 @@ class FlowPrior:
 
 def save_flow(flow: FlowPrior, path: str | os.PathLike[str]) -> None:
     """Write ``flow`` to ``path`` as JSON, atomically (module docstring)."""
-    target = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=target.name + ".", suffix=".tmp",
-                               dir=target.parent if str(target.parent) else ".")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(flow.to_json_dict(), f, indent=1)
-            f.write("\n")
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(path, "w") as f:
+        json.dump(flow.to_json_dict(), f, indent=1)
+        f.write("\n")
 
 
 def load_flow(flow: FlowPrior, path: str | os.PathLike[str]) -> None:

@@ -22,7 +22,6 @@ from __future__ import annotations
 import csv
 import json
 import logging
-import os
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -31,6 +30,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from ...atomic import atomic_open
 from ...errors import ConfigError, GroundTruthError
 from ...geometry import TopViewTransform, apply_homography, footprint_corners, wrap_angle
 from .sources import FrameSource, open_frames
@@ -305,14 +305,12 @@ def _write_tracks(path: Path, tracks: list[VehicleTrackPx], top: TopViewTransfor
             rows.append((p.t_s, tr.track_id, x, y, yaw, tr.width_px * m_per_px,
                          tr.length_px * m_per_px))
     rows.sort(key=lambda r: (r[0], r[1]))
-    tmp = path.with_suffix(".csv.tmp")
-    with tmp.open("w", newline="", encoding="utf-8") as f:
+    with atomic_open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(TRACK_COLUMNS)
         for t, vid, x, y, yaw, wd, ln in rows:
             w.writerow([f"{t:.6f}", vid, f"{x:.4f}", f"{y:.4f}", f"{yaw:.6f}", f"{wd:.3f}",
                         f"{ln:.3f}"])
-    os.replace(tmp, path)
     return len(rows)
 
 

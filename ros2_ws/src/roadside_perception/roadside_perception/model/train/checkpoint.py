@@ -11,6 +11,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from roadside_perception.atomic import atomic_open
 from roadside_perception.errors import WeightsError
 from roadside_perception.model.train.build import loss_config
 from roadside_perception.model.train.config import TrainConfig
@@ -54,9 +55,8 @@ def checkpoint_dict(
 
 def save_checkpoint_file(ckpt: dict[str, Any], path: Path) -> None:
     """Atomic write (temp file + rename) so an interrupted save never leaves a torn last.pt."""
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(ckpt, tmp)
-    tmp.replace(path)
+    with atomic_open(path, "wb") as f:
+        torch.save(ckpt, f)
 
 
 def load_training_checkpoint(path: Path) -> dict[str, Any]:
