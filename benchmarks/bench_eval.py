@@ -3,7 +3,8 @@
 Measures, on the same frames and device:
 
 1. bare inference: ``GroundPlaneDetector.detect`` on pre-decoded BGR frames, in batches
-   (preprocess + network + decode + NMS), after one warm-up batch;
+   (preprocess + network + decode + NMS), after two warm-up batches in each of its threads at
+   once (as the evaluation warms up: ``rp.pipeline.Perception.warm_up``);
 2. offline evaluation: ``rp.evaluation.offline.run_eval`` end to end (bag reading, JPEG
    decoding, detector, tracker via ``rp.pipeline.Perception.process_batch``, ground-truth
    alignment and visibility, matching, metrics, outputs; figures off unless ``--figures``),
@@ -104,7 +105,8 @@ def bare_inference(model: Path, bag: Path, frames: int, batch: int, device: str,
                    threads: int | None, workers: int = 1, reduced: bool = False
                    ) -> tuple[float, float]:
     """(frames/s, CPU core-ms a frame) of GroundPlaneDetector.detect on pre-decoded frames,
-    batched, after a warm-up batch; ``workers`` batches at once in threads on the one session
+    batched, after two warm-up batches in each thread at once; ``workers`` batches at once in
+    threads on the one session
     (:func:`rp.evaluation.frames.ordered_map`, as the evaluation runs them); ``reduced``: the
     frames decoded at the detector's reduced JPEG scale (as the evaluation decodes them)."""
     from roadside_perception.detector import GroundPlaneDetector
@@ -115,7 +117,9 @@ def bare_inference(model: Path, bag: Path, frames: int, batch: int, device: str,
     src = FrameSource(reader, find_topic(reader, None, IMAGE_TYPES, "image"), frames)
     side = det.source_long_side_px if reduced else None
     images = [im for _, ims in src.images(batch, side) for im in ims]
-    det.detect(images[:batch])  # warm-up
+    # warm-up as the eval's (rp.pipeline.Perception.warm_up): two batches in each thread at once
+    for _ in ordered_map(det.detect, [images[:batch]] * (2 * workers), workers):
+        pass
     if device.startswith("cuda"):
         torch.cuda.synchronize()
     t, c = time.perf_counter(), time.process_time()

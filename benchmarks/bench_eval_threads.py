@@ -14,7 +14,8 @@ Variants, each in its own interpreter and interleaved over ``--repeats`` rounds:
 - ``bare``: :meth:`GroundPlaneDetector.detect` on frames decoded beforehand at *full size*,
   batches of ``--batch-size``, as the evaluation's plan runs them
   (:func:`rp.evaluation.offline.detect_plan`: on onnxruntime one batch per CPU at once,
-  single-threaded sessions; :func:`rp.evaluation.frames.ordered_map`), after a warm-up batch:
+  single-threaded sessions; :func:`rp.evaluation.frames.ordered_map`), after two warm-up
+  batches in each thread at once (as the evaluation's ``rp.pipeline.Perception.warm_up``):
   no bag reading, no JPEG decoding, no tracking (``bench_eval.py``'s best bare);
 - ``eval``: :func:`rp.evaluation.offline.run_eval` (default config, figures off) of this
   checkout and of each ``--code REF`` (``git archive`` of the package sources on
@@ -110,7 +111,8 @@ def worker(kind: str, run: Path, model: Path, frames: int, batch: int, out: Path
         reader = open_bag(run / "bag")
         src = FrameSource(reader, find_topic(reader, None, IMAGE_TYPES, "image"), frames)
         images = [im for _, ims in src.images(batch) for im in ims]
-        det.detect(images[:batch])  # warm-up
+        for _ in ordered_map(det.detect, [images[:batch]] * (2 * workers), workers):
+            pass  # warm-up
         log.rows.clear()
 
         def bare() -> None:

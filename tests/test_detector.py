@@ -192,3 +192,31 @@ def test_default_backend_is_onnxruntime_and_matches_torch_on_the_bundled_model(
             if a:
                 np.testing.assert_allclose(numeric(b), numeric(a), rtol=0, atol=1e-4)
                 assert classes(b) == classes(a)
+
+
+def test_network_inputs_are_never_shared_by_calls_at_once_and_are_reused(
+        tiny_ckpt: Path, images: list[np.ndarray]) -> None:
+    """Each call gets its own network input while it runs (two at once: two buffers); a call
+    after them, in any thread and with a smaller batch, reuses one (a view of its first rows),
+    and its detections are those of a fresh detector."""
+    import threading
+
+    det = GroundPlaneDetector(tiny_ckpt, conf_threshold=0.5, backend="onnxruntime")
+    with det._input_buffer(3) as a, det._input_buffer(3) as b:
+        assert a.shape == b.shape == (3, 3, 64, 64) and not np.shares_memory(a, b)
+    seen: list[np.ndarray] = []
+
+    def later() -> None:
+        with det._input_buffer(2) as c:
+            seen.append(c)
+
+    t = threading.Thread(target=later)
+    t.start()
+    t.join()
+    (c,) = seen
+    assert c.shape == (2, 3, 64, 64) and c.flags.c_contiguous
+    assert np.shares_memory(c, a) or np.shares_memory(c, b)
+    got = det.detect(images)
+    fresh = GroundPlaneDetector(tiny_ckpt, conf_threshold=0.5, backend="onnxruntime")
+    assert [numeric(d).tolist() for d in got] == [numeric(d).tolist()
+                                                  for d in fresh.detect(images)]

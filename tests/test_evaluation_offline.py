@@ -20,7 +20,7 @@ from roadside_perception.bag.writer import BagWriter, compressed_image, image, s
 from roadside_perception.cli.bag_tool import run
 from roadside_perception.detection import Detection
 from roadside_perception.errors import ConfigError, EvaluationError
-from roadside_perception.evaluation.offline import EvalConfig, run_eval
+from roadside_perception.evaluation.offline import EvalConfig, detect_plan, run_eval
 from roadside_perception.evaluation.truth import load_truth
 from roadside_perception.geometry import CameraPose, wrap_angle
 from roadside_perception.ground_truth.align import GroundTruthInterpolator
@@ -340,8 +340,6 @@ def test_cli_eval_backend_and_threads_reach_the_perception(
     argv = ["eval", str(run_dir), "--model", str(tmp_path / "m.pt"), "--out", str(tmp_path / "o")]
     assert run(**vars(build_parser().parse_args(argv))) == 1
     # default: the detection plan's threads per session (1 where it detects in several threads)
-    from roadside_perception.evaluation.offline import detect_plan
-
     assert seen[-1]["backend"] == "auto"
     assert seen[-1]["num_threads"] == detect_plan(EvalConfig())[1]
     assert run(**vars(build_parser().parse_args(argv + ["--backend", "torch",
@@ -427,16 +425,22 @@ def test_model_pass_is_a_pipeline_equal_to_the_serial_one(run_dir: Path, tmp_pat
 def test_the_perception_is_warmed_up_before_the_model_pass(run_dir: Path,
                                                             tmp_path: Path) -> None:
     """A perception with ``warm_up`` (rp.pipeline.Perception) runs it once, at the calibrated
-    image size and the eval's batch size, before the first frame is detected; its time is
-    reported apart from the model pass (``timing.warm_up_s``)."""
+    image size, the eval's batch size and as many calls at once as the pass has detection
+    threads, before the first frame is detected; its time is reported apart from the model
+    pass (``timing.warm_up_s``)."""
     calls: list[Any] = []
 
     class Warmed(StagedPerception):
-        def warm_up(self, image_shape: tuple[int, int], *, batch: int) -> None:
-            calls.append((tuple(image_shape), batch, self.batches))
+        def warm_up(self, image_shape: tuple[int, int], *, batch: int,
+                    concurrent: int) -> None:
+            calls.append((tuple(image_shape), batch, concurrent, self.batches))
 
     m = _eval(run_dir, tmp_path / "a", Warmed(run_dir), cfg={"batch_size": 3})
-    assert calls == [((480, 640), 3, 0)]  # once, before any batch was detected
+    workers = detect_plan(EvalConfig(batch_size=3))[0]  # one per CPU on onnxruntime
+    assert calls == [((480, 640), 3, workers, 0)]  # once, before any batch was detected
+    calls.clear()
+    _eval(run_dir, tmp_path / "c", Warmed(run_dir), cfg={"batch_size": 3, "detect_workers": 3})
+    assert calls == [((480, 640), 3, 3, 0)]
     assert m["timing"]["warm_up_s"] >= 0 and m["timing"]["model_pass_frames_per_s"] > 0
     assert 0 < m["timing"]["model_pass_cpu_s"] < 10 * m["timing"]["model_pass_s"] + 1
     assert "warm_up_s" not in _eval(run_dir, tmp_path / "b", StagedPerception(run_dir),
@@ -480,7 +484,6 @@ def test_ordered_map_keeps_order_bounds_work_and_stops() -> None:
 
 
 def test_detect_plan_one_single_threaded_session_per_cpu_on_onnxruntime() -> None:
-    from roadside_perception.evaluation.offline import detect_plan
     from roadside_perception.model.export import default_threads
 
     n = default_threads()

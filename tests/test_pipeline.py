@@ -124,6 +124,29 @@ def test_jpeg_decode_side_follows_detector_mode_and_switch() -> None:
     assert Perception(det, Tracker(), "s", "c", lifter=lifter).jpeg_min_long_side_px is None
 
 
+def test_warm_up_detects_in_several_threads_at_once() -> None:
+    """warm_up(concurrent=N): the detector runs N calls at the same time (each blocks until
+    N are in flight, which fails with a timeout if they ran one after another), twice per
+    thread, on N threads; the tracker is left untouched."""
+    import threading
+
+    st, frames = scene()
+    barrier = threading.Barrier(2, timeout=10)
+    threads: list[str] = []
+
+    class Concurrent(FakeDetector):
+        def detect(self, images: Sequence[np.ndarray]) -> list[list[Detection]]:
+            threads.append(threading.current_thread().name)
+            barrier.wait()
+            return super().detect(images)
+
+    cfg = TrackerConfig()
+    p = Perception(Concurrent(frames), Tracker(cfg, SensorModel(cfg)), "site-a", "cam0")
+    p.warm_up((6, 8), batch=3, concurrent=2)
+    assert len(threads) == 4 and len(set(threads)) == 2
+    assert p.tracker.tracks() == [] and p.last_tracks == []
+
+
 def test_warm_up_runs_every_stage_and_leaves_no_state() -> None:
     """warm_up detects in a blank image of the given shape and tracks a synthetic vehicle on a
     copy of the tracker (the field-of-view test included: its first-use import is what it is
@@ -149,14 +172,15 @@ def test_warm_up_runs_every_stage_and_leaves_no_state() -> None:
 
     warmed, fresh = build(), build()
     out = warmed.warm_up((6, 8), frames=4)
-    assert shapes == [(6, 8, 3)] and region_calls  # detection ran, the FoV test ran
+    assert shapes == [(6, 8, 3)] * 2 and region_calls  # detection ran (twice: onnxruntime
+    # allocates its memory plan on the second run), the FoV test ran
     (v,) = out.vehicles                             # the synthetic vehicle, tentative included
     assert (v.x_m, v.y_m) == pytest.approx((0.0, 0.0), abs=1e-6) and v.age == 4
     assert warmed.last_tracks == [] and warmed.tracker.tracks() == []
     assert warmed.last_detections == [] and warmed.last_smoothed is None
     shapes.clear()
     warmed.warm_up((6, 8), batch=3)                  # the offline evaluation's full batch
-    assert shapes == [(6, 8, 3)] * 3
+    assert shapes == [(6, 8, 3)] * 6
     shapes.clear()
     imgs = images(len(st))
     got = [warmed.process(int(s), img) for s, img in zip(st, imgs, strict=True)]

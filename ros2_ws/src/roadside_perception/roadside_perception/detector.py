@@ -50,7 +50,8 @@ from __future__ import annotations
 
 import logging
 import threading
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -236,7 +237,8 @@ class GroundPlaneDetector:
         self.backend = backend
         self.device = torch.device(device)
         self._session: Any = None
-        self._buffers = threading.local()  # per-thread network input (_input_buffer)
+        self._free_inputs: list[np.ndarray] = []  # network inputs not in use (_input_buffer)
+        self._inputs_lock = threading.Lock()
         self.onnx_source: str | None = None  # where the ONNX graph came from (cache or export)
         if backend == "onnxruntime":
             if Path(ckpt.path).is_file():
@@ -334,22 +336,35 @@ class GroundPlaneDetector:
                         for k in keep])
         return out
 
-    def _input_buffer(self, n: int) -> np.ndarray | None:
-        """This thread's (n, 3, imgsz, imgsz) float32 network input, reused from call to call
-        (a fresh one a call cost ~300 page faults a frame, ~0.3-0.5 core-ms, quiet7); one per
-        thread, as detect may run in several at once; None off the CPU."""
+    @contextmanager
+    def _input_buffer(self, n: int) -> Iterator[np.ndarray | None]:
+        """An (n, 3, imgsz, imgsz) float32 network input for one call, reused from call to call
+        (a fresh one a call cost ~300 page faults a frame, ~0.3-0.5 core-ms, quiet7): taken
+        from the detector's free buffers (a view of the first n images of a larger one, or a
+        new one when none is free) and given back after the call, so that calls running at
+        once in several threads never share one, and buffers made by a warm-up in one thread
+        serve the threads that come later (quiet8); None off the CPU."""
         if self.device.type != "cpu":
-            return None
-        buf = getattr(self._buffers, "x", None)
-        if buf is None or buf.shape[0] != n:
+            yield None
+            return
+        with self._inputs_lock:
+            fits = [k for k, b in enumerate(self._free_inputs) if len(b) >= n]
+            k = min(fits, key=lambda k: len(self._free_inputs[k])) if fits else None
+            buf = None if k is None else self._free_inputs.pop(k)
+        if buf is None:
             buf = np.empty((n, 3, self._imgsz, self._imgsz), np.float32)
-            self._buffers.x = buf
-        return buf
+        try:
+            yield buf[:n]
+        finally:
+            with self._inputs_lock:
+                self._free_inputs.append(buf)
 
     def detect(self, images: Sequence[np.ndarray], color: str = "bgr") -> list[list[Detection]]:
         """Detections for each image (uint8 BGR by default; see rp.model.preprocess)."""
-        x, _ = preprocess_array(images, self._imgsz, color, self._input_buffer(len(images)))
-        return self.postprocess(self.predict(x))
+        with self._input_buffer(len(images)) as buf:
+            x, _ = preprocess_array(images, self._imgsz, color, buf)
+            pred = self.predict(x)
+        return self.postprocess(pred)
 
     def detect_canvases(self, canvases: np.ndarray) -> list[list[Detection]]:
         """Detections for a (B, imgsz, imgsz, 3) uint8 batch of RGB images already letterboxed
@@ -359,5 +374,6 @@ class GroundPlaneDetector:
                 canvases.dtype != np.uint8:
             raise ImageError(f"canvases: shape {canvases.shape} dtype {canvases.dtype}; "
                              f"expected (B, {self._imgsz}, {self._imgsz}, 3) uint8")
-        return self.postprocess(self.predict(canvas_to_array(
-            canvases, self._input_buffer(len(canvases)))))
+        with self._input_buffer(len(canvases)) as buf:
+            pred = self.predict(canvas_to_array(canvases, buf))
+        return self.postprocess(pred)

@@ -25,6 +25,7 @@ from __future__ import annotations
 import copy
 import logging
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -137,20 +138,33 @@ class Perception:
             reset()
 
     def warm_up(self, image_shape: tuple[int, int] = (480, 640),
-                frames: int = 4, *, batch: int = 1) -> VehicleStateArray:
+                frames: int = 4, *, batch: int = 1, concurrent: int = 1) -> VehicleStateArray:
         """Run the per-frame path once on throwaway inputs so that the first real frame does not
         pay its first-use costs: onnxruntime's first run (buffer allocation) and modules imported
         on first use (matplotlib for the field-of-view test, ~100 ms of CPU: the live node dropped
         its second frame for it, ``benchmarks/results/quiet3``).
 
         Detects in ``batch`` blank (H, W) = ``image_shape`` images at once (the offline
-        evaluation warms its batch size), then tracks one synthetic vehicle at
+        evaluation warms its batch size), twice in each of ``concurrent`` threads at once (its
+        detection threads): onnxruntime plans a shape's memory on its first run and allocates
+        the plan from the second, so its arena then holds that many runs and the detector
+        keeps a network input per thread; a 200-frame pass otherwise paid ~50-100 page faults
+        a frame to grow them, 0-3 after this (``benchmarks/results/quiet8``). Then it tracks
+        one synthetic vehicle at
         the origin of F for ``frames`` frames on a *copy* of the tracker, and returns the message
         of the last frame (tentative tracks included), for callers that warm their own output
         path. Leaves this object untouched: tracks, track ids, noise scale and ``last_*``.
         """
         h, w = (int(v) for v in image_shape)
-        self.detect([np.zeros((h, w, 3), dtype=np.uint8)] * max(1, int(batch)))
+        blank = [np.zeros((h, w, 3), dtype=np.uint8)] * max(1, int(batch))
+        runs = range(2 * max(1, int(concurrent)))
+        if concurrent > 1:
+            with ThreadPoolExecutor(int(concurrent), thread_name_prefix="warm-up") as pool:
+                for _ in pool.map(lambda _: self.detect(blank), runs):
+                    pass
+        else:
+            for _ in runs:
+                self.detect(blank)
         tracker = copy.deepcopy(self.tracker)
         tracker.reset()
         tracker.record_history = False

@@ -269,6 +269,18 @@ def smoothed_arrays(preds: list[VehicleStateArray], tracker: Any) -> list[Vehicl
             for a in preds]
 
 
+def _split(perception: Any) -> bool:
+    """Whether ``perception`` detects apart from tracking (:func:`_predict`)."""
+    return callable(getattr(perception, "detect", None)) and \
+        callable(getattr(perception, "process_detections", None)) and \
+        hasattr(perception, "last_detections")
+
+
+def _detect_threads(perception: Any, cfg: EvalConfig) -> int:
+    """How many threads :func:`_predict` detects in at once."""
+    return detect_plan(cfg)[0] if _split(perception) else 1
+
+
 def _predict(src: FrameSource, perception: Any, cfg: EvalConfig, progress: TextIO | None
              ) -> tuple[list[VehicleStateArray], list[list[Any]] | None]:
     """Tracked states per frame and, when ``perception`` exposes ``detect``,
@@ -287,12 +299,10 @@ def _predict(src: FrameSource, perception: Any, cfg: EvalConfig, progress: TextI
     ``process`` on the decoded batches."""
     bar = Progress(progress, cfg.max_frames or src.info.count, "eval (model)")
     out: list[VehicleStateArray] = []
-    split = callable(getattr(perception, "detect", None)) and \
-        callable(getattr(perception, "process_detections", None)) and \
-        hasattr(perception, "last_detections")
+    split = _split(perception)
     dets_out: list[list[Any]] | None = [] if split else None
     side = getattr(perception, "jpeg_min_long_side_px", None)
-    workers = detect_plan(cfg)[0] if split else 1
+    workers = _detect_threads(perception, cfg)
     decoded = None if split and workers > 1 else prefetch(src.images(cfg.batch_size, side))
     detected = None
     try:
@@ -402,10 +412,12 @@ def run_eval(bag: Path, out: Path, *, gt: Path | None = None, calibration: Path 
         warm_up = getattr(perception, "warm_up", None)
         if callable(warm_up):
             # first-use costs out of the model pass, as the node pays them before subscribing
-            # (rp.pipeline.Perception.warm_up: the first inference of a full batch, imports on
-            # first use; ~0.1-0.2 s, a tenth of a 200-frame pass); the tracker is not touched
+            # (rp.pipeline.Perception.warm_up: the first inference of a full batch in each
+            # detection thread at once, imports on first use; ~0.1-0.2 s, a tenth of a
+            # 200-frame pass); the tracker is not touched
             t0 = time.perf_counter()
-            warm_up((int(cal.camera.height), int(cal.camera.width)), batch=cfg.batch_size)
+            warm_up((int(cal.camera.height), int(cal.camera.width)), batch=cfg.batch_size,
+                    concurrent=_detect_threads(perception, cfg))
             timing["warm_up_s"] = time.perf_counter() - t0
         t0, c0 = time.perf_counter(), time.process_time()  # wall, and CPU of all threads
         tracker = getattr(getattr(perception, "perception", perception), "tracker", None)
