@@ -7,9 +7,13 @@ header stamp = publish time) and measures per camera:
 - end-to-end latency: image header stamp -> ``PoseArray`` received by the probe (median, p95),
   and its ratio to the bare ``decode + Perception.process`` time on the same JPEG (**decode is
   included on both sides**; the bare time is measured in this process, with the same backend and
-  threads, paced at the input rate, 90 frames before *and* 90 after each run, and the median of
-  the pooled 180 is used: 30 + 30 moved the ratio by up to 0.2 between runs of one window,
-  ``benchmarks/results/quiet5``); the node's own processing time (decode -> published) and
+  threads, paced at the input rate, 90 frames before *and* 90 after each run and, since quiet8,
+  ``--segment-frames`` (30) *during* it: the input pauses after every ``--bare-every-s`` (10) s
+  of it while a bare segment runs, the nodes idle; the median of all pooled samples is used.
+  The host's speed drifts by up to ~10 % within a minute (``bare_ms_before_after`` of quiet4-8),
+  so bare before and after alone moved the ratio by up to 0.2 between runs of one window;
+  ``latency_over_bare_before_after`` keeps that older figure, ``blocks`` the ratio per block
+  of input between two segments); the node's own processing time (decode -> published) and
   stamp age at publish (image stamp -> PoseArray published) split the latency into inbound
   transport + wait for the worker, processing, and the return transport;
 - where the latency goes, per PoseArray from rmw's message info (one host clock): image stamp
@@ -246,7 +250,16 @@ def counters(stats: dict[str, Any]) -> dict[str, int]:
 
 
 def run_rate(probe: Probe, jpeg: bytes, rate_hz: float, duration_s: float, read_counters: Any,
-             read_rss: Any) -> list[dict[str, Any]]:
+             read_rss: Any, bare_segment: Any = None,
+             bare_every_s: float = 0.0
+             ) -> tuple[list[dict[str, Any]], list[tuple[list[float], dict[str, int]]]]:
+    """Publish for ``duration_s`` seconds of input; with ``bare_segment`` (a callable returning
+    bare times in ms) and ``bare_every_s`` > 0, the input pauses after every ``bare_every_s``
+    seconds of it, the last outputs are collected, and ``bare_segment()`` runs (the nodes idle),
+    so that the bare time is sampled *through* the run as well as before and after it: the
+    host's speed drifts by up to ~10 % within a minute (quiet4-8 ``bare_ms_before_after``) and
+    the ratio should compare the two sides under the same drift. Returns the per-camera
+    results and the segments: (bare ms samples, each camera's count of outputs before it)."""
     for lat in probe.lat.values():
         lat.clear()
     for split in probe.split.values():
@@ -264,8 +277,22 @@ def run_rate(probe: Probe, jpeg: bytes, rate_hz: float, duration_s: float, read_
     msgs = {ns: CompressedImage(format="jpeg", data=array.array("B", jpeg)) for ns in names}
     next_rss, sent = t_start, dict.fromkeys(names, 0)
     drops: list[tuple[float, dict[str, int]]] = []
+    segments: list[tuple[list[float], dict[str, int]]] = []  # bare ms, outputs before it
+    paused_s = 0.0  # time spent in bare segments (not input)
+    next_bare = t_start + bare_every_s if bare_segment is not None and bare_every_s > 0 \
+        else float("inf")
     probe.recording = True
-    while (now := time.monotonic()) < t_start + duration_s:
+    while (now := time.monotonic()) < t_start + duration_s + paused_s:
+        if now >= next_bare and now < t_start + duration_s + paused_s - 0.5 * bare_every_s:
+            t_pause = now
+            probe.spin_for(0.25)                       # the outputs of the last frames
+            segments.append((bare_segment(), {ns: len(probe.lat[ns]) for ns in names}))
+            resumed = time.monotonic()
+            paused_s += resumed - t_pause
+            next_pub = [resumed + k * period / len(names) for k in range(len(names))]
+            next_bare = resumed + bare_every_s
+            next_rss = max(next_rss, resumed)
+            continue
         for k, ns in enumerate(names):
             if now >= next_pub[k]:
                 msg = msgs[ns]
@@ -280,7 +307,7 @@ def run_rate(probe: Probe, jpeg: bytes, rate_hz: float, duration_s: float, read_
             drops.append((now - t_start, {ns: c["dropped_stale"]
                                           for ns, c in read_counters().items()}))
             next_rss += 1.0
-        wake = min(min(next_pub), next_rss) - time.monotonic()
+        wake = min(min(next_pub), next_rss, next_bare) - time.monotonic()
         probe.executor.spin_once(timeout_sec=max(0.0, wake))
     probe.spin_for(1.0)                                # collect the last outputs
     probe.recording = False
@@ -299,6 +326,25 @@ def run_rate(probe: Probe, jpeg: bytes, rate_hz: float, duration_s: float, read_
                  "probe_middleware_to_callback"))} if len(split) else None)
         r["probe_publish_ms_median"] = float(np.median(probe.publish_ms)) \
             if probe.publish_ms else None
+    return out, segments
+
+
+def input_blocks(lat: list[float], before: list[float],
+                 segments: list[tuple[list[float], dict[str, int]]], after: list[float],
+                 ns: str) -> list[dict[str, float]]:
+    """Per block of input between two bare segments: the node's latency median, the bare
+    median of the segments before and after it, and the latency over their pooled median (how
+    far the ratio drifts within one run)."""
+    bares = [before] + [seg for seg, _ in segments] + [after]
+    cuts = [0] + [marks[ns] for _, marks in segments] + [len(lat)]
+    out = []
+    for k in range(len(cuts) - 1):
+        block = lat[cuts[k]:cuts[k + 1]]
+        if not block:
+            continue
+        b = float(np.median(bares[k] + bares[k + 1]))
+        out.append({"outputs": len(block), "latency_ms_median": float(np.median(block)),
+                    "bare_ms": b, "ratio": float(np.median(block)) / b})
     return out
 
 
@@ -474,7 +520,7 @@ def code_sources(refs: list[str], tmp: Path) -> dict[str, Path | None]:
 def run(model: Path | None, calibration: Path | None, fake_ms: float | None, rates: list[float],
         duration_s: float, bag: Path | None, backends: list[str], num_threads: int,
         cameras: int, mode: str, out: Path | None, code: list[str],
-        executors: list[str]) -> int:
+        executors: list[str], bare_every_s: float = 10.0, segment_frames: int = 30) -> int:
     jpeg = input_jpeg(bag)
     ctx = Context()
     ctx.init()
@@ -508,27 +554,47 @@ def run(model: Path | None, calibration: Path | None, fake_ms: float | None, rat
                 probe.wait_ready()
                 load_s = time.perf_counter() - t0
                 bare_before = bare_process_ms(bare, jpeg, rate)
+                seg_cpu = [0.0]  # this process's CPU in the bare segments (inprocess mode)
+
+                def segment(bare: Any = bare, rate: float = rate,
+                            seg_cpu: list[float] = seg_cpu) -> list[float]:
+                    c = time.process_time()
+                    try:
+                        return bare_process_ms(bare, jpeg, rate, n=segment_frames, warmup=5)
+                    finally:
+                        seg_cpu[0] += time.process_time() - c
+
                 load_before, cpu0 = load1(), group.cpu_s()
                 threads0 = thread_cpu_s(group.pids())
-                runs = run_rate(probe, jpeg, rate, duration_s, group.counters, group.rss)
+                runs, segments = run_rate(probe, jpeg, rate, duration_s, group.counters,
+                                          group.rss, segment, bare_every_s)
                 load_after, cpu1 = load1(), group.cpu_s()
                 threads1 = thread_cpu_s(group.pids())
                 bare_after = bare_process_ms(bare, jpeg, rate)
             finally:
                 group.close()
-            bare_ms = float(np.median(bare_before + bare_after))  # pooled samples
+            inner = [x for seg, _ in segments for x in seg]
+            bare_ms = float(np.median(bare_before + inner + bare_after))  # pooled samples
             # all CPU (dropped frames' receive cost too) over the frames processed
             handled = sum(r["received_by_node"] - r["dropped_stale"] - r["bad_frames"]
                           for r in runs)
+            if mode == "inprocess":  # the bare segments ran in this process too
+                cpu1 -= seg_cpu[0]
             cpu_ms = (cpu1 - cpu0) * 1e3 / max(handled, 1)
             per_thread = thread_cpu_ms_per_frame(threads0, threads1, handled)
             budget = (os.cpu_count() or 1) * 1000.0 * HEADROOM
+            probe_lat = {ns: list(v) for ns, v in probe.lat.items()}
             for r in runs:
                 r.update(backend=backend, code=ref if ex == "default" else f"{ref}, {ex}",
                          executor=ex, bare_process_ms=bare_ms,
                          bare_ms_before_after=[float(np.median(bare_before)),
                                                float(np.median(bare_after))],
                          latency_over_bare=r["latency_ms_median"] / bare_ms,
+                         # the instrument before quiet8: bare only before and after the run
+                         latency_over_bare_before_after=r["latency_ms_median"] / float(
+                             np.median(bare_before + bare_after)),
+                         blocks=input_blocks(probe_lat[r["camera"]], bare_before, segments,
+                                             bare_after, r["camera"]),
                          load1_before_after=[load_before, load_after], start_s=load_s,
                          cpu_ms_per_frame=cpu_ms,
                          thread_cpu_ms_per_frame=dict(list(per_thread.items())[:16]),
@@ -552,11 +618,11 @@ def run(model: Path | None, calibration: Path | None, fake_ms: float | None, rat
 def print_table(results: dict[str, Any]) -> None:
     print("\n| backend | code | mode | cameras | rate Hz | out Hz (min cam) | "
           "dropped stale (sum) | latency median ms (max cam) | node processing ms | bare ms | "
-          "ratio (max cam) | "
+          "ratio (max cam) | ratio, bare before/after only | "
           "RSS slope MB/min | CPU ms/frame | cameras by CPU budget (10/30 Hz) | load 1 min | "
           "split ms: stamp -> node write / -> probe middleware / -> probe callback | "
           "probe publish ms |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     keys = sorted({(r["backend"], r["input_rate_hz"], r["code"]) for r in results["runs"]},
                   key=lambda k: (k[1], k[0], k[2]))
     for backend, rate, ref in keys:
@@ -568,7 +634,9 @@ def print_table(results: dict[str, Any]) -> None:
               f"{sum(r['dropped_stale'] for r in rs)} / {sum(r['sent'] for r in rs)} | "
               f"{worst['latency_ms_median']:.1f} | {worst['node_processing_ms_median']:.1f} | "
               f"{worst['bare_process_ms']:.1f} | "
-              f"{worst['latency_over_bare']:.2f} | {rs[0]['rss_slope_mb_per_min']:+.2f} | "
+              f"{worst['latency_over_bare']:.2f} | "
+              f"{worst.get('latency_over_bare_before_after', float('nan')):.2f} | "
+              f"{rs[0]['rss_slope_mb_per_min']:+.2f} | "
               f"{rs[0]['cpu_ms_per_frame']:.1f} | {rs[0]['cameras_by_cpu_budget']['10 Hz']} / "
               f"{rs[0]['cameras_by_cpu_budget']['30 Hz']} | "
               f"{rs[0]['load1_before_after'][0]:.2f}-{rs[0]['load1_before_after'][1]:.2f} | "
@@ -601,6 +669,11 @@ def main() -> None:
                    choices=["default", "events", "single_threaded"],
                    help="node parameter executor, interleaved (processes mode; default: the "
                         "node's own default)")
+    p.add_argument("--bare-every-s", type=float, default=10.0,
+                   help="pause the input after every N s of it for a bare segment (0: bare "
+                        "only before and after the run, the instrument before quiet8)")
+    p.add_argument("--segment-frames", type=int, default=30,
+                   help="bare frames per segment (paced at the rate, after 5 discarded)")
     a = p.parse_args()
     if a.executors != ["default"] and a.mode != "processes":
         p.error("--executors needs --mode processes")
