@@ -184,3 +184,62 @@ def test_detected_reraises_in_order_and_stops_its_threads(bag: Path) -> None:
     next(gen)
     gen.close()  # stops early: the pool is shut down
     assert not [t.name for t in threading.enumerate() if t.name.startswith("decode-detect")]
+
+
+@pytest.mark.parametrize("max_frames", [None, 4, 11])
+@pytest.mark.parametrize("workers,batch", [(1, 4), (2, 3), (3, 2)])
+def test_then_runs_in_bag_order_one_batch_at_a_time_in_the_pool(
+        bag: Path, max_frames: int | None, workers: int, batch: int) -> None:
+    """``then`` gets every detected frame once, in bag order, never two batches at once, in the
+    pool's threads (so the caller only reads the bag), and its results are what is yielded,
+    also when later batches are detected before the first (it is slow below)."""
+    ref = _source(bag, max_frames)
+    want = [s for stamps, _ in ref.images(batch, 32) for s in stamps]
+    seen: list[int] = []
+    running = threading.Lock()
+    where: set[str] = set()
+    first = threading.Event()
+
+    def detect(images: list[np.ndarray]) -> list[tuple[tuple[int, ...], float]]:
+        if not first.is_set():  # the first batch finishes last
+            first.set()
+            threading.Event().wait(0.2)
+        return _detect(images)
+
+    def then(stamps: list[int], dets: list[object]) -> list[tuple[int, object]]:
+        assert stamps and running.acquire(blocking=False)  # never two at once
+        try:
+            where.add(threading.current_thread().name)
+            seen.extend(stamps)
+            return [(s, d) for s, d in zip(stamps, dets, strict=True)]
+        finally:
+            running.release()
+
+    src = _source(bag, max_frames)
+    got = [(s, r) for stamps, res in src.detected(detect, batch, 32, workers, then=then)
+           for s, r in zip(stamps, res, strict=True)]
+    assert [s for s, _ in got] == want == seen
+    assert all(r[0] == s for s, r in got)  # then's results, frame by frame
+    assert where and all(n.startswith("decode-detect") for n in where)
+    assert src.failed == ref.failed and src.hit_max_frames == ref.hit_max_frames
+
+
+def test_then_error_is_reraised_in_order_and_stops_the_stage(bag: Path) -> None:
+    """An exception of ``then`` comes out at its batch, after the batches before it; no later
+    batch is passed to ``then``; no thread is left; a wrong result count is an error."""
+    calls: list[list[int]] = []
+
+    def then(stamps: list[int], dets: list[object]) -> list[object]:
+        calls.append(stamps)
+        if len(calls) == 3:
+            raise ValueError("tracker broke")
+        return list(dets)
+
+    got = []
+    with pytest.raises(ValueError, match="tracker broke"):
+        for stamps, _ in _source(bag, None).detected(_detect, 3, None, 2, then=then):
+            got.extend(stamps)
+    assert len(calls) == 3 and got == calls[0] + calls[1]
+    assert not [t.name for t in threading.enumerate() if t.name.startswith("decode-detect")]
+    with pytest.raises(ValueError, match="then returned 0 results for 3 frames"):
+        list(_source(bag, None).detected(_detect, 3, None, 2, then=lambda s, d: []))

@@ -138,12 +138,22 @@ class FrameSource:
 
     def detected(self, detect: Callable[[Any], Sequence[U]], batch_size: int,
                  min_long_side_px: int | None = None, workers: int = 2,
-                 canvas: int | None = None) -> Iterator[tuple[list[int], list[U]]]:
+                 canvas: int | None = None,
+                 then: Callable[[list[int], list[U]], Sequence[Any]] | None = None,
+                 ) -> Iterator[tuple[list[int], list[Any]]]:
         """Batches ``(stamps_ns, detect(bgr_images))`` in bag order, each batch *decoded and
         detected in one of* ``workers`` *threads*: the frames, failures (:attr:`failed`) and
         ``max_frames`` of :meth:`images`, without its decode stage. With ``canvas`` (a
         letterbox side S), ``detect`` gets the batch as one (B, S, S, 3) uint8 RGB array of
         letterboxed frames instead (:func:`decode_onto`: JPEGs decoded straight into it).
+
+        With ``then`` (e.g. tracking), the batches come as ``(stamps_ns, then(stamps_ns,
+        detections))``: ``then`` runs once per batch with frames, **in bag order and never
+        twice at once**, in the pool thread that completes the next batch in order (it also
+        runs the batches after it that are ready; a thread whose batch is not next goes on
+        with the next batch instead of waiting), so that on a machine with ``workers`` cores
+        no third busy thread takes turns with the detection (the caller only reads the bag).
+        An exception of ``then`` is re-raised in order and no later batch is passed to it.
 
         The bag is read in the calling thread (~0.04 ms a frame); a worker decodes its batch of
         ``batch_size`` messages (:func:`decode_image`) and runs ``detect`` on it, so a frame
@@ -153,12 +163,49 @@ class FrameSource:
         re-raised in order, and if the caller stops early the batches not started are
         cancelled and the running ones waited for. A batch whose messages fail to decode
         detects fewer images (:meth:`images` refills its batches instead); no message past
-        what :meth:`images` reads is read, and none past ``max_frames`` frames is decoded.
+        what :meth:`images` reads is read, and none past ``max_frames`` frames is decoded
+        (so ``then`` never sees a frame that is not yielded).
         """
 
         mine = threading.local()
+        # the ordered `then` stage: batches detected, waiting for their turn; their results
+        order = threading.Condition()
+        ready: dict[int, tuple[list[int], list[U]]] = {}
+        done: dict[int, tuple[bool, Any]] = {}  # index -> (ok, then's result or its error)
+        state = {"next": 0, "busy": False, "broken": False}
 
-        def work(batch: list[tuple[Any, str, int]]) -> tuple[list[int], list[U], list[str]]:
+        def run_then() -> None:
+            """Pass every batch whose turn it is to ``then``, one at a time; returns when the
+            next batch is not detected yet or another thread is already doing this."""
+            assert then is not None
+            while True:
+                with order:
+                    k = state["next"]
+                    if state["busy"] or k not in ready:
+                        return
+                    state["busy"] = True
+                    stamps, dets = ready.pop(k)
+                    broken = state["broken"]
+                res: tuple[bool, Any] = (False, None)
+                try:
+                    if not broken:
+                        out = list(then(stamps, dets)) if stamps else []
+                        if len(out) != len(stamps):
+                            raise ValueError(f"then returned {len(out)} results for "
+                                             f"{len(stamps)} frames; expected one a frame")
+                        res = (True, out)
+                except BaseException as err:  # noqa: BLE001 - re-raised in order
+                    res = (False, err)
+                with order:
+                    if not res[0]:
+                        state["broken"] = True
+                    done[k] = res
+                    state["next"] = k + 1
+                    state["busy"] = False
+                    order.notify_all()
+
+        def work(index: int, batch: list[tuple[Any, str, int]]
+                 ) -> tuple[list[int], list[Any], list[str]]:
             stamps: list[int] = []
             images: list[np.ndarray] = []
             failed: list[str] = []  # per message in order: "" decoded, else the reason
@@ -183,14 +230,26 @@ class FrameSource:
                     continue
                 failed.append("")
                 stamps.append(_stamp(msg, log_ns))
-            if not stamps:
-                return stamps, [], failed
-            return stamps, list(detect(images if canvases is None
-                                       else canvases[:len(stamps)])), failed
+            dets = list(detect(images if canvases is None else canvases[:len(stamps)])) \
+                if stamps else []
+            if then is not None:
+                with order:
+                    ready[index] = (stamps, dets)
+                run_then()
+            return stamps, dets, failed
+
+        def then_result(index: int) -> list[Any]:
+            with order:
+                order.wait_for(lambda: index in done)
+                ok, res = done.pop(index)
+            if not ok:
+                raise res if res is not None else RuntimeError("then stage stopped")
+            return res
 
         reader = iter(self.reader.messages([self.info.topic]))
         limit = self.max_frames
         sent = bad = used = 0  # messages submitted, failures seen, frames yielded
+        submitted = 0  # batches submitted (their index for the then stage)
 
         def next_batch() -> list[tuple[Any, str, int]]:
             nonlocal sent
@@ -205,7 +264,7 @@ class FrameSource:
                 sent += 1
             return out
 
-        pending: collections.deque[Future[Any]] = collections.deque()
+        pending: collections.deque[tuple[int, Future[Any]]] = collections.deque()
         pool = ThreadPoolExecutor(max_workers=max(1, workers), thread_name_prefix="decode-detect")
         try:
             while True:
@@ -213,13 +272,17 @@ class FrameSource:
                     batch = next_batch()
                     if not batch:
                         break
-                    pending.append(pool.submit(work, batch))
+                    pending.append((submitted, pool.submit(work, submitted, batch)))
+                    submitted += 1
                 if not pending:
                     break
-                stamps, dets, failed = pending.popleft().result()
+                index, future = pending.popleft()
+                stamps, dets, failed = future.result()
+                if then is not None:
+                    dets = then_result(index)
                 k = 0
                 out_s: list[int] = []
-                out_d: list[U] = []
+                out_d: list[Any] = []
                 for reason in failed:
                     if limit is not None and used >= limit:
                         self.hit_max_frames = True
@@ -239,6 +302,8 @@ class FrameSource:
                         self.hit_max_frames = True
                     return
         finally:
+            with order:
+                state["broken"] = True  # batches still running pass nothing more to `then`
             pool.shutdown(wait=True, cancel_futures=True)
             close = getattr(reader, "close", None)
             if callable(close):

@@ -291,8 +291,10 @@ def _predict(src: FrameSource, perception: Any, cfg: EvalConfig, progress: TextI
     threads (:func:`detect_plan`; onnxruntime on CPU): the bag read here -> each batch decoded
     *and* detected in one of the threads (:meth:`FrameSource.detected`; JPEG decoding and
     onnxruntime release the GIL; results in order; with a ``canvas_size``, the frames decoded
-    straight onto the detector's letterbox canvases, ``detect_canvases``) -> tracking in stamp
-    order (this thread).
+    straight onto the detector's letterbox canvases, ``detect_canvases``) and tracked in stamp
+    order by the same threads (its ``then`` stage: whichever thread completes the next batch
+    in order tracks it, one batch at a time), so that no third busy thread takes turns with
+    the detection on the cores.
     With one (torch, CUDA): bag reading + decoding (one thread) -> batched detection (one
     thread) -> tracking here, so that decoding overlaps inference. Each stage runs a few
     batches ahead of the next. Other perceptions (tests' stand-ins) get ``process_batch`` or
@@ -307,18 +309,27 @@ def _predict(src: FrameSource, perception: Any, cfg: EvalConfig, progress: TextI
     detected = None
     try:
         if dets_out is not None:
-            if decoded is None:  # each batch decoded + detected in one thread, no stage between
+            def track(stamps: list[int], dets: list[Any]) -> list[tuple[Any, list[Any]]]:
+                res = []
+                for s, d in zip(stamps, dets, strict=True):
+                    state = perception.process_detections(s, d)
+                    res.append((state, list(perception.last_detections)))
+                return res
+
+            if decoded is None:  # each batch decoded, detected and tracked in one thread
                 canvas = getattr(perception, "canvas_size", None)
                 detected = src.detected(perception.detect if canvas is None
                                         else perception.detect_canvases, cfg.batch_size, side,
-                                        workers, canvas)
+                                        workers, canvas, then=track)
             else:
                 detected = prefetch(ordered_map(lambda b: (b[0], perception.detect(b[1])),
                                                 decoded, workers), name="detect-prefetch")
-            for stamps, dets in detected:
-                for s, d in zip(stamps, dets, strict=True):
-                    out.append(perception.process_detections(s, d))
-                    dets_out.append(list(perception.last_detections))
+            stream = detected if decoded is None else \
+                ((stamps, track(stamps, dets)) for stamps, dets in detected)
+            for stamps, tracked in stream:
+                for state, last in tracked:
+                    out.append(state)
+                    dets_out.append(last)
                 bar.update(len(stamps))
         else:
             assert decoded is not None
