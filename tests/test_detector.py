@@ -197,8 +197,9 @@ def test_default_backend_is_onnxruntime_and_matches_torch_on_the_bundled_model(
 def test_network_inputs_are_never_shared_by_calls_at_once_and_are_reused(
         tiny_ckpt: Path, images: list[np.ndarray]) -> None:
     """Each call gets its own network input while it runs (two at once: two buffers); a call
-    after them, in any thread and with a smaller batch, reuses one (a view of its first rows),
-    and its detections are those of a fresh detector."""
+    after them, in any thread and with a smaller batch, reuses one (a view of its first rows);
+    a larger batch replaces the free buffers (no more buffers than calls at once); the
+    detections are those of a fresh detector."""
     import threading
 
     det = GroundPlaneDetector(tiny_ckpt, conf_threshold=0.5, backend="onnxruntime")
@@ -216,6 +217,10 @@ def test_network_inputs_are_never_shared_by_calls_at_once_and_are_reused(
     (c,) = seen
     assert c.shape == (2, 3, 64, 64) and c.flags.c_contiguous
     assert np.shares_memory(c, a) or np.shares_memory(c, b)
+    for n in (4, 1, 5, 6):  # growing batches: a larger buffer replaces the free ones
+        with det._input_buffer(n) as d:
+            assert d.shape[0] == n
+    assert [len(b) for b in det._free_inputs] == [6]
     got = det.detect(images)
     fresh = GroundPlaneDetector(tiny_ckpt, conf_threshold=0.5, backend="onnxruntime")
     assert [numeric(d).tolist() for d in got] == [numeric(d).tolist()

@@ -341,9 +341,10 @@ class GroundPlaneDetector:
         """An (n, 3, imgsz, imgsz) float32 network input for one call, reused from call to call
         (a fresh one a call cost ~300 page faults a frame, ~0.3-0.5 core-ms, quiet7): taken
         from the detector's free buffers (a view of the first n images of a larger one, or a
-        new one when none is free) and given back after the call, so that calls running at
-        once in several threads never share one, and buffers made by a warm-up in one thread
-        serve the threads that come later (quiet8); None off the CPU."""
+        new one when none fits, which replaces the free ones) and given back after the call,
+        so that calls running at once in several threads never share one, buffers made by a
+        warm-up in one thread serve the threads that come later (quiet8), and there are never
+        more buffers than calls that ran at once; None off the CPU."""
         if self.device.type != "cpu":
             yield None
             return
@@ -351,6 +352,8 @@ class GroundPlaneDetector:
             fits = [k for k, b in enumerate(self._free_inputs) if len(b) >= n]
             k = min(fits, key=lambda k: len(self._free_inputs[k])) if fits else None
             buf = None if k is None else self._free_inputs.pop(k)
+            if buf is None:  # every free one is too small: a larger one replaces them, so
+                self._free_inputs.clear()  # there are never more than calls at once
         if buf is None:
             buf = np.empty((n, 3, self._imgsz, self._imgsz), np.float32)
         try:
