@@ -8,7 +8,6 @@ from pathlib import Path
 
 import pytest
 import torch
-
 from roadside_perception.atomic import atomic_open, write_bytes, write_text
 from roadside_perception.tracking.flow import FlowPrior, load_flow, save_flow
 
