@@ -180,6 +180,19 @@ if [[ $STEP == train6 ]]; then
       "${EPOCHS6B:-3}" 0.004 0.2
 fi
 
+if [[ $STEP == train6a ]]; then
+  # seventh session, the part of train6 that fits one CPU training slot (~95 min wall on the two
+  # shared cores, 5-8 img/s at 480 px, paused by other engineers' timing windows): 480 px from R5
+  # as in train6, freeze 2, lr0 0.01, but 5 epochs of a seeded 4,500-image subset of ds_waits
+  # (22,500 images). Why 480 px and not 320 px: the box loss at a new input size comes down
+  # within that many images (benchmarks/twin C480: 6 epochs x 4,800 twin images, val box
+  # 2.85 -> 1.16, and at epoch 3 = 14,400 images it already beat the 320 px model on the dense
+  # runs, 0.70 vs 0.60 within 1 m), and 320 px cannot fix s2_r5's far pedestrians (8-12 px tall)
+  # or the 1.6 m P3 cells behind the duplicates. train6 stays the plan for a GPU session.
+  IMGSZ=480 DS=ds_waits MAX_TRAIN=${MAX_TRAIN:-4500} stage "$RUNS/road_users6a" \
+      "$RUNS/road_users5/best.pt" 2 "${EPOCHS6A:-5}" 0.01 0.5
+fi
+
 if [[ $STEP == diagnose || $STEP == all ]]; then
   # where R3 loses its pedestrians (diagnosis/), and the VRU settings on the tuning runs
   python benchmarks/road_users/diagnose.py "$DATA"/flown/s{1,2,4}_r5 "$DATA"/vru_test/s19_r{1,2} \
@@ -221,6 +234,7 @@ if [[ $STEP == eval || $STEP == all ]]; then
     [[ $r == R5t ]] && m=$RUNS/road_users5/best.pt
     [[ $r == R6 ]] && m=$RUNS/road_users6/best.pt
     [[ $r == R6b ]] && m=$RUNS/road_users6b/best.pt
+    [[ $r == R6a ]] && m=$RUNS/road_users6a/best.pt
     # R3t: R3's checkpoint through the fourth session's tracker (per-category R scale); At:
     # default.pt through the fifth session's code; R5t: R5 through the sixth's. Their detector
     # figures are R3's / A's / R5's (same checkpoint, same NMS): SKIP_DETECTOR=1 links them
