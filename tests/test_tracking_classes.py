@@ -4,12 +4,13 @@ pedestrian heading from motion, class vote, bad classes named."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from roadside_msgs_py import ObjectClass
 from roadside_perception.detection import Detection
-from roadside_perception.errors import TrackingError
+from roadside_perception.errors import ConfigError, TrackingError
 from roadside_perception.tracking import Tracker, TrackerConfig
 from roadside_perception.tracking.association import associate_pairwise
 
@@ -157,6 +158,38 @@ def test_vru_config_and_class_vote() -> None:
         tracker.update(k * STEP_NS, [ped(0.5 * k, 0.0, cls="pedestrian" if k == 2 else "bicycle")])
     assert [t.object_class for t in tracker.tracks()] == ["bicycle"]
     assert tracker._tracks[0].cfg.accel_std_mps2 == cfg.vru_bicycle_accel_std_mps2
+
+
+def test_cyclists_have_their_own_settings() -> None:
+    """A track born as a bicycle (and a bicycle detection's birth) runs with the
+    ``vru_bicycle_*`` fields, a pedestrian's with the ``vru_*`` ones."""
+    cfg = TrackerConfig(vru_bicycle_gate_chi2=20.0, vru_bicycle_init_speed_std_mps=5.0,
+                        vru_bicycle_birth_min_separation_m=1.2, vru_bicycle_birth_min_score=0.3,
+                        vru_bicycle_stop_enter_speed_mps=0.5, vru_bicycle_stop_exit_speed_mps=0.9)
+    bike, walker = cfg.for_vru("bicycle"), cfg.for_vru("pedestrian")
+    assert (bike.gate_chi2, bike.init_speed_std_mps, bike.birth_min_separation_m,
+            bike.birth_min_score, bike.stop_enter_speed_mps, bike.stop_exit_speed_mps) == \
+        (20.0, 5.0, 1.2, 0.3, 0.5, 0.9)
+    assert (walker.gate_chi2, walker.init_speed_std_mps, walker.birth_min_separation_m,
+            walker.birth_min_score, walker.stop_enter_speed_mps, walker.stop_exit_speed_mps) == \
+        (cfg.vru_gate_chi2, cfg.vru_init_speed_std_mps, cfg.vru_birth_min_separation_m,
+         cfg.vru_birth_min_score, cfg.vru_stop_enter_speed_mps, cfg.vru_stop_exit_speed_mps)
+    # births: a 0.4 cyclist starts a track, a 0.4 pedestrian only continues one
+    tracker = Tracker(cfg)
+    tracker.update(0, [ped(0.0, 0.0, score=0.4, cls="bicycle"), ped(10.0, 0.0, score=0.4)])
+    assert [t.cfg.birth_min_score for t in tracker._tracks] == [0.3]
+    assert tracker._tracks[0].cfg.gate_chi2 == 20.0
+    # births beside a held cyclist: within its 1.2 m a second bicycle detection is its outlier;
+    # a pedestrian's own 0.4 m separation lets a walker 0.8 m from it be born
+    tracker = Tracker(replace(cfg, n_confirm=1))  # confirmed at birth: held at once
+    tracker.update(0, [ped(0.0, 0.0, cls="bicycle")])
+    tracker.update(STEP_NS, [ped(0.0, 0.0, cls="bicycle"), ped(0.0, 0.8, cls="bicycle")])
+    assert len(tracker._tracks) == 1
+    tracker.update(2 * STEP_NS, [ped(0.0, 0.0, cls="bicycle"), ped(0.0, 0.8)])
+    assert sorted(t.category for t in tracker._tracks) == ["vru", "vru"]
+    with pytest.raises(ConfigError, match="vru_bicycle_stop_exit_speed_mps 0.1: expected > "
+                                          "vru_bicycle_stop_enter_speed_mps 0.15"):
+        TrackerConfig(vru_bicycle_stop_exit_speed_mps=0.1)
 
 
 def test_bad_class_is_named() -> None:

@@ -4,7 +4,10 @@ Each setting is ``NAME`` followed by ``det:ARG=VALUE`` (``GroundPlaneDetector`` 
 ``trk:FIELD=VALUE`` (``TrackerConfig`` fields) items; every run is evaluated by
 :func:`rp.evaluation.offline.run_eval` (the code of ``bag_tool eval``, default ``EvalConfig``,
 no figures) with a perception built from them, and the pedestrian and vehicle figures are
-printed and written to ``OUT/sweep.json``. The settings are run interleaved per run.
+printed and written to ``OUT/sweep.json``. The settings are run interleaved per run. Settings
+with the same ``det:`` items share one detector per run, whose detections are computed once per
+frame and reused (the detector is deterministic; a tracker-only sweep then costs one model pass
+per run).
 
     python benchmarks/road_users/sweep_vru.py --model best.pt --out DIR --runs RUN... \\
         --setting base --setting nms05 det:vru_nms_radius_m=0.5
@@ -13,6 +16,7 @@ printed and written to ``OUT/sweep.json``. The settings are run interleaved per 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 from pathlib import Path
@@ -37,6 +41,40 @@ def _value(v: str) -> Any:
         return float(v)
     except ValueError:
         return v  # a word, e.g. det:cross_category=score
+
+
+class CachedDetector:
+    """``detector`` with its detections kept per input image (keyed by the image's bytes), so
+    that several tracker settings replay one model pass; every other attribute is the
+    detector's. Detections are immutable ``NamedTuple`` rows, so the lists are shared."""
+
+    def __init__(self, detector: Any) -> None:
+        self.detector = detector
+        self.cache: dict[bytes, list[Any]] = {}
+        self.hits = self.misses = 0
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.__dict__["detector"], name)
+
+    def _cached(self, fn: Any, images: Any) -> list[list[Any]]:
+        keys = [hashlib.blake2b(memoryview(im).cast("B"), digest_size=16).digest()
+                + repr(im.shape).encode() for im in images]
+        todo = [i for i, k in enumerate(keys) if k not in self.cache]
+        if todo:
+            batch = [images[i] for i in todo]
+            if not isinstance(images, list):  # a (B, S, S, 3) canvas batch stays an array
+                batch = images[todo]
+            for i, dets in zip(todo, fn(batch), strict=True):
+                self.cache[keys[i]] = list(dets)
+        self.misses += len(todo)
+        self.hits += len(keys) - len(todo)
+        return [self.cache[k] for k in keys]
+
+    def detect(self, images: Any, *args: Any, **kw: Any) -> list[list[Any]]:
+        return self._cached(lambda b: self.detector.detect(b, *args, **kw), list(images))
+
+    def detect_canvases(self, canvases: Any) -> list[list[Any]]:
+        return self._cached(self.detector.detect_canvases, canvases)
 
 
 def parse_setting(items: list[str]) -> tuple[str, dict[str, Any], dict[str, Any]]:
@@ -65,6 +103,10 @@ def figures(m: dict[str, Any]) -> dict[str, Any]:
         "ped_det_recall": d.get("recall"), "ped_det_precision": d.get("precision"),
         "bicycle_recall": bike.get("recall"), "bicycle_precision": bike.get("precision"),
         "bicycle_speed_median_mps": bike.get("speed_error_mps", {}).get("median"),
+        "bicycle_id_switches": bike.get("id_switches"),
+        "bicycle_tp": bike.get("counts", {}).get("tp"),
+        "bicycle_fn": bike.get("counts", {}).get("fn"),
+        "bicycle_fp": bike.get("counts", {}).get("fp"),
     }
 
 
@@ -84,13 +126,17 @@ def main(argv: list[str] | None = None) -> int:
         results = json.loads(out_json.read_text())
     for run in a.runs:
         cal = load_calibration(run / "calibration.yaml")
+        detectors: dict[str, CachedDetector] = {}  # one per distinct det: items, this run
         for name, det_kw, trk_kw in settings:
             key = f"{run.name}/{name}"
             if key in results:
                 continue
             # as build_perception (bag_tool eval, the node): VRUs down to VRU_CONTINUE_SCORE
-            det = GroundPlaneDetector(ckpt, **{"vru_conf_threshold": VRU_CONTINUE_SCORE,
-                                               **det_kw})
+            det_key = json.dumps(det_kw, sort_keys=True)
+            if det_key not in detectors:
+                detectors[det_key] = CachedDetector(GroundPlaneDetector(
+                    ckpt, **{"vru_conf_threshold": VRU_CONTINUE_SCORE, **det_kw}))
+            det = detectors[det_key]
             tracker = build_tracker(TrackerConfig(on_time_backwards="reset", **trk_kw), cal,
                                     grid=det.grid)
             perception = Perception(det, tracker, site_id=cal.site_id, sensor_id="sweep",
@@ -105,7 +151,10 @@ def main(argv: list[str] | None = None) -> int:
                   f"ped tracked R {f['ped_recall'] or 0:.3f} P {f['ped_precision'] or 0:.3f} "
                   f"|dv| {f['ped_speed_median_mps'] or float('nan'):.3f} idsw "
                   f"{f['ped_id_switches']} | det R {f['ped_det_recall'] or 0:.3f} P "
-                  f"{f['ped_det_precision'] or 0:.3f}", flush=True)
+                  f"{f['ped_det_precision'] or 0:.3f} | bicycle R {f['bicycle_recall'] or 0:.3f} "
+                  f"P {f['bicycle_precision'] or 0:.3f} |dv| "
+                  f"{f['bicycle_speed_median_mps'] or float('nan'):.3f} idsw "
+                  f"{f['bicycle_id_switches']}", flush=True)
     return 0
 
 

@@ -161,7 +161,7 @@ _POSITIVE = ("stationary_entry_speed_mps", "jerk_std_mps3", "smooth_jerk_std_mps
              "heading_yaw_accel_std_rps2", "gate_chi2", "max_coast_s", "flow_cell_m",
              "flow_learn_age_s", "flow_yaw_tol_rad",
              "vru_accel_std_mps2", "vru_bicycle_accel_std_mps2", "vru_init_speed_std_mps",
-             "vru_gate_chi2")
+             "vru_gate_chi2", "vru_bicycle_gate_chi2", "vru_bicycle_init_speed_std_mps")
 _NON_NEGATIVE = ("flow_std_floor_mps", "det_yaw_huber", "motion_heading_lag_s",
                  "meas_robust_chi2", "meas_adapt_gain", "birth_gate_chi2", "meas_floor_std_m",
                  "meas_pixel_std_px", "meas_score_gain", "stop_enter_speed_mps",
@@ -169,7 +169,9 @@ _NON_NEGATIVE = ("flow_std_floor_mps", "det_yaw_huber", "motion_heading_lag_s",
                  "heading_min_speed_mps", "heading_min_speed_sigmas",
                  "vru_birth_min_separation_m", "vru_birth_gate_chi2",
                  "vru_stop_enter_speed_mps", "vru_stop_exit_speed_mps",
-                 "vru_heading_min_speed_mps", "vru_birth_min_score")
+                 "vru_heading_min_speed_mps", "vru_birth_min_score",
+                 "vru_bicycle_birth_min_separation_m", "vru_bicycle_birth_min_score",
+                 "vru_bicycle_stop_enter_speed_mps", "vru_bicycle_stop_exit_speed_mps")
 _UNIT_INTERVAL = ("stop_enter_prob", "stop_exit_prob", "yaw_alpha", "yaw_rate_alpha",
                   "score_alpha")
 _POSITIVE_INT = ("n_confirm", "tentative_max_misses", "size_window", "flow_min_samples",
@@ -294,10 +296,17 @@ class TrackerConfig:
     vru_stop_exit_speed_mps: float = 0.4
     vru_heading_min_speed_mps: float = 0.3
     vru_birth_min_score: float = 0.5  # in place of birth_min_score (module docstring)
+    # a track born as a bicycle: these in place of the pedestrians' vru_* twins (docstring)
+    vru_bicycle_gate_chi2: float = 13.82
+    vru_bicycle_init_speed_std_mps: float = 2.0
+    vru_bicycle_birth_min_separation_m: float = 0.4
+    vru_bicycle_birth_min_score: float = 0.5
+    vru_bicycle_stop_enter_speed_mps: float = 0.15
+    vru_bicycle_stop_exit_speed_mps: float = 0.4
 
     def for_vru(self, object_class: str | None = None) -> TrackerConfig:
-        """The settings a VRU track runs with (module docstring); a ``bicycle`` track's
-        acceleration intensity is ``vru_bicycle_accel_std_mps2``."""
+        """The settings a VRU track (or a VRU detection's birth) runs with (module docstring);
+        for a ``bicycle`` the ``vru_bicycle_*`` fields replace their pedestrian twins."""
         return _vru_config(self, getattr(object_class, "value", object_class) == "bicycle")
 
     def __post_init__(self) -> None:
@@ -350,10 +359,12 @@ class TrackerConfig:
         if self.stop_exit_speed_mps <= self.stop_enter_speed_mps:
             raise ConfigError(f"TrackerConfig.stop_exit_speed_mps {self.stop_exit_speed_mps!r}:"
                               f" expected > stop_enter_speed_mps {self.stop_enter_speed_mps!r}")
-        if self.vru_stop_exit_speed_mps <= self.vru_stop_enter_speed_mps:
-            raise ConfigError(f"TrackerConfig.vru_stop_exit_speed_mps "
-                              f"{self.vru_stop_exit_speed_mps!r}: expected > "
-                              f"vru_stop_enter_speed_mps {self.vru_stop_enter_speed_mps!r}")
+        for who in ("vru", "vru_bicycle"):
+            enter = getattr(self, f"{who}_stop_enter_speed_mps")
+            exit_ = getattr(self, f"{who}_stop_exit_speed_mps")
+            if exit_ <= enter:
+                raise ConfigError(f"TrackerConfig.{who}_stop_exit_speed_mps {exit_!r}: "
+                                  f"expected > {who}_stop_enter_speed_mps {enter!r}")
         if self.motion_model not in MOTION_MODELS:
             raise ConfigError(f"TrackerConfig.motion_model: expected one of {MOTION_MODELS}, "
                               f"got {self.motion_model!r}")
@@ -364,12 +375,13 @@ class TrackerConfig:
 
 @lru_cache(maxsize=16)
 def _vru_config(cfg: TrackerConfig, bicycle: bool = False) -> TrackerConfig:
-    accel = cfg.vru_bicycle_accel_std_mps2 if bicycle else cfg.vru_accel_std_mps2
-    return replace(cfg, motion_model="cv", accel_std_mps2=accel,
-                   init_speed_std_mps=cfg.vru_init_speed_std_mps, gate_chi2=cfg.vru_gate_chi2,
-                   birth_min_separation_m=cfg.vru_birth_min_separation_m,
+    v = "vru_bicycle_" if bicycle else "vru_"
+    return replace(cfg, motion_model="cv", accel_std_mps2=getattr(cfg, f"{v}accel_std_mps2"),
+                   init_speed_std_mps=getattr(cfg, f"{v}init_speed_std_mps"),
+                   gate_chi2=getattr(cfg, f"{v}gate_chi2"),
+                   birth_min_separation_m=getattr(cfg, f"{v}birth_min_separation_m"),
                    birth_gate_chi2=cfg.vru_birth_gate_chi2,
-                   stop_enter_speed_mps=cfg.vru_stop_enter_speed_mps,
-                   stop_exit_speed_mps=cfg.vru_stop_exit_speed_mps,
+                   stop_enter_speed_mps=getattr(cfg, f"{v}stop_enter_speed_mps"),
+                   stop_exit_speed_mps=getattr(cfg, f"{v}stop_exit_speed_mps"),
                    heading_min_speed_mps=cfg.vru_heading_min_speed_mps,
-                   birth_min_score=cfg.vru_birth_min_score)
+                   birth_min_score=getattr(cfg, f"{v}birth_min_score"))

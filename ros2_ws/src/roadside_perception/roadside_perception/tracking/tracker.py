@@ -358,8 +358,12 @@ class Tracker:
     def _below_birth_score(self, det: Array) -> bool:
         """A detection too faint to start a track of its category (``birth_min_score``, for
         VRUs ``vru_birth_min_score``): it may only continue one."""
-        cfg = self.config.for_vru() if _det_category(det) == "vru" else self.config
-        return bool(det[5] < cfg.birth_min_score)
+        return bool(det[5] < self._birth_config(det).birth_min_score)
+
+    def _birth_config(self, det: Array) -> TrackerConfig:
+        """The settings a track born from ``det`` would run with (a VRU's by its class)."""
+        cls = _CLASSES[int(det[_CLS])]
+        return self.config.for_vru(cls) if category(cls) == "vru" else self.config
 
     def _measurement_covs(self, dets: Array) -> Array:
         """(N, 2, 2) R of each detection (:class:`SensorModel`, else ``meas_std_m² I``)."""
@@ -576,7 +580,7 @@ class Tracker:
         """Birth suppression of one detection against the held tracks (module docstring)."""
         cat = _det_category(det)
         own = np.array([t.category == cat for t in held])
-        cfg = self.config.for_vru() if cat == "vru" else self.config
+        cfg = self._birth_config(det)
         dist = np.hypot(*(xy - det[:2]).T)
         if np.any(own & ((dist < cfg.birth_min_separation_m) | (d2 < cfg.birth_gate_chi2))):
             return True
