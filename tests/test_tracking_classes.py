@@ -187,6 +187,11 @@ def test_cyclists_have_their_own_settings() -> None:
     assert len(tracker._tracks) == 1
     tracker.update(2 * STEP_NS, [ped(0.0, 0.0, cls="bicycle"), ped(0.0, 0.8)])
     assert sorted(t.category for t in tracker._tracks) == ["vru", "vru"]
+    # the default: a cyclist needs a surer detection to start than a walker (tuning runs)
+    tracker = Tracker(TrackerConfig())
+    tracker.update(0, [ped(0.0, 0.0, score=0.6, cls="bicycle"), ped(10.0, 0.0, score=0.6)])
+    assert [t.category for t in tracker._tracks] == ["vru"] and \
+        tracker._tracks[0].class_votes.keys() == {"pedestrian"}
     with pytest.raises(ConfigError, match="vru_bicycle_stop_exit_speed_mps 0.1: expected > "
                                           "vru_bicycle_stop_enter_speed_mps 0.15"):
         TrackerConfig(vru_bicycle_stop_exit_speed_mps=0.1)

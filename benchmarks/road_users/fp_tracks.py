@@ -8,7 +8,9 @@ prints, per frame of its life: the track's status, hits, time since its last det
 speed, and its evaluation verdict (tp / fp / -), the nearest vehicle-category detection (distance,
 score, class, length) and the nearest truth vehicle (distance, id). Then a summary: how many of
 the false-positive track-frames are coasting (no detection that frame), how many are the first
-``n_confirm`` frames, how many have a truth vehicle within 3 m.
+``n_confirm`` frames, how many have a truth vehicle within 3 m; and over every vehicle track of
+the run, the true- and false-positive track-frames that are coasting (what a rule that did not
+publish coasting tracks would give up and remove).
 
     python benchmarks/road_users/fp_tracks.py RUN --model best.pt --out DIR [--min-fp 5]
 """
@@ -103,7 +105,16 @@ def main(argv: list[str] | None = None) -> int:
                 tot["coasting"] += t.time_since_update_s > 0
                 tot["young"] += t.age <= cfg.n_confirm
                 tot["truth3m"] += dt < 3.0
-    print(f"\nsummary (tracks with >= {a.min_fp} fp frames): {tot['fp']} fp track-frames, "
+    coast = {"tp": 0, "fp": 0}
+    for s in stamps:
+        for t in perc.log[s][1]:
+            kind = verdict.get((s, t.track_id))
+            if kind in coast and t.time_since_update_s > 0:
+                coast[kind] += 1
+    n_tp = sum(k == "tp" for k in verdict.values())
+    print(f"\nall vehicle tracks: {n_tp} tp / {sum(fp_frames.values())} fp track-frames, of "
+          f"them coasting {coast['tp']} tp / {coast['fp']} fp")
+    print(f"summary (tracks with >= {a.min_fp} fp frames): {tot['fp']} fp track-frames, "
           f"{tot['coasting']} coasting, {tot['young']} within the first {cfg.n_confirm} frames,"
           f" {tot['truth3m']} with a truth vehicle within 3 m")
     return 0

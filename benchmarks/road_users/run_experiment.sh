@@ -193,6 +193,26 @@ if [[ $STEP == train6a ]]; then
       "$RUNS/road_users5/best.pt" 2 "${EPOCHS6A:-5}" 0.01 0.5
 fi
 
+if [[ $STEP == tune7_bike ]]; then
+  # seventh session: the cyclists' own tracker settings (TrackerConfig.vru_bicycle_*) on ten
+  # tuning runs (s21 r1-6 as in diagnose6 + r7-10, site layout, 100 s to render), R5's
+  # detections; every setting spelled out (base = the sixth session's defaults: birth 0.5)
+  rp synth --out "$DATA/tune_site" --traffic random --scenarios 21 --distractors \
+      --vru-layout site --runs 7-10 --duration-s 20 --fps 5
+  tune=("$DATA"/tune/s21_r{1,2,3} "$DATA"/tune_site/s21_r{4,5,6,7,8,9,10})
+  b=trk:vru_bicycle_; b5=${b}birth_min_score=0.5
+  python benchmarks/road_users/sweep_vru.py --model "$RUNS/road_users5/best.pt" \
+      --out "$RUNS/sweep7_bike" --runs "${tune[@]}" --setting base $b5 \
+      --setting bsep10 ${b}birth_min_separation_m=1.0 $b5 --setting bbirth04 ${b}birth_min_score=0.4 \
+      --setting bbirth065 ${b}birth_min_score=0.65 --setting bgate9 ${b}gate_chi2=9.21 $b5 \
+      --setting bgate25 ${b}gate_chi2=25 $b5 --setting binit4 ${b}init_speed_std_mps=4.0 $b5 \
+      --setting bstop04 ${b}stop_enter_speed_mps=0.4 ${b}stop_exit_speed_mps=0.8 $b5 \
+      --setting b065_i4 ${b}birth_min_score=0.65 ${b}init_speed_std_mps=4.0 \
+      --setting b06_i4 ${b}birth_min_score=0.6 ${b}init_speed_std_mps=4.0 \
+      --setting b06 ${b}birth_min_score=0.6 --setting i3 ${b}init_speed_std_mps=3.0 $b5
+  python benchmarks/road_users/bike_table.py "$RUNS/sweep7_bike/sweep.json"   # chosen: bbirth065
+fi
+
 if [[ $STEP == diagnose || $STEP == all ]]; then
   # where R3 loses its pedestrians (diagnosis/), and the VRU settings on the tuning runs
   python benchmarks/road_users/diagnose.py "$DATA"/flown/s{1,2,4}_r5 "$DATA"/vru_test/s19_r{1,2} \

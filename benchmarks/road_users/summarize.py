@@ -28,7 +28,10 @@ MODELS = {"A": "default.pt (vehicle head, the paper's)",
                 "unfrozen (freeze 2) on ds_site: the twin runs with pedestrians on every "
                 "sidewalk (fifth session; bundled as models/road_users.pt)",
           "R5t": "R5 through the sixth session's post-processing and VRU tracker defaults "
-                 "(same checkpoint)"}
+                 "(same checkpoint)",
+          "R6a": "R5 at 480 px input: 5 epochs of a 4,500-image seeded subset of ds_waits "
+                 "(site + site_waits twin runs), freeze 2, lr0 0.01 (seventh session, "
+                 "step train6a)"}
 RUNS_IN = ("s1_r5", "s2_r5", "s4_r5")
 
 

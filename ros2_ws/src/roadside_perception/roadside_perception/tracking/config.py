@@ -127,6 +127,19 @@ chosen on pedestrians, and on the same tuning runs it was mixed for cyclists (sp
 median -0.01 / -0.07 / -0.04 / +0.07 / +0.01 / -0.10 m/s, recall 0.59 -> 0.42 on s21_r3, within
 0.02 elsewhere), so their value did not change. Disclosed: this split was made after seeing
 the test run s19_r2's cyclists with 0.2 (speed error 0.475 -> 0.742 m/s; with the split 0.506).
+A track born as a bicycle (and a bicycle detection's birth) takes every ``vru_bicycle_*``
+field in place of its pedestrian twin (gate, initial speed σ, birth separation, birth score,
+stop speeds). Chosen on ten tuning runs with 30 cyclists (s21 r1-10: the six above + four
+site-layout runs, never trained on or reported; ``benchmarks/road_users/diagnosis/R5/
+bicycle_settings.md``): ``vru_bicycle_birth_min_score`` 0.65 (the pedestrians' 0.5 before):
+tracked cyclist precision 0.363 -> 0.406 (higher on 7 of 10 runs), recall 0.740 -> 0.730
+(s21_r3 0.59 -> 0.45, s21_r5 0.64 -> 0.72), id switches 88 -> 68, speed-error median 0.445
+unchanged, the pedestrians' figures within 0.003. The others kept the pedestrians' values:
+a 1.0 m birth separation (precision 0.389, recall 0.719, speed error 0.496), gates 9.21 / 25
+(recall 0.718 / precision 0.350), stop speeds 0.4 / 0.8 m/s (no change) did not help; an
+initial speed σ of 4 m/s lowered the cyclists' speed error (0.445 -> 0.414; with the 0.65
+birth 0.410) but raised a pedestrian tuning run's speed-error median 0.26 -> 0.31 m/s (a
+track born as a bicycle may be a walker), so it stays 2.
 """
 
 from __future__ import annotations
@@ -300,7 +313,7 @@ class TrackerConfig:
     vru_bicycle_gate_chi2: float = 13.82
     vru_bicycle_init_speed_std_mps: float = 2.0
     vru_bicycle_birth_min_separation_m: float = 0.4
-    vru_bicycle_birth_min_score: float = 0.5
+    vru_bicycle_birth_min_score: float = 0.65  # cyclist tuning runs (module docstring)
     vru_bicycle_stop_enter_speed_mps: float = 0.15
     vru_bicycle_stop_exit_speed_mps: float = 0.4
 
