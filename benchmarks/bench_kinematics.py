@@ -17,9 +17,10 @@ Data (``rp.tracking.scenarios``), all at 10 and 30 Hz:
 Detections: σ = 0.3 / 0.5 m per axis, 3° yaw noise, 5 % π flips, 5 % misses, 0.15 m size noise.
 Scores (``score_tracking``): published (confirmed + coasting) tracks vs truth, 2 m gate.
 ``imm`` (default) learns the site's velocity field online (``rp.tracking.flow``), from nothing
-at the start of the run; ``imm + flow prior, warm``: learned first over another draw of the
-same site's traffic (seed + 1, as a node that has been running), then kept over the scored
-run; ``imm, no flow prior``: the IMM as before the flow prior.
+at the start of the run, and so does its estimate of the detector's yaw noise
+(``rp.tracking.heading.DetectorYawNoise``); ``imm, warm``: both learned first over another
+draw of the same site's traffic (seed + 1, as a node that has been running), then kept over
+the scored run; ``imm, no flow prior``: the IMM as before the flow prior.
 Single-vehicle scenarios: the warm variant is cold there (no warm-up).
 
     python benchmarks/bench_kinematics.py --out benchmarks/results/bench_kinematics.txt
@@ -60,7 +61,14 @@ MODELS = {"cv": TrackerConfig(motion_model="cv"), "ctrv": TrackerConfig(motion_m
           "imm": TrackerConfig(),  # the default (flow prior on: cold, learned in the run)
           "imm, no flow prior": TrackerConfig(flow_prior=False),
           "imm + ct mode": TrackerConfig(imm_modes=("stationary", "cv", "ca", "ct")),
-          "imm + heading KF": TrackerConfig(heading_filter=True),
+          # the yaw models (issue 15, session 8): the default is the heading Kalman filter
+          # with R from the detector's yaw noise estimated online and the velocity's turn
+          # rate as a yaw-rate measurement; before: the exponential smoothing, and the
+          # earlier opt-in heading filter (R fixed at the benchmark's 3-degree detector)
+          "imm, yaw smoothing (before)": TrackerConfig(heading_filter=False),
+          "imm + heading KF, fixed 3-deg R": TrackerConfig(
+              det_yaw_std_rad=0.05, det_yaw_noise_adapt=False, heading_rate_from_motion=False),
+          "imm + heading KF, no rate": TrackerConfig(heading_rate_from_motion=False),
           "imm, nca in place of cv": TrackerConfig(imm_modes=("stationary", "nca", "ca")),
           "imm, nca beside cv": TrackerConfig(imm_modes=("stationary", "cv", "nca", "ca")),
           "imm, path-aligned nctra/ctra": TrackerConfig(
@@ -70,10 +78,10 @@ MODELS = {"cv": TrackerConfig(motion_model="cv"), "ctrv": TrackerConfig(motion_m
           "imm, lnca/ctra": TrackerConfig(imm_modes=("stationary", "lnca", "ctra")),
           "imm, lnca/ca": TrackerConfig(imm_modes=("stationary", "lnca", "ca")),
           "imm, cv/lnca/ctra": TrackerConfig(imm_modes=("stationary", "cv", "lnca", "ctra")),
-          "imm + flow prior, warm": TrackerConfig(flow_prior=True)}
+          "imm, warm": TrackerConfig(flow_prior=True)}
 #: models whose site flow prior (rp.tracking.flow) is learned first on another draw of the
 #: same site's traffic (seed + 1: "the previous hour"), as a node that has run for a while
-WARM = ("imm + flow prior, warm",)
+WARM = ("imm, warm",)
 KEYS = (("speed_rmse", "v RMSE", 2), ("speed_p95", "p95|dv|", 2), ("rmse_settled", "v settled", 2),
         ("rmse_high_accel", "v |a|>1.5", 2), ("stopped_mean_speed", "stopped v", 3),
         ("heading_p95_deg", "yaw p95", 1), ("ghost_frames_max", "ghost max", 0),
@@ -108,6 +116,7 @@ def run_model(cfg: TrackerConfig, region: SensorModel | None, stamps: np.ndarray
         for s, d in zip(*warm, strict=True):
             before.update(int(s), d)
         tracker.flow = before.flow
+        tracker.yaw_noise = before.yaw_noise
     t0 = time.process_time()
     outs = [[t for t in tracker.update(int(s), d) if t.status != TrackStatus.TENTATIVE]
             for s, d in zip(stamps, dets, strict=True)]

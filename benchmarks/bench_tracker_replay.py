@@ -47,17 +47,24 @@ from roadside_perception.evaluation.offline import EvalConfig, resolve_inputs, r
 from roadside_perception.pipeline import Perception  # noqa: E402
 from roadside_perception.tracking import TrackerConfig, build_tracker  # noqa: E402
 
+#: the heading filter as it was before the online noise estimate (fixed R, no rate update)
+_FIXED_R: dict[str, Any] = {"det_yaw_noise_adapt": False, "heading_rate_from_motion": False,
+                            "det_yaw_std_rad": 0.05}
 #: name -> TrackerConfig overrides (on top of on_time_backwards="reset", as build_perception)
 VARIANTS: dict[str, dict[str, Any]] = {
     "default": {},
-    "heading_kf": {"heading_filter": True},  # det_yaw_std 0.05 (a 3-degree white detector)
-    "heading_kf_d0.12_nolag": {"heading_filter": True, "det_yaw_std_rad": 0.12,
+    # before issue 15 session 8: the exponential yaw smoothing (heading_filter False)
+    "yaw_smoothing": {"heading_filter": False},
+    # the default heading filter without the velocity's turn rate as a yaw-rate measurement
+    "heading_kf_adaptive_no_rate": {"heading_rate_from_motion": False},
+    "heading_kf": {"heading_filter": True, **_FIXED_R},  # a 3-degree white detector's R
+    "heading_kf_d0.12_nolag": {"heading_filter": True, **_FIXED_R, "det_yaw_std_rad": 0.12,
                                "motion_heading_lag_s": 0.0},
-    "heading_kf_d0.12": {"heading_filter": True, "det_yaw_std_rad": 0.12},  # lag 0.4 s
+    "heading_kf_d0.12": {"heading_filter": True, **_FIXED_R, "det_yaw_std_rad": 0.12},  # lag 0.4 s
     # sigma_eff of bench_detector_yaw_noise.py on the gate clips (0.17 / 0.20), no lag
-    "heading_kf_d0.17_nolag": {"heading_filter": True, "det_yaw_std_rad": 0.17,
+    "heading_kf_d0.17_nolag": {"heading_filter": True, **_FIXED_R, "det_yaw_std_rad": 0.17,
                                "motion_heading_lag_s": 0.0},
-    "heading_kf_d0.20_nolag": {"heading_filter": True, "det_yaw_std_rad": 0.20,
+    "heading_kf_d0.20_nolag": {"heading_filter": True, **_FIXED_R, "det_yaw_std_rad": 0.20,
                                "motion_heading_lag_s": 0.0},
     "imm_ct": {"imm_modes": ("stationary", "cv", "ca", "ct")},
     "no_fusion": {"motion_yaw_fusion": False},
@@ -76,11 +83,11 @@ VARIANTS: dict[str, dict[str, Any]] = {
     # the heading filter without its velocity-lag model on a motion model whose velocity
     # turns with the path (no lag to model in turns)
     "imm_cv_ctra_heading_kf_d0.17_nolag": {"imm_modes": ("stationary", "cv", "ctra"),
-                                           "heading_filter": True, "det_yaw_std_rad": 0.17,
-                                           "motion_heading_lag_s": 0.0},
+                                           "heading_filter": True, **_FIXED_R,
+                                           "det_yaw_std_rad": 0.17, "motion_heading_lag_s": 0.0},
     "imm_path_heading_kf_d0.17_nolag": {"imm_modes": ("stationary", "nctra", "ctra"),
-                                        "heading_filter": True, "det_yaw_std_rad": 0.17,
-                                        "motion_heading_lag_s": 0.0},
+                                        "heading_filter": True, **_FIXED_R,
+                                        "det_yaw_std_rad": 0.17, "motion_heading_lag_s": 0.0},
 }
 
 FIGURES = (("precision", "prec", 3), ("recall", "rec", 3),

@@ -10,7 +10,7 @@ import pytest
 from roadside_perception.errors import ConfigError
 from roadside_perception.geometry import angle_diff
 from roadside_perception.tracking import Tracker, TrackerConfig
-from roadside_perception.tracking.heading import HeadingFilter
+from roadside_perception.tracking.heading import DetectorYawNoise, HeadingFilter, YawProbe
 from roadside_perception.tracking.motion import (
     coordinated_turn,
     imm_transition_matrix,
@@ -161,10 +161,126 @@ def test_tracker_heading_filter_beats_the_smoothing_in_a_turn() -> None:
     for seed in range(3):
         dets = traffic_detections(st, vehicles, np.random.default_rng(seed), pos_std_m=0.3)
         for hf in (False, True):
-            trk = Tracker(TrackerConfig(heading_filter=hf))
+            # the filter's structure with R known (this detector's 3 degrees), without the
+            # rate measurement: a 9 s clip gives the online noise estimate too few residuals
+            trk = Tracker(TrackerConfig(heading_filter=hf, det_yaw_std_rad=0.05,
+                                        det_yaw_noise_adapt=False,
+                                        heading_rate_from_motion=False))
             outs = [trk.update(int(s), d) for s, d in zip(st, dets, strict=True)]
             p95.setdefault(hf, []).append(score_tracking(st, vehicles, outs)["heading_p95_deg"])
     assert np.mean(p95[True]) < 0.8 * np.mean(p95[False])
+
+
+def test_heading_filter_rate_measurement_sets_the_yaw_rate() -> None:
+    hf = HeadingFilter(0.0, 0.05, 0.5)
+    for _ in range(30):
+        hf.predict(0.1, 0.15)
+        hf.update_rate(0.4, 0.02)
+    assert hf.yaw_rate_rps == pytest.approx(0.4, abs=0.01)
+    assert hf.yaw_rad > 0.5  # ψ integrates the rate
+
+
+def _straight_passes(yaw_noise: np.ndarray, rng: np.random.Generator, est: DetectorYawNoise,
+                     speed: float = 8.0, n_per_pass: int = 60) -> None:
+    """Vehicles driving straight at ``speed`` (10 Hz, 0.3 m position noise), detector yaw =
+    heading + ``yaw_noise`` (consumed in order), each pass its own track probe."""
+    k = 0
+    for p in range(len(yaw_noise) // n_per_pass):
+        heading = 0.7 * p
+        probe = YawProbe()
+        for i in range(n_per_pass):
+            t = 100.0 * p + 0.1 * i
+            x = speed * 0.1 * i * math.cos(heading) + rng.normal(0, 0.3)
+            y = speed * 0.1 * i * math.sin(heading) + rng.normal(0, 0.3)
+            est.observe(probe, t, x, y, heading + yaw_noise[k] + math.pi * (i % 7 == 0), 0.1)
+            k += 1
+
+
+def _estimator(prior: float = 0.12, prior_samples: float = 50.0) -> DetectorYawNoise:
+    c = TrackerConfig()
+    return DetectorYawNoise(prior, prior_samples, c.det_yaw_noise_memory,
+                            c.det_yaw_probe_window_s, c.det_yaw_probe_min_speed_mps,
+                            c.det_yaw_probe_max_turn_rps, c.yaw_gate_rad)
+
+
+def test_detector_yaw_noise_learns_a_white_detector() -> None:
+    rng = np.random.default_rng(1)
+    est = _estimator()
+    assert est.effective_std_rad == pytest.approx(0.12)  # the prior before any residual
+    _straight_passes(rng.normal(0.0, math.radians(3.0), 3000), rng, est)
+    assert est.samples > 1000  # π flips aligned, not lost
+    assert est.rho < 0.1
+    assert est.effective_std_rad == pytest.approx(math.radians(3.0), rel=0.15)
+
+
+def test_detector_yaw_noise_inflates_a_correlated_detector() -> None:
+    """AR(1) yaw errors, ρ = 0.7 per frame, marginal σ 3°: the same marginal spread as the
+    white detector, but worth fewer independent samples: σ √((1 + ρ)/(1 − ρ)) ≈ 2.4 σ."""
+    rng = np.random.default_rng(2)
+    sigma, rho = math.radians(3.0), 0.7
+    e = np.zeros(3000)
+    for i in range(1, len(e)):
+        e[i] = rho * e[i - 1] + rng.normal(0.0, sigma * math.sqrt(1 - rho * rho))
+    est = _estimator(prior=0.05)
+    _straight_passes(e, rng, est)
+    assert est.rho == pytest.approx(rho, abs=0.12)
+    assert est.effective_std_rad == pytest.approx(sigma * math.sqrt((1 + rho) / (1 - rho)),
+                                                  rel=0.25)
+    assert est.effective_std_rad > 1.8 * sigma
+
+
+def test_detector_yaw_noise_skips_slow_and_turning_tracks() -> None:
+    est = _estimator()
+    probe = YawProbe()
+    for i in range(100):  # a slow vehicle (2 m/s): its chord is too short to be a reference
+        est.observe(probe, 0.1 * i, 0.2 * i, 0.0, 0.3, 0.1)
+    probe = YawProbe()
+    for i in range(100):  # an R = 12 m turn at 8 m/s, the yaw off its path by 0.3 rad
+        a = 8.0 / 12.0 * 0.1 * i
+        est.observe(probe, 100.0 + 0.1 * i, 12.0 * math.sin(a), 12.0 * (1 - math.cos(a)),
+                    a + 0.3, 0.1)
+    assert est.samples == 0 and est.effective_std_rad == pytest.approx(0.12)
+
+
+def test_tracker_learns_the_detectors_yaw_noise() -> None:
+    """The default tracker on straight traffic with a white 3° detector: its estimate
+    leaves the prior (the bundled model's 0.12 rad) for the detector's own noise."""
+    st = stamps_ns(60.0, 10.0)
+    vehicles = []
+    for i in range(6):
+        tr = trajectory([Segment(60.0)], st, x0_m=-240.0 + 40.0 * i, y0_m=3.5 * (i % 2),
+                        speed0_mps=8.0)
+        vehicles.append(VehicleTruth(i + 1, tr, np.ones(len(st), dtype=bool)))
+    dets = traffic_detections(st, vehicles, np.random.default_rng(3), pos_std_m=0.3)
+    trk = Tracker(TrackerConfig())
+    for s, d in zip(st, dets, strict=True):
+        trk.update(int(s), d)
+    est = trk.yaw_noise["vehicle"]
+    assert est.samples > 500
+    assert est.effective_std_rad == pytest.approx(math.radians(3.0), rel=0.2)
+    fixed = Tracker(TrackerConfig(det_yaw_noise_adapt=False))
+    fixed.update(int(st[0]), dets[0])
+    assert fixed.yaw_noise == {}
+
+
+def test_velocity_turn_rate_of_the_imm_manoeuvre_mode() -> None:
+    """On a circle (R = 12 m, 6 m/s, exact positions) the ca mode's (v × a)/|v|² is ~v/R;
+    filters without an acceleration give None."""
+    cfg = TrackerConfig()
+    f: Any = make_motion_filter(cfg, np.array([12.0, 0.0]), 0.0)
+    w = 0.5
+    for k in range(1, 80):
+        f.predict(0.1)
+        a = w * 0.1 * k
+        f.update(np.array([12.0 * math.cos(a), 12.0 * math.sin(a)]))
+    rate, std = f.velocity_turn_rate()
+    # a Cartesian CA follows the turning centripetal acceleration with a lag, and the
+    # mixing pulls it toward cv's a = 0: 0.43 rad/s here; the sign and magnitude hold
+    assert rate == pytest.approx(w, rel=0.2) and 0 < std < 0.5
+    f.update(np.array([12.0, 5.0]))  # ... and it is the state's: it moves with an update
+    assert f.velocity_turn_rate()[0] != rate
+    assert make_motion_filter(TrackerConfig(motion_model="cv"), np.zeros(2),
+                              0.0).velocity_turn_rate() is None
 
 
 @pytest.mark.parametrize(
@@ -181,6 +297,10 @@ def test_tracker_heading_filter_beats_the_smoothing_in_a_turn() -> None:
         ({"heading_filter": 1}, "heading_filter: expected a bool"),
         ({"det_yaw_std_rad": 0.0}, "det_yaw_std_rad: expected > 0"),
         ({"motion_heading_lag_s": -0.1}, "motion_heading_lag_s: expected >= 0"),
+        ({"det_yaw_noise_adapt": 1}, "det_yaw_noise_adapt: expected a bool"),
+        ({"heading_rate_from_motion": "yes"}, "heading_rate_from_motion: expected a bool"),
+        ({"det_yaw_noise_memory": 0.0}, "det_yaw_noise_memory: expected > 0"),
+        ({"det_yaw_probe_window_s": -1.0}, "det_yaw_probe_window_s: expected > 0"),
     ],
 )
 def test_heading_config_validation(kwargs: dict[str, Any], match: str) -> None:

@@ -171,11 +171,13 @@ _POSITIVE = ("stationary_entry_speed_mps", "jerk_std_mps3", "smooth_jerk_std_mps
              "yaw_accel_std_rps2", "meas_std_m",
              "init_speed_std_mps", "yaw_std_rad", "sideslip_std_rad", "yaw_gate_rad",
              "init_yaw_std_rad", "init_yaw_rate_std_rps", "det_yaw_std_rad",
-             "heading_yaw_accel_std_rps2", "gate_chi2", "max_coast_s", "flow_cell_m",
-             "flow_learn_age_s", "flow_yaw_tol_rad",
+             "heading_yaw_accel_std_rps2", "det_yaw_noise_prior_samples",
+             "det_yaw_noise_memory", "det_yaw_probe_window_s", "gate_chi2", "max_coast_s",
+             "flow_cell_m", "flow_learn_age_s", "flow_yaw_tol_rad",
              "vru_accel_std_mps2", "vru_bicycle_accel_std_mps2", "vru_init_speed_std_mps",
              "vru_gate_chi2", "vru_bicycle_gate_chi2", "vru_bicycle_init_speed_std_mps")
-_NON_NEGATIVE = ("flow_std_floor_mps", "det_yaw_huber", "motion_heading_lag_s",
+_NON_NEGATIVE = ("flow_std_floor_mps", "det_yaw_huber", "det_yaw_probe_min_speed_mps",
+                 "det_yaw_probe_max_turn_rps", "motion_heading_lag_s",
                  "meas_robust_chi2", "meas_adapt_gain", "birth_gate_chi2", "meas_floor_std_m",
                  "meas_pixel_std_px", "meas_score_gain", "stop_enter_speed_mps",
                  "stop_exit_speed_mps", "min_score", "birth_min_score", "birth_min_separation_m",
@@ -255,9 +257,24 @@ class TrackerConfig:
     # motion_heading_lag_s. Opt-in: better with a detector whose yaw error is small and white
     # (3 deg: heading p95 4.4 -> 3.5 deg), worse with the bundled model's heavy-tailed,
     # time-correlated yaw (accuracy gate fails); module docstring
-    heading_filter: bool = False
-    det_yaw_std_rad: float = 0.05  # heading_filter: 1 σ of one detector yaw (R)
+    heading_filter: bool = True
+    det_yaw_std_rad: float = 0.12  # heading_filter: 1 σ of one detector yaw (R)
     det_yaw_huber: float = 2.0  # heading_filter: Huber threshold, innovation σ (0: off)
+    # heading_filter: the detector yaw's R follows the detector's effective yaw noise
+    # estimated online (tracking.heading.DetectorYawNoise: residuals against the chord of
+    # the track's own detections within ± det_yaw_probe_window_s, on tracks faster than
+    # det_yaw_probe_min_speed_mps turning slower than det_yaw_probe_max_turn_rps), starting
+    # from det_yaw_std_rad worth det_yaw_noise_prior_samples residuals, exponential memory
+    # of det_yaw_noise_memory residuals; False: R = det_yaw_std_rad² fixed
+    det_yaw_noise_adapt: bool = True
+    det_yaw_noise_prior_samples: float = 50.0
+    det_yaw_noise_memory: float = 500.0
+    det_yaw_probe_window_s: float = 1.0
+    det_yaw_probe_min_speed_mps: float = 6.0
+    det_yaw_probe_max_turn_rps: float = 0.2
+    # heading_filter: the rate at which the motion filter's velocity turns (imm manoeuvre
+    # mode, MotionFilter.velocity_turn_rate) is a yaw-rate measurement on every matched frame
+    heading_rate_from_motion: bool = True
     motion_heading_lag_s: float = 0.4  # heading_filter: velocity-direction lag (s)
     heading_yaw_accel_std_rps2: float = 0.15  # heading_filter: white yaw acceleration
     yaw_std_rad: float = 0.05  # 1 σ of the smoothed detector yaw (fusion weight)
@@ -343,7 +360,8 @@ class TrackerConfig:
             if f.name in _UNIT_INTERVAL and not 0 < value <= 1:
                 raise ConfigError(f"TrackerConfig.{f.name}: expected a gain in (0, 1], "
                                   f"got {value!r}")
-        for name in ("motion_yaw_fusion", "heading_filter", "flow_prior"):
+        for name in ("motion_yaw_fusion", "heading_filter", "flow_prior", "det_yaw_noise_adapt",
+                     "heading_rate_from_motion"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"TrackerConfig.{name}: expected a bool, got "
                                   f"{getattr(self, name)!r}")

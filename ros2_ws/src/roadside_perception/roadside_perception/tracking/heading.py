@@ -11,8 +11,14 @@ Per matched frame, with the track's yaw already predicted by ``yaw += yaw_rate *
 2. The detection's yaw is flipped by π if ``|angle_diff(det_yaw, reference)| > 90°``.
 3. Exponential smoothing on the circle: ``yaw += yaw_alpha * angle_diff(det_yaw, yaw)``,
    wrapped by ``rp.geometry.wrap_angle``.
-With ``TrackerConfig.heading_filter = True`` steps 3 and 4 are replaced by a Kalman filter
-on ``[ψ, ω]`` (:class:`HeadingFilter`); steps 1, 2 and the ``yaw_gate_rad`` rule stay.
+By default (``TrackerConfig.heading_filter = True``) steps 3 and 4 are a Kalman filter on
+``[ψ, ω]`` (:class:`HeadingFilter`); steps 1, 2 and the ``yaw_gate_rad`` rule stay. Its
+detector-yaw ``R`` follows the detector's *effective* yaw noise, estimated online per
+category (:class:`DetectorYawNoise`: white noise keeps its σ, noise that persists over frames
+weighs as the fewer independent samples it gives), and the rate at which the motion filter's
+velocity turns is a yaw-rate measurement (``MotionFilter.velocity_turn_rate``), which keeps
+a detector's persistent yaw offset from being read, through the lag model, as a turn.
+``heading_filter = False``: the exponential smoothing of steps 3 and 4 (the default before).
 
 4. Motion fusion (every frame, matched or coasting, while moving): a vehicle that drives points
    along its velocity up to a small sideslip angle (a few degrees at the centre in tight turns), so
@@ -30,12 +36,16 @@ All angle arithmetic goes through ``rp.geometry.wrap_angle`` / ``angle_diff``.
 from __future__ import annotations
 
 import math
+from collections import deque
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..geometry import angle_diff, wrap_angle
+from .flow import least_squares_velocity
 
-__all__ = ["HeadingFilter", "is_moving", "align_to", "resolve_yaw", "fuse_motion_heading"]
+__all__ = ["DetectorYawNoise", "HeadingFilter", "YawProbe", "is_moving", "align_to",
+           "resolve_yaw", "fuse_motion_heading"]
 
 _HALF_PI = 0.5 * math.pi
 
@@ -95,11 +105,17 @@ class HeadingFilter:
       does) is what removes the turn error.
     A rotation of ψ by π (:meth:`flip`: the front is where the vehicle drives) keeps ω.
 
-    Measured (``benchmarks/bench_kinematics.py``, ``bench_tracker_replay.py``): with a
-    detector whose yaw error is white, 3°, the heading p95 drops from 4.4° to 3.5°; with the
-    bundled model, whose yaw errors are heavy-tailed and correlated over many frames (the same
-    vehicle seen from the same place), a filter that trusts ``det_yaw_std_rad = 0.05`` follows
-    them (tracked yaw p95 on ``bags/sample`` 6.7° → 15°), hence opt-in.
+    - Yaw rate (:meth:`update_rate`, each matched frame while moving): ``z = ω`` from the
+      velocity's turn rate ``(v × a)/|v|²`` of the IMM's manoeuvre mode with its own σ.
+
+    Measured (``benchmarks/bench_kinematics.py``, ``bench_tracker_replay.py``): with a fixed
+    ``R`` no setting suits both detectors — a white 3° detector wants ``det_yaw_std_rad``
+    0.05 (heading p95 4.7° → 3.5° on the benchmark traffic), the bundled model, whose yaw
+    errors are heavy-tailed and persist over frames (the same vehicle seen from the same
+    place), fails the accuracy gate with it (``bags/sample`` tracked yaw p95 6.7° → 15°) and
+    with every ``R`` tried together with the lag model (0.12–0.25: the persistent offsets
+    become a spurious ω). Hence the online ``R`` and the rate measurement (the README's
+    *Tracking*; the figures in ``benchmarks/results/bench_kinematics_yaw_noise.txt``).
     """
 
     def __init__(self, yaw_rad: float, yaw_std_rad: float, yaw_rate_std_rps: float) -> None:
@@ -166,3 +182,118 @@ class HeadingFilter:
         pred = self.yaw_rad - lag_s * self.yaw_rate_rps
         self._update(float(angle_diff(heading_rad, pred)), std_rad * std_rad,
                      np.array([[1.0, -lag_s]]))
+
+    def update_rate(self, rate_rps: float, std_rps: float) -> None:
+        """A yaw-rate measurement ``z = ω`` of 1 σ ``std_rps`` (the rate at which the
+        velocity turns: a vehicle that does not slip turns with its path)."""
+        self._update(float(rate_rps - self.yaw_rate_rps), std_rps * std_rps,
+                     np.array([[0.0, 1.0]]))
+
+
+@dataclass
+class YawProbe:
+    """One track's recent matched detections for :class:`DetectorYawNoise`: entries
+    ``(t_s, x, y, yaw, frame_dt_s)`` and the last residual sampled ``(t_s, e)``."""
+
+    entries: deque[tuple[float, float, float, float, float]] = field(default_factory=deque)
+    last: tuple[float, float] | None = None
+
+
+class DetectorYawNoise:
+    """Online estimate of the detector's yaw noise, as a filter that treats it as white
+    must take it (the heading filter's ``R``; ``TrackerConfig.det_yaw_noise_adapt``).
+
+    Residual: a matched detection's yaw (π-aligned) minus the direction of the least-squares
+    line through the track's own detections within ``± window_s`` of it (a delayed,
+    symmetric reference: its direction error is a few tenths of a degree where the
+    velocity filter's is as large as a good detector's yaw error; on a path of constant
+    curvature the symmetric chord is the tangent at the centre). Sampled only where that
+    line is fast (``min_speed_mps``), both sides of the window are covered, the two halves
+    turn slower than ``max_turn_rps`` (no sideslip) and the residual is inside the tracker's
+    ``gate_rad`` (the filter skips the others too).
+
+    From the residuals ``e`` and their frame-to-frame differences ``d`` (consecutive frames
+    of one track): ``σ² = E[e²]``, the lag-1 correlation ``ρ = 1 − E[d²] / (2 σ²)`` (clipped
+    to [0, 0.9]) and the effective standard deviation
+    ``σ_eff = σ √((1 + ρ) / (1 − ρ))``, the long-run variance of an AR(1) error: a white
+    3° detector keeps ~3°; a detector whose errors persist over frames (the bundled model:
+    ρ ≈ 0.6–0.7) weighs as the fewer independent samples it gives. Starts from the prior
+    ``prior_std_rad`` (white) worth ``prior_samples`` residuals; the sums forget with an
+    exponential memory of ``memory`` residuals (a detector, a site, lighting change).
+    """
+
+    def __init__(self, prior_std_rad: float, prior_samples: float, memory: float,
+                 window_s: float, min_speed_mps: float, max_turn_rps: float,
+                 gate_rad: float) -> None:
+        self.window_s = float(window_s)
+        self.min_speed_mps = float(min_speed_mps)
+        self.max_turn_rps = float(max_turn_rps)
+        self.gate_rad = float(gate_rad)
+        self.memory = float(memory)
+        n0 = float(prior_samples)
+        self.n, self.sum_e2 = n0, n0 * prior_std_rad**2
+        self.n_pairs, self.sum_d2 = n0, 2.0 * n0 * prior_std_rad**2  # white: E[d²] = 2σ²
+        self.samples = 0  # residuals taken (not counting the prior)
+
+    @property
+    def std_rad(self) -> float:
+        return math.sqrt(self.sum_e2 / self.n)
+
+    @property
+    def rho(self) -> float:
+        var = self.sum_e2 / self.n
+        return min(max(1.0 - (self.sum_d2 / self.n_pairs) / (2.0 * var), 0.0), 0.9)
+
+    @property
+    def effective_std_rad(self) -> float:
+        rho = self.rho
+        return self.std_rad * math.sqrt((1.0 + rho) / (1.0 - rho))
+
+    def observe(self, probe: YawProbe, t_s: float, x: float, y: float, yaw: float,
+                frame_dt_s: float) -> None:
+        """Add one matched detection of a track; samples every entry now ``window_s`` old."""
+        w = self.window_s
+        probe.entries.append((t_s, x, y, yaw, frame_dt_s))
+        while probe.entries[0][0] < t_s - 2.0 * w - 1e-6:
+            probe.entries.popleft()
+        entries = list(probe.entries)
+        for i, entry in enumerate(entries):
+            tc, dtc = entry[0], entry[4]
+            if tc > t_s - w + 1e-6:
+                break
+            if probe.last is not None and tc <= probe.last[0]:
+                continue
+            e = self._residual(entries, i)
+            if e is None:
+                probe.last = (tc, math.nan)  # no pair across a skipped sample
+                continue
+            self._add(e, probe.last, tc, dtc)
+            probe.last = (tc, e)
+
+    def _residual(self, entries: list, i: int) -> float | None:
+        tc, w = entries[i][0], self.window_s
+        win = np.array([e[:3] for e in entries if abs(e[0] - tc) <= w + 1e-6])
+        before, after = win[win[:, 0] <= tc], win[win[:, 0] >= tc]
+        if len(before) < 3 or len(after) < 3 or tc - before[0, 0] < 0.8 * w \
+                or after[-1, 0] - tc < 0.8 * w:
+            return None
+        v = least_squares_velocity(win[:, 0], win[:, 1:])
+        vb = least_squares_velocity(before[:, 0], before[:, 1:])
+        va = least_squares_velocity(after[:, 0], after[:, 1:])
+        if v is None or vb is None or va is None or float(np.hypot(*v)) < self.min_speed_mps:
+            return None
+        turn = float(angle_diff(math.atan2(va[1], va[0]), math.atan2(vb[1], vb[0])))
+        if abs(turn) > self.max_turn_rps * w:
+            return None
+        ref = math.atan2(v[1], v[0])
+        e = float(angle_diff(align_to(entries[i][3], ref), ref))
+        return e if abs(e) <= self.gate_rad else None
+
+    def _add(self, e: float, last: tuple[float, float] | None, tc: float, dtc: float) -> None:
+        keep = 1.0 - 1.0 / self.memory  # the prior fades as the oldest residuals do
+        self.n = self.n * keep + 1.0
+        self.sum_e2 = self.sum_e2 * keep + e * e
+        self.samples += 1
+        if last is not None and math.isfinite(last[1]) and tc - last[0] <= 1.5 * dtc:
+            self.n_pairs = self.n_pairs * keep + 1.0
+            self.sum_d2 = self.sum_d2 * keep + (e - last[1]) ** 2

@@ -109,6 +109,7 @@ class MotionFilter(Protocol):
     def yaw_rate_rps(self) -> float | None: ...  # None: the model has no turn rate
     @property
     def stationary_prob(self) -> float | None: ...  # imm: P(stationary mode); else None
+    def velocity_turn_rate(self) -> tuple[float, float] | None: ...  # (ω, σ) or None
 
 
 class _PositionVelocityViews:
@@ -142,6 +143,9 @@ class _PositionVelocityViews:
     @property
     def yaw_rate_rps(self) -> float | None:
         return None
+
+    def velocity_turn_rate(self) -> tuple[float, float] | None:
+        return None  # no acceleration in the state
 
 
 class ConstantVelocityFilter(_PositionVelocityViews):
@@ -305,9 +309,15 @@ class ConstantTurnRateFilter:
     def stationary_prob(self) -> float | None:
         return None
 
+    def velocity_turn_rate(self) -> tuple[float, float] | None:
+        return None  # its turn rate is the state's ω (yaw_rate_rps)
+
 
 _IMM_DIM = 7  # [x, y, vx, vy, ax, ay, omega]
 _W = 6  # index of the turn rate omega in the IMM state
+#: the IMM modes whose acceleration follows a manoeuvre, in the order
+#: InteractingMultipleModelFilter.velocity_turn_rate picks the first present
+_MANOEUVRE_MODES = ("ca", "ctra", "nca", "nctra", "lnca")
 
 
 def _axis_blocks(dt_s: float, cfg: TrackerConfig) -> dict[str, tuple[Array, Array]]:
@@ -686,6 +696,8 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
         self._sojourn = tuple(sojourn[PATH_ALIGNED_TWINS.get(m, m)] for m in self._modes)
         self._ct = self._modes.index("ct") if "ct" in self._modes else None
         self._path = tuple(i for i, m in enumerate(self._modes) if m in PATH_ALIGNED_TWINS)
+        self._rate_mode = next((self._modes.index(m) for m in _MANOEUVRE_MODES
+                                if m in self._modes), None)
 
     #: True: every mode's Kalman prediction and update at once on the modes' stacked arrays
     #: (:func:`predict_filters` / :func:`update_filters`, which do all the tracks of a frame
@@ -789,6 +801,25 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
             return None
         f = self.imm.filters[self._ct]
         return float(self.imm.mu[self._ct] * f.x[_W, 0])
+
+    def velocity_turn_rate(self) -> tuple[float, float] | None:
+        """(ω, σ_ω): the rate at which the velocity turns, ``ω = (v × a) / |v|²``, and its
+        1 σ through the Jacobian of ω in (v, a), both from the *manoeuvre* mode (the first of
+        ca, ctra, nca, nctra, lnca in ``imm_modes``: the mode whose acceleration follows a
+        turn's centripetal acceleration; the combined estimate's is pulled toward 0 by
+        the cv mode's a = 0 whenever cv dominates). None without such a mode or below
+        ``ctra_turn_speed_mps``. A vehicle that does not slip turns at this rate: it is the
+        heading filter's kinematic yaw-rate measurement (``rp.tracking.heading``)."""
+        if self._rate_mode is None:
+            return None
+        f = self.imm.filters[self._rate_mode]
+        v, a = f.x[2:4, 0], f.x[4:6, 0]
+        v2 = float(v @ v)
+        if v2 < self._cfg.ctra_turn_speed_mps**2:
+            return None
+        w = float(v[0] * a[1] - v[1] * a[0]) / v2
+        J = np.array([a[1] - 2.0 * w * v[0], -a[0] - 2.0 * w * v[1], -v[1], v[0]]) / v2
+        return w, float(np.sqrt(max(float(J @ f.P[2:6, 2:6] @ J), 0.0)))
 
     @property
     def speed_mps(self) -> float:

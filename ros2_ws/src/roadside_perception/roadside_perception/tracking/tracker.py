@@ -72,7 +72,15 @@ from ..road_users import ObjectClass, category, parse_class
 from .association import associate_pairwise, pairwise_mahalanobis_sq
 from .config import TrackerConfig
 from .flow import FlowPrior, least_squares_velocity
-from .heading import HeadingFilter, align_to, fuse_motion_heading, is_moving, resolve_yaw
+from .heading import (
+    DetectorYawNoise,
+    HeadingFilter,
+    YawProbe,
+    align_to,
+    fuse_motion_heading,
+    is_moving,
+    resolve_yaw,
+)
 from .motion import MotionFilter, make_motion_filter, predict_filters, update_filters
 from .sensor import SensorModel
 from .smoothing import HistoryEntry
@@ -148,6 +156,9 @@ class _TrackState:
         self.yaw_rate = 0.0
         self.heading = HeadingFilter(self.yaw, cfg.det_yaw_std_rad, cfg.init_yaw_rate_std_rps) \
             if cfg.heading_filter else None
+        # recent matched detections for the detector-yaw noise estimate (heading filter only)
+        self.yaw_probe = YawProbe() if self.heading is not None and cfg.det_yaw_noise_adapt \
+            else None
         self.widths: deque[float] = deque([float(det[2])], maxlen=cfg.size_window)
         self.lengths: deque[float] = deque([float(det[3])], maxlen=cfg.size_window)
         self._size: tuple[float, float] | None = None  # medians of widths, lengths (cache)
@@ -237,6 +248,9 @@ class Tracker:
         # adaptive factor on R per category (meas_adapt_gain; docstring): a pedestrian's
         # detection noise is not a car's, so VRU innovations never scale the vehicles' R
         self.noise_scales: dict[str, float] = {}
+        # the detector's effective yaw noise per category (heading filter, det_yaw_noise_adapt;
+        # tracking.heading.DetectorYawNoise), kept across reset() as noise_scales
+        self.yaw_noise: dict[str, DetectorYawNoise] = {}
         c = self.config
         # the site's velocity field (flow_prior; tracking.flow), kept across reset()
         self.flow = FlowPrior(c.flow_cell_m, c.flow_min_samples, c.flow_memory,
@@ -415,6 +429,25 @@ class Tracker:
                 group = [t for i, t in enumerate(group) if i not in hit]
         return matched, free
 
+    def _det_yaw_std(self, t: _TrackState, det: Array, stamp_ns: int,
+                     dt_s: float | None) -> float:
+        """The heading filter's 1 σ of this detection's yaw: the category's online estimate
+        (``det_yaw_noise_adapt``; fed with this detection once the track is confirmed),
+        else ``det_yaw_std_rad``."""
+        cfg = t.cfg
+        if t.yaw_probe is None:
+            return cfg.det_yaw_std_rad
+        est = self.yaw_noise.get(t.category)
+        if est is None:
+            est = self.yaw_noise[t.category] = DetectorYawNoise(
+                cfg.det_yaw_std_rad, cfg.det_yaw_noise_prior_samples, cfg.det_yaw_noise_memory,
+                cfg.det_yaw_probe_window_s, cfg.det_yaw_probe_min_speed_mps,
+                cfg.det_yaw_probe_max_turn_rps, cfg.yaw_gate_rad)
+        if t.hits >= cfg.n_confirm and dt_s:
+            est.observe(t.yaw_probe, stamp_ns * 1e-9, float(det[0]), float(det[1]),
+                        float(det[4]), dt_s)
+        return est.effective_std_rad
+
     def _fuse_heading(self, t: _TrackState) -> None:
         cfg = t.cfg
         v, speed, speed_std = t.kinematics()
@@ -482,7 +515,12 @@ class Tracker:
             t.heading.face(heading)
             if not gated:
                 t.heading.update_yaw(det_yaw, t.heading.yaw_rad if heading is None else heading,
-                                     cfg.det_yaw_std_rad, cfg.det_yaw_huber)
+                                     self._det_yaw_std(t, det, stamp_ns, dt_s),
+                                     cfg.det_yaw_huber)
+            if heading is not None and cfg.heading_rate_from_motion:
+                rate = t.filter.velocity_turn_rate()
+                if rate is not None:
+                    t.heading.update_rate(*rate)
             t.yaw, t.yaw_rate = t.heading.yaw_rad, t.heading.yaw_rate_rps
         elif not gated:
             t.yaw = resolve_yaw(t.yaw, det_yaw, heading, cfg.yaw_alpha)
