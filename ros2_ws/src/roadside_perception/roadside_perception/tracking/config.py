@@ -37,8 +37,26 @@ detections of the accuracy-gate clips and the held-out runs):
   (medians 1.44 / 2.06 / 0.60 / 3.69 → 1.33 / 2.19 / 0.41 / 3.95°), but 6.4° on the 3°-noise
   traffic; 0.12 with the 0.4 s lag model fails the gate again (``bags/sample`` yaw p95
   10.96°): the lag model is what this detector's drifting yaw errors cannot take. No single
-  setting is better on both detectors, so the default stays the exponential
-  smoothing; the detector's yaw noise decides (see the README).
+  fixed setting is better on both detectors.
+- Default since issue 15 session 8 (``benchmarks/results/bench_kinematics_yaw_noise.txt``,
+  ``bench_tracker_replay_yaw_noise.txt``): ``heading_filter=True`` with
+  ``det_yaw_noise_adapt`` (R = the detector's effective yaw noise estimated online,
+  :class:`.heading.DetectorYawNoise`; prior ``det_yaw_std_rad`` = 0.12, the setting that
+  suits the bundled model, worth 50 residuals) and ``heading_rate_from_motion`` (the ca
+  mode's velocity turn rate as a yaw-rate measurement: without it the bundled model's
+  persistent yaw offsets become a spurious turn rate through the lag model and
+  ``bags/sample`` fails, tracked yaw p95 11.9°). The estimate finds the benchmark's white 3°
+  detector (0.053 rad, ρ 0.02) and gives the bundled model's detections 0.07–0.09 rad on
+  the held-out runs. Traffic σ 0.3 m, 10 Hz, heading p95 4.7° → 4.0° learned within the run,
+  3.8° learned before (fixed 3° R without the rate: 3.5°, which fails the gate; the
+  adaptive R without the rate 3.6°: the rate measurement costs ~0.3° on a white detector);
+  gate clips ``bags/sample`` / ``bags/turns`` yaw median 1.34 / 2.91 → 1.40 / 2.96°, p95
+  6.71 / 25.75 → 6.39 / 25.32° (both pass); held-out s1_r5 / s2_r5 / s4_r5 p95 9.98 / 30.2 /
+  2.17 → 8.58 / 17.0 / 1.69° (medians 1.44 / 2.06 / 0.60 → 1.58 / 2.09 / 0.45°). Costs:
+  a single R = 12 m turn seen by a fresh tracker (no residual yet: R at the prior) 7.5° →
+  ~9.6°; the tracker's CPU per frame ~ +50 % on the traffic (filterpy per track).
+  The prior's values are magnitudes (the bundled model's setting; 20–100 residuals kept
+  both gate clips passing), not tuned to the floors.
 
 Birth velocity (issue 15, ``benchmarks/results/bench_kinematics_flow_10hz.txt``):
 
