@@ -378,6 +378,8 @@ class StagedPerception(FakePerception):
         self.fail_at_batch = fail_at_batch
         self.detect_threads: set[str] = set()
         self.tracked: list[int] = []
+        self.track_threads: set[str] = set()
+        self.switch_intervals: set[float] = set()
         self.batches = 0
         self.last_detections: list[Any] = []  # no ground detections: an empty detector section
 
@@ -391,8 +393,13 @@ class StagedPerception(FakePerception):
         return [[im.shape] for im in images]
 
     def process_detections(self, stamp_ns: int, dets: list[Any]) -> VehicleStateArray:
+        import sys
+        import threading
+
         assert dets == [(480, 640, 3)]
         self.tracked.append(stamp_ns)
+        self.track_threads.add(threading.current_thread().name)
+        self.switch_intervals.add(sys.getswitchinterval())
         return self.state(stamp_ns)
 
 
@@ -405,12 +412,21 @@ def test_model_pass_is_a_pipeline_equal_to_the_serial_one(run_dir: Path, tmp_pat
     cfg = {"batch_size": 3, "detect_workers": workers}
     a = _eval(run_dir, tmp_path / "a", staged, cfg=cfg)
     b = _eval(run_dir, tmp_path / "b", FakePerception(run_dir), cfg={"batch_size": 3})
+    import sys
+
+    from roadside_perception.evaluation.offline import SWITCH_INTERVAL_S
+
+    switch = sys.getswitchinterval()
     if workers == 1:
         assert staged.detect_threads == {"detect-prefetch"}  # detection ran beside tracking
-    else:  # decoded + detected in the pool's threads, never in the tracking (main) thread
+        assert staged.track_threads == {threading.main_thread().name}
+    else:  # decoded, detected and tracked in the pool's threads (not the caller's)
         assert staged.detect_threads and all(n.startswith("decode-detect_")
-                                             for n in staged.detect_threads)
+                                             for n in staged.detect_threads | staged.track_threads)
     assert staged.tracked == sorted(staged.tracked) and len(staged.tracked) == a["frames"]
+    # a shorter thread switch interval while the pass runs, the process's own afterwards
+    assert staged.switch_intervals == {min(switch, SWITCH_INTERVAL_S)}
+    assert sys.getswitchinterval() == switch
     for key in ("frames", "counts", "position_error_m", "yaw_error_deg", "id_switches"):
         assert a[key] == b[key], key
     assert a["timing"]["model_pass_frames_per_s"] > 0

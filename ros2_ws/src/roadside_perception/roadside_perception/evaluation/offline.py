@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import json
 import logging
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -269,6 +270,10 @@ def smoothed_arrays(preds: list[VehicleStateArray], tracker: Any) -> list[Vehicl
             for a in preds]
 
 
+#: Python's thread switch interval while the model pass runs (:func:`_predict`; default 5 ms)
+SWITCH_INTERVAL_S = 0.001
+
+
 def _split(perception: Any) -> bool:
     """Whether ``perception`` detects apart from tracking (:func:`_predict`)."""
     return callable(getattr(perception, "detect", None)) and \
@@ -326,11 +331,20 @@ def _predict(src: FrameSource, perception: Any, cfg: EvalConfig, progress: TextI
                                                 decoded, workers), name="detect-prefetch")
             stream = detected if decoded is None else \
                 ((stamps, track(stamps, dets)) for stamps, dets in detected)
-            for stamps, tracked in stream:
-                for state, last in tracked:
-                    out.append(state)
-                    dets_out.append(last)
-                bar.update(len(stamps))
+            # the detection threads take turns on the GIL with the tracking for their Python
+            # (post-processing, decode calls): a thread that wants it waits for the holder to
+            # release it or for the switch interval (5 ms: ~10 % of a batch's detection,
+            # with its core idle); a shorter interval while the pass runs (SWITCH_INTERVAL_S)
+            switch = sys.getswitchinterval()
+            sys.setswitchinterval(min(switch, SWITCH_INTERVAL_S))
+            try:
+                for stamps, tracked in stream:
+                    for state, last in tracked:
+                        out.append(state)
+                        dets_out.append(last)
+                    bar.update(len(stamps))
+            finally:
+                sys.setswitchinterval(switch)
         else:
             assert decoded is not None
             batch_fn = getattr(perception, "process_batch", None)
