@@ -403,6 +403,33 @@ class StagedPerception(FakePerception):
         return self.state(stamp_ns)
 
 
+def test_short_switch_interval_overlapping_passes_restore_the_interval() -> None:
+    """Two evaluations' passes in one process that overlap (A starts, B starts, A ends, B
+    ends): short until the last ends, then the interval from before the first."""
+    from roadside_perception.evaluation.offline import SWITCH_INTERVAL_S, short_switch_interval
+
+    own = sys.getswitchinterval()
+    try:
+        sys.setswitchinterval(0.004)
+        a, b = short_switch_interval(), short_switch_interval()
+        a.__enter__()
+        assert sys.getswitchinterval() == pytest.approx(SWITCH_INTERVAL_S)
+        b.__enter__()
+        a.__exit__(None, None, None)
+        assert sys.getswitchinterval() == pytest.approx(SWITCH_INTERVAL_S)  # B still runs
+        b.__exit__(None, None, None)
+        assert sys.getswitchinterval() == pytest.approx(0.004)
+        with pytest.raises(RuntimeError), short_switch_interval():  # restored on an error too
+            raise RuntimeError("pass failed")
+        assert sys.getswitchinterval() == pytest.approx(0.004)
+        sys.setswitchinterval(0.0005)  # already shorter: kept
+        with short_switch_interval():
+            assert sys.getswitchinterval() == pytest.approx(0.0005)
+        assert sys.getswitchinterval() == pytest.approx(0.0005)
+    finally:
+        sys.setswitchinterval(own)
+
+
 @pytest.mark.parametrize("workers", [1, 2])
 def test_model_pass_is_a_pipeline_equal_to_the_serial_one(run_dir: Path, tmp_path: Path,
                                                           workers: int) -> None:

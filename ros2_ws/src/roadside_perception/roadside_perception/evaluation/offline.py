@@ -37,8 +37,10 @@ from __future__ import annotations
 import json
 import logging
 import sys
+import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, TextIO
@@ -272,6 +274,27 @@ def smoothed_arrays(preds: list[VehicleStateArray], tracker: Any) -> list[Vehicl
 
 #: Python's thread switch interval while the model pass runs (:func:`_predict`; default 5 ms)
 SWITCH_INTERVAL_S = 0.001
+_switch_lock = threading.Lock()
+_switch_state: dict[str, Any] = {"users": 0, "saved": None}
+
+
+@contextmanager
+def short_switch_interval() -> Iterator[None]:
+    """At most :data:`SWITCH_INTERVAL_S` as the interpreter's thread switch interval inside;
+    the interval from before the first of overlapping uses (passes of evaluations run in
+    several threads at once) is restored when the last of them ends."""
+    with _switch_lock:
+        if _switch_state["users"] == 0:
+            _switch_state["saved"] = sys.getswitchinterval()
+            sys.setswitchinterval(min(_switch_state["saved"], SWITCH_INTERVAL_S))
+        _switch_state["users"] += 1
+    try:
+        yield
+    finally:
+        with _switch_lock:
+            _switch_state["users"] -= 1
+            if _switch_state["users"] == 0:
+                sys.setswitchinterval(_switch_state["saved"])
 
 
 def _split(perception: Any) -> bool:
@@ -335,16 +358,12 @@ def _predict(src: FrameSource, perception: Any, cfg: EvalConfig, progress: TextI
             # (post-processing, decode calls): a thread that wants it waits for the holder to
             # release it or for the switch interval (5 ms: ~10 % of a batch's detection,
             # with its core idle); a shorter interval while the pass runs (SWITCH_INTERVAL_S)
-            switch = sys.getswitchinterval()
-            sys.setswitchinterval(min(switch, SWITCH_INTERVAL_S))
-            try:
+            with short_switch_interval():
                 for stamps, tracked in stream:
                     for state, last in tracked:
                         out.append(state)
                         dets_out.append(last)
                     bar.update(len(stamps))
-            finally:
-                sys.setswitchinterval(switch)
         else:
             assert decoded is not None
             batch_fn = getattr(perception, "process_batch", None)
