@@ -699,3 +699,50 @@ def test_a_track_is_not_regrown_into_its_shadow() -> None:
     assert (L, W) == (90.0, 36.0), (L, W)
     L, W = regrown((-62, 45, -18, 18))                     # a longer body than tracked
     assert L >= 105.0, (L, W)
+
+
+def _chroma_420(img: np.ndarray) -> np.ndarray:
+    """The image as a 4:2:0 video codec keeps it: full-resolution luma, chroma at half
+    resolution in both axes (averaged, then upsampled bilinearly), as in MJPG / H.264."""
+    ycc = cv2.cvtColor(np.clip(img, 0, 255).astype(np.uint8), cv2.COLOR_BGR2YCrCb)
+    h, w = ycc.shape[:2]
+    for c in (1, 2):
+        small = cv2.resize(ycc[..., c], (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+        ycc[..., c] = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+    return cv2.cvtColor(ycc, cv2.COLOR_YCrCb2BGR)
+
+
+def _coloured_car_with_shadow(speed_px: float, n: int = 24
+                              ) -> tuple[np.ndarray, list[np.ndarray]]:
+    """A strongly coloured (orange) 4.5 x 1.8 m car (90 x 36 px) at a sub-pixel position on
+    textured asphalt, its cast shadow (ground x 0.5) along one side and behind, moving +u at
+    ``speed_px`` per frame (0: standing for the whole footage); each frame blurred a little
+    (sigma 0.5 px: the lens and the warps to the reference) and stored with 4:2:0 chroma."""
+    rng = np.random.default_rng(29)
+    g = cv2.GaussianBlur(rng.normal(0.0, 30.0, (240, 620)), (0, 0), 1.5)
+    bg = np.clip(100.0 + g, 0, 255)[..., None] * np.array([0.98, 1.0, 1.02])
+    frames = []
+    for i in range(n):
+        cu, cv_ = 150.3 + speed_px * i, 120.6
+        sh = _cover(_rect(cu, cv_, -57, 45, -8, 28), bg.shape)
+        car = _cover(_rect(cu, cv_, -45, 45, -18, 18), bg.shape)
+        img = bg * (1.0 - 0.5 * sh) * (1.0 - car) + car * np.array([25.0, 120.0, 225.0])
+        img = cv2.GaussianBlur(img, (0, 0), 0.5) + rng.normal(0.0, 2.0, img.shape)
+        frames.append(_chroma_420(img))
+    return _chroma_420(bg), frames
+
+
+@pytest.mark.parametrize("speed_px", [0.0, 5.0], ids=["standing", "moving"])
+def test_a_coloured_cars_size_does_not_count_its_mixed_edge_pixels_whole(speed_px: float
+                                                                       ) -> None:
+    """The rectangle's sides lie where each pixel's unmixed body fraction crosses one half.
+    The body map counts a pixel body once its colour differs from the ground's by a few per
+    cent, which a pixel a tenth covered by a strongly coloured car does (and 4:2:0 chroma
+    spreads a colour edge by a pixel): the standing car came out 2-3 px (0.10-0.15 m) too
+    long and wide (the 60 s clip's standing cars: +0.13 / +0.16 m); the moving car, whose
+    pixels are judged by how they follow the ground, must come out right with the same rule."""
+    bg, frames = _coloured_car_with_shadow(speed_px)
+    cfg, tracks = _run_tracker(bg, frames)
+    t = _the_track(tracks)
+    assert abs(t.length_px - 90.0) <= 1.0, (t.length_px, t.width_px)
+    assert abs(t.width_px - 36.0) <= 1.0, (t.length_px, t.width_px)

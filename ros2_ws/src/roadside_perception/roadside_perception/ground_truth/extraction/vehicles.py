@@ -947,6 +947,63 @@ class TemplateTracker:
         body = np.where(det, slope < 0.5 * k, np.where(seen, flat, by_mask))
         return body.astype(np.uint8) * 255
 
+    def _body_fraction(self, tr: _Track, comp: U8) -> NDArray[np.float32]:
+        """The body's fraction of each pixel of the vehicle's frame: 1 on ``comp`` (the body
+        map's vehicle) more than ``2`` px inside its edge, 0 more than 1 px outside it, and in
+        the band between the pixels' unmixed vehicle fraction ``f``, so that the rectangle's
+        sides lie where ``f`` crosses 0.5 (:func:`_rect_edges`), not at the last pixel the
+        body map counts whole. Where the ground under a pixel varied over the track (moving),
+        its slope on it is ``(1 - f) s``, with ``s`` the mean slope of the sure outside next
+        to it (1 ground, ~k shadow); where it did not (standing), its mean colour ratios to
+        the ground are ``f V + (1 - f) s`` with ``V`` the mean ratios of the sure inside next
+        to it and ``s`` those of the sure outside, solved for ``f`` by least squares over the
+        channels (the match image's band, :meth:`match_image`). The body map's per-pixel tests
+        count a pixel body once its colour differs from the ground's by a few per cent, which
+        a pixel a tenth covered by a strongly coloured body does (and the video's half-
+        resolution chroma spreads a colour edge by a pixel): a standing red car's rectangle
+        came out 2.9 px (0.14 m) wider than the car; the slope test (``< k / 2``) counted a
+        pixel body only from ``f`` ~0.76 on the sunny side, a moving car's 0.5-1 px narrow."""
+        cfg = self.cfg
+        cov = (comp > 0).astype(np.float32)
+        st = tr.body_stats
+        if st is None:
+            return cov
+        inner = cv2.erode(comp, np.ones((5, 5), np.uint8)) > 0
+        near = cv2.dilate(comp, np.ones((3, 3), np.uint8)) > 0
+        band = near & ~inner
+        outer = ~near
+        n = np.maximum(st[0], 1.0)
+        npair = np.maximum(st[1], 1.0)
+        seen = st[0] >= cfg.body_min_frames
+        det = seen & (st[1] >= cfg.body_min_frames) & (st[3] / npair > cfg.body_min_bg_std ** 2)
+        box = (7, 7)
+
+        def local_mean(a: NDArray[np.float64], sel: NDArray[np.bool_]
+                       ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+            w = cv2.blur(sel.astype(np.float32), box)
+            m = cv2.blur(np.where(sel, a, 0.0).astype(np.float32), box)
+            return m / np.maximum(w, 1e-3), w
+        f = cov.copy()
+        # moving: the slope of the pixel's changes on the ground's, against the outside's
+        slope = (st[2] / np.where(det, st[3], 1.0)).astype(np.float32)
+        s_sl, w_sl = local_mean(slope, outer & det)
+        use = band & det & (w_sl > 0.02) & (s_sl > 0.2)
+        f[use] = np.clip(1.0 - slope[use] / s_sl[use], 0.0, 1.0)
+        # standing: the mean colour ratios, unmixed between the inside's and the outside's
+        ratio = (st[5:8] / n + 1.0) / (st[8:11] / n + 1.0)
+        flat = band & seen & ~det
+        s_r, w_o = local_mean(ratio.mean(axis=0), outer & seen & ~det)
+        vr = np.stack([local_mean(ratio[c], inner & seen)[0] for c in range(3)])
+        w_i = cv2.blur((inner & seen).astype(np.float32), box)
+        d = vr - s_r[None]
+        dd = (d * d).sum(axis=0)
+        fr = ((ratio - s_r[None]) * d).sum(axis=0) / np.maximum(dd, 1e-9)
+        use = flat & (w_o > 0.02) & (w_i > 0.02) & (dd > cfg.body_ratio_tol ** 2)
+        f[use] = np.clip(fr[use], 0.0, 1.0)
+        f[inner] = 1.0
+        f[outer] = 0.0
+        return f
+
     def _finish(self, tr: _Track) -> None:
         self.active.remove(tr)
         if len(tr.poses) < 3 or tr.sum_mask is None:
@@ -983,7 +1040,7 @@ class TemplateTracker:
             ang = (ang + 90.0) % 180.0 - 90.0             # long axis near the crop's +u
             if abs(ang) < 15 and ra > 0.5 * tr.length_px:
                 phi_fit = float(np.radians(ang))
-                fit = _rect_edges(comp, (cx, cy), phi_fit, ra, rb,
+                fit = _rect_edges(self._body_fraction(tr, comp), (cx, cy), phi_fit, ra, rb,
                                   int(round(self.cfg.body_gap_m / self.cfg.m_per_px)))
                 if fit is not None:
                     (cx, cy), ra, rb, phi_fit = fit
@@ -1071,20 +1128,22 @@ def _edges(profile: NDArray[np.float64], gap: int = 0) -> tuple[float, float] | 
     return float(fl), float(fh)
 
 
-def _rect_edges(comp: U8, c: tuple[float, float], phi: float, ra: float, rb: float,
-                gap_px: int = 0
+def _rect_edges(comp: NDArray[np.floating], c: tuple[float, float], phi: float, ra: float,
+                rb: float, gap_px: int = 0
                 ) -> tuple[tuple[float, float], float, float, float] | None:
-    """Sub-pixel rectangle of a body mask around its minimum-area rectangle (centre ``c``,
-    long axis at ``phi``): the mask resampled into the rectangle's axes, and each pair of
-    sides from where the mean coverage across the middle half of the other axis drops below
-    0.5 (robust to a ragged pixel or a notch: the minimum-area rectangle is not)."""
+    """Sub-pixel rectangle of a body's coverage (each pixel's body fraction, 0..1; a binary
+    mask as 0 / 1) around its minimum-area rectangle (centre ``c``, long axis at ``phi``):
+    the coverage resampled into the rectangle's axes, and each pair of sides from where the
+    mean coverage across the middle half of the other axis drops below 0.5 (robust to a
+    ragged pixel or a notch: the minimum-area rectangle is not)."""
     pad = 8
     sw, sh = int(np.ceil(ra)) + 2 * pad + 1, int(np.ceil(rb)) + 2 * pad + 1
-    rect = crop((comp > 0).astype(np.float32), c, phi, (sw, sh))
+    cov = comp.astype(np.float32)
+    rect = crop(cov, c, phi, (sw, sh))
     dphi = _long_side_angle(rect, ra)
     if dphi is not None and abs(dphi) < np.radians(5.0):
         phi += dphi
-        rect = crop((comp > 0).astype(np.float32), c, phi, (sw, sh))
+        rect = crop(cov, c, phi, (sw, sh))
     ya, yb = int(round((sh - 1) / 2 - rb / 4)), int(round((sh - 1) / 2 + rb / 4)) + 1
     xa, xb = int(round((sw - 1) / 2 - ra / 4)), int(round((sw - 1) / 2 + ra / 4)) + 1
     ea = _edges(rect[ya:yb].mean(axis=0).astype(np.float64), gap_px)
