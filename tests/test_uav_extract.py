@@ -712,7 +712,7 @@ def _chroma_420(img: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(ycc, cv2.COLOR_YCrCb2BGR)
 
 
-def _coloured_car_with_shadow(speed_px: float, n: int = 24
+def _coloured_car_with_shadow(speed_px: float, n: int = 24, u0: float = 150.3
                               ) -> tuple[np.ndarray, list[np.ndarray]]:
     """A strongly coloured (orange) 4.5 x 1.8 m car (90 x 36 px) at a sub-pixel position on
     textured asphalt, its cast shadow (ground x 0.5) along one side and behind, moving +u at
@@ -723,7 +723,7 @@ def _coloured_car_with_shadow(speed_px: float, n: int = 24
     bg = np.clip(100.0 + g, 0, 255)[..., None] * np.array([0.98, 1.0, 1.02])
     frames = []
     for i in range(n):
-        cu, cv_ = 150.3 + speed_px * i, 120.6
+        cu, cv_ = u0 + speed_px * i, 120.6
         sh = _cover(_rect(cu, cv_, -57, 45, -8, 28), bg.shape)
         car = _cover(_rect(cu, cv_, -45, 45, -18, 18), bg.shape)
         img = bg * (1.0 - 0.5 * sh) * (1.0 - car) + car * np.array([25.0, 120.0, 225.0])
@@ -746,3 +746,28 @@ def test_a_coloured_cars_size_does_not_count_its_mixed_edge_pixels_whole(speed_p
     t = _the_track(tracks)
     assert abs(t.length_px - 90.0) <= 1.0, (t.length_px, t.width_px)
     assert abs(t.width_px - 36.0) <= 1.0, (t.length_px, t.width_px)
+
+
+def test_a_pose_is_in_view_when_the_fitted_rectangle_is_not_the_tracking_box() -> None:
+    """A coloured car driving slowly out of the view. Its tracking box is its first blob's,
+    which the car's blurred edge and chroma make a pixel or two longer than the car, so the
+    track's last frames wholly in view were reported as partly out (the 60 s clip's parked
+    car: 7-8 frames missed at each edge crossing). A pose is in view when the fitted
+    rectangle lies within the frame: every frame the car is wholly in view by more than the
+    fit's error (0.75 px) counts, none it has left by as much."""
+    u0, speed = 220.3, 1.0
+    bg, frames = _coloured_car_with_shadow(speed, n=40, u0=u0)
+    h, w = bg.shape[:2]
+    edge = 300.0
+    outline = np.array([[0.0, 0.0], [edge, 0.0], [edge, h - 1.0], [0.0, h - 1.0]])
+    frames = [f.copy() for f in frames]
+    for f in frames:
+        f[:, int(edge) + 1:] = 0
+    cfg, tracks = _run_tracker(bg, frames, outline)
+    t = _the_track(tracks)
+    front = {i: u0 + speed * i + 45.0 for i in range(len(frames))}
+    seen = {p.frame for p in t.poses if p.inside}
+    wholly = {i for i, x in front.items() if x <= edge - 0.75}
+    out = {i for i, x in front.items() if x >= edge + 0.75}
+    assert wholly <= seen and not (seen & out), (sorted(wholly - seen), sorted(seen & out),
+                                                 t.length_px)

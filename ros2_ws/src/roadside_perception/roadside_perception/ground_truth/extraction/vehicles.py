@@ -351,6 +351,8 @@ class TemplateTracker:
         self._fit_margin = fm
         self.shadow_k: float | None = None
         self._buf: deque[_Frame] = deque(maxlen=max(cfg.backtrack_max_frames, 0))
+        # each recent frame's border in reference px (for the final in-view flags)
+        self._outlines: dict[int, Array] = {}
 
     # -------------------------------------------------------------------------- per frame
     def step(self, frame: int, t_s: float, img: U8, valid: U8, found: list[Blob],
@@ -364,6 +366,8 @@ class TemplateTracker:
         cur = _Frame(frame, t_s, img, cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), valid, mask,
                      None if outline is None else np.asarray(outline, np.float32),
                      self.match_image(img, mask))
+        if cur.outline is not None:
+            self._outlines[frame] = cur.outline
         matched: list[tuple[_Track, TrackPose]] = []
         for tr in list(self.active):
             pred = self._predict(tr)
@@ -430,6 +434,12 @@ class TemplateTracker:
             self._birth(b, cur)
         if self._buf.maxlen:
             self._buf.append(cur)
+        # outlines are needed back to the oldest active track's first pose (and the frames a
+        # newborn track may be followed back through)
+        keep = min([tr.poses[0].frame for tr in self.active if tr.poses]
+                   + [self._buf[0].frame if self._buf else frame])
+        for f in [f for f in self._outlines if f < keep]:
+            del self._outlines[f]
 
     def close(self) -> list[VehicleTrackPx]:
         for tr in list(self.active):
@@ -1054,8 +1064,17 @@ class TemplateTracker:
         poses = []
         for p in tr.poses:
             co, si = np.cos(p.phi), np.sin(p.phi)
-            poses.append(TrackPose(p.frame, p.t_s, p.u + co * da - si * db,
-                                   p.v + si * da + co * db, p.phi + dphi, p.score, p.inside))
+            q = TrackPose(p.frame, p.t_s, p.u + co * da - si * db, p.v + si * da + co * db,
+                          p.phi + dphi, p.score, p.inside)
+            # in view: the fitted rectangle, not the tracking box (the blob's size: a pixel or
+            # two longer and wider than the car, or a truck's front part before the template
+            # was regrown), lies within the frame's border; where the frame's border is not
+            # known, the tracking flag stays
+            ol = self._outlines.get(p.frame)
+            if ol is not None:
+                q.inside = all(cv2.pointPolygonTest(ol, (float(x), float(y)), False) >= 0
+                               for x, y in _footprint(q.u, q.v, q.phi, length, width))
+            poses.append(q)
         # heading by the motion along the vehicle's axis: a net ``resolve_motion_px`` (0.5 m
         # at 5 cm/px, some 20 times the centres' error) is motion, not jitter; a car that
         # rolled 1.6 m up to a queue and stood there for the rest of the footage used to be
