@@ -749,21 +749,28 @@ def test_a_coloured_cars_size_does_not_count_its_mixed_edge_pixels_whole(speed_p
 
 
 def test_a_pose_is_in_view_when_the_fitted_rectangle_is_not_the_tracking_box() -> None:
-    """A coloured car driving slowly out of the view. Its tracking box is its first blob's,
-    which the car's blurred edge and chroma make a pixel or two longer than the car, so the
-    track's last frames wholly in view were reported as partly out (the 60 s clip's parked
-    car: 7-8 frames missed at each edge crossing). A pose is in view when the fitted
+    """A coloured car driving out of the view over plain asphalt, its cast shadow 12 px
+    ahead of it and 4 px beside it: with no ground texture to confirm the shadow, the vehicle
+    mask keeps it, and the tracking box (the first blob's) is 12 px longer than the car, so
+    the track's last 4 frames wholly in view were reported as partly out (the 60 s clip's
+    parked car: 7-8 frames missed at each edge crossing). A pose is in view when the fitted
     rectangle lies within the frame: every frame the car is wholly in view by more than the
     fit's error (0.75 px) counts, none it has left by as much."""
-    u0, speed = 220.3, 1.0
-    bg, frames = _coloured_car_with_shadow(speed, n=40, u0=u0)
-    h, w = bg.shape[:2]
-    edge = 300.0
+    rng = np.random.default_rng(31)
+    h, w = 240, 520
+    bg = np.full((h, w, 3), 100.0) * np.array([0.98, 1.0, 1.02])
+    u0, speed, edge = 250.3, 3.0, 380.0
+    frames = []
+    for i in range(40):
+        cu, cv_ = u0 + speed * i, 120.6
+        sh = _cover(_rect(cu, cv_, -45, 57, -14, 22), bg.shape)
+        car = _cover(_rect(cu, cv_, -45, 45, -18, 18), bg.shape)
+        img = bg * (1.0 - 0.5 * sh) * (1.0 - car) + car * np.array([25.0, 120.0, 225.0])
+        img = _chroma_420(cv2.GaussianBlur(img, (0, 0), 0.5) + rng.normal(0.0, 2.0, img.shape))
+        img[:, int(edge) + 1:] = 0                # what the stabilised frame shows there
+        frames.append(img)
     outline = np.array([[0.0, 0.0], [edge, 0.0], [edge, h - 1.0], [0.0, h - 1.0]])
-    frames = [f.copy() for f in frames]
-    for f in frames:
-        f[:, int(edge) + 1:] = 0
-    cfg, tracks = _run_tracker(bg, frames, outline)
+    cfg, tracks = _run_tracker(_chroma_420(bg), frames, outline)
     t = _the_track(tracks)
     front = {i: u0 + speed * i + 45.0 for i in range(len(frames))}
     seen = {p.frame for p in t.poses if p.inside}
