@@ -106,14 +106,21 @@ def main(argv: list[str] | None = None) -> int:
                 tot["young"] += t.age <= cfg.n_confirm
                 tot["truth3m"] += dt < 3.0
     coast = {"tp": 0, "fp": 0}
+    edges = (5, 10, 20, 40)  # the coasting frames by the track's hits so far
+    by_hits = {k: [0] * (len(edges) + 1) for k in coast}
     for s in stamps:
         for t in perc.log[s][1]:
             kind = verdict.get((s, t.track_id))
             if kind in coast and t.time_since_update_s > 0:
                 coast[kind] += 1
+                by_hits[kind][sum(t.hits >= e for e in edges)] += 1
     n_tp = sum(k == "tp" for k in verdict.values())
     print(f"\nall vehicle tracks: {n_tp} tp / {sum(fp_frames.values())} fp track-frames, of "
           f"them coasting {coast['tp']} tp / {coast['fp']} fp")
+    names = [f"< {edges[0]}"] + [f"{a}-{b - 1}" for a, b in
+                                 zip(edges[:-1], edges[1:], strict=True)] + [f">= {edges[-1]}"]
+    print("coasting track-frames by the track's hits: " + ", ".join(
+        f"{n}: {by_hits['tp'][i]} tp / {by_hits['fp'][i]} fp" for i, n in enumerate(names)))
     print(f"summary (tracks with >= {a.min_fp} fp frames): {tot['fp']} fp track-frames, "
           f"{tot['coasting']} coasting, {tot['young']} within the first {cfg.n_confirm} frames,"
           f" {tot['truth3m']} with a truth vehicle within 3 m")

@@ -255,6 +255,8 @@ if [[ $STEP == eval || $STEP == all ]]; then
     [[ $r == R6 ]] && m=$RUNS/road_users6/best.pt
     [[ $r == R6b ]] && m=$RUNS/road_users6b/best.pt
     [[ $r == R6a ]] && m=$RUNS/road_users6a/best.pt
+    # R5s: R5's checkpoint through the seventh session's code (cyclists' birth score 0.65)
+    [[ $r == R5s ]] && m=$RUNS/road_users5/best.pt
     # R3t: R3's checkpoint through the fourth session's tracker (per-category R scale); At:
     # default.pt through the fifth session's code; R5t: R5 through the sixth's. Their detector
     # figures are R3's / A's / R5's (same checkpoint, same NMS): SKIP_DETECTOR=1 links them
@@ -264,7 +266,7 @@ if [[ $STEP == eval || $STEP == all ]]; then
       :   # PARTS=bag: the bag_tool evals only (e.g. in a second process beside PARTS=detector)
     elif [[ -n ${SKIP_DETECTOR:-} ]]; then
       mkdir -p "$out"
-      from=R3; [[ $r == At ]] && from=A; [[ $r == R5t ]] && from=R5
+      from=R3; [[ $r == At ]] && from=A; [[ $r == R5t || $r == R5s ]] && from=R5
       for d in detector detector_vru_test; do
         [[ -e $out/$d ]] || ln -s "$RUNS/eval_road_users_$from/$d" "$out/$d"
       done

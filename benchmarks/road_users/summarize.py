@@ -29,6 +29,8 @@ MODELS = {"A": "default.pt (vehicle head, the paper's)",
                 "sidewalk (fifth session; bundled as models/road_users.pt)",
           "R5t": "R5 through the sixth session's post-processing and VRU tracker defaults "
                  "(same checkpoint)",
+          "R5s": "R5 through the seventh session's code (cyclists start tracks from a 0.65 "
+                 "detection; same checkpoint, detector rows = R5's)",
           "R6a": "R5 at 480 px input: 5 epochs of a 4,500-image seeded subset of ds_waits "
                  "(site + site_waits twin runs), freeze 2, lr0 0.01 (seventh session, "
                  "step train6a)"}
