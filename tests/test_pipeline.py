@@ -93,6 +93,32 @@ def test_include_tentative_and_coasting() -> None:
                                                      TrackStatus.COASTING]
 
 
+def test_coasting_vehicle_published_only_from_min_hits() -> None:
+    """``TrackerConfig.coast_publish_min_hits``: a coasting vehicle track with fewer hits is
+    left out of the message (a short-lived ghost), one with enough hits is kept (occlusion);
+    the tracker's tracks are the same either way; 0 (default) publishes every coasting one."""
+    st, frames = scene()
+    msgs = {}
+    for n in (0, 8):
+        p = Perception(FakeDetector(frames), Tracker(TrackerConfig(coast_publish_min_hits=n)),
+                       "site-a", "cam0")
+        for i in range(6):  # 6 hits each, then track 2 loses its detections
+            p.process_detections(int(st[i]), frames[i])
+        out = [p.process_detections(int(st[i]), frames[i][:1]) for i in range(6, 9)]
+        msgs[n] = ([[v.track_id for v in m.vehicles] for m in out],
+                   [t.status for t in p.last_tracks])
+    assert msgs[0][0] == [[1, 2]] * 3 and msgs[8][0] == [[1]] * 3  # 6 hits < 8: not published
+    assert msgs[0][1] == msgs[8][1] == [TrackStatus.CONFIRMED, TrackStatus.COASTING]
+    p = Perception(FakeDetector(frames), Tracker(TrackerConfig(coast_publish_min_hits=5)),
+                   "site-a", "cam0")
+    for i in range(6):
+        p.process_detections(int(st[i]), frames[i])
+    assert [v.track_id for v in p.process_detections(int(st[6]), frames[6][:1]).vehicles] == \
+        [1, 2]  # 6 hits >= 5: the coasting track is published
+    with pytest.raises(ConfigError, match=r"coast_publish_min_hits: expected an integer >= 0"):
+        TrackerConfig(coast_publish_min_hits=-1)
+
+
 def test_batch_equals_per_frame() -> None:
     """process_batch batches detection but gives exactly the per-frame results."""
     st, frames = scene()

@@ -189,6 +189,9 @@ if [[ $STEP == train6a ]]; then
   # 2.85 -> 1.16, and at epoch 3 = 14,400 images it already beat the 320 px model on the dense
   # runs, 0.70 vs 0.60 within 1 m), and 320 px cannot fix s2_r5's far pedestrians (8-12 px tall)
   # or the 1.6 m P3 cells behind the duplicates. train6 stays the plan for a GPU session.
+  # As run: other engineers' timing windows paused it 4 times, so after epoch 2 it was resumed
+  # with EPOCHS6A=4 (the linear lr decay then ends at epoch 4; 18,000 images): EPOCHS6A=5 to
+  # epoch 2, then EPOCHS6A=4 repeats it. Measured worse than R5, not adopted (README)
   IMGSZ=480 DS=ds_waits MAX_TRAIN=${MAX_TRAIN:-4500} stage "$RUNS/road_users6a" \
       "$RUNS/road_users5/best.pt" 2 "${EPOCHS6A:-5}" 0.01 0.5
 fi

@@ -35,6 +35,7 @@ from roadside_msgs_py import Header, TrackStatus, VehicleState, VehicleStateArra
 from .detection import Detection
 from .errors import ConfigError, ModelError, TrackingError
 from .geometry import wgs84_from_enu
+from .road_users import category
 from .tracking import DetectionLike, Track, Tracker, TrackerConfig, build_tracker
 from .tracking.smoothing import FixedLagSmoother
 
@@ -249,8 +250,13 @@ class Perception:
 
     # ---- helpers --------------------------------------------------------------------------
     def _message(self, stamp_ns: int, tracks: list[Track]) -> VehicleStateArray:
+        # TrackerConfig.coast_publish_min_hits: a coasting vehicle track with fewer hits is
+        # not published (a ghost born from detections of several vehicles; opt-in)
+        min_hits = getattr(getattr(self.tracker, "config", None), "coast_publish_min_hits", 0)
         keep = [t for t in tracks
-                if self.include_tentative or t.status != TrackStatus.TENTATIVE]
+                if (self.include_tentative or t.status != TrackStatus.TENTATIVE)
+                and not (min_hits and t.status == TrackStatus.COASTING and t.hits < min_hits
+                         and category(t.object_class) == "vehicle")]
         lls: list[Any] = [None] * len(keep)
         if self.geodetic_deg is not None and keep:
             lls = list(wgs84_from_enu(np.array([[t.x_m, t.y_m] for t in keep]),

@@ -260,6 +260,9 @@ class TrackerConfig:
     birth_gate_chi2: float = 25.0  # ... nor within this Mahalanobis d² (S = P + R); 0: off
     n_confirm: int = 3  # hits (matched frames, birth included) to become confirmed
     tentative_max_misses: int = 2  # consecutive misses that delete a tentative track
+    # Perception publishes a coasting vehicle track only with this many hits (0: always;
+    # opt-in, issue 17's ghost tracks: rp.pipeline / benchmarks/road_users)
+    coast_publish_min_hits: int = 0
     max_coast_s: float = 1.0  # a confirmed track unmatched for longer is deleted
     size_window: int = 10  # running median over the last matched widths/lengths
     yaw_alpha: float = 0.3  # exponential smoothing gain of yaw on the circle
@@ -378,6 +381,10 @@ class TrackerConfig:
             if f.name in _UNIT_INTERVAL and not 0 < value <= 1:
                 raise ConfigError(f"TrackerConfig.{f.name}: expected a gain in (0, 1], "
                                   f"got {value!r}")
+        v = self.coast_publish_min_hits
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise ConfigError(f"TrackerConfig.coast_publish_min_hits: expected an integer >= 0, "
+                              f"got {v!r}")
         for name in ("motion_yaw_fusion", "heading_filter", "flow_prior", "det_yaw_noise_adapt",
                      "heading_rate_from_motion"):
             if not isinstance(getattr(self, name), bool):
