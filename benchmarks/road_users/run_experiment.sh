@@ -216,6 +216,26 @@ if [[ $STEP == tune7_bike ]]; then
   python benchmarks/road_users/bike_table.py "$RUNS/sweep7_bike/sweep.json"   # chosen: bbirth065
 fi
 
+if [[ $STEP == coast7 ]]; then
+  # seventh session: where s1_r5's vehicle false positives come from (fp_tracks.py, with and
+  # without pedestrians), then TrackerConfig.coast_publish_min_hits (opt-in) chosen on the
+  # tuning runs (tune7_bike's ten) and measured once on the test runs
+  for r in flown/s1_r5 plain/s1_r5; do
+    python benchmarks/road_users/fp_tracks.py "$DATA/$r" --model "$RUNS/road_users5/best.pt" \
+        --out "$RUNS/fp7/${r%%/*}_s1_r5" --min-fp 5
+  done
+  c() { python benchmarks/road_users/sweep_vru.py --model "$RUNS/road_users5/best.pt" "$@"; }
+  c --out "$RUNS/sweep7_coast" --runs "$DATA"/tune/s21_r{1,2,3} "$DATA"/tune_site/s21_r{4..10} \
+      --setting base --setting coast5 trk:coast_publish_min_hits=5 \
+      --setting coast10 trk:coast_publish_min_hits=10 --setting coast20 trk:coast_publish_min_hits=20
+  for src in flown plain; do   # chosen: 10
+    c --out "$RUNS/sweep7_coast_test_$src" --runs "$DATA/$src"/s{1,2,4}_r5 --setting base \
+        --setting coast10 trk:coast_publish_min_hits=10
+  done
+  c --out "$RUNS/sweep7_coast_test_vru" --runs "$DATA"/vru_test/s19_r{1,2} --setting base \
+      --setting coast10 trk:coast_publish_min_hits=10
+fi
+
 if [[ $STEP == diagnose || $STEP == all ]]; then
   # where R3 loses its pedestrians (diagnosis/), and the VRU settings on the tuning runs
   python benchmarks/road_users/diagnose.py "$DATA"/flown/s{1,2,4}_r5 "$DATA"/vru_test/s19_r{1,2} \
