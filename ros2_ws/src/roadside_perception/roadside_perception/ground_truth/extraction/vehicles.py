@@ -31,10 +31,10 @@ converts to F with the calibration's ``top_view``.
   centre and yaw of the template's first guess: its sides lie where each pixel's unmixed body
   fraction crosses one half (:meth:`TemplateTracker._body_fraction`), so the pixels an edge
   only partly covers count by how much, not whole. A pose is in view when that rectangle lies
-  within the frame's border (the tracking box, the first blob's, is a pixel or two larger). The heading (front vs back) is resolved by the
-  track's motion along its axis; a track that never moves more than ``resolve_motion_px``
-  along it keeps the blob's orientation (:func:`uav_extract` then asks the traffic of its
-  lane) and is reported as unresolved.
+  within the frame's border (the tracking box, the first blob's, is a pixel or two larger).
+  The heading (front vs back) is resolved by the track's motion along its axis; a track that
+  never moves more than ``resolve_motion_px`` along it keeps the blob's orientation
+  (:func:`uav_extract` then asks the traffic of its lane) and is reported as unresolved.
 """
 
 from __future__ import annotations
