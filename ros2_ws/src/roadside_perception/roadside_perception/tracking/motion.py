@@ -448,6 +448,16 @@ def _arc_integrals(w: Array, T: float) -> tuple[Array, Array, Array]:
             np.where(small, T**3 * s2, c2))
 
 
+def _turn_rate(vx: Array | float, vy: Array | float, ax: Array | float, ay: Array | float,
+               s0_sq: float = 0.0) -> tuple[Array | float, Array]:
+    """The rate at which the velocity turns, ``ω = (v × a) / (|v|² + s0_sq)`` (elementwise),
+    and its gradient in ``(vx, vy, ax, ay)`` along a new last axis."""
+    n = vx * vx + vy * vy + s0_sq
+    w = (vx * ay - vy * ax) / n
+    return w, np.stack([(ay - 2.0 * vx * w) / n, (-ax - 2.0 * vy * w) / n, -vy / n, vx / n],
+                       axis=-1)
+
+
 def path_aligned(x: Array, dt_s: float, turn_speed_mps: float,
                  turn: bool = True) -> tuple[Array, Array]:
     """The path-aligned (CTRA-like) transition of IMM states ``x`` (T, 7[, 1]) ``[x, y, vx,
@@ -475,9 +485,7 @@ def path_aligned(x: Array, dt_s: float, turn_speed_mps: float,
     T = float(dt_s)
     V = x[:, 2] + 1j * x[:, 3]
     A = x[:, 4] + 1j * x[:, 5]
-    vx, vy, ax, ay = x[:, 2], x[:, 3], x[:, 4], x[:, 5]
-    N = vx * vx + vy * vy + turn_speed_mps**2
-    w = (vx * ay - vy * ax) / N
+    w, dw = _turn_rate(x[:, 2], x[:, 3], x[:, 4], x[:, 5], turn_speed_mps**2)
     At = A - 1j * w * V
     # the turn rate the step turns with (0: straight), and its derivatives below
     wt = w if turn else np.zeros_like(w)
@@ -491,8 +499,7 @@ def path_aligned(x: Array, dt_s: float, turn_speed_mps: float,
     out[:, 1] += Xd.imag
     out[:, 2], out[:, 3] = V1.real, V1.imag
     out[:, 4], out[:, 5] = A1.real, A1.imag
-    # derivatives by vx, vy, ax, ay (columns 2..5)
-    dw = np.stack([(ay - 2.0 * vx * w) / N, (-ax - 2.0 * vy * w) / N, -vy / N, vx / N], axis=1)
+    # derivatives by vx, vy, ax, ay (columns 2..5; dw from _turn_rate)
     dV = np.array([1.0, 1j, 0.0, 0.0])[None, :]
     dA = np.array([0.0, 0.0, 1.0, 1j])[None, :]
     dAt = dA - 1j * (dw * V[:, None] + w[:, None] * dV)
@@ -813,13 +820,11 @@ class InteractingMultipleModelFilter(_PositionVelocityViews):
         if self._rate_mode is None:
             return None
         f = self.imm.filters[self._rate_mode]
-        v, a = f.x[2:4, 0], f.x[4:6, 0]
-        v2 = float(v @ v)
-        if v2 < self._cfg.ctra_turn_speed_mps**2:
+        vx, vy, ax, ay = (float(c) for c in f.x[2:6, 0])
+        if vx * vx + vy * vy < self._cfg.ctra_turn_speed_mps**2:
             return None
-        w = float(v[0] * a[1] - v[1] * a[0]) / v2
-        J = np.array([a[1] - 2.0 * w * v[0], -a[0] - 2.0 * w * v[1], -v[1], v[0]]) / v2
-        return w, float(np.sqrt(max(float(J @ f.P[2:6, 2:6] @ J), 0.0)))
+        w, J = _turn_rate(vx, vy, ax, ay)
+        return float(w), float(np.sqrt(max(float(J @ f.P[2:6, 2:6] @ J), 0.0)))
 
     @property
     def speed_mps(self) -> float:
