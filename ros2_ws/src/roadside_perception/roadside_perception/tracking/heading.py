@@ -161,10 +161,18 @@ class HeadingFilter:
         self.kf.x[0, 0] = wrap_angle(self.kf.x[0, 0])
 
     def _update(self, residual: float, var: float, H: np.ndarray | None = None) -> None:
-        H = self.kf.H if H is None else H
-        hx = float((H @ self.kf.x)[0, 0])
-        self.kf.update(np.array([[hx + residual]]), R=np.array([[var]]), H=H)
-        self.kf.x[0, 0] = wrap_angle(self.kf.x[0, 0])
+        """One scalar measurement with innovation ``residual`` (taken on the circle by the
+        caller) and variance ``var``: filterpy's ``KalmanFilter.update`` (gain, Joseph-form
+        covariance) written out for a (1, 2) ``H``, without its matrix inverse and
+        bookkeeping (a tracker runs two or three of these per track and frame)."""
+        kf = self.kf
+        h = (kf.H if H is None else H)[0]
+        ph = kf.P @ h
+        k = ph / (float(h @ ph) + var)
+        kf.x[:, 0] += k * residual
+        ikh = np.eye(2) - np.outer(k, h)
+        kf.P = ikh @ kf.P @ ikh.T + var * np.outer(k, k)
+        kf.x[0, 0] = wrap_angle(kf.x[0, 0])
 
     def update_yaw(self, det_yaw_rad: float, reference_rad: float, std_rad: float,
                    huber: float) -> None:
