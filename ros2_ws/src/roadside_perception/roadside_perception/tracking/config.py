@@ -54,7 +54,8 @@ detections of the accuracy-gate clips and the held-out runs):
   6.71 / 25.75 → 6.39 / 25.32° (both pass); held-out s1_r5 / s2_r5 / s4_r5 p95 9.98 / 30.2 /
   2.17 → 8.58 / 17.0 / 1.69° (medians 1.44 / 2.06 / 0.60 → 1.58 / 2.09 / 0.45°). Costs:
   a single R = 12 m turn seen by a fresh tracker (no residual yet: R at the prior) 7.5° →
-  ~9.6°; the tracker's CPU per frame ~ +50 % on the traffic (filterpy per track).
+  ~9.6°; the tracker's CPU per frame ~1.9x the smoothing's on the traffic (1.8 vs 0.95 ms,
+  3 interleaved rounds, lead, session 8; the probe's line fits and the per-track updates).
   The prior's values are magnitudes (the bundled model's setting; 20–100 residuals kept
   both gate clips passing), not tuned to the floors.
 
